@@ -1,0 +1,65 @@
+//! Command-line parsing and dispatch only: each subcommand lives in its own module.
+
+use clap::{Parser, Subcommand};
+
+pub mod converge;
+pub mod frf;
+pub mod modes;
+pub mod simulate;
+
+#[derive(Parser, Debug)]
+#[command(name = "vibromap", version, about = "Maps how a two-way reversible vibratory conveyor behaves across its design and operating space")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run one operating point through the measuring protocol on the CPU reference integrator.
+    Simulate(simulate::Args),
+    /// Tuned, simplified and full linearised natural frequencies and mode shapes.
+    Modes(modes::Args),
+    /// Steady amplitude–frequency response of the linear body (no feed), in the frequency domain.
+    Frf(frf::Args),
+    /// Step-halving convergence study at one operating point.
+    Converge(converge::Args),
+}
+
+/// An error the user can fix: printed as one message, exit status 2.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Simulate(a) => simulate::run(a),
+        Command::Modes(a) => modes::run(a),
+        Command::Frf(a) => frf::run(a),
+        Command::Converge(a) => converge::run(a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.downcast_ref::<UsageError>().is_some() {
+                2
+            } else {
+                1
+            }
+        }
+    }
+}
+
+/// Shorthand for a user-fixable error.
+pub fn usage(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(UsageError(msg.into()))
+}

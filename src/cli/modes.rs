@@ -1,0 +1,8 @@
+//! `vibromap modes` (being written).
+
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`modes` is not implemented yet")
+}

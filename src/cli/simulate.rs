@@ -1,0 +1,217 @@
+//! `vibromap simulate`: one operating point on the CPU reference integrator, with replicas, an
+//! optional decimated time series and a JSON or human-readable summary.
+
+use super::usage;
+use crate::engine::cpu::{replica_phase, run_instance, RunSpec, Timing};
+use crate::engine::Stats;
+use crate::model::body::{ALPHA, F1, F2, PHI, X, Y};
+use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme, State};
+use anyhow::Context;
+use rayon::prelude::*;
+use std::path::PathBuf;
+
+/// Default time step for each contact law, chosen from `vibromap converge` (docs/VALIDATION.md).
+pub fn default_dt(law: ContactLaw) -> f64 {
+    match law {
+        ContactLaw::Paper => 1e-5,
+        ContactLaw::SpringDashpot => 1e-5,
+    }
+}
+
+/// Settling and averaging windows, chosen from the settling measurement in docs/VALIDATION.md:
+/// the slow suspension modes (≈ 22 rad/s, decay rate ≈ 0.3 1/s) set the settling time.
+pub const DEFAULT_T_SETTLE: f64 = 15.0;
+pub const DEFAULT_T_AVERAGE: f64 = 5.0;
+
+/// Flags that set the machine and its operating point, shared by every single-point command.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PointArgs {
+    /// Synchronous motor frequency ω_ss, the control value (rad/s).
+    #[arg(long, default_value_t = 133.2)]
+    pub omega: f64,
+    /// Feed mass (kg); overrides feed.mass of --config.
+    #[arg(long)]
+    pub feed_mass: Option<f64>,
+    /// Vibrator eccentricity e (m); overrides vibrator.eccentricity of --config.
+    #[arg(long)]
+    pub eccentricity: Option<f64>,
+    /// Normal-force law of the feed contacts.
+    #[arg(long, value_enum)]
+    pub contact: Option<ContactLaw>,
+    /// Motor (Kloss) or kinematic (φ̇ = ω_ss) drive.
+    #[arg(long, value_enum)]
+    pub drive: Option<DriveKind>,
+    /// Parameter overrides (TOML; any subset of the keys of the parameters).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Time before averaging starts (s).
+    #[arg(long, default_value_t = DEFAULT_T_SETTLE)]
+    pub t_settle: f64,
+    /// Length of the averaging window (s).
+    #[arg(long, default_value_t = DEFAULT_T_AVERAGE)]
+    pub t_average: f64,
+}
+
+impl PointArgs {
+    /// The parameters: defaults, then --config, then the individual flags; validated.
+    pub fn params(&self) -> anyhow::Result<Params> {
+        let mut p = match &self.config {
+            Some(path) => Params::from_toml_file(path).map_err(usage)?,
+            None => Params::default(),
+        };
+        if let Some(m) = self.feed_mass {
+            p.feed.mass = m;
+        }
+        if let Some(e) = self.eccentricity {
+            p.vibrator.eccentricity = e;
+        }
+        if let Some(c) = self.contact {
+            p.feed.contact = c;
+        }
+        if let Some(d) = self.drive {
+            p.motor.drive = d;
+        }
+        p.validate().map_err(|e| usage(format!("{e} (from --feed-mass/--eccentricity or --config)")))?;
+        if !(self.omega.is_finite() && self.omega > 0.0) {
+            return Err(usage(format!("`--omega`: must be a frequency > 0 rad/s, got {}", self.omega)));
+        }
+        Ok(p)
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub point: PointArgs,
+    /// Time step (s); default from the convergence study for the contact law.
+    #[arg(long)]
+    pub dt: Option<f64>,
+    /// Number of runs with the initial vibrator angle spread evenly over one turn.
+    #[arg(long, default_value_t = 1)]
+    pub replicas: u32,
+    /// Write a decimated time series of the first replica to this CSV file.
+    #[arg(long)]
+    pub series: Option<PathBuf>,
+    /// Keep every N-th step in the time series.
+    #[arg(long, default_value_t = 10)]
+    pub series_every: u64,
+    /// Time-stepping scheme (symplectic Euler is the reference; RK4 for comparison).
+    #[arg(long, value_enum, default_value_t = Scheme::SymplecticEuler)]
+    pub scheme: Scheme,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Columns of the `--series` CSV.
+pub const SERIES_HEADER: [&str; 17] = [
+    "t", "x", "y", "alpha", "phi", "f1", "f2", "vx", "vy", "valpha", "phidot", "vf1", "vf2", "feed_velocity_mean",
+    "feed_displacement_mean", "foundation_fx", "foundation_fy",
+];
+
+pub fn series_row(t: f64, c: &Conveyor, s: &State) -> [f64; 17] {
+    let b = &s.body;
+    let f = c.body.foundation_force(b);
+    [
+        t, b.q[X], b.q[Y], b.q[ALPHA], b.q[PHI], b.q[F1], b.q[F2], b.v[X], b.v[Y], b.v[ALPHA], b.v[PHI], b.v[F1], b.v[F2],
+        c.feed_mean_velocity(s), c.feed_mean_displacement(s), f[0], f[1],
+    ]
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let params = a.point.params()?;
+    let dt = a.dt.unwrap_or(default_dt(params.feed.contact));
+    let timing = Timing { dt, t_settle: a.point.t_settle, t_average: a.point.t_average };
+    timing.validate(&params).map_err(usage)?;
+    if a.replicas == 0 {
+        return Err(usage("`--replicas`: must be at least 1"));
+    }
+    if a.series_every == 0 {
+        return Err(usage("`--series-every`: must be at least 1"));
+    }
+    let mut spec = RunSpec::new(a.point.omega, timing);
+    spec.scheme = a.scheme;
+    let started = std::time::Instant::now();
+
+    let mut runs: Vec<Stats> = Vec::with_capacity(a.replicas as usize);
+    let first = if let Some(path) = &a.series {
+        let tmp = path.with_extension("csv.partial");
+        let mut w = csv::Writer::from_path(&tmp).with_context(|| format!("cannot write --series file {}", tmp.display()))?;
+        w.write_record(SERIES_HEADER)?;
+        let mut err: Option<csv::Error> = None;
+        let every = a.series_every;
+        let mut observe = |step: u64, t: f64, c: &Conveyor, s: &State| {
+            if step % every == 0 && err.is_none() {
+                if let Err(e) = w.serialize(series_row(t, c, s)) {
+                    err = Some(e);
+                }
+            }
+        };
+        let st = run_instance(&params, &spec, replica_phase(0, a.replicas), Some(&mut observe));
+        if let Some(e) = err {
+            return Err(e).context("writing the time series");
+        }
+        w.flush()?;
+        drop(w);
+        std::fs::rename(&tmp, path).with_context(|| format!("cannot move the series into {}", path.display()))?;
+        Some(st)
+    } else {
+        None
+    };
+    let start = usize::from(first.is_some()) as u32;
+    runs.extend(first);
+    runs.extend(
+        (start..a.replicas)
+            .into_par_iter()
+            .map(|r| run_instance(&params, &spec, replica_phase(r, a.replicas), None))
+            .collect::<Vec<_>>(),
+    );
+    let stats = Stats::combine(&runs);
+    let wall = started.elapsed().as_secs_f64();
+    if a.json {
+        let mut obj = serde_json::to_value(&stats)?;
+        let m = obj.as_object_mut().unwrap();
+        m.insert("omega_ss".into(), a.point.omega.into());
+        m.insert("feed_mass".into(), params.feed.mass.into());
+        m.insert("eccentricity".into(), params.vibrator.eccentricity.into());
+        m.insert("dt".into(), dt.into());
+        m.insert("t_settle".into(), timing.t_settle.into());
+        m.insert("t_average".into(), timing.t_average.into());
+        m.insert("contact".into(), params.feed.contact.name().into());
+        m.insert("drive".into(), params.motor.drive.name().into());
+        m.insert("replica_velocities".into(), runs.iter().map(|r| r.velocity_mean).collect::<Vec<_>>().into());
+        m.insert("wall_time_s".into(), wall.into());
+        println!("{}", serde_json::to_string(&obj)?);
+    } else {
+        print_summary(&params, &spec, &stats, wall);
+    }
+    Ok(())
+}
+
+fn print_summary(p: &Params, spec: &RunSpec, s: &Stats, wall: f64) {
+    println!(
+        "ω_ss = {} rad/s, feed {} kg, e = {} m, contact {}, drive {}, dt = {:e} s, settle {} s + average {} s, {} replica(s)",
+        spec.omega_ss,
+        p.feed.mass,
+        p.vibrator.eccentricity,
+        p.feed.contact.name(),
+        p.motor.drive.name(),
+        spec.timing.dt,
+        spec.timing.t_settle,
+        spec.timing.t_average,
+        s.replicas
+    );
+    if s.diverged {
+        println!("DIVERGED: the state became non-finite or ran away; try a smaller --dt");
+        return;
+    }
+    let dir = if s.velocity_mean > 0.0 { "right" } else { "left" };
+    println!("transport velocity  {:+.5} ± {:.5} m/s ({dir}); replicas {:+.5} … {:+.5}", s.velocity_mean, s.velocity_stderr, s.velocity_replica_min, s.velocity_replica_max);
+    println!("mean φ̇               {:.3} rad/s (slip {:.2} %)", s.phidot_mean, 100.0 * (1.0 - s.phidot_mean / spec.omega_ss));
+    println!("trough amplitude    x {:.3} mm, y {:.3} mm, vibration angle {:.1}°", s.amp_x * 1e3, s.amp_y * 1e3, s.vibration_angle_deg);
+    println!("eliminators         f1 {:.3} mm, f2 {:.3} mm", s.elim1_amp * 1e3, s.elim2_amp * 1e3);
+    println!("throw coefficient   {:.3}", s.throw_coefficient);
+    println!("foundation force    {:.1} N peak", s.foundation_force_peak);
+    println!("settled             {}", if s.settled { "yes" } else { "NO (lengthen --t-settle)" });
+    println!("wall time           {wall:.2} s");
+}

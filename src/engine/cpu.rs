@@ -1,0 +1,163 @@
+//! The CPU reference integrator: runs one instance through the measuring protocol of MODEL.md §6
+//! (settle, then average) in f64 with a fixed step, and runs replicas and batches on all cores.
+
+use super::stats::{Sample, SettleTolerance, Stats, StatsAccumulator, N_BATCHES};
+use crate::model::body::{F1, F2, PHI, X, Y};
+use crate::model::{Conveyor, DriveInput, Params, Scheme, State};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
+
+/// Time settings of the protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Time step (s).
+    pub dt: f64,
+    /// Time integrated before statistics start (s).
+    pub t_settle: f64,
+    /// Length of the averaging window (s).
+    pub t_average: f64,
+}
+
+impl Timing {
+    pub fn settle_steps(&self) -> u64 {
+        (self.t_settle / self.dt).round() as u64
+    }
+
+    pub fn average_steps(&self) -> u64 {
+        (self.t_average / self.dt).round() as u64
+    }
+
+    pub fn total_steps(&self) -> u64 {
+        self.settle_steps() + self.average_steps()
+    }
+
+    /// Check the time settings against each other and against the explicit scheme's stability
+    /// limit for these parameters; the message names the key and a value that would do.
+    pub fn validate(&self, params: &Params) -> Result<(), String> {
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(format!("`dt`: must be a finite time step > 0 s, got {}", self.dt));
+        }
+        if !(self.t_settle.is_finite() && self.t_settle >= 0.0) {
+            return Err(format!("`t_settle`: must be >= 0 s, got {}", self.t_settle));
+        }
+        if !(self.t_average.is_finite() && self.t_average > 0.0) {
+            return Err(format!("`t_average`: must be > 0 s, got {}", self.t_average));
+        }
+        if self.average_steps() < 2 * N_BATCHES as u64 {
+            return Err(format!(
+                "`t_average`: the window must hold at least {} steps for the batch-means error, got {} (t_average = {} s, dt = {} s)",
+                2 * N_BATCHES,
+                self.average_steps(),
+                self.t_average,
+                self.dt
+            ));
+        }
+        let limit = params.stability_limit_dt();
+        if self.dt > limit {
+            return Err(format!(
+                "`dt`: {} s is beyond the stability limit {:.3e} s of the explicit scheme for contact stiffness k_s = {:e} N/m and layer mass m_n = {} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {:.1e} s (the accuracy default is 1e-5 s)",
+                self.dt,
+                limit,
+                params.feed.stiffness,
+                params.layer_mass(),
+                round_down_1sig(limit * 0.5)
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn round_down_1sig(v: f64) -> f64 {
+    let p = 10f64.powf(v.log10().floor());
+    (v / p).floor() * p
+}
+
+/// One operating point run through the protocol.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunSpec {
+    pub omega_ss: f64,
+    pub timing: Timing,
+    pub scheme: Scheme,
+    pub settle_tol: SettleTolerance,
+}
+
+impl RunSpec {
+    pub fn new(omega_ss: f64, timing: Timing) -> Self {
+        Self { omega_ss, timing, scheme: Scheme::SymplecticEuler, settle_tol: SettleTolerance::default() }
+    }
+}
+
+/// Initial vibrator angle of replica `r` of `n`: spread evenly over one turn.
+pub fn replica_phase(r: u32, n: u32) -> f64 {
+    TAU * r as f64 / n.max(1) as f64
+}
+
+/// What the protocol observes of a state.
+#[inline]
+pub fn sample(conveyor: &Conveyor, s: &State) -> Sample {
+    Sample {
+        feed_velocity: conveyor.feed_mean_velocity(s),
+        x: s.body.q[X],
+        y: s.body.q[Y],
+        f1: s.body.q[F1],
+        f2: s.body.q[F2],
+        phidot: s.body.v[PHI],
+        foundation: conveyor.body.foundation_force(&s.body),
+    }
+}
+
+/// Bound beyond which an instance is declared diverged (m): far outside any physical amplitude.
+pub const RUNAWAY_DISPLACEMENT: f64 = 1.0;
+
+/// True when the state is non-finite or has run away.
+pub fn has_diverged(s: &State) -> bool {
+    let b = &s.body;
+    let body_bad = b.q.iter().chain(b.v.iter()).any(|v| !v.is_finite())
+        || [X, Y, F1, F2].iter().any(|&i| b.q[i].abs() > RUNAWAY_DISPLACEMENT);
+    body_bad || s.feed.eta.iter().chain(s.feed.eta_dot.iter()).any(|v| !v.is_finite() || v.abs() > 1e3)
+}
+
+/// Steps between divergence checks.
+const CHECK_EVERY: u64 = 256;
+
+/// Run one instance from its initial state; `observe(step, t, state)` is called after every step
+/// (for time series); statistics are accumulated over the averaging window.
+pub fn run_instance(
+    params: &Params,
+    spec: &RunSpec,
+    phi0: f64,
+    mut observe: Option<&mut dyn FnMut(u64, f64, &Conveyor, &State)>,
+) -> Stats {
+    let conveyor = Conveyor::new(params);
+    let mut state = conveyor.initial_state(spec.omega_ss, phi0);
+    let mut scratch = conveyor.scratch();
+    let dt = spec.timing.dt;
+    let n_settle = spec.timing.settle_steps();
+    let n_total = spec.timing.total_steps();
+    let mut acc = StatsAccumulator::new(spec.timing.average_steps());
+    let input = DriveInput::constant(spec.omega_ss);
+    for step in 1..=n_total {
+        conveyor.step(spec.scheme, &mut state, &mut scratch, dt, input);
+        if step > n_settle {
+            acc.push(&sample(&conveyor, &state));
+        }
+        if let Some(f) = observe.as_mut() {
+            f(step, step as f64 * dt, &conveyor, &state);
+        }
+        if step % CHECK_EVERY == 0 && has_diverged(&state) {
+            return Stats::diverged();
+        }
+    }
+    if has_diverged(&state) {
+        return Stats::diverged();
+    }
+    acc.finish(params.gravity, spec.settle_tol)
+}
+
+/// Run `replicas` instances of one operating point in parallel and combine them.
+pub fn run_replicas(params: &Params, spec: &RunSpec, replicas: u32) -> (Stats, Vec<Stats>) {
+    let runs: Vec<Stats> =
+        (0..replicas).into_par_iter().map(|r| run_instance(params, spec, replica_phase(r, replicas), None)).collect();
+    (Stats::combine(&runs), runs)
+}

@@ -1,0 +1,7 @@
+//! Integrating instances: the CPU reference integrator and the statistics both engines return.
+
+pub mod cpu;
+pub mod stats;
+
+pub use cpu::{run_instance, run_replicas, RunSpec, Timing};
+pub use stats::{Stats, StatsAccumulator};

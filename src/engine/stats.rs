@@ -1,0 +1,326 @@
+//! The statistics of one map point (MODEL.md §6), accumulated on the fly over the averaging window
+//! without keeping the trajectory. Both engines fill the same [`StatsAccumulator`] fields (the GPU
+//! kernel in its own precision) and [`StatsAccumulator::finish`] turns them into [`Stats`], so every
+//! statistic is defined in exactly one place.
+
+use serde::{Deserialize, Serialize};
+
+/// Number of batches the averaging window is split into for the batch-means uncertainty.
+pub const N_BATCHES: usize = 16;
+
+/// What the protocol observes at the end of each step of the averaging window.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sample {
+    /// Mean ξ̇ over all layers (m/s).
+    pub feed_velocity: f64,
+    pub x: f64,
+    pub y: f64,
+    pub f1: f64,
+    pub f2: f64,
+    pub phidot: f64,
+    /// Force transmitted to the foundation, horizontal and vertical (N).
+    pub foundation: [f64; 2],
+}
+
+/// Running sums over the averaging window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatsAccumulator {
+    pub steps_total: u64,
+    pub count: u64,
+    pub batch_sum: [f64; N_BATCHES],
+    pub phidot_sum: f64,
+    /// First sample's (x, y), the shift that keeps the covariance sums well conditioned.
+    pub origin: [f64; 2],
+    pub sx: f64,
+    pub sy: f64,
+    pub sxx: f64,
+    pub syy: f64,
+    pub sxy: f64,
+    /// min and max of x, y, f1, f2 over the window.
+    pub min: [f64; 4],
+    pub max: [f64; 4],
+    /// min and max of y in the first and the second half of the window.
+    pub y_half_min: [f64; 2],
+    pub y_half_max: [f64; 2],
+    pub foundation_peak: f64,
+}
+
+/// Tolerance of the `settled` test: the velocity of the two halves of the window may differ by
+/// three combined standard errors plus `abs + rel·|v|`; the vertical amplitude by `amp_rel`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SettleTolerance {
+    pub abs: f64,
+    pub rel: f64,
+    pub amp_rel: f64,
+}
+
+impl Default for SettleTolerance {
+    fn default() -> Self {
+        Self { abs: 5e-3, rel: 0.05, amp_rel: 0.10 }
+    }
+}
+
+/// The statistics of one run (or, combined, of its replicas). SI units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// Time average of the mean horizontal feed velocity (m/s, + to the right).
+    pub velocity_mean: f64,
+    /// Standard error of `velocity_mean` from batch means (and, for replicas, their spread).
+    pub velocity_stderr: f64,
+    pub velocity_replica_min: f64,
+    pub velocity_replica_max: f64,
+    /// Mean velocity over the first and the second half of the window.
+    pub velocity_first_half: f64,
+    pub velocity_second_half: f64,
+    /// Mean vibrator speed φ̇ (rad/s).
+    pub phidot_mean: f64,
+    /// Half peak-to-peak displacement of the body centre (m).
+    pub amp_x: f64,
+    pub amp_y: f64,
+    /// Angle of the principal axis of the (x, y) orbit from the horizontal, in [0°, 180°).
+    pub vibration_angle_deg: f64,
+    pub elim1_amp: f64,
+    pub elim2_amp: f64,
+    /// amp_y φ̇² / g: the throw coefficient of harmonic vertical vibration.
+    pub throw_coefficient: f64,
+    /// Peak magnitude of the force transmitted to the foundation (N).
+    pub foundation_force_peak: f64,
+    pub settled: bool,
+    pub diverged: bool,
+    pub replicas: u32,
+}
+
+impl StatsAccumulator {
+    /// An accumulator for a window of `steps_total` steps.
+    pub fn new(steps_total: u64) -> Self {
+        Self {
+            steps_total,
+            count: 0,
+            batch_sum: [0.0; N_BATCHES],
+            phidot_sum: 0.0,
+            origin: [0.0; 2],
+            sx: 0.0,
+            sy: 0.0,
+            sxx: 0.0,
+            syy: 0.0,
+            sxy: 0.0,
+            min: [f64::INFINITY; 4],
+            max: [f64::NEG_INFINITY; 4],
+            y_half_min: [f64::INFINITY; 2],
+            y_half_max: [f64::NEG_INFINITY; 2],
+            foundation_peak: 0.0,
+        }
+    }
+
+    /// Batch of the `i`-th sample of the window: the window is cut into N_BATCHES equal parts
+    /// by integer arithmetic, so every backend puts every step in the same batch.
+    #[inline]
+    pub fn batch_of(&self, i: u64) -> usize {
+        ((i * N_BATCHES as u64) / self.steps_total) as usize
+    }
+
+    #[inline]
+    pub fn push(&mut self, s: &Sample) {
+        let i = self.count;
+        if i == 0 {
+            self.origin = [s.x, s.y];
+        }
+        self.batch_sum[self.batch_of(i)] += s.feed_velocity;
+        self.phidot_sum += s.phidot;
+        let dx = s.x - self.origin[0];
+        let dy = s.y - self.origin[1];
+        self.sx += dx;
+        self.sy += dy;
+        self.sxx += dx * dx;
+        self.syy += dy * dy;
+        self.sxy += dx * dy;
+        let v = [s.x, s.y, s.f1, s.f2];
+        for k in 0..4 {
+            self.min[k] = self.min[k].min(v[k]);
+            self.max[k] = self.max[k].max(v[k]);
+        }
+        let half = usize::from(2 * i >= self.steps_total);
+        self.y_half_min[half] = self.y_half_min[half].min(s.y);
+        self.y_half_max[half] = self.y_half_max[half].max(s.y);
+        let f = (s.foundation[0] * s.foundation[0] + s.foundation[1] * s.foundation[1]).sqrt();
+        self.foundation_peak = self.foundation_peak.max(f);
+        self.count = i + 1;
+    }
+
+    /// Number of samples in batch `b`.
+    pub fn batch_len(&self, b: usize) -> u64 {
+        let n = self.steps_total;
+        let start = (b as u64 * n).div_ceil(N_BATCHES as u64);
+        let end = ((b as u64 + 1) * n).div_ceil(N_BATCHES as u64);
+        end - start
+    }
+
+    pub fn finish(&self, gravity: f64, tol: SettleTolerance) -> Stats {
+        let n = self.count.max(1) as f64;
+        let means: Vec<f64> = (0..N_BATCHES).map(|b| self.batch_sum[b] / self.batch_len(b).max(1) as f64).collect();
+        let velocity_mean = self.batch_sum.iter().sum::<f64>() / n;
+        let (first, second) = means.split_at(N_BATCHES / 2);
+        let (m1, se1) = mean_and_stderr(first);
+        let (m2, se2) = mean_and_stderr(second);
+        let (_, stderr) = mean_and_stderr(&means);
+        let phidot_mean = self.phidot_sum / n;
+        let cxx = self.sxx / n - (self.sx / n).powi(2);
+        let cyy = self.syy / n - (self.sy / n).powi(2);
+        let cxy = self.sxy / n - (self.sx / n) * (self.sy / n);
+        let mut angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy).to_degrees();
+        if angle < 0.0 {
+            angle += 180.0;
+        }
+        let amp = |k: usize| 0.5 * (self.max[k] - self.min[k]);
+        let amp_y = amp(1);
+        let amp_y_half = [0.5 * (self.y_half_max[0] - self.y_half_min[0]), 0.5 * (self.y_half_max[1] - self.y_half_min[1])];
+        let velocity_ok = (m2 - m1).abs() <= 3.0 * (se1 * se1 + se2 * se2).sqrt() + tol.abs + tol.rel * velocity_mean.abs();
+        let amp_ok = (amp_y_half[1] - amp_y_half[0]).abs() <= tol.amp_rel * amp_y.max(1e-12);
+        let finite = velocity_mean.is_finite() && amp_y.is_finite();
+        Stats {
+            velocity_mean,
+            velocity_stderr: stderr,
+            velocity_replica_min: velocity_mean,
+            velocity_replica_max: velocity_mean,
+            velocity_first_half: m1,
+            velocity_second_half: m2,
+            phidot_mean,
+            amp_x: amp(0),
+            amp_y,
+            vibration_angle_deg: angle,
+            elim1_amp: amp(2),
+            elim2_amp: amp(3),
+            throw_coefficient: if gravity > 0.0 { amp_y * phidot_mean * phidot_mean / gravity } else { f64::INFINITY },
+            foundation_force_peak: self.foundation_peak,
+            settled: finite && velocity_ok && amp_ok,
+            diverged: !finite,
+            replicas: 1,
+        }
+    }
+}
+
+fn mean_and_stderr(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    if v.len() < 2 {
+        return (m, 0.0);
+    }
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+    (m, (var / n).sqrt())
+}
+
+impl Stats {
+    /// Stats of a run that left the physical range; every number is NaN.
+    pub fn diverged() -> Self {
+        let nan = f64::NAN;
+        Stats {
+            velocity_mean: nan,
+            velocity_stderr: nan,
+            velocity_replica_min: nan,
+            velocity_replica_max: nan,
+            velocity_first_half: nan,
+            velocity_second_half: nan,
+            phidot_mean: nan,
+            amp_x: nan,
+            amp_y: nan,
+            vibration_angle_deg: nan,
+            elim1_amp: nan,
+            elim2_amp: nan,
+            throw_coefficient: nan,
+            foundation_force_peak: nan,
+            settled: false,
+            diverged: true,
+            replicas: 1,
+        }
+    }
+
+    /// Combine replicas (same operating point, different initial vibrator angle). The standard
+    /// error adds the replicas' own batch-means errors and the spread between them, so coexisting
+    /// attractors show up as uncertainty instead of hiding in an average.
+    pub fn combine(runs: &[Stats]) -> Stats {
+        assert!(!runs.is_empty());
+        if runs.len() == 1 {
+            return runs[0].clone();
+        }
+        if runs.iter().any(|r| r.diverged) {
+            let mut d = Stats::diverged();
+            d.replicas = runs.len() as u32;
+            return d;
+        }
+        let n = runs.len() as f64;
+        let avg = |f: fn(&Stats) -> f64| runs.iter().map(f).sum::<f64>() / n;
+        let means: Vec<f64> = runs.iter().map(|r| r.velocity_mean).collect();
+        let (m, between_se) = mean_and_stderr(&means);
+        let within = runs.iter().map(|r| r.velocity_stderr.powi(2)).sum::<f64>() / (n * n);
+        Stats {
+            velocity_mean: m,
+            velocity_stderr: (within + between_se * between_se).sqrt(),
+            velocity_replica_min: means.iter().cloned().fold(f64::INFINITY, f64::min),
+            velocity_replica_max: means.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+            velocity_first_half: avg(|r| r.velocity_first_half),
+            velocity_second_half: avg(|r| r.velocity_second_half),
+            phidot_mean: avg(|r| r.phidot_mean),
+            amp_x: avg(|r| r.amp_x),
+            amp_y: avg(|r| r.amp_y),
+            vibration_angle_deg: avg(|r| r.vibration_angle_deg),
+            elim1_amp: avg(|r| r.elim1_amp),
+            elim2_amp: avg(|r| r.elim2_amp),
+            throw_coefficient: avg(|r| r.throw_coefficient),
+            foundation_force_peak: runs.iter().map(|r| r.foundation_force_peak).fold(0.0, f64::max),
+            settled: runs.iter().all(|r| r.settled),
+            diverged: false,
+            replicas: runs.len() as u32,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batches_partition_the_window() {
+        for n in [16u64, 17, 1000, 12345] {
+            let acc = StatsAccumulator::new(n);
+            let total: u64 = (0..N_BATCHES).map(|b| acc.batch_len(b)).sum();
+            assert_eq!(total, n);
+            for b in 0..N_BATCHES {
+                let inside = (0..n).filter(|&i| acc.batch_of(i) == b).count() as u64;
+                assert_eq!(inside, acc.batch_len(b), "n={n} b={b}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_harmonic_orbit_gives_its_amplitude_angle_and_mean() {
+        let n = 16_000u64;
+        let mut acc = StatsAccumulator::new(n);
+        for i in 0..n {
+            let t = i as f64 * 1e-4;
+            let s = (100.0 * t).sin();
+            let sample = Sample {
+                feed_velocity: 0.1 + 0.01 * (300.0 * t).sin(),
+                x: 0.002 * s * 0.5f64.sqrt(),
+                y: -0.002 * s * 0.5f64.sqrt(),
+                phidot: 100.0,
+                ..Default::default()
+            };
+            acc.push(&sample);
+        }
+        let st = acc.finish(9.81, SettleTolerance::default());
+        assert!((st.velocity_mean - 0.1).abs() < 1e-4);
+        assert!((st.vibration_angle_deg - 135.0).abs() < 1e-6, "{}", st.vibration_angle_deg);
+        assert!((st.amp_y - 0.002 * 0.5f64.sqrt()).abs() < 1e-8);
+        assert!(st.settled);
+    }
+
+    #[test]
+    fn a_drifting_velocity_is_not_settled() {
+        let n = 16_000u64;
+        let mut acc = StatsAccumulator::new(n);
+        for i in 0..n {
+            acc.push(&Sample { feed_velocity: 0.05 + 0.1 * i as f64 / n as f64, y: (i as f64).sin() * 1e-3, ..Default::default() });
+        }
+        assert!(!acc.finish(9.81, SettleTolerance::default()).settled);
+    }
+}

@@ -1,0 +1,1 @@
+//! Modal analysis and frequency response of the linearised body (being written).

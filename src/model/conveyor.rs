@@ -1,0 +1,239 @@
+//! The whole conveyor: body + motor + eliminators + feed assembled into one set of equations of
+//! motion, and the time-stepping scheme of the reference integrator.
+//!
+//! The scheme is semi-implicit (symplectic) Euler: all velocities are advanced with the
+//! accelerations of the current state, then all positions with the new velocities. It is the
+//! scheme the GPU kernel mirrors; RK4 exists only to measure the choice (docs/VALIDATION.md).
+
+use super::body::{BodyConsts, BodyState, Drive, ALPHA, F1, F2, PHI, X, Y};
+use super::feed::{FeedConsts, FeedState, TroughSurface};
+use super::motor::MotorConsts;
+use super::params::{DriveKind, Params};
+use std::f64::consts::TAU;
+
+/// Full state of one conveyor instance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct State {
+    pub body: BodyState,
+    pub feed: FeedState,
+}
+
+/// Time-stepping scheme.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheme {
+    /// Semi-implicit Euler: v ← v + a(q, v) dt, then q ← q + v dt. One force evaluation per step.
+    SymplecticEuler,
+    /// Classical Runge–Kutta 4, four force evaluations per step (for comparison only).
+    Rk4,
+}
+
+/// The control input over one step: ω_ss at the start and the end of the step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveInput {
+    pub omega_ss: f64,
+    pub omega_ss_next: f64,
+}
+
+impl DriveInput {
+    pub fn constant(omega_ss: f64) -> Self {
+        Self { omega_ss, omega_ss_next: omega_ss }
+    }
+}
+
+/// Accelerations of every coordinate (scratch space reused between steps).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Accelerations {
+    pub body: [f64; 6],
+    pub eta: Vec<f64>,
+    pub xi: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Conveyor {
+    pub body: BodyConsts,
+    pub motor: MotorConsts,
+    pub feed: FeedConsts,
+    pub drive: DriveKind,
+    pub restitution: f64,
+}
+
+impl Conveyor {
+    pub fn new(p: &Params) -> Self {
+        Self {
+            body: BodyConsts::new(p),
+            motor: MotorConsts::new(p),
+            feed: FeedConsts::new(p),
+            drive: p.motor.drive,
+            restitution: p.feed.restitution,
+        }
+    }
+
+    pub fn has_feed(&self) -> bool {
+        self.feed.layer_mass > 0.0
+    }
+
+    /// The protocol's initial state: body at rest at equilibrium, vibrator at φ0 turning at ω_ss,
+    /// every layer at rest touching and unloaded.
+    pub fn initial_state(&self, omega_ss: f64, phi0: f64) -> State {
+        let mut body = BodyState::default();
+        body.q[PHI] = phi0;
+        body.v[PHI] = omega_ss;
+        State { body, feed: FeedState::at_rest(self.feed.layers_total()) }
+    }
+
+    pub fn scratch(&self) -> Accelerations {
+        let n = self.feed.layers_total();
+        Accelerations { body: [0.0; 6], eta: vec![0.0; n], xi: vec![0.0; n] }
+    }
+
+    /// Evaluate every acceleration at state `s`. `phi_ddot` is used by the kinematic drive only.
+    #[inline]
+    pub fn accelerations(&self, s: &State, omega_ss: f64, phi_ddot: f64, out: &mut Accelerations) {
+        let b = &s.body;
+        let (phi_sin, phi_cos) = b.q[PHI].sin_cos();
+        let susp = self.body.suspension_forces(b);
+        let unb = self.body.unbalance_forces(phi_sin, phi_cos, b.v[PHI]);
+        let elim = self.body.elim.forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
+        let feed = if self.has_feed() {
+            let surface = TroughSurface { y: b.q[Y], vy: b.v[Y], alpha: b.q[ALPHA], valpha: b.v[ALPHA], vx: b.v[X] };
+            self.feed.forces(&s.feed, surface, &mut out.eta, &mut out.xi)
+        } else {
+            [0.0; 3]
+        };
+        let gen_force = [
+            susp[0] + unb[0] + feed[0],
+            susp[1] + unb[1] + feed[1],
+            susp[2] + feed[2],
+            0.0,
+            elim[0],
+            elim[1],
+        ];
+        let drive = match self.drive {
+            DriveKind::Motor => Drive::Torque(self.motor.torque(omega_ss, b.v[PHI])),
+            DriveKind::Kinematic => Drive::Prescribed(phi_ddot),
+        };
+        out.body = self.body.solve(phi_sin, phi_cos, &gen_force, drive);
+    }
+
+    /// Advance `s` by one step of length `dt`.
+    pub fn step(&self, scheme: Scheme, s: &mut State, scratch: &mut Accelerations, dt: f64, input: DriveInput) {
+        match scheme {
+            Scheme::SymplecticEuler => self.step_symplectic_euler(s, scratch, dt, input),
+            Scheme::Rk4 => self.step_rk4(s, dt, input),
+        }
+        wrap_angle(&mut s.body.q[PHI]);
+    }
+
+    #[inline]
+    fn step_symplectic_euler(&self, s: &mut State, acc: &mut Accelerations, dt: f64, input: DriveInput) {
+        let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
+        self.accelerations(s, input.omega_ss, phi_ddot, acc);
+        let b = &mut s.body;
+        for i in 0..6 {
+            b.v[i] += acc.body[i] * dt;
+            b.q[i] += b.v[i] * dt;
+        }
+        if self.drive == DriveKind::Kinematic {
+            // Exact in exact arithmetic already; this keeps round-off from accumulating in φ̇.
+            b.v[PHI] = input.omega_ss_next;
+        }
+        if self.has_feed() {
+            let f = &mut s.feed;
+            for i in 0..f.eta.len() {
+                f.eta_dot[i] += acc.eta[i] * dt;
+                f.eta[i] += f.eta_dot[i] * dt;
+                f.xi_dot[i] += acc.xi[i] * dt;
+                f.xi[i] += f.xi_dot[i] * dt;
+            }
+        }
+    }
+
+    fn step_rk4(&self, s: &mut State, dt: f64, input: DriveInput) {
+        let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
+        let omega_mid = 0.5 * (input.omega_ss + input.omega_ss_next);
+        let y0 = flatten(s);
+        let mut tmp = s.clone();
+        let mut acc = self.scratch();
+        let mut deriv = |y: &[f64], omega: f64| -> Vec<f64> {
+            unflatten(y, &mut tmp);
+            self.accelerations(&tmp, omega, phi_ddot, &mut acc);
+            derivative(&tmp, &acc, self.has_feed())
+        };
+        let axpy = |a: &[f64], h: f64, d: &[f64]| -> Vec<f64> { a.iter().zip(d).map(|(x, k)| x + h * k).collect() };
+        let k1 = deriv(&y0, input.omega_ss);
+        let k2 = deriv(&axpy(&y0, 0.5 * dt, &k1), omega_mid);
+        let k3 = deriv(&axpy(&y0, 0.5 * dt, &k2), omega_mid);
+        let k4 = deriv(&axpy(&y0, dt, &k3), input.omega_ss_next);
+        let y1: Vec<f64> =
+            (0..y0.len()).map(|i| y0[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect();
+        unflatten(&y1, s);
+    }
+
+    /// Mean horizontal velocity ξ̇ over all layers (the instantaneous transport velocity).
+    #[inline]
+    pub fn feed_mean_velocity(&self, s: &State) -> f64 {
+        mean(&s.feed.xi_dot)
+    }
+
+    /// Mean horizontal displacement ξ over all layers.
+    pub fn feed_mean_displacement(&self, s: &State) -> f64 {
+        mean(&s.feed.xi)
+    }
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        0.0
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+/// Keep φ in [0, 2π) so that its sine and cosine lose no precision over long runs.
+#[inline]
+pub fn wrap_angle(phi: &mut f64) {
+    if *phi >= TAU {
+        *phi -= TAU;
+    } else if *phi < 0.0 {
+        *phi += TAU;
+    }
+}
+
+fn flatten(s: &State) -> Vec<f64> {
+    let f = &s.feed;
+    let mut y = Vec::with_capacity(12 + 4 * f.eta.len());
+    y.extend_from_slice(&s.body.q);
+    y.extend_from_slice(&s.body.v);
+    y.extend_from_slice(&f.eta);
+    y.extend_from_slice(&f.eta_dot);
+    y.extend_from_slice(&f.xi);
+    y.extend_from_slice(&f.xi_dot);
+    y
+}
+
+fn unflatten(y: &[f64], s: &mut State) {
+    let n = s.feed.eta.len();
+    s.body.q.copy_from_slice(&y[0..6]);
+    s.body.v.copy_from_slice(&y[6..12]);
+    s.feed.eta.copy_from_slice(&y[12..12 + n]);
+    s.feed.eta_dot.copy_from_slice(&y[12 + n..12 + 2 * n]);
+    s.feed.xi.copy_from_slice(&y[12 + 2 * n..12 + 3 * n]);
+    s.feed.xi_dot.copy_from_slice(&y[12 + 3 * n..12 + 4 * n]);
+}
+
+fn derivative(s: &State, acc: &Accelerations, has_feed: bool) -> Vec<f64> {
+    let n = s.feed.eta.len();
+    let mut d = Vec::with_capacity(12 + 4 * n);
+    d.extend_from_slice(&s.body.v);
+    d.extend_from_slice(&acc.body);
+    if has_feed {
+        d.extend_from_slice(&s.feed.eta_dot);
+        d.extend_from_slice(&acc.eta);
+        d.extend_from_slice(&s.feed.xi_dot);
+        d.extend_from_slice(&acc.xi);
+    } else {
+        d.resize(12 + 4 * n, 0.0);
+    }
+    d
+}

@@ -1,0 +1,11 @@
+//! The physics in f64, one module per physical piece; nothing here knows about batches, files or GPUs.
+
+pub mod body;
+pub mod conveyor;
+pub mod eliminators;
+pub mod feed;
+pub mod motor;
+pub mod params;
+
+pub use conveyor::{Conveyor, DriveInput, Scheme, State};
+pub use params::{ContactLaw, DriveKind, Params};

@@ -1,0 +1,400 @@
+//! Machine and feed parameters: the paper's Nomenclature as defaults, loading from TOML (any subset
+//! of keys overrides the defaults) and validation with messages that name the offending key.
+//!
+//! Symbols in the doc comments are the paper's; SI units throughout, angles of the eliminators in
+//! degrees in files and radians in code.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// Normal-force law between feed layers (and between the bottom layer and the trough).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContactLaw {
+    /// Eq. (8): F = k_s δ^p c_R with c_R = 1 in compression, R² in restitution, (1+R²)/2 at δ̇ = 0.
+    Paper,
+    /// F = max(0, k_s δ^p + c δ̇) with c from the restitution coefficient (well-posed alternative).
+    SpringDashpot,
+}
+
+impl ContactLaw {
+    pub fn name(self) -> &'static str {
+        match self {
+            ContactLaw::Paper => "paper",
+            ContactLaw::SpringDashpot => "spring-dashpot",
+        }
+    }
+}
+
+/// How the vibrator's rotation is driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriveKind {
+    /// Induction motor with Kloss's static characteristic, Eq. (11); ω_ss is the control value.
+    Motor,
+    /// Prescribed φ̇ = ω_ss(t); the motor equation is dropped.
+    Kinematic,
+}
+
+impl DriveKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            DriveKind::Motor => "motor",
+            DriveKind::Kinematic => "kinematic",
+        }
+    }
+}
+
+/// The trough + frame ("main body"), its suspension and damping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BodyParams {
+    /// m_r, trough mass (kg).
+    pub mass: f64,
+    /// J_r, moment of inertia of the body about its mass centre (kg·m²).
+    pub inertia: f64,
+    /// l1, distance from the mass centre to the left suspension (m).
+    pub support_left: f64,
+    /// l2, distance from the mass centre to the right suspension (m).
+    pub support_right: f64,
+    /// h, height of the trough surface above the mass centre (m).
+    pub trough_height: f64,
+    /// H, distance from the mass centre to the horizontal suspension hitch (m).
+    pub hitch_height: f64,
+    /// k_x, horizontal stiffness of one suspension (N/m); there are two.
+    pub k_x: f64,
+    /// k_y, vertical stiffness of one suspension (N/m); there are two.
+    pub k_y: f64,
+    /// b_x, horizontal damping of one suspension (N·s/m).
+    pub b_x: f64,
+    /// b_y, vertical damping of one suspension (N·s/m).
+    pub b_y: f64,
+}
+
+impl Default for BodyParams {
+    fn default() -> Self {
+        Self {
+            mass: 120.0,
+            inertia: 25.0,
+            support_left: 0.5,
+            support_right: 0.5,
+            trough_height: 0.0,
+            hitch_height: 0.0,
+            k_x: 75_000.0,
+            k_y: 75_000.0,
+            b_x: 50.0,
+            b_y: 50.0,
+        }
+    }
+}
+
+/// The rotating unbalance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VibratorParams {
+    /// m_w, unbalanced mass (kg).
+    pub mass: f64,
+    /// J_w, moment of inertia of the rotor about its axis (kg·m²).
+    pub inertia: f64,
+    /// e, eccentricity of the unbalanced mass (m).
+    pub eccentricity: f64,
+}
+
+impl Default for VibratorParams {
+    fn default() -> Self {
+        Self { mass: 5.0, inertia: 0.1, eccentricity: 0.086 }
+    }
+}
+
+/// The two Frahm eliminators.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EliminatorParams {
+    /// m1 (kg).
+    pub m1: f64,
+    /// m2 (kg).
+    pub m2: f64,
+    /// k_f1 (N/m), stiffness along u1.
+    pub k_f1: f64,
+    /// k_f2 (N/m), stiffness along u2.
+    pub k_f2: f64,
+    /// b_f1 (N·s/m).
+    pub b_f1: f64,
+    /// b_f2 (N·s/m).
+    pub b_f2: f64,
+    /// β1, direction of eliminator 1 from the horizontal (degrees).
+    pub beta1_deg: f64,
+    /// β2, direction of eliminator 2 from the horizontal (degrees).
+    pub beta2_deg: f64,
+}
+
+impl Default for EliminatorParams {
+    fn default() -> Self {
+        Self {
+            m1: 18.0,
+            m2: 18.0,
+            k_f1: 444_132.0,
+            k_f2: 320_885.0,
+            b_f1: 60.0,
+            b_f2: 50.0,
+            beta1_deg: 45.0,
+            beta2_deg: 135.0,
+        }
+    }
+}
+
+/// The induction motor (Kloss's static characteristic) and the drive kind.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotorParams {
+    /// M_max, break-over torque (N·m).
+    pub breakover_torque: f64,
+    /// s_b, break-over slip: ω_max = (1 − s_b) ω_ss. Default: rated slip of a 1450 rev/min motor.
+    pub breakover_slip: f64,
+    /// Motor (Kloss) or kinematic (prescribed φ̇).
+    pub drive: DriveKind,
+}
+
+impl Default for MotorParams {
+    fn default() -> Self {
+        Self { breakover_torque: 49.4, breakover_slip: 1.0 - 1450.0 / 1500.0, drive: DriveKind::Motor }
+    }
+}
+
+/// The feed: columns of stacked layers with stiff contacts, restitution and Coulomb friction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeedParams {
+    /// Total feed mass (kg), shared equally by all layers. Zero means an empty trough.
+    pub mass: f64,
+    /// n_c, number of columns.
+    pub columns: u32,
+    /// n_l, layers per column.
+    pub layers: u32,
+    /// d, spacing between columns (m); columns are centred on the mass centre. Not in the paper.
+    pub column_spacing: f64,
+    /// k_s, contact stiffness (N/m^p).
+    pub stiffness: f64,
+    /// p, Hertz–Stajerman exponent.
+    pub exponent: f64,
+    /// R, restitution coefficient of normal impulses, in (0, 1].
+    pub restitution: f64,
+    /// μ, Coulomb friction coefficient.
+    pub friction: f64,
+    /// Normal-force law.
+    pub contact: ContactLaw,
+}
+
+impl Default for FeedParams {
+    fn default() -> Self {
+        Self {
+            mass: 20.0,
+            columns: 5,
+            layers: 4,
+            column_spacing: 0.2,
+            stiffness: 1e8,
+            exponent: 1.0,
+            restitution: 0.05,
+            friction: 0.4,
+            contact: ContactLaw::Paper,
+        }
+    }
+}
+
+/// Every parameter of one conveyor with its feed, except the operating point ω_ss.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    pub body: BodyParams,
+    pub vibrator: VibratorParams,
+    pub eliminators: EliminatorParams,
+    pub motor: MotorParams,
+    pub feed: FeedParams,
+    /// g (m/s²); acts on the feed only (the machine's weight is balanced by static deflection).
+    pub gravity: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            body: BodyParams::default(),
+            vibrator: VibratorParams::default(),
+            eliminators: EliminatorParams::default(),
+            motor: MotorParams::default(),
+            feed: FeedParams::default(),
+            gravity: 9.81,
+        }
+    }
+}
+
+/// A parameter that failed validation: the dotted key, its value and what is allowed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamError {
+    pub key: String,
+    pub message: String,
+}
+
+impl fmt::Display for ParamError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "`{}`: {}", self.key, self.message)
+    }
+}
+
+impl std::error::Error for ParamError {}
+
+fn check(key: &str, value: f64, ok: bool, allowed: &str) -> Result<(), ParamError> {
+    if !value.is_finite() {
+        return Err(ParamError { key: key.into(), message: format!("must be a finite number, got {value}") });
+    }
+    if !ok {
+        return Err(ParamError { key: key.into(), message: format!("{allowed}, got {value}") });
+    }
+    Ok(())
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ParamError> {
+    check(key, v, v > 0.0, "must be > 0")
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), ParamError> {
+    check(key, v, v >= 0.0, "must be >= 0")
+}
+
+fn finite(key: &str, v: f64) -> Result<(), ParamError> {
+    check(key, v, true, "")
+}
+
+impl Params {
+    /// Parse a TOML document holding any subset of the parameters; unset keys keep their defaults.
+    pub fn from_toml_str(text: &str) -> Result<Self, String> {
+        let params: Params = toml::from_str(text).map_err(|e| format_toml_error(&e))?;
+        params.validate().map_err(|e| e.to_string())?;
+        Ok(params)
+    }
+
+    /// Read and parse a parameter file.
+    pub fn from_toml_file(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read parameter file {}: {e}", path.display()))?;
+        Self::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Check every value for finiteness and physical sense; the first failure is returned.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let b = &self.body;
+        positive("body.mass", b.mass)?;
+        positive("body.inertia", b.inertia)?;
+        positive("body.support_left", b.support_left)?;
+        positive("body.support_right", b.support_right)?;
+        finite("body.trough_height", b.trough_height)?;
+        finite("body.hitch_height", b.hitch_height)?;
+        positive("body.k_x", b.k_x)?;
+        positive("body.k_y", b.k_y)?;
+        non_negative("body.b_x", b.b_x)?;
+        non_negative("body.b_y", b.b_y)?;
+        let v = &self.vibrator;
+        non_negative("vibrator.mass", v.mass)?;
+        positive("vibrator.inertia", v.inertia)?;
+        non_negative("vibrator.eccentricity", v.eccentricity)?;
+        let e = &self.eliminators;
+        positive("eliminators.m1", e.m1)?;
+        positive("eliminators.m2", e.m2)?;
+        positive("eliminators.k_f1", e.k_f1)?;
+        positive("eliminators.k_f2", e.k_f2)?;
+        non_negative("eliminators.b_f1", e.b_f1)?;
+        non_negative("eliminators.b_f2", e.b_f2)?;
+        finite("eliminators.beta1_deg", e.beta1_deg)?;
+        finite("eliminators.beta2_deg", e.beta2_deg)?;
+        let m = &self.motor;
+        non_negative("motor.breakover_torque", m.breakover_torque)?;
+        check("motor.breakover_slip", m.breakover_slip, m.breakover_slip > 0.0 && m.breakover_slip < 1.0, "must lie in (0, 1)")?;
+        let f = &self.feed;
+        non_negative("feed.mass", f.mass)?;
+        if f.columns == 0 {
+            return Err(ParamError { key: "feed.columns".into(), message: "must be at least 1".into() });
+        }
+        if f.layers == 0 {
+            return Err(ParamError { key: "feed.layers".into(), message: "must be at least 1".into() });
+        }
+        if f.columns * f.layers > MAX_LAYERS as u32 {
+            return Err(ParamError {
+                key: "feed.columns".into(),
+                message: format!("columns × layers must not exceed {MAX_LAYERS}, got {}", f.columns * f.layers),
+            });
+        }
+        non_negative("feed.column_spacing", f.column_spacing)?;
+        positive("feed.stiffness", f.stiffness)?;
+        check("feed.exponent", f.exponent, f.exponent >= 1.0 && f.exponent <= 3.0, "must lie in [1, 3]")?;
+        check("feed.restitution", f.restitution, f.restitution > 0.0 && f.restitution <= 1.0, "must lie in (0, 1]")?;
+        non_negative("feed.friction", f.friction)?;
+        check("gravity", self.gravity, self.gravity >= 0.0, "must be >= 0")?;
+        Ok(())
+    }
+
+    /// Mass of one feed layer, m_n = M_feed / (n_c n_l).
+    pub fn layer_mass(&self) -> f64 {
+        self.feed.mass / (self.feed.columns * self.feed.layers) as f64
+    }
+
+    /// Lever arm s_k of column k: evenly spaced by d and centred on the mass centre.
+    pub fn column_arm(&self, k: usize) -> f64 {
+        let centre = (self.feed.columns as f64 - 1.0) / 2.0;
+        (k as f64 - centre) * self.feed.column_spacing
+    }
+
+    /// Largest time step the explicit scheme survives with the stiffest contact chain: a column
+    /// of n layers on a rigid trough has highest eigenfrequency below 2 √(k_s/m_n), and symplectic
+    /// Euler is stable for ω dt < 2. Zero feed mass gives the body's own limit.
+    pub fn stability_limit_dt(&self) -> f64 {
+        let mut omega_max = self.body_omega_bound();
+        let m_n = self.layer_mass();
+        if m_n > 0.0 {
+            omega_max = omega_max.max(2.0 * (self.feed.stiffness / m_n).sqrt());
+        }
+        2.0 / omega_max
+    }
+
+    /// A generous upper bound on the body's natural frequencies (rad/s).
+    fn body_omega_bound(&self) -> f64 {
+        let e = &self.eliminators;
+        let k_body = 2.0 * (self.body.k_x + self.body.k_y);
+        let w1 = (e.k_f1 / e.m1).sqrt();
+        let w2 = (e.k_f2 / e.m2).sqrt();
+        // An eliminator on a body is stiffened by at most the factor (1 + m_e/m_body) in ω².
+        let ratio = 1.0 + (e.m1 + e.m2) / self.body.mass;
+        (w1.max(w2) * ratio.sqrt()).max((k_body / self.body.mass).sqrt()) * 1.5
+    }
+}
+
+/// Upper bound on n_c × n_l, shared with the GPU kernel's fixed-size per-instance arrays.
+pub const MAX_LAYERS: usize = 64;
+
+/// Render a TOML parse error; the toml crate's Display names the line and column and quotes the
+/// offending line, and for an unknown key lists the keys that are allowed there.
+pub fn format_toml_error(e: &toml::de::Error) -> String {
+    e.to_string().trim_end().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_match_the_nomenclature() {
+        let p = Params::default();
+        p.validate().unwrap();
+        assert_eq!(p.eliminators.k_f1, 444_132.0);
+        assert_eq!(p.layer_mass(), 1.0);
+        assert!((p.column_arm(0) + 0.4).abs() < 1e-15);
+        assert!((p.column_arm(4) - 0.4).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_subset_overrides_only_what_it_names() {
+        let p = Params::from_toml_str("[feed]\nmass = 35.0\n").unwrap();
+        assert_eq!(p.feed.mass, 35.0);
+        assert_eq!(p.feed.layers, 4);
+        assert_eq!(p.body, BodyParams::default());
+    }
+}

@@ -1,0 +1,1 @@
+//! Output: CSV, manifests and plots (being written).
