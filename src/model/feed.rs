@@ -150,15 +150,20 @@ impl FeedConsts {
         reaction
     }
 
-    /// Static penetration of contact j (1 = trough/bottom layer) under the weight of the layers
-    /// above it, for a column at rest: k_s δ^p c = (n_l − j + 1) m_n g, with c the law's factor at δ̇ = 0.
-    pub fn static_penetration(&self, j: usize) -> f64 {
+    /// Static penetration of contact j (1 = trough/bottom layer) of a column at rest under the
+    /// weight of the n_l − j + 1 layers it carries, as the range of penetrations at which the
+    /// column can rest. The spring-dashpot law has one, k_s δ^p = W. Under the paper's law resting
+    /// contact is a sliding mode on δ̇ = 0: the force can take any value between the restitution
+    /// branch R² k_s δ^p and the compression branch k_s δ^p, so any δ with
+    /// k_s δ^p ≤ W ≤ k_s δ^p / R² is a state of rest; which one the column reaches depends on how
+    /// it got there (MODEL.md §7).
+    pub fn static_penetration(&self, j: usize) -> (f64, f64) {
         let load = (self.layers - j + 1) as f64 * self.layer_mass * self.gravity;
-        let factor = match self.law {
-            ContactLaw::Paper => 0.5 * (1.0 + self.restitution_sq),
-            ContactLaw::SpringDashpot => 1.0,
-        };
-        (load / (self.stiffness * factor)).powf(1.0 / self.exponent)
+        let at = |force_per_unit: f64| (load / force_per_unit).powf(1.0 / self.exponent);
+        match self.law {
+            ContactLaw::Paper => (at(self.stiffness), at(self.stiffness * self.restitution_sq)),
+            ContactLaw::SpringDashpot => (at(self.stiffness), at(self.stiffness)),
+        }
     }
 }
 
