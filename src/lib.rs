@@ -5,3 +5,4 @@ pub mod engine;
 pub mod linear;
 pub mod model;
 pub mod output;
+pub mod study;

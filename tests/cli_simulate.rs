@@ -23,7 +23,7 @@ fn simulate_json_returns_every_field_finite() {
     let dir = tempfile::tempdir().unwrap();
     let series = dir.path().join("series.csv");
     let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
-        .args(["simulate", "--omega", "133.2", "--feed-mass", "20", "--t-settle", "0.3", "--t-average", "0.2", "--replicas", "3", "--json", "--series"])
+        .args(["simulate", "--omega", "133.2", "--feed-mass", "20", "--t-settle", "0.3", "--t-average", "0.2", "--replicas", "3", "--dt", "1e-5", "--json", "--series"])
         .arg(&series)
         .output()
         .unwrap();

@@ -2,10 +2,13 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
+pub mod check;
 pub mod converge;
 pub mod frf;
 pub mod modes;
 pub mod simulate;
+pub mod study;
 
 #[derive(Parser, Debug)]
 #[command(name = "vibromap", version, about = "Maps how a two-way reversible vibratory conveyor behaves across its design and operating space")]
@@ -24,6 +27,12 @@ pub enum Command {
     Frf(frf::Args),
     /// Step-halving convergence study at one operating point.
     Converge(converge::Args),
+    /// Run a parameter study (TOML) and write results.csv, points.csv, manifest.json and plots.
+    Study(study::Args),
+    /// Compare a sample of a study between the CPU reference and the GPU.
+    Check(check::Args),
+    /// Instance-steps per second of each backend over a range of batch sizes.
+    Bench(bench::Args),
 }
 
 /// An error the user can fix: printed as one message, exit status 2.
@@ -45,6 +54,9 @@ pub fn main() -> i32 {
         Command::Modes(a) => modes::run(a),
         Command::Frf(a) => frf::run(a),
         Command::Converge(a) => converge::run(a),
+        Command::Study(a) => study::run(a),
+        Command::Check(a) => check::run(a),
+        Command::Bench(a) => bench::run(a),
     };
     match result {
         Ok(()) => 0,

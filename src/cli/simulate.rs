@@ -10,18 +10,7 @@ use anyhow::Context;
 use rayon::prelude::*;
 use std::path::PathBuf;
 
-/// Default time step for each contact law, chosen from `vibromap converge` (docs/VALIDATION.md).
-pub fn default_dt(law: ContactLaw) -> f64 {
-    match law {
-        ContactLaw::Paper => 1e-5,
-        ContactLaw::SpringDashpot => 1e-5,
-    }
-}
-
-/// Settling and averaging windows, chosen from the settling measurement in docs/VALIDATION.md:
-/// the slow suspension modes (≈ 22 rad/s, decay rate ≈ 0.3 1/s) set the settling time.
-pub const DEFAULT_T_SETTLE: f64 = 15.0;
-pub const DEFAULT_T_AVERAGE: f64 = 5.0;
+use crate::engine::cpu::{default_dt, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE};
 
 /// Flags that set the machine and its operating point, shared by every single-point command.
 #[derive(clap::Args, Debug, Clone)]

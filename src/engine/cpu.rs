@@ -3,10 +3,23 @@
 
 use super::stats::{Sample, SettleTolerance, Stats, StatsAccumulator, N_BATCHES};
 use crate::model::body::{F1, F2, PHI, X, Y};
-use crate::model::{Conveyor, DriveInput, Params, Scheme, State};
+use crate::model::{ContactLaw, Conveyor, DriveInput, Params, Scheme, State};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
+
+/// Default time step for each contact law, chosen from `vibromap converge` (docs/VALIDATION.md).
+pub fn default_dt(law: ContactLaw) -> f64 {
+    match law {
+        ContactLaw::Paper => 1.25e-6,
+        ContactLaw::SpringDashpot => 1e-5,
+    }
+}
+
+/// Settling and averaging windows, chosen from the settling measurement in docs/VALIDATION.md:
+/// the slow suspension modes (≈ 22 rad/s, decay rate ≈ 0.3 1/s) set the settling time.
+pub const DEFAULT_T_SETTLE: f64 = 15.0;
+pub const DEFAULT_T_AVERAGE: f64 = 5.0;
 
 /// Time settings of the protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

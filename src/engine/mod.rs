@@ -1,6 +1,8 @@
 //! Integrating instances: the CPU reference integrator and the statistics both engines return.
 
 pub mod cpu;
+pub mod gpu;
+pub mod gpu_layout;
 pub mod stats;
 
 pub use cpu::{run_instance, run_replicas, RunSpec, Timing};

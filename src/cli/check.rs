@@ -1,0 +1,174 @@
+//! `vibromap check`: run a sample of a study on the CPU reference and on the GPU and compare the
+//! statistics point by point against the tolerance justified in docs/VALIDATION.md.
+
+use super::study::load_study;
+use super::usage;
+use crate::engine::cpu::{run_instance, RunSpec};
+use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
+use crate::engine::Stats;
+use crate::study::run::status;
+use crate::study::{Instance, Study};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Study file (TOML); without one, the embedded quick study.
+    pub file: Option<PathBuf>,
+    /// Number of grid instances to compare (evenly spread over the grid).
+    #[arg(long, default_value_t = 8)]
+    pub sample: usize,
+    /// GPU precision to check (default: the study's).
+    #[arg(long, value_enum)]
+    pub precision: Option<Precision>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Allowed difference between two backends' statistics of one instance. The trajectories of a
+/// bouncing feed separate after a few thousand steps, so the two runs are two samples of the same
+/// statistical steady state: their mean velocities differ by a few combined standard errors, plus
+/// a floor for the bias of the reduced precision.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Tolerance {
+    pub sigmas: f64,
+    pub velocity_abs: f64,
+    pub velocity_rel: f64,
+    pub amplitude_rel: f64,
+}
+
+impl Tolerance {
+    pub fn for_precision(p: Precision) -> Self {
+        match p {
+            Precision::F64 => Tolerance { sigmas: 4.0, velocity_abs: 2e-3, velocity_rel: 0.02, amplitude_rel: 0.10 },
+            Precision::F32 => Tolerance { sigmas: 4.0, velocity_abs: 5e-3, velocity_rel: 0.03, amplitude_rel: 0.10 },
+        }
+    }
+
+    pub fn velocity_allowed(&self, a: &Stats, b: &Stats) -> f64 {
+        self.sigmas * (a.velocity_stderr.powi(2) + b.velocity_stderr.powi(2)).sqrt()
+            + self.velocity_abs
+            + self.velocity_rel * 0.5 * (a.velocity_mean.abs() + b.velocity_mean.abs())
+    }
+
+    /// Whether two runs of one instance agree; the reason when they do not.
+    pub fn compare(&self, cpu: &Stats, gpu: &Stats) -> Result<(), String> {
+        if cpu.diverged != gpu.diverged {
+            return Err(format!("diverged on {} only", if cpu.diverged { "the CPU" } else { "the GPU" }));
+        }
+        if cpu.diverged {
+            return Ok(());
+        }
+        let dv = (cpu.velocity_mean - gpu.velocity_mean).abs();
+        let allowed = self.velocity_allowed(cpu, gpu);
+        if !(dv <= allowed) {
+            return Err(format!("velocity differs by {dv:.2e} m/s > {allowed:.2e}"));
+        }
+        for (name, a, b) in [("amp_x", cpu.amp_x, gpu.amp_x), ("amp_y", cpu.amp_y, gpu.amp_y), ("elim2_amp", cpu.elim2_amp, gpu.elim2_amp)] {
+            let rel = (a - b).abs() / a.abs().max(b.abs()).max(1e-9);
+            if !(rel <= self.amplitude_rel) {
+                return Err(format!("{name} differs by {:.1} %", 100.0 * rel));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Row {
+    index: usize,
+    omega_ss: f64,
+    feed_mass: f64,
+    eccentricity: f64,
+    replica: u32,
+    cpu: Stats,
+    gpu: Stats,
+    allowed_velocity_difference: f64,
+    ok: bool,
+    reason: Option<String>,
+}
+
+/// `n` instances spread evenly over the grid (all of them if n ≥ the grid).
+pub fn sample(study: &Study, n: usize) -> Vec<Instance> {
+    let all = study.instances();
+    if n >= all.len() {
+        return all;
+    }
+    (0..n).map(|i| all[i * all.len() / n]).collect()
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let study = load_study(a.file.as_deref())?;
+    let precision = a.precision.unwrap_or(study.precision);
+    if a.sample == 0 {
+        return Err(usage("`--sample`: must be at least 1"));
+    }
+    let gpu = GpuEngine::new().map_err(|e| usage(format!("check needs a GPU adapter to compare against the CPU: {e}")))?;
+    if precision == Precision::F64 && !gpu.supports_f64() {
+        return Err(usage(format!("{} has no SHADER_F64; use --precision f32", gpu.adapter_name())));
+    }
+    let picked = sample(&study, a.sample);
+    eprintln!("checking {} instances of `{}`: CPU f64 vs {} {:?}", picked.len(), study.name, gpu.adapter_name(), precision);
+    let cpu: Vec<Stats> = picked
+        .par_iter()
+        .map(|i| run_instance(&study.params_for(i), &RunSpec::new(i.omega_ss, study.timing), i.phi0, None))
+        .collect();
+    let gi: Vec<GpuInstance> =
+        picked.iter().map(|i| GpuInstance { params: study.params_for(i), omega_ss: i.omega_ss, phi0: i.phi0 }).collect();
+    let gpu_stats = gpu.run_protocol(&gi, &study.timing, precision, &mut |_, _| {}).map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;
+    let tol = Tolerance::for_precision(precision);
+    let rows: Vec<Row> = picked
+        .iter()
+        .zip(cpu)
+        .zip(gpu_stats)
+        .map(|((i, c), g)| {
+            let verdict = tol.compare(&c, &g);
+            Row {
+                index: i.index,
+                omega_ss: i.omega_ss,
+                feed_mass: i.feed_mass,
+                eccentricity: i.eccentricity,
+                replica: i.replica,
+                allowed_velocity_difference: tol.velocity_allowed(&c, &g),
+                cpu: c,
+                gpu: g,
+                ok: verdict.is_ok(),
+                reason: verdict.err(),
+            }
+        })
+        .collect();
+    let failed = rows.iter().filter(|r| !r.ok).count();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "precision": precision, "tolerance": tol, "rows": rows, "failed": failed }))?);
+    } else {
+        println!("| index | ω_ss | feed (kg) | e (m) | v CPU (m/s) | v GPU (m/s) | |Δv| | allowed | amp_y CPU/GPU (mm) | status CPU/GPU | verdict |");
+        println!("|---|---|---|---|---|---|---|---|---|---|---|");
+        for r in &rows {
+            println!(
+                "| {} | {} | {} | {} | {:+.5} ± {:.5} | {:+.5} ± {:.5} | {:.2e} | {:.2e} | {:.4}/{:.4} | {}/{} | {} |",
+                r.index,
+                r.omega_ss,
+                r.feed_mass,
+                r.eccentricity,
+                r.cpu.velocity_mean,
+                r.cpu.velocity_stderr,
+                r.gpu.velocity_mean,
+                r.gpu.velocity_stderr,
+                (r.cpu.velocity_mean - r.gpu.velocity_mean).abs(),
+                r.allowed_velocity_difference,
+                r.cpu.amp_y * 1e3,
+                r.gpu.amp_y * 1e3,
+                status(&r.cpu),
+                status(&r.gpu),
+                r.reason.as_deref().unwrap_or("ok")
+            );
+        }
+        println!("{} of {} points within tolerance", rows.len() - failed, rows.len());
+    }
+    if failed > 0 {
+        anyhow::bail!("{failed} of {} points differ beyond the tolerance", rows.len());
+    }
+    Ok(())
+}

@@ -1,0 +1,371 @@
+//! Host mirrors of the structs in `shaders/conveyor.wgsl`, one set per precision.
+//!
+//! WGSL has no generics, so the kernel is written once against `alias real = …;` and the Rust
+//! side is written once as a macro that is expanded for `f32` ([`single`]) and `f64`
+//! ([`double`]). Every struct is `#[repr(C)]` + [`bytemuck::Pod`]: reals first, then `u32`
+//! words, then explicit padding, so that the WGSL storage/uniform layout rules (alignment =
+//! largest member, size rounded up to it, scalar arrays with the scalar's stride) give exactly
+//! the `repr(C)` layout. The test at the bottom of this file parses the generated shader of both
+//! precisions with naga's WGSL front end and compares every member's offset and each struct's
+//! size with `offset_of!`/`size_of` here.
+
+use crate::engine::stats::{StatsAccumulator, N_BATCHES};
+use crate::model::{ContactLaw, Conveyor, DriveKind, Params};
+
+/// Status word of an instance: still running / finished normally.
+pub const STATUS_OK: u32 = 0;
+/// Status word of an instance that left the physical range (see `has_diverged` in the kernel).
+pub const STATUS_DIVERGED: u32 = 1;
+
+/// `GpuRun::flags`: accumulate statistics after the settling steps.
+pub const FLAG_STATS: u32 = 1;
+/// `GpuRun::flags`: check for divergence every 256 steps and at the last step.
+pub const FLAG_CHECK: u32 = 2;
+
+/// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ, ξ̇
+/// of every layer (the order of the CPU integrator's `flatten`).
+pub fn state_len(layers_total: usize) -> usize {
+    12 + 4 * layers_total
+}
+
+/// Defines a `#[repr(C)]` Pod struct and the list of its fields with their byte offsets.
+macro_rules! gpu_struct {
+    ($(#[$meta:meta])* $name:ident { $($(#[$fmeta:meta])* $field:ident : $ty:ty),* $(,)? }) => {
+        $(#[$meta])*
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+        pub struct $name {
+            $($(#[$fmeta])* pub $field: $ty),*
+        }
+
+        impl $name {
+            /// (field name, byte offset) of every field, in declaration order.
+            pub const FIELDS: &'static [(&'static str, usize)] =
+                &[$((stringify!($field), std::mem::offset_of!($name, $field))),*];
+        }
+    };
+}
+
+macro_rules! define_layouts {
+    ($(#[$meta:meta])* $module:ident, $real:ty, $wgsl_name:literal) => {
+        $(#[$meta])*
+        pub mod $module {
+            use super::*;
+
+            /// The kernel's `real`.
+            pub type Real = $real;
+
+            /// WGSL name of [`Real`].
+            pub const REAL_WGSL: &str = $wgsl_name;
+
+            gpu_struct! {
+                /// Everything one instance needs: the derived constants of `BodyConsts`,
+                /// `EliminatorConsts`, `MotorConsts` and `FeedConsts`, the operating point, and the
+                /// contact law and drive as flags. Lever arms are not stored: the kernel computes
+                /// s_k = (k − arm_centre)·column_spacing, the formula of `Params::column_arm`.
+                GpuParams {
+                    total_mass: Real,
+                    unbalance: Real,
+                    rotor_inertia: Real,
+                    body_inertia: Real,
+                    k_x: Real,
+                    k_y: Real,
+                    b_x: Real,
+                    b_y: Real,
+                    l1: Real,
+                    l2: Real,
+                    hitch: Real,
+                    trough_height: Real,
+                    m1: Real,
+                    m2: Real,
+                    k_f1: Real,
+                    k_f2: Real,
+                    b_f1: Real,
+                    b_f2: Real,
+                    c1: Real,
+                    s1: Real,
+                    c2: Real,
+                    s2: Real,
+                    breakover_torque: Real,
+                    breakover_slip: Real,
+                    layer_mass: Real,
+                    stiffness: Real,
+                    exponent: Real,
+                    restitution_sq: Real,
+                    damping: Real,
+                    friction: Real,
+                    gravity: Real,
+                    arm_centre: Real,
+                    column_spacing: Real,
+                    omega_ss: Real,
+                    phi0: Real,
+                    /// 0 = paper (8), 1 = spring-dashpot.
+                    contact_law: u32,
+                    /// 0 = motor (Kloss), 1 = kinematic.
+                    drive: u32,
+                    /// 1 when the layer mass is > 0 (`Conveyor::has_feed`).
+                    has_feed: u32,
+                    pad0: u32,
+                }
+            }
+
+            gpu_struct! {
+                /// The uniform of one dispatch: which steps it integrates and the protocol's counts.
+                GpuRun {
+                    dt: Real,
+                    /// Exactly 1.0; the kernel multiplies by it where an algebraic
+                    /// simplification by the shader compiler would break Kahan summation.
+                    unit: Real,
+                    /// Instances in this buffer set; also the stride of the state array (SoA).
+                    n_instances: u32,
+                    /// Steps already done before this dispatch; the dispatch does steps
+                    /// first_step + 1 ..= first_step + step_count (1-based like the CPU loop).
+                    first_step: u32,
+                    step_count: u32,
+                    /// Statistics are pushed after steps > n_settle.
+                    n_settle: u32,
+                    /// Last step of the protocol (divergence is checked there too).
+                    n_total: u32,
+                    /// Length of the averaging window (`StatsAccumulator::steps_total`).
+                    window_steps: u32,
+                    /// FLAG_STATS | FLAG_CHECK.
+                    flags: u32,
+                    pad0: u32,
+                }
+            }
+
+            gpu_struct! {
+                /// Mirror of [`StatsAccumulator`] plus Kahan compensations (`*_c`: the negated
+                /// low-order part lost by the sum, so sum − c is the better estimate) and the status.
+                GpuStats {
+                    batch_sum: [Real; N_BATCHES],
+                    batch_sum_c: [Real; N_BATCHES],
+                    phidot_sum: Real,
+                    phidot_sum_c: Real,
+                    origin_x: Real,
+                    origin_y: Real,
+                    sx: Real,
+                    sy: Real,
+                    sxx: Real,
+                    syy: Real,
+                    sxy: Real,
+                    sx_c: Real,
+                    sy_c: Real,
+                    sxx_c: Real,
+                    syy_c: Real,
+                    sxy_c: Real,
+                    min: [Real; 4],
+                    max: [Real; 4],
+                    y_half_min: [Real; 2],
+                    y_half_max: [Real; 2],
+                    foundation_peak: Real,
+                    count: u32,
+                    /// STATUS_OK or STATUS_DIVERGED.
+                    status: u32,
+                    /// Step at which divergence was detected (0 if none).
+                    diverged_step: u32,
+                    pad0: u32,
+                }
+            }
+
+            impl GpuParams {
+                /// Derive every constant with the CPU model's own constructors.
+                pub fn new(params: &Params, omega_ss: f64, phi0: f64) -> Self {
+                    let c = Conveyor::new(params);
+                    let b = &c.body;
+                    let e = &b.elim;
+                    let f = &c.feed;
+                    let arm_centre = (params.feed.columns as f64 - 1.0) / 2.0;
+                    let spacing = params.feed.column_spacing;
+                    debug_assert!(f
+                        .arms
+                        .iter()
+                        .enumerate()
+                        .all(|(k, &a)| a == (k as f64 - arm_centre) * spacing));
+                    let r = |v: f64| v as Real;
+                    Self {
+                        total_mass: r(b.total_mass),
+                        unbalance: r(b.unbalance),
+                        rotor_inertia: r(b.rotor_inertia),
+                        body_inertia: r(b.body_inertia),
+                        k_x: r(b.k_x),
+                        k_y: r(b.k_y),
+                        b_x: r(b.b_x),
+                        b_y: r(b.b_y),
+                        l1: r(b.l1),
+                        l2: r(b.l2),
+                        hitch: r(b.hitch),
+                        trough_height: r(b.trough_height),
+                        m1: r(e.m1),
+                        m2: r(e.m2),
+                        k_f1: r(e.k_f1),
+                        k_f2: r(e.k_f2),
+                        b_f1: r(e.b_f1),
+                        b_f2: r(e.b_f2),
+                        c1: r(e.c1),
+                        s1: r(e.s1),
+                        c2: r(e.c2),
+                        s2: r(e.s2),
+                        breakover_torque: r(c.motor.breakover_torque),
+                        breakover_slip: r(c.motor.breakover_slip),
+                        layer_mass: r(f.layer_mass),
+                        stiffness: r(f.stiffness),
+                        exponent: r(f.exponent),
+                        restitution_sq: r(f.restitution_sq),
+                        damping: r(f.damping),
+                        friction: r(f.friction),
+                        gravity: r(f.gravity),
+                        arm_centre: r(arm_centre),
+                        column_spacing: r(spacing),
+                        omega_ss: r(omega_ss),
+                        phi0: r(phi0),
+                        contact_law: match f.law {
+                            ContactLaw::Paper => 0,
+                            ContactLaw::SpringDashpot => 1,
+                        },
+                        drive: match c.drive {
+                            DriveKind::Motor => 0,
+                            DriveKind::Kinematic => 1,
+                        },
+                        has_feed: u32::from(c.has_feed()),
+                        pad0: 0,
+                    }
+                }
+            }
+
+            impl GpuStats {
+                /// The state of `StatsAccumulator::new`: empty sums, min = +∞, max = −∞.
+                pub fn new() -> Self {
+                    let mut s: Self = bytemuck::Zeroable::zeroed();
+                    s.min = [Real::INFINITY; 4];
+                    s.max = [Real::NEG_INFINITY; 4];
+                    s.y_half_min = [Real::INFINITY; 2];
+                    s.y_half_max = [Real::NEG_INFINITY; 2];
+                    s
+                }
+
+                /// Back to the f64 accumulator of the CPU path (compensated sums folded in), so
+                /// that `StatsAccumulator::finish` computes every statistic.
+                pub fn to_accumulator(&self, steps_total: u64) -> StatsAccumulator {
+                    let k = |s: Real, c: Real| s as f64 - c as f64;
+                    let mut a = StatsAccumulator::new(steps_total);
+                    a.count = self.count as u64;
+                    for b in 0..N_BATCHES {
+                        a.batch_sum[b] = k(self.batch_sum[b], self.batch_sum_c[b]);
+                    }
+                    a.phidot_sum = k(self.phidot_sum, self.phidot_sum_c);
+                    a.origin = [self.origin_x as f64, self.origin_y as f64];
+                    a.sx = k(self.sx, self.sx_c);
+                    a.sy = k(self.sy, self.sy_c);
+                    a.sxx = k(self.sxx, self.sxx_c);
+                    a.syy = k(self.syy, self.syy_c);
+                    a.sxy = k(self.sxy, self.sxy_c);
+                    for i in 0..4 {
+                        a.min[i] = self.min[i] as f64;
+                        a.max[i] = self.max[i] as f64;
+                    }
+                    for h in 0..2 {
+                        a.y_half_min[h] = self.y_half_min[h] as f64;
+                        a.y_half_max[h] = self.y_half_max[h] as f64;
+                    }
+                    a.foundation_peak = self.foundation_peak as f64;
+                    a
+                }
+            }
+
+            impl Default for GpuStats {
+                fn default() -> Self {
+                    Self::new()
+                }
+            }
+        }
+    };
+}
+
+define_layouts!(
+    /// The f32 layouts (`alias real = f32;`).
+    single,
+    f32,
+    "f32"
+);
+define_layouts!(
+    /// The f64 layouts (`alias real = f64;`, needs `wgpu::Features::SHADER_F64`).
+    double,
+    f64,
+    "f64"
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::gpu::{shader_source, Precision};
+    use wgpu::naga;
+
+    /// (member name, offset) of every member and the size of struct `name` in the parsed module.
+    fn wgsl_struct(module: &naga::Module, name: &str) -> (Vec<(String, u32)>, u32) {
+        for (_, ty) in module.types.iter() {
+            if ty.name.as_deref() == Some(name) {
+                if let naga::TypeInner::Struct { members, span } = &ty.inner {
+                    let m = members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset)).collect();
+                    return (m, *span);
+                }
+            }
+        }
+        panic!("struct {name} not found in the WGSL module");
+    }
+
+    fn compare(module: &naga::Module, name: &str, rust: &[(&str, usize)], rust_size: usize, precision: &str) {
+        let (wgsl, size) = wgsl_struct(module, name);
+        let wgsl_names: Vec<&str> = wgsl.iter().map(|(n, _)| n.as_str()).collect();
+        let rust_names: Vec<&str> = rust.iter().map(|(n, _)| *n).collect();
+        assert_eq!(wgsl_names, rust_names, "{precision} {name}: member names/order differ");
+        for ((n, wo), (_, ro)) in wgsl.iter().zip(rust) {
+            assert_eq!(*wo as usize, *ro, "{precision} {name}.{n}: WGSL offset {wo} vs Rust offset {ro}");
+        }
+        assert_eq!(size as usize, rust_size, "{precision} {name}: WGSL size {size} vs Rust size {rust_size}");
+    }
+
+    #[test]
+    fn wgsl_and_rust_layouts_agree_for_both_precisions() {
+        for (precision, columns, layers) in [(Precision::F32, 5, 4), (Precision::F64, 5, 4), (Precision::F64, 8, 8)] {
+            let src = shader_source(precision, columns, layers);
+            let module = naga::front::wgsl::parse_str(&src)
+                .unwrap_or_else(|e| panic!("{precision:?} shader does not parse:\n{}", e.emit_to_string(&src)));
+            let p = format!("{precision:?}");
+            match precision {
+                Precision::F32 => {
+                    use single::*;
+                    compare(&module, "GpuParams", GpuParams::FIELDS, std::mem::size_of::<GpuParams>(), &p);
+                    compare(&module, "GpuRun", GpuRun::FIELDS, std::mem::size_of::<GpuRun>(), &p);
+                    compare(&module, "GpuStats", GpuStats::FIELDS, std::mem::size_of::<GpuStats>(), &p);
+                }
+                Precision::F64 => {
+                    use double::*;
+                    compare(&module, "GpuParams", GpuParams::FIELDS, std::mem::size_of::<GpuParams>(), &p);
+                    compare(&module, "GpuRun", GpuRun::FIELDS, std::mem::size_of::<GpuRun>(), &p);
+                    compare(&module, "GpuStats", GpuStats::FIELDS, std::mem::size_of::<GpuStats>(), &p);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn both_variants_pass_naga_validation_with_f64_capability() {
+        for precision in [Precision::F32, Precision::F64] {
+            let src = shader_source(precision, 5, 4);
+            let module = naga::front::wgsl::parse_str(&src).expect("parses");
+            let caps = naga::valid::Capabilities::default() | naga::valid::Capabilities::FLOAT64;
+            naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
+                .validate(&module)
+                .unwrap_or_else(|e| panic!("{precision:?}: {}", e.emit_to_string(&src)));
+        }
+    }
+
+    #[test]
+    fn accumulator_round_trip_keeps_the_empty_state() {
+        let a = single::GpuStats::new().to_accumulator(100);
+        assert_eq!(a, StatsAccumulator::new(100));
+        let a = double::GpuStats::new().to_accumulator(100);
+        assert_eq!(a, StatsAccumulator::new(100));
+    }
+}

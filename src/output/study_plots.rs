@@ -1,0 +1,124 @@
+//! The plots of a study run: velocity against ω with one line per feed mass (the paper's Fig. 9),
+//! a heat map of velocity over (ω, feed mass) with its zero contour, and, for an eccentricity
+//! axis, velocity against ω per eccentricity. Natural and tuned frequencies inside the ω range are
+//! marked.
+
+use super::plot::{heatmap, line_plot, Series, SeriesStyle, VMarker};
+use super::results::PointRow;
+use crate::linear::modes::modal_report;
+use crate::study::Study;
+use std::path::Path;
+
+/// Natural frequencies of the empty machine and the tuned frequencies that fall in [lo, hi].
+pub fn frequency_markers(study: &Study, lo: f64, hi: f64) -> Vec<VMarker> {
+    let report = modal_report(&study.params);
+    let mut m: Vec<VMarker> = report.full.iter().map(|mode| VMarker::new(mode.omega, format!("ω = {:.1}", mode.omega))).collect();
+    m.push(VMarker::new(report.tuned[0], format!("tuned 1: {:.1}", report.tuned[0])));
+    m.push(VMarker::new(report.tuned[1], format!("tuned 2: {:.1}", report.tuned[1])));
+    m.retain(|v| v.x >= lo && v.x <= hi);
+    m
+}
+
+fn same(a: f64, b: f64) -> bool {
+    a == b
+}
+
+/// Write every plot the study's axes allow into `dir/plots/`; returns the paths relative to `dir`.
+pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<Vec<String>> {
+    let plots = dir.join("plots");
+    std::fs::create_dir_all(&plots)?;
+    let mut files = Vec::new();
+    let lo = study.omega.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = study.omega.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let markers = frequency_markers(study, lo, hi);
+    let zero = vec![(0.0, String::new())];
+    let mut record = |paths: [std::path::PathBuf; 2]| {
+        for p in paths {
+            if let Ok(rel) = p.strip_prefix(dir) {
+                files.push(rel.to_string_lossy().into_owned());
+            }
+        }
+    };
+    if study.omega.len() < 2 {
+        return Ok(files);
+    }
+    let multi_e = study.eccentricity.len() > 1;
+    for &e in &study.eccentricity {
+        let suffix = if multi_e { format!("_e{e}") } else { String::new() };
+        let series: Vec<Series> = study
+            .feed_mass
+            .iter()
+            .map(|&m| {
+                let rows: Vec<&PointRow> = points.iter().filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e)).collect();
+                Series::new(format!("{m} kg"), rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(), SeriesStyle::LineWithPoints)
+                    .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
+            })
+            .collect();
+        if series.iter().any(|s| s.points.iter().any(|(_, y)| y.is_finite())) {
+            record(line_plot(
+                &plots.join(format!("velocity_vs_omega{suffix}")),
+                &format!("Transport velocity, e = {e} m ({})", study.name),
+                "ω_ss (rad/s)",
+                "transport velocity (m/s)",
+                &series,
+                &markers,
+                &zero,
+                false,
+            )?);
+        }
+        if study.feed_mass.len() > 1 {
+            let values: Vec<Vec<f64>> = study
+                .feed_mass
+                .iter()
+                .map(|&m| {
+                    study
+                        .omega
+                        .iter()
+                        .map(|&w| {
+                            points
+                                .iter()
+                                .find(|p| same(p.omega_ss, w) && same(p.feed_mass, m) && same(p.eccentricity, e))
+                                .map_or(f64::NAN, |p| p.velocity_mean)
+                        })
+                        .collect()
+                })
+                .collect();
+            record(heatmap(
+                &plots.join(format!("velocity_map{suffix}")),
+                &format!("Transport velocity over (ω, feed mass), e = {e} m"),
+                "ω_ss (rad/s)",
+                "feed mass (kg)",
+                &study.omega,
+                &study.feed_mass,
+                &values,
+                "velocity (m/s)",
+                true,
+                &markers,
+            )?);
+        }
+    }
+    if multi_e {
+        for &m in &study.feed_mass {
+            let series: Vec<Series> = study
+                .eccentricity
+                .iter()
+                .map(|&e| {
+                    let rows: Vec<&PointRow> = points.iter().filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e)).collect();
+                    Series::new(format!("e = {e} m"), rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(), SeriesStyle::LineWithPoints)
+                        .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
+                })
+                .collect();
+            record(line_plot(
+                &plots.join(format!("velocity_by_eccentricity_m{m}")),
+                &format!("Transport velocity by eccentricity, feed {m} kg"),
+                "ω_ss (rad/s)",
+                "transport velocity (m/s)",
+                &series,
+                &markers,
+                &zero,
+                false,
+            )?);
+        }
+    }
+    Ok(files)
+}
