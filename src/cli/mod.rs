@@ -7,6 +7,7 @@ pub mod check;
 pub mod converge;
 pub mod frf;
 pub mod modes;
+pub mod params;
 pub mod simulate;
 pub mod study;
 
@@ -33,6 +34,8 @@ pub enum Command {
     Check(check::Args),
     /// Instance-steps per second of each backend over a range of batch sizes.
     Bench(bench::Args),
+    /// Print the parameter set (defaults, or a --config file resolved against them) as TOML.
+    Params(params::Args),
 }
 
 /// An error the user can fix: printed as one message, exit status 2.
@@ -57,6 +60,7 @@ pub fn main() -> i32 {
         Command::Study(a) => study::run(a),
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Params(a) => params::run(a),
     };
     match result {
         Ok(()) => 0,
