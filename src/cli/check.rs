@@ -172,3 +172,43 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stats(v: f64, se: f64, amp_y: f64) -> Stats {
+        let mut s = Stats::diverged();
+        s.diverged = false;
+        s.velocity_mean = v;
+        s.velocity_stderr = se;
+        s.amp_x = 1e-3;
+        s.amp_y = amp_y;
+        s.elim2_amp = 1e-2;
+        s
+    }
+
+    #[test]
+    fn the_tolerance_separates_noise_from_a_model_difference() {
+        let t = Tolerance::for_precision(Precision::F64);
+        let cpu = stats(0.180, 2e-4, 1.2e-3);
+        assert!(t.compare(&cpu, &stats(0.181, 2e-4, 1.2e-3)).is_ok(), "within 4σ and the floor");
+        // 0.180 vs 0.198 is the size of the gap between the two contact laws (docs/VALIDATION.md).
+        let err = t.compare(&cpu, &stats(0.198, 2e-4, 1.2e-3)).unwrap_err();
+        assert!(err.contains("velocity differs"), "{err}");
+        let err = t.compare(&cpu, &stats(0.180, 2e-4, 1.5e-3)).unwrap_err();
+        assert!(err.contains("amp_y"), "{err}");
+        assert!(t.compare(&cpu, &stats(-0.180, 2e-4, 1.2e-3)).is_err(), "a flipped sign is caught");
+    }
+
+    #[test]
+    fn divergence_on_one_backend_only_fails_and_f32_allows_more() {
+        let t = Tolerance::for_precision(Precision::F64);
+        let cpu = stats(0.1, 1e-4, 1e-3);
+        assert!(t.compare(&cpu, &Stats::diverged()).unwrap_err().contains("GPU"));
+        assert!(t.compare(&Stats::diverged(), &Stats::diverged()).is_ok());
+        let f32 = Tolerance::for_precision(Precision::F32);
+        let gpu = stats(0.106, 1e-4, 1e-3);
+        assert!(t.compare(&cpu, &gpu).is_err() && f32.compare(&cpu, &gpu).is_ok());
+    }
+}
