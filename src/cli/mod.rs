@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod check;
+pub mod compare;
 pub mod converge;
 pub mod frf;
 pub mod modes;
@@ -32,6 +33,8 @@ pub enum Command {
     Study(study::Args),
     /// Compare a sample of a study between the CPU reference and the GPU.
     Check(check::Args),
+    /// Compare two finished runs of one study (e.g. GPU against CPU) with the check tolerance.
+    Compare(compare::Args),
     /// Instance-steps per second of each backend over a range of batch sizes.
     Bench(bench::Args),
     /// Print the parameter set (defaults, or a --config file resolved against them) as TOML.
@@ -59,6 +62,7 @@ pub fn main() -> i32 {
         Command::Converge(a) => converge::run(a),
         Command::Study(a) => study::run(a),
         Command::Check(a) => check::run(a),
+        Command::Compare(a) => compare::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Params(a) => params::run(a),
     };

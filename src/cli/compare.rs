@@ -1,0 +1,164 @@
+//! `vibromap compare A B`: compare two finished runs of the same study (typically an overnight
+//! GPU run against a CPU run of it) row by row with the tolerance of `vibromap check`, and report
+//! the fraction of points within it. Unlike `check` it simulates nothing.
+
+use super::check::Tolerance;
+use super::usage;
+use crate::engine::gpu::Precision;
+use crate::output::results::{read_results, ResultRow};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Reference run: a study output directory or its results.csv (usually the CPU run).
+    pub reference: PathBuf,
+    /// Run to test against it: a study output directory or its results.csv.
+    pub candidate: PathBuf,
+    /// Tolerance to apply (default: f32 if either run's manifest says it ran in f32 on a GPU,
+    /// else f64).
+    #[arg(long, value_enum)]
+    pub tolerance: Option<Precision>,
+    /// Smallest fraction of rows that must agree for exit status 0.
+    #[arg(long, default_value_t = 1.0)]
+    pub min_fraction: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn results_path(p: &Path) -> PathBuf {
+    if p.is_dir() {
+        p.join("results.csv")
+    } else {
+        p.to_path_buf()
+    }
+}
+
+/// The precision a run's manifest records ("f32" only for GPU runs), if there is a manifest.
+fn manifest_precision(p: &Path) -> Option<Precision> {
+    let dir = if p.is_dir() { p.to_path_buf() } else { p.parent()?.to_path_buf() };
+    let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    match v["engine"]["precision"].as_str()? {
+        "f32" | "F32" => Some(Precision::F32),
+        _ => Some(Precision::F64),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Disagreement {
+    index: usize,
+    omega_ss: f64,
+    feed_mass: f64,
+    eccentricity: f64,
+    replica: u32,
+    reference_velocity: f64,
+    candidate_velocity: f64,
+    reason: String,
+}
+
+/// Summary of a comparison.
+#[derive(Debug, Serialize)]
+pub struct Comparison {
+    pub rows: usize,
+    pub agreeing: usize,
+    pub fraction: f64,
+    pub max_velocity_difference: f64,
+    pub median_velocity_difference: f64,
+    pub max_amp_y_relative_difference: f64,
+    pub tolerance: Tolerance,
+    disagreements: Vec<Disagreement>,
+}
+
+/// Compare two result tables of one study, row by row.
+pub fn compare_rows(reference: &[ResultRow], candidate: &[ResultRow], tol: Tolerance) -> Result<Comparison, String> {
+    if reference.len() != candidate.len() {
+        return Err(format!("the runs have {} and {} rows: not the same study", reference.len(), candidate.len()));
+    }
+    let mut agreeing = 0;
+    let mut dv = Vec::with_capacity(reference.len());
+    let mut max_amp = 0.0f64;
+    let mut disagreements = Vec::new();
+    for (a, b) in reference.iter().zip(candidate) {
+        let same_point = a.index == b.index
+            && a.replica == b.replica
+            && a.omega_ss == b.omega_ss
+            && a.feed_mass == b.feed_mass
+            && a.eccentricity == b.eccentricity;
+        if !same_point {
+            return Err(format!("row {} is a different instance in the two runs: not the same study", a.index));
+        }
+        let (sa, sb) = (a.stats(), b.stats());
+        if !sa.diverged && !sb.diverged {
+            dv.push((a.velocity_mean - b.velocity_mean).abs());
+            max_amp = max_amp.max((a.amp_y - b.amp_y).abs() / a.amp_y.abs().max(b.amp_y.abs()).max(1e-12));
+        }
+        match tol.compare(&sa, &sb) {
+            Ok(()) => agreeing += 1,
+            Err(reason) => disagreements.push(Disagreement {
+                index: a.index,
+                omega_ss: a.omega_ss,
+                feed_mass: a.feed_mass,
+                eccentricity: a.eccentricity,
+                replica: a.replica,
+                reference_velocity: a.velocity_mean,
+                candidate_velocity: b.velocity_mean,
+                reason,
+            }),
+        }
+    }
+    dv.sort_by(f64::total_cmp);
+    let n = reference.len();
+    Ok(Comparison {
+        rows: n,
+        agreeing,
+        fraction: if n == 0 { 1.0 } else { agreeing as f64 / n as f64 },
+        max_velocity_difference: dv.last().copied().unwrap_or(0.0),
+        median_velocity_difference: dv.get(dv.len() / 2).copied().unwrap_or(0.0),
+        max_amp_y_relative_difference: max_amp,
+        tolerance: tol,
+        disagreements,
+    })
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    if !(a.min_fraction >= 0.0 && a.min_fraction <= 1.0) {
+        return Err(usage(format!("`--min-fraction`: must lie in [0, 1], got {}", a.min_fraction)));
+    }
+    let read = |p: &Path| read_results(&results_path(p)).map_err(|e| usage(format!("{e:#}")));
+    let (ra, rb) = (read(&a.reference)?, read(&a.candidate)?);
+    let precision = a.tolerance.unwrap_or_else(|| {
+        let f32_run = [&a.reference, &a.candidate].iter().any(|p| manifest_precision(p) == Some(Precision::F32));
+        if f32_run {
+            Precision::F32
+        } else {
+            Precision::F64
+        }
+    });
+    let c = compare_rows(&ra, &rb, Tolerance::for_precision(precision)).map_err(usage)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&c)?);
+    } else {
+        println!(
+            "{} of {} rows agree ({:.2} %) under the {} tolerance; |Δv| median {:.2e}, max {:.2e} m/s; amp_y max relative difference {:.2} %",
+            c.agreeing,
+            c.rows,
+            100.0 * c.fraction,
+            precision.name(),
+            c.median_velocity_difference,
+            c.max_velocity_difference,
+            100.0 * c.max_amp_y_relative_difference
+        );
+        for d in &c.disagreements {
+            println!(
+                "  index {} (ω {} rad/s, {} kg, e {} m, replica {}): {:+.5} vs {:+.5} m/s — {}",
+                d.index, d.omega_ss, d.feed_mass, d.eccentricity, d.replica, d.reference_velocity, d.candidate_velocity, d.reason
+            );
+        }
+    }
+    if c.fraction < a.min_fraction {
+        anyhow::bail!("{:.2} % of rows agree, fewer than --min-fraction {}", 100.0 * c.fraction, a.min_fraction);
+    }
+    Ok(())
+}
