@@ -2,8 +2,8 @@
 //! an adapter the command refuses with a clear message. GPU parts skip without an adapter unless
 //! VIBROMAP_REQUIRE_GPU=1 (CI).
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
+use common::{vibromap, NO_GPU};
 
 const TINY: &str = r#"
 name = "tiny-check"
@@ -17,15 +17,6 @@ contact = "spring-dashpot"
 omega = [133.2, 138.0]
 feed_mass = [10.0, 30.0]
 "#;
-
-fn vibromap(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vibromap"));
-    c.args(args).current_dir(dir);
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    c.output().unwrap()
-}
 
 fn gpu_available() -> bool {
     match vibromap::engine::gpu::GpuEngine::new() {
@@ -69,7 +60,7 @@ fn a_tiny_study_matches_on_both_backends_at_both_precisions() {
 fn check_without_an_adapter_is_a_clear_usage_error() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
-    let out = vibromap(&["check", "tiny.toml"], dir.path(), &[("VK_ICD_FILENAMES", "/nonexistent.json"), ("VK_DRIVER_FILES", "/nonexistent.json")]);
+    let out = vibromap(&["check", "tiny.toml"], dir.path(), &NO_GPU);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("check needs a GPU adapter"), "{stderr}");

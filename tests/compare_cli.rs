@@ -1,8 +1,8 @@
 //! `vibromap compare`: two runs of one study agree row by row; a perturbed row is found and
 //! counted against `--min-fraction`; runs of different studies are refused.
 
+mod common;
 use std::path::Path;
-use std::process::{Command, Output};
 
 const TINY: &str = r#"
 name = "tiny-compare"
@@ -18,13 +18,9 @@ omega = [133.2, 138.0]
 feed_mass = [10.0, 30.0]
 "#;
 
-fn vibromap(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vibromap")).args(args).current_dir(dir).output().unwrap()
-}
-
 fn run_study(dir: &Path, text: &str, out: &str) {
     std::fs::write(dir.join("s.toml"), text).unwrap();
-    let o = vibromap(&["study", "s.toml", "--out", out, "--quiet"], dir);
+    let o = common::vibromap(&["study", "s.toml", "--out", out, "--quiet"], dir, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
@@ -34,7 +30,7 @@ fn identical_runs_agree_and_a_perturbed_row_is_caught() {
     let d = dir.path();
     run_study(d, TINY, "a");
     run_study(d, TINY, "b");
-    let o = vibromap(&["compare", "a", "b", "--json"], d);
+    let o = common::vibromap(&["compare", "a", "b", "--json"], d, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["rows"], 8);
@@ -52,11 +48,11 @@ fn identical_runs_agree_and_a_perturbed_row_is_caught() {
     lines[3] = fields.join(",");
     std::fs::write(d.join("b/results.csv"), lines.join("\n") + "\n").unwrap();
 
-    let o = vibromap(&["compare", "a", "b/results.csv"], d);
+    let o = common::vibromap(&["compare", "a", "b/results.csv"], d, &[]);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(1), "{stdout}");
     assert!(stdout.contains("7 of 8 rows agree") && stdout.contains("index 2"), "{stdout}");
-    let o = vibromap(&["compare", "a", "b", "--min-fraction", "0.85"], d);
+    let o = common::vibromap(&["compare", "a", "b", "--min-fraction", "0.85"], d, &[]);
     assert!(o.status.success(), "7/8 = 0.875 ≥ 0.85");
 }
 
@@ -66,10 +62,10 @@ fn runs_of_different_studies_are_refused() {
     let d = dir.path();
     run_study(d, TINY, "a");
     run_study(d, &TINY.replace("[10.0, 30.0]", "[10.0, 20.0]"), "b");
-    let o = vibromap(&["compare", "a", "b"], d);
+    let o = common::vibromap(&["compare", "a", "b"], d, &[]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("not the same study"), "{stderr}");
-    let o = vibromap(&["compare", "a", "missing"], d);
+    let o = common::vibromap(&["compare", "a", "missing"], d, &[]);
     assert_eq!(o.status.code(), Some(2));
 }

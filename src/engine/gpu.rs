@@ -597,7 +597,7 @@ impl GpuEngine {
         let mut state = vec![V::real(0.0); words * n];
         for (i, inst) in part.iter().enumerate() {
             let s = Conveyor::new(&inst.params).initial_state(inst.omega_ss, inst.phi0);
-            for (e, value) in flatten(&s).into_iter().enumerate() {
+            for (e, value) in s.flatten().into_iter().enumerate() {
                 state[e * n + i] = V::real(value);
             }
         }
@@ -717,19 +717,6 @@ fn finish_all<V: Variant>(instances: &[GpuInstance], window: u64, out: Output<V>
         .collect()
 }
 
-/// The order of the state array: q, v, η, η̇, ξ, ξ̇ (as the CPU's RK4 `flatten`).
-fn flatten(s: &State) -> Vec<f64> {
-    let f = &s.feed;
-    let mut y = Vec::with_capacity(12 + 4 * f.eta.len());
-    y.extend_from_slice(&s.body.q);
-    y.extend_from_slice(&s.body.v);
-    y.extend_from_slice(&f.eta);
-    y.extend_from_slice(&f.eta_dot);
-    y.extend_from_slice(&f.xi);
-    y.extend_from_slice(&f.xi_dot);
-    y
-}
-
 /// Instance `i` of a structure-of-arrays state buffer holding `n` instances.
 fn unflatten_soa(raw: &[f64], n: usize, i: usize, layers_total: usize) -> State {
     let at = |e: usize| raw[e * n + i];
@@ -766,7 +753,7 @@ mod tests {
         let mut s = c.initial_state(140.0, 1.0);
         s.feed.eta[3] = 0.5;
         s.feed.xi_dot[19] = -2.0;
-        let flat = flatten(&s);
+        let flat = s.flatten();
         let n = 3;
         let mut raw = vec![0.0; flat.len() * n];
         for (e, v) in flat.iter().enumerate() {

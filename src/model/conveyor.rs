@@ -18,6 +18,22 @@ pub struct State {
     pub feed: FeedState,
 }
 
+impl State {
+    /// The state as one vector in the order q, v, η, η̇, ξ, ξ̇: RK4's stages and the GPU's state
+    /// buffers both use this order.
+    pub fn flatten(&self) -> Vec<f64> {
+        let f = &self.feed;
+        let mut y = Vec::with_capacity(12 + 4 * f.eta.len());
+        y.extend_from_slice(&self.body.q);
+        y.extend_from_slice(&self.body.v);
+        y.extend_from_slice(&f.eta);
+        y.extend_from_slice(&f.eta_dot);
+        y.extend_from_slice(&f.xi);
+        y.extend_from_slice(&f.xi_dot);
+        y
+    }
+}
+
 /// Time-stepping scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -152,7 +168,7 @@ impl Conveyor {
     fn step_rk4(&self, s: &mut State, dt: f64, input: DriveInput) {
         let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
         let omega_mid = 0.5 * (input.omega_ss + input.omega_ss_next);
-        let y0 = flatten(s);
+        let y0 = s.flatten();
         let mut tmp = s.clone();
         let mut acc = self.scratch();
         let mut deriv = |y: &[f64], omega: f64| -> Vec<f64> {
@@ -198,18 +214,6 @@ pub fn wrap_angle(phi: &mut f64) {
     } else if *phi < 0.0 {
         *phi += TAU;
     }
-}
-
-fn flatten(s: &State) -> Vec<f64> {
-    let f = &s.feed;
-    let mut y = Vec::with_capacity(12 + 4 * f.eta.len());
-    y.extend_from_slice(&s.body.q);
-    y.extend_from_slice(&s.body.v);
-    y.extend_from_slice(&f.eta);
-    y.extend_from_slice(&f.eta_dot);
-    y.extend_from_slice(&f.xi);
-    y.extend_from_slice(&f.xi_dot);
-    y
 }
 
 fn unflatten(y: &[f64], s: &mut State) {
