@@ -69,3 +69,16 @@ fn runs_of_different_studies_are_refused() {
     let o = common::vibromap(&["compare", "a", "missing"], d, &[]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn points_mode_compares_replica_combined_points() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_study(d, TINY, "a");
+    run_study(d, TINY, "b");
+    let o = common::vibromap(&["compare", "a", "b", "--points", "--json"], d, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["rows"], 4, "2 ω × 2 masses, replicas combined");
+    assert_eq!(v["agreeing"], 4);
+}

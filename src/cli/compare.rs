@@ -5,7 +5,7 @@
 use super::check::Tolerance;
 use super::usage;
 use crate::engine::gpu::Precision;
-use crate::output::results::{read_results, ResultRow};
+use crate::output::results::{combine_points, read_results, PointRow, ResultRow};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -22,6 +22,11 @@ pub struct Args {
     /// Smallest fraction of rows that must agree for exit status 0.
     #[arg(long, default_value_t = 1.0)]
     pub min_fraction: f64,
+    /// Compare operating points (replicas combined, their spread in the standard error) instead
+    /// of single instances: where the feed has coexisting attractors, replicas of one point land
+    /// on different ones and only the point's distribution is reproducible.
+    #[arg(long)]
+    pub points: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -69,6 +74,38 @@ pub struct Comparison {
     pub max_amp_y_relative_difference: f64,
     pub tolerance: Tolerance,
     disagreements: Vec<Disagreement>,
+}
+
+/// A replica-combined point as a row, so that points compare with the same code as instances
+/// (`index` numbers the points, `replica` is 0).
+fn point_as_row(index: usize, p: &PointRow) -> ResultRow {
+    ResultRow {
+        index,
+        omega_ss: p.omega_ss,
+        feed_mass: p.feed_mass,
+        eccentricity: p.eccentricity,
+        replica: 0,
+        phi0: 0.0,
+        status: p.status.clone(),
+        velocity_mean: p.velocity_mean,
+        velocity_stderr: p.velocity_stderr,
+        velocity_first_half: p.velocity_mean,
+        velocity_second_half: p.velocity_mean,
+        phidot_mean: p.phidot_mean,
+        amp_x: p.amp_x,
+        amp_y: p.amp_y,
+        vibration_angle_deg: p.vibration_angle_deg,
+        elim1_amp: p.elim1_amp,
+        elim2_amp: p.elim2_amp,
+        throw_coefficient: p.throw_coefficient,
+        foundation_force_peak: p.foundation_force_peak,
+        settled: p.status != "unsettled",
+    }
+}
+
+/// The operating points of a results table, replicas combined, as rows.
+pub fn points_as_rows(rows: &[ResultRow]) -> Vec<ResultRow> {
+    combine_points(rows).iter().enumerate().map(|(i, p)| point_as_row(i, p)).collect()
 }
 
 /// Compare two result tables of one study, row by row.
@@ -127,7 +164,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Err(usage(format!("`--min-fraction`: must lie in [0, 1], got {}", a.min_fraction)));
     }
     let read = |p: &Path| read_results(&results_path(p)).map_err(|e| usage(format!("{e:#}")));
-    let (ra, rb) = (read(&a.reference)?, read(&a.candidate)?);
+    let (mut ra, mut rb) = (read(&a.reference)?, read(&a.candidate)?);
+    if a.points {
+        (ra, rb) = (points_as_rows(&ra), points_as_rows(&rb));
+    }
+    let unit = if a.points { "points" } else { "rows" };
     let precision = a.tolerance.unwrap_or_else(|| {
         let f32_run = [&a.reference, &a.candidate].iter().any(|p| manifest_precision(p) == Some(Precision::F32));
         if f32_run {
@@ -141,7 +182,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&c)?);
     } else {
         println!(
-            "{} of {} rows agree ({:.2} %) under the {} tolerance; |Δv| median {:.2e}, max {:.2e} m/s; amp_y max relative difference {:.2} %",
+            "{} of {} {unit} agree ({:.2} %) under the {} tolerance; |Δv| median {:.2e}, max {:.2e} m/s; amp_y max relative difference {:.2} %",
             c.agreeing,
             c.rows,
             100.0 * c.fraction,
@@ -151,14 +192,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             100.0 * c.max_amp_y_relative_difference
         );
         for d in &c.disagreements {
+            let replica = if a.points { String::new() } else { format!(", replica {}", d.replica) };
             println!(
-                "  index {} (ω {} rad/s, {} kg, e {} m, replica {}): {:+.5} vs {:+.5} m/s — {}",
-                d.index, d.omega_ss, d.feed_mass, d.eccentricity, d.replica, d.reference_velocity, d.candidate_velocity, d.reason
+                "  index {} (ω {} rad/s, {} kg, e {} m{replica}): {:+.5} vs {:+.5} m/s — {}",
+                d.index, d.omega_ss, d.feed_mass, d.eccentricity, d.reference_velocity, d.candidate_velocity, d.reason
             );
         }
     }
     if c.fraction < a.min_fraction {
-        anyhow::bail!("{:.2} % of rows agree, fewer than --min-fraction {}", 100.0 * c.fraction, a.min_fraction);
+        anyhow::bail!("{:.2} % of {unit} agree, fewer than --min-fraction {}", 100.0 * c.fraction, a.min_fraction);
     }
     Ok(())
 }
