@@ -1,6 +1,7 @@
 //! vibromap: maps the behaviour of a two-way reversible vibratory conveyor (see README.md).
 
 pub mod cli;
+pub mod control;
 pub mod engine;
 pub mod linear;
 pub mod model;

@@ -6,7 +6,9 @@ pub mod bench;
 pub mod check;
 pub mod converge;
 pub mod frf;
+pub mod lookup;
 pub mod modes;
+pub mod scenario;
 pub mod simulate;
 pub mod study;
 
@@ -33,6 +35,10 @@ pub enum Command {
     Check(check::Args),
     /// Instance-steps per second of each backend over a range of batch sizes.
     Bench(bench::Args),
+    /// Control law from a velocity map: ω_ss per feed mass and target velocity (Table 1, Fig. 11).
+    Lookup(lookup::Args),
+    /// Run a time-varying scenario (schedules or the feed-forward controller; Figs. 12–14).
+    Scenario(scenario::Args),
 }
 
 /// An error the user can fix: printed as one message, exit status 2.
@@ -57,6 +63,8 @@ pub fn main() -> i32 {
         Command::Study(a) => study::run(a),
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Lookup(a) => lookup::run(a),
+        Command::Scenario(a) => scenario::run(a),
     };
     match result {
         Ok(()) => 0,

@@ -1,0 +1,414 @@
+//! `vibromap lookup`: turn a velocity map into the control law — the table of ω_ss per feed mass
+//! and target velocity (the paper's Table 1), its two fits (control-law.toml), the Fig. 11 plots
+//! and, with several targets per direction, the ω(mass, velocity) surfaces.
+
+use super::usage;
+use crate::control::law::{ControlLaw, Direction};
+use crate::control::lookup::{
+    build_law, find_root, BandRule, MapPoint, Refine, TableRow, VelocityOracle,
+};
+use crate::control::plots::{lookup_plots, surface_plot};
+use crate::engine::cpu::{run_replicas, RunSpec};
+use crate::output::results::{combine_points, csv_bytes, read_results, write_atomic, ResultRow};
+use crate::study::run::{choose_engine, run_instances};
+use crate::study::Study;
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A study file (TOML), which is run first, or the output folder / results.csv of `vibromap study`.
+    pub input: PathBuf,
+    /// Target velocities (m/s), comma-separated; the sign is the direction (+ to the right).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        required = true
+    )]
+    pub targets: Vec<f64>,
+    /// Output folder; default `lookup-<study name>` for a study file, `<results folder>/lookup` otherwise.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Half-width of the band excluded around each natural frequency and below the resonance (rad/s).
+    #[arg(long, default_value_t = 2.0)]
+    pub guard: f64,
+    /// Simulations per root to refine the map's bracket (0: interpolate the map only).
+    #[arg(long, default_value_t = 3)]
+    pub refine: u32,
+    /// Stop refining once the bracket is narrower than this (rad/s).
+    #[arg(long, default_value_t = 0.005)]
+    pub omega_tol: f64,
+    /// Study file with the parameters of a results.csv that has no manifest.json beside it.
+    #[arg(long)]
+    pub study: Option<PathBuf>,
+    /// Use this eccentricity of a map that has several (m).
+    #[arg(long)]
+    pub eccentricity: Option<f64>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Fresh replicas of the study's protocol at one operating point.
+struct CpuOracle<'a> {
+    study: &'a Study,
+    eccentricity: f64,
+}
+
+impl VelocityOracle for CpuOracle<'_> {
+    fn velocity(&self, feed_mass: f64, omega: f64) -> (f64, f64) {
+        let mut p = self.study.params.clone();
+        p.feed.mass = feed_mass;
+        p.vibrator.eccentricity = self.eccentricity;
+        let (s, _) = run_replicas(
+            &p,
+            &RunSpec::new(omega, self.study.timing),
+            self.study.replicas,
+        );
+        (s.velocity_mean, s.velocity_stderr)
+    }
+}
+
+fn study_from_manifest(path: &Path) -> anyhow::Result<Study> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| usage(format!("{}: not JSON: {e}", path.display())))?;
+    let s = v
+        .get("study")
+        .ok_or_else(|| usage(format!("{}: has no `study` entry", path.display())))?;
+    serde_json::from_value(s.clone()).map_err(|e| {
+        usage(format!(
+            "{}: `study` is not a study this vibromap reads: {e}",
+            path.display()
+        ))
+    })
+}
+
+/// Run the study on its backend with a progress bar and keep its rows in `out` for reuse.
+fn run_study(study: &Study, out: &Path, quiet: bool) -> anyhow::Result<Vec<ResultRow>> {
+    let (engine, _) = choose_engine(study.backend, study.precision).map_err(usage)?;
+    let instances = study.instances();
+    eprintln!(
+        "lookup: running study `{}`: {} instances × {} steps",
+        study.name,
+        instances.len(),
+        study.timing.total_steps()
+    );
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(study.total_steps())
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% ETA {eta}")
+            .unwrap()
+            .progress_chars("=> "),
+    );
+    let mut rows = Vec::with_capacity(instances.len());
+    let progress = |steps: u64| bar.inc(steps);
+    run_instances(
+        study,
+        &engine,
+        study.precision,
+        &instances,
+        &progress,
+        &mut |chunk, stats| {
+            rows.extend(chunk.iter().zip(stats).map(|(i, s)| ResultRow::new(i, s)));
+            Ok(())
+        },
+    )?;
+    bar.finish_and_clear();
+    write_atomic(&out.join("results.csv"), &csv_bytes(&rows)?)?;
+    write_atomic(&out.join("points.csv"), &csv_bytes(&combine_points(&rows))?)?;
+    let manifest = serde_json::json!({
+        "program": "vibromap",
+        "version": env!("CARGO_PKG_VERSION"),
+        "written_by": "lookup",
+        "study": study,
+        "instances": rows.len(),
+    });
+    write_atomic(
+        &out.join("manifest.json"),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    Ok(rows)
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    if let Some(bad) = a.targets.iter().find(|t| !t.is_finite() || **t == 0.0) {
+        return Err(usage(format!("`--targets`: every target must be a non-zero velocity in m/s (its sign is the direction), got {bad}")));
+    }
+    if !(a.guard.is_finite() && a.guard >= 0.0) {
+        return Err(usage(format!(
+            "`--guard`: must be >= 0 rad/s, got {}",
+            a.guard
+        )));
+    }
+    if !(a.omega_tol.is_finite() && a.omega_tol > 0.0) {
+        return Err(usage(format!(
+            "`--omega-tol`: must be > 0 rad/s, got {}",
+            a.omega_tol
+        )));
+    }
+    let mut targets = a.targets.clone();
+    targets.sort_by(f64::total_cmp);
+    targets.dedup();
+    let is_study = a.input.is_file() && a.input.extension().is_some_and(|e| e == "toml");
+    let (study, rows, out) = if is_study {
+        let study = Study::from_file(&a.input).map_err(usage)?;
+        let out = a
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("lookup-{}", study.name)));
+        std::fs::create_dir_all(&out)
+            .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
+        let rows = run_study(&study, &out, a.quiet)?;
+        (study, rows, out)
+    } else {
+        let (csv, dir) = if a.input.is_dir() {
+            (a.input.join("results.csv"), a.input.clone())
+        } else if a.input.is_file() {
+            (
+                a.input.clone(),
+                a.input.parent().map(Path::to_path_buf).unwrap_or_default(),
+            )
+        } else {
+            return Err(usage(format!(
+                "`INPUT`: {} is neither a study file (.toml) nor a results folder or results.csv",
+                a.input.display()
+            )));
+        };
+        if !csv.is_file() {
+            return Err(usage(format!(
+                "`INPUT`: {} has no results.csv",
+                dir.display()
+            )));
+        }
+        let study = match &a.study {
+            Some(p) => Study::from_file(p).map_err(usage)?,
+            None => {
+                let m = dir.join("manifest.json");
+                if !m.is_file() {
+                    return Err(usage(format!(
+                        "`INPUT`: no manifest.json beside {}; pass the study file with --study",
+                        csv.display()
+                    )));
+                }
+                study_from_manifest(&m)?
+            }
+        };
+        let rows = read_results(&csv).map_err(|e| usage(format!("{e:#}")))?;
+        let out = a.out.clone().unwrap_or_else(|| dir.join("lookup"));
+        (study, rows, out)
+    };
+    std::fs::create_dir_all(&out)
+        .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
+
+    let mut ecc: Vec<f64> = rows.iter().map(|r| r.eccentricity).collect();
+    ecc.sort_by(f64::total_cmp);
+    ecc.dedup();
+    let e = match (a.eccentricity, ecc.as_slice()) {
+        (Some(e), _) if ecc.contains(&e) => e,
+        (Some(e), _) => {
+            return Err(usage(format!(
+                "`--eccentricity`: the map has no eccentricity {e}; it has {ecc:?}"
+            )))
+        }
+        (None, [one]) => *one,
+        (None, []) => return Err(usage("`INPUT`: results.csv has no rows")),
+        (None, _) => {
+            return Err(usage(format!(
+                "`--eccentricity`: the map has several eccentricities {ecc:?}; choose one"
+            )))
+        }
+    };
+    let points: Vec<_> = combine_points(&rows)
+        .into_iter()
+        .filter(|p| p.eccentricity == e)
+        .collect();
+    let mut masses: Vec<f64> = points.iter().map(|p| p.feed_mass).collect();
+    masses.sort_by(f64::total_cmp);
+    masses.dedup();
+    let mut params = study.params.clone();
+    params.vibrator.eccentricity = e;
+    let band = BandRule::for_params(&params, a.guard);
+    eprintln!(
+        "lookup: {} feed masses, targets {:?} m/s; band: ω < {:.3} rad/s (resonance {:.3} − guard {}), ±{} rad/s around each natural frequency",
+        masses.len(),
+        targets,
+        band.resonance - band.guard,
+        band.resonance,
+        band.guard,
+        band.guard
+    );
+    let oracle = CpuOracle {
+        study: &study,
+        eccentricity: e,
+    };
+    let refine = Refine {
+        max_iterations: a.refine,
+        omega_tol: a.omega_tol,
+    };
+    let jobs: Vec<(f64, f64)> = targets
+        .iter()
+        .flat_map(|&t| masses.iter().map(move |&m| (m, t)))
+        .collect();
+    if a.refine > 0 {
+        eprintln!(
+            "lookup: refining {} roots with up to {} simulations each ({} replicas × {} steps)",
+            jobs.len(),
+            a.refine,
+            study.replicas,
+            study.timing.total_steps()
+        );
+    }
+    let table: Vec<TableRow> = jobs
+        .par_iter()
+        .map(|&(m, t)| {
+            let map: Vec<MapPoint> = points
+                .iter()
+                .filter(|p| p.feed_mass == m && p.status != "diverged")
+                .map(|p| MapPoint {
+                    omega: p.omega_ss,
+                    velocity: p.velocity_mean,
+                    stderr: p.velocity_stderr,
+                })
+                .collect();
+            let row = find_root(m, &map, t, &band, refine, Some(&oracle));
+            if !a.quiet {
+                eprintln!(
+                    "  {m} kg, {t:+} m/s: {} ω = {:.4} ± {:.4} rad/s ({} simulations)",
+                    row.status, row.omega, row.omega_uncertainty, row.refinements
+                );
+            }
+            row
+        })
+        .collect();
+    write_atomic(&out.join("table.csv"), &csv_bytes(&table)?)?;
+    print_table(&table, &targets);
+    let law_file = match build_law(
+        &table,
+        &targets,
+        &format!("{} ({})", study.name, a.input.display()),
+        e,
+        params.feed.contact.name(),
+        study.timing.dt,
+    ) {
+        Ok(l) => l,
+        Err(u) => {
+            return Err(usage(format!(
+                "{}; table written to {}",
+                u.0,
+                out.join("table.csv").display()
+            )))
+        }
+    };
+    let law = ControlLaw::new(law_file.clone())
+        .map_err(|e| anyhow::anyhow!("internal: the law just built does not load: {e}"))?;
+    write_atomic(
+        &out.join("control-law.toml"),
+        law.to_toml_string().as_bytes(),
+    )?;
+    let mut files = vec!["table.csv".to_string(), "control-law.toml".to_string()];
+    files.extend(lookup_plots(&out, &law_file, &table).context("writing the law plots")?);
+    for dir in [Direction::Right, Direction::Left] {
+        let speeds: Vec<f64> = targets
+            .iter()
+            .filter(|t| Direction::of_velocity(**t) == dir)
+            .map(|t| t.abs())
+            .collect();
+        if speeds.len() < 2 {
+            continue;
+        }
+        let mut speeds = speeds;
+        speeds.sort_by(f64::total_cmp);
+        let omega: Vec<Vec<f64>> = masses
+            .iter()
+            .map(|&m| {
+                speeds
+                    .iter()
+                    .map(|&s| {
+                        table
+                            .iter()
+                            .find(|r| r.feed_mass == m && r.target_velocity == dir.sign() * s)
+                            .map(|r| r.omega)
+                            .unwrap_or(f64::NAN)
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut rows_csv = Vec::new();
+        for (i, &m) in masses.iter().enumerate() {
+            for (j, &s) in speeds.iter().enumerate() {
+                rows_csv.push(SurfaceRow {
+                    feed_mass: m,
+                    velocity: dir.sign() * s,
+                    omega: omega[i][j],
+                });
+            }
+        }
+        let name = format!("surface_{}.csv", dir.name());
+        write_atomic(&out.join(&name), &csv_bytes(&rows_csv)?)?;
+        files.push(name);
+        files.extend(
+            surface_plot(&out, dir.name(), &masses, &speeds, &omega)
+                .context("writing the surface plot")?,
+        );
+    }
+    for f in files {
+        println!("{}", out.join(f).display());
+    }
+    Ok(())
+}
+
+#[derive(serde::Serialize)]
+struct SurfaceRow {
+    feed_mass: f64,
+    velocity: f64,
+    omega: f64,
+}
+
+fn print_table(table: &[TableRow], targets: &[f64]) {
+    println!(
+        "{:>10}  {}",
+        "mass (kg)",
+        targets
+            .iter()
+            .map(|t| format!("{:>28}", format!("ω for {t:+} m/s (rad/s)")))
+            .collect::<String>()
+    );
+    let mut masses: Vec<f64> = table.iter().map(|r| r.feed_mass).collect();
+    masses.sort_by(f64::total_cmp);
+    masses.dedup();
+    for m in masses {
+        let cells: String = targets
+            .iter()
+            .map(|t| {
+                match table
+                    .iter()
+                    .find(|r| r.feed_mass == m && r.target_velocity == *t)
+                {
+                    Some(r) if r.omega.is_finite() => format!(
+                        "{:>28}",
+                        format!(
+                            "{:.4} ± {:.4}{}",
+                            r.omega,
+                            r.omega_uncertainty,
+                            if r.status == "ok" { "" } else { " *" }
+                        )
+                    ),
+                    Some(r) => format!("{:>28}", r.status),
+                    None => format!("{:>28}", "-"),
+                }
+            })
+            .collect();
+        println!("{m:>10}  {cells}");
+    }
+    if table.iter().any(|r| r.status == "not-unique") {
+        println!("  * several roots in the band; the one nearest a direction reversal was taken (see table.csv)");
+    }
+}

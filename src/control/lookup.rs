@@ -1,0 +1,380 @@
+//! From a velocity map v(ω, feed mass) to the table of the paper's Table 1: for each feed mass
+//! and target velocity, the ω_ss inside that direction's operating band where the transport
+//! velocity equals the target.
+//!
+//! The band is found from the map and the machine's modes: ω below the first natural frequency
+//! above the lower tuned eliminator frequency (the ≈142 rad/s resonance of MODEL.md §7) less a
+//! guard, and at least a guard away from every natural frequency. The root is bracketed between
+//! neighbouring map points (replicas combined) and refined by regula falsi (Illinois variant) with
+//! fresh simulations through a [`VelocityOracle`]. Its uncertainty is the velocity's standard
+//! error at the root divided by the local slope |dv/dω|.
+
+use super::law::{ControlLawFile, Direction, LawCurve, LAW_FORMAT};
+use super::regression::LinearFit;
+use crate::linear::modes::modal_report;
+use crate::model::Params;
+use serde::Serialize;
+
+/// Something that can measure the transport velocity at (mass, ω): returns (mean, standard error).
+pub trait VelocityOracle: Sync {
+    fn velocity(&self, feed_mass: f64, omega: f64) -> (f64, f64);
+}
+
+/// One map point of one feed mass (replicas combined).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapPoint {
+    pub omega: f64,
+    pub velocity: f64,
+    pub stderr: f64,
+}
+
+/// Which ω the operating bands may use.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BandRule {
+    /// Upper end: the resonance less the guard (rad/s).
+    pub resonance: f64,
+    /// Natural frequencies to stay away from (rad/s).
+    pub natural_frequencies: Vec<f64>,
+    /// Half-width of the excluded band around each natural frequency (rad/s).
+    pub guard: f64,
+}
+
+impl BandRule {
+    /// The rule for a machine: its full linearised natural frequencies, and as resonance the
+    /// lowest of them above the lower tuned eliminator frequency (both operating points lie just
+    /// below it in the paper's design).
+    pub fn for_params(p: &Params, guard: f64) -> BandRule {
+        let report = modal_report(p);
+        let lower_tuned = report.tuned[0].min(report.tuned[1]);
+        let natural: Vec<f64> = report.full.iter().map(|m| m.omega).collect();
+        let resonance = natural
+            .iter()
+            .cloned()
+            .filter(|w| *w > lower_tuned)
+            .fold(f64::INFINITY, f64::min);
+        BandRule {
+            resonance,
+            natural_frequencies: natural,
+            guard,
+        }
+    }
+
+    pub fn allows(&self, omega: f64) -> bool {
+        omega < self.resonance - self.guard
+            && self
+                .natural_frequencies
+                .iter()
+                .all(|w| (omega - w).abs() > self.guard)
+    }
+}
+
+/// Outcome of one (mass, target) search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RootStatus {
+    /// One root in the band.
+    Ok,
+    /// Several roots in the band; the one nearest a direction reversal was taken.
+    NotUnique,
+    /// The velocity never reaches the target inside the band.
+    NoRoot,
+}
+
+impl RootStatus {
+    pub fn name(self) -> &'static str {
+        match self {
+            RootStatus::Ok => "ok",
+            RootStatus::NotUnique => "not-unique",
+            RootStatus::NoRoot => "no-root",
+        }
+    }
+
+    pub fn has_root(self) -> bool {
+        self != RootStatus::NoRoot
+    }
+}
+
+/// One row of table.csv.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TableRow {
+    pub feed_mass: f64,
+    pub target_velocity: f64,
+    pub direction: &'static str,
+    pub status: &'static str,
+    /// ω_ss at the root (rad/s); NaN without a root.
+    pub omega: f64,
+    /// Standard error of ω from the velocity's standard error and the local slope (rad/s).
+    pub omega_uncertainty: f64,
+    /// Final bracket (rad/s).
+    pub bracket_lo: f64,
+    pub bracket_hi: f64,
+    /// Velocity measured nearest the root and its standard error (m/s).
+    pub velocity_at_root: f64,
+    pub velocity_stderr: f64,
+    /// dv/dω across the final bracket (m/s per rad/s).
+    pub slope: f64,
+    /// Simulations run to refine this root.
+    pub refinements: u32,
+    /// Every bracketed root on the map, `;`-separated (rad/s).
+    pub map_roots: String,
+    /// Largest velocity in the target's direction anywhere in the band (m/s).
+    pub best_velocity_in_band: f64,
+}
+
+/// Settings of the refinement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refine {
+    /// Simulations per root at most (0: map bracket only, linear interpolation).
+    pub max_iterations: u32,
+    /// Stop once the bracket is narrower than this (rad/s).
+    pub omega_tol: f64,
+}
+
+struct Bracket {
+    a: MapPoint,
+    b: MapPoint,
+}
+
+fn root_of(br: &Bracket, target: f64) -> f64 {
+    let (fa, fb) = (br.a.velocity - target, br.b.velocity - target);
+    if fa == fb {
+        0.5 * (br.a.omega + br.b.omega)
+    } else {
+        br.a.omega - fa * (br.b.omega - br.a.omega) / (fb - fa)
+    }
+}
+
+/// Search one feed mass's map (points sorted by ω or not) for `target`.
+pub fn find_root(
+    feed_mass: f64,
+    map: &[MapPoint],
+    target: f64,
+    band: &BandRule,
+    refine: Refine,
+    oracle: Option<&dyn VelocityOracle>,
+) -> TableRow {
+    let mut pts: Vec<MapPoint> = map
+        .iter()
+        .copied()
+        .filter(|p| p.velocity.is_finite() && band.allows(p.omega))
+        .collect();
+    pts.sort_by(|a, b| a.omega.total_cmp(&b.omega));
+    let want = target.signum();
+    let best = pts
+        .iter()
+        .map(|p| p.velocity * want)
+        .fold(f64::NEG_INFINITY, f64::max)
+        * want;
+    // Neighbouring points only count when no excluded ω lies between them: a bracket across a
+    // guard band would interpolate through a resonance.
+    let contiguous = |a: &MapPoint, b: &MapPoint| {
+        !map.iter()
+            .any(|p| p.omega > a.omega && p.omega < b.omega && !band.allows(p.omega))
+    };
+    let brackets: Vec<Bracket> = pts
+        .windows(2)
+        .filter(|w| contiguous(&w[0], &w[1]))
+        .filter(|w| {
+            // f = 0 counts as non-negative, so a map point exactly on the target is one root, not two.
+            (w[0].velocity - target >= 0.0) != (w[1].velocity - target >= 0.0)
+        })
+        .map(|w| Bracket { a: w[0], b: w[1] })
+        .collect();
+    let mut row = TableRow {
+        feed_mass,
+        target_velocity: target,
+        direction: Direction::of_velocity(target).name(),
+        status: RootStatus::NoRoot.name(),
+        omega: f64::NAN,
+        omega_uncertainty: f64::NAN,
+        bracket_lo: f64::NAN,
+        bracket_hi: f64::NAN,
+        velocity_at_root: f64::NAN,
+        velocity_stderr: f64::NAN,
+        slope: f64::NAN,
+        refinements: 0,
+        map_roots: brackets
+            .iter()
+            .map(|b| format!("{:.4}", root_of(b, target)))
+            .collect::<Vec<_>>()
+            .join(";"),
+        best_velocity_in_band: if best.is_finite() { best } else { f64::NAN },
+    };
+    if brackets.is_empty() {
+        return row;
+    }
+    // Zero crossings of v itself: where the transport direction reverses.
+    let reversals: Vec<f64> = pts
+        .windows(2)
+        .filter(|w| contiguous(&w[0], &w[1]) && w[0].velocity.signum() != w[1].velocity.signum())
+        .map(|w| root_of(&Bracket { a: w[0], b: w[1] }, 0.0))
+        .collect();
+    let distance = |b: &Bracket| {
+        let r = root_of(b, target);
+        reversals
+            .iter()
+            .map(|z| (z - r).abs())
+            .fold(f64::INFINITY, f64::min)
+    };
+    let chosen = (0..brackets.len())
+        .min_by(|&i, &j| distance(&brackets[i]).total_cmp(&distance(&brackets[j])))
+        .unwrap();
+    let status = if brackets.len() == 1 {
+        RootStatus::Ok
+    } else {
+        RootStatus::NotUnique
+    };
+    let Bracket { mut a, mut b } = Bracket {
+        a: brackets[chosen].a,
+        b: brackets[chosen].b,
+    };
+    let mut last: Option<MapPoint> = None;
+    // Illinois: an end kept twice in a row has its residual halved, so regula falsi keeps
+    // shrinking the bracket from both sides.
+    let (mut scale_a, mut scale_b) = (1.0, 1.0);
+    let mut last_replaced: Option<bool> = None; // Some(true): a was replaced last
+    let mut iterations = 0;
+    if let Some(oracle) = oracle {
+        while iterations < refine.max_iterations && (b.omega - a.omega) > refine.omega_tol {
+            let (fa, fb) = (
+                (a.velocity - target) * scale_a,
+                (b.velocity - target) * scale_b,
+            );
+            let c_omega = if fa == fb {
+                0.5 * (a.omega + b.omega)
+            } else {
+                a.omega - fa * (b.omega - a.omega) / (fb - fa)
+            };
+            let (v, se) = oracle.velocity(feed_mass, c_omega);
+            iterations += 1;
+            if !v.is_finite() {
+                break;
+            }
+            let c = MapPoint {
+                omega: c_omega,
+                velocity: v,
+                stderr: se,
+            };
+            last = Some(c);
+            let fc = v - target;
+            if fc.abs() <= se {
+                break; // within the noise of the measurement: more steps would chase noise
+            }
+            if (fc > 0.0) == (a.velocity - target > 0.0) {
+                a = c;
+                scale_a = 1.0;
+                if last_replaced == Some(true) {
+                    scale_b *= 0.5;
+                }
+                last_replaced = Some(true);
+            } else {
+                b = c;
+                scale_b = 1.0;
+                if last_replaced == Some(false) {
+                    scale_a *= 0.5;
+                }
+                last_replaced = Some(false);
+            }
+        }
+    }
+    let final_bracket = Bracket { a, b };
+    let slope = (b.velocity - a.velocity) / (b.omega - a.omega);
+    let (omega, nearest) = match last {
+        Some(c) if (c.velocity - target).abs() <= c.stderr => (c.omega, c),
+        _ => {
+            let r = root_of(&final_bracket, target);
+            let w = ((r - a.omega) / (b.omega - a.omega)).clamp(0.0, 1.0);
+            let se = a.stderr + w * (b.stderr - a.stderr);
+            let v = a.velocity + w * (b.velocity - a.velocity);
+            (
+                r,
+                MapPoint {
+                    omega: r,
+                    velocity: v,
+                    stderr: se,
+                },
+            )
+        }
+    };
+    row.status = status.name();
+    row.omega = omega;
+    row.slope = slope;
+    row.omega_uncertainty = if slope != 0.0 {
+        nearest.stderr / slope.abs()
+    } else {
+        f64::INFINITY
+    };
+    row.bracket_lo = a.omega.min(b.omega);
+    row.bracket_hi = a.omega.max(b.omega);
+    row.velocity_at_root = nearest.velocity;
+    row.velocity_stderr = nearest.stderr;
+    row.refinements = iterations;
+    row
+}
+
+/// A lookup that cannot give a usable law.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unreachable(pub String);
+
+/// Fit both forms of the law to the rows of each target; every target needs a root at two or
+/// more feed masses, else the whole lookup fails with a message naming the target.
+pub fn build_law(
+    rows: &[TableRow],
+    targets: &[f64],
+    source: &str,
+    eccentricity: f64,
+    contact: &str,
+    dt: f64,
+) -> Result<ControlLawFile, Unreachable> {
+    let mut curves = Vec::new();
+    for &t in targets {
+        let mut with_root: Vec<&TableRow> = rows
+            .iter()
+            .filter(|r| r.target_velocity == t && r.omega.is_finite())
+            .collect();
+        with_root.sort_by(|a, b| a.feed_mass.total_cmp(&b.feed_mass));
+        let all: Vec<&TableRow> = rows.iter().filter(|r| r.target_velocity == t).collect();
+        if with_root.len() < 2 {
+            let best = all
+                .iter()
+                .map(|r| r.best_velocity_in_band)
+                .filter(|v| v.is_finite())
+                .map(|v| v * t.signum())
+                .fold(f64::NEG_INFINITY, f64::max);
+            let best_txt = if best.is_finite() {
+                format!(
+                    "the fastest transport to the {} anywhere in the band is {:.4} m/s",
+                    Direction::of_velocity(t).name(),
+                    best * t.signum()
+                )
+            } else {
+                "the map has no usable point in the band".into()
+            };
+            return Err(Unreachable(format!(
+                "target {t} m/s is unreachable: the velocity reaches it inside the operating band at {} of {} feed masses (a law needs at least 2); {best_txt}",
+                with_root.len(),
+                all.len()
+            )));
+        }
+        let m: Vec<f64> = with_root.iter().map(|r| r.feed_mass).collect();
+        let w: Vec<f64> = with_root.iter().map(|r| r.omega).collect();
+        let linear = LinearFit::fit(&m, &w).map_err(Unreachable)?;
+        curves.push(LawCurve {
+            direction: Direction::of_velocity(t),
+            velocity: t,
+            feed_mass: m,
+            omega: w,
+            omega_uncertainty: with_root.iter().map(|r| r.omega_uncertainty).collect(),
+            linear,
+        });
+    }
+    Ok(ControlLawFile {
+        format: LAW_FORMAT,
+        source: source.to_string(),
+        eccentricity,
+        contact: contact.to_string(),
+        dt,
+        outside_table: "held at the nearest table mass".into(),
+        curves,
+    })
+}

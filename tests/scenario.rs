@@ -1,0 +1,270 @@
+//! Scenarios: the ω_ss schedule reaches the integrator exactly, a feed-mass step changes the
+//! layers at its time and keeps their motion, the controller closes the loop through a law file,
+//! and bad scenario files fail with the offending key named (exit status 2 from the CLI).
+
+use std::path::Path;
+use std::process::Command;
+use vibromap::control::scenario::{run, summarise, Scenario};
+use vibromap::control::schedule::{Change, Schedule};
+
+const SHORT: &str = r#"
+duration = 0.05
+contact = "spring-dashpot"
+drive = "kinematic"
+record_every = 1e-4
+[params.feed]
+mass = 10.0
+columns = 2
+layers = 2
+[omega]
+initial = 133.1
+changes = [{ at = 0.01, to = 138.04, over = 0.02 }, { at = 0.04, to = 135.0 }]
+"#;
+
+#[test]
+fn the_omega_schedule_is_applied_exactly() {
+    let sc = Scenario::from_toml_str(SHORT, "short", Path::new("."), None).unwrap();
+    let r = run(&sc, &|_| {}).unwrap();
+    assert!(r.diverged_at.is_none());
+    assert_eq!(r.records.len(), 501);
+    let sched = Schedule {
+        initial: 133.1,
+        changes: vec![
+            Change {
+                at: 0.01,
+                to: 138.04,
+                over: 0.02,
+            },
+            Change {
+                at: 0.04,
+                to: 135.0,
+                over: 0.0,
+            },
+        ],
+    };
+    for rec in &r.records {
+        assert_eq!(
+            rec.omega_cmd,
+            sched.value(rec.t),
+            "command at t = {}",
+            rec.t
+        );
+        // Kinematic drive: φ̇ is the command itself.
+        assert!(
+            (rec.phidot - sched.value(rec.t)).abs() < 1e-9,
+            "φ̇ at t = {}: {} vs {}",
+            rec.t,
+            rec.phidot,
+            sched.value(rec.t)
+        );
+    }
+    let mid = r
+        .records
+        .iter()
+        .find(|x| (x.t - 0.02).abs() < 1e-9)
+        .unwrap();
+    assert!(
+        (mid.omega_cmd - 0.5 * (133.1 + 138.04)).abs() < 1e-9,
+        "half-way up the ramp: {}",
+        mid.omega_cmd
+    );
+}
+
+#[test]
+fn a_feed_mass_step_happens_at_its_time_and_keeps_the_motion() {
+    let text = SHORT.replace(
+        "[omega]",
+        "[feed_mass]\ninitial = 10.0\nchanges = [{ at = 0.025, to = 50.0 }]\n[omega]",
+    );
+    let sc = Scenario::from_toml_str(&text, "step", Path::new("."), None).unwrap();
+    let r = run(&sc, &|_| {}).unwrap();
+    for rec in &r.records {
+        assert_eq!(
+            rec.mass_true,
+            if rec.t < 0.025 - 1e-12 { 10.0 } else { 50.0 },
+            "t = {}",
+            rec.t
+        );
+    }
+    let i = r.records.iter().position(|x| x.t >= 0.025 - 1e-12).unwrap();
+    let (a, b) = (&r.records[i - 1], &r.records[i]);
+    // One record interval is 10 steps: the layer velocities change by bounded accelerations, not a jump.
+    assert!(
+        (a.feed_velocity - b.feed_velocity).abs() < 0.05,
+        "{} → {}",
+        a.feed_velocity,
+        b.feed_velocity
+    );
+    let s = summarise(&sc, &r, 0.0);
+    assert_eq!(s.events.len(), 3);
+    assert_eq!(s.events.iter().filter(|e| e.kind == "feed-mass").count(), 1);
+}
+
+#[test]
+fn bad_scenarios_name_the_key() {
+    let base = Path::new(".");
+    let e = Scenario::from_toml_str(&SHORT.replace("duration", "durration"), "x", base, None)
+        .unwrap_err();
+    assert!(e.contains("durration"), "{e}");
+    let e = Scenario::from_toml_str(
+        &SHORT.replace("over = 0.02", "over = 0.02, ovr = 1"),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err();
+    assert!(e.contains("ovr"), "{e}");
+    let e = Scenario::from_toml_str(
+        &SHORT.replace("initial = 133.1", "initial = -1.0"),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err();
+    assert!(e.contains("omega.initial"), "{e}");
+    let e = Scenario::from_toml_str(
+        &SHORT.replace("{ at = 0.04", "{ at = 0.02"),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err();
+    assert!(e.contains("omega.changes[1].at"), "{e}");
+    let e = Scenario::from_toml_str(
+        &format!(
+            "{SHORT}\n[controller]\nlaw = \"x.toml\"\nvelocity = 0.1\ndirection = \"right\"\n"
+        ),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err();
+    assert!(e.contains("not both"), "{e}");
+    let e = Scenario::from_toml_str(
+        &SHORT.replace("mass = 10.0", "mass = 10.0\nstiffness = 1e12"),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err();
+    assert!(e.contains("`dt`") && e.contains("stability"), "{e}");
+}
+
+const LAW: &str = r#"format = 1
+source = "synthetic"
+eccentricity = 0.086
+contact = "spring-dashpot"
+dt = 1e-5
+outside_table = "held at the nearest table mass"
+
+[[curves]]
+direction = "right"
+velocity = 0.1
+feed_mass = [10.0, 30.0, 50.0]
+omega = [133.2, 132.6, 131.7]
+omega_uncertainty = [0.01, 0.01, 0.01]
+linear = { slope = -0.0375, intercept = 133.6, r_squared = 0.98, rms_residual = 0.05 }
+"#;
+
+#[test]
+fn the_controller_scenario_follows_the_law_through_a_mass_step() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("law.toml"), LAW).unwrap();
+    let text = r#"
+duration = 0.4
+contact = "spring-dashpot"
+record_every = 1e-3
+[params.feed]
+columns = 2
+layers = 2
+[feed_mass]
+initial = 10.0
+changes = [{ at = 0.1, to = 50.0 }]
+[controller]
+law = "law.toml"
+velocity = 0.1
+direction = "right"
+mass_filter_tau = 0.01
+dead_zone = 0.1
+rate_limit = 10.0
+"#;
+    let file = dir.path().join("ctl.toml");
+    std::fs::write(&file, text).unwrap();
+    let sc = Scenario::from_file(&file, None).unwrap();
+    let r = run(&sc, &|_| {}).unwrap();
+    let first = &r.records[0];
+    assert_eq!(first.omega_cmd, 133.2);
+    let last = r.records.last().unwrap();
+    assert!((last.omega_cmd - 131.7).abs() < 0.01, "{}", last.omega_cmd);
+    // Rate limit 10 rad/s² at 1 ms records: never more than 0.01 rad/s between records (+ one sample).
+    let worst = r
+        .records
+        .windows(2)
+        .map(|w| (w[1].omega_cmd - w[0].omega_cmd).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= 0.02 + 1e-9, "{worst}");
+    // Takes ≥ 1.5/10 s to get there.
+    let reached = r
+        .records
+        .iter()
+        .find(|x| (x.omega_cmd - last.omega_cmd).abs() < 1e-9)
+        .unwrap()
+        .t;
+    assert!(reached >= 0.1 + 0.14, "{reached}");
+
+    // The CLI writes the series, the summary and the plots.
+    let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args(["scenario", "--quiet", "--out"])
+        .arg(dir.path().join("out"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "series.csv",
+        "summary.json",
+        "plots/feed_velocity.png",
+        "plots/forces_zoom1.png",
+        "plots/trough_velocity.svg",
+    ] {
+        assert!(dir.path().join("out").join(f).is_file(), "{f} missing");
+    }
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("out/summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(summary["events"][0]["kind"], "feed-mass");
+    assert_eq!(summary["events"][0]["target_after"], 0.1);
+
+    // A setpoint the law does not cover, and an unknown key: exit status 2 naming them.
+    std::fs::write(&file, text.replace("velocity = 0.1", "velocity = 0.3")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args(["scenario", "--quiet", "--out"])
+        .arg(dir.path().join("out2"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("controller.velocity"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::write(&file, text.replace("dead_zone", "deadzone")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args(["scenario", "--quiet", "--out"])
+        .arg(dir.path().join("out3"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("deadzone"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
