@@ -216,6 +216,12 @@ fn lookup_flags_several_roots_and_no_root() {
     );
     assert_eq!(r.status, "not-unique");
     assert_eq!(r.map_roots.split(';').count(), 2, "{}", r.map_roots);
+    // The one nearer the reversal to the other band (v = 0 at 133 + √20 ≈ 137.47) is taken.
+    assert!(
+        (r.omega - (133.0 + 10f64.sqrt())).abs() < 0.05,
+        "{}",
+        r.omega
+    );
     let r = find_root(
         10.0,
         &map,
@@ -229,6 +235,61 @@ fn lookup_flags_several_roots_and_no_root() {
     );
     assert_eq!(r.status, "no-root");
     assert!((r.best_velocity_in_band - 0.2).abs() < 1e-12);
+}
+
+#[test]
+fn lookup_takes_the_root_in_the_widest_band_next_to_the_reversal() {
+    // The shape of this model's map at 10 kg: right-moving up to 137.5, left-moving 137.75–139,
+    // then an irregular blip to the right at 139.25 before the resonance.
+    let v = [
+        (137.0, 0.211),
+        (137.25, 0.143),
+        (137.5, 0.043),
+        (137.75, -0.094),
+        (138.0, -0.258),
+        (138.5, -0.392),
+        (139.0, -0.240),
+        (139.25, 0.202),
+        (139.5, -0.3),
+    ];
+    let map: Vec<MapPoint> = v
+        .iter()
+        .map(|&(w, v)| MapPoint {
+            omega: w,
+            velocity: v,
+            stderr: 1e-3,
+        })
+        .collect();
+    let r = find_root(
+        10.0,
+        &map,
+        -0.1,
+        &band(),
+        Refine {
+            max_iterations: 0,
+            omega_tol: 1e-3,
+        },
+        None,
+    );
+    assert_eq!(r.status, "not-unique", "{r:?}");
+    assert!(r.omega > 137.75 && r.omega < 138.0, "{}", r.omega);
+    assert_eq!((r.band_lo, r.band_hi), (137.75, 139.0));
+    let r = find_root(
+        10.0,
+        &map,
+        0.1,
+        &band(),
+        Refine {
+            max_iterations: 0,
+            omega_tol: 1e-3,
+        },
+        None,
+    );
+    assert_eq!(
+        r.status, "ok",
+        "the blip at 139.25 is not the right-moving band: {r:?}"
+    );
+    assert!(r.omega > 137.25 && r.omega < 137.5, "{}", r.omega);
 }
 
 #[test]

@@ -79,7 +79,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     eprintln!("done in {wall:.1} s; mean feed velocity {:+.4} m/s over the first and {:+.4} m/s over the last {} s", summary.velocity_first_window, summary.velocity_last_window, sc.summary_window);
     for e in &summary.events {
         eprintln!(
-            "  t = {} s, {}: velocity {:+.4} → {:+.4} m/s{}{}, peak amplitude x {:.2}×, y {:.2}× steady",
+            "  t = {} s, {}: velocity {:+.4} → {:+.4} m/s{}{}, peak amplitude x {:.2}×, y {:.2}× the larger steady one",
             e.start,
             e.description,
             e.velocity_before,

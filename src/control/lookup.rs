@@ -74,7 +74,7 @@ impl BandRule {
 pub enum RootStatus {
     /// One root in the band.
     Ok,
-    /// Several roots in the band; the one nearest a direction reversal was taken.
+    /// Several roots in the operating band; the one nearest the reversal to the other band was taken.
     NotUnique,
     /// The velocity never reaches the target inside the band.
     NoRoot,
@@ -119,6 +119,9 @@ pub struct TableRow {
     pub map_roots: String,
     /// Largest velocity in the target's direction anywhere in the band (m/s).
     pub best_velocity_in_band: f64,
+    /// The direction's operating band: first and last map ω of the widest run moving that way.
+    pub band_lo: f64,
+    pub band_hi: f64,
 }
 
 /// Settings of the refinement.
@@ -171,7 +174,7 @@ pub fn find_root(
         !map.iter()
             .any(|p| p.omega > a.omega && p.omega < b.omega && !band.allows(p.omega))
     };
-    let brackets: Vec<Bracket> = pts
+    let all_brackets: Vec<Bracket> = pts
         .windows(2)
         .filter(|w| contiguous(&w[0], &w[1]))
         .filter(|w| {
@@ -180,6 +183,69 @@ pub fn find_root(
         })
         .map(|w| Bracket { a: w[0], b: w[1] })
         .collect();
+    // The direction's operating band: the widest run of neighbouring usable points moving in the
+    // wanted direction. Narrow runs of either sign near the resonance, where the motion is
+    // irregular and replicas disagree, are not operating bands.
+    let runs_of = |sign: f64| -> Vec<(usize, usize)> {
+        let mut runs = Vec::new();
+        let mut start: Option<usize> = None;
+        for i in 0..pts.len() {
+            let ok = pts[i].velocity * sign > 0.0;
+            let joined = i > 0 && contiguous(&pts[i - 1], &pts[i]);
+            match (ok, start) {
+                (true, Some(s)) if !joined => {
+                    runs.push((s, i - 1));
+                    start = Some(i);
+                }
+                (true, None) => start = Some(i),
+                (false, Some(s)) => {
+                    runs.push((s, i - 1));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(s) = start {
+            runs.push((s, pts.len() - 1));
+        }
+        runs
+    };
+    let widest = |runs: Vec<(usize, usize)>| -> Option<(usize, usize)> {
+        runs.into_iter().max_by(|x, y| {
+            let wx = pts[x.1].omega - pts[x.0].omega;
+            let wy = pts[y.1].omega - pts[y.0].omega;
+            wx.total_cmp(&wy).then((x.1 - x.0).cmp(&(y.1 - y.0)))
+        })
+    };
+    let own = widest(runs_of(want));
+    let other = widest(runs_of(-want));
+    let brackets: Vec<Bracket> = match own {
+        Some((lo, hi)) => all_brackets
+            .iter()
+            .filter(|br| {
+                let inside = |p: &MapPoint| p.omega >= pts[lo].omega && p.omega <= pts[hi].omega;
+                inside(&br.a) || inside(&br.b)
+            })
+            .map(|br| Bracket { a: br.a, b: br.b })
+            .collect(),
+        None => vec![],
+    };
+    // The reversal the controller crosses when it changes direction: between this band and the
+    // other direction's band, at the band edge that faces it.
+    let reversal = match (own, other) {
+        (Some((lo, hi)), Some((olo, ohi))) => {
+            if pts[olo].omega > pts[hi].omega {
+                let (a, b) = (pts[hi], pts[hi + 1]);
+                Some(root_of(&Bracket { a, b }, 0.0))
+            } else if pts[ohi].omega < pts[lo].omega {
+                let (a, b) = (pts[lo - 1], pts[lo]);
+                Some(root_of(&Bracket { a, b }, 0.0))
+            } else {
+                None
+            }
+        }
+        _ => None,
+    };
     let mut row = TableRow {
         feed_mass,
         target_velocity: target,
@@ -193,28 +259,21 @@ pub fn find_root(
         velocity_stderr: f64::NAN,
         slope: f64::NAN,
         refinements: 0,
-        map_roots: brackets
+        map_roots: all_brackets
             .iter()
             .map(|b| format!("{:.4}", root_of(b, target)))
             .collect::<Vec<_>>()
             .join(";"),
         best_velocity_in_band: if best.is_finite() { best } else { f64::NAN },
+        band_lo: own.map(|(lo, _)| pts[lo].omega).unwrap_or(f64::NAN),
+        band_hi: own.map(|(_, hi)| pts[hi].omega).unwrap_or(f64::NAN),
     };
     if brackets.is_empty() {
         return row;
     }
-    // Zero crossings of v itself: where the transport direction reverses.
-    let reversals: Vec<f64> = pts
-        .windows(2)
-        .filter(|w| contiguous(&w[0], &w[1]) && w[0].velocity.signum() != w[1].velocity.signum())
-        .map(|w| root_of(&Bracket { a: w[0], b: w[1] }, 0.0))
-        .collect();
-    let distance = |b: &Bracket| {
-        let r = root_of(b, target);
-        reversals
-            .iter()
-            .map(|z| (z - r).abs())
-            .fold(f64::INFINITY, f64::min)
+    let distance = |b: &Bracket| match reversal {
+        Some(z) => (root_of(b, target) - z).abs(),
+        None => 0.0,
     };
     let chosen = (0..brackets.len())
         .min_by(|&i, &j| distance(&brackets[i]).total_cmp(&distance(&brackets[j])))

@@ -64,9 +64,9 @@ pub fn lookup_plots(
                     .collect(),
             )
             .with_errors(c.omega_uncertainty.clone()),
-            Series::line("PCHIP (control law)", curve(FitMethod::Pchip)),
+            Series::line("PCHIP (law)", curve(FitMethod::Pchip)),
             Series::line(
-                format!("linear regression (R² = {:.3})", c.linear.r_squared),
+                format!("linear fit, R² = {:.3}", c.linear.r_squared),
                 curve(FitMethod::Linear),
             ),
         ];
@@ -147,30 +147,27 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
     let col =
         |f: fn(&Record) -> f64| -> Vec<(f64, f64)> { r.iter().map(|x| (x.t, f(x))).collect() };
     let title = |what: &str| format!("{} — {what}", sc.name);
-    let targets: Vec<(f64, String)> = {
-        let mut v: Vec<f64> = r.iter().filter_map(|x| sc.target_at(x.t)).collect();
-        v.sort_by(f64::total_cmp);
-        v.dedup();
-        v.into_iter()
-            .map(|t| (t, format!("target {t} m/s")))
-            .collect()
-    };
+    let targets: Vec<(f64, String)> = sc
+        .target_levels()
+        .into_iter()
+        .map(|t| (t, format!("target {t} m/s")))
+        .collect();
     let mut hl = targets.clone();
     hl.push((0.0, String::new()));
     relative(
         dir,
         line_plot(
             &plots.join("feed_velocity"),
-            &title("feed velocity (1-ms means) and its recursive average (Figs. 12a, 13a)"),
+            &title("feed velocity (Figs. 12a, 13a)"),
             "t (s)",
             "feed velocity (m/s)",
             &[
                 Series::line(
-                    "mean ξ̇ over 1 record interval",
+                    format!("{} ms means", sc.record_every * 1e3),
                     col(|x| x.feed_velocity_interval),
                 ),
                 Series::line(
-                    format!("first-order average (τ = {} s)", sc.velocity_filter_tau),
+                    format!("average, τ = {} s", sc.velocity_filter_tau),
                     col(|x| x.feed_velocity_avg),
                 ),
             ],
@@ -184,7 +181,7 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
         dir,
         line_plot(
             &plots.join("omega"),
-            &title("excitation frequency (Fig. 12b)"),
+            &title("ω_ss (Fig. 12b)"),
             "t (s)",
             "rad/s",
             &[
@@ -201,7 +198,7 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
         dir,
         line_plot(
             &plots.join("feed_displacement"),
-            &title("feed displacement (Figs. 12b, 13b)"),
+            &title("feed displacement (Fig. 12b, 13b)"),
             "t (s)",
             "mean ξ (m)",
             &[Series::line(
@@ -250,7 +247,7 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
         dir,
         line_plot(
             &plots.join("trough_velocity"),
-            &title("trough velocity ẏ against ẋ (Fig. 12c)"),
+            &title("trough velocity (Fig. 12c)"),
             "ẋ (m/s)",
             "ẏ (m/s)",
             &[

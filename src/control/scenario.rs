@@ -242,6 +242,30 @@ impl Scenario {
     }
 }
 
+impl Scenario {
+    /// The distinct velocities the summary compares against (the levels between changes).
+    pub fn target_levels(&self) -> Vec<f64> {
+        let mut v: Vec<f64> = match &self.input {
+            Input::Controlled { config, .. } => std::iter::once(0.0)
+                .chain(config.setpoint_changes.iter().map(|c| c.at))
+                .map(|t| {
+                    let (d, v) = config.setpoint(t);
+                    d.sign() * v
+                })
+                .collect(),
+            Input::OpenLoop(_) => match &self.target_velocity {
+                Some(s) => std::iter::once(s.initial)
+                    .chain(s.changes.iter().map(|c| c.to))
+                    .collect(),
+                None => vec![],
+            },
+        };
+        v.sort_by(f64::total_cmp);
+        v.dedup();
+        v
+    }
+}
+
 /// Change the feed mass of a running conveyor (see the module comment for the physics).
 pub fn apply_feed_mass(conveyor: &mut Conveyor, params: &Params, total: f64) {
     conveyor.feed.set_total_mass(total, params.feed.restitution);
@@ -530,6 +554,11 @@ pub struct EventSummary {
     pub amp_y_before: f64,
     pub amp_x_peak_after_start: f64,
     pub amp_y_peak_after_start: f64,
+    /// Steady amplitudes over the last window of the segment (m).
+    pub amp_x_after: f64,
+    pub amp_y_after: f64,
+    /// Peak over the larger of the steady amplitudes before and after: above 1 means the change
+    /// itself shook the machine more than either operating point does.
     pub amp_x_ratio: f64,
     pub amp_y_ratio: f64,
 }
@@ -704,6 +733,9 @@ pub fn summarise(sc: &Scenario, run: &ScenarioRun, wall: f64) -> Summary {
         let ay_b = mean_of(pieces_before.iter().map(|p| p.1));
         let ax_p = pieces_after.iter().map(|p| p.0).fold(f64::NAN, f64::max);
         let ay_p = pieces_after.iter().map(|p| p.1).fold(f64::NAN, f64::max);
+        let pieces_end = amplitude_pieces(r, (seg_end - w).max(*end), seg_end);
+        let ax_a = mean_of(pieces_end.iter().map(|p| p.0));
+        let ay_a = mean_of(pieces_end.iter().map(|p| p.1));
         out.push(EventSummary {
             kind: kind.clone(),
             description: description.clone(),
@@ -725,8 +757,10 @@ pub fn summarise(sc: &Scenario, run: &ScenarioRun, wall: f64) -> Summary {
             amp_y_before: ay_b,
             amp_x_peak_after_start: ax_p,
             amp_y_peak_after_start: ay_p,
-            amp_x_ratio: ax_p / ax_b,
-            amp_y_ratio: ay_p / ay_b,
+            amp_x_after: ax_a,
+            amp_y_after: ay_a,
+            amp_x_ratio: ax_p / ax_b.max(ax_a),
+            amp_y_ratio: ay_p / ay_b.max(ay_a),
         });
     }
     let (mode, law) = match &sc.input {
