@@ -268,3 +268,23 @@ rate_limit = 10.0
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn the_shipped_scenarios_and_their_law_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/scenarios");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if !name.ends_with(".toml") || name == "control-law.toml" {
+            continue;
+        }
+        let sc = Scenario::from_file(&path, None).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(sc.duration, 10.0, "{name}");
+        n += 1;
+    }
+    assert!(n >= 4, "the four paper scenarios are shipped, found {n}");
+    let law = vibromap::control::law::ControlLaw::from_file(&dir.join("control-law.toml")).unwrap();
+    assert_eq!(law.speeds(vibromap::control::law::Direction::Right), vec![0.1]);
+    assert_eq!(law.speeds(vibromap::control::law::Direction::Left), vec![0.1]);
+}

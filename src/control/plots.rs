@@ -272,8 +272,8 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
                 .collect()
         };
         vec![
-            Series::line("F_s2 (eliminator 2 suspension)", pick(|x| x.f_s2)),
-            Series::line("F_f2 (unbalance force along u2)", pick(|x| x.f_f2)),
+            Series::line("F_s2 on trough", pick(|x| x.f_s2)),
+            Series::line("F_f2 unbalance", pick(|x| x.f_f2)),
         ]
     };
     relative(

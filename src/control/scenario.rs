@@ -292,7 +292,7 @@ pub struct Record {
     /// Trough velocities ẋ, ẏ (m/s).
     pub vx: f64,
     pub vy: f64,
-    /// Force of eliminator 2's suspension on eliminator 2 along u2, −k_f2 f2 − b_f2 ḟ2 (N).
+    /// Force of eliminator 2's suspension on the trough along u2, k_f2 f2 + b_f2 ḟ2 (N).
     pub f_s2: f64,
     /// Centrifugal force of the unbalance projected on u2 (N).
     pub f_f2: f64,
@@ -322,7 +322,8 @@ pub const FORCE_FILTER_TAU: f64 = 0.5;
 fn force_components(conveyor: &Conveyor, s: &State) -> (f64, f64) {
     let b = &s.body;
     let el = &conveyor.body.elim;
-    let f_s2 = el.forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]])[1];
+    // The suspension pushes the eliminator with `forces(..)` and the trough with the opposite.
+    let f_s2 = -el.forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]])[1];
     let (sin, cos) = b.q[PHI].sin_cos();
     let u = conveyor.body.unbalance_forces(sin, cos, b.v[PHI]);
     (f_s2, u[0] * el.c2 + u[1] * el.s2)
