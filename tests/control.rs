@@ -598,4 +598,89 @@ fn lookup_exits_with_status_2_when_the_targets_are_unreachable() {
     assert!((w - exact).abs() < 0.05, "{w} vs {exact}");
     assert!(dir.path().join("law/table.csv").is_file());
     assert!(dir.path().join("law/plots/law_right_0.02.png").is_file());
+    // Two speeds to the right: the ω(mass, velocity) surface of that direction is written too.
+    let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args([
+            "lookup",
+            "--targets",
+            "0.01,0.02,-0.02",
+            "--refine",
+            "0",
+            "--quiet",
+            "--out",
+        ])
+        .arg(dir.path().join("surface"))
+        .arg(dir.path().join("results.csv"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let surface = std::fs::read_to_string(dir.path().join("surface/surface_right.csv")).unwrap();
+    assert_eq!(surface.lines().count(), 1 + 2 * 2, "{surface}");
+    assert!(dir.path().join("surface/plots/surface_right.png").is_file());
+    assert!(
+        !dir.path().join("surface/surface_left.csv").exists(),
+        "one speed to the left makes no surface"
+    );
+    let law = ControlLaw::from_file(&dir.path().join("surface/control-law.toml")).unwrap();
+    let mid = law
+        .omega(Direction::Right, 0.015, 15.0, FitMethod::Pchip)
+        .unwrap();
+    let (lo, hi) = (
+        law.omega(Direction::Right, 0.02, 15.0, FitMethod::Pchip)
+            .unwrap(),
+        law.omega(Direction::Right, 0.01, 15.0, FitMethod::Pchip)
+            .unwrap(),
+    );
+    assert!(mid > lo && mid < hi, "{lo} < {mid} < {hi}");
+}
+
+#[test]
+fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = dir.path().join("tiny.toml");
+    std::fs::write(
+        &study,
+        "name = \"tiny\"\nreplicas = 1\ncontact = \"spring-dashpot\"\nt_settle = 0.05\nt_average = 0.05\n[params.feed]\ncolumns = 2\nlayers = 2\n[axes]\nomega = { from = 133.0, to = 138.0, steps = 3 }\nfeed_mass = [10.0, 20.0]\n",
+    )
+    .unwrap();
+    let run = |input: &std::path::Path, out: &str| {
+        Command::new(env!("CARGO_BIN_EXE_vibromap"))
+            .args([
+                "lookup",
+                "--targets",
+                "0.05,-0.05",
+                "--refine",
+                "0",
+                "--quiet",
+                "--out",
+            ])
+            .arg(dir.path().join(out))
+            .arg(input)
+            .output()
+            .unwrap()
+    };
+    let first = run(&study, "a");
+    for f in ["results.csv", "points.csv", "manifest.json", "table.csv"] {
+        assert!(
+            dir.path().join("a").join(f).is_file(),
+            "{f} missing: {}",
+            String::from_utf8_lossy(&first.stderr)
+        );
+    }
+    // The saved map is a valid input and gives the same table without running anything.
+    let second = run(&dir.path().join("a"), "b");
+    assert_eq!(
+        first.status.code(),
+        second.status.code(),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("a/table.csv")).unwrap(),
+        std::fs::read_to_string(dir.path().join("b/table.csv")).unwrap()
+    );
 }
