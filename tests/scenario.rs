@@ -285,6 +285,12 @@ fn the_shipped_scenarios_and_their_law_load() {
     }
     assert!(n >= 4, "the four paper scenarios are shipped, found {n}");
     let law = vibromap::control::law::ControlLaw::from_file(&dir.join("control-law.toml")).unwrap();
-    assert_eq!(law.speeds(vibromap::control::law::Direction::Right), vec![0.1]);
-    assert_eq!(law.speeds(vibromap::control::law::Direction::Left), vec![0.1]);
+    assert_eq!(
+        law.speeds(vibromap::control::law::Direction::Right),
+        vec![0.1]
+    );
+    assert_eq!(
+        law.speeds(vibromap::control::law::Direction::Left),
+        vec![0.1]
+    );
 }

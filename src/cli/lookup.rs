@@ -409,6 +409,6 @@ fn print_table(table: &[TableRow], targets: &[f64]) {
         println!("{m:>10}  {cells}");
     }
     if table.iter().any(|r| r.status == "not-unique") {
-        println!("  * several roots in the band; the one nearest a direction reversal was taken (see table.csv)");
+        println!("  * several roots in the band; the one nearest the reversal to the other direction was taken (see table.csv)");
     }
 }

@@ -117,7 +117,7 @@ pub struct TableRow {
     pub refinements: u32,
     /// Every bracketed root on the map, `;`-separated (rad/s).
     pub map_roots: String,
-    /// Largest velocity in the target's direction anywhere in the band (m/s).
+    /// Largest velocity in the target's direction anywhere in the usable ω range (m/s).
     pub best_velocity_in_band: f64,
     /// The direction's operating band: first and last map ω of the widest run moving that way.
     pub band_lo: f64,
@@ -402,7 +402,7 @@ pub fn build_law(
                 .fold(f64::NEG_INFINITY, f64::max);
             let best_txt = if best.is_finite() {
                 format!(
-                    "the fastest transport to the {} anywhere in the band is {:.4} m/s",
+                    "the fastest transport to the {} anywhere in the usable ω range is {:.4} m/s",
                     Direction::of_velocity(t).name(),
                     best * t.signum()
                 )

@@ -58,6 +58,8 @@ pub struct ScenarioFile {
 }
 
 /// What sets ω_ss.
+// One value per scenario: the size difference of the variants costs nothing worth a Box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Input {
     OpenLoop(Schedule),
@@ -350,7 +352,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
     let omega0 = match (&sc.input, &controller) {
         (Input::OpenLoop(s), _) => s.value(0.0),
         (_, Some(c)) => c.out.omega_cmd,
-        _ => unreachable!(),
+        _ => unreachable!("a controlled scenario always has a controller"),
     };
     let mut state = conveyor.initial_state(omega0, sc.phi0);
     let mut scratch = conveyor.scratch();
@@ -465,7 +467,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
                 omega_ss_next: s.value(t),
             },
             (_, Some(ctl)) => {
-                // Sample times are counted in steps so that round-off never skips a sample.
+                // Half a step of tolerance keeps round-off in t from skipping or doubling a sample.
                 if t_prev + 0.5 * dt >= next_sample {
                     ctl.sample(t_prev, mass_now, g);
                     next_sample += ctl.config.period;
@@ -475,7 +477,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
                     omega_ss_next: ctl.out.omega_cmd,
                 }
             }
-            _ => unreachable!(),
+            _ => unreachable!("a controlled scenario always has a controller"),
         };
         omega_end = input.omega_ss_next;
         conveyor.step(Scheme::SymplecticEuler, &mut state, &mut scratch, dt, input);
