@@ -7,8 +7,10 @@ pub mod check;
 pub mod compare;
 pub mod converge;
 pub mod frf;
+pub mod lookup;
 pub mod modes;
 pub mod params;
+pub mod scenario;
 pub mod simulate;
 pub mod study;
 
@@ -39,6 +41,10 @@ pub enum Command {
     Bench(bench::Args),
     /// Print the parameter set (defaults, or a --config file resolved against them) as TOML.
     Params(params::Args),
+    /// Control law from a velocity map: ω_ss per feed mass and target velocity (Table 1, Fig. 11).
+    Lookup(lookup::Args),
+    /// Run a time-varying scenario (schedules or the feed-forward controller; Figs. 12–14).
+    Scenario(scenario::Args),
 }
 
 /// An error the user can fix: printed as one message, exit status 2.
@@ -65,6 +71,8 @@ pub fn main() -> i32 {
         Command::Compare(a) => compare::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Params(a) => params::run(a),
+        Command::Lookup(a) => lookup::run(a),
+        Command::Scenario(a) => scenario::run(a),
     };
     match result {
         Ok(()) => 0,
