@@ -6,8 +6,10 @@ pub mod bench;
 pub mod check;
 pub mod converge;
 pub mod frf;
+pub mod merge;
 pub mod modes;
 pub mod simulate;
+pub mod slurm;
 pub mod study;
 
 #[derive(Parser, Debug)]
@@ -29,6 +31,10 @@ pub enum Command {
     Converge(converge::Args),
     /// Run a parameter study (TOML) and write results.csv, points.csv, manifest.json and plots.
     Study(study::Args),
+    /// Combine the shard directories of one study into the results of a single run.
+    Merge(merge::Args),
+    /// Write (and optionally submit) a Slurm job array running a study's shards, and its merge job.
+    Slurm(slurm::Args),
     /// Compare a sample of a study between the CPU reference and the GPU.
     Check(check::Args),
     /// Instance-steps per second of each backend over a range of batch sizes.
@@ -55,6 +61,8 @@ pub fn main() -> i32 {
         Command::Frf(a) => frf::run(a),
         Command::Converge(a) => converge::run(a),
         Command::Study(a) => study::run(a),
+        Command::Merge(a) => merge::run(a),
+        Command::Slurm(a) => slurm::run(a),
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
     };

@@ -1,16 +1,26 @@
-//! `vibromap study`: run a parameter study and write results.csv, points.csv, manifest.json and
-//! plots into the output directory.
+//! `vibromap study`: run a parameter study (or one shard of it) into an output directory, durably:
+//! every finished chunk is saved with a journal entry, `--resume` continues after a crash, kill or
+//! signal, and results.csv, points.csv, manifest.json and plots are written once all is done.
+//! The directory layout and the journal are described in `study::journal`.
 
 use super::usage;
 use crate::engine::gpu::Precision;
-use crate::output::results::{combine_points, csv_bytes, write_atomic, ResultRow, RESULT_COLUMNS};
-use crate::study::run::{choose_engine, run_instances, EngineInfo};
+use crate::output::results::{combine_points, csv_bytes, write_atomic, ResultRow};
+use crate::study::journal::{
+    Damage, FileSum, Journal, Session, CHUNK_DIR, JOURNAL_FILE, OUTPUT_FILES,
+};
+use crate::study::run::{
+    choose_engine, chunk_size, spawn_worker, ChunkJob, EngineInfo, WorkerEvent,
+};
+use crate::study::shard::ShardSpec;
 use crate::study::{Backend, Study, EMBEDDED_QUICK_STUDY};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
-use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -25,6 +35,22 @@ pub struct Args {
     /// Override the study's GPU precision.
     #[arg(long, value_enum)]
     pub precision: Option<Precision>,
+    /// Continue the study already in `--out` (from its journal); starts it when `--out` is empty.
+    #[arg(long, conflicts_with = "force")]
+    pub resume: bool,
+    /// With `--resume`: compute again the chunks whose files are missing or damaged, and assemble
+    /// results.csv again, instead of refusing.
+    #[arg(long, requires = "resume")]
+    pub repair: bool,
+    /// Delete the study outputs already in `--out` (journal, chunks, results, plots) and start over.
+    #[arg(long)]
+    pub force: bool,
+    /// Run only shard K of N (round-robin over the grid index); combine with `vibromap merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<ShardSpec>,
+    /// Instances per chunk, the unit of saved progress (default: 8 per CPU thread, 16384 on a GPU).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub chunk_size: Option<u64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -38,11 +64,41 @@ pub struct Manifest<'a> {
     pub study: &'a Study,
     pub instances: usize,
     pub engine: EngineInfo,
+    /// Compute time summed over chunks (and shards): what the rows cost, whatever the
+    /// interruptions.
     pub wall_time_s: f64,
     pub instance_steps: u64,
     pub instance_steps_per_s: f64,
     pub status_counts: std::collections::BTreeMap<String, usize>,
     pub files: Vec<String>,
+    /// Set when this directory holds one shard of the study.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shard: Option<ShardSpec>,
+    /// Each invocation that worked on this directory and its engine.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sessions: Vec<Session>,
+    /// Set by `vibromap merge`: the shards combined.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub shards: Vec<ShardRecord>,
+}
+
+/// One shard as the merged manifest records it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ShardRecord {
+    pub dir: String,
+    pub shard: ShardSpec,
+    pub instances: usize,
+    pub wall_time_s: f64,
+    pub sessions: Vec<Session>,
+}
+
+/// How a run came to have its rows: the manifest fields that are not the rows themselves.
+pub struct RunRecord {
+    pub engine: EngineInfo,
+    pub wall_time_s: f64,
+    pub shard: Option<ShardSpec>,
+    pub sessions: Vec<Session>,
+    pub shards: Vec<ShardRecord>,
 }
 
 pub fn load_study(file: Option<&Path>) -> anyhow::Result<Study> {
@@ -60,58 +116,400 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(p) = a.precision {
         study.precision = p;
     }
-    std::fs::create_dir_all(&a.out).map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
+    let resume_cmd = resume_command(&a);
+    let all = study.instances();
+    let mine = match a.shard {
+        Some(s) => s.select(&all),
+        None => all,
+    };
+    if mine.is_empty() {
+        return Err(usage(format!("`--shard {}`: the study has only {} instances, so this shard has none; use at most {} shards", a.shard.unwrap(), study.len(), study.len())));
+    }
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
+    let existing = open_existing(&a, &study)?;
+    if let Some(j) = existing
+        .as_ref()
+        .filter(|j| j.all_chunks_done() && j.results.is_some())
+    {
+        eprintln!(
+            "nothing to do: {} holds the finished study `{}` ({} instances)",
+            a.out.display(),
+            j.study.name,
+            j.instances
+        );
+        return Ok(());
+    }
+
+    // Signals only set a flag; the loop below notices within a tenth of a second.
+    let signal = Arc::new(AtomicUsize::new(0));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_usize(sig, signal.clone(), sig as usize)
+            .context("installing signal handlers")?;
+    }
+
     let (engine, fallback) = choose_engine(study.backend, study.precision).map_err(usage)?;
     let info = engine.info(study.precision, fallback);
-    let instances = study.instances();
-    let total = study.total_steps();
+    let mut journal = match existing {
+        Some(j) => {
+            if a.chunk_size.is_some_and(|c| c as usize != j.chunk_size) {
+                eprintln!(
+                    "note: keeping the journal's chunk size {} (a resumed study keeps its chunks)",
+                    j.chunk_size
+                );
+            }
+            j
+        }
+        None => {
+            let cs = a
+                .chunk_size
+                .map(|c| c as usize)
+                .unwrap_or_else(|| chunk_size(&engine));
+            let j = Journal::new(&study, a.shard, mine.len(), cs);
+            start_directory(&a.out, &j)?;
+            j
+        }
+    };
+    journal.sessions.push(Session {
+        started_unix_s: unix_now(),
+        engine: info.clone(),
+    });
+    let mut session = journal.sessions.len() - 1;
+    let missing = journal.missing_chunks();
+    let steps = study.timing.total_steps();
+    let left: usize = missing.iter().map(|&c| journal.chunk_range(c).len()).sum();
+    let what = match a.shard {
+        Some(s) => format!(
+            "shard {s} of study `{}`: {} of its {} instances",
+            study.name,
+            mine.len(),
+            study.len()
+        ),
+        None => format!("study `{}`: {} instances", study.name, mine.len()),
+    };
     eprintln!(
-        "study `{}`: {} instances × {} steps on {} ({}, {:?})",
-        study.name,
-        instances.len(),
-        study.timing.total_steps(),
-        info.backend,
-        info.adapter,
-        info.precision
+        "{what} × {steps} steps on {} ({}, {:?})",
+        info.backend, info.adapter, info.precision
     );
-    let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% {msg} ETA {eta}")
+    if journal.instances_done() > 0 {
+        eprintln!(
+            "resuming: {} of {} instances already done, {left} to go",
+            journal.instances_done(),
+            journal.instances
+        );
+    }
+
+    if !missing.is_empty() {
+        let bar = if a.quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(left as u64 * steps)
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {percent:>3}% {msg} ETA {eta}",
+            )
             .unwrap()
             .progress_chars("=> "),
-    );
-    // Finished rows go to a partial file as each chunk completes, so an interrupted run keeps them.
-    let partial_path = a.out.join("results.partial.csv");
-    let mut partial = std::fs::File::create(&partial_path).map_err(|e| usage(format!("`--out`: cannot write into {}: {e}", a.out.display())))?;
-    writeln!(partial, "{}", RESULT_COLUMNS.join(","))?;
-    let started = std::time::Instant::now();
-    let mut rows: Vec<ResultRow> = Vec::with_capacity(instances.len());
-    let progress = |steps: u64| bar.inc(steps);
-    run_instances(&study, &engine, study.precision, &instances, &progress, &mut |chunk, stats| {
-        let new: Vec<ResultRow> = chunk.iter().zip(stats).map(|(i, s)| ResultRow::new(i, s)).collect();
-        let bytes = csv_bytes(&new)?;
-        // Skip the header line csv_bytes writes.
-        let body = bytes.iter().position(|&b| b == b'\n').map(|p| &bytes[p + 1..]).unwrap_or(&[]);
-        partial.write_all(body)?;
-        partial.flush()?;
-        rows.extend(new);
-        Ok(())
-    })?;
-    bar.finish_and_clear();
-    let wall = started.elapsed().as_secs_f64();
-    drop(partial);
-    let files = write_outputs(&a.out, &study, &rows, info, wall, total)?;
-    let _ = std::fs::remove_file(&partial_path);
+        );
+        let jobs: Vec<ChunkJob> = missing
+            .iter()
+            .map(|&c| ChunkJob {
+                chunk: c,
+                instances: mine[journal.chunk_range(c)].to_vec(),
+            })
+            .collect();
+        let progress_bar = bar.clone();
+        let events = spawn_worker(
+            study.clone(),
+            engine,
+            study.precision,
+            study.backend == Backend::Auto,
+            jobs,
+            Arc::new(move |s| progress_bar.inc(s)),
+            signal.clone(),
+        );
+        let out = a.out.clone();
+        let mut handle = |ev: WorkerEvent, journal: &mut Journal| -> anyhow::Result<()> {
+            match ev {
+                WorkerEvent::Done {
+                    chunk,
+                    instances,
+                    stats,
+                    wall_s,
+                } => {
+                    let rows: Vec<ResultRow> = instances
+                        .iter()
+                        .zip(&stats)
+                        .map(|(i, s)| ResultRow::new(i, s))
+                        .collect();
+                    journal
+                        .record_chunk(&out, chunk, &rows, session, wall_s)
+                        .map_err(|e| write_failure(e, &out, journal, &resume_cmd))
+                }
+                WorkerEvent::FellBack {
+                    chunk,
+                    reason,
+                    engine,
+                } => {
+                    bar.suspend(|| eprintln!("warning: the GPU failed at chunk {chunk} ({reason}); running this chunk and the rest on the CPU in f64"));
+                    journal.sessions.push(Session {
+                        started_unix_s: unix_now(),
+                        engine,
+                    });
+                    session = journal.sessions.len() - 1;
+                    Ok(())
+                }
+                WorkerEvent::GpuFailed { chunk, error } => {
+                    bar.abandon();
+                    Err(anyhow::anyhow!(
+                        "the GPU failed on chunk {chunk} ({error}); {} of {} instances are saved in {}; resume on the CPU with `{resume_cmd} --backend cpu`, or with `{resume_cmd}` once the GPU works again",
+                        journal.instances_done(),
+                        journal.instances,
+                        out.display()
+                    ))
+                }
+            }
+        };
+        loop {
+            match events.recv_timeout(Duration::from_millis(100)) {
+                Ok(ev) => handle(ev, &mut journal)?,
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            }
+            let sig = signal.load(Ordering::SeqCst);
+            if sig != 0 {
+                // Keep what already finished; only the chunk being computed is dropped (the
+                // worker starts no new one once `signal` is set).
+                while let Ok(ev) = events.try_recv() {
+                    handle(ev, &mut journal)?;
+                }
+                bar.abandon();
+                let name = if sig == signal_hook::consts::SIGINT as usize {
+                    "SIGINT"
+                } else {
+                    "SIGTERM"
+                };
+                eprintln!(
+                    "interrupted by {name}: {} of {} instances are saved in {} (the chunk in flight was dropped); resume with `{resume_cmd}`",
+                    journal.instances_done(),
+                    journal.instances,
+                    a.out.display()
+                );
+                std::process::exit(128 + sig as i32);
+            }
+        }
+        bar.finish_and_clear();
+        anyhow::ensure!(journal.all_chunks_done(), "the study's worker thread stopped before every chunk was done; resume with `{resume_cmd}`");
+    }
+
+    let rows = journal.read_rows(&a.out)?;
+    let wall: f64 = journal.chunks.iter().map(|c| c.wall_s).sum();
+    let record = RunRecord {
+        engine: info,
+        wall_time_s: wall,
+        shard: a.shard,
+        sessions: journal.sessions.clone(),
+        shards: Vec::new(),
+    };
+    let (files, results) = write_outputs(&a.out, &study, &rows, record)
+        .map_err(|e| write_failure(e, &a.out, &journal, &resume_cmd))?;
+    journal.results = Some(results);
+    journal
+        .save(&a.out)
+        .map_err(|e| write_failure(e, &a.out, &journal, &resume_cmd))?;
     let counts = count_status(&rows);
     eprintln!(
-        "done in {wall:.1} s ({:.3e} instance-steps/s): {}",
-        total as f64 / wall,
-        counts.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
+        "done: {} instances, {wall:.1} s of compute ({:.3e} instance-steps/s): {}",
+        rows.len(),
+        (rows.len() as u64 * steps) as f64 / wall.max(1e-9),
+        counts
+            .iter()
+            .map(|(k, v)| format!("{v} {k}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     for f in files {
         println!("{}", a.out.join(f).display());
     }
     Ok(())
+}
+
+/// Decide what `--out` may be used for: the journal to continue, `None` to start afresh (after
+/// clearing it under `--force`), or a refusal that names the flag that would help. Nothing is
+/// modified unless the run may go ahead.
+fn open_existing(a: &Args, study: &Study) -> anyhow::Result<Option<Journal>> {
+    let dir = &a.out;
+    let shown = dir.display();
+    if a.force {
+        clear_outputs(dir).map_err(|e| usage(format!("`--force`: cannot clear {shown}: {e}")))?;
+        return Ok(None);
+    }
+    let journal = Journal::load(dir).map_err(|e| {
+        usage(format!(
+            "`--out`: {e}; use --force to start the study over in {shown}"
+        ))
+    })?;
+    let Some(mut j) = journal else {
+        if let Some(f) = OUTPUT_FILES
+            .iter()
+            .chain(&["results.partial.csv", CHUNK_DIR])
+            .find(|f| dir.join(f).exists())
+        {
+            return Err(usage(format!(
+                "`--out`: {shown} already holds study outputs ({f}) but no {JOURNAL_FILE}, so they cannot be continued; use --force to overwrite them or choose another --out"
+            )));
+        }
+        return Ok(None);
+    };
+    let progress = format!("{} of {} instances done", j.instances_done(), j.instances);
+    let held = match j.shard {
+        Some(s) => format!("shard {s} of study `{}`", j.study.name),
+        None => format!("study `{}`", j.study.name),
+    };
+    if !a.resume {
+        return Err(usage(format!("`--out`: {shown} already holds {held} ({progress}); use --resume to continue it or --force to start over")));
+    }
+    if j.version != env!("CARGO_PKG_VERSION") {
+        return Err(usage(format!(
+            "`--resume`: {shown} holds {held} started by vibromap {}, this is {}; finish it with that version, or use --force to start over",
+            j.version,
+            env!("CARGO_PKG_VERSION")
+        )));
+    }
+    if j.fingerprint != crate::study::journal::fingerprint(study) {
+        return Err(usage(format!(
+            "`--resume`: {shown} holds another study ({held}, {progress}) than the one given; resume it with its own study file, or use --force to overwrite it"
+        )));
+    }
+    if j.shard != a.shard {
+        let given = a
+            .shard
+            .map(|s| format!("--shard {s}"))
+            .unwrap_or_else(|| "no --shard".into());
+        let want = j
+            .shard
+            .map(|s| format!("--shard {s}"))
+            .unwrap_or_else(|| "no --shard".into());
+        return Err(usage(format!(
+            "`--resume`: {shown} holds {held}, but the command has {given}; resume it with {want}"
+        )));
+    }
+    let damage = j.verify(dir);
+    if !damage.is_empty() {
+        if !a.repair {
+            return Err(usage(damage_message(dir, &j, &damage)));
+        }
+        let lost: usize = damage
+            .iter()
+            .filter_map(|d| d.chunk)
+            .map(|c| j.chunk_range(c).len())
+            .sum();
+        eprintln!("repairing: {} damaged file(s); computing {lost} instances again and assembling results.csv again", damage.len());
+        j.drop_damaged(&damage);
+        j.save(dir)
+            .map_err(|e| usage(format!("`--out`: cannot write into {shown}: {e:#}")))?;
+    }
+    Ok(Some(j))
+}
+
+fn damage_message(dir: &Path, j: &Journal, damage: &[Damage]) -> String {
+    let list: Vec<String> = damage
+        .iter()
+        .map(|d| format!("{} ({})", d.file, d.what))
+        .collect();
+    let lost: usize = damage
+        .iter()
+        .filter_map(|d| d.chunk)
+        .map(|c| j.chunk_range(c).len())
+        .sum();
+    let fix = if lost > 0 {
+        format!("rerun with --resume --repair to compute those {lost} instances again and keep the other {}", j.instances_done() - lost)
+    } else {
+        "rerun with --resume --repair to assemble it again from the chunks (nothing needs computing)".to_string()
+    };
+    format!("`--resume`: {} holds damaged files: {}; nothing was changed; {fix}, or use --force to start over", dir.display(), list.join(", "))
+}
+
+/// Create the journal and the chunk directory of a fresh study; failures here mean `--out`
+/// cannot be written.
+fn start_directory(dir: &Path, j: &Journal) -> anyhow::Result<()> {
+    let cannot = |e: &dyn std::fmt::Display| {
+        usage(format!("`--out`: cannot write into {}: {e}", dir.display()))
+    };
+    std::fs::create_dir_all(dir.join(CHUNK_DIR)).map_err(|e| cannot(&e))?;
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    j.save(dir).map_err(|e| cannot(&format!("{e:#}")))
+}
+
+/// Remove what a study writes into `dir`, and nothing else: a user's other files stay.
+fn clear_outputs(dir: &Path) -> std::io::Result<()> {
+    for f in OUTPUT_FILES
+        .iter()
+        .chain(&[JOURNAL_FILE, CHUNK_DIR, "results.partial.csv"])
+    {
+        let p = dir.join(f);
+        match std::fs::symlink_metadata(&p) {
+            Ok(m) if m.is_dir() => std::fs::remove_dir_all(&p)?,
+            Ok(_) => std::fs::remove_file(&p)?,
+            Err(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// A failed write into the output directory: a usage error (exit status 2) that says whether the
+/// disk is full, what is saved and how to go on.
+fn write_failure(e: anyhow::Error, dir: &Path, j: &Journal, resume_cmd: &str) -> anyhow::Error {
+    let os = e
+        .chain()
+        .find_map(|c| c.downcast_ref::<std::io::Error>())
+        .and_then(|io| io.raw_os_error());
+    let why = match os {
+        Some(28) | Some(122) => "the disk is full",
+        Some(27) => "a file-size limit was reached",
+        _ => "a write failed",
+    };
+    usage(format!(
+        "`--out`: cannot write into {}: {why} ({e:#}); {} of {} instances are saved there; make room and resume with `{resume_cmd}`",
+        dir.display(),
+        j.instances_done(),
+        j.instances
+    ))
+}
+
+/// The command that continues this run, for messages.
+fn resume_command(a: &Args) -> String {
+    let mut parts = vec!["vibromap".to_string(), "study".to_string()];
+    if let Some(f) = &a.file {
+        parts.push(shell_word(&f.display().to_string()));
+    }
+    parts.push("--out".into());
+    parts.push(shell_word(&a.out.display().to_string()));
+    if let Some(s) = a.shard {
+        parts.push(format!("--shard {s}"));
+    }
+    parts.push("--resume".into());
+    parts.join(" ")
+}
+
+pub fn shell_word(s: &str) -> String {
+    if s.chars()
+        .all(|c| c.is_ascii_alphanumeric() || "/._-+=:,".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+fn unix_now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
 }
 
 pub fn count_status(rows: &[ResultRow]) -> std::collections::BTreeMap<String, usize> {
@@ -122,26 +520,45 @@ pub fn count_status(rows: &[ResultRow]) -> std::collections::BTreeMap<String, us
     m
 }
 
-/// results.csv, points.csv, plots and manifest.json (last, so its presence means a complete run).
-pub fn write_outputs(dir: &Path, study: &Study, rows: &[ResultRow], engine: EngineInfo, wall: f64, steps: u64) -> anyhow::Result<Vec<String>> {
-    let mut files = vec!["results.csv".to_string(), "points.csv".to_string()];
-    write_atomic(&dir.join("results.csv"), &csv_bytes(rows)?)?;
-    let points = combine_points(rows);
-    write_atomic(&dir.join("points.csv"), &csv_bytes(&points)?)?;
-    files.extend(crate::output::study_plots::write(dir, study, &points).context("writing plots")?);
+/// results.csv, then (for a whole study, not a shard) points.csv and plots, then manifest.json
+/// (last, so its presence means a complete run). Returns the files written and results.csv's sum.
+pub fn write_outputs(
+    dir: &Path,
+    study: &Study,
+    rows: &[ResultRow],
+    record: RunRecord,
+) -> anyhow::Result<(Vec<String>, FileSum)> {
+    let mut files = vec!["results.csv".to_string()];
+    let results = csv_bytes(rows)?;
+    write_atomic(&dir.join("results.csv"), &results)?;
+    if record.shard.is_none() {
+        files.push("points.csv".into());
+        let points = combine_points(rows);
+        write_atomic(&dir.join("points.csv"), &csv_bytes(&points)?)?;
+        files.extend(
+            crate::output::study_plots::write(dir, study, &points).context("writing plots")?,
+        );
+    }
     files.push("manifest.json".into());
+    let steps = rows.len() as u64 * study.timing.total_steps();
     let manifest = Manifest {
         program: "vibromap",
         version: env!("CARGO_PKG_VERSION"),
         study,
         instances: rows.len(),
-        engine,
-        wall_time_s: wall,
+        engine: record.engine,
+        wall_time_s: record.wall_time_s,
         instance_steps: steps,
-        instance_steps_per_s: steps as f64 / wall.max(1e-9),
+        instance_steps_per_s: steps as f64 / record.wall_time_s.max(1e-9),
         status_counts: count_status(rows),
         files: files.clone(),
+        shard: record.shard,
+        sessions: record.sessions,
+        shards: record.shards,
     };
-    write_atomic(&dir.join("manifest.json"), serde_json::to_string_pretty(&manifest)?.as_bytes())?;
-    Ok(files)
+    write_atomic(
+        &dir.join("manifest.json"),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    Ok((files, FileSum::of(&results)))
 }

@@ -1,7 +1,9 @@
 //! Study files: parsing and validating a parameter study (TOML), resolving its defaults and
 //! expanding it into the grid of instances every backend runs.
 
+pub mod journal;
 pub mod run;
+pub mod shard;
 
 use crate::engine::cpu::{default_dt, replica_phase, Timing, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE};
 use crate::engine::gpu::Precision;

@@ -1,12 +1,13 @@
 //! Running a study: choosing the backend (GPU, or all CPU cores), splitting the grid into chunks,
-//! reporting progress and handing finished chunks to the caller as they complete.
+//! reporting progress and handing finished chunks to the caller as they complete, and what
+//! happens when the GPU fails part-way (stop, or continue on the CPU under `backend = "auto"`).
 
 use super::{Backend, Instance, Study};
 use crate::engine::cpu::{run_instance, RunSpec};
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::Stats;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The engine a study actually runs on.
 pub enum Engine {
@@ -15,9 +16,9 @@ pub enum Engine {
 }
 
 /// What the manifest records about the engine.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct EngineInfo {
-    pub backend: &'static str,
+    pub backend: String,
     pub adapter: String,
     pub precision: Precision,
     /// Why the requested backend was not used, if it was not.
@@ -28,12 +29,17 @@ impl Engine {
     pub fn info(&self, precision: Precision, fallback_reason: Option<String>) -> EngineInfo {
         match self {
             Engine::Cpu => EngineInfo {
-                backend: "cpu",
+                backend: "cpu".into(),
                 adapter: format!("{} CPU threads (rayon)", rayon::current_num_threads()),
                 precision: Precision::F64,
                 fallback_reason,
             },
-            Engine::Gpu(g) => EngineInfo { backend: "gpu", adapter: g.adapter_name(), precision, fallback_reason },
+            Engine::Gpu(g) => EngineInfo {
+                backend: "gpu".into(),
+                adapter: g.adapter_name(),
+                precision,
+                fallback_reason,
+            },
         }
     }
 }
@@ -41,7 +47,10 @@ impl Engine {
 /// Pick the engine for `requested`. `auto` takes a hardware GPU when one works (and has f64 when
 /// f64 is asked for) and otherwise falls back to the CPU with one warning line on stderr; `gpu`
 /// fails with the reason instead.
-pub fn choose_engine(requested: Backend, precision: Precision) -> Result<(Engine, Option<String>), String> {
+pub fn choose_engine(
+    requested: Backend,
+    precision: Precision,
+) -> Result<(Engine, Option<String>), String> {
     match requested {
         Backend::Cpu => Ok((Engine::Cpu, None)),
         Backend::Gpu => {
@@ -56,8 +65,15 @@ pub fn choose_engine(requested: Backend, precision: Precision) -> Result<(Engine
         }
         Backend::Auto => {
             let reason = match GpuEngine::new() {
-                Ok(g) if g.is_software() => format!("the only adapter is the software renderer {}", g.adapter_name()),
-                Ok(g) if precision == Precision::F64 && !g.supports_f64() => format!("{} has no SHADER_F64 for precision = \"f64\"", g.adapter_name()),
+                // The failure hook needs a GPU to fail; CI has only the software one.
+                Ok(g) if g.is_software() && gpu_failure_hook().is_none() => format!(
+                    "the only adapter is the software renderer {}",
+                    g.adapter_name()
+                ),
+                Ok(g) if precision == Precision::F64 && !g.supports_f64() => format!(
+                    "{} has no SHADER_F64 for precision = \"f64\"",
+                    g.adapter_name()
+                ),
                 Ok(g) => return Ok((Engine::Gpu(Box::new(g)), None)),
                 Err(e) => e.to_string(),
             };
@@ -114,7 +130,11 @@ fn run_chunk(
         Engine::Gpu(g) => {
             let gi: Vec<GpuInstance> = chunk
                 .iter()
-                .map(|inst| GpuInstance { params: study.params_for(inst), omega_ss: inst.omega_ss, phi0: inst.phi0 })
+                .map(|inst| GpuInstance {
+                    params: study.params_for(inst),
+                    omega_ss: inst.omega_ss,
+                    phi0: inst.phi0,
+                })
                 .collect();
             let mut reported = 0u64;
             let n = chunk.len() as u64;
@@ -122,10 +142,143 @@ fn run_chunk(
                 progress((done - reported) * n);
                 reported = done;
             };
-            let out = g.run_protocol(&gi, &study.timing, precision, &mut cb).map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;
+            let out = g
+                .run_protocol(&gi, &study.timing, precision, &mut cb)
+                .map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;
             Ok(out)
         }
     }
+}
+
+/// Test hook: `VIBROMAP_FAIL_GPU_AFTER_CHUNKS=N` makes every GPU chunk after the first `N` fail
+/// as a lost device would, so the stop-and-resume and CPU-fallback paths can be tested on any
+/// adapter. While it is set, `backend = "auto"` also accepts a software adapter (CI has only
+/// lavapipe). Read here and nowhere else.
+pub fn gpu_failure_hook() -> Option<usize> {
+    static HOOK: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
+    *HOOK.get_or_init(|| {
+        std::env::var("VIBROMAP_FAIL_GPU_AFTER_CHUNKS")
+            .ok()
+            .and_then(|v| v.trim().parse().ok())
+    })
+}
+
+/// One chunk of work for [`spawn_worker`]: chunk number and its instances.
+pub struct ChunkJob {
+    pub chunk: usize,
+    pub instances: Vec<Instance>,
+}
+
+/// What the worker thread reports, in order.
+pub enum WorkerEvent {
+    /// A chunk finished; `wall_s` is its compute time.
+    Done {
+        chunk: usize,
+        instances: Vec<Instance>,
+        stats: Vec<Stats>,
+        wall_s: f64,
+    },
+    /// The GPU failed and `backend = "auto"` allows the CPU: this chunk and all later ones run on
+    /// `engine` from now on.
+    FellBack {
+        chunk: usize,
+        reason: String,
+        engine: EngineInfo,
+    },
+    /// The GPU failed and the study must stop; no later chunk will come.
+    GpuFailed { chunk: usize, error: String },
+}
+
+/// Compute `jobs` one chunk after another on a background thread, so the caller's thread stays
+/// free to write results and to react to signals (a signal must not wait for a chunk that takes
+/// minutes). Events arrive on the returned channel; it closes when the work is done. No new
+/// chunk starts once `stop` is non-zero, and the channel holds at most two finished chunks, so
+/// after a stop the caller has a bounded number of chunks left to save.
+pub fn spawn_worker(
+    study: Study,
+    engine: Engine,
+    precision: Precision,
+    cpu_fallback: bool,
+    jobs: Vec<ChunkJob>,
+    progress: std::sync::Arc<dyn Fn(u64) + Send + Sync>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+) -> std::sync::mpsc::Receiver<WorkerEvent> {
+    let (tx, rx) = std::sync::mpsc::sync_channel(2);
+    std::thread::spawn(move || {
+        let steps = study.timing.total_steps();
+        let mut engine = engine;
+        let mut gpu_chunks_done = 0usize;
+        for job in jobs {
+            if stop.load(std::sync::atomic::Ordering::SeqCst) != 0 {
+                return;
+            }
+            let started = std::time::Instant::now();
+            let result = match (&engine, gpu_failure_hook()) {
+                (Engine::Gpu(_), Some(n)) if gpu_chunks_done >= n => {
+                    Err(anyhow::anyhow!("GPU run failed: GPU device error: device lost (injected by VIBROMAP_FAIL_GPU_AFTER_CHUNKS={n})"))
+                }
+                _ => run_chunk(&study, &engine, precision, &job.instances, &*progress, steps),
+            };
+            let stats = match result {
+                Ok(s) => s,
+                Err(e) if cpu_fallback && matches!(engine, Engine::Gpu(_)) => {
+                    let reason = format!("{e:#}");
+                    engine = Engine::Cpu;
+                    let info = engine.info(precision, Some(reason.clone()));
+                    if tx
+                        .send(WorkerEvent::FellBack {
+                            chunk: job.chunk,
+                            reason,
+                            engine: info,
+                        })
+                        .is_err()
+                    {
+                        return;
+                    }
+                    match run_chunk(
+                        &study,
+                        &engine,
+                        precision,
+                        &job.instances,
+                        &*progress,
+                        steps,
+                    ) {
+                        Ok(s) => s,
+                        Err(e) => {
+                            let _ = tx.send(WorkerEvent::GpuFailed {
+                                chunk: job.chunk,
+                                error: format!("{e:#}"),
+                            });
+                            return;
+                        }
+                    }
+                }
+                Err(e) => {
+                    let _ = tx.send(WorkerEvent::GpuFailed {
+                        chunk: job.chunk,
+                        error: format!("{e:#}"),
+                    });
+                    return;
+                }
+            };
+            if matches!(engine, Engine::Gpu(_)) {
+                gpu_chunks_done += 1;
+            }
+            let wall_s = started.elapsed().as_secs_f64();
+            if tx
+                .send(WorkerEvent::Done {
+                    chunk: job.chunk,
+                    instances: job.instances,
+                    stats,
+                    wall_s,
+                })
+                .is_err()
+            {
+                return;
+            }
+        }
+    });
+    rx
 }
 
 /// A row's status.

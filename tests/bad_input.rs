@@ -1,0 +1,351 @@
+//! The bad-input table of docs/BAD-INPUT.md, through the CLI: every case exits with status 2 and a
+//! message naming the problem and the way out, and leaves what was already computed untouched.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn vibromap(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "status {:?}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn refused(o: &Output, must: &[&str]) -> String {
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    for m in must {
+        assert!(stderr.contains(m), "expected `{m}` in: {stderr}");
+    }
+    assert_eq!(
+        stderr.lines().filter(|l| l.starts_with("error:")).count(),
+        1,
+        "one error line: {stderr}"
+    );
+    stderr
+}
+
+const TINY: &str = r#"
+name = "tiny"
+replicas = 2
+dt = 1e-5
+t_settle = 0.02
+t_average = 0.02
+contact = "spring-dashpot"
+backend = "cpu"
+
+[axes]
+omega = [133.2, 138.0]
+feed_mass = [10.0, 20.0, 30.0]
+"#;
+
+/// Every file under `dir` with its bytes: to show that a refused command changed nothing.
+fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn bad_study_files_are_refused_and_leave_a_finished_study_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "res", "--quiet"],
+        d,
+    ));
+    let before = snapshot(&d.join("res"));
+    let cases: [(&str, String, &[&str]); 8] = [
+        (
+            "malformed TOML",
+            TINY.replace("[axes]", "[axes"),
+            &["line 10", "column"],
+        ),
+        (
+            "unknown key",
+            TINY.replace("replicas", "replica"),
+            &["replica", "unknown field"],
+        ),
+        (
+            "wrong type",
+            TINY.replace("replicas = 2", "replicas = \"two\""),
+            &["replicas", "line 3"],
+        ),
+        (
+            "empty axis",
+            TINY.replace("omega = [133.2, 138.0]", "omega = []"),
+            &["axes.omega", "empty"],
+        ),
+        (
+            "non-finite value",
+            TINY.to_owned() + "[params.feed]\nstiffness = nan\n",
+            &["params.feed.stiffness", "finite"],
+        ),
+        (
+            "non-physical value",
+            TINY.to_owned() + "[params.feed]\nrestitution = 1.5\n",
+            &["params.feed.restitution", "(0, 1]"],
+        ),
+        (
+            "negative axis value",
+            TINY.replace("10.0, 20.0", "-10.0, 20.0"),
+            &["axes.feed_mass", ">= 0"],
+        ),
+        (
+            "step beyond the stability limit",
+            TINY.replace("dt = 1e-5", "dt = 1e-3")
+                .replace("t_average = 0.02", "t_average = 1.0"),
+            &["`dt`", "stability limit", "k_s", "use dt <="],
+        ),
+    ];
+    for (what, text, must) in cases {
+        std::fs::write(d.join("bad.toml"), text).unwrap();
+        let e = refused(
+            &vibromap(
+                &["study", "bad.toml", "--out", "res", "--quiet", "--resume"],
+                d,
+            ),
+            must,
+        );
+        eprintln!("{what}: {e}");
+        assert_eq!(
+            snapshot(&d.join("res")),
+            before,
+            "{what} changed the finished study"
+        );
+    }
+}
+
+#[test]
+fn output_directories_that_cannot_be_used_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    std::fs::write(d.join("other.toml"), TINY.replace("138.0", "139.0")).unwrap();
+    std::fs::write(d.join("file"), "not a directory").unwrap();
+    refused(
+        &vibromap(&["study", "t.toml", "--out", "file/res", "--quiet"], d),
+        &["`--out`", "file/res"],
+    );
+
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "res", "--quiet"],
+        d,
+    ));
+    let before = snapshot(&d.join("res"));
+    refused(
+        &vibromap(&["study", "t.toml", "--out", "res", "--quiet"], d),
+        &["already holds study `tiny`", "--resume", "--force"],
+    );
+    refused(
+        &vibromap(
+            &["study", "other.toml", "--out", "res", "--quiet", "--resume"],
+            d,
+        ),
+        &["another study", "--force"],
+    );
+    refused(
+        &vibromap(
+            &[
+                "study", "t.toml", "--out", "res", "--quiet", "--resume", "--shard", "1/2",
+            ],
+            d,
+        ),
+        &["no --shard"],
+    );
+    assert_eq!(snapshot(&d.join("res")), before);
+    // Outputs without a journal (an older run, or a merge) cannot be continued either.
+    std::fs::create_dir(d.join("old")).unwrap();
+    std::fs::write(d.join("old/results.csv"), "index\n").unwrap();
+    refused(
+        &vibromap(
+            &["study", "t.toml", "--out", "old", "--quiet", "--resume"],
+            d,
+        ),
+        &["no journal.json", "--force"],
+    );
+    // --force overwrites the study's files and nothing else.
+    std::fs::write(d.join("res/notes.txt"), "mine").unwrap();
+    ok(&vibromap(
+        &["study", "other.toml", "--out", "res", "--quiet", "--force"],
+        d,
+    ));
+    assert_eq!(
+        std::fs::read_to_string(d.join("res/notes.txt")).unwrap(),
+        "mine"
+    );
+}
+
+#[test]
+fn damaged_chunks_and_a_truncated_results_file_are_caught_before_resuming() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "ref", "--quiet"],
+        d,
+    ));
+    let reference = std::fs::read(d.join("ref/results.csv")).unwrap();
+
+    // A finished study whose results.csv was cut short by hand.
+    ok(&vibromap(
+        &[
+            "study",
+            "t.toml",
+            "--out",
+            "res",
+            "--quiet",
+            "--chunk-size",
+            "4",
+        ],
+        d,
+    ));
+    let results = d.join("res/results.csv");
+    let full = std::fs::read(&results).unwrap();
+    std::fs::write(&results, &full[..full.len() / 2]).unwrap();
+    let before = snapshot(&d.join("res"));
+    refused(
+        &vibromap(
+            &["study", "t.toml", "--out", "res", "--quiet", "--resume"],
+            d,
+        ),
+        &["damaged", "results.csv", "truncated", "--repair"],
+    );
+    assert_eq!(snapshot(&d.join("res")), before);
+    ok(&vibromap(
+        &[
+            "study", "t.toml", "--out", "res", "--quiet", "--resume", "--repair",
+        ],
+        d,
+    ));
+    assert!(std::fs::read(&results).unwrap() == reference);
+
+    // A chunk file edited: its checksum no longer matches.
+    let chunk = d.join("res/chunks/chunk-000001.csv");
+    let mut bytes = std::fs::read(&chunk).unwrap();
+    let last = bytes.len() - 3;
+    bytes[last] = if bytes[last] == b'1' { b'2' } else { b'1' };
+    std::fs::write(&chunk, &bytes).unwrap();
+    std::fs::remove_file(d.join("res/chunks/chunk-000002.csv")).unwrap();
+    refused(
+        &vibromap(
+            &["study", "t.toml", "--out", "res", "--quiet", "--resume"],
+            d,
+        ),
+        &[
+            "chunks/chunk-000001.csv (checksum",
+            "chunks/chunk-000002.csv (missing)",
+            "compute those 8 instances again and keep the other 4",
+        ],
+    );
+    ok(&vibromap(
+        &[
+            "study", "t.toml", "--out", "res", "--quiet", "--resume", "--repair",
+        ],
+        d,
+    ));
+    assert!(std::fs::read(&results).unwrap() == reference);
+}
+
+#[test]
+fn a_disk_that_fills_up_mid_run_stops_with_the_work_saved() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&vibromap(
+        &[
+            "study",
+            "t.toml",
+            "--out",
+            "ref",
+            "--quiet",
+            "--chunk-size",
+            "1",
+        ],
+        d,
+    ));
+    let journal_len = std::fs::metadata(d.join("ref/journal.json")).unwrap().len();
+    // A file-size limit halfway through the journal's growth: the run writes a few chunks, then
+    // a write fails with EFBIG as it would with ENOSPC on a full disk (SIGXFSZ ignored, so the
+    // write returns the error instead of killing the process). ulimit -f counts 512-byte blocks
+    // in dash; the `-f` value is the same in bash's POSIX mode.
+    let blocks = (journal_len * 3 / 4 / 512).to_string();
+    let bin = env!("CARGO_BIN_EXE_vibromap");
+    let o = Command::new("sh")
+        .args(["-c", &format!("trap '' XFSZ; ulimit -f {blocks}; exec \"{bin}\" study t.toml --out res --quiet --chunk-size 1")])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    let e = refused(
+        &o,
+        &[
+            "`--out`: cannot write into res",
+            "a file-size limit was reached",
+            "instances are saved there",
+            "vibromap study t.toml --out res --resume",
+        ],
+    );
+    let j = vibromap::study::journal::Journal::load(&d.join("res"))
+        .unwrap()
+        .unwrap();
+    assert!(
+        j.instances_done() > 0 && !j.all_chunks_done(),
+        "the limit should hit mid-run: {e}"
+    );
+    assert_eq!(j.verify(&d.join("res")), vec![]);
+    assert!(
+        e.contains(&format!("{} of 12 instances are saved", j.instances_done())),
+        "{e}"
+    );
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "res", "--quiet", "--resume"],
+        d,
+    ));
+    assert!(
+        std::fs::read(d.join("res/results.csv")).unwrap()
+            == std::fs::read(d.join("ref/results.csv")).unwrap()
+    );
+}
+
+#[test]
+fn bad_shard_and_slurm_arguments_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    refused(
+        &vibromap(&["study", "t.toml", "--out", "x", "--shard", "13/13"], d),
+        &["has only 12 instances"],
+    );
+    let o = vibromap(&["study", "t.toml", "--out", "x", "--shard", "4/3"], d);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("K/N"));
+    refused(
+        &vibromap(&["slurm", "t.toml", "--shards", "20", "--out", "c"], d),
+        &["--shards", "at most 12"],
+    );
+}

@@ -1,0 +1,379 @@
+//! Durable progress: a study killed with SIGKILL at random moments, or stopped by SIGTERM, resumes
+//! to a results.csv byte-identical to an uninterrupted run; results do not depend on chunk size
+//! or thread count; a GPU that fails mid-study stops resumably, or hands over to the CPU under
+//! `backend = "auto"` with one warning.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+use vibromap::study::journal::Journal;
+
+fn cmd(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_vibromap"));
+    c.args(args).current_dir(dir);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c
+}
+
+fn vibromap(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Output {
+    cmd(args, dir, env).output().unwrap()
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "status {:?}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// 32 instances of 40 000 steps: long enough (a second or so) to be killed mid-way.
+const MEDIUM: &str = r#"
+name = "medium"
+replicas = 2
+dt = 1e-5
+t_settle = 0.2
+t_average = 0.2
+contact = "spring-dashpot"
+backend = "cpu"
+
+[axes]
+omega = [130.0, 133.2, 136.0, 139.0]
+feed_mass = [10.0, 20.0, 30.0, 40.0]
+"#;
+
+const TINY: &str = r#"
+name = "tiny"
+replicas = 2
+dt = 1e-5
+t_settle = 0.02
+t_average = 0.02
+contact = "spring-dashpot"
+backend = "cpu"
+
+[axes]
+omega = [133.2, 138.0]
+feed_mass = [10.0, 20.0, 30.0]
+"#;
+
+fn read(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// A small deterministic generator, seeded from the clock and printed so a failure can be replayed.
+struct Lcg(u64);
+
+impl Lcg {
+    fn unit(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+#[test]
+fn a_study_killed_at_random_moments_resumes_to_identical_results() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("m.toml"), MEDIUM).unwrap();
+    let started = Instant::now();
+    ok(&vibromap(
+        &[
+            "study",
+            "m.toml",
+            "--out",
+            "ref",
+            "--quiet",
+            "--chunk-size",
+            "2",
+        ],
+        dir.path(),
+        &[],
+    ));
+    let full = started.elapsed();
+    let reference = read(&dir.path().join("ref/results.csv"));
+
+    let seed = std::env::var("VIBROMAP_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64
+        });
+    eprintln!("kill moments from seed {seed} (VIBROMAP_TEST_SEED replays them); full run {full:?}");
+    let mut rng = Lcg(seed);
+    let mut done_before = Vec::new();
+    for _ in 0..5 {
+        let mut child = cmd(
+            &[
+                "study",
+                "m.toml",
+                "--out",
+                "k",
+                "--quiet",
+                "--resume",
+                "--chunk-size",
+                "2",
+            ],
+            dir.path(),
+            &[],
+        )
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+        let at = full.mul_f64(0.9 * rng.unit());
+        std::thread::sleep(at);
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        // Whatever the moment, what is on disk is a consistent journal with intact chunks.
+        if let Some(j) =
+            Journal::load(&dir.path().join("k")).expect("the journal is never half-written")
+        {
+            assert_eq!(
+                j.verify(&dir.path().join("k")),
+                vec![],
+                "a journalled chunk is damaged after a kill at {at:?}"
+            );
+            done_before.push(j.instances_done());
+        }
+    }
+    eprintln!("instances saved after each kill: {done_before:?}");
+    ok(&vibromap(
+        &[
+            "study",
+            "m.toml",
+            "--out",
+            "k",
+            "--quiet",
+            "--resume",
+            "--chunk-size",
+            "2",
+        ],
+        dir.path(),
+        &[],
+    ));
+    assert!(
+        read(&dir.path().join("k/results.csv")) == reference,
+        "resumed results.csv differs from the uninterrupted run"
+    );
+    assert_eq!(
+        read(&dir.path().join("k/points.csv")),
+        read(&dir.path().join("ref/points.csv"))
+    );
+}
+
+#[test]
+fn sigterm_stops_between_chunks_keeps_the_journal_and_says_how_to_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    // Longer instances on one thread: seconds of work left when the signal comes, even on a
+    // loaded machine.
+    let long = MEDIUM
+        .replace("t_settle = 0.2", "t_settle = 0.5")
+        .replace("t_average = 0.2", "t_average = 0.5");
+    std::fs::write(dir.path().join("m.toml"), long).unwrap();
+    let child = cmd(
+        &[
+            "study",
+            "m.toml",
+            "--out",
+            "s",
+            "--quiet",
+            "--chunk-size",
+            "1",
+        ],
+        dir.path(),
+        &[("RAYON_NUM_THREADS", "1")],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let out = dir.path().join("s");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Journal::load(&out)
+        .ok()
+        .flatten()
+        .is_none_or(|j| j.chunks.is_empty())
+    {
+        assert!(Instant::now() < deadline, "no chunk finished in 30 s");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(128 + 15), "{stderr}");
+    assert!(
+        stderr.contains("interrupted by SIGTERM")
+            && stderr.contains("vibromap study m.toml --out s --resume"),
+        "{stderr}"
+    );
+    let j = Journal::load(&out).unwrap().unwrap();
+    assert!(
+        !j.all_chunks_done(),
+        "SIGTERM came too late to test anything: {stderr}"
+    );
+    assert_eq!(j.verify(&out), vec![]);
+    assert!(!out.join("results.csv").exists());
+
+    ok(&vibromap(
+        &["study", "m.toml", "--out", "s", "--quiet", "--resume"],
+        dir.path(),
+        &[],
+    ));
+    ok(&vibromap(
+        &[
+            "study",
+            "m.toml",
+            "--out",
+            "ref",
+            "--quiet",
+            "--chunk-size",
+            "5",
+        ],
+        dir.path(),
+        &[],
+    ));
+    assert!(read(&out.join("results.csv")) == read(&dir.path().join("ref/results.csv")));
+}
+
+#[test]
+fn results_do_not_depend_on_chunk_size_or_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("t.toml"), TINY).unwrap();
+    let layouts: [(&str, &str, &[(&str, &str)]); 3] = [
+        ("a", "1", &[("RAYON_NUM_THREADS", "1")]),
+        ("b", "5", &[("RAYON_NUM_THREADS", "2")]),
+        ("c", "12", &[("RAYON_NUM_THREADS", "3")]),
+    ];
+    for (out, chunk, env) in layouts {
+        ok(&vibromap(
+            &[
+                "study",
+                "t.toml",
+                "--out",
+                out,
+                "--quiet",
+                "--chunk-size",
+                chunk,
+            ],
+            dir.path(),
+            env,
+        ));
+    }
+    let a = read(&dir.path().join("a/results.csv"));
+    assert!(
+        a == read(&dir.path().join("b/results.csv"))
+            && a == read(&dir.path().join("c/results.csv"))
+    );
+    // And an instance alone gives the same row as inside the grid: the last instance as shard 12/12.
+    ok(&vibromap(
+        &[
+            "study", "t.toml", "--out", "alone", "--quiet", "--shard", "12/12",
+        ],
+        dir.path(),
+        &[],
+    ));
+    let alone = String::from_utf8(read(&dir.path().join("alone/results.csv"))).unwrap();
+    let grid = String::from_utf8(a).unwrap();
+    assert_eq!(alone.lines().nth(1), grid.lines().nth(12));
+}
+
+fn gpu_available() -> bool {
+    match vibromap::engine::gpu::GpuEngine::new() {
+        Ok(_) => true,
+        Err(e) if std::env::var("VIBROMAP_REQUIRE_GPU").as_deref() == Ok("1") => {
+            panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {e}")
+        }
+        Err(e) => {
+            eprintln!("skipping: no GPU engine ({e})");
+            false
+        }
+    }
+}
+
+#[test]
+fn a_gpu_failing_mid_study_stops_resumably_and_auto_continues_on_the_cpu() {
+    if !gpu_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("t.toml"), TINY).unwrap();
+    let fail = [("VIBROMAP_FAIL_GPU_AFTER_CHUNKS", "1")];
+    let args = |out: &'static str, backend: &'static str| {
+        [
+            "study",
+            "t.toml",
+            "--out",
+            out,
+            "--quiet",
+            "--chunk-size",
+            "4",
+            "--backend",
+            backend,
+        ]
+    };
+
+    // backend = "gpu": stop after the one good chunk, journal intact, resumable.
+    let o = vibromap(&args("g", "gpu"), dir.path(), &fail);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("the GPU failed on chunk 1") && stderr.contains("--resume --backend cpu"),
+        "{stderr}"
+    );
+    let out = dir.path().join("g");
+    let j = Journal::load(&out).unwrap().unwrap();
+    assert_eq!((j.instances_done(), j.verify(&out)), (4, vec![]));
+    let mut resume = args("g", "gpu").to_vec();
+    resume.push("--resume");
+    ok(&vibromap(&resume, dir.path(), &[]));
+    ok(&vibromap(&args("gref", "gpu"), dir.path(), &[]));
+    assert!(
+        read(&out.join("results.csv")) == read(&dir.path().join("gref/results.csv")),
+        "GPU run resumed after a failure differs"
+    );
+
+    // backend = "auto": one warning line, the failed chunk and the rest on the CPU.
+    let o = vibromap(&args("a", "auto"), dir.path(), &fail);
+    ok(&o);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(stderr.matches("warning:").count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("the GPU failed at chunk 1") && stderr.contains("the rest on the CPU"),
+        "{stderr}"
+    );
+    let m: serde_json::Value =
+        serde_json::from_slice(&read(&dir.path().join("a/manifest.json"))).unwrap();
+    let sessions = m["sessions"].as_array().unwrap();
+    assert_eq!(sessions.len(), 2);
+    assert_eq!(
+        (
+            sessions[0]["engine"]["backend"].as_str(),
+            sessions[1]["engine"]["backend"].as_str()
+        ),
+        (Some("gpu"), Some("cpu"))
+    );
+    assert!(sessions[1]["engine"]["fallback_reason"]
+        .as_str()
+        .unwrap()
+        .contains("device lost"));
+    // Rows 4.. came from the CPU: equal to a CPU run's.
+    ok(&vibromap(&args("cref", "cpu"), dir.path(), &[]));
+    let auto = String::from_utf8(read(&dir.path().join("a/results.csv"))).unwrap();
+    let cpu = String::from_utf8(read(&dir.path().join("cref/results.csv"))).unwrap();
+    assert_eq!(
+        auto.lines().skip(5).collect::<Vec<_>>(),
+        cpu.lines().skip(5).collect::<Vec<_>>()
+    );
+}

@@ -1,0 +1,199 @@
+//! Shards and merge: shards merged give the single run's results.csv byte for byte, points.csv and
+//! plots; merge refuses gaps, overlaps, unfinished shards and shards of different studies.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn vibromap(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "status {:?}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn refused(o: &Output, must: &[&str]) -> String {
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    for m in must {
+        assert!(stderr.contains(m), "expected `{m}` in: {stderr}");
+    }
+    stderr
+}
+
+const TINY: &str = r#"
+name = "tiny"
+replicas = 2
+dt = 1e-5
+t_settle = 0.02
+t_average = 0.02
+contact = "spring-dashpot"
+backend = "cpu"
+
+[axes]
+omega = [133.2, 136.0, 138.0]
+feed_mass = [10.0, 20.0]
+"#;
+
+fn read(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn merged_shards_equal_a_single_run_and_merge_checks_coverage() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    std::fs::write(d.join("other.toml"), TINY.replace("138.0", "139.0")).unwrap();
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "single", "--quiet"],
+        d,
+    ));
+    for k in 1..=3 {
+        // Different chunk sizes per shard: the layout must not matter either.
+        let (shard, out, chunk) = (format!("{k}/3"), format!("s{k}"), format!("{k}"));
+        ok(&vibromap(
+            &[
+                "study",
+                "t.toml",
+                "--out",
+                &out,
+                "--quiet",
+                "--shard",
+                &shard,
+                "--chunk-size",
+                &chunk,
+            ],
+            d,
+        ));
+    }
+    let shard_rows = String::from_utf8(read(&d.join("s2/results.csv"))).unwrap();
+    assert_eq!(
+        shard_rows.lines().count(),
+        1 + 4,
+        "shard 2/3 of 12 instances holds 4"
+    );
+
+    ok(&vibromap(
+        &["merge", "s3", "s1", "s2", "--out", "merged"],
+        d,
+    ));
+    assert!(
+        read(&d.join("merged/results.csv")) == read(&d.join("single/results.csv")),
+        "merged results.csv differs from the single run"
+    );
+    assert_eq!(
+        read(&d.join("merged/points.csv")),
+        read(&d.join("single/points.csv"))
+    );
+    assert_eq!(
+        read(&d.join("merged/plots/velocity_map.svg")),
+        read(&d.join("single/plots/velocity_map.svg"))
+    );
+    let m: serde_json::Value =
+        serde_json::from_slice(&read(&d.join("merged/manifest.json"))).unwrap();
+    assert_eq!(m["instances"], 12);
+    assert_eq!(m["shards"].as_array().unwrap().len(), 3);
+    assert!(m["shards"][0]["wall_time_s"].as_f64().unwrap() >= 0.0);
+
+    refused(
+        &vibromap(&["merge", "s1", "s3", "--out", "m2"], d),
+        &["gap", "4 of 12", "missing shard(s) 2/3"],
+    );
+    refused(
+        &vibromap(&["merge", "s1", "s2", "s3", "s2", "--out", "m2"], d),
+        &["overlap", "s2"],
+    );
+    refused(
+        &vibromap(&["merge", "single", "s1", "--out", "m2"], d),
+        &["overlap"],
+    );
+    ok(&vibromap(
+        &[
+            "study",
+            "other.toml",
+            "--out",
+            "o1",
+            "--quiet",
+            "--shard",
+            "1/3",
+        ],
+        d,
+    ));
+    refused(
+        &vibromap(&["merge", "s2", "s3", "o1", "--out", "m2"], d),
+        &["differ", "o1"],
+    );
+    refused(
+        &vibromap(&["merge", "t.toml", "--out", "m2"], d),
+        &["not a directory"],
+    );
+    std::fs::create_dir(d.join("empty")).unwrap();
+    refused(
+        &vibromap(&["merge", "empty", "--out", "m2"], d),
+        &["no journal.json"],
+    );
+    refused(
+        &vibromap(&["merge", "s1", "s2", "s3", "--out", "s1"], d),
+        &["journal"],
+    );
+}
+
+#[test]
+fn an_unfinished_shard_is_not_merged() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&vibromap(
+        &[
+            "study", "t.toml", "--out", "s1", "--quiet", "--shard", "1/2",
+        ],
+        d,
+    ));
+    ok(&vibromap(
+        &[
+            "study",
+            "t.toml",
+            "--out",
+            "s2",
+            "--quiet",
+            "--shard",
+            "2/2",
+            "--chunk-size",
+            "2",
+        ],
+        d,
+    ));
+    // Forget its last chunk, as a kill before the journal named it would.
+    let mut j = vibromap::study::journal::Journal::load(&d.join("s2"))
+        .unwrap()
+        .unwrap();
+    j.chunks.pop();
+    j.results = None;
+    j.save(&d.join("s2")).unwrap();
+    refused(
+        &vibromap(&["merge", "s1", "s2", "--out", "m"], d),
+        &["not finished", "4 of 6", "--shard 2/2 --resume"],
+    );
+    ok(&vibromap(
+        &[
+            "study", "t.toml", "--out", "s2", "--quiet", "--shard", "2/2", "--resume",
+        ],
+        d,
+    ));
+    ok(&vibromap(&["merge", "s1", "s2", "--out", "m"], d));
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "single", "--quiet"],
+        d,
+    ));
+    assert!(read(&d.join("m/results.csv")) == read(&d.join("single/results.csv")));
+}
