@@ -158,9 +158,13 @@ fn output_directories_that_cannot_be_used_are_refused() {
         d,
     ));
     let before = snapshot(&d.join("res"));
+    // The same finished study again is a no-op; another study is refused.
+    let again = vibromap(&["study", "t.toml", "--out", "res", "--quiet"], d);
+    ok(&again);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("nothing to do"));
     refused(
-        &vibromap(&["study", "t.toml", "--out", "res", "--quiet"], d),
-        &["already holds study `tiny`", "--resume", "--force"],
+        &vibromap(&["study", "other.toml", "--out", "res", "--quiet"], d),
+        &["already holds another study", "--resume", "--force"],
     );
     refused(
         &vibromap(
@@ -179,6 +183,32 @@ fn output_directories_that_cannot_be_used_are_refused() {
         &["no --shard"],
     );
     assert_eq!(snapshot(&d.join("res")), before);
+    // The same study, unfinished, is continued only on request.
+    ok(&vibromap(
+        &[
+            "study",
+            "t.toml",
+            "--out",
+            "part",
+            "--quiet",
+            "--chunk-size",
+            "4",
+        ],
+        d,
+    ));
+    let mut j = vibromap::study::journal::Journal::load(&d.join("part"))
+        .unwrap()
+        .unwrap();
+    j.chunks.pop();
+    j.results = None;
+    j.save(&d.join("part")).unwrap();
+    refused(
+        &vibromap(&["study", "t.toml", "--out", "part", "--quiet"], d),
+        &[
+            "already holds study `tiny` (8 of 12 instances done)",
+            "use --resume to continue it or --force",
+        ],
+    );
     // Outputs without a journal (an older run, or a merge) cannot be continued either.
     std::fs::create_dir(d.join("old")).unwrap();
     std::fs::write(d.join("old/results.csv"), "index\n").unwrap();

@@ -133,7 +133,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .filter(|j| j.all_chunks_done() && j.results.is_some())
     {
         eprintln!(
-            "nothing to do: {} holds the finished study `{}` ({} instances)",
+            "nothing to do: {} holds the finished study `{}` ({} instances); --force computes it again",
             a.out.display(),
             j.study.name,
             j.instances
@@ -141,10 +141,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Ok(());
     }
 
-    // Signals only set a flag; the loop below notices within a tenth of a second.
+    // Signals only set a flag; the loop below notices within a tenth of a second. A second
+    // signal exits at once: every file on disk is complete at any instant, so that is safe too.
     let signal = Arc::new(AtomicUsize::new(0));
+    let signalled = Arc::new(std::sync::atomic::AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_usize(sig, signal.clone(), sig as usize)
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, signalled.clone())
+            .and_then(|_| signal_hook::flag::register(sig, signalled.clone()))
+            .and_then(|_| signal_hook::flag::register_usize(sig, signal.clone(), sig as usize))
             .context("installing signal handlers")?;
     }
 
@@ -367,8 +371,21 @@ fn open_existing(a: &Args, study: &Study) -> anyhow::Result<Option<Journal>> {
         Some(s) => format!("shard {s} of study `{}`", j.study.name),
         None => format!("study `{}`", j.study.name),
     };
+    let same = j.version == env!("CARGO_PKG_VERSION")
+        && j.fingerprint == crate::study::journal::fingerprint(study)
+        && j.shard == a.shard;
     if !a.resume {
-        return Err(usage(format!("`--out`: {shown} already holds {held} ({progress}); use --resume to continue it or --force to start over")));
+        // Running a finished study again into its own directory is a no-op, not an error, so
+        // that the README's command can be repeated.
+        if same && j.all_chunks_done() && j.results.is_some() && j.verify(dir).is_empty() {
+            return Ok(Some(j));
+        }
+        let msg = if same {
+            format!("`--out`: {shown} already holds {held} ({progress}); use --resume to continue it or --force to start over")
+        } else {
+            format!("`--out`: {shown} already holds another study ({held}, {progress}); use --force to overwrite it, or --resume with that study's own file to continue it")
+        };
+        return Err(usage(msg));
     }
     if j.version != env!("CARGO_PKG_VERSION") {
         return Err(usage(format!(
