@@ -379,3 +379,55 @@ fn bad_shard_and_slurm_arguments_are_refused() {
         &["--shards", "at most 12"],
     );
 }
+
+#[test]
+fn a_directory_in_use_by_a_running_study_is_refused_and_freed_by_a_kill() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    std::fs::write(
+        d.join("slow.toml"),
+        TINY.replace("t_settle = 0.02", "t_settle = 5.0"),
+    )
+    .unwrap();
+    let mut running = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args([
+            "study",
+            "slow.toml",
+            "--out",
+            "res",
+            "--quiet",
+            "--chunk-size",
+            "1",
+        ])
+        .env("RAYON_NUM_THREADS", "1")
+        .current_dir(d)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while !d.join("res/journal.json").exists() {
+        assert!(std::time::Instant::now() < deadline);
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    refused(
+        &vibromap(
+            &["study", "slow.toml", "--out", "res", "--quiet", "--resume"],
+            d,
+        ),
+        &["is in use by another running `vibromap study`"],
+    );
+    refused(
+        &vibromap(
+            &["study", "t.toml", "--out", "res", "--quiet", "--force"],
+            d,
+        ),
+        &["in use"],
+    );
+    running.kill().unwrap(); // SIGKILL: the kernel drops the lock with the process
+    running.wait().unwrap();
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "res", "--quiet", "--force"],
+        d,
+    ));
+}

@@ -62,9 +62,10 @@ fn slurm_missing() -> Option<String> {
     }
 }
 
+/// Whether `job` is still pending or running (finished jobs linger in slurmctld for MinJobAge).
 fn squeue_has(job: &str) -> bool {
     let o = Command::new("squeue")
-        .args(["-h", "-j", job, "-o", "%i %T"])
+        .args(["-h", "-j", job, "-t", "PD,CF,R,CG,S", "-o", "%i %T"])
         .output()
         .unwrap();
     !String::from_utf8_lossy(&o.stdout).trim().is_empty()

@@ -7,7 +7,7 @@ use super::usage;
 use crate::engine::gpu::Precision;
 use crate::output::results::{combine_points, csv_bytes, write_atomic, ResultRow};
 use crate::study::journal::{
-    Damage, FileSum, Journal, Session, CHUNK_DIR, JOURNAL_FILE, OUTPUT_FILES,
+    Damage, FileSum, Journal, Session, CHUNK_DIR, JOURNAL_FILE, LOCK_FILE, OUTPUT_FILES,
 };
 use crate::study::run::{
     choose_engine, chunk_size, spawn_worker, ChunkJob, EngineInfo, WorkerEvent,
@@ -127,6 +127,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&a.out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
+    let _lock = lock_directory(&a.out)?;
     let existing = open_existing(&a, &study)?;
     if let Some(j) = existing
         .as_ref()
@@ -446,6 +447,29 @@ fn damage_message(dir: &Path, j: &Journal, damage: &[Damage]) -> String {
         "rerun with --resume --repair to assemble it again from the chunks (nothing needs computing)".to_string()
     };
     format!("`--resume`: {} holds damaged files: {}; nothing was changed; {fix}, or use --force to start over", dir.display(), list.join(", "))
+}
+
+/// Hold an exclusive lock on `dir` for the life of the process, so that two runs (a requeued
+/// Slurm task next to its predecessor, two terminals) cannot interleave their journals. The
+/// kernel releases a `flock` when the process dies, even by `kill -9`, so no stale lock remains.
+fn lock_directory(dir: &Path) -> anyhow::Result<std::fs::File> {
+    use std::os::unix::io::AsRawFd;
+    let path = dir.join(LOCK_FILE);
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| usage(format!("`--out`: cannot write into {}: {e}", dir.display())))?;
+    // SAFETY: flock on a descriptor we own; no memory is involved.
+    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        return Err(usage(format!(
+            "`--out`: {} is in use by another running `vibromap study` (it holds {}); wait for it to finish or stop it first",
+            dir.display(),
+            path.display()
+        )));
+    }
+    Ok(f)
 }
 
 /// Create the journal and the chunk directory of a fresh study; failures here mean `--out`

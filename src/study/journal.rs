@@ -8,6 +8,7 @@
 //! - `chunks/chunk-NNNNNN.csv`: the rows of one finished chunk, written atomically *before* the
 //!   journal names it. A chunk file the journal does not name is left over from a kill between
 //!   the two writes and is simply computed again;
+//! - `.vibromap.lock`: locked while a run works on the directory, so two runs never interleave;
 //! - `results.csv`, `points.csv`, `manifest.json`, `plots/`: assembled from the chunks once all
 //!   are done (a shard writes only `results.csv` and `manifest.json`).
 //!
@@ -27,6 +28,8 @@ use std::path::Path;
 
 pub const JOURNAL_FILE: &str = "journal.json";
 pub const CHUNK_DIR: &str = "chunks";
+/// Held (flock) by the run working on the directory; never part of the study's outputs.
+pub const LOCK_FILE: &str = ".vibromap.lock";
 /// Bumped whenever the journal's meaning changes; older journals are refused.
 pub const JOURNAL_FORMAT: u32 = 1;
 /// Files a finished study writes besides the journal and chunks (cleared by `--force`).
