@@ -319,3 +319,60 @@ fn check_file(path: &Path, sum: &FileSum) -> Option<String> {
         Ok(_) => None,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TINY: &str = "dt = 1e-5\nt_settle = 0.02\nt_average = 0.02\ncontact = \"spring-dashpot\"\n[axes]\nomega = [130.0, 135.0]\n";
+
+    fn study(text: &str) -> Study {
+        Study::from_toml_str(text, "t").unwrap()
+    }
+
+    #[test]
+    fn the_fingerprint_follows_the_physics_not_the_engine() {
+        let base = fingerprint(&study(TINY));
+        assert_eq!(
+            base,
+            fingerprint(&study(&format!(
+                "backend = \"gpu\"\nprecision = \"f64\"\n{TINY}"
+            )))
+        );
+        assert_eq!(
+            base,
+            fingerprint(&study(&format!("description = \"notes\"\n{TINY}")))
+        );
+        assert_ne!(base, fingerprint(&study(&TINY.replace("135.0", "136.0"))));
+        assert_ne!(
+            base,
+            fingerprint(&study(&format!("{TINY}[params.feed]\nfriction = 0.3\n")))
+        );
+    }
+
+    #[test]
+    fn chunks_are_recorded_verified_and_damage_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = study(TINY);
+        let mut j = Journal::new(&s, None, 5, 2);
+        std::fs::create_dir_all(dir.path().join(CHUNK_DIR)).unwrap();
+        assert_eq!((j.chunk_count(), j.chunk_range(2)), (3, 4..5));
+        let rows: Vec<ResultRow> = s.instances()[..2]
+            .iter()
+            .map(|i| ResultRow::new(i, &crate::engine::Stats::diverged()))
+            .collect();
+        j.record_chunk(dir.path(), 0, &rows, 0, 0.1).unwrap();
+        assert!(
+            j.record_chunk(dir.path(), 0, &rows, 0, 0.1).is_err(),
+            "a chunk is recorded once"
+        );
+        assert_eq!(j.missing_chunks(), vec![1, 2]);
+        let back = Journal::load(dir.path()).unwrap().unwrap();
+        assert_eq!(back.read_rows(dir.path()).unwrap().len(), 2);
+        assert_eq!(back.verify(dir.path()), vec![]);
+        std::fs::write(dir.path().join(chunk_file(0)), b"index\n").unwrap();
+        let damage = back.verify(dir.path());
+        assert_eq!(damage.len(), 1);
+        assert!(damage[0].what.contains("truncated"), "{:?}", damage);
+    }
+}
