@@ -374,6 +374,35 @@ fn bad_shard_and_slurm_arguments_are_refused() {
     let o = vibromap(&["study", "t.toml", "--out", "x", "--shard", "4/3"], d);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("K/N"));
+    ok(&vibromap(
+        &["slurm", "t.toml", "--shards", "2", "--out", "c"],
+        d,
+    ));
+    ok(&vibromap(
+        &["slurm", "t.toml", "--shards", "2", "--out", "c"],
+        d,
+    ));
+    ok(&vibromap(
+        &[
+            "study",
+            "c/study.toml",
+            "--out",
+            "c/shard-1",
+            "--quiet",
+            "--shard",
+            "1/2",
+        ],
+        d,
+    ));
+    refused(
+        &vibromap(&["slurm", "t.toml", "--shards", "3", "--out", "c"], d),
+        &["shard 1/2 of a 2-way split", "--shards 2"],
+    );
+    std::fs::write(d.join("other.toml"), TINY.replace("138.0", "139.0")).unwrap();
+    refused(
+        &vibromap(&["slurm", "other.toml", "--shards", "2", "--out", "c"], d),
+        &["was set up for another study", "study.toml differs"],
+    );
     refused(
         &vibromap(&["slurm", "t.toml", "--shards", "20", "--out", "c"], d),
         &["--shards", "at most 12"],

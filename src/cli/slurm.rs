@@ -87,12 +87,37 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         None => EMBEDDED_QUICK_STUDY.to_string(),
     };
     let study_copy = out.join("study.toml");
+    // Shards already computed there belong to that copy; a new study must not inherit them.
+    if std::fs::read_to_string(&study_copy).is_ok_and(|old| old != text) {
+        return Err(usage(format!(
+            "`--out`: {} was set up for another study ({} differs from the study given); choose another --out, or delete that directory to start over",
+            out.display(),
+            study_copy.display()
+        )));
+    }
     std::fs::write(&study_copy, text).map_err(|e| {
         usage(format!(
             "`--out`: cannot write {}: {e}",
             study_copy.display()
         ))
     })?;
+
+    for k in 1.. {
+        let dir = out.join(format!("shard-{k}"));
+        if !dir.is_dir() {
+            break;
+        }
+        if let Ok(Some(j)) = crate::study::journal::Journal::load(&dir) {
+            if let Some(s) = j.shard.filter(|s| s.n != shards) {
+                return Err(usage(format!(
+                    "`--shards`: {} already holds shard {s} of a {}-way split; use --shards {} to go on with it, or another --out",
+                    dir.display(),
+                    s.n,
+                    s.n
+                )));
+            }
+        }
+    }
 
     let q = |p: &Path| shell_word(&p.display().to_string());
     let job = format!(
