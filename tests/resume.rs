@@ -175,7 +175,7 @@ fn sigterm_stops_between_chunks_keeps_the_journal_and_says_how_to_resume() {
     // Longer instances on one thread: seconds of work left when the signal comes, even on a
     // loaded machine.
     let long = MEDIUM
-        .replace("t_settle = 0.2", "t_settle = 0.5")
+        .replace("t_settle = 0.2", "t_settle = 1.0")
         .replace("t_average = 0.2", "t_average = 0.5");
     std::fs::write(dir.path().join("m.toml"), long).unwrap();
     let child = cmd(

@@ -4,7 +4,9 @@
 //!
 //! A directory holds:
 //! - `journal.json`: this record, rewritten atomically (temporary file, fsync, rename, fsync of
-//!   the directory) after every chunk;
+//!   the directory) after every chunk. Rewriting it whole costs about 150 bytes per chunk so
+//!   far, which stays small at the default chunk sizes (a study has hundreds to a few thousand
+//!   chunks) and buys a file that is never half-written;
 //! - `chunks/chunk-NNNNNN.csv`: the rows of one finished chunk, written atomically *before* the
 //!   journal names it. A chunk file the journal does not name is left over from a kill between
 //!   the two writes and is simply computed again;
