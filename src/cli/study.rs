@@ -157,6 +157,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let info = engine.info(study.precision, fallback);
     let mut journal = match existing {
         Some(j) => {
+            ensure_chunk_dir(&a.out).map_err(|e| {
+                usage(format!(
+                    "`--out`: cannot write into {}: {e}",
+                    a.out.display()
+                ))
+            })?;
             if a.chunk_size.is_some_and(|c| c as usize != j.chunk_size) {
                 eprintln!(
                     "note: keeping the journal's chunk size {} (a resumed study keeps its chunks)",
@@ -359,7 +365,7 @@ fn open_existing(a: &Args, study: &Study) -> anyhow::Result<Option<Journal>> {
         if let Some(f) = OUTPUT_FILES
             .iter()
             .chain(&["results.partial.csv", CHUNK_DIR])
-            .find(|f| dir.join(f).exists())
+            .find(|f| dir.join(f).exists() && !is_empty_dir(&dir.join(f)))
         {
             return Err(usage(format!(
                 "`--out`: {shown} already holds study outputs ({f}) but no {JOURNAL_FILE}, so they cannot be continued; use --force to overwrite them or choose another --out"
@@ -478,11 +484,24 @@ fn start_directory(dir: &Path, j: &Journal) -> anyhow::Result<()> {
     let cannot = |e: &dyn std::fmt::Display| {
         usage(format!("`--out`: cannot write into {}: {e}", dir.display()))
     };
-    std::fs::create_dir_all(dir.join(CHUNK_DIR)).map_err(|e| cannot(&e))?;
-    if let Ok(d) = std::fs::File::open(dir) {
-        let _ = d.sync_all();
+    // The journal first: a kill right after it leaves a directory that `--resume` continues,
+    // where a kill after creating chunks/ alone would leave outputs without a journal.
+    j.save(dir).map_err(|e| cannot(&format!("{e:#}")))?;
+    ensure_chunk_dir(dir).map_err(|e| cannot(&e))
+}
+
+/// chunks/ exists (and its creation is durable) before the first chunk is written into it.
+fn ensure_chunk_dir(dir: &Path) -> std::io::Result<()> {
+    let chunks = dir.join(CHUNK_DIR);
+    if !chunks.is_dir() {
+        std::fs::create_dir_all(&chunks)?;
+        std::fs::File::open(dir)?.sync_all()?;
     }
-    j.save(dir).map_err(|e| cannot(&format!("{e:#}")))
+    Ok(())
+}
+
+fn is_empty_dir(p: &Path) -> bool {
+    std::fs::read_dir(p).is_ok_and(|mut d| d.next().is_none())
 }
 
 /// Remove what a study writes into `dir`, and nothing else: a user's other files stay.
