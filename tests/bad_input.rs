@@ -416,7 +416,7 @@ fn a_directory_in_use_by_a_running_study_is_refused_and_freed_by_a_kill() {
     std::fs::write(d.join("t.toml"), TINY).unwrap();
     std::fs::write(
         d.join("slow.toml"),
-        TINY.replace("t_settle = 0.02", "t_settle = 5.0"),
+        TINY.replace("t_settle = 0.02", "t_settle = 30.0"),
     )
     .unwrap();
     let mut running = Command::new(env!("CARGO_BIN_EXE_vibromap"))

@@ -377,3 +377,37 @@ fn a_gpu_failing_mid_study_stops_resumably_and_auto_continues_on_the_cpu() {
         cpu.lines().skip(5).collect::<Vec<_>>()
     );
 }
+
+#[test]
+fn sigint_stops_with_status_130() {
+    let dir = tempfile::tempdir().unwrap();
+    let slow = TINY.replace("t_settle = 0.02", "t_settle = 30.0");
+    std::fs::write(dir.path().join("slow.toml"), slow).unwrap();
+    let child = cmd(
+        &["study", "slow.toml", "--out", "i", "--quiet"],
+        dir.path(),
+        &[],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !dir.path().join("i/journal.json").exists() {
+        assert!(Instant::now() < deadline, "the study never started");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(128 + 2), "{stderr}");
+    assert!(
+        stderr.contains("interrupted by SIGINT") && stderr.contains("--resume"),
+        "{stderr}"
+    );
+    assert!(Journal::load(&dir.path().join("i")).unwrap().is_some());
+}

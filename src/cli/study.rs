@@ -283,11 +283,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             }
         };
         loop {
-            match events.recv_timeout(Duration::from_millis(100)) {
-                Ok(ev) => handle(ev, &mut journal)?,
-                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
-                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
-            }
+            // The worker also stops on a signal, so a closed channel is checked for one too.
+            let worker_done = match events.recv_timeout(Duration::from_millis(100)) {
+                Ok(ev) => {
+                    handle(ev, &mut journal)?;
+                    false
+                }
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => false,
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => true,
+            };
             let sig = signal.load(Ordering::SeqCst);
             if sig != 0 {
                 // Keep what already finished; only the chunk being computed is dropped (the
@@ -308,6 +312,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     a.out.display()
                 );
                 std::process::exit(128 + sig as i32);
+            }
+            if worker_done {
+                break;
             }
         }
         bar.finish_and_clear();
