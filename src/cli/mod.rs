@@ -8,10 +8,12 @@ pub mod compare;
 pub mod converge;
 pub mod frf;
 pub mod lookup;
+pub mod merge;
 pub mod modes;
 pub mod params;
 pub mod scenario;
 pub mod simulate;
+pub mod slurm;
 pub mod study;
 
 #[derive(Parser, Debug)]
@@ -33,6 +35,10 @@ pub enum Command {
     Converge(converge::Args),
     /// Run a parameter study (TOML) and write results.csv, points.csv, manifest.json and plots.
     Study(study::Args),
+    /// Combine the shard directories of one study into the results of a single run.
+    Merge(merge::Args),
+    /// Write (and optionally submit) a Slurm job array running a study's shards, and its merge job.
+    Slurm(slurm::Args),
     /// Compare a sample of a study between the CPU reference and the GPU.
     Check(check::Args),
     /// Compare two finished runs of one study (e.g. GPU against CPU) with the check tolerance.
@@ -67,6 +73,8 @@ pub fn main() -> i32 {
         Command::Frf(a) => frf::run(a),
         Command::Converge(a) => converge::run(a),
         Command::Study(a) => study::run(a),
+        Command::Merge(a) => merge::run(a),
+        Command::Slurm(a) => slurm::run(a),
         Command::Check(a) => check::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Bench(a) => bench::run(a),
