@@ -294,3 +294,101 @@ fn the_shipped_scenarios_and_their_law_load() {
         vec![0.1]
     );
 }
+
+#[test]
+fn the_summary_measures_reversal_time_velocities_and_amplitudes() {
+    use vibromap::control::scenario::{Record, ScenarioRun};
+    let text = "duration = 2.0\ncontact = \"spring-dashpot\"\nsummary_window = 0.5\n[omega]\ninitial = 133.1\nchanges = [{ at = 1.0, to = 138.04, over = 0.2 }]\n[target_velocity]\ninitial = 0.1\nchanges = [{ at = 1.0, to = -0.1, over = 0.2 }]\n";
+    let sc = Scenario::from_toml_str(text, "synthetic", Path::new("."), None).unwrap();
+    // Velocity +0.1 until 1 s, then linear to −0.1 at 1.4 s (zero at 1.2 s); x vibrates with
+    // amplitude 1 mm, 3 mm for 0.1 s at 1.3 s, 2 mm after 1.5 s.
+    let records: Vec<Record> = (0..=2000)
+        .map(|i| {
+            let t = i as f64 * 1e-3;
+            let v = if t < 1.0 {
+                0.1
+            } else if t < 1.4 {
+                0.1 - 0.5 * (t - 1.0)
+            } else {
+                -0.1
+            };
+            let amp = if (1.3..1.4).contains(&t) {
+                3e-3
+            } else if t >= 1.5 {
+                2e-3
+            } else {
+                1e-3
+            };
+            Record {
+                t,
+                omega_cmd: 133.1,
+                phidot: 133.1,
+                feed_velocity: v,
+                feed_velocity_interval: v,
+                feed_velocity_avg: v,
+                feed_displacement: 0.0,
+                x: amp * (133.1 * t).sin(),
+                y: 0.0,
+                vx: 0.0,
+                vy: 0.0,
+                f_s2: 0.0,
+                f_f2: 0.0,
+                foundation_fy: 0.0,
+                mass_true: 20.0,
+                mass_measured: 20.0,
+                mass_used: f64::NAN,
+                mass_from_force: 20.0,
+            }
+        })
+        .collect();
+    let run = ScenarioRun {
+        records,
+        diverged_at: None,
+        steps: 0,
+    };
+    let s = summarise(&sc, &run, 0.0);
+    let e = &s.events[0];
+    assert!(
+        (e.velocity_before - 0.1).abs() < 1e-12 && (e.velocity_after + 0.1).abs() < 1e-12,
+        "{e:?}"
+    );
+    assert!(e.reversed);
+    let t_rev = e.time_to_reverse.unwrap();
+    assert!((t_rev - 0.2).abs() <= 1.5e-3, "{t_rev}");
+    assert_eq!(e.target_after, Some(-0.1));
+    assert!(
+        (e.amp_x_before - 1e-3).abs() < 2e-5 && (e.amp_x_after - 2e-3).abs() < 4e-5,
+        "{e:?}"
+    );
+    assert!(
+        (e.amp_x_ratio - 1.5).abs() < 0.03,
+        "peak 3 mm over the larger steady 2 mm: {}",
+        e.amp_x_ratio
+    );
+}
+
+#[test]
+fn the_foundation_force_gives_the_feed_mass_after_a_step() {
+    let text = "duration = 4.0\nwarmup = 1.0\ncontact = \"spring-dashpot\"\nrecord_every = 1e-2\n[params.feed]\ncolumns = 2\nlayers = 2\n[feed_mass]\ninitial = 10.0\nchanges = [{ at = 0.5, to = 30.0 }]\n[omega]\ninitial = 133.2\n";
+    let sc = Scenario::from_toml_str(text, "force", Path::new("."), None).unwrap();
+    let r = run(&sc, &|_| {}).unwrap();
+    let before: Vec<f64> = r
+        .records
+        .iter()
+        .filter(|x| x.t > 0.2 && x.t < 0.5)
+        .map(|x| x.mass_from_force)
+        .collect();
+    let late: Vec<f64> = r
+        .records
+        .iter()
+        .filter(|x| x.t > 3.0)
+        .map(|x| x.mass_from_force)
+        .collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!((mean(&before) - 10.0).abs() < 1.0, "{}", mean(&before));
+    assert!(
+        (mean(&late) - 30.0).abs() < 1.0,
+        "the estimate follows the step: {}",
+        mean(&late)
+    );
+}
