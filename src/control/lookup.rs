@@ -283,10 +283,7 @@ pub fn find_root(
     } else {
         RootStatus::NotUnique
     };
-    let Bracket { mut a, mut b } = Bracket {
-        a: brackets[chosen].a,
-        b: brackets[chosen].b,
-    };
+    let (mut a, mut b) = (brackets[chosen].a, brackets[chosen].b);
     let mut last: Option<MapPoint> = None;
     // Illinois: an end kept twice in a row has its residual halved, so regula falsi keeps
     // shrinking the bracket from both sides.
