@@ -19,7 +19,13 @@ fn warmed(p: &Params, dt: f64) -> (Conveyor, vibromap::model::State) {
     let mut s = c.initial_state(133.2, 0.0);
     let mut scratch = c.scratch();
     for _ in 0..(0.5 / dt) as u64 {
-        c.step(Scheme::SymplecticEuler, &mut s, &mut scratch, dt, DriveInput::constant(133.2));
+        c.step(
+            Scheme::SymplecticEuler,
+            &mut s,
+            &mut scratch,
+            dt,
+            DriveInput::constant(133.2),
+        );
     }
     (c, s)
 }
@@ -30,7 +36,12 @@ fn bench_steps(cr: &mut Criterion) {
     group.sample_size(20);
     for (name, law, dt, feed_mass) in [
         ("paper_law_5x4_feed", ContactLaw::Paper, 1.25e-6, 20.0),
-        ("spring_dashpot_5x4_feed", ContactLaw::SpringDashpot, 1e-5, 20.0),
+        (
+            "spring_dashpot_5x4_feed",
+            ContactLaw::SpringDashpot,
+            1e-5,
+            20.0,
+        ),
         ("body_only", ContactLaw::Paper, 1.25e-6, 0.0),
     ] {
         let mut p = Params::default();
@@ -42,7 +53,13 @@ fn bench_steps(cr: &mut Criterion) {
             let mut s = s0.clone();
             b.iter(|| {
                 for _ in 0..STEPS {
-                    c.step(Scheme::SymplecticEuler, &mut s, &mut scratch, dt, DriveInput::constant(133.2));
+                    c.step(
+                        Scheme::SymplecticEuler,
+                        &mut s,
+                        &mut scratch,
+                        dt,
+                        DriveInput::constant(133.2),
+                    );
                 }
                 black_box(&s);
             })
@@ -58,7 +75,13 @@ fn bench_steps(cr: &mut Criterion) {
         b.iter(|| {
             acc = StatsAccumulator::new(STEPS);
             for _ in 0..STEPS {
-                c.step(Scheme::SymplecticEuler, &mut s, &mut scratch, 1.25e-6, DriveInput::constant(133.2));
+                c.step(
+                    Scheme::SymplecticEuler,
+                    &mut s,
+                    &mut scratch,
+                    1.25e-6,
+                    DriveInput::constant(133.2),
+                );
                 acc.push(&sample(&c, &s));
             }
             black_box(&acc);

@@ -8,7 +8,9 @@ fn main() {
 /// failure. They only need some writable directory there; point it at the temp dir for this
 /// process. Done first thing in `main`, before any thread exists, so setting it is sound.
 fn quiet_vulkan_loader() {
-    let usable = std::env::var_os("XDG_RUNTIME_DIR").map(|d| std::path::Path::new(&d).is_dir()).unwrap_or(false);
+    let usable = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(|d| std::path::Path::new(&d).is_dir())
+        .unwrap_or(false);
     if !usable {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }

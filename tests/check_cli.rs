@@ -38,19 +38,47 @@ fn a_tiny_study_matches_on_both_backends_at_both_precisions() {
     }
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
-    let f64_supported = vibromap::engine::gpu::GpuEngine::new().unwrap().supports_f64();
-    let precisions: &[&str] = if f64_supported { &["f32", "f64"] } else { &["f32"] };
+    let f64_supported = vibromap::engine::gpu::GpuEngine::new()
+        .unwrap()
+        .supports_f64();
+    let precisions: &[&str] = if f64_supported {
+        &["f32", "f64"]
+    } else {
+        &["f32"]
+    };
     for precision in precisions {
-        let out = vibromap(&["check", "tiny.toml", "--sample", "8", "--precision", precision, "--json"], dir.path(), &[]);
+        let out = vibromap(
+            &[
+                "check",
+                "tiny.toml",
+                "--sample",
+                "8",
+                "--precision",
+                precision,
+                "--json",
+            ],
+            dir.path(),
+            &[],
+        );
         let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{precision}: {}\n{stdout}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{precision}: {}\n{stdout}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
         let rows = v["rows"].as_array().unwrap();
         assert_eq!(rows.len(), 8, "the whole 2 × 2 × 2 grid is compared");
         assert_eq!(v["failed"], 0);
         for r in rows {
-            let (c, g) = (r["cpu"]["velocity_mean"].as_f64().unwrap(), r["gpu"]["velocity_mean"].as_f64().unwrap());
-            assert!(c.is_finite() && g.is_finite() && c != 0.0, "{precision}: {r}");
+            let (c, g) = (
+                r["cpu"]["velocity_mean"].as_f64().unwrap(),
+                r["gpu"]["velocity_mean"].as_f64().unwrap(),
+            );
+            assert!(
+                c.is_finite() && g.is_finite() && c != 0.0,
+                "{precision}: {r}"
+            );
             assert!(r["ok"].as_bool().unwrap());
         }
     }
@@ -64,5 +92,9 @@ fn check_without_an_adapter_is_a_clear_usage_error() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("check needs a GPU adapter"), "{stderr}");
-    assert_eq!(stderr.lines().filter(|l| l.starts_with("error:")).count(), 1, "one error line: {stderr}");
+    assert_eq!(
+        stderr.lines().filter(|l| l.starts_with("error:")).count(),
+        1,
+        "one error line: {stderr}"
+    );
 }

@@ -23,11 +23,31 @@ fn simulate_json_returns_every_field_finite() {
     let dir = tempfile::tempdir().unwrap();
     let series = dir.path().join("series.csv");
     let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
-        .args(["simulate", "--omega", "133.2", "--feed-mass", "20", "--t-settle", "0.3", "--t-average", "0.2", "--replicas", "3", "--dt", "1e-5", "--json", "--series"])
+        .args([
+            "simulate",
+            "--omega",
+            "133.2",
+            "--feed-mass",
+            "20",
+            "--t-settle",
+            "0.3",
+            "--t-average",
+            "0.2",
+            "--replicas",
+            "3",
+            "--dt",
+            "1e-5",
+            "--json",
+            "--series",
+        ])
         .arg(&series)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for f in FIELDS {
         let x = &v[f];
@@ -37,7 +57,11 @@ fn simulate_json_returns_every_field_finite() {
             assert!(x.as_f64().is_some_and(f64::is_finite), "{f}: {x}");
         }
     }
-    let (lo, hi, mean) = (v["velocity_replica_min"].as_f64().unwrap(), v["velocity_replica_max"].as_f64().unwrap(), v["velocity_mean"].as_f64().unwrap());
+    let (lo, hi, mean) = (
+        v["velocity_replica_min"].as_f64().unwrap(),
+        v["velocity_replica_max"].as_f64().unwrap(),
+        v["velocity_mean"].as_f64().unwrap(),
+    );
     assert!(lo <= mean && mean <= hi);
     assert_eq!(v["replica_velocities"].as_array().unwrap().len(), 3);
     // 0.5 s at dt = 1e-5 s, every 10th step.
@@ -50,10 +74,27 @@ fn simulate_json_returns_every_field_finite() {
 #[test]
 fn simulate_prints_a_readable_summary() {
     let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
-        .args(["simulate", "--omega", "138", "--t-settle", "0.2", "--t-average", "0.1", "--contact", "spring-dashpot", "--drive", "kinematic"])
+        .args([
+            "simulate",
+            "--omega",
+            "138",
+            "--t-settle",
+            "0.2",
+            "--t-average",
+            "0.1",
+            "--contact",
+            "spring-dashpot",
+            "--drive",
+            "kinematic",
+        ])
         .output()
         .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("transport velocity") && text.contains("spring-dashpot") && text.contains("kinematic"), "{text}");
+    assert!(
+        text.contains("transport velocity")
+            && text.contains("spring-dashpot")
+            && text.contains("kinematic"),
+        "{text}"
+    );
 }

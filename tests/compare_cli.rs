@@ -35,7 +35,10 @@ fn identical_runs_agree_and_a_perturbed_row_is_caught() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["rows"], 8);
     assert_eq!(v["agreeing"], 8);
-    assert_eq!(v["max_velocity_difference"], 0.0, "the CPU reference is deterministic");
+    assert_eq!(
+        v["max_velocity_difference"], 0.0,
+        "the CPU reference is deterministic"
+    );
 
     // Move one row's velocity by 0.05 m/s: far beyond the tolerance.
     let csv = std::fs::read_to_string(d.join("b/results.csv")).unwrap();
@@ -51,7 +54,10 @@ fn identical_runs_agree_and_a_perturbed_row_is_caught() {
     let o = common::vibromap(&["compare", "a", "b/results.csv"], d, &[]);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(1), "{stdout}");
-    assert!(stdout.contains("7 of 8 rows agree") && stdout.contains("index 2"), "{stdout}");
+    assert!(
+        stdout.contains("7 of 8 rows agree") && stdout.contains("index 2"),
+        "{stdout}"
+    );
     let o = common::vibromap(&["compare", "a", "b", "--min-fraction", "0.85"], d, &[]);
     assert!(o.status.success(), "7/8 = 0.875 ≥ 0.85");
 }

@@ -79,7 +79,12 @@ fn away_from_resonance_the_frf_matches_a_direct_real_solve() {
             let sxy = a[0] * a[1] + b[0] * b[1];
             let want = (0.5 * (2.0 * sxy).atan2(sxx - syy).to_degrees()).rem_euclid(180.0);
             let diff = (pt.vibration_angle_deg - want).abs();
-            assert!(diff.min(180.0 - diff) < 1e-6, "ω = {}: angle {} vs {want}", pt.omega, pt.vibration_angle_deg);
+            assert!(
+                diff.min(180.0 - diff) < 1e-6,
+                "ω = {}: angle {} vs {want}",
+                pt.omega,
+                pt.vibration_angle_deg
+            );
             assert!((0.0..180.0).contains(&pt.vibration_angle_deg));
         }
     }
@@ -87,7 +92,9 @@ fn away_from_resonance_the_frf_matches_a_direct_real_solve() {
 
 /// Strict local maxima of `v` above `floor`.
 fn local_maxima(v: &[f64], floor: f64) -> Vec<usize> {
-    (1..v.len() - 1).filter(|&i| v[i] > v[i - 1] && v[i] >= v[i + 1] && v[i] > floor).collect()
+    (1..v.len() - 1)
+        .filter(|&i| v[i] > v[i - 1] && v[i] >= v[i + 1] && v[i] > floor)
+        .collect()
 }
 
 /// Peaks of every coordinate's amplitude on a grid of spacing `dw` over [10, 200] rad/s, each
@@ -118,7 +125,10 @@ fn scan(p: &Params, dw: f64) -> PeakScan {
     // The unbalance acts on x and y only, so a mode is excited iff the body translates in it.
     let excited = modes
         .iter()
-        .map(|md| md.shape[0].hypot(md.shape[1]) > 1e-9 * md.shape.iter().fold(0.0f64, |a, x| a.max(x.abs())))
+        .map(|md| {
+            md.shape[0].hypot(md.shape[1])
+                > 1e-9 * md.shape.iter().fold(0.0f64, |a, x| a.max(x.abs()))
+        })
         .collect();
     let omega: Vec<f64> = modes.iter().map(|m| m.omega).collect();
     let mut peaks = Vec::new();
@@ -127,12 +137,18 @@ fn scan(p: &Params, dw: f64) -> PeakScan {
         let top = amp.iter().copied().fold(0.0, f64::max);
         for i in local_maxima(&amp, 1e-9 * top) {
             let w = grid[i];
-            let nearest =
-                (0..omega.len()).min_by(|&a, &b| (omega[a] - w).abs().total_cmp(&(omega[b] - w).abs())).unwrap();
+            let nearest = (0..omega.len())
+                .min_by(|&a, &b| (omega[a] - w).abs().total_cmp(&(omega[b] - w).abs()))
+                .unwrap();
             peaks.push((coord, w, nearest));
         }
     }
-    PeakScan { omega, band, excited, peaks }
+    PeakScan {
+        omega,
+        band,
+        excited,
+        peaks,
+    }
 }
 
 #[test]
@@ -163,7 +179,10 @@ fn with_light_damping_amplitude_peaks_sit_at_the_natural_frequencies_within_the_
                 s.omega[r], found[r], s.excited[r]
             );
         }
-        assert_eq!(s.excited.iter().filter(|&&e| e).count(), if name == "default" { 4 } else { 5 });
+        assert_eq!(
+            s.excited.iter().filter(|&&e| e).count(),
+            if name == "default" { 4 } else { 5 }
+        );
     }
 }
 
@@ -180,18 +199,34 @@ fn with_the_nomenclature_damping_peaks_stay_within_a_bandwidth_of_a_mode() {
         let mut found = vec![false; s.omega.len()];
         for &(coord, w, r) in &s.peaks {
             let d = (w - s.omega[r]).abs();
-            println!("{name}: coordinate {coord} peaks at {w:.2}, mode {:.3}, bandwidth {:.3}", s.omega[r], s.band[r]);
-            assert!(d <= dw + s.band[r], "{name}: coordinate {coord} peaks at {w}, {d} from mode {}", s.omega[r]);
+            println!(
+                "{name}: coordinate {coord} peaks at {w:.2}, mode {:.3}, bandwidth {:.3}",
+                s.omega[r], s.band[r]
+            );
+            assert!(
+                d <= dw + s.band[r],
+                "{name}: coordinate {coord} peaks at {w}, {d} from mode {}",
+                s.omega[r]
+            );
             found[r] = true;
         }
         for r in 0..s.omega.len() {
             // A mode that shares its peak with a neighbour inside its bandwidth need not have one.
-            let merged = (0..s.omega.len()).any(|q| q != r && (s.omega[q] - s.omega[r]).abs() < s.band[r]);
+            let merged =
+                (0..s.omega.len()).any(|q| q != r && (s.omega[q] - s.omega[r]).abs() < s.band[r]);
             if s.excited[r] && !merged {
-                assert!(found[r], "{name}: no peak at the excited mode {:.3}", s.omega[r]);
+                assert!(
+                    found[r],
+                    "{name}: no peak at the excited mode {:.3}",
+                    s.omega[r]
+                );
             }
             if !s.excited[r] {
-                assert!(!found[r], "{name}: a peak at the unexcited mode {:.3}", s.omega[r]);
+                assert!(
+                    !found[r],
+                    "{name}: a peak at the unexcited mode {:.3}",
+                    s.omega[r]
+                );
             }
         }
     }
@@ -200,7 +235,10 @@ fn with_the_nomenclature_damping_peaks_stay_within_a_bandwidth_of_a_mode() {
 /// |body displacement along (cos β, sin β)| at each speed.
 fn along(p: &Params, beta_deg: f64, omegas: &[f64]) -> Vec<f64> {
     let (s, c) = beta_deg.to_radians().sin_cos();
-    frf(p, omegas).iter().map(|pt| (pt.phasor[0] * c + pt.phasor[1] * s).norm()).collect()
+    frf(p, omegas)
+        .iter()
+        .map(|pt| (pt.phasor[0] * c + pt.phasor[1] * s).norm())
+        .collect()
 }
 
 #[test]
@@ -231,9 +269,13 @@ fn at_a_tuned_frequency_its_eliminator_stills_the_body_along_its_direction() {
         } else {
             locked.eliminators.k_f1 = 1e12;
         }
-        let suppression = along(&p, b_stilled, &[tuned])[0] / along(&locked, b_stilled, &[tuned])[0];
+        let suppression =
+            along(&p, b_stilled, &[tuned])[0] / along(&locked, b_stilled, &[tuned])[0];
         println!("  against the locked eliminator: {suppression:.3}");
-        assert!(suppression < 0.3, "eliminator {which}: only {suppression} of the locked motion");
+        assert!(
+            suppression < 0.3,
+            "eliminator {which}: only {suppression} of the locked motion"
+        );
 
         // The body's motion along the slide is smallest near the tuned frequency; the damper moves
         // the minimum by a fraction of the eliminator's bandwidth b_f/m (observed 0.22 rad/s for
@@ -241,7 +283,11 @@ fn at_a_tuned_frequency_its_eliminator_stills_the_body_along_its_direction() {
         let grid: Vec<f64> = (0..=400).map(|i| tuned - 4.0 + 0.02 * i as f64).collect();
         let d = along(&p, b_stilled, &grid);
         let imin = (0..d.len()).min_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap();
-        let bandwidth = if which == 2 { e.b_f2 / e.m2 } else { e.b_f1 / e.m1 };
+        let bandwidth = if which == 2 {
+            e.b_f2 / e.m2
+        } else {
+            e.b_f1 / e.m1
+        };
         println!("  minimum of |d_stilled| at {:.2} rad/s", grid[imin]);
         assert!(
             (grid[imin] - tuned).abs() < 0.25 * bandwidth,
@@ -256,7 +302,10 @@ fn at_a_tuned_frequency_its_eliminator_stills_the_body_along_its_direction() {
             p.eliminators.b_f1 = 0.0;
         }
         let r_undamped = ratio(&p);
-        assert!(r_undamped < 1e-9, "eliminator {which} undamped: {r_undamped}");
+        assert!(
+            r_undamped < 1e-9,
+            "eliminator {which} undamped: {r_undamped}"
+        );
     }
 }
 
@@ -264,13 +313,33 @@ fn at_a_tuned_frequency_its_eliminator_stills_the_body_along_its_direction() {
 fn the_frf_command_writes_its_table_and_figures() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("nested/frf");
-    let run = |args: &[&str]| std::process::Command::new(env!("CARGO_BIN_EXE_vibromap")).args(args).output().unwrap();
-    let o = run(&["frf", "--from", "20", "--to", "180", "--steps", "37", "--out", out.to_str().unwrap()]);
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_vibromap"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[
+        "frf",
+        "--from",
+        "20",
+        "--to",
+        "180",
+        "--steps",
+        "37",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(out.join("frf.csv")).unwrap();
     let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("omega,amp_x,amp_y,amp_alpha,amp_f1,amp_f2,vibration_angle_deg"));
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    assert_eq!(
+        lines.next(),
+        Some("omega,amp_x,amp_y,amp_alpha,amp_f1,amp_f2,vibration_angle_deg")
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
     assert_eq!(rows.len(), 37);
     assert!(rows.iter().all(|r| r.len() == 7));
     assert_eq!((rows[0][0], rows[36][0]), (20.0, 180.0));
@@ -283,11 +352,21 @@ fn the_frf_command_writes_its_table_and_figures() {
         let bytes = std::fs::read(out.join(f)).unwrap();
         assert!(bytes.len() > 1000, "{f} is {} bytes", bytes.len());
     }
-    assert!(std::fs::read(out.join("frf.png")).unwrap().starts_with(b"\x89PNG"));
-    assert!(std::fs::read_to_string(out.join("frf.svg")).unwrap().contains("<svg"));
-    let names: Vec<_> =
-        std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
-    assert_eq!(names.len(), 3, "only the three files, no temporaries: {names:?}");
+    assert!(std::fs::read(out.join("frf.png"))
+        .unwrap()
+        .starts_with(b"\x89PNG"));
+    assert!(std::fs::read_to_string(out.join("frf.svg"))
+        .unwrap()
+        .contains("<svg"));
+    let names: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(
+        names.len(),
+        3,
+        "only the three files, no temporaries: {names:?}"
+    );
 
     for (args, flag) in [
         (vec!["--from", "0"], "--from"),
@@ -298,6 +377,10 @@ fn the_frf_command_writes_its_table_and_figures() {
         all.extend(args);
         let o = run(&all);
         assert_eq!(o.status.code(), Some(2), "{all:?}");
-        assert!(String::from_utf8_lossy(&o.stderr).contains(flag), "{all:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(flag),
+            "{all:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
     }
 }

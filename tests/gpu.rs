@@ -18,7 +18,11 @@ fn env_is_one(key: &str) -> bool {
 fn new_engine() -> Option<GpuEngine> {
     match GpuEngine::new() {
         Ok(e) => {
-            eprintln!("GPU adapter: {} (f64: {})", e.adapter_name(), e.supports_f64());
+            eprintln!(
+                "GPU adapter: {} (f64: {})",
+                e.adapter_name(),
+                e.supports_f64()
+            );
             Some(e)
         }
         Err(err) => {
@@ -42,30 +46,61 @@ fn has_f64(e: &GpuEngine) -> bool {
         return true;
     }
     if env_is_one("VIBROMAP_REQUIRE_GPU_F64") {
-        panic!("VIBROMAP_REQUIRE_GPU_F64=1 but {} lacks SHADER_F64", e.adapter_name());
+        panic!(
+            "VIBROMAP_REQUIRE_GPU_F64=1 but {} lacks SHADER_F64",
+            e.adapter_name()
+        );
     }
     eprintln!("skipping: {} has no SHADER_F64", e.adapter_name());
     false
 }
 
-fn instance(omega: f64, feed_mass: f64, law: ContactLaw, drive: DriveKind, phi0: f64) -> GpuInstance {
+fn instance(
+    omega: f64,
+    feed_mass: f64,
+    law: ContactLaw,
+    drive: DriveKind,
+    phi0: f64,
+) -> GpuInstance {
     let mut p = Params::default();
     p.feed.mass = feed_mass;
     p.feed.contact = law;
     p.motor.drive = drive;
-    GpuInstance { params: p, omega_ss: omega, phi0 }
+    GpuInstance {
+        params: p,
+        omega_ss: omega,
+        phi0,
+    }
 }
 
 /// Both contact laws, both drives, both feed masses, non-zero φ0, p = 1.5 and an empty trough.
 fn short_horizon_set() -> Vec<GpuInstance> {
     let mut v = vec![
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
-        instance(138.0, 20.0, ContactLaw::SpringDashpot, DriveKind::Motor, 1.3),
+        instance(
+            138.0,
+            20.0,
+            ContactLaw::SpringDashpot,
+            DriveKind::Motor,
+            1.3,
+        ),
         instance(133.2, 20.0, ContactLaw::Paper, DriveKind::Kinematic, 2.5),
-        instance(138.0, 10.0, ContactLaw::SpringDashpot, DriveKind::Kinematic, 4.0),
+        instance(
+            138.0,
+            10.0,
+            ContactLaw::SpringDashpot,
+            DriveKind::Kinematic,
+            4.0,
+        ),
         instance(140.0, 0.0, ContactLaw::Paper, DriveKind::Motor, 5.5),
     ];
-    let mut hertz = instance(135.0, 20.0, ContactLaw::SpringDashpot, DriveKind::Motor, 0.7);
+    let mut hertz = instance(
+        135.0,
+        20.0,
+        ContactLaw::SpringDashpot,
+        DriveKind::Motor,
+        0.7,
+    );
     hertz.params.feed.exponent = 1.5;
     hertz.params.feed.stiffness = 1e10;
     v.push(hertz);
@@ -77,7 +112,13 @@ fn cpu_steps(inst: &GpuInstance, dt: f64, steps: u32) -> State {
     let mut s = c.initial_state(inst.omega_ss, inst.phi0);
     let mut scratch = c.scratch();
     for _ in 0..steps {
-        c.step(Scheme::SymplecticEuler, &mut s, &mut scratch, dt, DriveInput::constant(inst.omega_ss));
+        c.step(
+            Scheme::SymplecticEuler,
+            &mut s,
+            &mut scratch,
+            dt,
+            DriveInput::constant(inst.omega_ss),
+        );
     }
     s
 }
@@ -112,9 +153,21 @@ fn scaled_error(g: &State, c: &State) -> [f64; 3] {
     let pos = [0, 1, 4, 5];
     let qs = pos.iter().map(|&k| c.body.q[k].abs()).fold(0.0, f64::max);
     let vs = pos.iter().map(|&k| c.body.v[k].abs()).fold(0.0, f64::max);
-    let eq = pos.iter().map(|&k| (g.body.q[k] - c.body.q[k]).abs()).fold(0.0, f64::max) / qs;
-    let ev = pos.iter().map(|&k| (g.body.v[k] - c.body.v[k]).abs()).fold(0.0, f64::max) / vs;
-    [eq, ev, (g.body.v[3] - c.body.v[3]).abs() / c.body.v[3].abs()]
+    let eq = pos
+        .iter()
+        .map(|&k| (g.body.q[k] - c.body.q[k]).abs())
+        .fold(0.0, f64::max)
+        / qs;
+    let ev = pos
+        .iter()
+        .map(|&k| (g.body.v[k] - c.body.v[k]).abs())
+        .fold(0.0, f64::max)
+        / vs;
+    [
+        eq,
+        ev,
+        (g.body.v[3] - c.body.v[3]).abs() / c.body.v[3].abs(),
+    ]
 }
 
 const DT: f64 = 1e-5;
@@ -141,8 +194,15 @@ fn f64_state_equals_the_cpu_reference_to_round_off_over_a_short_horizon() {
         }
     }
     // Measured on llvmpipe: ≤ 1e-13 in every group (docs/GPU.md).
-    for (k, name) in ["body positions", "body velocities", "phi", "phidot", "feed"].iter().enumerate() {
-        assert!(worst[k] < 1e-9, "f64 {name}: relative difference {:.2e} > 1e-9", worst[k]);
+    for (k, name) in ["body positions", "body velocities", "phi", "phidot", "feed"]
+        .iter()
+        .enumerate()
+    {
+        assert!(
+            worst[k] < 1e-9,
+            "f64 {name}: relative difference {:.2e} > 1e-9",
+            worst[k]
+        );
     }
 }
 
@@ -166,27 +226,57 @@ fn f32_state_stays_within_its_bound_over_a_short_horizon() {
         worst[3] = worst[3].max(phi);
     }
     // Measured on llvmpipe (docs/GPU.md): ≤ 5e-5, 2e-4, 6e-6 and 3e-4 rad; bounds 10x that.
-    assert!(worst[0] < 5e-4, "f32 body positions off by {:.2e} of their scale", worst[0]);
-    assert!(worst[1] < 2e-3, "f32 body velocities off by {:.2e} of their scale", worst[1]);
-    assert!(worst[2] < 6e-5, "f32 phidot off by {:.2e} relative", worst[2]);
+    assert!(
+        worst[0] < 5e-4,
+        "f32 body positions off by {:.2e} of their scale",
+        worst[0]
+    );
+    assert!(
+        worst[1] < 2e-3,
+        "f32 body velocities off by {:.2e} of their scale",
+        worst[1]
+    );
+    assert!(
+        worst[2] < 6e-5,
+        "f32 phidot off by {:.2e} relative",
+        worst[2]
+    );
     assert!(worst[3] < 3e-3, "f32 phi off by {:.2e} rad", worst[3]);
 }
 
 fn tiny_timing() -> Timing {
-    Timing { dt: DT, t_settle: 0.2, t_average: 0.2 }
+    Timing {
+        dt: DT,
+        t_settle: 0.2,
+        t_average: 0.2,
+    }
 }
 
 fn tiny_study() -> Vec<GpuInstance> {
     vec![
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
-        instance(138.0, 20.0, ContactLaw::SpringDashpot, DriveKind::Motor, 1.3),
+        instance(
+            138.0,
+            20.0,
+            ContactLaw::SpringDashpot,
+            DriveKind::Motor,
+            1.3,
+        ),
         instance(133.2, 20.0, ContactLaw::Paper, DriveKind::Kinematic, 2.5),
-        instance(138.0, 10.0, ContactLaw::SpringDashpot, DriveKind::Kinematic, 4.0),
+        instance(
+            138.0,
+            10.0,
+            ContactLaw::SpringDashpot,
+            DriveKind::Kinematic,
+            4.0,
+        ),
     ]
 }
 
 fn cpu_stats(set: &[GpuInstance], timing: &Timing) -> Vec<Stats> {
-    set.iter().map(|i| run_instance(&i.params, &RunSpec::new(i.omega_ss, *timing), i.phi0, None)).collect()
+    set.iter()
+        .map(|i| run_instance(&i.params, &RunSpec::new(i.omega_ss, *timing), i.phi0, None))
+        .collect()
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -226,9 +316,17 @@ fn assert_statistically_equal(tag: &str, g: &Stats, c: &Stats, amp_rel: f64, phi
         ("amp_y", g.amp_y, c.amp_y),
         ("elim1_amp", g.elim1_amp, c.elim1_amp),
         ("elim2_amp", g.elim2_amp, c.elim2_amp),
-        ("foundation_force_peak", g.foundation_force_peak, c.foundation_force_peak),
+        (
+            "foundation_force_peak",
+            g.foundation_force_peak,
+            c.foundation_force_peak,
+        ),
     ] {
-        assert!(rel(a, b) <= amp_rel, "{tag}: {name} {a} vs CPU {b} (relative {:.1e} > {amp_rel:.0e})", rel(a, b));
+        assert!(
+            rel(a, b) <= amp_rel,
+            "{tag}: {name} {a} vs CPU {b} (relative {:.1e} > {amp_rel:.0e})",
+            rel(a, b)
+        );
     }
     assert!(
         rel(g.phidot_mean, c.phidot_mean) <= phidot_rel,
@@ -251,9 +349,20 @@ fn protocol_statistics_agree_with_the_cpu_on_a_tiny_study() {
     let set = tiny_study();
     let cpu = cpu_stats(&set, &timing);
     let mut calls = Vec::new();
-    let f32 = e.run_protocol(&set, &timing, Precision::F32, &mut |done, total| calls.push((done, total))).unwrap();
-    assert_eq!(calls.last(), Some(&(timing.total_steps(), timing.total_steps())), "progress ends at the total");
-    assert!(calls.windows(2).all(|w| w[0].0 < w[1].0), "progress is monotonic");
+    let f32 = e
+        .run_protocol(&set, &timing, Precision::F32, &mut |done, total| {
+            calls.push((done, total))
+        })
+        .unwrap();
+    assert_eq!(
+        calls.last(),
+        Some(&(timing.total_steps(), timing.total_steps())),
+        "progress ends at the total"
+    );
+    assert!(
+        calls.windows(2).all(|w| w[0].0 < w[1].0),
+        "progress is monotonic"
+    );
     for (i, (g, c)) in f32.iter().zip(&cpu).enumerate() {
         // f32: amplitudes measured within 0.3 %, phidot within 5e-6 (docs/GPU.md).
         assert_statistically_equal(&format!("f32 instance {i}"), g, c, 0.02, 5e-5);
@@ -261,7 +370,9 @@ fn protocol_statistics_agree_with_the_cpu_on_a_tiny_study() {
     if !has_f64(e) {
         return;
     }
-    let f64 = e.run_protocol(&set, &timing, Precision::F64, &mut |_, _| {}).unwrap();
+    let f64 = e
+        .run_protocol(&set, &timing, Precision::F64, &mut |_, _| {})
+        .unwrap();
     for (i, (g, c)) in f64.iter().zip(&cpu).enumerate() {
         assert_statistically_equal(&format!("f64 instance {i}"), g, c, 0.02, 1e-5);
     }
@@ -278,7 +389,9 @@ fn f64_protocol_equals_the_cpu_to_round_off_for_smooth_dynamics() {
         instance(150.0, 0.0, ContactLaw::Paper, DriveKind::Kinematic, 5.0),
     ];
     let cpu = cpu_stats(&set, &timing);
-    let f32 = e.run_protocol(&set, &timing, Precision::F32, &mut |_, _| {}).unwrap();
+    let f32 = e
+        .run_protocol(&set, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap();
     for (i, (g, c)) in f32.iter().zip(&cpu).enumerate() {
         let worst = [
             rel(g.amp_x, c.amp_x),
@@ -289,29 +402,55 @@ fn f64_protocol_equals_the_cpu_to_round_off_for_smooth_dynamics() {
         ]
         .into_iter()
         .fold(0.0, f64::max);
-        eprintln!("f32 smooth instance {i}: amplitudes {worst:.1e}, phidot {:.1e}", rel(g.phidot_mean, c.phidot_mean));
-        assert!(worst < 1e-3 && rel(g.phidot_mean, c.phidot_mean) < 1e-5, "f32 smooth instance {i}: {g:?} vs {c:?}");
+        eprintln!(
+            "f32 smooth instance {i}: amplitudes {worst:.1e}, phidot {:.1e}",
+            rel(g.phidot_mean, c.phidot_mean)
+        );
+        assert!(
+            worst < 1e-3 && rel(g.phidot_mean, c.phidot_mean) < 1e-5,
+            "f32 smooth instance {i}: {g:?} vs {c:?}"
+        );
         assert_eq!(g.velocity_mean, 0.0);
     }
     if !has_f64(e) {
         return;
     }
-    let f64 = e.run_protocol(&set, &timing, Precision::F64, &mut |_, _| {}).unwrap();
+    let f64 = e
+        .run_protocol(&set, &timing, Precision::F64, &mut |_, _| {})
+        .unwrap();
     for (i, (g, c)) in f64.iter().zip(&cpu).enumerate() {
         let fields = [
             ("phidot_mean", g.phidot_mean, c.phidot_mean),
             ("amp_x", g.amp_x, c.amp_x),
             ("amp_y", g.amp_y, c.amp_y),
-            ("vibration_angle_deg", g.vibration_angle_deg, c.vibration_angle_deg),
+            (
+                "vibration_angle_deg",
+                g.vibration_angle_deg,
+                c.vibration_angle_deg,
+            ),
             ("elim1_amp", g.elim1_amp, c.elim1_amp),
             ("elim2_amp", g.elim2_amp, c.elim2_amp),
-            ("throw_coefficient", g.throw_coefficient, c.throw_coefficient),
-            ("foundation_force_peak", g.foundation_force_peak, c.foundation_force_peak),
+            (
+                "throw_coefficient",
+                g.throw_coefficient,
+                c.throw_coefficient,
+            ),
+            (
+                "foundation_force_peak",
+                g.foundation_force_peak,
+                c.foundation_force_peak,
+            ),
         ];
-        let worst = fields.iter().map(|(_, a, b)| rel(*a, *b)).fold(0.0, f64::max);
+        let worst = fields
+            .iter()
+            .map(|(_, a, b)| rel(*a, *b))
+            .fold(0.0, f64::max);
         eprintln!("f64 smooth instance {i}: largest relative difference {worst:.1e}");
         for (name, a, b) in fields {
-            assert!(rel(a, b) < 1e-9, "f64 smooth instance {i}: {name} {a} vs CPU {b}");
+            assert!(
+                rel(a, b) < 1e-9,
+                "f64 smooth instance {i}: {name} {a} vs CPU {b}"
+            );
         }
         assert_eq!(g.settled, c.settled);
     }
@@ -320,10 +459,20 @@ fn f64_protocol_equals_the_cpu_to_round_off_for_smooth_dynamics() {
 #[test]
 fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
     let Some(e) = engine() else { return };
-    let timing = Timing { dt: DT, t_settle: 0.02, t_average: 0.02 };
+    let timing = Timing {
+        dt: DT,
+        t_settle: 0.02,
+        t_average: 0.02,
+    };
     let mut set = vec![
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
-        instance(138.0, 20.0, ContactLaw::SpringDashpot, DriveKind::Kinematic, 1.0),
+        instance(
+            138.0,
+            20.0,
+            ContactLaw::SpringDashpot,
+            DriveKind::Kinematic,
+            1.0,
+        ),
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Kinematic, 0.0),
         instance(138.0, 20.0, ContactLaw::Paper, DriveKind::Kinematic, 1.0),
     ];
@@ -334,12 +483,18 @@ fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
     set[3].params.vibrator.eccentricity = 100.0;
     let cpu = cpu_stats(&set, &timing);
     let diverged: Vec<bool> = cpu.iter().map(|s| s.diverged).collect();
-    assert_eq!(diverged, [false, true, false, true], "the CPU reference diverges on instances 1 and 3");
+    assert_eq!(
+        diverged,
+        [false, true, false, true],
+        "the CPU reference diverges on instances 1 and 3"
+    );
     for precision in [Precision::F32, Precision::F64] {
         if precision == Precision::F64 && !e.supports_f64() {
             continue;
         }
-        let st = e.run_protocol(&set, &timing, precision, &mut |_, _| {}).unwrap();
+        let st = e
+            .run_protocol(&set, &timing, precision, &mut |_, _| {})
+            .unwrap();
         for i in [1, 3] {
             assert!(
                 st[i].diverged && st[i].velocity_mean.is_nan(),
@@ -348,7 +503,11 @@ fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
         }
         for i in [0, 2] {
             assert!(!st[i].diverged, "{precision:?}: instance {i} diverged");
-            assert!(st[i].velocity_mean.is_finite() && st[i].amp_y > 0.0, "{precision:?}: instance {i}: {:?}", st[i]);
+            assert!(
+                st[i].velocity_mean.is_finite() && st[i].amp_y > 0.0,
+                "{precision:?}: instance {i}: {:?}",
+                st[i]
+            );
         }
     }
 }
@@ -359,23 +518,46 @@ fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
 fn dispatch_length_buffer_split_and_grid_shape_do_not_change_results() {
     let Some(_) = engine() else { return };
     let Some(mut e) = new_engine() else { return };
-    let timing = Timing { dt: DT, t_settle: 0.01, t_average: 0.01 };
+    let timing = Timing {
+        dt: DT,
+        t_settle: 0.01,
+        t_average: 0.01,
+    };
     let set: Vec<GpuInstance> = (0..300)
         .map(|i| {
-            let law = if i % 2 == 0 { ContactLaw::Paper } else { ContactLaw::SpringDashpot };
-            instance(130.0 + 0.05 * i as f64, 5.0 + (i % 7) as f64, law, DriveKind::Motor, 0.01 * i as f64)
+            let law = if i % 2 == 0 {
+                ContactLaw::Paper
+            } else {
+                ContactLaw::SpringDashpot
+            };
+            instance(
+                130.0 + 0.05 * i as f64,
+                5.0 + (i % 7) as f64,
+                law,
+                DriveKind::Motor,
+                0.01 * i as f64,
+            )
         })
         .collect();
-    let reference = e.run_protocol(&set, &timing, Precision::F32, &mut |_, _| {}).unwrap();
+    let reference = e
+        .run_protocol(&set, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap();
     e.set_max_steps_per_dispatch(333);
     e.set_max_instances_per_buffer(70);
     e.set_workgroups_per_dimension_for_tests(1);
     let mut dispatches = 0;
-    let split = e.run_protocol(&set, &timing, Precision::F32, &mut |_, _| dispatches += 1).unwrap();
-    assert!(dispatches >= 7, "2000 steps in dispatches of at most 333 steps");
+    let split = e
+        .run_protocol(&set, &timing, Precision::F32, &mut |_, _| dispatches += 1)
+        .unwrap();
+    assert!(
+        dispatches >= 7,
+        "2000 steps in dispatches of at most 333 steps"
+    );
     e.set_max_instances_per_buffer(usize::MAX);
     e.set_workgroups_per_dimension_for_tests(2);
-    let grid = e.run_protocol(&set, &timing, Precision::F32, &mut |_, _| {}).unwrap();
+    let grid = e
+        .run_protocol(&set, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap();
     for i in 0..set.len() {
         assert_eq!(reference[i], split[i], "instance {i}: split run differs");
         assert_eq!(reference[i], grid[i], "instance {i}: 2-D grid run differs");
@@ -387,11 +569,18 @@ fn batches_must_share_the_feed_shape_and_f64_needs_the_feature() {
     let Some(e) = engine() else { return };
     let mut set = tiny_study();
     set[2].params.feed.layers = 3;
-    let err = e.run_protocol(&set, &tiny_timing(), Precision::F32, &mut |_, _| {}).unwrap_err();
+    let err = e
+        .run_protocol(&set, &tiny_timing(), Precision::F32, &mut |_, _| {})
+        .unwrap_err();
     assert!(err.to_string().contains("columns x layers"), "{err}");
     assert!(!err.to_string().contains('\n'));
     if !e.supports_f64() {
-        let err = e.run_steps(&tiny_study(), DT, 1, Precision::F64).unwrap_err();
-        assert!(matches!(err, vibromap::engine::gpu::GpuError::NoF64(_)), "{err}");
+        let err = e
+            .run_steps(&tiny_study(), DT, 1, Precision::F64)
+            .unwrap_err();
+        assert!(
+            matches!(err, vibromap::engine::gpu::GpuError::NoF64(_)),
+            "{err}"
+        );
     }
 }

@@ -3,7 +3,9 @@
 //! model's forces, and the `modes --json` command.
 
 use nalgebra::{DMatrix, DVector};
-use vibromap::linear::modes::{full_modes, linear_matrices, modal_report, omega3_simplified, Mat5, N};
+use vibromap::linear::modes::{
+    full_modes, linear_matrices, modal_report, omega3_simplified, Mat5, N,
+};
 use vibromap::model::body::{BodyConsts, BodyState, ALPHA, F1, F2, X, Y};
 use vibromap::model::Params;
 
@@ -25,7 +27,10 @@ fn asymmetric() -> Params {
 }
 
 fn close(got: f64, want: f64, tol: f64, what: &str) {
-    assert!((got - want).abs() <= tol, "{what}: got {got}, want {want} ± {tol}");
+    assert!(
+        (got - want).abs() <= tol,
+        "{what}: got {got}, want {want} ± {tol}"
+    );
 }
 
 #[test]
@@ -47,7 +52,10 @@ fn check_eigen(p: &Params) {
     let (m, k, _) = linear_matrices(p);
     let modes = full_modes(&m, &k);
     assert_eq!(modes.len(), N);
-    let vs: Vec<DVector<f64>> = modes.iter().map(|md| DVector::from_row_slice(&md.shape)).collect();
+    let vs: Vec<DVector<f64>> = modes
+        .iter()
+        .map(|md| DVector::from_row_slice(&md.shape))
+        .collect();
     let md = DMatrix::from_fn(N, N, |i, j| m[(i, j)]);
     let kd = DMatrix::from_fn(N, N, |i, j| k[(i, j)]);
     for (mode, v) in modes.iter().zip(&vs) {
@@ -55,7 +63,11 @@ fn check_eigen(p: &Params) {
         let kv = &kd * v;
         let mv = &md * v;
         let residual = (&kv - &mv * w2).norm() / (kv.norm() + w2 * mv.norm());
-        assert!(residual < 1e-12, "ω = {}: relative residual {residual:e}", mode.omega);
+        assert!(
+            residual < 1e-12,
+            "ω = {}: relative residual {residual:e}",
+            mode.omega
+        );
         assert!(mode.shape[mode.dominant] > 0.0);
     }
     for (i, vi) in vs.iter().enumerate() {
@@ -65,11 +77,17 @@ fn check_eigen(p: &Params) {
             assert!((g - want).abs() < 1e-10, "vᵀMv[{i}][{j}] = {g}");
         }
     }
-    assert!(modes.windows(2).all(|w| w[0].omega <= w[1].omega), "ascending");
+    assert!(
+        modes.windows(2).all(|w| w[0].omega <= w[1].omega),
+        "ascending"
+    );
     // Independent invariant: Σ ω² = trace(M⁻¹K).
     let trace = (md.clone().try_inverse().unwrap() * &kd).trace();
     let sum: f64 = modes.iter().map(|m| m.omega * m.omega).sum();
-    assert!((sum - trace).abs() < 1e-9 * trace, "Σω² = {sum}, trace(M⁻¹K) = {trace}");
+    assert!(
+        (sum - trace).abs() < 1e-9 * trace,
+        "Σω² = {sum}, trace(M⁻¹K) = {trace}"
+    );
 }
 
 #[test]
@@ -145,8 +163,17 @@ fn full_eliminator_frequencies_are_close_to_the_simplified_ones() {
     let r = modal_report(&Params::default());
     let full: Vec<f64> = r.full.iter().map(|m| m.omega).collect();
     for s in &r.simplified[3..] {
-        let nearest = full.iter().copied().min_by(|a, b| (a - s.omega).abs().total_cmp(&(b - s.omega).abs())).unwrap();
-        assert!((nearest - s.omega).abs() < 1.0, "{} = {} vs full {nearest}", s.label, s.omega);
+        let nearest = full
+            .iter()
+            .copied()
+            .min_by(|a, b| (a - s.omega).abs().total_cmp(&(b - s.omega).abs()))
+            .unwrap();
+        assert!(
+            (nearest - s.omega).abs() < 1.0,
+            "{} = {} vs full {nearest}",
+            s.label,
+            s.omega
+        );
     }
     // The two high modes are the eliminators' (dominant coordinates f2 and f1).
     assert_eq!(r.full[3].dominant_name(), "f2");
@@ -154,17 +181,29 @@ fn full_eliminator_frequencies_are_close_to_the_simplified_ones() {
 }
 
 fn vibromap(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_vibromap")).args(args).output().expect("run vibromap")
+    std::process::Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args(args)
+        .output()
+        .expect("run vibromap")
 }
 
 fn list(v: &serde_json::Value, key: &str) -> Vec<f64> {
-    v[key].as_array().unwrap_or_else(|| panic!("`{key}` is a list")).iter().map(|x| x.as_f64().unwrap()).collect()
+    v[key]
+        .as_array()
+        .unwrap_or_else(|| panic!("`{key}` is a list"))
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 #[test]
 fn the_modes_json_command_returns_the_three_lists() {
     let out = vibromap(&["modes", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
     let tuned = list(&v, "tuned");
     let simplified = list(&v, "simplified");
@@ -182,10 +221,27 @@ fn the_modes_json_command_returns_the_three_lists() {
     let cfg = dir.path().join("p.toml");
     std::fs::write(&cfg, "[eliminators]\nk_f1 = 500000.0\n").unwrap();
     let out = vibromap(&["modes", "--json", "--config", cfg.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    close(list(&v, "tuned")[0], (500_000.0f64 / 18.0).sqrt(), 1e-9, "tuned 1 with k_f1 = 5e5");
+    close(
+        list(&v, "tuned")[0],
+        (500_000.0f64 / 18.0).sqrt(),
+        1e-9,
+        "tuned 1 with k_f1 = 5e5",
+    );
 
-    let out = vibromap(&["modes", "--config", dir.path().join("missing.toml").to_str().unwrap()]);
-    assert_eq!(out.status.code(), Some(2), "a missing --config file is a usage error");
+    let out = vibromap(&[
+        "modes",
+        "--config",
+        dir.path().join("missing.toml").to_str().unwrap(),
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "a missing --config file is a usage error"
+    );
 }

@@ -6,7 +6,10 @@ use vibromap::model::Params;
 fn rejects(toml: &str, must_mention: &[&str]) {
     let err = Params::from_toml_str(toml).expect_err(&format!("accepted bad parameters:\n{toml}"));
     for m in must_mention {
-        assert!(err.contains(m), "error for\n{toml}\nshould mention `{m}`, got: {err}");
+        assert!(
+            err.contains(m),
+            "error for\n{toml}\nshould mention `{m}`, got: {err}"
+        );
     }
 }
 
@@ -28,7 +31,10 @@ fn wrong_types_are_rejected_with_the_key() {
 fn non_physical_values_are_rejected_with_the_key_and_what_is_allowed() {
     rejects("[feed]\nmass = -1.0\n", &["feed.mass", ">= 0"]);
     rejects("[body]\nk_y = -75000.0\n", &["body.k_y", "> 0"]);
-    rejects("[feed]\nrestitution = 1.5\n", &["feed.restitution", "(0, 1]"]);
+    rejects(
+        "[feed]\nrestitution = 1.5\n",
+        &["feed.restitution", "(0, 1]"],
+    );
     rejects("[feed]\nrestitution = 0.0\n", &["feed.restitution"]);
     rejects("[feed]\nfriction = -0.1\n", &["feed.friction"]);
     rejects("[feed]\nlayers = 0\n", &["feed.layers", "at least 1"]);
@@ -49,7 +55,14 @@ fn the_cli_rejects_a_bad_config_with_exit_status_2_and_the_key() {
     let path = dir.path().join("bad.toml");
     std::fs::write(&path, "[feed]\nmass = -5\n").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
-        .args(["simulate", "--t-settle", "0.01", "--t-average", "0.01", "--config"])
+        .args([
+            "simulate",
+            "--t-settle",
+            "0.01",
+            "--t-average",
+            "0.01",
+            "--config",
+        ])
         .arg(&path)
         .output()
         .unwrap();
@@ -66,8 +79,16 @@ fn the_cli_rejects_a_bad_config_with_exit_status_2_and_the_key() {
 
 #[test]
 fn a_step_beyond_the_stability_limit_is_refused_with_a_step_that_would_do() {
-    let out = Command::new(env!("CARGO_BIN_EXE_vibromap")).args(["simulate", "--dt", "1e-3"]).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .args(["simulate", "--dt", "1e-3"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("`dt`") && stderr.contains("stability limit") && stderr.contains("use dt <="), "{stderr}");
+    assert!(
+        stderr.contains("`dt`")
+            && stderr.contains("stability limit")
+            && stderr.contains("use dt <="),
+        "{stderr}"
+    );
 }

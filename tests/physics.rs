@@ -36,7 +36,13 @@ fn undamped_unforced_body_conserves_energy_over_many_periods() {
     let (mut max_dev, mut early, mut late) = (0.0f64, 0.0, 0.0);
     let window = steps / 10;
     for n in 0..steps {
-        c.step(Scheme::SymplecticEuler, &mut s, &mut scratch, dt, DriveInput::constant(0.0));
+        c.step(
+            Scheme::SymplecticEuler,
+            &mut s,
+            &mut scratch,
+            dt,
+            DriveInput::constant(0.0),
+        );
         let e = c.body.energy(&s.body);
         max_dev = max_dev.max((e - e0).abs() / e0);
         if n < window {
@@ -48,7 +54,11 @@ fn undamped_unforced_body_conserves_energy_over_many_periods() {
     // Symplectic Euler conserves a modified energy: the error oscillates with amplitude
     // O(ω_max dt) ≈ 167 rad/s · 1e-5 s and does not drift.
     assert!(max_dev < 2e-3, "energy deviation {max_dev}");
-    assert!(((late - early) / e0).abs() < 1e-4, "secular energy drift {}", (late - early) / e0);
+    assert!(
+        ((late - early) / e0).abs() < 1e-4,
+        "secular energy drift {}",
+        (late - early) / e0
+    );
 }
 
 #[test]
@@ -62,18 +72,39 @@ fn damped_body_loses_energy_monotonically() {
     // discrete energy.
     for _ in 0..100 {
         for _ in 0..10_000 {
-            c.step(Scheme::SymplecticEuler, &mut s, &mut scratch, dt, DriveInput::constant(0.0));
+            c.step(
+                Scheme::SymplecticEuler,
+                &mut s,
+                &mut scratch,
+                dt,
+                DriveInput::constant(0.0),
+            );
         }
         let e = c.body.energy(&s.body);
         assert!(e < last, "energy rose from {last} to {e}");
         last = e;
     }
-    assert!(last < 0.2 * e0, "damping removed too little energy: {last} of {e0}");
+    assert!(
+        last < 0.2 * e0,
+        "damping removed too little energy: {last} of {e0}"
+    );
 }
 
 /// Integrate only the feed on a still trough with the same symplectic-Euler update as the model.
-fn settle_column(seconds: f64, dt: f64, mut feed: FeedState, c: &FeedConsts, observe: &mut dyn FnMut(f64, &FeedState)) -> FeedState {
-    let still = TroughSurface { y: 0.0, vy: 0.0, alpha: 0.0, valpha: 0.0, vx: 0.0 };
+fn settle_column(
+    seconds: f64,
+    dt: f64,
+    mut feed: FeedState,
+    c: &FeedConsts,
+    observe: &mut dyn FnMut(f64, &FeedState),
+) -> FeedState {
+    let still = TroughSurface {
+        y: 0.0,
+        vy: 0.0,
+        alpha: 0.0,
+        valpha: 0.0,
+        vx: 0.0,
+    };
     let n = feed.eta.len();
     let (mut ea, mut xa) = (vec![0.0; n], vec![0.0; n]);
     for step in 0..(seconds / dt) as usize {
@@ -108,12 +139,26 @@ fn a_feed_column_on_a_still_trough_comes_to_rest_at_its_static_penetration() {
             let delta = below - feed.eta[j - 1];
             let (lo, hi) = c.static_penetration(j);
             let slack = 0.02 * lo;
-            assert!(delta >= lo - slack && delta <= hi + slack, "{law:?} contact {j}: δ = {delta:e} outside [{lo:e}, {hi:e}]");
+            assert!(
+                delta >= lo - slack && delta <= hi + slack,
+                "{law:?} contact {j}: δ = {delta:e} outside [{lo:e}, {hi:e}]"
+            );
             if law == ContactLaw::SpringDashpot {
-                assert!((delta - lo).abs() < 1e-3 * lo, "spring-dashpot contact {j}: δ = {delta:e}, k_s δ = W gives {lo:e}");
+                assert!(
+                    (delta - lo).abs() < 1e-3 * lo,
+                    "spring-dashpot contact {j}: δ = {delta:e}, k_s δ = W gives {lo:e}"
+                );
             }
-            assert!(feed.eta_dot[j - 1].abs() < 1e-4, "{law:?} layer {j} still moving at {}", feed.eta_dot[j - 1]);
-            assert_eq!(feed.xi_dot[j - 1], 0.0, "no horizontal motion without a horizontal cause");
+            assert!(
+                feed.eta_dot[j - 1].abs() < 1e-4,
+                "{law:?} layer {j} still moving at {}",
+                feed.eta_dot[j - 1]
+            );
+            assert_eq!(
+                feed.xi_dot[j - 1],
+                0.0,
+                "no horizontal motion without a horizontal cause"
+            );
         }
     }
 }
@@ -139,22 +184,47 @@ fn a_lifted_layer_falls_freely_until_contact() {
             } else {
                 let free = top0 - 0.5 * g * t * t;
                 // Symplectic Euler's free fall lags the exact parabola by g dt t / 2.
-                assert!((f.eta[3] - free).abs() <= g * dt * t + 1e-12, "t = {t}: η = {} vs {free}", f.eta[3]);
-                assert!((f.eta_dot[3] + g * t).abs() < 1e-9 + g * dt, "free-fall velocity");
+                assert!(
+                    (f.eta[3] - free).abs() <= g * dt * t + 1e-12,
+                    "t = {t}: η = {} vs {free}",
+                    f.eta[3]
+                );
+                assert!(
+                    (f.eta_dot[3] + g * t).abs() < 1e-9 + g * dt,
+                    "free-fall velocity"
+                );
             }
         }
     });
     let t = contact_at.expect("the layer never reached the one below");
-    assert!((t - expected_contact).abs() < 2e-5, "contact at {t} s, expected {expected_contact} s");
+    assert!(
+        (t - expected_contact).abs() < 2e-5,
+        "contact at {t} s, expected {expected_contact} s"
+    );
 }
 
 #[test]
 fn motor_runs_below_synchronism_and_the_feed_moves_on_a_vibrating_trough() {
     let p = Params::default();
-    let spec = vibromap::engine::RunSpec::new(133.2, vibromap::engine::Timing { dt: 1e-5, t_settle: 1.0, t_average: 0.5 });
+    let spec = vibromap::engine::RunSpec::new(
+        133.2,
+        vibromap::engine::Timing {
+            dt: 1e-5,
+            t_settle: 1.0,
+            t_average: 0.5,
+        },
+    );
     let s = vibromap::engine::run_instance(&p, &spec, 0.0, None);
     assert!(!s.diverged);
-    assert!(s.phidot_mean < 133.2 && s.phidot_mean > 0.95 * 133.2, "φ̇ = {}", s.phidot_mean);
-    assert!(s.velocity_mean.abs() > 1e-3, "the feed should be transported, got {}", s.velocity_mean);
+    assert!(
+        s.phidot_mean < 133.2 && s.phidot_mean > 0.95 * 133.2,
+        "φ̇ = {}",
+        s.phidot_mean
+    );
+    assert!(
+        s.velocity_mean.abs() > 1e-3,
+        "the feed should be transported, got {}",
+        s.velocity_mean
+    );
     assert!(s.amp_x > 1e-4 && s.amp_y > 1e-4);
 }

@@ -35,7 +35,10 @@ fn study_err(text: &str) -> String {
 #[test]
 fn study_files_are_validated_with_the_key_named() {
     assert!(study_err("[axes]\nomega = []\n").contains("axes.omega"));
-    assert!(study_err("[axes]\nomega = { from = 130.0, to = 140.0, steps = 0 }\n").contains("axes.omega.steps"));
+    assert!(
+        study_err("[axes]\nomega = { from = 130.0, to = 140.0, steps = 0 }\n")
+            .contains("axes.omega.steps")
+    );
     assert!(study_err("[axes]\nfeed_mass = [10.0, -5.0]\n").contains("axes.feed_mass"));
     assert!(study_err("[axes]\nomega = \"fast\"\n").contains("list of numbers"));
     assert!(study_err("replicas = 0\n").contains("replicas"));
@@ -53,21 +56,40 @@ fn the_grid_is_the_product_of_the_axes_and_replicas() {
     let s = Study::from_toml_str(TINY, "t").unwrap();
     let inst = s.instances();
     assert_eq!(inst.len(), 2 * 3 * 2);
-    assert_eq!(inst.iter().map(|i| i.index).collect::<Vec<_>>(), (0..12).collect::<Vec<_>>());
+    assert_eq!(
+        inst.iter().map(|i| i.index).collect::<Vec<_>>(),
+        (0..12).collect::<Vec<_>>()
+    );
     assert_eq!(s.feed_mass, vec![10.0, 20.0, 30.0]);
-    assert!(inst.iter().all(|i| i.eccentricity == 0.086), "a left-out axis takes the default");
+    assert!(
+        inst.iter().all(|i| i.eccentricity == 0.086),
+        "a left-out axis takes the default"
+    );
 }
 
 #[test]
 fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
-    let out = vibromap(&["study", "tiny.toml", "--out", "res", "--quiet"], dir.path(), &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = vibromap(
+        &["study", "tiny.toml", "--out", "res", "--quiet"],
+        dir.path(),
+        &[],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let res = dir.path().join("res");
     let mut rdr = csv::Reader::from_path(res.join("results.csv")).unwrap();
     let header: Vec<String> = rdr.headers().unwrap().iter().map(String::from).collect();
-    assert_eq!(header, vibromap::output::results::RESULT_COLUMNS.map(String::from).to_vec());
+    assert_eq!(
+        header,
+        vibromap::output::results::RESULT_COLUMNS
+            .map(String::from)
+            .to_vec()
+    );
     let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
     assert_eq!(rows.len(), 12);
     for (i, r) in rows.iter().enumerate() {
@@ -77,13 +99,24 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
     }
     let points = std::fs::read_to_string(res.join("points.csv")).unwrap();
     assert_eq!(points.lines().count(), 1 + 6);
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(res.join("manifest.json")).unwrap()).unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(m["engine"]["backend"], "cpu");
     assert_eq!(m["instances"], 12);
     assert!(m["instance_steps_per_s"].as_f64().unwrap() > 0.0);
     assert_eq!(m["study"]["replicas"], 2);
-    for f in ["plots/velocity_vs_omega.png", "plots/velocity_vs_omega.svg", "plots/velocity_map.png", "plots/velocity_map.svg"] {
-        assert!(std::fs::metadata(res.join(f)).map(|m| m.len() > 1000).unwrap_or(false), "missing plot {f}");
+    for f in [
+        "plots/velocity_vs_omega.png",
+        "plots/velocity_vs_omega.svg",
+        "plots/velocity_map.png",
+        "plots/velocity_map.svg",
+    ] {
+        assert!(
+            std::fs::metadata(res.join(f))
+                .map(|m| m.len() > 1000)
+                .unwrap_or(false),
+            "missing plot {f}"
+        );
     }
     assert!(!res.join("results.partial.csv").exists());
 }
@@ -92,11 +125,23 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
 fn a_diverging_instance_is_flagged_and_the_batch_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     // 20 m of eccentricity shakes the machine far beyond the 1 m runaway bound.
-    let text = TINY.replace("feed_mass = { from = 10.0, to = 30.0, steps = 3 }", "feed_mass = [20.0]\neccentricity = [0.086, 20.0]");
+    let text = TINY.replace(
+        "feed_mass = { from = 10.0, to = 30.0, steps = 3 }",
+        "feed_mass = [20.0]\neccentricity = [0.086, 20.0]",
+    );
     std::fs::write(dir.path().join("div.toml"), text).unwrap();
-    let out = vibromap(&["study", "div.toml", "--out", "res", "--quiet"], dir.path(), &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let rows = vibromap::output::results::read_results(&dir.path().join("res/results.csv")).unwrap();
+    let out = vibromap(
+        &["study", "div.toml", "--out", "res", "--quiet"],
+        dir.path(),
+        &[],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows =
+        vibromap::output::results::read_results(&dir.path().join("res/results.csv")).unwrap();
     assert_eq!(rows.len(), 8);
     for r in &rows {
         if r.eccentricity == 20.0 {
@@ -112,22 +157,59 @@ fn a_diverging_instance_is_flagged_and_the_batch_goes_on() {
 #[test]
 fn without_an_adapter_auto_falls_back_to_the_cpu_and_gpu_fails_clearly() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY.replace("backend = \"cpu\"", "backend = \"auto\"")).unwrap();
+    std::fs::write(
+        dir.path().join("tiny.toml"),
+        TINY.replace("backend = \"cpu\"", "backend = \"auto\""),
+    )
+    .unwrap();
     // An empty Vulkan driver list: the loader finds no device at all.
-    let no_gpu = [("VK_ICD_FILENAMES", "/nonexistent.json"), ("VK_DRIVER_FILES", "/nonexistent.json")];
-    let out = vibromap(&["study", "tiny.toml", "--out", "res", "--quiet"], dir.path(), &no_gpu);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let no_gpu = [
+        ("VK_ICD_FILENAMES", "/nonexistent.json"),
+        ("VK_DRIVER_FILES", "/nonexistent.json"),
+    ];
+    let out = vibromap(
+        &["study", "tiny.toml", "--out", "res", "--quiet"],
+        dir.path(),
+        &no_gpu,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(stderr.matches("warning:").count(), 1, "exactly one warning line: {stderr}");
+    assert_eq!(
+        stderr.matches("warning:").count(),
+        1,
+        "exactly one warning line: {stderr}"
+    );
     assert!(stderr.contains("running on the CPU"), "{stderr}");
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("res/manifest.json")).unwrap()).unwrap();
+    let m: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("res/manifest.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(m["engine"]["backend"], "cpu");
     assert!(m["engine"]["fallback_reason"].is_string());
 
-    let out = vibromap(&["study", "tiny.toml", "--out", "res2", "--quiet", "--backend", "gpu"], dir.path(), &no_gpu);
+    let out = vibromap(
+        &[
+            "study",
+            "tiny.toml",
+            "--out",
+            "res2",
+            "--quiet",
+            "--backend",
+            "gpu",
+        ],
+        dir.path(),
+        &no_gpu,
+    );
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("backend = \"gpu\"") && stderr.contains("no GPU"), "{stderr}");
+    assert!(
+        stderr.contains("backend = \"gpu\"") && stderr.contains("no GPU"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -135,7 +217,11 @@ fn an_output_directory_that_cannot_be_created_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
     std::fs::write(dir.path().join("file"), "not a directory").unwrap();
-    let out = vibromap(&["study", "tiny.toml", "--out", "file/res", "--quiet"], dir.path(), &[]);
+    let out = vibromap(
+        &["study", "tiny.toml", "--out", "file/res", "--quiet"],
+        dir.path(),
+        &[],
+    );
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--out"));
 }

@@ -46,30 +46,55 @@ const DT: f64 = 1e-5;
 const OMEGA: f64 = 133.2;
 
 fn timing(steps: u64) -> Timing {
-    Timing { dt: DT, t_settle: 0.0, t_average: steps as f64 * DT }
+    Timing {
+        dt: DT,
+        t_settle: 0.0,
+        t_average: steps as f64 * DT,
+    }
 }
 
 fn cpu_measure(batch: usize, steps: u64) -> f64 {
     let p = Params::default();
     let spec = RunSpec::new(OMEGA, timing(steps));
     let t = std::time::Instant::now();
-    let v: Vec<f64> = (0..batch).into_par_iter().map(|i| run_instance(&p, &spec, i as f64 * 0.1, None).velocity_mean).collect();
+    let v: Vec<f64> = (0..batch)
+        .into_par_iter()
+        .map(|i| run_instance(&p, &spec, i as f64 * 0.1, None).velocity_mean)
+        .collect();
     std::hint::black_box(v);
     t.elapsed().as_secs_f64()
 }
 
-fn gpu_measure(g: &GpuEngine, precision: Precision, batch: usize, steps: u64) -> anyhow::Result<f64> {
-    let inst: Vec<GpuInstance> = (0..batch).map(|i| GpuInstance { params: Params::default(), omega_ss: OMEGA, phi0: i as f64 * 0.1 }).collect();
+fn gpu_measure(
+    g: &GpuEngine,
+    precision: Precision,
+    batch: usize,
+    steps: u64,
+) -> anyhow::Result<f64> {
+    let inst: Vec<GpuInstance> = (0..batch)
+        .map(|i| GpuInstance {
+            params: Params::default(),
+            omega_ss: OMEGA,
+            phi0: i as f64 * 0.1,
+        })
+        .collect();
     let t = std::time::Instant::now();
-    g.run_protocol(&inst, &timing(steps), precision, &mut |_, _| {}).map_err(|e| anyhow::anyhow!("{e}"))?;
+    g.run_protocol(&inst, &timing(steps), precision, &mut |_, _| {})
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(t.elapsed().as_secs_f64())
 }
 
 /// Run `measure(steps)` once short to calibrate, then with the step count that fills `seconds`.
-fn calibrated(seconds: f64, batch: usize, mut measure: impl FnMut(u64) -> anyhow::Result<f64>) -> anyhow::Result<(u64, f64)> {
+fn calibrated(
+    seconds: f64,
+    batch: usize,
+    mut measure: impl FnMut(u64) -> anyhow::Result<f64>,
+) -> anyhow::Result<(u64, f64)> {
     let probe = 2_000u64;
     let t = measure(probe)?.max(1e-6);
-    let steps = ((seconds / t) * probe as f64).clamp(probe as f64, 5e8 / batch as f64).max(probe as f64) as u64;
+    let steps = ((seconds / t) * probe as f64)
+        .clamp(probe as f64, 5e8 / batch as f64)
+        .max(probe as f64) as u64;
     if steps <= probe * 2 {
         return Ok((probe, t));
     }
@@ -83,7 +108,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut out: Vec<Measurement> = Vec::new();
     let mut say = |m: Measurement, json: bool| {
         if !json {
-            eprintln!("{:>4} {:>4} batch {:>8}: {:.3e} instance-steps/s ({} steps in {:.2} s)", m.backend, m.precision, m.batch, m.instance_steps_per_s, m.steps, m.seconds);
+            eprintln!(
+                "{:>4} {:>4} batch {:>8}: {:.3e} instance-steps/s ({} steps in {:.2} s)",
+                m.backend, m.precision, m.batch, m.instance_steps_per_s, m.steps, m.seconds
+            );
         }
         out.push(m);
     };
@@ -92,7 +120,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let mut b = 1;
         while b <= 16 * threads {
             let (steps, secs) = calibrated(a.seconds, b, |s| Ok(cpu_measure(b, s)))?;
-            say(Measurement { backend: "cpu".into(), precision: "f64".into(), batch: b, steps, seconds: secs, instance_steps_per_s: (b as u64 * steps) as f64 / secs, adapter: format!("{threads} threads") }, a.json);
+            say(
+                Measurement {
+                    backend: "cpu".into(),
+                    precision: "f64".into(),
+                    batch: b,
+                    steps,
+                    seconds: secs,
+                    instance_steps_per_s: (b as u64 * steps) as f64 / secs,
+                    adapter: format!("{threads} threads"),
+                },
+                a.json,
+            );
             b *= 2;
         }
     }
@@ -122,7 +161,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                             }
                         };
                         let rate = (b as u64 * steps) as f64 / secs;
-                        say(Measurement { backend: "gpu".into(), precision: format!("{precision:?}").to_lowercase(), batch: b, steps, seconds: secs, instance_steps_per_s: rate, adapter: g.adapter_name() }, a.json);
+                        say(
+                            Measurement {
+                                backend: "gpu".into(),
+                                precision: format!("{precision:?}").to_lowercase(),
+                                batch: b,
+                                steps,
+                                seconds: secs,
+                                instance_steps_per_s: rate,
+                                adapter: g.adapter_name(),
+                            },
+                            a.json,
+                        );
                         // Past saturation a 4× larger batch gains little; stop once two in a row gain < 10 %.
                         if b >= 4096 && rate < 1.1 * best {
                             break;
@@ -140,7 +190,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("| backend | precision | batch | instance-steps/s | adapter |");
         println!("|---|---|---|---|---|");
         for m in &out {
-            println!("| {} | {} | {} | {:.3e} | {} |", m.backend, m.precision, m.batch, m.instance_steps_per_s, m.adapter);
+            println!(
+                "| {} | {} | {} | {:.3e} | {} |",
+                m.backend, m.precision, m.batch, m.instance_steps_per_s, m.adapter
+            );
         }
         for (backend, precision) in [("cpu", "f64"), ("gpu", "f32"), ("gpu", "f64")] {
             if let Some(s) = saturation(&out, backend, precision) {
@@ -152,8 +205,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 }
 
 /// The smallest batch reaching 90 % of the best throughput of a backend and precision.
-pub fn saturation<'a>(all: &'a [Measurement], backend: &str, precision: &str) -> Option<&'a Measurement> {
-    let rows: Vec<&Measurement> = all.iter().filter(|m| m.backend == backend && m.precision == precision).collect();
-    let best = rows.iter().map(|m| m.instance_steps_per_s).fold(0.0, f64::max);
-    rows.into_iter().find(|m| m.instance_steps_per_s >= 0.9 * best)
+pub fn saturation<'a>(
+    all: &'a [Measurement],
+    backend: &str,
+    precision: &str,
+) -> Option<&'a Measurement> {
+    let rows: Vec<&Measurement> = all
+        .iter()
+        .filter(|m| m.backend == backend && m.precision == precision)
+        .collect();
+    let best = rows
+        .iter()
+        .map(|m| m.instance_steps_per_s)
+        .fold(0.0, f64::max);
+    rows.into_iter()
+        .find(|m| m.instance_steps_per_s >= 0.9 * best)
 }

@@ -42,8 +42,18 @@ pub struct Tolerance {
 impl Tolerance {
     pub fn for_precision(p: Precision) -> Self {
         match p {
-            Precision::F64 => Tolerance { sigmas: 4.0, velocity_abs: 2e-3, velocity_rel: 0.02, amplitude_rel: 0.10 },
-            Precision::F32 => Tolerance { sigmas: 4.0, velocity_abs: 5e-3, velocity_rel: 0.03, amplitude_rel: 0.10 },
+            Precision::F64 => Tolerance {
+                sigmas: 4.0,
+                velocity_abs: 2e-3,
+                velocity_rel: 0.02,
+                amplitude_rel: 0.10,
+            },
+            Precision::F32 => Tolerance {
+                sigmas: 4.0,
+                velocity_abs: 5e-3,
+                velocity_rel: 0.03,
+                amplitude_rel: 0.10,
+            },
         }
     }
 
@@ -56,7 +66,10 @@ impl Tolerance {
     /// Whether two runs of one instance agree; the reason when they do not.
     pub fn compare(&self, cpu: &Stats, gpu: &Stats) -> Result<(), String> {
         if cpu.diverged != gpu.diverged {
-            return Err(format!("diverged on {} only", if cpu.diverged { "the CPU" } else { "the GPU" }));
+            return Err(format!(
+                "diverged on {} only",
+                if cpu.diverged { "the CPU" } else { "the GPU" }
+            ));
         }
         if cpu.diverged {
             return Ok(());
@@ -66,7 +79,11 @@ impl Tolerance {
         if !(dv <= allowed) {
             return Err(format!("velocity differs by {dv:.2e} m/s > {allowed:.2e}"));
         }
-        for (name, a, b) in [("amp_x", cpu.amp_x, gpu.amp_x), ("amp_y", cpu.amp_y, gpu.amp_y), ("elim2_amp", cpu.elim2_amp, gpu.elim2_amp)] {
+        for (name, a, b) in [
+            ("amp_x", cpu.amp_x, gpu.amp_x),
+            ("amp_y", cpu.amp_y, gpu.amp_y),
+            ("elim2_amp", cpu.elim2_amp, gpu.elim2_amp),
+        ] {
             let rel = (a - b).abs() / a.abs().max(b.abs()).max(1e-9);
             if !(rel <= self.amplitude_rel) {
                 return Err(format!("{name} differs by {:.1} %", 100.0 * rel));
@@ -105,19 +122,47 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.sample == 0 {
         return Err(usage("`--sample`: must be at least 1"));
     }
-    let gpu = GpuEngine::new().map_err(|e| usage(format!("check needs a GPU adapter to compare against the CPU: {e}")))?;
+    let gpu = GpuEngine::new().map_err(|e| {
+        usage(format!(
+            "check needs a GPU adapter to compare against the CPU: {e}"
+        ))
+    })?;
     if precision == Precision::F64 && !gpu.supports_f64() {
-        return Err(usage(format!("{} has no SHADER_F64; use --precision f32", gpu.adapter_name())));
+        return Err(usage(format!(
+            "{} has no SHADER_F64; use --precision f32",
+            gpu.adapter_name()
+        )));
     }
     let picked = sample(&study, a.sample);
-    eprintln!("checking {} instances of `{}`: CPU f64 vs {} {:?}", picked.len(), study.name, gpu.adapter_name(), precision);
+    eprintln!(
+        "checking {} instances of `{}`: CPU f64 vs {} {:?}",
+        picked.len(),
+        study.name,
+        gpu.adapter_name(),
+        precision
+    );
     let cpu: Vec<Stats> = picked
         .par_iter()
-        .map(|i| run_instance(&study.params_for(i), &RunSpec::new(i.omega_ss, study.timing), i.phi0, None))
+        .map(|i| {
+            run_instance(
+                &study.params_for(i),
+                &RunSpec::new(i.omega_ss, study.timing),
+                i.phi0,
+                None,
+            )
+        })
         .collect();
-    let gi: Vec<GpuInstance> =
-        picked.iter().map(|i| GpuInstance { params: study.params_for(i), omega_ss: i.omega_ss, phi0: i.phi0 }).collect();
-    let gpu_stats = gpu.run_protocol(&gi, &study.timing, precision, &mut |_, _| {}).map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;
+    let gi: Vec<GpuInstance> = picked
+        .iter()
+        .map(|i| GpuInstance {
+            params: study.params_for(i),
+            omega_ss: i.omega_ss,
+            phi0: i.phi0,
+        })
+        .collect();
+    let gpu_stats = gpu
+        .run_protocol(&gi, &study.timing, precision, &mut |_, _| {})
+        .map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;
     let tol = Tolerance::for_precision(precision);
     let rows: Vec<Row> = picked
         .iter()
@@ -141,7 +186,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .collect();
     let failed = rows.iter().filter(|r| !r.ok).count();
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "precision": precision, "tolerance": tol, "rows": rows, "failed": failed }))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "precision": precision, "tolerance": tol, "rows": rows, "failed": failed })
+            )?
+        );
     } else {
         println!("| index | ω_ss | feed (kg) | e (m) | v CPU (m/s) | v GPU (m/s) | |Δv| | allowed | amp_y CPU/GPU (mm) | status CPU/GPU | verdict |");
         println!("|---|---|---|---|---|---|---|---|---|---|---|");
@@ -165,10 +215,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 r.reason.as_deref().unwrap_or("ok")
             );
         }
-        println!("{} of {} points within tolerance", rows.len() - failed, rows.len());
+        println!(
+            "{} of {} points within tolerance",
+            rows.len() - failed,
+            rows.len()
+        );
     }
     if failed > 0 {
-        anyhow::bail!("{failed} of {} points differ beyond the tolerance", rows.len());
+        anyhow::bail!(
+            "{failed} of {} points differ beyond the tolerance",
+            rows.len()
+        );
     }
     Ok(())
 }
@@ -192,20 +249,29 @@ mod tests {
     fn the_tolerance_separates_noise_from_a_model_difference() {
         let t = Tolerance::for_precision(Precision::F64);
         let cpu = stats(0.180, 2e-4, 1.2e-3);
-        assert!(t.compare(&cpu, &stats(0.181, 2e-4, 1.2e-3)).is_ok(), "within 4σ and the floor");
+        assert!(
+            t.compare(&cpu, &stats(0.181, 2e-4, 1.2e-3)).is_ok(),
+            "within 4σ and the floor"
+        );
         // 0.180 vs 0.198 is the size of the gap between the two contact laws (docs/VALIDATION.md).
         let err = t.compare(&cpu, &stats(0.198, 2e-4, 1.2e-3)).unwrap_err();
         assert!(err.contains("velocity differs"), "{err}");
         let err = t.compare(&cpu, &stats(0.180, 2e-4, 1.5e-3)).unwrap_err();
         assert!(err.contains("amp_y"), "{err}");
-        assert!(t.compare(&cpu, &stats(-0.180, 2e-4, 1.2e-3)).is_err(), "a flipped sign is caught");
+        assert!(
+            t.compare(&cpu, &stats(-0.180, 2e-4, 1.2e-3)).is_err(),
+            "a flipped sign is caught"
+        );
     }
 
     #[test]
     fn divergence_on_one_backend_only_fails_and_f32_allows_more() {
         let t = Tolerance::for_precision(Precision::F64);
         let cpu = stats(0.1, 1e-4, 1e-3);
-        assert!(t.compare(&cpu, &Stats::diverged()).unwrap_err().contains("GPU"));
+        assert!(t
+            .compare(&cpu, &Stats::diverged())
+            .unwrap_err()
+            .contains("GPU"));
         assert!(t.compare(&Stats::diverged(), &Stats::diverged()).is_ok());
         let f32 = Tolerance::for_precision(Precision::F32);
         let gpu = stats(0.106, 1e-4, 1e-3);

@@ -42,7 +42,11 @@ fn results_path(p: &Path) -> PathBuf {
 
 /// The precision a run's manifest records ("f32" only for GPU runs), if there is a manifest.
 fn manifest_precision(p: &Path) -> Option<Precision> {
-    let dir = if p.is_dir() { p.to_path_buf() } else { p.parent()?.to_path_buf() };
+    let dir = if p.is_dir() {
+        p.to_path_buf()
+    } else {
+        p.parent()?.to_path_buf()
+    };
     let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     match v["engine"]["precision"].as_str()? {
@@ -105,13 +109,25 @@ fn point_as_row(index: usize, p: &PointRow) -> ResultRow {
 
 /// The operating points of a results table, replicas combined, as rows.
 pub fn points_as_rows(rows: &[ResultRow]) -> Vec<ResultRow> {
-    combine_points(rows).iter().enumerate().map(|(i, p)| point_as_row(i, p)).collect()
+    combine_points(rows)
+        .iter()
+        .enumerate()
+        .map(|(i, p)| point_as_row(i, p))
+        .collect()
 }
 
 /// Compare two result tables of one study, row by row.
-pub fn compare_rows(reference: &[ResultRow], candidate: &[ResultRow], tol: Tolerance) -> Result<Comparison, String> {
+pub fn compare_rows(
+    reference: &[ResultRow],
+    candidate: &[ResultRow],
+    tol: Tolerance,
+) -> Result<Comparison, String> {
     if reference.len() != candidate.len() {
-        return Err(format!("the runs have {} and {} rows: not the same study", reference.len(), candidate.len()));
+        return Err(format!(
+            "the runs have {} and {} rows: not the same study",
+            reference.len(),
+            candidate.len()
+        ));
     }
     let mut agreeing = 0;
     let mut dv = Vec::with_capacity(reference.len());
@@ -124,12 +140,16 @@ pub fn compare_rows(reference: &[ResultRow], candidate: &[ResultRow], tol: Toler
             && a.feed_mass == b.feed_mass
             && a.eccentricity == b.eccentricity;
         if !same_point {
-            return Err(format!("row {} is a different instance in the two runs: not the same study", a.index));
+            return Err(format!(
+                "row {} is a different instance in the two runs: not the same study",
+                a.index
+            ));
         }
         let (sa, sb) = (a.stats(), b.stats());
         if !sa.diverged && !sb.diverged {
             dv.push((a.velocity_mean - b.velocity_mean).abs());
-            max_amp = max_amp.max((a.amp_y - b.amp_y).abs() / a.amp_y.abs().max(b.amp_y.abs()).max(1e-12));
+            max_amp = max_amp
+                .max((a.amp_y - b.amp_y).abs() / a.amp_y.abs().max(b.amp_y.abs()).max(1e-12));
         }
         match tol.compare(&sa, &sb) {
             Ok(()) => agreeing += 1,
@@ -150,7 +170,11 @@ pub fn compare_rows(reference: &[ResultRow], candidate: &[ResultRow], tol: Toler
     Ok(Comparison {
         rows: n,
         agreeing,
-        fraction: if n == 0 { 1.0 } else { agreeing as f64 / n as f64 },
+        fraction: if n == 0 {
+            1.0
+        } else {
+            agreeing as f64 / n as f64
+        },
         max_velocity_difference: dv.last().copied().unwrap_or(0.0),
         median_velocity_difference: dv.get(dv.len() / 2).copied().unwrap_or(0.0),
         max_amp_y_relative_difference: max_amp,
@@ -161,7 +185,10 @@ pub fn compare_rows(reference: &[ResultRow], candidate: &[ResultRow], tol: Toler
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     if !(a.min_fraction >= 0.0 && a.min_fraction <= 1.0) {
-        return Err(usage(format!("`--min-fraction`: must lie in [0, 1], got {}", a.min_fraction)));
+        return Err(usage(format!(
+            "`--min-fraction`: must lie in [0, 1], got {}",
+            a.min_fraction
+        )));
     }
     let read = |p: &Path| read_results(&results_path(p)).map_err(|e| usage(format!("{e:#}")));
     let (mut ra, mut rb) = (read(&a.reference)?, read(&a.candidate)?);
@@ -170,7 +197,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let unit = if a.points { "points" } else { "rows" };
     let precision = a.tolerance.unwrap_or_else(|| {
-        let f32_run = [&a.reference, &a.candidate].iter().any(|p| manifest_precision(p) == Some(Precision::F32));
+        let f32_run = [&a.reference, &a.candidate]
+            .iter()
+            .any(|p| manifest_precision(p) == Some(Precision::F32));
         if f32_run {
             Precision::F32
         } else {
@@ -192,15 +221,29 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             100.0 * c.max_amp_y_relative_difference
         );
         for d in &c.disagreements {
-            let replica = if a.points { String::new() } else { format!(", replica {}", d.replica) };
+            let replica = if a.points {
+                String::new()
+            } else {
+                format!(", replica {}", d.replica)
+            };
             println!(
                 "  index {} (ω {} rad/s, {} kg, e {} m{replica}): {:+.5} vs {:+.5} m/s — {}",
-                d.index, d.omega_ss, d.feed_mass, d.eccentricity, d.reference_velocity, d.candidate_velocity, d.reason
+                d.index,
+                d.omega_ss,
+                d.feed_mass,
+                d.eccentricity,
+                d.reference_velocity,
+                d.candidate_velocity,
+                d.reason
             );
         }
     }
     if c.fraction < a.min_fraction {
-        anyhow::bail!("{:.2} % of {unit} agree, fewer than --min-fraction {}", 100.0 * c.fraction, a.min_fraction);
+        anyhow::bail!(
+            "{:.2} % of {unit} agree, fewer than --min-fraction {}",
+            100.0 * c.fraction,
+            a.min_fraction
+        );
     }
     Ok(())
 }

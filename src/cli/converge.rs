@@ -61,7 +61,10 @@ pub fn richardson(a: f64, b: f64, c: f64) -> Option<Extrapolation> {
     if order <= 0.0 {
         return None;
     }
-    Some(Extrapolation { order, limit: c + (c - b) / (2f64.powf(order) - 1.0) })
+    Some(Extrapolation {
+        order,
+        limit: c + (c - b) / (2f64.powf(order) - 1.0),
+    })
 }
 
 #[derive(Debug, Serialize)]
@@ -86,7 +89,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut levels = Vec::new();
     for l in 0..a.levels {
         let dt = a.dt / 2f64.powi(l as i32);
-        let timing = Timing { dt, t_settle: a.point.t_settle, t_average: a.point.t_average };
+        let timing = Timing {
+            dt,
+            t_settle: a.point.t_settle,
+            t_average: a.point.t_average,
+        };
         timing.validate(&params).map_err(usage)?;
         let mut spec = RunSpec::new(a.point.omega, timing);
         spec.scheme = a.scheme;
@@ -104,11 +111,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             diverged: s.diverged,
         });
         if !a.json {
-            eprintln!("dt = {dt:.3e} s done in {:.1} s", t0.elapsed().as_secs_f64());
+            eprintln!(
+                "dt = {dt:.3e} s done in {:.1} s",
+                t0.elapsed().as_secs_f64()
+            );
         }
     }
     let extrap = |f: fn(&Level) -> f64| -> Vec<Option<Extrapolation>> {
-        levels.windows(3).map(|w| richardson(f(&w[0]), f(&w[1]), f(&w[2]))).collect()
+        levels
+            .windows(3)
+            .map(|w| richardson(f(&w[0]), f(&w[1]), f(&w[2])))
+            .collect()
     };
     let report = Report {
         omega_ss: a.point.omega,
@@ -164,6 +177,9 @@ mod tests {
         let e = richardson(f(0.4), f(0.2), f(0.1)).unwrap();
         assert!((e.order - 2.0).abs() < 1e-9);
         assert!((e.limit - 2.0).abs() < 1e-9);
-        assert!(richardson(1.0, 2.0, 1.5).is_none(), "oscillating differences are noise");
+        assert!(
+            richardson(1.0, 2.0, 1.5).is_none(),
+            "oscillating differences are noise"
+        );
     }
 }

@@ -32,25 +32,51 @@ pub struct Args {
 }
 
 /// Columns of frf.csv (SI: rad/s, m, rad; the angle in degrees).
-pub const HEADER: [&str; 7] = ["omega", "amp_x", "amp_y", "amp_alpha", "amp_f1", "amp_f2", "vibration_angle_deg"];
+pub const HEADER: [&str; 7] = [
+    "omega",
+    "amp_x",
+    "amp_y",
+    "amp_alpha",
+    "amp_f1",
+    "amp_f2",
+    "vibration_angle_deg",
+];
 
 /// `steps` evenly spaced values from `from` to `to`, both included.
 pub fn grid(from: f64, to: f64, steps: usize) -> Vec<f64> {
-    (0..steps).map(|i| if i + 1 == steps { to } else { from + (to - from) * i as f64 / (steps - 1) as f64 }).collect()
+    (0..steps)
+        .map(|i| {
+            if i + 1 == steps {
+                to
+            } else {
+                from + (to - from) * i as f64 / (steps - 1) as f64
+            }
+        })
+        .collect()
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     if !(a.from.is_finite() && a.from > 0.0) {
-        return Err(usage(format!("`--from`: must be a frequency > 0 rad/s, got {}", a.from)));
+        return Err(usage(format!(
+            "`--from`: must be a frequency > 0 rad/s, got {}",
+            a.from
+        )));
     }
     if !(a.to.is_finite() && a.to > a.from) {
-        return Err(usage(format!("`--to`: must be a frequency above --from ({}), got {}", a.from, a.to)));
+        return Err(usage(format!(
+            "`--to`: must be a frequency above --from ({}), got {}",
+            a.from, a.to
+        )));
     }
     if a.steps < 2 {
-        return Err(usage(format!("`--steps`: must be at least 2, got {}", a.steps)));
+        return Err(usage(format!(
+            "`--steps`: must be at least 2, got {}",
+            a.steps
+        )));
     }
     let p = load_params(a.config.as_deref(), a.eccentricity)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create --out folder {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create --out folder {}", a.out.display()))?;
 
     let points = frf(&p, &grid(a.from, a.to, a.steps));
     let csv_path = a.out.join("frf.csv");
@@ -63,36 +89,78 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .enumerate()
         .map(|(i, m)| VMarker::new(m.omega, format!("ω{} {:.1}", i + 1, m.omega)))
         .collect();
-    markers.push(VMarker::new(report.tuned[0], format!("tuned f1 {:.1}", report.tuned[0])));
-    markers.push(VMarker::new(report.tuned[1], format!("tuned f2 {:.1}", report.tuned[1])));
+    markers.push(VMarker::new(
+        report.tuned[0],
+        format!("tuned f1 {:.1}", report.tuned[0]),
+    ));
+    markers.push(VMarker::new(
+        report.tuned[1],
+        format!("tuned f2 {:.1}", report.tuned[1]),
+    ));
 
     // Millimetres and milliradians keep the tick labels short; the CSV stays in SI.
     let names = ["x (mm)", "y (mm)", "α (mrad)", "f1 (mm)", "f2 (mm)"];
-    let peak = points.iter().flat_map(|pt| pt.amp).filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+    let peak = points
+        .iter()
+        .flat_map(|pt| pt.amp)
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
     let mut series = Vec::new();
     let mut quiet = Vec::new();
     for (k, name) in names.iter().enumerate() {
-        let max_k = points.iter().map(|pt| pt.amp[k]).filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+        let max_k = points
+            .iter()
+            .map(|pt| pt.amp[k])
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::max);
         // A coordinate the unbalance does not excite (α for a symmetric suspension) is zero up
         // to round-off; on a log axis it would only add noise.
         if max_k <= 1e-9 * peak {
-            quiet.push(format!("{} (max {:.1e})", name.split(' ').next().unwrap_or(name), max_k));
+            quiet.push(format!(
+                "{} (max {:.1e})",
+                name.split(' ').next().unwrap_or(name),
+                max_k
+            ));
             continue;
         }
-        series.push(Series::line(*name, points.iter().map(|pt| (pt.omega, pt.amp[k] * 1e3)).collect()));
+        series.push(Series::line(
+            *name,
+            points
+                .iter()
+                .map(|pt| (pt.omega, pt.amp[k] * 1e3))
+                .collect(),
+        ));
     }
     let stem = a.out.join("frf");
     let title = format!(
         "Steady response to the unbalance (m_w e = {:.3} kg·m), no feed",
         p.vibrator.mass * p.vibrator.eccentricity
     );
-    let [svg, png] = line_plot(&stem, &title, "ω (rad/s)", "amplitude (mm, mrad)", &series, &markers, &[], true)?;
+    let [svg, png] = line_plot(
+        &stem,
+        &title,
+        "ω (rad/s)",
+        "amplitude (mm, mrad)",
+        &series,
+        &markers,
+        &[],
+        true,
+    )?;
 
-    println!("wrote {} ({} speeds, {} to {} rad/s)", csv_path.display(), a.steps, a.from, a.to);
+    println!(
+        "wrote {} ({} speeds, {} to {} rad/s)",
+        csv_path.display(),
+        a.steps,
+        a.from,
+        a.to
+    );
     println!("wrote {}", svg.display());
     println!("wrote {}", png.display());
     if !quiet.is_empty() {
-        println!("not plotted, not excited by the unbalance: {}", quiet.join(", "));
+        println!(
+            "not plotted, not excited by the unbalance: {}",
+            quiet.join(", ")
+        );
     }
     Ok(())
 }
@@ -100,15 +168,25 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 fn write_csv(path: &Path, points: &[FrfPoint]) -> anyhow::Result<()> {
     let tmp = path.with_extension(format!("csv.partial-{}", std::process::id()));
     let result = (|| -> anyhow::Result<()> {
-        let mut w = csv::Writer::from_path(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+        let mut w = csv::Writer::from_path(&tmp)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
         w.write_record(HEADER)?;
         for pt in points {
-            let row = [pt.omega, pt.amp[0], pt.amp[1], pt.amp[2], pt.amp[3], pt.amp[4], pt.vibration_angle_deg];
+            let row = [
+                pt.omega,
+                pt.amp[0],
+                pt.amp[1],
+                pt.amp[2],
+                pt.amp[3],
+                pt.amp[4],
+                pt.vibration_angle_deg,
+            ];
             w.write_record(row.iter().map(|v| v.to_string()))?;
         }
         w.flush()?;
         drop(w);
-        std::fs::rename(&tmp, path).with_context(|| format!("cannot move the table into {}", path.display()))
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot move the table into {}", path.display()))
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);

@@ -17,7 +17,11 @@ pub mod slurm;
 pub mod study;
 
 #[derive(Parser, Debug)]
-#[command(name = "vibromap", version, about = "Maps how a two-way reversible vibratory conveyor behaves across its design and operating space")]
+#[command(
+    name = "vibromap",
+    version,
+    about = "Maps how a two-way reversible vibratory conveyor behaves across its design and operating space"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,

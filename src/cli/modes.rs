@@ -22,7 +22,10 @@ pub struct Args {
 }
 
 /// Defaults, then --config, then --eccentricity; validated. Shared with `frf`.
-pub fn load_params(config: Option<&std::path::Path>, eccentricity: Option<f64>) -> anyhow::Result<Params> {
+pub fn load_params(
+    config: Option<&std::path::Path>,
+    eccentricity: Option<f64>,
+) -> anyhow::Result<Params> {
     let mut p = match config {
         Some(path) => Params::from_toml_file(path).map_err(usage)?,
         None => Params::default(),
@@ -30,7 +33,8 @@ pub fn load_params(config: Option<&std::path::Path>, eccentricity: Option<f64>) 
     if let Some(e) = eccentricity {
         p.vibrator.eccentricity = e;
     }
-    p.validate().map_err(|e| usage(format!("{e} (from --eccentricity or --config)")))?;
+    p.validate()
+        .map_err(|e| usage(format!("{e} (from --eccentricity or --config)")))?;
     Ok(p)
 }
 
@@ -83,14 +87,25 @@ fn print_tables(r: &ModalReport) {
     );
     println!();
     println!("Full linearised body (x, y, α, f1, f2), vibrator lumped into the body, undamped");
-    print!("  {:<4} {:>9}  {:<8} {:>8}", "mode", "ω (rad/s)", "dominant", "x–y dir");
+    print!(
+        "  {:<4} {:>9}  {:<8} {:>8}",
+        "mode", "ω (rad/s)", "dominant", "x–y dir"
+    );
     for n in COORD_NAMES {
         print!(" {n:>11}");
     }
     println!();
     for (i, m) in r.full.iter().enumerate() {
-        let dir = m.body_direction_deg().map_or("—".to_string(), |d| format!("{d:.1}°"));
-        print!("  {:<4} {:9.2}  {:<8} {:>8}", i + 1, m.omega, m.dominant_name(), dir);
+        let dir = m
+            .body_direction_deg()
+            .map_or("—".to_string(), |d| format!("{d:.1}°"));
+        print!(
+            "  {:<4} {:9.2}  {:<8} {:>8}",
+            i + 1,
+            m.omega,
+            m.dominant_name(),
+            dir
+        );
         // Round-off in decoupled components (1e-16 of the mode) would read as motion.
         let biggest = m.shape.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         for v in m.shape {

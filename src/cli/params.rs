@@ -40,7 +40,10 @@ mod tests {
         p.feed.mass = 37.5;
         p.feed.contact = crate::model::ContactLaw::SpringDashpot;
         let text = to_commented_toml(&p).unwrap();
-        assert!(text.contains("[feed]") && text.contains("contact = \"spring-dashpot\""), "{text}");
+        assert!(
+            text.contains("[feed]") && text.contains("contact = \"spring-dashpot\""),
+            "{text}"
+        );
         assert_eq!(Params::from_toml_str(&text).unwrap(), p);
     }
 }

@@ -60,9 +60,13 @@ impl PointArgs {
         if let Some(d) = self.drive {
             p.motor.drive = d;
         }
-        p.validate().map_err(|e| usage(format!("{e} (from --feed-mass/--eccentricity or --config)")))?;
+        p.validate()
+            .map_err(|e| usage(format!("{e} (from --feed-mass/--eccentricity or --config)")))?;
         if !(self.omega.is_finite() && self.omega > 0.0) {
-            return Err(usage(format!("`--omega`: must be a frequency > 0 rad/s, got {}", self.omega)));
+            return Err(usage(format!(
+                "`--omega`: must be a frequency > 0 rad/s, got {}",
+                self.omega
+            )));
         }
         Ok(p)
     }
@@ -94,23 +98,57 @@ pub struct Args {
 
 /// Columns of the `--series` CSV.
 pub const SERIES_HEADER: [&str; 17] = [
-    "t", "x", "y", "alpha", "phi", "f1", "f2", "vx", "vy", "valpha", "phidot", "vf1", "vf2", "feed_velocity_mean",
-    "feed_displacement_mean", "foundation_fx", "foundation_fy",
+    "t",
+    "x",
+    "y",
+    "alpha",
+    "phi",
+    "f1",
+    "f2",
+    "vx",
+    "vy",
+    "valpha",
+    "phidot",
+    "vf1",
+    "vf2",
+    "feed_velocity_mean",
+    "feed_displacement_mean",
+    "foundation_fx",
+    "foundation_fy",
 ];
 
 pub fn series_row(t: f64, c: &Conveyor, s: &State) -> [f64; 17] {
     let b = &s.body;
     let f = c.body.foundation_force(b);
     [
-        t, b.q[X], b.q[Y], b.q[ALPHA], b.q[PHI], b.q[F1], b.q[F2], b.v[X], b.v[Y], b.v[ALPHA], b.v[PHI], b.v[F1], b.v[F2],
-        c.feed_mean_velocity(s), c.feed_mean_displacement(s), f[0], f[1],
+        t,
+        b.q[X],
+        b.q[Y],
+        b.q[ALPHA],
+        b.q[PHI],
+        b.q[F1],
+        b.q[F2],
+        b.v[X],
+        b.v[Y],
+        b.v[ALPHA],
+        b.v[PHI],
+        b.v[F1],
+        b.v[F2],
+        c.feed_mean_velocity(s),
+        c.feed_mean_displacement(s),
+        f[0],
+        f[1],
     ]
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let params = a.point.params()?;
     let dt = a.dt.unwrap_or(default_dt(params.feed.contact));
-    let timing = Timing { dt, t_settle: a.point.t_settle, t_average: a.point.t_average };
+    let timing = Timing {
+        dt,
+        t_settle: a.point.t_settle,
+        t_average: a.point.t_average,
+    };
     timing.validate(&params).map_err(usage)?;
     if a.replicas == 0 {
         return Err(usage("`--replicas`: must be at least 1"));
@@ -125,7 +163,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut runs: Vec<Stats> = Vec::with_capacity(a.replicas as usize);
     let first = if let Some(path) = &a.series {
         let tmp = path.with_extension("csv.partial");
-        let mut w = csv::Writer::from_path(&tmp).with_context(|| format!("cannot write --series file {}", tmp.display()))?;
+        let mut w = csv::Writer::from_path(&tmp)
+            .with_context(|| format!("cannot write --series file {}", tmp.display()))?;
         w.write_record(SERIES_HEADER)?;
         let mut err: Option<csv::Error> = None;
         let every = a.series_every;
@@ -136,13 +175,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 }
             }
         };
-        let st = run_instance(&params, &spec, replica_phase(0, a.replicas), Some(&mut observe));
+        let st = run_instance(
+            &params,
+            &spec,
+            replica_phase(0, a.replicas),
+            Some(&mut observe),
+        );
         if let Some(e) = err {
             return Err(e).context("writing the time series");
         }
         w.flush()?;
         drop(w);
-        std::fs::rename(&tmp, path).with_context(|| format!("cannot move the series into {}", path.display()))?;
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot move the series into {}", path.display()))?;
         Some(st)
     } else {
         None
@@ -168,7 +213,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         m.insert("t_average".into(), timing.t_average.into());
         m.insert("contact".into(), params.feed.contact.name().into());
         m.insert("drive".into(), params.motor.drive.name().into());
-        m.insert("replica_velocities".into(), runs.iter().map(|r| r.velocity_mean).collect::<Vec<_>>().into());
+        m.insert(
+            "replica_velocities".into(),
+            runs.iter()
+                .map(|r| r.velocity_mean)
+                .collect::<Vec<_>>()
+                .into(),
+        );
         m.insert("wall_time_s".into(), wall.into());
         println!("{}", serde_json::to_string(&obj)?);
     } else {
@@ -194,13 +245,40 @@ fn print_summary(p: &Params, spec: &RunSpec, s: &Stats, wall: f64) {
         println!("DIVERGED: the state became non-finite or ran away; try a smaller --dt");
         return;
     }
-    let dir = if s.velocity_mean > 0.0 { "right" } else { "left" };
-    println!("transport velocity  {:+.5} ± {:.5} m/s ({dir}); replicas {:+.5} … {:+.5}", s.velocity_mean, s.velocity_stderr, s.velocity_replica_min, s.velocity_replica_max);
-    println!("mean φ̇               {:.3} rad/s (slip {:.2} %)", s.phidot_mean, 100.0 * (1.0 - s.phidot_mean / spec.omega_ss));
-    println!("trough amplitude    x {:.3} mm, y {:.3} mm, vibration angle {:.1}°", s.amp_x * 1e3, s.amp_y * 1e3, s.vibration_angle_deg);
-    println!("eliminators         f1 {:.3} mm, f2 {:.3} mm", s.elim1_amp * 1e3, s.elim2_amp * 1e3);
+    let dir = if s.velocity_mean > 0.0 {
+        "right"
+    } else {
+        "left"
+    };
+    println!(
+        "transport velocity  {:+.5} ± {:.5} m/s ({dir}); replicas {:+.5} … {:+.5}",
+        s.velocity_mean, s.velocity_stderr, s.velocity_replica_min, s.velocity_replica_max
+    );
+    println!(
+        "mean φ̇               {:.3} rad/s (slip {:.2} %)",
+        s.phidot_mean,
+        100.0 * (1.0 - s.phidot_mean / spec.omega_ss)
+    );
+    println!(
+        "trough amplitude    x {:.3} mm, y {:.3} mm, vibration angle {:.1}°",
+        s.amp_x * 1e3,
+        s.amp_y * 1e3,
+        s.vibration_angle_deg
+    );
+    println!(
+        "eliminators         f1 {:.3} mm, f2 {:.3} mm",
+        s.elim1_amp * 1e3,
+        s.elim2_amp * 1e3
+    );
     println!("throw coefficient   {:.3}", s.throw_coefficient);
     println!("foundation force    {:.1} N peak", s.foundation_force_peak);
-    println!("settled             {}", if s.settled { "yes" } else { "NO (lengthen --t-settle)" });
+    println!(
+        "settled             {}",
+        if s.settled {
+            "yes"
+        } else {
+            "NO (lengthen --t-settle)"
+        }
+    );
     println!("wall time           {wall:.2} s");
 }

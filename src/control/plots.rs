@@ -217,10 +217,7 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
     ];
     if r.iter().any(|x| x.mass_used.is_finite()) {
         mass.push(Series::line("controller signal", col(|x| x.mass_measured)));
-        mass.push(Series::line(
-            "law input",
-            col(|x| x.mass_used),
-        ));
+        mass.push(Series::line("law input", col(|x| x.mass_used)));
     }
     relative(
         dir,

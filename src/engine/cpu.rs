@@ -49,13 +49,19 @@ impl Timing {
     /// limit for these parameters; the message names the key and a value that would do.
     pub fn validate(&self, params: &Params) -> Result<(), String> {
         if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(format!("`dt`: must be a finite time step > 0 s, got {}", self.dt));
+            return Err(format!(
+                "`dt`: must be a finite time step > 0 s, got {}",
+                self.dt
+            ));
         }
         if !(self.t_settle.is_finite() && self.t_settle >= 0.0) {
             return Err(format!("`t_settle`: must be >= 0 s, got {}", self.t_settle));
         }
         if !(self.t_average.is_finite() && self.t_average > 0.0) {
-            return Err(format!("`t_average`: must be > 0 s, got {}", self.t_average));
+            return Err(format!(
+                "`t_average`: must be > 0 s, got {}",
+                self.t_average
+            ));
         }
         if self.average_steps() < 2 * N_BATCHES as u64 {
             return Err(format!(
@@ -99,7 +105,12 @@ pub struct RunSpec {
 
 impl RunSpec {
     pub fn new(omega_ss: f64, timing: Timing) -> Self {
-        Self { omega_ss, timing, scheme: Scheme::SymplecticEuler, settle_tol: SettleTolerance::default() }
+        Self {
+            omega_ss,
+            timing,
+            scheme: Scheme::SymplecticEuler,
+            settle_tol: SettleTolerance::default(),
+        }
     }
 }
 
@@ -129,8 +140,15 @@ pub const RUNAWAY_DISPLACEMENT: f64 = 1.0;
 pub fn has_diverged(s: &State) -> bool {
     let b = &s.body;
     let body_bad = b.q.iter().chain(b.v.iter()).any(|v| !v.is_finite())
-        || [X, Y, F1, F2].iter().any(|&i| b.q[i].abs() > RUNAWAY_DISPLACEMENT);
-    body_bad || s.feed.eta.iter().chain(s.feed.eta_dot.iter()).any(|v| !v.is_finite() || v.abs() > 1e3)
+        || [X, Y, F1, F2]
+            .iter()
+            .any(|&i| b.q[i].abs() > RUNAWAY_DISPLACEMENT);
+    body_bad
+        || s.feed
+            .eta
+            .iter()
+            .chain(s.feed.eta_dot.iter())
+            .any(|v| !v.is_finite() || v.abs() > 1e3)
 }
 
 /// Steps between divergence checks.
@@ -172,7 +190,9 @@ pub fn run_instance(
 
 /// Run `replicas` instances of one operating point in parallel and combine them.
 pub fn run_replicas(params: &Params, spec: &RunSpec, replicas: u32) -> (Stats, Vec<Stats>) {
-    let runs: Vec<Stats> =
-        (0..replicas).into_par_iter().map(|r| run_instance(params, spec, replica_phase(r, replicas), None)).collect();
+    let runs: Vec<Stats> = (0..replicas)
+        .into_par_iter()
+        .map(|r| run_instance(params, spec, replica_phase(r, replicas), None))
+        .collect();
     (Stats::combine(&runs), runs)
 }

@@ -19,7 +19,9 @@ use std::time::{Duration, Instant};
 use wgpu::util::DeviceExt;
 
 /// Floating-point precision of the kernel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
     F32,
@@ -200,7 +202,10 @@ pub struct GpuEngine {
 
 impl std::fmt::Debug for GpuEngine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("GpuEngine").field("adapter", &self.adapter_name()).field("f64", &self.f64_supported).finish()
+        f.debug_struct("GpuEngine")
+            .field("adapter", &self.adapter_name())
+            .field("f64", &self.f64_supported)
+            .finish()
     }
 }
 
@@ -218,10 +223,16 @@ impl GpuEngine {
             compatible_surface: None,
             apply_limit_buckets: false,
         }))
-        .map_err(|e| GpuError::NoAdapter(one_line(&format!("{e} (is a Vulkan driver installed?)"))))?;
+        .map_err(|e| {
+            GpuError::NoAdapter(one_line(&format!("{e} (is a Vulkan driver installed?)")))
+        })?;
         let info = adapter.get_info();
         let f64_supported = adapter.features().contains(wgpu::Features::SHADER_F64);
-        let required_features = if f64_supported { wgpu::Features::SHADER_F64 } else { wgpu::Features::empty() };
+        let required_features = if f64_supported {
+            wgpu::Features::SHADER_F64
+        } else {
+            wgpu::Features::empty()
+        };
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vibromap"),
@@ -229,7 +240,12 @@ impl GpuEngine {
             required_limits: limits.clone(),
             ..Default::default()
         }))
-        .map_err(|e| GpuError::Device(one_line(&format!("cannot open a device on {}: {e}", info.name))))?;
+        .map_err(|e| {
+            GpuError::Device(one_line(&format!(
+                "cannot open a device on {}: {e}",
+                info.name
+            )))
+        })?;
 
         let uncaptured = Arc::new(Mutex::new(Vec::new()));
         let sink = uncaptured.clone();
@@ -301,7 +317,10 @@ impl GpuEngine {
 
     /// Adapter name, backend and device type, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan, Cpu)".
     pub fn adapter_name(&self) -> String {
-        format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
+        format!(
+            "{} ({:?}, {:?})",
+            self.info.name, self.info.backend, self.info.device_type
+        )
     }
 
     /// Whether the device has SHADER_F64 (the f64 kernel can run).
@@ -381,12 +400,16 @@ impl GpuEngine {
             read_state: false,
         };
         let stats = match precision {
-            Precision::F32 => {
-                finish_all::<Single>(instances, window, self.execute::<Single>(instances, &plan, progress)?)
-            }
-            Precision::F64 => {
-                finish_all::<Double>(instances, window, self.execute::<Double>(instances, &plan, progress)?)
-            }
+            Precision::F32 => finish_all::<Single>(
+                instances,
+                window,
+                self.execute::<Single>(instances, &plan, progress)?,
+            ),
+            Precision::F64 => finish_all::<Double>(
+                instances,
+                window,
+                self.execute::<Double>(instances, &plan, progress)?,
+            ),
         };
         Ok(stats)
     }
@@ -404,7 +427,14 @@ impl GpuEngine {
             return Ok(Vec::new());
         }
         check_dt(dt)?;
-        let plan = Plan { dt, n_settle: steps, n_total: steps, window: 1, flags: 0, read_state: true };
+        let plan = Plan {
+            dt,
+            n_settle: steps,
+            n_total: steps,
+            window: 1,
+            flags: 0,
+            read_state: true,
+        };
         let mut none = |_: u64, _: u64| {};
         let state = match precision {
             Precision::F32 => self.execute::<Single>(instances, &plan, &mut none)?.state,
@@ -426,18 +456,22 @@ impl GpuEngine {
         }
         let src = shader_source(precision, columns, layers);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("vibromap conveyor.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(src.into()),
-        });
-        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("vibromap conveyor"),
-            layout: Some(&self.pipeline_layout),
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: wgpu::PipelineCompilationOptions::default(),
-            cache: None,
-        });
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("vibromap conveyor.wgsl"),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("vibromap conveyor"),
+                layout: Some(&self.pipeline_layout),
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                cache: None,
+            });
         if let Some(e) = pollster::block_on(validation.pop()) {
             return Err(GpuError::Device(one_line(&format!(
                 "building the {} kernel for {columns}x{layers} layers failed: {e}",
@@ -446,7 +480,10 @@ impl GpuEngine {
         }
         self.check_device()?;
         let pipeline = Arc::new(pipeline);
-        self.pipelines.lock().map_err(|_| poisoned())?.insert(key, pipeline.clone());
+        self.pipelines
+            .lock()
+            .map_err(|_| poisoned())?
+            .insert(key, pipeline.clone());
         Ok(pipeline)
     }
 
@@ -466,24 +503,43 @@ impl GpuEngine {
 
     fn wait(&self, index: wgpu::SubmissionIndex) -> Result<(), GpuError> {
         self.device
-            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: None })
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(index),
+                timeout: None,
+            })
             .map_err(|e| GpuError::Device(one_line(&format!("waiting for the GPU failed: {e}"))))?;
         self.check_device()
     }
 
     /// Largest number of instances one set of buffers may hold.
-    fn max_chunk(&self, state_bytes: u64, stats_bytes: u64, params_bytes: u64, state_words: u64) -> u64 {
-        let cap = self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size);
+    fn max_chunk(
+        &self,
+        state_bytes: u64,
+        stats_bytes: u64,
+        params_bytes: u64,
+        state_words: u64,
+    ) -> u64 {
+        let cap = self
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size);
         let per = state_bytes.max(stats_bytes).max(params_bytes).max(1);
         let dim = self.workgroups_per_dimension() as u64;
         let grid = dim * dim * WORKGROUP_SIZE as u64;
         // The kernel indexes the state with 32-bit words: e * n + i < 2^32.
         let index = (u32::MAX as u64) / state_words.max(1);
-        (cap / per).min(grid).min(index).min(self.chunk_limit as u64).max(1)
+        (cap / per)
+            .min(grid)
+            .min(index)
+            .min(self.chunk_limit as u64)
+            .max(1)
     }
 
     fn workgroups_per_dimension(&self) -> u32 {
-        self.limits.max_compute_workgroups_per_dimension.min(self.grid_limit).max(1)
+        self.limits
+            .max_compute_workgroups_per_dimension
+            .min(self.grid_limit)
+            .max(1)
     }
 
     /// Upload the batch, integrate it in dispatches of bounded length, read back the results.
@@ -530,10 +586,17 @@ impl GpuEngine {
         while done < total {
             let count = k.min(total - done);
             for c in &chunks {
-                self.queue.write_buffer(&c.run, 0, bytemuck::bytes_of(&V::run(plan, c.n, done, count)));
+                self.queue.write_buffer(
+                    &c.run,
+                    0,
+                    bytemuck::bytes_of(&V::run(plan, c.n, done, count)),
+                );
             }
-            let mut encoder =
-                self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("vibromap steps") });
+            let mut encoder = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("vibromap steps"),
+                });
             {
                 let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some("vibromap steps"),
@@ -566,11 +629,15 @@ impl GpuEngine {
             if let Some(states) = states.as_mut() {
                 let raw: Vec<V::Real> = self.read_buffer(&c.state)?;
                 let raw: Vec<f64> = raw.into_iter().map(V::to_f64).collect();
-                states.extend((0..c.n as usize).map(|i| unflatten_soa(&raw, c.n as usize, i, layers_total)));
+                states.extend(
+                    (0..c.n as usize).map(|i| unflatten_soa(&raw, c.n as usize, i, layers_total)),
+                );
             }
         }
         if let Some(e) = pollster::block_on(validation.pop()) {
-            return Err(GpuError::Device(one_line(&format!("validation error: {e}"))));
+            return Err(GpuError::Device(one_line(&format!(
+                "validation error: {e}"
+            ))));
         }
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(GpuError::Device(one_line(&format!(
@@ -579,7 +646,10 @@ impl GpuEngine {
             ))));
         }
         self.check_device()?;
-        Ok(Output { stats, state: states })
+        Ok(Output {
+            stats,
+            state: states,
+        })
     }
 
     /// Workgroup grid covering n instances: (x, y) with x ≤ the per-dimension limit.
@@ -590,7 +660,12 @@ impl GpuEngine {
         (x, groups.div_ceil(x).max(1))
     }
 
-    fn upload<V: Variant>(&self, part: &[GpuInstance], plan: &Plan, layers_total: usize) -> Result<Chunk, GpuError> {
+    fn upload<V: Variant>(
+        &self,
+        part: &[GpuInstance],
+        plan: &Plan,
+        layers_total: usize,
+    ) -> Result<Chunk, GpuError> {
         let n = part.len();
         let params: Vec<V::Params> = part.iter().map(V::params).collect();
         let words = state_len(layers_total);
@@ -602,38 +677,66 @@ impl GpuEngine {
             }
         }
         let stats = vec![V::stats_init(); n];
-        let usage_rw = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
-        let params_buf = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("vibromap params"),
-            contents: bytemuck::cast_slice(&params),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
-        let state_buf = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("vibromap state"),
-            contents: bytemuck::cast_slice(&state),
-            usage: usage_rw,
-        });
-        let stats_buf = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("vibromap stats"),
-            contents: bytemuck::cast_slice(&stats),
-            usage: usage_rw,
-        });
-        let run_buf = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("vibromap run"),
-            contents: bytemuck::bytes_of(&V::run(plan, n as u32, 0, 0)),
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-        });
+        let usage_rw = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST;
+        let params_buf = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("vibromap params"),
+                contents: bytemuck::cast_slice(&params),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+        let state_buf = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("vibromap state"),
+                contents: bytemuck::cast_slice(&state),
+                usage: usage_rw,
+            });
+        let stats_buf = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("vibromap stats"),
+                contents: bytemuck::cast_slice(&stats),
+                usage: usage_rw,
+            });
+        let run_buf = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("vibromap run"),
+                contents: bytemuck::bytes_of(&V::run(plan, n as u32, 0, 0)),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            });
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("vibromap conveyor"),
             layout: &self.bind_group_layout,
             entries: &[
-                wgpu::BindGroupEntry { binding: 0, resource: run_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 1, resource: params_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 2, resource: state_buf.as_entire_binding() },
-                wgpu::BindGroupEntry { binding: 3, resource: stats_buf.as_entire_binding() },
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: run_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: params_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: state_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: stats_buf.as_entire_binding(),
+                },
             ],
         });
-        Ok(Chunk { n: n as u32, run: run_buf, state: state_buf, stats: stats_buf, bind_group })
+        Ok(Chunk {
+            n: n as u32,
+            run: run_buf,
+            state: state_buf,
+            stats: stats_buf,
+            bind_group,
+        })
     }
 
     /// Copy a storage buffer to a mappable one and read it.
@@ -645,8 +748,11 @@ impl GpuEngine {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let mut encoder =
-            self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("vibromap readback") });
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("vibromap readback"),
+            });
         encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
         let index = self.queue.submit([encoder.finish()]);
         let (tx, rx) = mpsc::channel();
@@ -656,16 +762,26 @@ impl GpuEngine {
         self.wait(index)?;
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Device(one_line(&format!("waiting for the read-back failed: {e}"))))?;
+            .map_err(|e| {
+                GpuError::Device(one_line(&format!("waiting for the read-back failed: {e}")))
+            })?;
         match rx.recv_timeout(Duration::from_secs(60)) {
             Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(GpuError::Device(one_line(&format!("mapping the results failed: {e}")))),
-            Err(_) => return Err(GpuError::Device("mapping the results never completed".into())),
+            Ok(Err(e)) => {
+                return Err(GpuError::Device(one_line(&format!(
+                    "mapping the results failed: {e}"
+                ))))
+            }
+            Err(_) => {
+                return Err(GpuError::Device(
+                    "mapping the results never completed".into(),
+                ))
+            }
         }
         let data = {
-            let view = staging
-                .get_mapped_range(..)
-                .map_err(|e| GpuError::Device(one_line(&format!("reading the results failed: {e}"))))?;
+            let view = staging.get_mapped_range(..).map_err(|e| {
+                GpuError::Device(one_line(&format!("reading the results failed: {e}")))
+            })?;
             bytemuck::pod_collect_to_vec::<u8, T>(&view)
         };
         staging.unmap();
@@ -679,7 +795,9 @@ fn poisoned() -> GpuError {
 
 fn check_dt(dt: f64) -> Result<(), GpuError> {
     if !(dt.is_finite() && dt > 0.0) {
-        return Err(GpuError::Invalid(format!("the time step must be a finite number > 0 s, got {dt}")));
+        return Err(GpuError::Invalid(format!(
+            "the time step must be a finite number > 0 s, got {dt}"
+        )));
     }
     Ok(())
 }
@@ -688,7 +806,9 @@ fn check_dt(dt: f64) -> Result<(), GpuError> {
 fn batch_shape(instances: &[GpuInstance]) -> Result<(u32, u32), GpuError> {
     let first = &instances[0].params.feed;
     for (i, inst) in instances.iter().enumerate() {
-        inst.params.validate().map_err(|e| GpuError::Invalid(format!("instance {i}: {e}")))?;
+        inst.params
+            .validate()
+            .map_err(|e| GpuError::Invalid(format!("instance {i}: {e}")))?;
         let f = &inst.params.feed;
         if (f.columns, f.layers) != (first.columns, first.layers) {
             return Err(GpuError::Mismatch(format!(
@@ -697,7 +817,9 @@ fn batch_shape(instances: &[GpuInstance]) -> Result<(u32, u32), GpuError> {
             )));
         }
         if !(inst.omega_ss.is_finite() && inst.phi0.is_finite()) {
-            return Err(GpuError::Invalid(format!("instance {i}: omega_ss and phi0 must be finite")));
+            return Err(GpuError::Invalid(format!(
+                "instance {i}: omega_ss and phi0 must be finite"
+            )));
         }
     }
     Ok((first.columns, first.layers))

@@ -306,7 +306,10 @@ mod tests {
         for (_, ty) in module.types.iter() {
             if ty.name.as_deref() == Some(name) {
                 if let naga::TypeInner::Struct { members, span } = &ty.inner {
-                    let m = members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset)).collect();
+                    let m = members
+                        .iter()
+                        .map(|m| (m.name.clone().unwrap_or_default(), m.offset))
+                        .collect();
                     return (m, *span);
                 }
             }
@@ -314,36 +317,95 @@ mod tests {
         panic!("struct {name} not found in the WGSL module");
     }
 
-    fn compare(module: &naga::Module, name: &str, rust: &[(&str, usize)], rust_size: usize, precision: &str) {
+    fn compare(
+        module: &naga::Module,
+        name: &str,
+        rust: &[(&str, usize)],
+        rust_size: usize,
+        precision: &str,
+    ) {
         let (wgsl, size) = wgsl_struct(module, name);
         let wgsl_names: Vec<&str> = wgsl.iter().map(|(n, _)| n.as_str()).collect();
         let rust_names: Vec<&str> = rust.iter().map(|(n, _)| *n).collect();
-        assert_eq!(wgsl_names, rust_names, "{precision} {name}: member names/order differ");
+        assert_eq!(
+            wgsl_names, rust_names,
+            "{precision} {name}: member names/order differ"
+        );
         for ((n, wo), (_, ro)) in wgsl.iter().zip(rust) {
-            assert_eq!(*wo as usize, *ro, "{precision} {name}.{n}: WGSL offset {wo} vs Rust offset {ro}");
+            assert_eq!(
+                *wo as usize, *ro,
+                "{precision} {name}.{n}: WGSL offset {wo} vs Rust offset {ro}"
+            );
         }
-        assert_eq!(size as usize, rust_size, "{precision} {name}: WGSL size {size} vs Rust size {rust_size}");
+        assert_eq!(
+            size as usize, rust_size,
+            "{precision} {name}: WGSL size {size} vs Rust size {rust_size}"
+        );
     }
 
     #[test]
     fn wgsl_and_rust_layouts_agree_for_both_precisions() {
-        for (precision, columns, layers) in [(Precision::F32, 5, 4), (Precision::F64, 5, 4), (Precision::F64, 8, 8)] {
+        for (precision, columns, layers) in [
+            (Precision::F32, 5, 4),
+            (Precision::F64, 5, 4),
+            (Precision::F64, 8, 8),
+        ] {
             let src = shader_source(precision, columns, layers);
-            let module = naga::front::wgsl::parse_str(&src)
-                .unwrap_or_else(|e| panic!("{precision:?} shader does not parse:\n{}", e.emit_to_string(&src)));
+            let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| {
+                panic!(
+                    "{precision:?} shader does not parse:\n{}",
+                    e.emit_to_string(&src)
+                )
+            });
             let p = format!("{precision:?}");
             match precision {
                 Precision::F32 => {
                     use single::*;
-                    compare(&module, "GpuParams", GpuParams::FIELDS, std::mem::size_of::<GpuParams>(), &p);
-                    compare(&module, "GpuRun", GpuRun::FIELDS, std::mem::size_of::<GpuRun>(), &p);
-                    compare(&module, "GpuStats", GpuStats::FIELDS, std::mem::size_of::<GpuStats>(), &p);
+                    compare(
+                        &module,
+                        "GpuParams",
+                        GpuParams::FIELDS,
+                        std::mem::size_of::<GpuParams>(),
+                        &p,
+                    );
+                    compare(
+                        &module,
+                        "GpuRun",
+                        GpuRun::FIELDS,
+                        std::mem::size_of::<GpuRun>(),
+                        &p,
+                    );
+                    compare(
+                        &module,
+                        "GpuStats",
+                        GpuStats::FIELDS,
+                        std::mem::size_of::<GpuStats>(),
+                        &p,
+                    );
                 }
                 Precision::F64 => {
                     use double::*;
-                    compare(&module, "GpuParams", GpuParams::FIELDS, std::mem::size_of::<GpuParams>(), &p);
-                    compare(&module, "GpuRun", GpuRun::FIELDS, std::mem::size_of::<GpuRun>(), &p);
-                    compare(&module, "GpuStats", GpuStats::FIELDS, std::mem::size_of::<GpuStats>(), &p);
+                    compare(
+                        &module,
+                        "GpuParams",
+                        GpuParams::FIELDS,
+                        std::mem::size_of::<GpuParams>(),
+                        &p,
+                    );
+                    compare(
+                        &module,
+                        "GpuRun",
+                        GpuRun::FIELDS,
+                        std::mem::size_of::<GpuRun>(),
+                        &p,
+                    );
+                    compare(
+                        &module,
+                        "GpuStats",
+                        GpuStats::FIELDS,
+                        std::mem::size_of::<GpuStats>(),
+                        &p,
+                    );
                 }
             }
         }

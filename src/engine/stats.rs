@@ -56,7 +56,11 @@ pub struct SettleTolerance {
 
 impl Default for SettleTolerance {
     fn default() -> Self {
-        Self { abs: 5e-3, rel: 0.05, amp_rel: 0.10 }
+        Self {
+            abs: 5e-3,
+            rel: 0.05,
+            amp_rel: 0.10,
+        }
     }
 }
 
@@ -157,7 +161,9 @@ impl StatsAccumulator {
 
     pub fn finish(&self, gravity: f64, tol: SettleTolerance) -> Stats {
         let n = self.count.max(1) as f64;
-        let means: Vec<f64> = (0..N_BATCHES).map(|b| self.batch_sum[b] / self.batch_len(b).max(1) as f64).collect();
+        let means: Vec<f64> = (0..N_BATCHES)
+            .map(|b| self.batch_sum[b] / self.batch_len(b).max(1) as f64)
+            .collect();
         let velocity_mean = self.batch_sum.iter().sum::<f64>() / n;
         let (first, second) = means.split_at(N_BATCHES / 2);
         let (m1, se1) = mean_and_stderr(first);
@@ -173,8 +179,12 @@ impl StatsAccumulator {
         }
         let amp = |k: usize| 0.5 * (self.max[k] - self.min[k]);
         let amp_y = amp(1);
-        let amp_y_half = [0.5 * (self.y_half_max[0] - self.y_half_min[0]), 0.5 * (self.y_half_max[1] - self.y_half_min[1])];
-        let velocity_ok = (m2 - m1).abs() <= 3.0 * (se1 * se1 + se2 * se2).sqrt() + tol.abs + tol.rel * velocity_mean.abs();
+        let amp_y_half = [
+            0.5 * (self.y_half_max[0] - self.y_half_min[0]),
+            0.5 * (self.y_half_max[1] - self.y_half_min[1]),
+        ];
+        let velocity_ok = (m2 - m1).abs()
+            <= 3.0 * (se1 * se1 + se2 * se2).sqrt() + tol.abs + tol.rel * velocity_mean.abs();
         let amp_ok = (amp_y_half[1] - amp_y_half[0]).abs() <= tol.amp_rel * amp_y.max(1e-12);
         let finite = velocity_mean.is_finite() && amp_y.is_finite();
         Stats {
@@ -190,7 +200,11 @@ impl StatsAccumulator {
             vibration_angle_deg: angle,
             elim1_amp: amp(2),
             elim2_amp: amp(3),
-            throw_coefficient: if gravity > 0.0 { amp_y * phidot_mean * phidot_mean / gravity } else { f64::INFINITY },
+            throw_coefficient: if gravity > 0.0 {
+                amp_y * phidot_mean * phidot_mean / gravity
+            } else {
+                f64::INFINITY
+            },
             foundation_force_peak: self.foundation_peak,
             settled: finite && velocity_ok && amp_ok,
             diverged: !finite,
@@ -266,7 +280,10 @@ impl Stats {
             elim1_amp: avg(|r| r.elim1_amp),
             elim2_amp: avg(|r| r.elim2_amp),
             throw_coefficient: avg(|r| r.throw_coefficient),
-            foundation_force_peak: runs.iter().map(|r| r.foundation_force_peak).fold(0.0, f64::max),
+            foundation_force_peak: runs
+                .iter()
+                .map(|r| r.foundation_force_peak)
+                .fold(0.0, f64::max),
             settled: runs.iter().all(|r| r.settled),
             diverged: false,
             replicas: runs.len() as u32,
@@ -309,7 +326,11 @@ mod tests {
         }
         let st = acc.finish(9.81, SettleTolerance::default());
         assert!((st.velocity_mean - 0.1).abs() < 1e-4);
-        assert!((st.vibration_angle_deg - 135.0).abs() < 1e-6, "{}", st.vibration_angle_deg);
+        assert!(
+            (st.vibration_angle_deg - 135.0).abs() < 1e-6,
+            "{}",
+            st.vibration_angle_deg
+        );
         assert!((st.amp_y - 0.002 * 0.5f64.sqrt()).abs() < 1e-8);
         assert!(st.settled);
     }
@@ -319,7 +340,11 @@ mod tests {
         let n = 16_000u64;
         let mut acc = StatsAccumulator::new(n);
         for i in 0..n {
-            acc.push(&Sample { feed_velocity: 0.05 + 0.1 * i as f64 / n as f64, y: (i as f64).sin() * 1e-3, ..Default::default() });
+            acc.push(&Sample {
+                feed_velocity: 0.05 + 0.1 * i as f64 / n as f64,
+                y: (i as f64).sin() * 1e-3,
+                ..Default::default()
+            });
         }
         assert!(!acc.finish(9.81, SettleTolerance::default()).settled);
     }

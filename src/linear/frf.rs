@@ -35,8 +35,12 @@ pub fn unbalance_force(p: &Params, omega: f64) -> Phasor {
 /// Solve for the complex amplitudes at one speed; `None` if the dynamic stiffness is singular.
 pub fn response(m: &Mat5, k: &Mat5, c: &Mat5, force: &Phasor, omega: f64) -> Option<Phasor> {
     let w2 = omega * omega;
-    let d = SMatrix::<Complex<f64>, N, N>::from_fn(|i, j| Complex::new(k[(i, j)] - w2 * m[(i, j)], omega * c[(i, j)]));
-    d.lu().solve(force).filter(|x| x.iter().all(|z| z.re.is_finite() && z.im.is_finite()))
+    let d = SMatrix::<Complex<f64>, N, N>::from_fn(|i, j| {
+        Complex::new(k[(i, j)] - w2 * m[(i, j)], omega * c[(i, j)])
+    });
+    d.lu()
+        .solve(force)
+        .filter(|x| x.iter().all(|z| z.re.is_finite() && z.im.is_finite()))
 }
 
 /// Principal axis of the ellipse traced by (Re(X e^{iωt}), Re(Y e^{iωt})), in [0°, 180°): the

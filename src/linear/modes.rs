@@ -58,7 +58,10 @@ impl Mode {
         if self.shape[0].hypot(self.shape[1]) <= 1e-9 * biggest {
             return None;
         }
-        let d = self.shape[1].atan2(self.shape[0]).to_degrees().rem_euclid(180.0);
+        let d = self.shape[1]
+            .atan2(self.shape[0])
+            .to_degrees()
+            .rem_euclid(180.0);
         Some(if d >= 180.0 { 0.0 } else { d })
     }
 }
@@ -93,7 +96,9 @@ pub fn omega3_simplified(p: &Params) -> f64 {
 /// ground carrying an absorber `m_el` on `k_el`. Returns (lower, upper) in rad/s.
 pub fn two_mass_frequencies(k: f64, k_el: f64, m_body: f64, m_el: f64) -> (f64, f64) {
     let half_sum = 0.5 * ((k + k_el) / m_body + k_el / m_el);
-    let disc = (half_sum * half_sum - k * k_el / (m_body * m_el)).max(0.0).sqrt();
+    let disc = (half_sum * half_sum - k * k_el / (m_body * m_el))
+        .max(0.0)
+        .sqrt();
     ((half_sum - disc).max(0.0).sqrt(), (half_sum + disc).sqrt())
 }
 
@@ -166,9 +171,13 @@ fn suspension_hessian(b: &BodyConsts, cx: f64, cy: f64, cf1: f64, cf2: f64) -> M
 /// ω² and eigenvectors w, and v = L⁻ᵀ w is M-orthonormal. Panics only if M is not positive
 /// definite, which validated parameters rule out (A − m1 − m2 = m_r + m_w > 0).
 pub fn full_modes(m: &Mat5, k: &Mat5) -> Vec<Mode> {
-    let chol = m.cholesky().expect("mass matrix must be positive definite (validated parameters)");
+    let chol = m
+        .cholesky()
+        .expect("mass matrix must be positive definite (validated parameters)");
     let l = chol.l();
-    let l_inv = l.try_inverse().expect("Cholesky factor of a positive definite matrix is invertible");
+    let l_inv = l
+        .try_inverse()
+        .expect("Cholesky factor of a positive definite matrix is invertible");
     let a = &l_inv * k * l_inv.transpose();
     let a = (&a + a.transpose()) * 0.5;
     let eig = a.symmetric_eigen();
@@ -176,9 +185,15 @@ pub fn full_modes(m: &Mat5, k: &Mat5) -> Vec<Mode> {
         .map(|i| {
             let v = l_inv.transpose() * eig.eigenvectors.column(i);
             let weight = |j: usize| v[j].abs() * m[(j, j)].sqrt();
-            let dominant = (0..N).max_by(|&a, &b| weight(a).total_cmp(&weight(b))).unwrap_or(0);
+            let dominant = (0..N)
+                .max_by(|&a, &b| weight(a).total_cmp(&weight(b)))
+                .unwrap_or(0);
             let sign = if v[dominant] < 0.0 { -1.0 } else { 1.0 };
-            Mode { omega: eig.eigenvalues[i].max(0.0).sqrt(), shape: std::array::from_fn(|j| sign * v[j]), dominant }
+            Mode {
+                omega: eig.eigenvalues[i].max(0.0).sqrt(),
+                shape: std::array::from_fn(|j| sign * v[j]),
+                dominant,
+            }
         })
         .collect();
     modes.sort_by(|a, b| a.omega.total_cmp(&b.omega));
@@ -214,8 +229,17 @@ mod tests {
         let p = Params::default();
         let r = modal_report(&p);
         let b = &p.body;
-        let expect = (b.k_y * (b.support_left.powi(2) + b.support_right.powi(2)) / b.inertia).sqrt();
-        let rot = r.full.iter().find(|m| m.dominant == 2).expect("a rotation mode");
-        assert!((rot.omega - expect).abs() < 1e-9 * expect, "{} vs {expect}", rot.omega);
+        let expect =
+            (b.k_y * (b.support_left.powi(2) + b.support_right.powi(2)) / b.inertia).sqrt();
+        let rot = r
+            .full
+            .iter()
+            .find(|m| m.dominant == 2)
+            .expect("a rotation mode");
+        assert!(
+            (rot.omega - expect).abs() < 1e-9 * expect,
+            "{} vs {expect}",
+            rot.omega
+        );
     }
 }

@@ -101,7 +101,11 @@ impl BodyConsts {
         let fx = 2.0 * self.k_x * (x + h * a) + 2.0 * self.b_x * (vx + h * va);
         let f_left = self.k_y * (y + self.l1 * a) + self.b_y * (vy + self.l1 * va);
         let f_right = self.k_y * (y - self.l2 * a) + self.b_y * (vy - self.l2 * va);
-        [-fx, -(f_left + f_right), -fx * h - f_left * self.l1 + f_right * self.l2]
+        [
+            -fx,
+            -(f_left + f_right),
+            -fx * h - f_left * self.l1 + f_right * self.l2,
+        ]
     }
 
     /// Force the suspension transmits to the foundation (N, horizontal and vertical), relative
@@ -123,7 +127,13 @@ impl BodyConsts {
     /// Rows 3–6 give α̈, φ̈, f̈1, f̈2 in terms of ẍ, ÿ; substituted into rows 1–2 they leave a
     /// 2×2 system (a Schur complement) for ẍ, ÿ.
     #[inline]
-    pub fn solve(&self, phi_sin: f64, phi_cos: f64, gen_force: &[f64; 6], drive: Drive) -> [f64; 6] {
+    pub fn solve(
+        &self,
+        phi_sin: f64,
+        phi_cos: f64,
+        gen_force: &[f64; 6],
+        drive: Drive,
+    ) -> [f64; 6] {
         let el = &self.elim;
         let me = self.unbalance;
         let (mut a11, mut a12, mut a22) = (
@@ -151,7 +161,9 @@ impl BodyConsts {
         let xdd = (r1 * a22 - r2 * a12) / det;
         let ydd = (a11 * r2 - a12 * r1) / det;
         let phidd = match drive {
-            Drive::Torque(torque) => (torque - me * (phi_sin * xdd + phi_cos * ydd)) / self.rotor_inertia,
+            Drive::Torque(torque) => {
+                (torque - me * (phi_sin * xdd + phi_cos * ydd)) / self.rotor_inertia
+            }
             Drive::Prescribed(phi_ddot) => phi_ddot,
         };
         [
@@ -198,7 +210,10 @@ mod tests {
     struct Lcg(u64);
     impl Lcg {
         fn next(&mut self) -> f64 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         }
     }
@@ -216,7 +231,12 @@ mod tests {
             let got = c.solve(phi.sin(), phi.cos(), &q, Drive::Torque(q[PHI]));
             for i in 0..6 {
                 let scale = expect.amax();
-                assert!((got[i] - expect[i]).abs() <= 1e-11 * scale, "row {i}: {} vs {}", got[i], expect[i]);
+                assert!(
+                    (got[i] - expect[i]).abs() <= 1e-11 * scale,
+                    "row {i}: {} vs {}",
+                    got[i],
+                    expect[i]
+                );
             }
             // Prescribed φ̈: the generic solve of rows {1,2,3,5,6} with φ̈ moved to the right side.
             let phidd = rng.next() * 50.0;
@@ -228,7 +248,10 @@ mod tests {
             assert_eq!(got[PHI], phidd);
             for (i, &row) in keep.iter().enumerate() {
                 let scale = expect.amax();
-                assert!((got[row] - expect[i]).abs() <= 1e-11 * scale, "kinematic row {row}");
+                assert!(
+                    (got[row] - expect[i]).abs() <= 1e-11 * scale,
+                    "kinematic row {row}"
+                );
             }
         }
     }

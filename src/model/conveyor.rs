@@ -35,7 +35,9 @@ impl State {
 }
 
 /// Time-stepping scheme.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Scheme {
     /// Semi-implicit Euler: v ← v + a(q, v) dt, then q ← q + v dt. One force evaluation per step.
@@ -53,7 +55,10 @@ pub struct DriveInput {
 
 impl DriveInput {
     pub fn constant(omega_ss: f64) -> Self {
-        Self { omega_ss, omega_ss_next: omega_ss }
+        Self {
+            omega_ss,
+            omega_ss_next: omega_ss,
+        }
     }
 }
 
@@ -95,12 +100,19 @@ impl Conveyor {
         let mut body = BodyState::default();
         body.q[PHI] = phi0;
         body.v[PHI] = omega_ss;
-        State { body, feed: FeedState::at_rest(self.feed.layers_total()) }
+        State {
+            body,
+            feed: FeedState::at_rest(self.feed.layers_total()),
+        }
     }
 
     pub fn scratch(&self) -> Accelerations {
         let n = self.feed.layers_total();
-        Accelerations { body: [0.0; 6], eta: vec![0.0; n], xi: vec![0.0; n] }
+        Accelerations {
+            body: [0.0; 6],
+            eta: vec![0.0; n],
+            xi: vec![0.0; n],
+        }
     }
 
     /// Evaluate every acceleration at state `s`. `phi_ddot` is used by the kinematic drive only.
@@ -110,10 +122,20 @@ impl Conveyor {
         let (phi_sin, phi_cos) = b.q[PHI].sin_cos();
         let susp = self.body.suspension_forces(b);
         let unb = self.body.unbalance_forces(phi_sin, phi_cos, b.v[PHI]);
-        let elim = self.body.elim.forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
+        let elim = self
+            .body
+            .elim
+            .forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
         let feed = if self.has_feed() {
-            let surface = TroughSurface { y: b.q[Y], vy: b.v[Y], alpha: b.q[ALPHA], valpha: b.v[ALPHA], vx: b.v[X] };
-            self.feed.forces(&s.feed, surface, &mut out.eta, &mut out.xi)
+            let surface = TroughSurface {
+                y: b.q[Y],
+                vy: b.v[Y],
+                alpha: b.q[ALPHA],
+                valpha: b.v[ALPHA],
+                vx: b.v[X],
+            };
+            self.feed
+                .forces(&s.feed, surface, &mut out.eta, &mut out.xi)
         } else {
             [0.0; 3]
         };
@@ -133,7 +155,14 @@ impl Conveyor {
     }
 
     /// Advance `s` by one step of length `dt`.
-    pub fn step(&self, scheme: Scheme, s: &mut State, scratch: &mut Accelerations, dt: f64, input: DriveInput) {
+    pub fn step(
+        &self,
+        scheme: Scheme,
+        s: &mut State,
+        scratch: &mut Accelerations,
+        dt: f64,
+        input: DriveInput,
+    ) {
         match scheme {
             Scheme::SymplecticEuler => self.step_symplectic_euler(s, scratch, dt, input),
             Scheme::Rk4 => self.step_rk4(s, dt, input),
@@ -142,7 +171,13 @@ impl Conveyor {
     }
 
     #[inline]
-    fn step_symplectic_euler(&self, s: &mut State, acc: &mut Accelerations, dt: f64, input: DriveInput) {
+    fn step_symplectic_euler(
+        &self,
+        s: &mut State,
+        acc: &mut Accelerations,
+        dt: f64,
+        input: DriveInput,
+    ) {
         let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
         self.accelerations(s, input.omega_ss, phi_ddot, acc);
         let b = &mut s.body;
@@ -176,13 +211,16 @@ impl Conveyor {
             self.accelerations(&tmp, omega, phi_ddot, &mut acc);
             derivative(&tmp, &acc, self.has_feed())
         };
-        let axpy = |a: &[f64], h: f64, d: &[f64]| -> Vec<f64> { a.iter().zip(d).map(|(x, k)| x + h * k).collect() };
+        let axpy = |a: &[f64], h: f64, d: &[f64]| -> Vec<f64> {
+            a.iter().zip(d).map(|(x, k)| x + h * k).collect()
+        };
         let k1 = deriv(&y0, input.omega_ss);
         let k2 = deriv(&axpy(&y0, 0.5 * dt, &k1), omega_mid);
         let k3 = deriv(&axpy(&y0, 0.5 * dt, &k2), omega_mid);
         let k4 = deriv(&axpy(&y0, dt, &k3), input.omega_ss_next);
-        let y1: Vec<f64> =
-            (0..y0.len()).map(|i| y0[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect();
+        let y1: Vec<f64> = (0..y0.len())
+            .map(|i| y0[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+            .collect();
         unflatten(&y1, s);
     }
 

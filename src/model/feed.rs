@@ -20,7 +20,12 @@ impl FeedState {
     /// Every layer at rest with η = 0: touching, unloaded (MODEL.md §6).
     pub fn at_rest(layers_total: usize) -> Self {
         let z = vec![0.0; layers_total];
-        Self { eta: z.clone(), eta_dot: z.clone(), xi: z.clone(), xi_dot: z }
+        Self {
+            eta: z.clone(),
+            eta_dot: z.clone(),
+            xi: z.clone(),
+            xi_dot: z,
+        }
     }
 }
 
@@ -82,7 +87,11 @@ impl FeedConsts {
     /// Normal force for penetration δ > 0 and penetration rate δ̇, Eq. (8) or the spring-dashpot law.
     #[inline]
     pub fn normal_force(&self, delta: f64, delta_dot: f64) -> f64 {
-        let elastic = if self.exponent == 1.0 { self.stiffness * delta } else { self.stiffness * delta.powf(self.exponent) };
+        let elastic = if self.exponent == 1.0 {
+            self.stiffness * delta
+        } else {
+            self.stiffness * delta.powf(self.exponent)
+        };
         match self.law {
             ContactLaw::Paper => {
                 let c_r = if delta_dot > 0.0 {
@@ -107,7 +116,13 @@ impl FeedConsts {
     /// Layer accelerations (η̈, ξ̈ written into `eta_acc`, `xi_acc`) and the total reaction on the
     /// trough as generalised forces on (x, y, α). `trough` is (y, ẏ, α, α̇, ẋ).
     #[inline]
-    pub fn forces(&self, s: &FeedState, trough: TroughSurface, eta_acc: &mut [f64], xi_acc: &mut [f64]) -> [f64; 3] {
+    pub fn forces(
+        &self,
+        s: &FeedState,
+        trough: TroughSurface,
+        eta_acc: &mut [f64],
+        xi_acc: &mut [f64],
+    ) -> [f64; 3] {
         let n_l = self.layers;
         let inv_m = 1.0 / self.layer_mass;
         let surface_xi_dot = trough.vx - self.trough_height * trough.valpha;

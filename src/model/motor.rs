@@ -11,7 +11,10 @@ pub struct MotorConsts {
 
 impl MotorConsts {
     pub fn new(p: &Params) -> Self {
-        Self { breakover_torque: p.motor.breakover_torque, breakover_slip: p.motor.breakover_slip }
+        Self {
+            breakover_torque: p.motor.breakover_torque,
+            breakover_slip: p.motor.breakover_slip,
+        }
     }
 
     /// M_el = 2 M_max (ω_ss − φ̇)(ω_ss − ω_max) / ((ω_ss − ω_max)² + (ω_ss − φ̇)²), with

@@ -103,7 +103,11 @@ pub struct VibratorParams {
 
 impl Default for VibratorParams {
     fn default() -> Self {
-        Self { mass: 5.0, inertia: 0.1, eccentricity: 0.086 }
+        Self {
+            mass: 5.0,
+            inertia: 0.1,
+            eccentricity: 0.086,
+        }
     }
 }
 
@@ -158,7 +162,11 @@ pub struct MotorParams {
 
 impl Default for MotorParams {
     fn default() -> Self {
-        Self { breakover_torque: 49.4, breakover_slip: 1.0 - 1450.0 / 1500.0, drive: DriveKind::Motor }
+        Self {
+            breakover_torque: 49.4,
+            breakover_slip: 1.0 - 1450.0 / 1500.0,
+            drive: DriveKind::Motor,
+        }
     }
 }
 
@@ -245,10 +253,16 @@ impl std::error::Error for ParamError {}
 
 fn check(key: &str, value: f64, ok: bool, allowed: &str) -> Result<(), ParamError> {
     if !value.is_finite() {
-        return Err(ParamError { key: key.into(), message: format!("must be a finite number, got {value}") });
+        return Err(ParamError {
+            key: key.into(),
+            message: format!("must be a finite number, got {value}"),
+        });
     }
     if !ok {
-        return Err(ParamError { key: key.into(), message: format!("{allowed}, got {value}") });
+        return Err(ParamError {
+            key: key.into(),
+            message: format!("{allowed}, got {value}"),
+        });
     }
     Ok(())
 }
@@ -308,25 +322,49 @@ impl Params {
         finite("eliminators.beta2_deg", e.beta2_deg)?;
         let m = &self.motor;
         non_negative("motor.breakover_torque", m.breakover_torque)?;
-        check("motor.breakover_slip", m.breakover_slip, m.breakover_slip > 0.0 && m.breakover_slip < 1.0, "must lie in (0, 1)")?;
+        check(
+            "motor.breakover_slip",
+            m.breakover_slip,
+            m.breakover_slip > 0.0 && m.breakover_slip < 1.0,
+            "must lie in (0, 1)",
+        )?;
         let f = &self.feed;
         non_negative("feed.mass", f.mass)?;
         if f.columns == 0 {
-            return Err(ParamError { key: "feed.columns".into(), message: "must be at least 1".into() });
+            return Err(ParamError {
+                key: "feed.columns".into(),
+                message: "must be at least 1".into(),
+            });
         }
         if f.layers == 0 {
-            return Err(ParamError { key: "feed.layers".into(), message: "must be at least 1".into() });
+            return Err(ParamError {
+                key: "feed.layers".into(),
+                message: "must be at least 1".into(),
+            });
         }
         if f.columns * f.layers > MAX_LAYERS as u32 {
             return Err(ParamError {
                 key: "feed.columns".into(),
-                message: format!("columns × layers must not exceed {MAX_LAYERS}, got {}", f.columns * f.layers),
+                message: format!(
+                    "columns × layers must not exceed {MAX_LAYERS}, got {}",
+                    f.columns * f.layers
+                ),
             });
         }
         non_negative("feed.column_spacing", f.column_spacing)?;
         positive("feed.stiffness", f.stiffness)?;
-        check("feed.exponent", f.exponent, f.exponent >= 1.0 && f.exponent <= 3.0, "must lie in [1, 3]")?;
-        check("feed.restitution", f.restitution, f.restitution > 0.0 && f.restitution <= 1.0, "must lie in (0, 1]")?;
+        check(
+            "feed.exponent",
+            f.exponent,
+            f.exponent >= 1.0 && f.exponent <= 3.0,
+            "must lie in [1, 3]",
+        )?;
+        check(
+            "feed.restitution",
+            f.restitution,
+            f.restitution > 0.0 && f.restitution <= 1.0,
+            "must lie in (0, 1]",
+        )?;
         non_negative("feed.friction", f.friction)?;
         check("gravity", self.gravity, self.gravity >= 0.0, "must be >= 0")?;
         Ok(())

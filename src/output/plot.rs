@@ -44,7 +44,12 @@ pub struct Series {
 
 impl Series {
     pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, style: SeriesStyle) -> Self {
-        Self { label: label.into(), points, style, y_err: None }
+        Self {
+            label: label.into(),
+            points,
+            style,
+            y_err: None,
+        }
     }
 
     pub fn line(label: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
@@ -70,7 +75,10 @@ pub struct VMarker {
 
 impl VMarker {
     pub fn new(x: f64, label: impl Into<String>) -> Self {
-        Self { x, label: label.into() }
+        Self {
+            x,
+            label: label.into(),
+        }
     }
 }
 
@@ -120,8 +128,10 @@ where
             .with_context(|| format!("writing {}", svg.display()))?;
         draw_png(BitMapBackend::new(&png_tmp, SIZE).into_drawing_area())
             .with_context(|| format!("writing {}", png.display()))?;
-        std::fs::rename(&svg_tmp, &svg).with_context(|| format!("cannot move the figure into {}", svg.display()))?;
-        std::fs::rename(&png_tmp, &png).with_context(|| format!("cannot move the figure into {}", png.display()))?;
+        std::fs::rename(&svg_tmp, &svg)
+            .with_context(|| format!("cannot move the figure into {}", svg.display()))?;
+        std::fs::rename(&png_tmp, &png)
+            .with_context(|| format!("cannot move the figure into {}", png.display()))?;
         Ok(())
     })();
     if result.is_err() {
@@ -205,15 +215,34 @@ pub fn line_plot(
     log_y: bool,
 ) -> Result<[PathBuf; 2]> {
     let usable = |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite() && (!log_y || y > 0.0);
-    let pts = || series.iter().flat_map(|s| s.points.iter().copied()).filter(usable);
+    let pts = || {
+        series
+            .iter()
+            .flat_map(|s| s.points.iter().copied())
+            .filter(usable)
+    };
     if pts().next().is_none() {
-        bail!("nothing to plot in `{title}`: no series has a finite{} point", if log_y { ", positive" } else { "" });
+        bail!(
+            "nothing to plot in `{title}`: no series has a finite{} point",
+            if log_y { ", positive" } else { "" }
+        );
     }
-    if let Some(s) = series.iter().find(|s| s.y_err.as_ref().is_some_and(|e| e.len() != s.points.len())) {
-        bail!("series `{}` has {} points but a different number of error bars", s.label, s.points.len());
+    if let Some(s) = series
+        .iter()
+        .find(|s| s.y_err.as_ref().is_some_and(|e| e.len() != s.points.len()))
+    {
+        bail!(
+            "series `{}` has {} points but a different number of error bars",
+            s.label,
+            s.points.len()
+        );
     }
-    let (x0, x1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (x, _)| (a.min(x), b.max(x)));
-    let (mut y0, mut y1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (_, y)| (a.min(y), b.max(y)));
+    let (x0, x1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (x, _)| {
+        (a.min(x), b.max(x))
+    });
+    let (mut y0, mut y1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (_, y)| {
+        (a.min(y), b.max(y))
+    });
     for s in series {
         if let Some(err) = &s.y_err {
             for (&(x, y), &e) in s.points.iter().zip(err) {
@@ -252,17 +281,28 @@ pub fn line_plot(
         y_range,
         y_floor,
     };
-    write_both(path_stem, |a| draw_lines(a, &spec), |a| draw_lines(a, &spec))
+    write_both(
+        path_stem,
+        |a| draw_lines(a, &spec),
+        |a| draw_lines(a, &spec),
+    )
 }
 
 /// Tick labels of a linear axis spanning `range`: as many decimals as a tenth of the range needs,
 /// and no "-0" from a tick that is zero up to round-off.
 fn tick_formatter(range: f64) -> impl Fn(&f64) -> String {
     let step = range.abs() / 10.0;
-    let decimals = if step > 0.0 && step.is_finite() { (-step.log10()).ceil().clamp(0.0, 12.0) as usize } else { 1 };
+    let decimals = if step > 0.0 && step.is_finite() {
+        (-step.log10()).ceil().clamp(0.0, 12.0) as usize
+    } else {
+        1
+    };
     move |v: &f64| {
         let s = format!("{v:.decimals$}");
-        if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
+        if s.trim_start_matches('-')
+            .chars()
+            .all(|c| c == '0' || c == '.')
+        {
             s.trim_start_matches('-').to_string()
         } else {
             s
@@ -321,10 +361,17 @@ fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &LineSpec) ->
         if py < y0 || py > y1 {
             continue;
         }
-        chart.draw_series(LineSeries::new([(x0, py), (x1, py)], grey.stroke_width(1))).map_err(plot_err)?;
+        chart
+            .draw_series(LineSeries::new([(x0, py), (x1, py)], grey.stroke_width(1)))
+            .map_err(plot_err)?;
         if !label.is_empty() {
             let (px, ppy) = chart.backend_coord(&(x0, py));
-            root.draw(&Text::new(label.clone(), (px + 6, ppy - 17), text(13).color(&grey))).map_err(plot_err)?;
+            root.draw(&Text::new(
+                label.clone(),
+                (px + 6, ppy - 17),
+                text(13).color(&grey),
+            ))
+            .map_err(plot_err)?;
         }
     }
 
@@ -333,11 +380,20 @@ fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &LineSpec) ->
         let mapped: Vec<Option<(f64, f64)>> = series
             .points
             .iter()
-            .map(|&(x, y)| if x.is_finite() { s.map_y(y).map(|py| (x, py)) } else { None })
+            .map(|&(x, y)| {
+                if x.is_finite() {
+                    s.map_y(y).map(|py| (x, py))
+                } else {
+                    None
+                }
+            })
             .collect();
         if let Some(err) = &series.y_err {
             for (&(x, y), &e) in series.points.iter().zip(err) {
-                let (Some(lo), Some(hi)) = (s.map_y(y - e.abs()).or(s.map_y(s.y_floor)), s.map_y(y + e.abs())) else {
+                let (Some(lo), Some(hi)) = (
+                    s.map_y(y - e.abs()).or(s.map_y(s.y_floor)),
+                    s.map_y(y + e.abs()),
+                ) else {
                     continue;
                 };
                 if !x.is_finite() || !e.is_finite() {
@@ -354,21 +410,40 @@ fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &LineSpec) ->
                     .map_err(plot_err)?;
             }
         }
-        if matches!(series.style, SeriesStyle::Line | SeriesStyle::LineWithPoints) {
+        if matches!(
+            series.style,
+            SeriesStyle::Line | SeriesStyle::LineWithPoints
+        ) {
             // A non-finite point breaks the line instead of being bridged.
             for run in mapped.split(|p| p.is_none()).filter(|r| !r.is_empty()) {
                 let run: Vec<(f64, f64)> = run.iter().flatten().copied().collect();
-                chart.draw_series(LineSeries::new(run, colour.stroke_width(2))).map_err(plot_err)?;
+                chart
+                    .draw_series(LineSeries::new(run, colour.stroke_width(2)))
+                    .map_err(plot_err)?;
             }
         }
-        if matches!(series.style, SeriesStyle::Points | SeriesStyle::LineWithPoints) {
+        if matches!(
+            series.style,
+            SeriesStyle::Points | SeriesStyle::LineWithPoints
+        ) {
             chart
-                .draw_series(mapped.iter().flatten().map(|&p| Circle::new(p, 4, colour.filled())))
+                .draw_series(
+                    mapped
+                        .iter()
+                        .flatten()
+                        .map(|&p| Circle::new(p, 4, colour.filled())),
+                )
                 .map_err(plot_err)?;
         }
     }
 
-    draw_markers(&root, s.markers, (x0, x1), |p| chart.backend_coord(&p), (y0, y1))?;
+    draw_markers(
+        &root,
+        s.markers,
+        (x0, x1),
+        |p| chart.backend_coord(&p),
+        (y0, y1),
+    )?;
     draw_legend(&legend_area, s.series)?;
     root.present().map_err(plot_err)?;
     Ok(())
@@ -383,7 +458,10 @@ fn draw_markers<DB: DrawingBackend>(
     to_px: impl Fn((f64, f64)) -> (i32, i32),
     (y0, y1): (f64, f64),
 ) -> Result<()> {
-    let mut shown: Vec<&VMarker> = markers.iter().filter(|m| m.x.is_finite() && m.x >= x0 && m.x <= x1).collect();
+    let mut shown: Vec<&VMarker> = markers
+        .iter()
+        .filter(|m| m.x.is_finite() && m.x >= x0 && m.x <= x1)
+        .collect();
     shown.sort_by(|a, b| a.x.total_cmp(&b.x));
     let colour = RGBColor(60, 60, 60);
     let mut groups: Vec<(i32, Vec<&str>)> = Vec::new();
@@ -403,7 +481,14 @@ fn draw_markers<DB: DrawingBackend>(
                     labels.push(&m.label);
                 }
             }
-            _ => groups.push((px, if m.label.is_empty() { vec![] } else { vec![&m.label] })),
+            _ => groups.push((
+                px,
+                if m.label.is_empty() {
+                    vec![]
+                } else {
+                    vec![&m.label]
+                },
+            )),
         }
     }
     let style = text(13).color(&colour);
@@ -427,7 +512,8 @@ fn draw_markers<DB: DrawingBackend>(
             WHITE.mix(0.85).filled(),
         ))
         .map_err(plot_err)?;
-        root.draw(&Text::new(label, (left, y), style.clone())).map_err(plot_err)?;
+        root.draw(&Text::new(label, (left, y), style.clone()))
+            .map_err(plot_err)?;
     }
     Ok(())
 }
@@ -442,12 +528,18 @@ fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, series: &[Seri
         }
         let colour = PALETTE[i % PALETTE.len()];
         if matches!(s.style, SeriesStyle::Line | SeriesStyle::LineWithPoints) {
-            area.draw(&PathElement::new(vec![(8, y + 8), (36, y + 8)], colour.stroke_width(2))).map_err(plot_err)?;
+            area.draw(&PathElement::new(
+                vec![(8, y + 8), (36, y + 8)],
+                colour.stroke_width(2),
+            ))
+            .map_err(plot_err)?;
         }
         if matches!(s.style, SeriesStyle::Points | SeriesStyle::LineWithPoints) {
-            area.draw(&Circle::new((22, y + 8), 4, colour.filled())).map_err(plot_err)?;
+            area.draw(&Circle::new((22, y + 8), 4, colour.filled()))
+                .map_err(plot_err)?;
         }
-        area.draw(&Text::new(s.label.clone(), (44, y), style.clone())).map_err(plot_err)?;
+        area.draw(&Text::new(s.label.clone(), (44, y), style.clone()))
+            .map_err(plot_err)?;
         y += 24;
     }
     Ok(())
@@ -462,8 +554,15 @@ pub fn diverging_colour(t: f64) -> RGBColor {
         (0.5, [239.0, 138.0, 98.0]),
         (1.0, [178.0, 24.0, 43.0]),
     ];
-    let t = if t.is_finite() { t.clamp(-1.0, 1.0) } else { 0.0 };
-    let i = STOPS.windows(2).position(|w| t <= w[1].0).unwrap_or(STOPS.len() - 2);
+    let t = if t.is_finite() {
+        t.clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
+    let i = STOPS
+        .windows(2)
+        .position(|w| t <= w[1].0)
+        .unwrap_or(STOPS.len() - 2);
     let (ta, a) = STOPS[i];
     let (tb, b) = STOPS[i + 1];
     let u = (t - ta) / (tb - ta);
@@ -479,16 +578,21 @@ pub const MISSING: RGBColor = RGBColor(170, 170, 170);
 /// nothing; v ≥ 0 counts as the positive side; saddle cells are resolved by the cell's mean.
 pub fn zero_contour_segments(xs: &[f64], ys: &[f64], values: &[Vec<f64>]) -> Vec<[(f64, f64); 2]> {
     let mut out = Vec::new();
-    if xs.len() < 2 || ys.len() < 2 || values.len() != ys.len() || values.iter().any(|r| r.len() != xs.len()) {
+    if xs.len() < 2
+        || ys.len() < 2
+        || values.len() != ys.len()
+        || values.iter().any(|r| r.len() != xs.len())
+    {
         return out;
     }
-    let cross = |(xa, ya, va): (f64, f64, f64), (xb, yb, vb): (f64, f64, f64)| -> Option<(f64, f64)> {
-        if (va >= 0.0) == (vb >= 0.0) {
-            return None;
-        }
-        let t = va / (va - vb);
-        Some((xa + t * (xb - xa), ya + t * (yb - ya)))
-    };
+    let cross =
+        |(xa, ya, va): (f64, f64, f64), (xb, yb, vb): (f64, f64, f64)| -> Option<(f64, f64)> {
+            if (va >= 0.0) == (vb >= 0.0) {
+                return None;
+            }
+            let t = va / (va - vb);
+            Some((xa + t * (xb - xa), ya + t * (yb - ya)))
+        };
     for j in 0..ys.len() - 1 {
         for i in 0..xs.len() - 1 {
             let c00 = (xs[i], ys[j], values[j][i]);
@@ -499,13 +603,19 @@ pub fn zero_contour_segments(xs: &[f64], ys: &[f64], values: &[Vec<f64>]) -> Vec
                 continue;
             }
             // Edges in order around the cell: bottom, right, top, left.
-            let e = [cross(c00, c10), cross(c10, c11), cross(c11, c01), cross(c01, c00)];
+            let e = [
+                cross(c00, c10),
+                cross(c10, c11),
+                cross(c11, c01),
+                cross(c01, c00),
+            ];
             let hits: Vec<(f64, f64)> = e.iter().flatten().copied().collect();
             match hits.len() {
                 2 => out.push([hits[0], hits[1]]),
                 4 => {
                     let centre = 0.25 * (c00.2 + c10.2 + c11.2 + c01.2);
-                    let (e0, e1, e2, e3) = (e[0].unwrap(), e[1].unwrap(), e[2].unwrap(), e[3].unwrap());
+                    let (e0, e1, e2, e3) =
+                        (e[0].unwrap(), e[1].unwrap(), e[2].unwrap(), e[3].unwrap());
                     if (centre >= 0.0) == (c00.2 >= 0.0) {
                         // c00 and c11 connect through the centre: cut off corners c10 and c01.
                         out.push([e0, e1]);
@@ -574,9 +684,17 @@ pub fn heatmap(
         bail!("heat map `{title}`: cell coordinates must be finite");
     }
     if values.len() != ys.len() || values.iter().any(|r| r.len() != xs.len()) {
-        bail!("heat map `{title}`: values must have {} rows of {} entries", ys.len(), xs.len());
+        bail!(
+            "heat map `{title}`: values must have {} rows of {} entries",
+            ys.len(),
+            xs.len()
+        );
     }
-    let vmax = values.iter().flatten().filter(|v| v.is_finite()).fold(0.0f64, |m, v| m.max(v.abs()));
+    let vmax = values
+        .iter()
+        .flatten()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
     let spec = HeatSpec {
         title,
         x_label,
@@ -597,7 +715,12 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
     let (main, bar) = root.split_horizontally(SIZE.0 - 175);
     let xe = cell_edges(s.xs);
     let ye = cell_edges(s.ys);
-    let range = |e: &[f64]| e.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let range = |e: &[f64]| {
+        e.iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            })
+    };
     let (x0, x1) = nondegenerate(range(&xe).0, range(&xe).1);
     let (y0, y1) = nondegenerate(range(&ye).0, range(&ye).1);
     let mut chart = ChartBuilder::on(&main)
@@ -623,17 +746,31 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
     chart
         .draw_series(cells.map(|(i, j)| {
             let v = s.values[j][i];
-            let colour = if v.is_finite() { diverging_colour(v / s.vmax) } else { MISSING };
+            let colour = if v.is_finite() {
+                diverging_colour(v / s.vmax)
+            } else {
+                MISSING
+            };
             Rectangle::new([(xe[i], ye[j]), (xe[i + 1], ye[j + 1])], colour.filled())
         }))
         .map_err(plot_err)?;
     if s.zero_contour {
         let segments = zero_contour_segments(s.xs, s.ys, s.values);
         chart
-            .draw_series(segments.into_iter().map(|[a, b]| PathElement::new(vec![a, b], BLACK.stroke_width(2))))
+            .draw_series(
+                segments
+                    .into_iter()
+                    .map(|[a, b]| PathElement::new(vec![a, b], BLACK.stroke_width(2))),
+            )
             .map_err(plot_err)?;
     }
-    draw_markers(&root, s.markers, (x0, x1), |p| chart.backend_coord(&p), (y0, y1))?;
+    draw_markers(
+        &root,
+        s.markers,
+        (x0, x1),
+        |p| chart.backend_coord(&p),
+        (y0, y1),
+    )?;
 
     let mut cb = ChartBuilder::on(&bar)
         .margin_top(60)
@@ -657,7 +794,10 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
     let step = 2.0 * s.vmax / levels as f64;
     cb.draw_series((0..levels).map(|k| {
         let lo = -s.vmax + k as f64 * step;
-        Rectangle::new([(0.0, lo), (1.0, lo + step)], diverging_colour((lo + 0.5 * step) / s.vmax).filled())
+        Rectangle::new(
+            [(0.0, lo), (1.0, lo + step)],
+            diverging_colour((lo + 0.5 * step) / s.vmax).filled(),
+        )
     }))
     .map_err(plot_err)?;
     root.present().map_err(plot_err)?;
@@ -681,23 +821,53 @@ mod tests {
     #[test]
     fn a_line_plot_writes_both_files() {
         let dir = tmpdir("line");
-        let pts: Vec<(f64, f64)> = (0..50).map(|i| (i as f64, (i as f64 * 0.2).exp())).collect();
+        let pts: Vec<(f64, f64)> = (0..50)
+            .map(|i| (i as f64, (i as f64 * 0.2).exp()))
+            .collect();
         let errs = vec![0.5; pts.len()];
         let series = [
             Series::line("exp", pts.clone()),
-            Series::new("exp/2", pts.iter().map(|&(x, y)| (x, y / 2.0)).collect(), SeriesStyle::Points)
-                .with_errors(errs),
-            Series::new("zero", pts.iter().map(|&(x, _)| (x, 0.0)).collect(), SeriesStyle::LineWithPoints),
+            Series::new(
+                "exp/2",
+                pts.iter().map(|&(x, y)| (x, y / 2.0)).collect(),
+                SeriesStyle::Points,
+            )
+            .with_errors(errs),
+            Series::new(
+                "zero",
+                pts.iter().map(|&(x, _)| (x, 0.0)).collect(),
+                SeriesStyle::LineWithPoints,
+            ),
         ];
-        let markers = [VMarker::new(10.0, "ω₁"), VMarker::new(10.1, "ω₂"), VMarker::new(30.0, "ω₃")];
+        let markers = [
+            VMarker::new(10.0, "ω₁"),
+            VMarker::new(10.1, "ω₂"),
+            VMarker::new(30.0, "ω₃"),
+        ];
         for log_y in [false, true] {
             let stem = dir.join(format!("fig.v{}", u8::from(log_y)));
-            let [svg, png] =
-                line_plot(&stem, "test", "x", "y", &series, &markers, &[(1.0, "one".into())], log_y).unwrap();
-            assert!(svg.ends_with(format!("fig.v{}.svg", u8::from(log_y))), "{}", svg.display());
+            let [svg, png] = line_plot(
+                &stem,
+                "test",
+                "x",
+                "y",
+                &series,
+                &markers,
+                &[(1.0, "one".into())],
+                log_y,
+            )
+            .unwrap();
+            assert!(
+                svg.ends_with(format!("fig.v{}.svg", u8::from(log_y))),
+                "{}",
+                svg.display()
+            );
             assert!(non_empty(&svg) && non_empty(&png));
         }
-        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(left.len(), 4, "no temporary files may remain: {left:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -712,13 +882,46 @@ mod tests {
         let neg = [Series::line("neg", vec![(0.0, -1.0), (1.0, 0.0)])];
         assert!(line_plot(&stem, "t", "x", "y", &neg, &[], &[], true).is_err());
         assert!(heatmap(&stem, "t", "x", "y", &[], &[], &[], "v", true, &[]).is_err());
-        assert!(heatmap(&stem, "t", "x", "y", &[1.0, 2.0], &[1.0], &[vec![1.0]], "v", true, &[]).is_err());
+        assert!(heatmap(
+            &stem,
+            "t",
+            "x",
+            "y",
+            &[1.0, 2.0],
+            &[1.0],
+            &[vec![1.0]],
+            "v",
+            true,
+            &[]
+        )
+        .is_err());
         assert!(!stem.with_extension("svg").exists());
         // All-NaN cells and a single point are drawable.
-        let [svg, png] =
-            heatmap(&stem, "t", "x", "y", &[1.0, 2.0], &[3.0], &[vec![f64::NAN, f64::NAN]], "v", true, &[]).unwrap();
+        let [svg, png] = heatmap(
+            &stem,
+            "t",
+            "x",
+            "y",
+            &[1.0, 2.0],
+            &[3.0],
+            &[vec![f64::NAN, f64::NAN]],
+            "v",
+            true,
+            &[],
+        )
+        .unwrap();
         assert!(non_empty(&svg) && non_empty(&png));
-        line_plot(&stem, "t", "x", "y", &[Series::points("one", vec![(1.0, 1.0)])], &[], &[], true).unwrap();
+        line_plot(
+            &stem,
+            "t",
+            "x",
+            "y",
+            &[Series::points("one", vec![(1.0, 1.0)])],
+            &[],
+            &[],
+            true,
+        )
+        .unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -729,11 +932,31 @@ mod tests {
         let ys: Vec<f64> = (0..20).map(|j| j as f64 * 0.1).collect();
         let values: Vec<Vec<f64>> = ys
             .iter()
-            .map(|&y| xs.iter().map(|&x| if x == 3.0 { f64::NAN } else { x - 10.0 * y - 5.0 }).collect())
+            .map(|&y| {
+                xs.iter()
+                    .map(|&x| {
+                        if x == 3.0 {
+                            f64::NAN
+                        } else {
+                            x - 10.0 * y - 5.0
+                        }
+                    })
+                    .collect()
+            })
             .collect();
-        let [svg, png] =
-            heatmap(&dir.join("map"), "map", "x", "y", &xs, &ys, &values, "v (m/s)", true, &[VMarker::new(12.0, "m")])
-                .unwrap();
+        let [svg, png] = heatmap(
+            &dir.join("map"),
+            "map",
+            "x",
+            "y",
+            &xs,
+            &ys,
+            &values,
+            "v (m/s)",
+            true,
+            &[VMarker::new(12.0, "m")],
+        )
+        .unwrap();
         assert!(non_empty(&svg) && non_empty(&png));
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -169,8 +169,14 @@ pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
 
 /// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(".{}.tmp", path.file_name().and_then(|n| n.to_str()).unwrap_or("out")));
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(
+        ".{}.tmp",
+        path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
+    ));
     let write = || -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -181,11 +187,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         }
         Ok(())
     };
-    write().map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        anyhow::Error::new(e)
-    })
-    .with_context(|| format!("cannot write {}", path.display()))
+    write()
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            anyhow::Error::new(e)
+        })
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Serialise rows as CSV into memory.
@@ -199,7 +206,8 @@ pub fn csv_bytes<T: Serialize>(rows: &[T]) -> anyhow::Result<Vec<u8>> {
 
 /// Read results.csv back.
 pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
-    let mut r = csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut out = Vec::new();
     for (i, row) in r.deserialize().enumerate() {
         out.push(row.with_context(|| format!("{}: row {} is malformed", path.display(), i + 1))?);

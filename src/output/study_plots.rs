@@ -12,9 +12,19 @@ use std::path::Path;
 /// Natural frequencies of the empty machine and the tuned frequencies that fall in [lo, hi].
 pub fn frequency_markers(study: &Study, lo: f64, hi: f64) -> Vec<VMarker> {
     let report = modal_report(&study.params);
-    let mut m: Vec<VMarker> = report.full.iter().map(|mode| VMarker::new(mode.omega, format!("ω = {:.1}", mode.omega))).collect();
-    m.push(VMarker::new(report.tuned[0], format!("tuned 1: {:.1}", report.tuned[0])));
-    m.push(VMarker::new(report.tuned[1], format!("tuned 2: {:.1}", report.tuned[1])));
+    let mut m: Vec<VMarker> = report
+        .full
+        .iter()
+        .map(|mode| VMarker::new(mode.omega, format!("ω = {:.1}", mode.omega)))
+        .collect();
+    m.push(VMarker::new(
+        report.tuned[0],
+        format!("tuned 1: {:.1}", report.tuned[0]),
+    ));
+    m.push(VMarker::new(
+        report.tuned[1],
+        format!("tuned 2: {:.1}", report.tuned[1]),
+    ));
     m.retain(|v| v.x >= lo && v.x <= hi);
     m
 }
@@ -29,7 +39,11 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
     std::fs::create_dir_all(&plots)?;
     let mut files = Vec::new();
     let lo = study.omega.iter().cloned().fold(f64::INFINITY, f64::min);
-    let hi = study.omega.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let hi = study
+        .omega
+        .iter()
+        .cloned()
+        .fold(f64::NEG_INFINITY, f64::max);
     let markers = frequency_markers(study, lo, hi);
     let zero = vec![(0.0, String::new())];
     let mut record = |paths: [std::path::PathBuf; 2]| {
@@ -44,17 +58,31 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
     }
     let multi_e = study.eccentricity.len() > 1;
     for &e in &study.eccentricity {
-        let suffix = if multi_e { format!("_e{e}") } else { String::new() };
+        let suffix = if multi_e {
+            format!("_e{e}")
+        } else {
+            String::new()
+        };
         let series: Vec<Series> = study
             .feed_mass
             .iter()
             .map(|&m| {
-                let rows: Vec<&PointRow> = points.iter().filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e)).collect();
-                Series::new(format!("{m} kg"), rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(), SeriesStyle::LineWithPoints)
-                    .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
+                let rows: Vec<&PointRow> = points
+                    .iter()
+                    .filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e))
+                    .collect();
+                Series::new(
+                    format!("{m} kg"),
+                    rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(),
+                    SeriesStyle::LineWithPoints,
+                )
+                .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
             })
             .collect();
-        if series.iter().any(|s| s.points.iter().any(|(_, y)| y.is_finite())) {
+        if series
+            .iter()
+            .any(|s| s.points.iter().any(|(_, y)| y.is_finite()))
+        {
             record(line_plot(
                 &plots.join(format!("velocity_vs_omega{suffix}")),
                 &format!("Transport velocity, e = {e} m ({})", study.name),
@@ -77,7 +105,11 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
                         .map(|&w| {
                             points
                                 .iter()
-                                .find(|p| same(p.omega_ss, w) && same(p.feed_mass, m) && same(p.eccentricity, e))
+                                .find(|p| {
+                                    same(p.omega_ss, w)
+                                        && same(p.feed_mass, m)
+                                        && same(p.eccentricity, e)
+                                })
                                 .map_or(f64::NAN, |p| p.velocity_mean)
                         })
                         .collect()
@@ -103,9 +135,16 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
                 .eccentricity
                 .iter()
                 .map(|&e| {
-                    let rows: Vec<&PointRow> = points.iter().filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e)).collect();
-                    Series::new(format!("e = {e} m"), rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(), SeriesStyle::LineWithPoints)
-                        .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
+                    let rows: Vec<&PointRow> = points
+                        .iter()
+                        .filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e))
+                        .collect();
+                    Series::new(
+                        format!("e = {e} m"),
+                        rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(),
+                        SeriesStyle::LineWithPoints,
+                    )
+                    .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
                 })
                 .collect();
             record(line_plot(

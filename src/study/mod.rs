@@ -38,7 +38,9 @@ impl Axis {
             Axis::Range { from, to, steps } => match steps {
                 0 => vec![],
                 1 => vec![*from],
-                n => (0..*n).map(|i| from + (to - from) * i as f64 / (*n - 1) as f64).collect(),
+                n => (0..*n)
+                    .map(|i| from + (to - from) * i as f64 / (*n - 1) as f64)
+                    .collect(),
             },
         }
     }
@@ -57,7 +59,9 @@ impl Axis {
             return Err(format!("`axes.{key}`: the axis is empty; give at least one value or leave the axis out to use the default"));
         }
         if let Some(bad) = v.iter().find(|x| !x.is_finite() || !ok(**x)) {
-            return Err(format!("`axes.{key}`: every value must be {allowed}, got {bad}"));
+            return Err(format!(
+                "`axes.{key}`: every value must be {allowed}, got {bad}"
+            ));
         }
         Ok(())
     }
@@ -131,7 +135,10 @@ impl Study {
         let file: StudyFile = toml::from_str(text).map_err(|e| {
             let s = format_toml_error(&e);
             if s.contains("untagged enum Axis") {
-                s.replace("data did not match any variant of untagged enum Axis", "an axis must be a list of numbers or { from = …, to = …, steps = … }")
+                s.replace(
+                    "data did not match any variant of untagged enum Axis",
+                    "an axis must be a list of numbers or { from = …, to = …, steps = … }",
+                )
             } else {
                 s
             }
@@ -140,8 +147,12 @@ impl Study {
     }
 
     pub fn from_file(path: &Path) -> Result<Study, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read study file {}: {e}", path.display()))?;
-        let hint = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "study".into());
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read study file {}: {e}", path.display()))?;
+        let hint = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "study".into());
         Study::from_toml_str(&text, &hint).map_err(|e| format!("{}: {e}", path.display()))
     }
 
@@ -153,8 +164,15 @@ impl Study {
         if let Some(d) = f.drive {
             params.motor.drive = d;
         }
-        params.validate().map_err(|e| format!("`params.{}`: {}", e.key, e.message))?;
-        let axis = |a: &Option<Axis>, key: &str, default: f64, allowed: &str, ok: fn(f64) -> bool| -> Result<Vec<f64>, String> {
+        params
+            .validate()
+            .map_err(|e| format!("`params.{}`: {}", e.key, e.message))?;
+        let axis = |a: &Option<Axis>,
+                    key: &str,
+                    default: f64,
+                    allowed: &str,
+                    ok: fn(f64) -> bool|
+         -> Result<Vec<f64>, String> {
             match a {
                 Some(a) => {
                     a.validate(key, allowed, ok)?;
@@ -163,9 +181,27 @@ impl Study {
                 None => Ok(vec![default]),
             }
         };
-        let omega = axis(&f.axes.omega, "omega", DEFAULT_OMEGA, "a frequency > 0 rad/s", |x| x > 0.0)?;
-        let feed_mass = axis(&f.axes.feed_mass, "feed_mass", params.feed.mass, "a mass >= 0 kg", |x| x >= 0.0)?;
-        let eccentricity = axis(&f.axes.eccentricity, "eccentricity", params.vibrator.eccentricity, "an eccentricity >= 0 m", |x| x >= 0.0)?;
+        let omega = axis(
+            &f.axes.omega,
+            "omega",
+            DEFAULT_OMEGA,
+            "a frequency > 0 rad/s",
+            |x| x > 0.0,
+        )?;
+        let feed_mass = axis(
+            &f.axes.feed_mass,
+            "feed_mass",
+            params.feed.mass,
+            "a mass >= 0 kg",
+            |x| x >= 0.0,
+        )?;
+        let eccentricity = axis(
+            &f.axes.eccentricity,
+            "eccentricity",
+            params.vibrator.eccentricity,
+            "an eccentricity >= 0 m",
+            |x| x >= 0.0,
+        )?;
         let replicas = f.replicas.unwrap_or(1);
         if replicas == 0 {
             return Err("`replicas`: must be at least 1".into());
@@ -177,7 +213,11 @@ impl Study {
         };
         // The stiffest instance (lightest feed) sets the stability limit.
         let mut lightest = params.clone();
-        lightest.feed.mass = feed_mass.iter().cloned().filter(|m| *m > 0.0).fold(f64::INFINITY, f64::min);
+        lightest.feed.mass = feed_mass
+            .iter()
+            .cloned()
+            .filter(|m| *m > 0.0)
+            .fold(f64::INFINITY, f64::min);
         if !lightest.feed.mass.is_finite() {
             lightest.feed.mass = 0.0;
         }

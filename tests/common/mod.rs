@@ -15,4 +15,7 @@ pub fn vibromap(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Output {
 
 /// Environment that hides every Vulkan driver, so that no adapter can be found.
 #[allow(dead_code)]
-pub const NO_GPU: [(&str, &str); 2] = [("VK_ICD_FILENAMES", "/nonexistent.json"), ("VK_DRIVER_FILES", "/nonexistent.json")];
+pub const NO_GPU: [(&str, &str); 2] = [
+    ("VK_ICD_FILENAMES", "/nonexistent.json"),
+    ("VK_DRIVER_FILES", "/nonexistent.json"),
+];
