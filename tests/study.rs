@@ -225,3 +225,29 @@ fn an_output_directory_that_cannot_be_created_is_a_clear_error() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--out"));
 }
+
+#[test]
+fn every_shipped_study_file_is_valid_and_keeps_the_default_step() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let study = Study::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(!study.is_empty(), "{}: empty grid", path.display());
+        let law = study.params.feed.contact;
+        assert_eq!(
+            study.timing.dt,
+            vibromap::engine::cpu::default_dt(law),
+            "{}: shipped maps use the validated step",
+            path.display()
+        );
+        n += 1;
+    }
+    assert!(
+        n >= 5,
+        "quick, paper-fig5, paper-fig9, eccentricity, fig9-chaotic-end: found {n}"
+    );
+}
