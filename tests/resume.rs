@@ -4,31 +4,12 @@
 //! `backend = "auto"` with one warning.
 
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
+
+mod common;
+use common::{command as cmd, ok, vibromap};
 use std::time::{Duration, Instant};
 use vibromap::study::journal::Journal;
-
-fn cmd(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vibromap"));
-    c.args(args).current_dir(dir);
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    c
-}
-
-fn vibromap(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Output {
-    cmd(args, dir, env).output().unwrap()
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "status {:?}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
 
 /// 32 instances of 40 000 steps: long enough (a second or so) to be killed mid-way.
 const MEDIUM: &str = r#"

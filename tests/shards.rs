@@ -2,33 +2,9 @@
 //! plots; merge refuses gaps, overlaps, unfinished shards and shards of different studies.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn vibromap(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vibromap"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "status {:?}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-fn refused(o: &Output, must: &[&str]) -> String {
-    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    for m in must {
-        assert!(stderr.contains(m), "expected `{m}` in: {stderr}");
-    }
-    stderr
-}
+mod common;
+use common::{ok, refused, run as vibromap};
 
 const TINY: &str = r#"
 name = "tiny"

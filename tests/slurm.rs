@@ -6,25 +6,11 @@
 //! VIBROMAP_REQUIRE_SLURM=1 (CI), where it fails.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
+
+mod common;
+use common::{ok, run as vibromap};
 use std::time::{Duration, Instant};
-
-fn vibromap(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vibromap"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "status {:?}\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
 
 const TINY: &str = r#"
 name = "tiny"

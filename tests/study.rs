@@ -2,17 +2,10 @@
 //! when no GPU adapter can be found.
 
 use std::path::Path;
-use std::process::{Command, Output};
-use vibromap::study::Study;
 
-fn vibromap(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_vibromap"));
-    c.args(args).current_dir(dir);
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    c.output().unwrap()
-}
+mod common;
+use common::vibromap;
+use vibromap::study::Study;
 
 const TINY: &str = r#"
 name = "tiny"

@@ -1,20 +1,62 @@
-//! Helpers shared by the integration tests that drive the `vibromap` binary.
+//! Helpers shared by the integration tests that drive the `vibromap` binary. Each test file
+//! uses some of them, so the unused ones are allowed per file.
+#![allow(dead_code)]
 
 use std::path::Path;
 use std::process::{Command, Output};
 
-/// Run the binary in `dir` with `args` and extra environment variables.
-pub fn vibromap(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Output {
+/// The binary, to run in `dir` with `args` and extra environment variables.
+pub fn command(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_vibromap"));
     c.args(args).current_dir(dir);
     for (k, v) in env {
         c.env(k, v);
     }
-    c.output().unwrap()
+    c
+}
+
+/// Run the binary in `dir` with `args` and extra environment variables.
+pub fn vibromap(args: &[&str], dir: &Path, env: &[(&str, &str)]) -> Output {
+    command(args, dir, env).output().unwrap()
+}
+
+/// Run the binary in `dir` with `args` in the test's own environment.
+pub fn run(args: &[&str], dir: &Path) -> Output {
+    vibromap(args, dir, &[])
+}
+
+/// Assert success, showing stderr otherwise.
+pub fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "status {:?}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// Assert a refusal of bad input (exit status 2) whose stderr holds every string of `must`.
+pub fn refused(o: &Output, must: &[&str]) -> String {
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    for m in must {
+        assert!(stderr.contains(m), "expected `{m}` in: {stderr}");
+    }
+    stderr
+}
+
+/// [`refused`], and the message is a single `error:` line.
+pub fn refused_in_one_line(o: &Output, must: &[&str]) -> String {
+    let stderr = refused(o, must);
+    assert_eq!(
+        stderr.lines().filter(|l| l.starts_with("error:")).count(),
+        1,
+        "one error line: {stderr}"
+    );
+    stderr
 }
 
 /// Environment that hides every Vulkan driver, so that no adapter can be found.
-#[allow(dead_code)]
 pub const NO_GPU: [(&str, &str); 2] = [
     ("VK_ICD_FILENAMES", "/nonexistent.json"),
     ("VK_DRIVER_FILES", "/nonexistent.json"),
