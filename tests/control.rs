@@ -664,7 +664,13 @@ fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
             .unwrap()
     };
     let first = run(&study, "a");
-    for f in ["results.csv", "points.csv", "manifest.json", "table.csv"] {
+    for f in [
+        "map/results.csv",
+        "map/points.csv",
+        "map/manifest.json",
+        "map/journal.json",
+        "table.csv",
+    ] {
         assert!(
             dir.path().join("a").join(f).is_file(),
             "{f} missing: {}",
@@ -672,7 +678,7 @@ fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
         );
     }
     // The saved map is a valid input and gives the same table without running anything.
-    let second = run(&dir.path().join("a"), "b");
+    let second = run(&dir.path().join("a/map"), "b");
     assert_eq!(
         first.status.code(),
         second.status.code(),
@@ -682,5 +688,23 @@ fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
     assert_eq!(
         std::fs::read_to_string(dir.path().join("a/table.csv")).unwrap(),
         std::fs::read_to_string(dir.path().join("b/table.csv")).unwrap()
+    );
+    // Run again on the study file: the finished map is reused, not recomputed.
+    let map_before = std::fs::read(dir.path().join("a/map/results.csv")).unwrap();
+    let third = run(&study, "a");
+    assert_eq!(
+        first.status.code(),
+        third.status.code(),
+        "{}",
+        String::from_utf8_lossy(&third.stderr)
+    );
+    assert!(
+        String::from_utf8_lossy(&third.stderr).contains("nothing to do"),
+        "{}",
+        String::from_utf8_lossy(&third.stderr)
+    );
+    assert_eq!(
+        std::fs::read(dir.path().join("a/map/results.csv")).unwrap(),
+        map_before
     );
 }

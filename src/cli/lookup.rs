@@ -10,10 +10,8 @@ use crate::control::lookup::{
 use crate::control::plots::{lookup_plots, surface_plot};
 use crate::engine::cpu::{run_replicas, RunSpec};
 use crate::output::results::{combine_points, csv_bytes, read_results, write_atomic, ResultRow};
-use crate::study::run::{choose_engine, run_instances};
 use crate::study::Study;
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -88,54 +86,28 @@ fn study_from_manifest(path: &Path) -> anyhow::Result<Study> {
     })
 }
 
-/// Run the study on its backend with a progress bar and keep its rows in `out` for reuse.
-fn run_study(study: &Study, out: &Path, quiet: bool) -> anyhow::Result<Vec<ResultRow>> {
-    let (engine, _) = choose_engine(study.backend, study.precision).map_err(usage)?;
-    let instances = study.instances();
+/// Run the study file into `out/map` through `vibromap study --resume`: the map gets the study's
+/// journal, chunked progress, signal handling and outputs, so an interrupted lookup continues its
+/// map when run again and a finished map is reused. Returns the map's rows.
+fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<ResultRow>> {
+    let map = out.join("map");
     eprintln!(
-        "lookup: running study `{}`: {} instances × {} steps",
-        study.name,
-        instances.len(),
-        study.timing.total_steps()
+        "lookup: the velocity map goes to {} (run the same command again to continue it after an interruption)",
+        map.display()
     );
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(study.total_steps())
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% ETA {eta}")
-            .unwrap()
-            .progress_chars("=> "),
-    );
-    let mut rows = Vec::with_capacity(instances.len());
-    let progress = |steps: u64| bar.inc(steps);
-    run_instances(
-        study,
-        &engine,
-        study.precision,
-        &instances,
-        &progress,
-        &mut |chunk, stats| {
-            rows.extend(chunk.iter().zip(stats).map(|(i, s)| ResultRow::new(i, s)));
-            Ok(())
-        },
-    )?;
-    bar.finish_and_clear();
-    write_atomic(&out.join("results.csv"), &csv_bytes(&rows)?)?;
-    write_atomic(&out.join("points.csv"), &csv_bytes(&combine_points(&rows))?)?;
-    let manifest = serde_json::json!({
-        "program": "vibromap",
-        "version": env!("CARGO_PKG_VERSION"),
-        "written_by": "lookup",
-        "study": study,
-        "instances": rows.len(),
-    });
-    write_atomic(
-        &out.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)?.as_bytes(),
-    )?;
-    Ok(rows)
+    super::study::run(super::study::Args {
+        file: Some(input.to_path_buf()),
+        out: map.clone(),
+        backend: None,
+        precision: None,
+        resume: true,
+        repair: false,
+        force: false,
+        shard: None,
+        chunk_size: None,
+        quiet,
+    })?;
+    read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -166,7 +138,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             .unwrap_or_else(|| PathBuf::from(format!("lookup-{}", study.name)));
         std::fs::create_dir_all(&out)
             .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
-        let rows = run_study(&study, &out, a.quiet)?;
+        let rows = run_study(&a.input, &out, a.quiet)?;
         (study, rows, out)
     } else {
         let (csv, dir) = if a.input.is_dir() {
