@@ -244,3 +244,44 @@ fn every_shipped_study_file_is_valid_and_keeps_the_default_step() {
         "quick, paper-fig5, paper-fig9, eccentricity, fig9-chaotic-end: found {n}"
     );
 }
+
+#[test]
+fn a_dry_run_sizes_the_study_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    let out = vibromap(
+        &["study", "tiny.toml", "--out", "never", "--dry-run"],
+        dir.path(),
+        &[],
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("12 instances × 10000 steps"), "{stdout}");
+    assert!(stdout.contains("estimated wall time"), "{stdout}");
+    assert!(
+        !dir.path().join("never").exists(),
+        "a dry run must not create --out"
+    );
+    let shard = vibromap(
+        &[
+            "study",
+            "tiny.toml",
+            "--out",
+            "never",
+            "--dry-run",
+            "--shard",
+            "2/4",
+        ],
+        dir.path(),
+        &[],
+    );
+    assert!(
+        String::from_utf8_lossy(&shard.stdout).contains("3 instances"),
+        "{}",
+        String::from_utf8_lossy(&shard.stdout)
+    );
+}

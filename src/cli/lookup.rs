@@ -106,6 +106,7 @@ fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<Result
         shard: None,
         chunk_size: None,
         quiet,
+        dry_run: false,
     })?;
     read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
 }

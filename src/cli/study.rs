@@ -54,6 +54,10 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Print what the study (or shard) would run and an estimate of its wall time on the chosen
+    /// engine, from a few seconds of real integration; touch nothing in `--out`.
+    #[arg(long)]
+    pub dry_run: bool,
 }
 
 /// The manifest written next to the results.
@@ -124,6 +128,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     if mine.is_empty() {
         return Err(usage(format!("`--shard {}`: the study has only {} instances, so this shard has none; use at most {} shards", a.shard.unwrap(), study.len(), study.len())));
+    }
+    if a.dry_run {
+        return dry_run(&study, &mine);
     }
     std::fs::create_dir_all(&a.out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
@@ -628,4 +635,66 @@ pub fn write_outputs(
         serde_json::to_string_pretty(&manifest)?.as_bytes(),
     )?;
     Ok((files, FileSum::of(&results)))
+}
+
+/// `--dry-run`: the size of the work and its cost measured on the engine that would run it (a
+/// short integration of a sample of the instances, statistics included), so an overnight run can
+/// be sized before it starts.
+fn dry_run(study: &Study, mine: &[crate::study::Instance]) -> anyhow::Result<()> {
+    let (engine, fallback) = choose_engine(study.backend, study.precision).map_err(usage)?;
+    let info = engine.info(study.precision, fallback);
+    let steps = study.timing.total_steps();
+    let instance_steps = steps as f64 * mine.len() as f64;
+    println!(
+        "study `{}`: {} instances × {} steps = {:.3e} instance-steps",
+        study.name,
+        mine.len(),
+        steps,
+        instance_steps
+    );
+    println!(
+        "engine: {} ({}, {})",
+        info.backend,
+        info.adapter,
+        info.precision.name()
+    );
+    // A short run of as many instances as the engine runs at once, from the study's own grid.
+    let sample_len = crate::study::run::chunk_size(&engine).min(mine.len());
+    // Time a short probe, then a run sized to about three seconds (capped at the real length),
+    // so that start-up costs do not dominate the rate.
+    let measure = |probe_steps: u64| -> anyhow::Result<f64> {
+        let mut probe = study.clone();
+        probe.timing.t_settle = 0.0;
+        probe.timing.t_average = probe_steps as f64 * study.timing.dt;
+        let started = std::time::Instant::now();
+        crate::study::run::run_instances(
+            &probe,
+            &engine,
+            study.precision,
+            &mine[..sample_len],
+            &|_| {},
+            &mut |_, _| Ok(()),
+        )?;
+        Ok(started.elapsed().as_secs_f64().max(1e-9))
+    };
+    let first = 4_000u64.min(steps.max(64));
+    let t_first = measure(first)?;
+    let probe_steps =
+        ((3.0 / t_first) * first as f64).clamp(first as f64, steps.max(first) as f64) as u64;
+    let t = if probe_steps > first {
+        measure(probe_steps)?
+    } else {
+        t_first
+    };
+    let rate = (probe_steps * sample_len as u64) as f64 / t;
+    let seconds = instance_steps / rate;
+    println!(
+        "measured {:.3e} instance-steps/s on {} instances × {} steps; estimated wall time {:.0} s ({:.1} h)",
+        rate,
+        sample_len,
+        probe_steps,
+        seconds,
+        seconds / 3600.0
+    );
+    Ok(())
 }
