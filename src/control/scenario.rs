@@ -128,16 +128,7 @@ impl Scenario {
         base: &Path,
         law_override: Option<&Path>,
     ) -> Result<Scenario, String> {
-        let mut params = f.params;
-        if let Some(c) = f.contact {
-            params.feed.contact = c;
-        }
-        if let Some(d) = f.drive {
-            params.motor.drive = d;
-        }
-        params
-            .validate()
-            .map_err(|e| format!("`params.{}`: {}", e.key, e.message))?;
+        let params = f.params.resolve_file_table(f.contact, f.drive)?;
         positive("duration", f.duration)?;
         if !(f.warmup.is_finite() && f.warmup >= 0.0) {
             return Err(format!("`warmup`: must be >= 0 s, got {}", f.warmup));

@@ -294,6 +294,25 @@ impl Params {
         Self::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))
     }
 
+    /// The `[params]` table of a study or scenario file with the file's top-level `contact` and
+    /// `drive` shorthands applied, validated; an error names the key as the file spells it
+    /// (`params.…`).
+    pub fn resolve_file_table(
+        mut self,
+        contact: Option<ContactLaw>,
+        drive: Option<DriveKind>,
+    ) -> Result<Params, String> {
+        if let Some(c) = contact {
+            self.feed.contact = c;
+        }
+        if let Some(d) = drive {
+            self.motor.drive = d;
+        }
+        self.validate()
+            .map_err(|e| format!("`params.{}`: {}", e.key, e.message))?;
+        Ok(self)
+    }
+
     /// Check every value for finiteness and physical sense; the first failure is returned.
     pub fn validate(&self) -> Result<(), ParamError> {
         let b = &self.body;

@@ -157,16 +157,7 @@ impl Study {
     }
 
     pub fn resolve(f: StudyFile, name_hint: &str) -> Result<Study, String> {
-        let mut params = f.params;
-        if let Some(c) = f.contact {
-            params.feed.contact = c;
-        }
-        if let Some(d) = f.drive {
-            params.motor.drive = d;
-        }
-        params
-            .validate()
-            .map_err(|e| format!("`params.{}`: {}", e.key, e.message))?;
+        let params = f.params.resolve_file_table(f.contact, f.drive)?;
         let axis = |a: &Option<Axis>,
                     key: &str,
                     default: f64,
