@@ -358,55 +358,36 @@ mod tests {
                 )
             });
             let p = format!("{precision:?}");
+            // The same three structs from the module of the precision at hand.
+            macro_rules! compare_structs {
+                ($m:ident) => {{
+                    use $m::*;
+                    compare(
+                        &module,
+                        "GpuParams",
+                        GpuParams::FIELDS,
+                        std::mem::size_of::<GpuParams>(),
+                        &p,
+                    );
+                    compare(
+                        &module,
+                        "GpuRun",
+                        GpuRun::FIELDS,
+                        std::mem::size_of::<GpuRun>(),
+                        &p,
+                    );
+                    compare(
+                        &module,
+                        "GpuStats",
+                        GpuStats::FIELDS,
+                        std::mem::size_of::<GpuStats>(),
+                        &p,
+                    );
+                }};
+            }
             match precision {
-                Precision::F32 => {
-                    use single::*;
-                    compare(
-                        &module,
-                        "GpuParams",
-                        GpuParams::FIELDS,
-                        std::mem::size_of::<GpuParams>(),
-                        &p,
-                    );
-                    compare(
-                        &module,
-                        "GpuRun",
-                        GpuRun::FIELDS,
-                        std::mem::size_of::<GpuRun>(),
-                        &p,
-                    );
-                    compare(
-                        &module,
-                        "GpuStats",
-                        GpuStats::FIELDS,
-                        std::mem::size_of::<GpuStats>(),
-                        &p,
-                    );
-                }
-                Precision::F64 => {
-                    use double::*;
-                    compare(
-                        &module,
-                        "GpuParams",
-                        GpuParams::FIELDS,
-                        std::mem::size_of::<GpuParams>(),
-                        &p,
-                    );
-                    compare(
-                        &module,
-                        "GpuRun",
-                        GpuRun::FIELDS,
-                        std::mem::size_of::<GpuRun>(),
-                        &p,
-                    );
-                    compare(
-                        &module,
-                        "GpuStats",
-                        GpuStats::FIELDS,
-                        std::mem::size_of::<GpuStats>(),
-                        &p,
-                    );
-                }
+                Precision::F32 => compare_structs!(single),
+                Precision::F64 => compare_structs!(double),
             }
         }
     }
