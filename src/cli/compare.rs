@@ -5,7 +5,8 @@
 use super::check::Tolerance;
 use super::usage;
 use crate::engine::gpu::Precision;
-use crate::output::results::{combine_points, read_results, PointRow, ResultRow};
+use crate::engine::Stats;
+use crate::output::results::{combined_points, read_results, ResultRow};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -80,46 +81,51 @@ pub struct Comparison {
     disagreements: Vec<Disagreement>,
 }
 
-/// A replica-combined point as a row, so that points compare with the same code as instances
-/// (`index` numbers the points, `replica` is 0).
-fn point_as_row(index: usize, p: &PointRow) -> ResultRow {
-    ResultRow {
-        index,
-        omega_ss: p.omega_ss,
-        feed_mass: p.feed_mass,
-        eccentricity: p.eccentricity,
-        replica: 0,
-        phi0: 0.0,
-        status: p.status.clone(),
-        velocity_mean: p.velocity_mean,
-        velocity_stderr: p.velocity_stderr,
-        velocity_first_half: p.velocity_mean,
-        velocity_second_half: p.velocity_mean,
-        phidot_mean: p.phidot_mean,
-        amp_x: p.amp_x,
-        amp_y: p.amp_y,
-        vibration_angle_deg: p.vibration_angle_deg,
-        elim1_amp: p.elim1_amp,
-        elim2_amp: p.elim2_amp,
-        throw_coefficient: p.throw_coefficient,
-        foundation_force_peak: p.foundation_force_peak,
-        settled: p.status != "unsettled",
-    }
+/// What is compared: one instance (a row of results.csv) or one operating point (its replicas
+/// combined, index = the point's position, replica 0).
+struct Entry {
+    index: usize,
+    omega_ss: f64,
+    feed_mass: f64,
+    eccentricity: f64,
+    replica: u32,
+    stats: Stats,
 }
 
-/// The operating points of a results table, replicas combined, as rows.
-pub fn points_as_rows(rows: &[ResultRow]) -> Vec<ResultRow> {
-    combine_points(rows)
-        .iter()
-        .enumerate()
-        .map(|(i, p)| point_as_row(i, p))
+fn instances(rows: &[ResultRow]) -> Vec<Entry> {
+    rows.iter()
+        .map(|r| Entry {
+            index: r.index,
+            omega_ss: r.omega_ss,
+            feed_mass: r.feed_mass,
+            eccentricity: r.eccentricity,
+            replica: r.replica,
+            stats: r.stats(),
+        })
         .collect()
 }
 
-/// Compare two result tables of one study, row by row.
-pub fn compare_rows(
-    reference: &[ResultRow],
-    candidate: &[ResultRow],
+fn points(rows: &[ResultRow]) -> Vec<Entry> {
+    combined_points(rows)
+        .into_iter()
+        .enumerate()
+        .map(
+            |(index, ((omega_ss, feed_mass, eccentricity), stats))| Entry {
+                index,
+                omega_ss,
+                feed_mass,
+                eccentricity,
+                replica: 0,
+                stats,
+            },
+        )
+        .collect()
+}
+
+/// Compare two runs of one study, entry by entry.
+fn compare_entries(
+    reference: &[Entry],
+    candidate: &[Entry],
     tol: Tolerance,
 ) -> Result<Comparison, String> {
     if reference.len() != candidate.len() {
@@ -145,13 +151,13 @@ pub fn compare_rows(
                 a.index
             ));
         }
-        let (sa, sb) = (a.stats(), b.stats());
+        let (sa, sb) = (&a.stats, &b.stats);
         if !sa.diverged && !sb.diverged {
-            dv.push((a.velocity_mean - b.velocity_mean).abs());
+            dv.push((sa.velocity_mean - sb.velocity_mean).abs());
             max_amp = max_amp
-                .max((a.amp_y - b.amp_y).abs() / a.amp_y.abs().max(b.amp_y.abs()).max(1e-12));
+                .max((sa.amp_y - sb.amp_y).abs() / sa.amp_y.abs().max(sb.amp_y.abs()).max(1e-12));
         }
-        match tol.compare(&sa, &sb) {
+        match tol.compare(sa, sb) {
             Ok(()) => agreeing += 1,
             Err(reason) => disagreements.push(Disagreement {
                 index: a.index,
@@ -159,8 +165,8 @@ pub fn compare_rows(
                 feed_mass: a.feed_mass,
                 eccentricity: a.eccentricity,
                 replica: a.replica,
-                reference_velocity: a.velocity_mean,
-                candidate_velocity: b.velocity_mean,
+                reference_velocity: sa.velocity_mean,
+                candidate_velocity: sb.velocity_mean,
                 reason,
             }),
         }
@@ -191,10 +197,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         )));
     }
     let read = |p: &Path| read_results(&results_path(p)).map_err(|e| usage(format!("{e:#}")));
-    let (mut ra, mut rb) = (read(&a.reference)?, read(&a.candidate)?);
-    if a.points {
-        (ra, rb) = (points_as_rows(&ra), points_as_rows(&rb));
-    }
+    let (ra, rb) = (read(&a.reference)?, read(&a.candidate)?);
+    let entries = if a.points { points } else { instances };
     let unit = if a.points { "points" } else { "rows" };
     let precision = a.tolerance.unwrap_or_else(|| {
         let f32_run = [&a.reference, &a.candidate]
@@ -206,7 +210,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             Precision::F64
         }
     });
-    let c = compare_rows(&ra, &rb, Tolerance::for_precision(precision)).map_err(usage)?;
+    let c = compare_entries(
+        &entries(&ra),
+        &entries(&rb),
+        Tolerance::for_precision(precision),
+    )
+    .map_err(usage)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&c)?);
     } else {

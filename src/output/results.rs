@@ -131,8 +131,11 @@ pub struct PointRow {
     pub foundation_force_peak: f64,
 }
 
-/// Group rows of one operating point (consecutive replicas of the grid) and combine them.
-pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
+/// One operating point: its axis values (ω_ss, feed mass, e) and its replicas' statistics combined.
+pub type CombinedPoint = ((f64, f64, f64), Stats);
+
+/// Group the rows of each operating point (consecutive replicas of the grid) and combine them.
+pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
     let mut out = Vec::new();
     let mut i = 0;
     while i < rows.len() {
@@ -142,8 +145,17 @@ pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
             j += 1;
         }
         let stats: Vec<Stats> = rows[i..j].iter().map(|r| r.stats()).collect();
-        let s = Stats::combine(&stats);
-        out.push(PointRow {
+        out.push((key, Stats::combine(&stats)));
+        i = j;
+    }
+    out
+}
+
+/// The rows of points.csv: [`combined_points`] as table rows.
+pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
+    combined_points(rows)
+        .into_iter()
+        .map(|(key, s)| PointRow {
             omega_ss: key.0,
             feed_mass: key.1,
             eccentricity: key.2,
@@ -161,10 +173,8 @@ pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
             elim2_amp: s.elim2_amp,
             throw_coefficient: s.throw_coefficient,
             foundation_force_peak: s.foundation_force_peak,
-        });
-        i = j;
-    }
-    out
+        })
+        .collect()
 }
 
 /// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
