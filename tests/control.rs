@@ -119,6 +119,12 @@ impl VelocityOracle for Sine {
     }
 }
 
+/// Interpolate on the map only, no refining simulations.
+const MAP_ONLY: Refine = Refine {
+    max_iterations: 0,
+    omega_tol: 1e-3,
+};
+
 fn band() -> BandRule {
     BandRule {
         resonance: 142.11,
@@ -203,17 +209,7 @@ fn lookup_flags_several_roots_and_no_root() {
             }
         })
         .collect();
-    let r = find_root(
-        10.0,
-        &map,
-        0.1,
-        &band(),
-        Refine {
-            max_iterations: 0,
-            omega_tol: 1e-3,
-        },
-        None,
-    );
+    let r = find_root(10.0, &map, 0.1, &band(), MAP_ONLY, None);
     assert_eq!(r.status, "not-unique");
     assert_eq!(r.map_roots.split(';').count(), 2, "{}", r.map_roots);
     // The one nearer the reversal to the other band (v = 0 at 133 + √20 ≈ 137.47) is taken.
@@ -222,17 +218,7 @@ fn lookup_flags_several_roots_and_no_root() {
         "{}",
         r.omega
     );
-    let r = find_root(
-        10.0,
-        &map,
-        0.5,
-        &band(),
-        Refine {
-            max_iterations: 0,
-            omega_tol: 1e-3,
-        },
-        None,
-    );
+    let r = find_root(10.0, &map, 0.5, &band(), MAP_ONLY, None);
     assert_eq!(r.status, "no-root");
     assert!((r.best_velocity_in_band - 0.2).abs() < 1e-12);
 }
@@ -260,31 +246,11 @@ fn lookup_takes_the_root_in_the_widest_band_next_to_the_reversal() {
             stderr: 1e-3,
         })
         .collect();
-    let r = find_root(
-        10.0,
-        &map,
-        -0.1,
-        &band(),
-        Refine {
-            max_iterations: 0,
-            omega_tol: 1e-3,
-        },
-        None,
-    );
+    let r = find_root(10.0, &map, -0.1, &band(), MAP_ONLY, None);
     assert_eq!(r.status, "not-unique", "{r:?}");
     assert!(r.omega > 137.75 && r.omega < 138.0, "{}", r.omega);
     assert_eq!((r.band_lo, r.band_hi), (137.75, 139.0));
-    let r = find_root(
-        10.0,
-        &map,
-        0.1,
-        &band(),
-        Refine {
-            max_iterations: 0,
-            omega_tol: 1e-3,
-        },
-        None,
-    );
+    let r = find_root(10.0, &map, 0.1, &band(), MAP_ONLY, None);
     assert_eq!(
         r.status, "ok",
         "the blip at 139.25 is not the right-moving band: {r:?}"
@@ -303,33 +269,12 @@ fn lookup_ignores_a_crossing_inside_the_guard_band() {
             stderr: 1e-3,
         })
         .collect();
-    let r = find_root(
-        10.0,
-        &map,
-        -0.1,
-        &band(),
-        Refine {
-            max_iterations: 0,
-            omega_tol: 1e-3,
-        },
-        None,
-    );
+    let r = find_root(10.0, &map, -0.1, &band(), MAP_ONLY, None);
     assert_eq!(r.status, "no-root", "{r:?}");
     let mut wide = band();
     wide.guard = 0.5;
     assert_eq!(
-        find_root(
-            10.0,
-            &map,
-            -0.1,
-            &wide,
-            Refine {
-                max_iterations: 0,
-                omega_tol: 1e-3
-            },
-            None
-        )
-        .status,
+        find_root(10.0, &map, -0.1, &wide, MAP_ONLY, None).status,
         "ok"
     );
 }
@@ -339,19 +284,7 @@ fn unreachable_targets_fail_the_law_with_a_message_naming_them() {
     let map = sine_map(128.0, 141.0, 0.5);
     let rows: Vec<_> = [10.0, 20.0]
         .iter()
-        .map(|&m| {
-            find_root(
-                m,
-                &map,
-                0.9,
-                &band(),
-                Refine {
-                    max_iterations: 0,
-                    omega_tol: 1e-3,
-                },
-                None,
-            )
-        })
+        .map(|&m| find_root(m, &map, 0.9, &band(), MAP_ONLY, None))
         .collect();
     let e = build_law(&rows, &[0.9], "test", 0.086, "paper", 1e-6).unwrap_err();
     assert!(
