@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 mod common;
-use common::{ok, refused_in_one_line as refused, run as vibromap};
+use common::{forget_last_chunk, ok, refused_in_one_line as refused, run as vibromap, wait_for};
 
 const TINY: &str = r#"
 name = "tiny"
@@ -168,12 +168,7 @@ fn output_directories_that_cannot_be_used_are_refused() {
         ],
         d,
     ));
-    let mut j = vibromap::study::journal::Journal::load(&d.join("part"))
-        .unwrap()
-        .unwrap();
-    j.chunks.pop();
-    j.results = None;
-    j.save(&d.join("part")).unwrap();
+    forget_last_chunk(&d.join("part"));
     refused(
         &vibromap(&["study", "t.toml", "--out", "part", "--quiet"], d),
         &[
@@ -406,11 +401,7 @@ fn a_directory_in_use_by_a_running_study_is_refused_and_freed_by_a_kill() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    while !d.join("res/journal.json").exists() {
-        assert!(std::time::Instant::now() < deadline);
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    wait_for("the study starting", || d.join("res/journal.json").exists());
     refused(
         &vibromap(
             &["study", "slow.toml", "--out", "res", "--quiet", "--resume"],

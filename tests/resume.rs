@@ -4,11 +4,11 @@
 //! `backend = "auto"` with one warning.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 mod common;
-use common::{command as cmd, ok, vibromap};
-use std::time::{Duration, Instant};
+use common::{command as cmd, ok, send_signal, vibromap, wait_for};
+use std::time::Instant;
 use vibromap::study::journal::Journal;
 
 /// 32 instances of 40 000 steps: long enough (a second or so) to be killed mid-way.
@@ -177,20 +177,13 @@ fn sigterm_stops_between_chunks_keeps_the_journal_and_says_how_to_resume() {
     .spawn()
     .unwrap();
     let out = dir.path().join("s");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while Journal::load(&out)
-        .ok()
-        .flatten()
-        .is_none_or(|j| j.chunks.is_empty())
-    {
-        assert!(Instant::now() < deadline, "no chunk finished in 30 s");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let kill = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    wait_for("a first finished chunk", || {
+        Journal::load(&out)
+            .ok()
+            .flatten()
+            .is_some_and(|j| !j.chunks.is_empty())
+    });
+    send_signal(&child, "TERM");
     let o = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(128 + 15), "{stderr}");
@@ -373,16 +366,10 @@ fn sigint_stops_with_status_130() {
     .stderr(Stdio::piped())
     .spawn()
     .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while !dir.path().join("i/journal.json").exists() {
-        assert!(Instant::now() < deadline, "the study never started");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let kill = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    wait_for("the study starting", || {
+        dir.path().join("i/journal.json").exists()
+    });
+    send_signal(&child, "INT");
     let o = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(128 + 2), "{stderr}");

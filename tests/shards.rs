@@ -4,7 +4,7 @@
 use std::path::Path;
 
 mod common;
-use common::{ok, refused, run as vibromap};
+use common::{forget_last_chunk, ok, refused, run as vibromap};
 
 const TINY: &str = r#"
 name = "tiny"
@@ -150,12 +150,7 @@ fn an_unfinished_shard_is_not_merged() {
         d,
     ));
     // Forget its last chunk, as a kill before the journal named it would.
-    let mut j = vibromap::study::journal::Journal::load(&d.join("s2"))
-        .unwrap()
-        .unwrap();
-    j.chunks.pop();
-    j.results = None;
-    j.save(&d.join("s2")).unwrap();
+    forget_last_chunk(&d.join("s2"));
     refused(
         &vibromap(&["merge", "s1", "s2", "--out", "m"], d),
         &["not finished", "4 of 6", "--shard 2/2 --resume"],

@@ -61,3 +61,35 @@ pub const NO_GPU: [(&str, &str); 2] = [
     ("VK_ICD_FILENAMES", "/nonexistent.json"),
     ("VK_DRIVER_FILES", "/nonexistent.json"),
 ];
+
+/// Drop the journal's last chunk (and its results record), as a kill between writing a chunk
+/// and journalling it would leave the directory.
+pub fn forget_last_chunk(out: &Path) {
+    let mut j = vibromap::study::journal::Journal::load(out)
+        .unwrap()
+        .unwrap();
+    j.chunks.pop();
+    j.results = None;
+    j.save(out).unwrap();
+}
+
+/// Poll `ready` every 10 ms until it holds; fail naming `what` after 30 s.
+pub fn wait_for(what: &str, mut ready: impl FnMut() -> bool) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while !ready() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{what}: not within 30 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+/// Send `signal` (e.g. "TERM", "INT") to a child process.
+pub fn send_signal(child: &std::process::Child, signal: &str) {
+    let status = Command::new("kill")
+        .args([&format!("-{signal}"), &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill -{signal} failed");
+}
