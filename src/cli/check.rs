@@ -3,7 +3,6 @@
 
 use super::study::load_study;
 use super::usage;
-use crate::engine::cpu::{run_instance, RunSpec};
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::Stats;
 use crate::study::run::status;
@@ -141,25 +140,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         gpu.adapter_name(),
         precision
     );
-    let cpu: Vec<Stats> = picked
-        .par_iter()
-        .map(|i| {
-            run_instance(
-                &study.params_for(i),
-                &RunSpec::new(i.omega_ss, study.timing),
-                i.phi0,
-                None,
-            )
-        })
-        .collect();
-    let gi: Vec<GpuInstance> = picked
-        .iter()
-        .map(|i| GpuInstance {
-            params: study.params_for(i),
-            omega_ss: i.omega_ss,
-            phi0: i.phi0,
-        })
-        .collect();
+    let cpu: Vec<Stats> = picked.par_iter().map(|i| study.run_on_cpu(i)).collect();
+    let gi: Vec<GpuInstance> = picked.iter().map(|i| study.gpu_instance(i)).collect();
     let gpu_stats = gpu
         .run_protocol(&gi, &study.timing, precision, &mut |_, _| {})
         .map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;

@@ -5,8 +5,11 @@ pub mod journal;
 pub mod run;
 pub mod shard;
 
-use crate::engine::cpu::{default_dt, replica_phase, Timing, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE};
-use crate::engine::gpu::Precision;
+use crate::engine::cpu::{
+    default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE,
+};
+use crate::engine::gpu::{GpuInstance, Precision};
+use crate::engine::Stats;
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, DriveKind, Params};
 use serde::{Deserialize, Serialize};
@@ -264,6 +267,25 @@ impl Study {
         p.feed.mass = inst.feed_mass;
         p.vibrator.eccentricity = inst.eccentricity;
         p
+    }
+
+    /// One instance through the protocol on the CPU reference.
+    pub fn run_on_cpu(&self, inst: &Instance) -> Stats {
+        run_instance(
+            &self.params_for(inst),
+            &RunSpec::new(inst.omega_ss, self.timing),
+            inst.phi0,
+            None,
+        )
+    }
+
+    /// One instance as the GPU engine takes it.
+    pub fn gpu_instance(&self, inst: &Instance) -> GpuInstance {
+        GpuInstance {
+            params: self.params_for(inst),
+            omega_ss: inst.omega_ss,
+            phi0: inst.phi0,
+        }
     }
 
     /// Total number of time steps over the whole grid.

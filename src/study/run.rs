@@ -3,7 +3,6 @@
 //! happens when the GPU fails part-way (stop, or continue on the CPU under `backend = "auto"`).
 
 use super::{Backend, Instance, Study};
-use crate::engine::cpu::{run_instance, RunSpec};
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::Stats;
 use rayon::prelude::*;
@@ -121,21 +120,13 @@ fn run_chunk(
         Engine::Cpu => Ok(chunk
             .par_iter()
             .map(|inst| {
-                let spec = RunSpec::new(inst.omega_ss, study.timing);
-                let s = run_instance(&study.params_for(inst), &spec, inst.phi0, None);
+                let s = study.run_on_cpu(inst);
                 progress(steps);
                 s
             })
             .collect()),
         Engine::Gpu(g) => {
-            let gi: Vec<GpuInstance> = chunk
-                .iter()
-                .map(|inst| GpuInstance {
-                    params: study.params_for(inst),
-                    omega_ss: inst.omega_ss,
-                    phi0: inst.phi0,
-                })
-                .collect();
+            let gi: Vec<GpuInstance> = chunk.iter().map(|inst| study.gpu_instance(inst)).collect();
             let mut reported = 0u64;
             let n = chunk.len() as u64;
             let mut cb = |done: u64, _total: u64| {
