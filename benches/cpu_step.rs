@@ -20,7 +20,7 @@ fn warmed(p: &Params, dt: f64) -> (Conveyor, vibromap::model::State) {
     let mut scratch = c.scratch();
     for _ in 0..(0.5 / dt) as u64 {
         c.step(
-            Scheme::SymplecticEuler,
+            Scheme::Explicit,
             &mut s,
             &mut scratch,
             dt,
@@ -54,7 +54,7 @@ fn bench_steps(cr: &mut Criterion) {
             b.iter(|| {
                 for _ in 0..STEPS {
                     c.step(
-                        Scheme::SymplecticEuler,
+                        Scheme::Explicit,
                         &mut s,
                         &mut scratch,
                         dt,
@@ -76,7 +76,7 @@ fn bench_steps(cr: &mut Criterion) {
             acc = StatsAccumulator::new(STEPS);
             for _ in 0..STEPS {
                 c.step(
-                    Scheme::SymplecticEuler,
+                    Scheme::Explicit,
                     &mut s,
                     &mut scratch,
                     1.25e-6,

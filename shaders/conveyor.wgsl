@@ -13,7 +13,7 @@
 // after its Rust twin and does the same floating-point operations in the same order.
 
 const LAYERS_TOTAL: u32 = N_COLUMNS * N_LAYERS;
-const STATE_LEN: u32 = 12u + 4u * LAYERS_TOTAL;
+const STATE_LEN: u32 = 15u + 4u * LAYERS_TOTAL;
 const N_BATCHES: u32 = 16u;
 /// Steps between divergence checks (src/engine/cpu.rs CHECK_EVERY).
 const CHECK_EVERY: u32 = 256u;

@@ -113,7 +113,7 @@ fn cpu_steps(inst: &GpuInstance, dt: f64, steps: u32) -> State {
     let mut scratch = c.scratch();
     for _ in 0..steps {
         c.step(
-            Scheme::SymplecticEuler,
+            Scheme::Explicit,
             &mut s,
             &mut scratch,
             dt,

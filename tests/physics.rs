@@ -37,7 +37,7 @@ fn undamped_unforced_body_conserves_energy_over_many_periods() {
     let window = steps / 10;
     for n in 0..steps {
         c.step(
-            Scheme::SymplecticEuler,
+            Scheme::Explicit,
             &mut s,
             &mut scratch,
             dt,
@@ -73,7 +73,7 @@ fn damped_body_loses_energy_monotonically() {
     for _ in 0..100 {
         for _ in 0..10_000 {
             c.step(
-                Scheme::SymplecticEuler,
+                Scheme::Explicit,
                 &mut s,
                 &mut scratch,
                 dt,

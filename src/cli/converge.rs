@@ -21,7 +21,7 @@ pub struct Args {
     /// Replicas per step size (initial vibrator angle spread over a turn).
     #[arg(long, default_value_t = 4)]
     pub replicas: u32,
-    #[arg(long, value_enum, default_value_t = Scheme::SymplecticEuler)]
+    #[arg(long, value_enum, default_value_t = Scheme::Explicit)]
     pub scheme: Scheme,
     /// Print JSON instead of a table.
     #[arg(long)]

@@ -89,7 +89,7 @@ pub struct Args {
     #[arg(long, default_value_t = 10)]
     pub series_every: u64,
     /// Time-stepping scheme (symplectic Euler is the reference; RK4 for comparison).
-    #[arg(long, value_enum, default_value_t = Scheme::SymplecticEuler)]
+    #[arg(long, value_enum, default_value_t = Scheme::Explicit)]
     pub scheme: Scheme,
     /// Print one JSON object instead of a summary.
     #[arg(long)]

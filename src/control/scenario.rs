@@ -369,7 +369,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
     };
     let n_warm = sc.warmup_steps();
     for i in 1..=n_warm {
-        conveyor.step(Scheme::SymplecticEuler, &mut state, &mut scratch, dt, hold);
+        conveyor.step(Scheme::Explicit, &mut state, &mut scratch, dt, hold);
         after_step(
             &conveyor,
             &state,
@@ -471,7 +471,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
             _ => unreachable!("a controlled scenario always has a controller"),
         };
         omega_end = input.omega_ss_next;
-        conveyor.step(Scheme::SymplecticEuler, &mut state, &mut scratch, dt, input);
+        conveyor.step(Scheme::Explicit, &mut state, &mut scratch, dt, input);
         let avg = after_step(
             &conveyor,
             &state,

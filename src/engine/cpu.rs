@@ -108,7 +108,7 @@ impl RunSpec {
         Self {
             omega_ss,
             timing,
-            scheme: Scheme::SymplecticEuler,
+            scheme: Scheme::Explicit,
             settle_tol: SettleTolerance::default(),
         }
     }

@@ -853,6 +853,7 @@ fn unflatten_soa(raw: &[f64], n: usize, i: usize, layers_total: usize) -> State 
         eta_dot: (0..l).map(|j| at(12 + l + j)).collect(),
         xi: (0..l).map(|j| at(12 + 2 * l + j)).collect(),
         xi_dot: (0..l).map(|j| at(12 + 3 * l + j)).collect(),
+        reaction: std::array::from_fn(|r| at(12 + 4 * l + r)),
     };
     State { body, feed }
 }

@@ -23,9 +23,10 @@ pub const FLAG_STATS: u32 = 1;
 pub const FLAG_CHECK: u32 = 2;
 
 /// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ, ξ̇
-/// of every layer (the order of the CPU integrator's `flatten`).
+/// of every layer, then the feed's last reaction on (x, y, α) (the order of the CPU
+/// integrator's `flatten`).
 pub fn state_len(layers_total: usize) -> usize {
-    12 + 4 * layers_total
+    15 + 4 * layers_total
 }
 
 /// Defines a `#[repr(C)]` Pod struct and the list of its fields with their byte offsets.

@@ -6,7 +6,7 @@
 //! scheme the GPU kernel mirrors; RK4 exists only to measure the choice (docs/VALIDATION.md).
 
 use super::body::{BodyConsts, BodyState, Drive, ALPHA, F1, F2, PHI, X, Y};
-use super::feed::{FeedConsts, FeedState, TroughSurface};
+use super::feed::{ColumnWork, FeedConsts, FeedState, TroughSurface};
 use super::motor::MotorConsts;
 use super::params::{DriveKind, Params};
 use std::f64::consts::TAU;
@@ -19,17 +19,18 @@ pub struct State {
 }
 
 impl State {
-    /// The state as one vector in the order q, v, η, η̇, ξ, ξ̇: RK4's stages and the GPU's state
-    /// buffers both use this order.
+    /// The state as one vector in the order q, v, η, η̇, ξ, ξ̇, reaction (3): RK4's stages and
+    /// the GPU's state buffers both use this order.
     pub fn flatten(&self) -> Vec<f64> {
         let f = &self.feed;
-        let mut y = Vec::with_capacity(12 + 4 * f.eta.len());
+        let mut y = Vec::with_capacity(15 + 4 * f.eta.len());
         y.extend_from_slice(&self.body.q);
         y.extend_from_slice(&self.body.v);
         y.extend_from_slice(&f.eta);
         y.extend_from_slice(&f.eta_dot);
         y.extend_from_slice(&f.xi);
         y.extend_from_slice(&f.xi_dot);
+        y.extend_from_slice(&f.reaction);
         y
     }
 }
@@ -40,10 +41,37 @@ impl State {
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum Scheme {
-    /// Semi-implicit Euler: v ← v + a(q, v) dt, then q ← q + v dt. One force evaluation per step.
-    SymplecticEuler,
-    /// Classical Runge–Kutta 4, four force evaluations per step (for comparison only).
+    /// The default: the feed's set-valued laws (normal law at δ̇ = 0, Coulomb friction at zero
+    /// slip) solved implicitly in the end-of-step velocities, column by column, to convergence;
+    /// the body by semi-implicit Euler with the feed's reaction from that solve. The trough's
+    /// end-of-step velocity in the column solve is predicted with the previous step's reaction.
+    Implicit,
+    /// As `implicit`, but the body and all columns are iterated to a common fixed point (the
+    /// fully coupled step); for validating the prediction only.
+    ImplicitCoupled,
+    /// Semi-implicit (symplectic) Euler with every force explicit: v ← v + a(q, v) dt, then
+    /// q ← q + v dt. The scheme before the implicit one, kept for comparison.
+    #[serde(alias = "symplectic-euler")]
+    #[value(alias = "symplectic-euler")]
+    Explicit,
+    /// Classical Runge–Kutta 4 with explicit forces, four evaluations per step (comparison only).
     Rk4,
+}
+
+impl Scheme {
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheme::Implicit => "implicit",
+            Scheme::ImplicitCoupled => "implicit-coupled",
+            Scheme::Explicit => "explicit",
+            Scheme::Rk4 => "rk4",
+        }
+    }
+
+    /// What a manifest written before the implicit scheme existed ran.
+    pub fn legacy() -> Self {
+        Scheme::Explicit
+    }
 }
 
 /// The control input over one step: ω_ss at the start and the end of the step.
@@ -68,6 +96,8 @@ pub struct Accelerations {
     pub body: [f64; 6],
     pub eta: Vec<f64>,
     pub xi: Vec<f64>,
+    /// Scratch and counters of the implicit column solve.
+    pub column: ColumnWork,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -112,6 +142,7 @@ impl Conveyor {
             body: [0.0; 6],
             eta: vec![0.0; n],
             xi: vec![0.0; n],
+            column: ColumnWork::new(self.feed.layers),
         }
     }
 
@@ -164,7 +195,9 @@ impl Conveyor {
         input: DriveInput,
     ) {
         match scheme {
-            Scheme::SymplecticEuler => self.step_symplectic_euler(s, scratch, dt, input),
+            Scheme::Implicit => self.step_implicit(s, scratch, dt, input, false),
+            Scheme::ImplicitCoupled => self.step_implicit(s, scratch, dt, input, true),
+            Scheme::Explicit => self.step_symplectic_euler(s, scratch, dt, input),
             Scheme::Rk4 => self.step_rk4(s, dt, input),
         }
         wrap_angle(&mut s.body.q[PHI]);
@@ -197,6 +230,116 @@ impl Conveyor {
                 f.xi_dot[i] += acc.xi[i] * dt;
                 f.xi[i] += f.xi_dot[i] * dt;
             }
+        }
+    }
+
+    /// The body's generalised forces without the feed, and what row 4 is given.
+    #[inline]
+    fn body_forces_without_feed(
+        &self,
+        s: &State,
+        omega_ss: f64,
+        phi_ddot: f64,
+        phi_sin: f64,
+        phi_cos: f64,
+    ) -> ([f64; 6], Drive) {
+        let b = &s.body;
+        let susp = self.body.suspension_forces(b);
+        let unb = self.body.unbalance_forces(phi_sin, phi_cos, b.v[PHI]);
+        let elim = self
+            .body
+            .elim
+            .forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
+        let drive = match self.drive {
+            DriveKind::Motor => Drive::Torque(self.motor.torque(omega_ss, b.v[PHI])),
+            DriveKind::Kinematic => Drive::Prescribed(phi_ddot),
+        };
+        (
+            [
+                susp[0] + unb[0],
+                susp[1] + unb[1],
+                susp[2],
+                0.0,
+                elim[0],
+                elim[1],
+            ],
+            drive,
+        )
+    }
+
+    /// Scheme::Implicit (`coupled = false`) and Scheme::ImplicitCoupled.
+    fn step_implicit(
+        &self,
+        s: &mut State,
+        acc: &mut Accelerations,
+        dt: f64,
+        input: DriveInput,
+        coupled: bool,
+    ) {
+        let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
+        let (phi_sin, phi_cos) = s.body.q[PHI].sin_cos();
+        let (base, drive) =
+            self.body_forces_without_feed(s, input.omega_ss, phi_ddot, phi_sin, phi_cos);
+        let body_acc = |reaction: [f64; 3]| {
+            let mut g = base;
+            g[X] += reaction[0];
+            g[Y] += reaction[1];
+            g[ALPHA] += reaction[2];
+            self.body.solve(phi_sin, phi_cos, &g, drive)
+        };
+        let mut reaction = [0.0; 3];
+        if self.has_feed() {
+            let b = s.body;
+            let trough_at = |a: &[f64; 6]| TroughSurface {
+                y: b.q[Y],
+                alpha: b.q[ALPHA],
+                vy: b.v[Y] + a[Y] * dt,
+                valpha: b.v[ALPHA] + a[ALPHA] * dt,
+                vx: b.v[X] + a[X] * dt,
+            };
+            // Trial passes predict the trough with the latest reaction and change nothing; the
+            // last pass commits. Two passes in all (Implicit) leave < 0.05 % of the fully
+            // coupled answer (docs/MODEL-NOTES.md).
+            let trials = if coupled {
+                COUPLING_ITERATIONS
+            } else {
+                IMPLICIT_PASSES - 1
+            };
+            let mut guess = s.feed.reaction;
+            for _ in 0..trials {
+                let trial = self.feed.implicit_step(
+                    &mut s.feed,
+                    trough_at(&body_acc(guess)),
+                    dt,
+                    &mut acc.column,
+                    false,
+                );
+                let change = (0..3)
+                    .map(|i| (trial[i] - guess[i]).abs())
+                    .fold(0.0, f64::max);
+                let size = trial.iter().map(|r| r.abs()).fold(1.0, f64::max);
+                guess = trial;
+                if coupled && change <= 1e-12 * size {
+                    break;
+                }
+            }
+            reaction = self.feed.implicit_step(
+                &mut s.feed,
+                trough_at(&body_acc(guess)),
+                dt,
+                &mut acc.column,
+                true,
+            );
+            s.feed.reaction = reaction;
+        }
+        acc.body = body_acc(reaction);
+        let b = &mut s.body;
+        for i in 0..6 {
+            b.v[i] += acc.body[i] * dt;
+            b.q[i] += b.v[i] * dt;
+        }
+        if self.drive == DriveKind::Kinematic {
+            b.v[PHI] = input.omega_ss_next;
         }
     }
 
@@ -236,6 +379,13 @@ impl Conveyor {
     }
 }
 
+/// Largest number of body–feed fixed-point iterations of Scheme::ImplicitCoupled.
+const COUPLING_ITERATIONS: usize = 50;
+
+/// Column solves per step of Scheme::Implicit: one trial with the previous step's reaction,
+/// one with the trial's (the first two iterations of the coupled fixed point).
+pub const IMPLICIT_PASSES: usize = 2;
+
 fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         0.0
@@ -262,6 +412,7 @@ fn unflatten(y: &[f64], s: &mut State) {
     s.feed.eta_dot.copy_from_slice(&y[12 + n..12 + 2 * n]);
     s.feed.xi.copy_from_slice(&y[12 + 2 * n..12 + 3 * n]);
     s.feed.xi_dot.copy_from_slice(&y[12 + 3 * n..12 + 4 * n]);
+    s.feed.reaction.copy_from_slice(&y[12 + 4 * n..15 + 4 * n]);
 }
 
 fn derivative(s: &State, acc: &Accelerations, has_feed: bool) -> Vec<f64> {
@@ -277,5 +428,7 @@ fn derivative(s: &State, acc: &Accelerations, has_feed: bool) -> Vec<f64> {
     } else {
         d.resize(12 + 4 * n, 0.0);
     }
+    // The implicit step's reaction is no state of the explicit schemes.
+    d.extend_from_slice(&[0.0; 3]);
     d
 }

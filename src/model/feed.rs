@@ -4,6 +4,7 @@
 //! Layer (j, k) with j = 1 … n_l counted from the bottom is stored at index k·n_l + j − 1.
 //! Layer j = 0 of a column is the trough surface under it.
 
+use super::column_solve::{self, BoxQp, AT_HI, AT_LO, FREE};
 use super::params::{ContactLaw, Params};
 
 /// State of every layer: vertical position η and velocity η̇ (absolute, datum = trough surface
@@ -14,6 +15,9 @@ pub struct FeedState {
     pub eta_dot: Vec<f64>,
     pub xi: Vec<f64>,
     pub xi_dot: Vec<f64>,
+    /// The feed's reaction on the trough over the last implicit step, as generalised forces on
+    /// (x, y, α): the implicit step predicts the trough's end-of-step velocity with it.
+    pub reaction: [f64; 3],
 }
 
 impl FeedState {
@@ -25,6 +29,7 @@ impl FeedState {
             eta_dot: z.clone(),
             xi: z.clone(),
             xi_dot: z,
+            reaction: [0.0; 3],
         }
     }
 }
@@ -179,6 +184,232 @@ impl FeedConsts {
             ContactLaw::Paper => (at(self.stiffness), at(self.stiffness * self.restitution_sq)),
             ContactLaw::SpringDashpot => (at(self.stiffness), at(self.stiffness)),
         }
+    }
+}
+
+/// Scratch space of the implicit feed step, sized for one column.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ColumnWork {
+    diag: Vec<f64>,
+    off: Vec<f64>,
+    rhs: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    normal: Vec<f64>,
+    tangential: Vec<f64>,
+    set: Vec<u8>,
+    work: Vec<f64>,
+    /// Elastic force k_s δ^p of each interface at the start of the step (0 when apart).
+    elastic: Vec<f64>,
+    /// Totals since creation: column solves, active-set passes, fallbacks to Gauss–Seidel.
+    pub solves: u64,
+    pub passes: u64,
+    pub fallbacks: u64,
+}
+
+impl ColumnWork {
+    pub fn new(layers: usize) -> Self {
+        let z = vec![0.0; layers];
+        Self {
+            diag: z.clone(),
+            off: vec![0.0; layers.saturating_sub(1).max(1)],
+            rhs: z.clone(),
+            lo: z.clone(),
+            hi: z.clone(),
+            normal: z.clone(),
+            tangential: z.clone(),
+            set: vec![0; layers],
+            work: vec![0.0; 2 * layers],
+            elastic: z,
+            solves: 0,
+            passes: 0,
+            fallbacks: 0,
+        }
+    }
+}
+
+/// Start-of-step rates closer to zero than this (m/s) guess the resting / sticking branch.
+const RATE_GUESS_TOLERANCE: f64 = 1e-9;
+
+impl FeedConsts {
+    /// Elastic force k_s δ^p of a penetration δ > 0.
+    #[inline]
+    pub fn elastic_force(&self, delta: f64) -> f64 {
+        if self.exponent == 1.0 {
+            self.stiffness * delta
+        } else {
+            self.stiffness * delta.powf(self.exponent)
+        }
+    }
+
+    /// One implicit (Moreau–Jean type) step of every column: the normal law and Coulomb friction
+    /// are solved as set-valued laws in the end-of-step velocities, column by column, to
+    /// convergence; positions then follow from the new velocities. The elastic force k_s δ^p is
+    /// taken at the start of the step. `trough` holds the trough's start-of-step position and its
+    /// predicted end-of-step velocity. Returns the reaction on the trough as generalised forces
+    /// on (x, y, α), as [`FeedConsts::forces`] does. With `commit` false the state is left as
+    /// it was (a trial pass of the body–feed coupling).
+    pub fn implicit_step(
+        &self,
+        s: &mut FeedState,
+        trough: TroughSurface,
+        dt: f64,
+        w: &mut ColumnWork,
+        commit: bool,
+    ) -> [f64; 3] {
+        let n = self.layers;
+        let m = self.layer_mass;
+        let m_over_dt = m / dt;
+        let dt_over_m = dt / m;
+        let surface_xi_dot = trough.vx - self.trough_height * trough.valpha;
+        let mut reaction = [0.0; 3];
+        for j in 0..n {
+            w.diag[j] = if j == 0 { 1.0 } else { 2.0 };
+            if j + 1 < n {
+                w.off[j] = -1.0;
+            }
+        }
+        // The implicit dashpot adds m/(c dt) to the diagonal (see docs/MODEL-NOTES.md).
+        let dashpot = self.law == ContactLaw::SpringDashpot && self.damping > 0.0;
+        let kappa = if dashpot { m / (self.damping * dt) } else { 0.0 };
+        if dashpot {
+            for j in 0..n {
+                w.diag[j] += kappa;
+            }
+        }
+        for (k, &arm) in self.arms.iter().enumerate() {
+            let base = k * n;
+            let surface_eta = trough.y + arm * trough.alpha;
+            let surface_eta_dot = trough.vy + arm * trough.valpha;
+            // Normal problem: δ̇⁺ = c − (dt/m) L F with c from the contact-free prediction.
+            for j in 0..n {
+                let i = base + j;
+                let (below_eta, below_rate_now, below_free) = if j == 0 {
+                    (surface_eta, surface_eta_dot, surface_eta_dot)
+                } else {
+                    (
+                        s.eta[i - 1],
+                        s.eta_dot[i - 1],
+                        s.eta_dot[i - 1] - self.gravity * dt,
+                    )
+                };
+                let delta = below_eta - s.eta[i];
+                let c = below_free - (s.eta_dot[i] - self.gravity * dt);
+                let rate_now = below_rate_now - s.eta_dot[i];
+                let elastic = if delta > 0.0 {
+                    self.elastic_force(delta)
+                } else {
+                    0.0
+                };
+                w.elastic[j] = elastic;
+                if delta <= 0.0 {
+                    w.lo[j] = 0.0;
+                    w.hi[j] = 0.0;
+                    w.rhs[j] = c * m_over_dt;
+                } else if dashpot {
+                    w.lo[j] = 0.0;
+                    w.hi[j] = f64::INFINITY;
+                    w.rhs[j] = kappa * elastic + c * m_over_dt;
+                } else if self.law == ContactLaw::SpringDashpot {
+                    w.lo[j] = elastic;
+                    w.hi[j] = elastic;
+                    w.rhs[j] = c * m_over_dt;
+                } else {
+                    w.lo[j] = self.restitution_sq * elastic;
+                    w.hi[j] = elastic;
+                    w.rhs[j] = c * m_over_dt;
+                }
+                w.set[j] = if rate_now > RATE_GUESS_TOLERANCE {
+                    AT_HI
+                } else if rate_now < -RATE_GUESS_TOLERANCE {
+                    AT_LO
+                } else {
+                    FREE
+                };
+                if dashpot && delta > 0.0 {
+                    w.set[j] = FREE;
+                }
+            }
+            let rep = column_solve::solve(
+                &BoxQp {
+                    diag: &w.diag,
+                    off: &w.off,
+                    rhs: &w.rhs,
+                    lo: &w.lo,
+                    hi: &w.hi,
+                },
+                &mut w.normal,
+                &mut w.set,
+                &mut w.work,
+            );
+            w.solves += 1;
+            w.passes += rep.passes as u64;
+            w.fallbacks += rep.fallback as u64;
+            // Tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
+            for j in 0..n {
+                w.diag[j] = if j == 0 { 1.0 } else { 2.0 };
+            }
+            for j in 0..n {
+                let i = base + j;
+                let below = if j == 0 {
+                    surface_xi_dot
+                } else {
+                    s.xi_dot[i - 1]
+                };
+                let slip_free = s.xi_dot[i] - below;
+                let bound = self.friction * w.normal[j];
+                w.lo[j] = -bound;
+                w.hi[j] = bound;
+                w.rhs[j] = -slip_free * m_over_dt;
+                w.set[j] = if slip_free > RATE_GUESS_TOLERANCE {
+                    AT_LO
+                } else if slip_free < -RATE_GUESS_TOLERANCE {
+                    AT_HI
+                } else {
+                    FREE
+                };
+            }
+            let rep = column_solve::solve(
+                &BoxQp {
+                    diag: &w.diag,
+                    off: &w.off,
+                    rhs: &w.rhs,
+                    lo: &w.lo,
+                    hi: &w.hi,
+                },
+                &mut w.tangential,
+                &mut w.set,
+                &mut w.work,
+            );
+            w.solves += 1;
+            w.passes += rep.passes as u64;
+            w.fallbacks += rep.fallback as u64;
+            if dashpot {
+                for j in 0..n {
+                    w.diag[j] += kappa;
+                }
+            }
+            // New velocities from the interface forces, positions from the new velocities.
+            for j in 0..n {
+                if !commit {
+                    break;
+                }
+                let i = base + j;
+                let (f_above, t_above) = if j + 1 < n {
+                    (w.normal[j + 1], w.tangential[j + 1])
+                } else {
+                    (0.0, 0.0)
+                };
+                s.eta_dot[i] += dt * (-self.gravity) + dt_over_m * (w.normal[j] - f_above);
+                s.xi_dot[i] += dt_over_m * (w.tangential[j] - t_above);
+                s.eta[i] += s.eta_dot[i] * dt;
+                s.xi[i] += s.xi_dot[i] * dt;
+            }
+            reaction[0] -= w.tangential[0];
+            reaction[1] -= w.normal[0];
+            reaction[2] += self.trough_height * w.tangential[0] - arm * w.normal[0];
+        }
+        reaction
     }
 }
 

@@ -1,6 +1,7 @@
 //! The physics in f64, one module per physical piece; nothing here knows about batches, files or GPUs.
 
 pub mod body;
+pub mod column_solve;
 pub mod conveyor;
 pub mod eliminators;
 pub mod feed;
