@@ -249,6 +249,7 @@ fn tiny_timing() -> Timing {
         dt: DT,
         t_settle: 0.2,
         t_average: 0.2,
+        scheme: vibromap::model::Scheme::Explicit,
     }
 }
 
@@ -463,6 +464,7 @@ fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
         dt: DT,
         t_settle: 0.02,
         t_average: 0.02,
+        scheme: vibromap::model::Scheme::Explicit,
     };
     let mut set = vec![
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
@@ -522,6 +524,7 @@ fn dispatch_length_buffer_split_and_grid_shape_do_not_change_results() {
         dt: DT,
         t_settle: 0.01,
         t_average: 0.01,
+        scheme: vibromap::model::Scheme::Explicit,
     };
     let set: Vec<GpuInstance> = (0..300)
         .map(|i| {

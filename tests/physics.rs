@@ -212,6 +212,7 @@ fn motor_runs_below_synchronism_and_the_feed_moves_on_a_vibrating_trough() {
             dt: 1e-5,
             t_settle: 1.0,
             t_average: 0.5,
+            scheme: vibromap::model::Scheme::Explicit,
         },
     );
     let s = vibromap::engine::run_instance(&p, &spec, 0.0, None);

@@ -233,7 +233,7 @@ fn every_shipped_study_file_is_valid_and_keeps_the_default_step() {
         let law = study.params.feed.contact;
         assert_eq!(
             study.timing.dt,
-            vibromap::engine::cpu::default_dt(law),
+            vibromap::engine::cpu::default_dt(law, study.timing.scheme),
             "{}: shipped maps use the validated step",
             path.display()
         );

@@ -5,7 +5,7 @@
 use super::usage;
 use crate::engine::cpu::{run_instance, RunSpec, Timing};
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
-use crate::model::Params;
+use crate::model::{Params, Scheme};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -50,6 +50,7 @@ fn timing(steps: u64) -> Timing {
         dt: DT,
         t_settle: 0.0,
         t_average: steps as f64 * DT,
+        scheme: Scheme::Explicit,
     }
 }
 

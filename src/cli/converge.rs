@@ -21,7 +21,7 @@ pub struct Args {
     /// Replicas per step size (initial vibrator angle spread over a turn).
     #[arg(long, default_value_t = 4)]
     pub replicas: u32,
-    #[arg(long, value_enum, default_value_t = Scheme::Explicit)]
+    #[arg(long, value_enum, default_value_t = Scheme::Implicit)]
     pub scheme: Scheme,
     /// Print JSON instead of a table.
     #[arg(long)]
@@ -93,10 +93,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             dt,
             t_settle: a.point.t_settle,
             t_average: a.point.t_average,
+            scheme: a.scheme,
         };
         timing.validate(&params).map_err(usage)?;
-        let mut spec = RunSpec::new(a.point.omega, timing);
-        spec.scheme = a.scheme;
+        let spec = RunSpec::new(a.point.omega, timing);
         let t0 = std::time::Instant::now();
         let (s, _): (Stats, _) = run_replicas(&params, &spec, a.replicas);
         levels.push(Level {

@@ -89,7 +89,7 @@ pub struct Args {
     #[arg(long, default_value_t = 10)]
     pub series_every: u64,
     /// Time-stepping scheme (symplectic Euler is the reference; RK4 for comparison).
-    #[arg(long, value_enum, default_value_t = Scheme::Explicit)]
+    #[arg(long, value_enum, default_value_t = Scheme::Implicit)]
     pub scheme: Scheme,
     /// Print one JSON object instead of a summary.
     #[arg(long)]
@@ -143,11 +143,12 @@ pub fn series_row(t: f64, c: &Conveyor, s: &State) -> [f64; 17] {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let params = a.point.params()?;
-    let dt = a.dt.unwrap_or(default_dt(params.feed.contact));
+    let dt = a.dt.unwrap_or(default_dt(params.feed.contact, a.scheme));
     let timing = Timing {
         dt,
         t_settle: a.point.t_settle,
         t_average: a.point.t_average,
+        scheme: a.scheme,
     };
     timing.validate(&params).map_err(usage)?;
     if a.replicas == 0 {
@@ -156,8 +157,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.series_every == 0 {
         return Err(usage("`--series-every`: must be at least 1"));
     }
-    let mut spec = RunSpec::new(a.point.omega, timing);
-    spec.scheme = a.scheme;
+    let spec = RunSpec::new(a.point.omega, timing);
     let started = std::time::Instant::now();
 
     let mut runs: Vec<Stats> = Vec::with_capacity(a.replicas as usize);

@@ -28,8 +28,10 @@ pub struct ScenarioFile {
     /// need ≈ 15 s to settle, the same as a map point's t_settle.
     #[serde(default)]
     pub warmup: f64,
-    /// Time step (s); default that of the contact law.
+    /// Time step (s); default that of the contact law and scheme.
     pub dt: Option<f64>,
+    /// Time-stepping scheme: `implicit` (default) or `explicit`.
+    pub scheme: Option<Scheme>,
     /// Shorthand for `params.feed.contact`.
     pub contact: Option<ContactLaw>,
     /// Shorthand for `params.motor.drive`.
@@ -79,6 +81,7 @@ pub struct Scenario {
     pub duration: f64,
     pub warmup: f64,
     pub dt: f64,
+    pub scheme: Scheme,
     pub phi0: f64,
     pub record_every: f64,
     pub velocity_filter_tau: f64,
@@ -133,7 +136,8 @@ impl Scenario {
         if !(f.warmup.is_finite() && f.warmup >= 0.0) {
             return Err(format!("`warmup`: must be >= 0 s, got {}", f.warmup));
         }
-        let dt = f.dt.unwrap_or(default_dt(params.feed.contact));
+        let scheme = f.scheme.unwrap_or(Scheme::Implicit);
+        let dt = f.dt.unwrap_or(default_dt(params.feed.contact, scheme));
         positive("dt", dt)?;
         let record_every = f.record_every.unwrap_or(1e-3);
         positive("record_every", record_every)?;
@@ -203,6 +207,7 @@ impl Scenario {
             duration: f.duration,
             warmup: f.warmup,
             dt,
+            scheme,
             phi0: f.phi0,
             record_every,
             velocity_filter_tau,
@@ -369,7 +374,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
     };
     let n_warm = sc.warmup_steps();
     for i in 1..=n_warm {
-        conveyor.step(Scheme::Explicit, &mut state, &mut scratch, dt, hold);
+        conveyor.step(sc.scheme, &mut state, &mut scratch, dt, hold);
         after_step(
             &conveyor,
             &state,
@@ -471,7 +476,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
             _ => unreachable!("a controlled scenario always has a controller"),
         };
         omega_end = input.omega_ss_next;
-        conveyor.step(Scheme::Explicit, &mut state, &mut scratch, dt, input);
+        conveyor.step(sc.scheme, &mut state, &mut scratch, dt, input);
         let avg = after_step(
             &conveyor,
             &state,
@@ -566,6 +571,7 @@ pub struct Summary {
     pub duration: f64,
     pub warmup: f64,
     pub dt: f64,
+    pub scheme: &'static str,
     pub contact: &'static str,
     pub drive: &'static str,
     pub steps: u64,
@@ -771,6 +777,7 @@ pub fn summarise(sc: &Scenario, run: &ScenarioRun, wall: f64) -> Summary {
         duration: sc.duration,
         warmup: sc.warmup,
         dt: sc.dt,
+        scheme: sc.scheme.name(),
         contact: sc.params.feed.contact.name(),
         drive: sc.params.motor.drive.name(),
         steps: run.steps,

@@ -8,13 +8,18 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
-/// Default time step for each contact law, chosen from `vibromap converge` (docs/VALIDATION.md).
-pub fn default_dt(law: ContactLaw) -> f64 {
-    match law {
-        ContactLaw::Paper => 1.25e-6,
-        ContactLaw::SpringDashpot => 1e-5,
+/// Default time step for each contact law and scheme, chosen from `vibromap converge`
+/// (docs/VALIDATION.md §4).
+pub fn default_dt(law: ContactLaw, scheme: Scheme) -> f64 {
+    match (scheme, law) {
+        (Scheme::Implicit | Scheme::ImplicitCoupled, _) => DEFAULT_DT_IMPLICIT,
+        (_, ContactLaw::Paper) => 1.25e-6,
+        (_, ContactLaw::SpringDashpot) => 1e-5,
     }
 }
+
+/// Default step of the implicit scheme, both laws.
+pub const DEFAULT_DT_IMPLICIT: f64 = 3.2e-5;
 
 /// Settling and averaging windows, chosen from the settling measurement in docs/VALIDATION.md:
 /// the slow suspension modes (≈ 22 rad/s, decay rate ≈ 0.3 1/s) set the settling time.
@@ -30,6 +35,9 @@ pub struct Timing {
     pub t_settle: f64,
     /// Length of the averaging window (s).
     pub t_average: f64,
+    /// Time-stepping scheme (manifests written before it was recorded ran `explicit`).
+    #[serde(default = "Scheme::legacy")]
+    pub scheme: Scheme,
 }
 
 impl Timing {
@@ -82,7 +90,7 @@ impl Timing {
                 params.layer_mass(),
                 round_down_1sig(limit * 0.5),
                 params.feed.contact.name(),
-                default_dt(params.feed.contact)
+                default_dt(params.feed.contact, self.scheme)
             ));
         }
         Ok(())
@@ -99,7 +107,6 @@ fn round_down_1sig(v: f64) -> f64 {
 pub struct RunSpec {
     pub omega_ss: f64,
     pub timing: Timing,
-    pub scheme: Scheme,
     pub settle_tol: SettleTolerance,
 }
 
@@ -108,7 +115,6 @@ impl RunSpec {
         Self {
             omega_ss,
             timing,
-            scheme: Scheme::Explicit,
             settle_tol: SettleTolerance::default(),
         }
     }
@@ -171,7 +177,7 @@ pub fn run_instance(
     let mut acc = StatsAccumulator::new(spec.timing.average_steps());
     let input = DriveInput::constant(spec.omega_ss);
     for step in 1..=n_total {
-        conveyor.step(spec.scheme, &mut state, &mut scratch, dt, input);
+        conveyor.step(spec.timing.scheme, &mut state, &mut scratch, dt, input);
         if step > n_settle {
             acc.push(&sample(&conveyor, &state));
         }

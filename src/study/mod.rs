@@ -11,7 +11,7 @@ use crate::engine::cpu::{
 use crate::engine::gpu::{GpuInstance, Precision};
 use crate::engine::Stats;
 use crate::model::params::format_toml_error;
-use crate::model::{ContactLaw, DriveKind, Params};
+use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -96,6 +96,8 @@ pub struct StudyFile {
     pub dt: Option<f64>,
     pub t_settle: Option<f64>,
     pub t_average: Option<f64>,
+    /// Time-stepping scheme: `implicit` (default) or `explicit`.
+    pub scheme: Option<Scheme>,
     /// Shorthand for `params.feed.contact`.
     pub contact: Option<ContactLaw>,
     /// Shorthand for `params.motor.drive`.
@@ -200,8 +202,13 @@ impl Study {
         if replicas == 0 {
             return Err("`replicas`: must be at least 1".into());
         }
+        let scheme = f.scheme.unwrap_or(Scheme::Implicit);
+        if scheme == Scheme::Rk4 {
+            return Err("`scheme`: studies run `implicit` (the default) or `explicit`; `rk4` is for `simulate` and `converge` only".into());
+        }
         let timing = Timing {
-            dt: f.dt.unwrap_or(default_dt(params.feed.contact)),
+            dt: f.dt.unwrap_or(default_dt(params.feed.contact, scheme)),
+            scheme,
             t_settle: f.t_settle.unwrap_or(DEFAULT_T_SETTLE),
             t_average: f.t_average.unwrap_or(DEFAULT_T_AVERAGE),
         };
