@@ -448,6 +448,326 @@ mod tests {
         assert!((c.normal_force(1e-6, 0.0) - 1e8 * 1e-6 * (1.0 + r2) / 2.0).abs() < 1e-12);
     }
 
+    /// A trough surface at rest at height zero, or moving as given.
+    fn surface(vx: f64, vy: f64) -> TroughSurface {
+        TroughSurface {
+            y: 0.0,
+            vy,
+            alpha: 0.0,
+            valpha: 0.0,
+            vx,
+        }
+    }
+
+    fn one_column(law: ContactLaw, layers: u32, mass: f64) -> FeedConsts {
+        let mut p = Params::default();
+        p.feed.contact = law;
+        p.feed.columns = 1;
+        p.feed.layers = layers;
+        p.feed.mass = mass;
+        FeedConsts::new(&p)
+    }
+
+    struct Lcg(u64);
+    impl Lcg {
+        fn uniform(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn signed(&mut self) -> f64 {
+            2.0 * self.uniform() - 1.0
+        }
+    }
+
+    /// End-of-step interface rates (δ̇⁺, slip⁺) of a column for given interface forces, written
+    /// from the layer equations (10) directly, independently of the solver's matrix.
+    fn rates(
+        c: &FeedConsts,
+        s: &FeedState,
+        t: TroughSurface,
+        dt: f64,
+        normal: &[f64],
+        tangential: &[f64],
+    ) -> (Vec<f64>, Vec<f64>) {
+        let n = c.layers;
+        let m = c.layer_mass;
+        let w: Vec<f64> = (0..n)
+            .map(|j| {
+                let above = if j + 1 < n { normal[j + 1] } else { 0.0 };
+                s.eta_dot[j] + dt * (-c.gravity + (normal[j] - above) / m)
+            })
+            .collect();
+        let u: Vec<f64> = (0..n)
+            .map(|j| {
+                let above = if j + 1 < n { tangential[j + 1] } else { 0.0 };
+                s.xi_dot[j] + dt * (tangential[j] - above) / m
+            })
+            .collect();
+        let rate = (0..n)
+            .map(|j| if j == 0 { t.vy } else { w[j - 1] } - w[j])
+            .collect();
+        let slip = (0..n)
+            .map(|j| u[j] - if j == 0 { t.vx } else { u[j - 1] })
+            .collect();
+        (rate, slip)
+    }
+
+    /// Every stick/slide/separate (and compress/restitute/rest) case of an n-layer column: the
+    /// forces each case implies, kept if the case's own sign conditions hold. Returns every
+    /// consistent (F, T).
+    fn brute_force(c: &FeedConsts, s: &FeedState, t: TroughSurface, dt: f64) -> Vec<(Vec<f64>, Vec<f64>)> {
+        use nalgebra::{DMatrix, DVector};
+        let n = c.layers;
+        let mut below = vec![t.y];
+        below.extend_from_slice(&s.eta[..n - 1]);
+        let elastic: Vec<f64> = (0..n)
+            .map(|j| {
+                let d = below[j] - s.eta[j];
+                if d > 0.0 {
+                    c.elastic_force(d)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        // The affine maps F ↦ δ̇⁺ and T ↦ slip⁺, probed at unit vectors.
+        let zero = vec![0.0; n];
+        let (r0, s0) = rates(c, s, t, dt, &zero, &zero);
+        let unit = |j: usize| {
+            let mut e = vec![0.0; n];
+            e[j] = 1.0;
+            e
+        };
+        let ar = DMatrix::from_fn(n, n, |i, j| rates(c, s, t, dt, &unit(j), &zero).0[i] - r0[i]);
+        let asl = DMatrix::from_fn(n, n, |i, j| rates(c, s, t, dt, &zero, &unit(j)).1[i] - s0[i]);
+        let tol = 1e-9;
+        let mut found = Vec::new();
+        let cases = 3usize.pow(2 * n as u32);
+        for case in 0..cases {
+            let branch = |j: usize| (case / 3usize.pow(j as u32)) % 3;
+            // Normal: 0 compression (F = K, δ̇⁺ ≥ 0), 1 restitution (F = R²K, δ̇⁺ ≤ 0),
+            // 2 rest (δ̇⁺ = 0, R²K ≤ F ≤ K); apart (K = 0) only as F = 0.
+            let mut a = DMatrix::zeros(n, n);
+            let mut b = DVector::zeros(n);
+            for j in 0..n {
+                match branch(j) {
+                    0 => {
+                        a[(j, j)] = 1.0;
+                        b[j] = elastic[j];
+                    }
+                    1 => {
+                        a[(j, j)] = 1.0;
+                        b[j] = c.restitution_sq * elastic[j];
+                    }
+                    _ => {
+                        for k in 0..n {
+                            a[(j, k)] = ar[(j, k)];
+                        }
+                        b[j] = -r0[j];
+                    }
+                }
+            }
+            let Some(f) = a.lu().solve(&b) else { continue };
+            let f: Vec<f64> = f.iter().copied().collect();
+            let (rate, _) = rates(c, s, t, dt, &f, &zero);
+            let normal_ok = (0..n).all(|j| {
+                let k = elastic[j];
+                let scale = 1.0 + k;
+                match branch(j) {
+                    0 => rate[j] >= -tol,
+                    1 => rate[j] <= tol,
+                    _ => f[j] >= c.restitution_sq * k - tol * scale && f[j] <= k + tol * scale,
+                }
+            });
+            if !normal_ok {
+                continue;
+            }
+            // Tangential: 0 slide forward (T = −μF, slip⁺ ≥ 0), 1 slide back (T = μF,
+            // slip⁺ ≤ 0), 2 stick (slip⁺ = 0, |T| ≤ μF).
+            let mut a = DMatrix::zeros(n, n);
+            let mut b = DVector::zeros(n);
+            for j in 0..n {
+                let tj = branch(n + j);
+                match tj {
+                    0 | 1 => {
+                        a[(j, j)] = 1.0;
+                        b[j] = if tj == 0 { -1.0 } else { 1.0 } * c.friction * f[j];
+                    }
+                    _ => {
+                        for k in 0..n {
+                            a[(j, k)] = asl[(j, k)];
+                        }
+                        b[j] = -s0[j];
+                    }
+                }
+            }
+            let Some(tt) = a.lu().solve(&b) else { continue };
+            let tt: Vec<f64> = tt.iter().copied().collect();
+            let (_, slip) = rates(c, s, t, dt, &f, &tt);
+            let tangential_ok = (0..n).all(|j| {
+                let bound = c.friction * f[j];
+                match branch(n + j) {
+                    0 => slip[j] >= -tol,
+                    1 => slip[j] <= tol,
+                    _ => tt[j].abs() <= bound + tol * (1.0 + bound),
+                }
+            });
+            // Cases that differ only where the branches coincide (apart: K = 0; μF = 0) give
+            // the same forces: keep distinct solutions only.
+            let same = |(a, b): &(Vec<f64>, Vec<f64>)| {
+                (0..n).all(|j| (a[j] - f[j]).abs() <= 1e-9 * (1.0 + f[j].abs()) && (b[j] - tt[j]).abs() <= 1e-9 * (1.0 + tt[j].abs()))
+            };
+            if tangential_ok && !found.iter().any(same) {
+                found.push((f, tt));
+            }
+        }
+        found
+    }
+
+    #[test]
+    fn implicit_column_solve_equals_brute_force_enumeration() {
+        let mut rng = Lcg(5);
+        let dt = 4e-5;
+        let mut checked = 0;
+        for trial in 0..600 {
+            let n = 1 + trial % 3;
+            let law = if trial % 2 == 0 {
+                ContactLaw::Paper
+            } else {
+                ContactLaw::SpringDashpot
+            };
+            let c = one_column(law, n as u32, 0.5 + 3.0 * rng.uniform() * n as f64);
+            let mut s = FeedState::at_rest(n);
+            // Penetrations of a few micrometres (some interfaces apart), rates of cm/s, some
+            // exactly zero (resting, sticking).
+            let mut below = 0.0;
+            for j in 0..n {
+                let d = 4e-6 * rng.signed() + 1e-6;
+                s.eta[j] = below - d;
+                below = s.eta[j];
+                s.eta_dot[j] = if rng.uniform() < 0.3 { 0.0 } else { 0.05 * rng.signed() };
+                s.xi_dot[j] = if rng.uniform() < 0.3 { 0.0 } else { 0.05 * rng.signed() };
+            }
+            let t = surface(0.05 * rng.signed(), 0.05 * rng.signed());
+            let expected = brute_force(&c, &s, t, dt);
+            if c.law == ContactLaw::SpringDashpot {
+                // The dashpot law is not in the 3-branch form; it is checked by its inclusion below.
+            } else {
+                assert_eq!(expected.len(), 1, "trial {trial}: {} consistent cases", expected.len());
+            }
+            let mut w = ColumnWork::new(n);
+            let before = s.clone();
+            c.implicit_step(&mut s, t, dt, &mut w, true);
+            assert_eq!(w.fallbacks, 0);
+            // Forces back from the velocity change: F_j − F_{j+1} = m (Δη̇_j/dt + g).
+            let m = c.layer_mass;
+            let mut normal = vec![0.0; n];
+            let mut tangential = vec![0.0; n];
+            for j in (0..n).rev() {
+                let above = if j + 1 < n { normal[j + 1] } else { 0.0 };
+                normal[j] = above + m * ((s.eta_dot[j] - before.eta_dot[j]) / dt + c.gravity);
+                let above = if j + 1 < n { tangential[j + 1] } else { 0.0 };
+                tangential[j] = above + m * (s.xi_dot[j] - before.xi_dot[j]) / dt;
+            }
+            if c.law == ContactLaw::Paper {
+                let (f, tt) = &expected[0];
+                for j in 0..n {
+                    let scale = 1.0 + f[j].abs();
+                    assert!((normal[j] - f[j]).abs() < 1e-6 * scale, "trial {trial} F{j}: {} vs {}", normal[j], f[j]);
+                    assert!((tangential[j] - tt[j]).abs() < 1e-6 * scale, "trial {trial} T{j}: {} vs {}", tangential[j], tt[j]);
+                }
+            } else {
+                // F = max(0, K + c δ̇⁺) with δ̇⁺ from the new velocities.
+                let (rate, slip) = rates(&c, &before, t, dt, &normal, &tangential);
+                let mut below = t.y;
+                for j in 0..n {
+                    let d = below - before.eta[j];
+                    below = before.eta[j];
+                    let want = if d > 0.0 {
+                        (c.elastic_force(d) + c.damping * rate[j]).max(0.0)
+                    } else {
+                        0.0
+                    };
+                    assert!((normal[j] - want).abs() < 1e-6 * (1.0 + want), "trial {trial} dashpot F{j}");
+                    let bound = c.friction * normal[j];
+                    assert!(tangential[j].abs() <= bound * (1.0 + 1e-9) + 1e-9);
+                    if slip[j].abs() > 1e-9 {
+                        assert!((tangential[j] + bound * slip[j].signum()).abs() < 1e-6 * (1.0 + bound), "trial {trial} T{j} slides against its slip");
+                    }
+                }
+            }
+            checked += 1;
+        }
+        assert_eq!(checked, 600);
+    }
+
+    #[test]
+    fn a_stacked_column_resting_on_a_still_trough_stays_exactly_still() {
+        for law in [ContactLaw::Paper, ContactLaw::SpringDashpot] {
+            let c = one_column(law, 4, 4.0);
+            let mut s = FeedState::at_rest(4);
+            let mut below = 0.0;
+            for j in 0..4 {
+                below -= c.static_penetration(j + 1).0;
+                s.eta[j] = below;
+            }
+            let start = s.clone();
+            let mut w = ColumnWork::new(4);
+            for _ in 0..100_000 {
+                c.implicit_step(&mut s, surface(0.0, 0.0), 4e-5, &mut w, true);
+            }
+            for j in 0..4 {
+                assert!(s.eta_dot[j].abs() < 1e-12, "{law:?}: η̇{j} = {}", s.eta_dot[j]);
+                assert_eq!(s.xi_dot[j], 0.0, "{law:?}: slip{j}");
+                assert!((s.eta[j] - start.eta[j]).abs() < 1e-12, "{law:?}: layer {j} moved by {}", s.eta[j] - start.eta[j]);
+            }
+        }
+    }
+
+    #[test]
+    fn a_block_on_an_accelerating_trough_sticks_below_mu_g_and_slides_at_the_coulomb_rate() {
+        let c = one_column(ContactLaw::Paper, 1, 1.0);
+        let g = c.gravity;
+        let mu = c.friction;
+        let dt = 4e-5;
+        let steps = 5_000;
+        // Horizontal trough acceleration a (and, in the second set, an upward acceleration that
+        // raises the normal force to m (g + a_y)).
+        for (a_x, a_y) in [(0.5, 0.0), (0.99, 0.0), (1.01, 0.0), (2.0, 0.0), (1.2, 0.5)] {
+            let a = a_x * mu * g;
+            let ay = a_y * g;
+            let mut s = FeedState::at_rest(1);
+            s.eta[0] = -c.static_penetration(1).0;
+            let mut w = ColumnWork::new(1);
+            let mut y = 0.0;
+            for i in 0..steps {
+                let t_next = (i + 1) as f64 * dt;
+                let t = TroughSurface {
+                    y,
+                    vy: ay * t_next,
+                    alpha: 0.0,
+                    valpha: 0.0,
+                    vx: a * t_next,
+                };
+                c.implicit_step(&mut s, t, dt, &mut w, true);
+                y += t.vy * dt;
+            }
+            let time = steps as f64 * dt;
+            let trough = a * time;
+            let limit = mu * (g + ay);
+            if a <= limit {
+                assert!((s.xi_dot[0] - trough).abs() < 1e-9 * trough, "a = {a_x} μg: sticks, {} vs {trough}", s.xi_dot[0]);
+            } else {
+                // Sliding from the first step: the block accelerates at exactly μ (g + a_y).
+                let want = limit * time;
+                assert!((s.xi_dot[0] - want).abs() < 2e-3 * want, "a = {a_x} μg: slides at μ(g + a_y), {} vs {want}", s.xi_dot[0]);
+            }
+        }
+    }
+
     #[test]
     fn spring_dashpot_never_pulls() {
         let mut p = Params::default();
