@@ -94,6 +94,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             t_settle: a.point.t_settle,
             t_average: a.point.t_average,
             scheme: a.scheme,
+            start: a.point.start,
+            settle_window: a.point.settle_window,
         };
         timing.validate(&params).map_err(usage)?;
         let spec = RunSpec::new(a.point.omega, timing);

@@ -12,6 +12,7 @@ pub mod merge;
 pub mod modes;
 pub mod params;
 pub mod scenario;
+pub mod settle;
 pub mod simulate;
 pub mod slurm;
 pub mod study;
@@ -55,6 +56,9 @@ pub enum Command {
     Lookup(lookup::Args),
     /// Run a time-varying scenario (schedules or the feed-forward controller; Figs. 12–14).
     Scenario(scenario::Args),
+    /// Measure the settling time a study's points need, cold and warm start, against a long
+    /// cold-start reference, and what the default protocol settles for.
+    Settle(settle::Args),
 }
 
 /// An error the user can fix: printed as one message, exit status 2.
@@ -85,6 +89,7 @@ pub fn main() -> i32 {
         Command::Params(a) => params::run(a),
         Command::Lookup(a) => lookup::run(a),
         Command::Scenario(a) => scenario::run(a),
+        Command::Settle(a) => settle::run(a),
     };
     match result {
         Ok(()) => 0,

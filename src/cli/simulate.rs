@@ -2,6 +2,7 @@
 //! optional decimated time series and a JSON or human-readable summary.
 
 use super::usage;
+use crate::linear::warm_start::Start;
 use crate::engine::cpu::{replica_phase, run_instance, RunSpec, Timing};
 use crate::engine::Stats;
 use crate::model::body::{ALPHA, F1, F2, PHI, X, Y};
@@ -10,7 +11,7 @@ use anyhow::Context;
 use rayon::prelude::*;
 use std::path::PathBuf;
 
-use crate::engine::cpu::{default_dt, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE};
+use crate::engine::cpu::{default_dt, DEFAULT_SETTLE_WINDOW, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE};
 
 /// Flags that set the machine and its operating point, shared by every single-point command.
 #[derive(clap::Args, Debug, Clone)]
@@ -39,6 +40,14 @@ pub struct PointArgs {
     /// Length of the averaging window (s).
     #[arg(long, default_value_t = DEFAULT_T_AVERAGE)]
     pub t_average: f64,
+    /// Initial state: the linear body's periodic steady state with the feed resting on it
+    /// (warm), or everything at rest (rest).
+    #[arg(long, value_enum, default_value_t = Start::Warm)]
+    pub start: Start,
+    /// Steady-state detection window (s): averaging starts once two consecutive windows agree,
+    /// at the latest after --t-settle; 0 settles for exactly --t-settle.
+    #[arg(long, default_value_t = DEFAULT_SETTLE_WINDOW)]
+    pub settle_window: f64,
 }
 
 impl PointArgs {
@@ -149,6 +158,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         t_settle: a.point.t_settle,
         t_average: a.point.t_average,
         scheme: a.scheme,
+        start: a.point.start,
+        settle_window: a.point.settle_window,
     };
     timing.validate(&params).map_err(usage)?;
     if a.replicas == 0 {

@@ -1,7 +1,10 @@
 //! The CPU reference integrator: runs one instance through the measuring protocol of MODEL.md §6
 //! (settle, then average) in f64 with a fixed step, and runs replicas and batches on all cores.
 
-use super::stats::{Sample, SettleTolerance, Stats, StatsAccumulator, N_BATCHES};
+use super::stats::{
+    Sample, SettleDetector, SettleTolerance, Stats, StatsAccumulator, SteadyTolerance, N_BATCHES,
+};
+use crate::linear::warm_start::{initial_state, Start};
 use crate::model::body::{F1, F2, PHI, X, Y};
 use crate::model::{ContactLaw, Conveyor, DriveInput, Params, Scheme, State};
 use rayon::prelude::*;
@@ -24,6 +27,8 @@ pub const DEFAULT_DT_IMPLICIT: f64 = 3.2e-5;
 /// Settling and averaging windows, chosen from the settling measurement in docs/VALIDATION.md:
 /// the slow suspension modes (≈ 22 rad/s, decay rate ≈ 0.3 1/s) set the settling time.
 pub const DEFAULT_T_SETTLE: f64 = 15.0;
+/// Window of the steady-state detection (s).
+pub const DEFAULT_SETTLE_WINDOW: f64 = 0.5;
 pub const DEFAULT_T_AVERAGE: f64 = 5.0;
 
 /// Time settings of the protocol.
@@ -38,6 +43,13 @@ pub struct Timing {
     /// Time-stepping scheme (manifests written before it was recorded ran `explicit`).
     #[serde(default = "Scheme::legacy")]
     pub scheme: Scheme,
+    /// Initial state (manifests written before it was recorded started at rest).
+    #[serde(default = "Start::legacy")]
+    pub start: Start,
+    /// Length of the steady-state detection windows (s); 0 settles for exactly t_settle, which
+    /// is otherwise the cap on settling.
+    #[serde(default)]
+    pub settle_window: f64,
 }
 
 impl Timing {
@@ -49,8 +61,14 @@ impl Timing {
         (self.t_average / self.dt).round() as u64
     }
 
+    /// The most steps a run can take: the settling cap plus the averaging window.
     pub fn total_steps(&self) -> u64 {
         self.settle_steps() + self.average_steps()
+    }
+
+    /// Steps of one detection window (0: no detection).
+    pub fn settle_window_steps(&self) -> u64 {
+        (self.settle_window / self.dt).round() as u64
     }
 
     /// Check the time settings against each other and against the explicit scheme's stability
@@ -108,6 +126,7 @@ pub struct RunSpec {
     pub omega_ss: f64,
     pub timing: Timing,
     pub settle_tol: SettleTolerance,
+    pub steady_tol: SteadyTolerance,
 }
 
 impl RunSpec {
@@ -116,6 +135,7 @@ impl RunSpec {
             omega_ss,
             timing,
             settle_tol: SettleTolerance::default(),
+            steady_tol: SteadyTolerance::default(),
         }
     }
 }
@@ -169,17 +189,25 @@ pub fn run_instance(
     mut observe: Option<&mut dyn FnMut(u64, f64, &Conveyor, &State)>,
 ) -> Stats {
     let conveyor = Conveyor::new(params);
-    let mut state = conveyor.initial_state(spec.omega_ss, phi0);
+    let mut state = initial_state(params, spec.timing.start, spec.omega_ss, phi0);
     let mut scratch = conveyor.scratch();
     let dt = spec.timing.dt;
     let n_settle = spec.timing.settle_steps();
     let n_total = spec.timing.total_steps();
     let mut acc = StatsAccumulator::new(spec.timing.average_steps());
     let input = DriveInput::constant(spec.omega_ss);
+    let window = spec.timing.settle_window_steps();
+    let mut detector = SettleDetector::new(window, spec.steady_tol);
+    // Averaging starts after `settle_end` steps: the cap, or the end of the first steady window.
+    let mut settle_end = n_settle;
+    let mut n_total = n_total;
     for step in 1..=n_total {
         conveyor.step(spec.timing.scheme, &mut state, &mut scratch, dt, input);
-        if step > n_settle {
+        if step > settle_end {
             acc.push(&sample(&conveyor, &state));
+        } else if window > 0 && detector.push(&sample(&conveyor, &state)) && step < settle_end {
+            settle_end = step;
+            n_total = step + spec.timing.average_steps();
         }
         if let Some(f) = observe.as_mut() {
             f(step, step as f64 * dt, &conveyor, &state);
@@ -187,11 +215,16 @@ pub fn run_instance(
         if step % CHECK_EVERY == 0 && has_diverged(&state) {
             return Stats::diverged();
         }
+        if step == n_total {
+            break;
+        }
     }
     if has_diverged(&state) {
         return Stats::diverged();
     }
-    acc.finish(params.gravity, spec.settle_tol)
+    let mut stats = acc.finish(params.gravity, spec.settle_tol);
+    stats.settle_time = settle_end as f64 * dt;
+    stats
 }
 
 /// Run `replicas` instances of one operating point in parallel and combine them.

@@ -92,6 +92,10 @@ pub struct Stats {
     pub settled: bool,
     pub diverged: bool,
     pub replicas: u32,
+    /// Time the protocol settled before averaging (s): the detected steady state, or the cap
+    /// (for replicas, the longest).
+    #[serde(default)]
+    pub settle_time: f64,
 }
 
 impl StatsAccumulator {
@@ -209,7 +213,89 @@ impl StatsAccumulator {
             settled: finite && velocity_ok && amp_ok,
             diverged: !finite,
             replicas: 1,
+            settle_time: 0.0,
         }
+    }
+}
+
+/// Tolerance of steady-state detection: two consecutive settling windows agree when their mean
+/// velocities differ by at most `velocity_abs + velocity_rel·|v|` and their x and y amplitudes by
+/// at most `amp_rel` of the amplitude.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SteadyTolerance {
+    pub velocity_abs: f64,
+    pub velocity_rel: f64,
+    pub amp_rel: f64,
+}
+
+impl Default for SteadyTolerance {
+    fn default() -> Self {
+        Self {
+            velocity_abs: 1e-3,
+            velocity_rel: 0.01,
+            amp_rel: 0.02,
+        }
+    }
+}
+
+/// Steady-state detection during settling: the settling phase is cut into windows of a fixed
+/// number of steps; once a window's mean velocity and x, y amplitudes agree with the previous
+/// window's, the instance is steady and averaging may start. Both engines run this rule (the
+/// GPU kernel's `settle_push` is its twin).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SettleDetector {
+    pub window_steps: u64,
+    pub tol: SteadyTolerance,
+    pub count: u64,
+    pub velocity_sum: f64,
+    /// min and max of x and y over the current window.
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    /// The previous window's mean velocity and x, y amplitudes (NaN before the first window).
+    pub previous: [f64; 3],
+}
+
+impl SettleDetector {
+    pub fn new(window_steps: u64, tol: SteadyTolerance) -> Self {
+        Self {
+            window_steps: window_steps.max(1),
+            tol,
+            count: 0,
+            velocity_sum: 0.0,
+            min: [f64::INFINITY; 2],
+            max: [f64::NEG_INFINITY; 2],
+            previous: [f64::NAN; 3],
+        }
+    }
+
+    /// Add one settling step; true when this step closes a window that agrees with the last.
+    #[inline]
+    pub fn push(&mut self, s: &Sample) -> bool {
+        self.velocity_sum += s.feed_velocity;
+        self.min[0] = self.min[0].min(s.x);
+        self.max[0] = self.max[0].max(s.x);
+        self.min[1] = self.min[1].min(s.y);
+        self.max[1] = self.max[1].max(s.y);
+        self.count += 1;
+        if self.count < self.window_steps {
+            return false;
+        }
+        let current = [
+            self.velocity_sum / self.window_steps as f64,
+            0.5 * (self.max[0] - self.min[0]),
+            0.5 * (self.max[1] - self.min[1]),
+        ];
+        let prev = self.previous;
+        let t = &self.tol;
+        let steady = (current[0] - prev[0]).abs() <= t.velocity_abs + t.velocity_rel * current[0].abs()
+            && (current[1] - prev[1]).abs() <= t.amp_rel * current[1]
+            && (current[2] - prev[2]).abs() <= t.amp_rel * current[2];
+        self.previous = current;
+        self.count = 0;
+        self.velocity_sum = 0.0;
+        self.min = [f64::INFINITY; 2];
+        self.max = [f64::NEG_INFINITY; 2];
+        steady
     }
 }
 
@@ -245,6 +331,7 @@ impl Stats {
             settled: false,
             diverged: true,
             replicas: 1,
+            settle_time: f64::NAN,
         }
     }
 
@@ -287,6 +374,7 @@ impl Stats {
             settled: runs.iter().all(|r| r.settled),
             diverged: false,
             replicas: runs.len() as u32,
+            settle_time: runs.iter().map(|r| r.settle_time).fold(0.0, f64::max),
         }
     }
 }

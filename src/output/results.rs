@@ -11,7 +11,7 @@ use std::io::Write;
 use std::path::Path;
 
 /// Columns of results.csv, in order.
-pub const RESULT_COLUMNS: [&str; 20] = [
+pub const RESULT_COLUMNS: [&str; 21] = [
     "index",
     "omega_ss",
     "feed_mass",
@@ -32,6 +32,7 @@ pub const RESULT_COLUMNS: [&str; 20] = [
     "throw_coefficient",
     "foundation_force_peak",
     "settled",
+    "settle_time",
 ];
 
 /// One row of results.csv.
@@ -57,6 +58,9 @@ pub struct ResultRow {
     pub throw_coefficient: f64,
     pub foundation_force_peak: f64,
     pub settled: bool,
+    /// Time settled before averaging (s): the detected steady state or the cap.
+    #[serde(default)]
+    pub settle_time: f64,
 }
 
 impl ResultRow {
@@ -82,6 +86,7 @@ impl ResultRow {
             throw_coefficient: s.throw_coefficient,
             foundation_force_peak: s.foundation_force_peak,
             settled: s.settled,
+            settle_time: s.settle_time,
         }
     }
 
@@ -105,6 +110,7 @@ impl ResultRow {
             settled: self.settled,
             diverged: self.status == "diverged",
             replicas: 1,
+            settle_time: self.settle_time,
         }
     }
 }

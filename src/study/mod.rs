@@ -6,9 +6,11 @@ pub mod run;
 pub mod shard;
 
 use crate::engine::cpu::{
-    default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE,
+    default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_SETTLE_WINDOW, DEFAULT_T_AVERAGE,
+    DEFAULT_T_SETTLE,
 };
 use crate::engine::gpu::{GpuInstance, Precision};
+use crate::linear::warm_start::Start;
 use crate::engine::Stats;
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
@@ -98,6 +100,10 @@ pub struct StudyFile {
     pub t_average: Option<f64>,
     /// Time-stepping scheme: `implicit` (default) or `explicit`.
     pub scheme: Option<Scheme>,
+    /// Initial state: `warm` (default) or `rest`.
+    pub start: Option<Start>,
+    /// Steady-state detection window (s); 0 settles for exactly `t_settle`.
+    pub settle_window: Option<f64>,
     /// Shorthand for `params.feed.contact`.
     pub contact: Option<ContactLaw>,
     /// Shorthand for `params.motor.drive`.
@@ -209,6 +215,8 @@ impl Study {
         let timing = Timing {
             dt: f.dt.unwrap_or(default_dt(params.feed.contact, scheme)),
             scheme,
+            start: f.start.unwrap_or(Start::Warm),
+            settle_window: f.settle_window.unwrap_or(DEFAULT_SETTLE_WINDOW),
             t_settle: f.t_settle.unwrap_or(DEFAULT_T_SETTLE),
             t_average: f.t_average.unwrap_or(DEFAULT_T_AVERAGE),
         };
