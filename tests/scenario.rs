@@ -9,6 +9,7 @@ use vibromap::control::schedule::{Change, Schedule};
 
 const SHORT: &str = r#"
 duration = 0.05
+dt = 1e-5
 contact = "spring-dashpot"
 drive = "kinematic"
 record_every = 1e-4

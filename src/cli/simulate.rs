@@ -224,6 +224,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         m.insert("t_average".into(), timing.t_average.into());
         m.insert("contact".into(), params.feed.contact.name().into());
         m.insert("drive".into(), params.motor.drive.name().into());
+        m.insert("scheme".into(), timing.scheme.name().into());
+        m.insert("start".into(), timing.start.name().into());
+        m.insert("settle_window".into(), timing.settle_window.into());
+        // Steps each replica took: its settling (detected or capped) plus the window.
+        m.insert(
+            "replica_steps".into(),
+            runs.iter()
+                .map(|r| steps_taken(&timing, r))
+                .collect::<Vec<_>>()
+                .into(),
+        );
+        m.insert(
+            "steps_per_instance".into(),
+            runs.iter().map(|r| steps_taken(&timing, r)).max().unwrap_or(0).into(),
+        );
         m.insert(
             "replica_velocities".into(),
             runs.iter()
@@ -239,17 +254,30 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Steps a finished run took (a diverged run: the most it could have taken).
+pub fn steps_taken(timing: &Timing, s: &Stats) -> u64 {
+    if s.settle_time.is_finite() {
+        (s.settle_time / timing.dt).round() as u64 + timing.average_steps()
+    } else {
+        timing.total_steps()
+    }
+}
+
 fn print_summary(p: &Params, spec: &RunSpec, s: &Stats, wall: f64) {
     println!(
-        "ω_ss = {} rad/s, feed {} kg, e = {} m, contact {}, drive {}, dt = {:e} s, settle {} s + average {} s, {} replica(s)",
+        "ω_ss = {} rad/s, feed {} kg, e = {} m, contact {}, drive {}, scheme {}, {} start, dt = {:e} s, settled {:.2} s (cap {} s) + average {} s = {} steps, {} replica(s)",
         spec.omega_ss,
         p.feed.mass,
         p.vibrator.eccentricity,
         p.feed.contact.name(),
         p.motor.drive.name(),
+        spec.timing.scheme.name(),
+        spec.timing.start.name(),
         spec.timing.dt,
+        s.settle_time,
         spec.timing.t_settle,
         spec.timing.t_average,
+        steps_taken(&spec.timing, s),
         s.replicas
     );
     if s.diverged {

@@ -101,7 +101,7 @@ impl Timing {
         let limit = params.stability_limit_dt();
         if self.dt > limit {
             return Err(format!(
-                "`dt`: {} s is beyond the stability limit {:.3e} s of the explicit scheme for contact stiffness k_s = {:e} N/m and layer mass m_n = {} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {:.1e} s (the accuracy default for the `{}` law is {:e} s)",
+                "`dt`: {} s is beyond the stability limit {:.3e} s of the contact springs (explicit in both schemes) for contact stiffness k_s = {:e} N/m and layer mass m_n = {} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {:.1e} s (the accuracy default for the `{}` law is {:e} s)",
                 self.dt,
                 limit,
                 params.feed.stiffness,
