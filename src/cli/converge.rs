@@ -139,8 +139,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "ω_ss = {} rad/s, feed {} kg, contact {}, scheme {:?}, {} replicas, settle {} s + average {} s",
-        report.omega_ss, report.feed_mass, report.contact, a.scheme, a.replicas, a.point.t_settle, a.point.t_average
+        "ω_ss = {} rad/s, feed {} kg, contact {}, scheme {}, {} start, {} replicas, settle {} + average {} s",
+        report.omega_ss,
+        report.feed_mass,
+        report.contact,
+        a.scheme.name(),
+        a.point.start.name(),
+        a.replicas,
+        if a.point.settle_window > 0.0 {
+            format!("until steady ({} s windows, at most {} s)", a.point.settle_window, a.point.t_settle)
+        } else {
+            format!("{} s", a.point.t_settle)
+        },
+        a.point.t_average
     );
     println!("| dt (s) | velocity (m/s) | ± stderr | amp_x (mm) | amp_y (mm) | f2 amp (mm) | mean φ̇ (rad/s) | order p (v) | Richardson v (m/s) | wall (s) |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
