@@ -15,13 +15,17 @@ use std::f64::consts::TAU;
 /// (docs/VALIDATION.md §4).
 pub fn default_dt(law: ContactLaw, scheme: Scheme) -> f64 {
     match (scheme, law) {
-        (Scheme::Implicit | Scheme::ImplicitCoupled, _) => DEFAULT_DT_IMPLICIT,
+        (Scheme::Implicit | Scheme::ImplicitCoupled, ContactLaw::Paper) => DEFAULT_DT_IMPLICIT,
+        // The dashpot's explicit spring part converges more slowly at 136 rad/s (VALIDATION §4).
+        (Scheme::Implicit | Scheme::ImplicitCoupled, ContactLaw::SpringDashpot) => {
+            DEFAULT_DT_IMPLICIT / 2.0
+        }
         (_, ContactLaw::Paper) => 1.25e-6,
         (_, ContactLaw::SpringDashpot) => 1e-5,
     }
 }
 
-/// Default step of the implicit scheme, both laws.
+/// Default step of the implicit scheme under the paper's law (half of it for spring-dashpot).
 pub const DEFAULT_DT_IMPLICIT: f64 = 3.2e-5;
 
 /// Settling and averaging windows, chosen from the settling measurement in docs/VALIDATION.md:
