@@ -1,12 +1,18 @@
-// vibromap GPU kernel: one conveyor instance per invocation, integrated with the scheme of the
-// CPU reference (src/model/conveyor.rs, symplectic Euler) through the protocol of
-// src/engine/cpu.rs, with the statistics of src/engine/stats.rs accumulated on the fly.
+// vibromap GPU kernel: one conveyor instance per invocation, integrated with a scheme of the
+// CPU reference (src/model/conveyor.rs: Scheme::Implicit or Scheme::Explicit, chosen by
+// run.scheme) through the protocol of src/engine/cpu.rs, with the statistics of
+// src/engine/stats.rs accumulated on the fly.
 //
 // This file is written once for both precisions. `vibromap::engine::gpu::shader_source`
 // prepends
-//   * a header with the batch's feed shape: `const N_COLUMNS: u32 = …u; const N_LAYERS: u32 = …u;`
+//   * a header with the batch's feed shape (`const N_COLUMNS: u32 = …u; const N_LAYERS: u32 = …u;`),
+//     the scheme codes SCHEME_IMPLICIT / SCHEME_EXPLICIT (src/engine/gpu_layout.rs) and the
+//     constants of the implicit step taken from the Rust model: COLUMN_MAX_PASSES
+//     (column_solve::max_passes(N_LAYERS)), FALLBACK_SWEEPS, RATE_GUESS_TOLERANCE (feed.rs) and
+//     IMPLICIT_PASSES (conveyor.rs);
 //   * a precision prelude (shaders/real_f32.wgsl or shaders/real_f64.wgsl) that defines
-//     `alias real = f32|f64;`, TAU, real_sin_cos, real_pow and real_is_finite.
+//     `alias real = f32|f64;`, TAU, REAL_EPSILON, REAL_UNBOUNDED, real_sin_cos, real_pow and
+//     real_is_finite.
 //
 // The structs below are mirrored byte for byte by src/engine/gpu_layout.rs (a unit test there
 // parses this file with naga and compares offsets and sizes). Each physics function is named
@@ -85,7 +91,7 @@ struct GpuRun {
     n_total: u32,
     window_steps: u32,
     flags: u32,
-    pad0: u32,
+    scheme: u32,
 }
 
 struct GpuStats {
@@ -113,13 +119,17 @@ struct GpuStats {
     count: u32,
     status: u32,
     diverged_step: u32,
+    solves: u32,
+    passes: u32,
+    fallbacks: u32,
+    loop_cut: u32,
     pad0: u32,
 }
 
 @group(0) @binding(0) var<uniform> run: GpuRun;
 @group(0) @binding(1) var<storage, read> params: array<GpuParams>;
 // Structure of arrays: element e (0..STATE_LEN, the order of the CPU's `flatten`: q, v, η, η̇,
-// ξ, ξ̇) of instance i lives at e * run.n_instances + i, so neighbouring invocations touch
+// ξ, ξ̇, reaction) of instance i lives at e * run.n_instances + i, so neighbouring invocations touch
 // neighbouring words.
 @group(0) @binding(2) var<storage, read_write> state: array<real>;
 @group(0) @binding(3) var<storage, read_write> stats: array<GpuStats>;
@@ -132,11 +142,26 @@ var<private> eta: array<real, LAYERS_TOTAL>;
 var<private> eta_dot: array<real, LAYERS_TOTAL>;
 var<private> xi: array<real, LAYERS_TOTAL>;
 var<private> xi_dot: array<real, LAYERS_TOTAL>;
+// FeedState::reaction: the feed's reaction on (x, y, α) over the last implicit step.
+var<private> reaction: array<real, 3>;
 // Accelerations (src/model/conveyor.rs Accelerations).
 var<private> acc_body: array<real, 6>;
 var<private> eta_acc: array<real, LAYERS_TOTAL>;
 var<private> xi_acc: array<real, LAYERS_TOTAL>;
 var<private> st: GpuStats;
+// The box-constrained QP of one column (column_solve.rs BoxQp) and the solve's scratch
+// (feed.rs ColumnWork): off[j] couples j and j + 1.
+var<private> qp_diag: array<real, N_LAYERS>;
+var<private> qp_off: array<real, N_LAYERS>;
+var<private> qp_rhs: array<real, N_LAYERS>;
+var<private> qp_lo: array<real, N_LAYERS>;
+var<private> qp_hi: array<real, N_LAYERS>;
+var<private> qp_set: array<u32, N_LAYERS>;
+var<private> qp_x: array<real, N_LAYERS>;
+var<private> qp_c_prime: array<real, N_LAYERS>;
+var<private> qp_d_prime: array<real, N_LAYERS>;
+var<private> col_normal: array<real, N_LAYERS>;
+var<private> col_tangential: array<real, N_LAYERS>;
 
 // ---------------------------------------------------------------- body (src/model/body.rs)
 
@@ -320,6 +345,326 @@ fn feed_mean_velocity() -> real {
     return s / real(LAYERS_TOTAL);
 }
 
+// ------------------------------------------------- column solve (src/model/column_solve.rs)
+
+/// Records that a loop ended before its condition said so. Mesa's llvmpipe/lavapipe bounds the
+/// loop iterations of one invocation (about 65535 back-edges, all loops together) and silently
+/// leaves loops once they are spent; the host sizes software-adapter dispatches below that
+/// (docs/GPU.md) and turns a recorded cut into an error instead of a wrong result.
+fn note_loop_cut(cut: bool) {
+    if cut {
+        st.loop_cut = 1u;
+    }
+}
+
+// column_solve FREE / AT_LO / AT_HI.
+const FREE: u32 = 0u;
+const AT_LO: u32 = 1u;
+const AT_HI: u32 = 2u;
+
+/// BoxQp::residual: r = A x − b at row j.
+fn column_residual(j: u32) -> real {
+    var r: real = qp_diag[j] * qp_x[j] - qp_rhs[j];
+    if j > 0u {
+        r += qp_off[j - 1u] * qp_x[j - 1u];
+    }
+    if j + 1u < N_LAYERS {
+        r += qp_off[j] * qp_x[j + 1u];
+    }
+    return r;
+}
+
+/// BoxQp::scale: (x_scale, r_scale). Bounds at ±REAL_UNBOUNDED count as infinite.
+fn column_solve_scale() -> vec2<real> {
+    var x_scale: real = 0.0;
+    var r_scale: real = 0.0;
+    var diag_max: real = qp_diag[0];
+    for (var j = 0u; j < N_LAYERS; j++) {
+        if abs(qp_lo[j]) < REAL_UNBOUNDED {
+            x_scale = max(x_scale, abs(qp_lo[j]));
+        }
+        if abs(qp_hi[j]) < REAL_UNBOUNDED {
+            x_scale = max(x_scale, abs(qp_hi[j]));
+        }
+        r_scale = max(r_scale, abs(qp_rhs[j]));
+        diag_max = max(diag_max, qp_diag[j]);
+    }
+    x_scale = max(x_scale, r_scale / diag_max);
+    r_scale = max(r_scale, x_scale * max(diag_max, 0.0));
+    return vec2<real>(x_scale, r_scale);
+}
+
+/// thomas_on_free_set: Thomas' algorithm for A x = b with the rows of bound unknowns replaced
+/// by x_j = bound.
+fn thomas_on_free_set() {
+    for (var j = 0u; j < N_LAYERS; j++) {
+        var a: real = 0.0;
+        var b: real = 1.0;
+        var c: real = 0.0;
+        var d: real;
+        if qp_set[j] == FREE {
+            if j > 0u {
+                a = qp_off[j - 1u];
+            }
+            b = qp_diag[j];
+            if j + 1u < N_LAYERS {
+                c = qp_off[j];
+            }
+            d = qp_rhs[j];
+        } else if qp_set[j] == AT_LO {
+            d = qp_lo[j];
+        } else {
+            d = qp_hi[j];
+        }
+        var cp_prev: real = 0.0;
+        var dp_prev: real = 0.0;
+        if j > 0u {
+            cp_prev = qp_c_prime[j - 1u];
+            dp_prev = qp_d_prime[j - 1u];
+        }
+        let denom = b - a * cp_prev;
+        qp_c_prime[j] = c / denom;
+        qp_d_prime[j] = (d - a * dp_prev) / denom;
+    }
+    qp_x[N_LAYERS - 1u] = qp_d_prime[N_LAYERS - 1u];
+    for (var jj = 1u; jj < N_LAYERS; jj++) {
+        let j = N_LAYERS - 1u - jj;
+        qp_x[j] = qp_d_prime[j] - qp_c_prime[j] * qp_x[j + 1u];
+    }
+}
+
+/// column_solve::solve of the private QP (qp_*) into qp_x; qp_set holds the initial guess and
+/// returns the final one. Returns (active-set passes, 1 if projected Gauss–Seidel finished it).
+fn column_solve() -> vec2<u32> {
+    var passes = 0u;
+    let scale = column_solve_scale();
+    // Relative tolerances: the KKT signs are decided beyond round-off of the solve.
+    let x_tol = 64.0 * REAL_EPSILON * scale.x;
+    let r_tol = 64.0 * REAL_EPSILON * scale.y;
+    for (var j = 0u; j < N_LAYERS; j++) {
+        if qp_lo[j] == qp_hi[j] {
+            qp_set[j] = AT_LO;
+        }
+    }
+    var pass_index = 0u;
+    for (; pass_index < COLUMN_MAX_PASSES; pass_index++) {
+        passes += 1u;
+        thomas_on_free_set();
+        var changed = false;
+        for (var j = 0u; j < N_LAYERS; j++) {
+            let fixed = qp_lo[j] == qp_hi[j];
+            let at = qp_set[j];
+            if at == FREE {
+                if qp_x[j] < qp_lo[j] - x_tol {
+                    qp_set[j] = AT_LO;
+                    changed = true;
+                } else if qp_x[j] > qp_hi[j] + x_tol {
+                    qp_set[j] = AT_HI;
+                    changed = true;
+                }
+            } else if at == AT_LO && !fixed {
+                if column_residual(j) < -r_tol {
+                    qp_set[j] = FREE;
+                    changed = true;
+                }
+            } else if at == AT_HI {
+                if column_residual(j) > r_tol {
+                    qp_set[j] = FREE;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            column_clamp();
+            return vec2<u32>(passes, 0u);
+        }
+    }
+    note_loop_cut(pass_index < COLUMN_MAX_PASSES);
+    projected_gauss_seidel(r_tol);
+    return vec2<u32>(passes, 1u);
+}
+
+/// column_solve.rs clamp.
+fn column_clamp() {
+    for (var j = 0u; j < N_LAYERS; j++) {
+        qp_x[j] = min(max(qp_x[j], qp_lo[j]), qp_hi[j]);
+    }
+}
+
+/// column_solve.rs projected_gauss_seidel: from the current x until no unknown moves by more
+/// than the tolerance.
+fn projected_gauss_seidel(r_tol: real) {
+    var sweep = 0u;
+    var converged = false;
+    for (; sweep < FALLBACK_SWEEPS; sweep++) {
+        var largest: real = 0.0;
+        for (var j = 0u; j < N_LAYERS; j++) {
+            let r = column_residual(j);
+            let new_x = min(max(qp_x[j] - r / qp_diag[j], qp_lo[j]), qp_hi[j]);
+            largest = max(largest, abs(new_x - qp_x[j]) * qp_diag[j]);
+            qp_x[j] = new_x;
+        }
+        if largest <= r_tol {
+            converged = true;
+            break;
+        }
+    }
+    note_loop_cut(!converged && sweep < FALLBACK_SWEEPS);
+}
+
+// ------------------------------------------------ implicit feed step (src/model/feed.rs)
+
+/// feed.rs TroughSurface: the trough's start-of-step position, predicted end-of-step velocity.
+struct TroughSurface {
+    y: real,
+    vy: real,
+    alpha: real,
+    valpha: real,
+    vx: real,
+}
+
+/// FeedConsts::elastic_force: k_s δ^p of a penetration δ > 0.
+fn feed_elastic_force(delta: real) -> real {
+    if p.exponent == 1.0 {
+        return p.stiffness * delta;
+    }
+    return p.stiffness * real_pow(delta, p.exponent);
+}
+
+/// Guess of the active set from a start-of-step rate (feed.rs RATE_GUESS_TOLERANCE).
+fn rate_guess(rate: real, positive: u32, negative: u32) -> u32 {
+    if rate > RATE_GUESS_TOLERANCE {
+        return positive;
+    } else if rate < -RATE_GUESS_TOLERANCE {
+        return negative;
+    }
+    return FREE;
+}
+
+/// FeedConsts::implicit_step: one implicit (Moreau–Jean type) step of every column, the normal
+/// law and Coulomb friction solved as set-valued laws in the end-of-step velocities. With
+/// `commit` false the layer state is left as it was (a trial pass). Returns the reaction on the
+/// trough as generalised forces on (x, y, α); adds the solves' passes and fallbacks to st.
+fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<real, 3> {
+    let m = p.layer_mass;
+    let m_over_dt = m / dt;
+    let dt_over_m = dt / m;
+    let surface_xi_dot = trough.vx - p.trough_height * trough.valpha;
+    var r = array<real, 3>(0.0, 0.0, 0.0);
+    for (var j = 0u; j < N_LAYERS; j++) {
+        qp_diag[j] = select(real(2.0), real(1.0), j == 0u);
+        qp_off[j] = -1.0;
+    }
+    // The implicit dashpot adds m/(c dt) to the diagonal (see docs/MODEL-NOTES.md).
+    let dashpot = p.contact_law == 1u && p.damping > 0.0;
+    var kappa: real = 0.0;
+    if dashpot {
+        kappa = m / (p.damping * dt);
+        for (var j = 0u; j < N_LAYERS; j++) {
+            qp_diag[j] += kappa;
+        }
+    }
+    for (var k = 0u; k < N_COLUMNS; k++) {
+        // Params::column_arm.
+        let arm = (real(k) - p.arm_centre) * p.column_spacing;
+        let base = k * N_LAYERS;
+        let surface_eta = trough.y + arm * trough.alpha;
+        let surface_eta_dot = trough.vy + arm * trough.valpha;
+        // Normal problem: δ̇⁺ = c − (dt/m) L F with c from the contact-free prediction.
+        for (var j = 0u; j < N_LAYERS; j++) {
+            let i = base + j;
+            var below_eta: real = surface_eta;
+            var below_rate_now: real = surface_eta_dot;
+            var below_free: real = surface_eta_dot;
+            if j > 0u {
+                below_eta = eta[i - 1u];
+                below_rate_now = eta_dot[i - 1u];
+                below_free = eta_dot[i - 1u] - p.gravity * dt;
+            }
+            let delta = below_eta - eta[i];
+            let c = below_free - (eta_dot[i] - p.gravity * dt);
+            let rate_now = below_rate_now - eta_dot[i];
+            var elastic: real = 0.0;
+            if delta > 0.0 {
+                elastic = feed_elastic_force(delta);
+            }
+            if delta <= 0.0 {
+                qp_lo[j] = 0.0;
+                qp_hi[j] = 0.0;
+                qp_rhs[j] = c * m_over_dt;
+            } else if dashpot {
+                qp_lo[j] = 0.0;
+                qp_hi[j] = REAL_UNBOUNDED;
+                qp_rhs[j] = kappa * elastic + c * m_over_dt;
+            } else if p.contact_law == 1u {
+                qp_lo[j] = elastic;
+                qp_hi[j] = elastic;
+                qp_rhs[j] = c * m_over_dt;
+            } else {
+                qp_lo[j] = p.restitution_sq * elastic;
+                qp_hi[j] = elastic;
+                qp_rhs[j] = c * m_over_dt;
+            }
+            qp_set[j] = rate_guess(rate_now, AT_HI, AT_LO);
+            if dashpot && delta > 0.0 {
+                qp_set[j] = FREE;
+            }
+        }
+        var rep = column_solve();
+        st.solves += 1u;
+        st.passes += rep.x;
+        st.fallbacks += rep.y;
+        col_normal = qp_x;
+        // Tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
+        for (var j = 0u; j < N_LAYERS; j++) {
+            qp_diag[j] = select(real(2.0), real(1.0), j == 0u);
+        }
+        for (var j = 0u; j < N_LAYERS; j++) {
+            let i = base + j;
+            var below: real = surface_xi_dot;
+            if j > 0u {
+                below = xi_dot[i - 1u];
+            }
+            let slip_free = xi_dot[i] - below;
+            let bound = p.friction * col_normal[j];
+            qp_lo[j] = -bound;
+            qp_hi[j] = bound;
+            qp_rhs[j] = -slip_free * m_over_dt;
+            qp_set[j] = rate_guess(slip_free, AT_LO, AT_HI);
+        }
+        rep = column_solve();
+        st.solves += 1u;
+        st.passes += rep.x;
+        st.fallbacks += rep.y;
+        col_tangential = qp_x;
+        if dashpot {
+            for (var j = 0u; j < N_LAYERS; j++) {
+                qp_diag[j] += kappa;
+            }
+        }
+        // New velocities from the interface forces, positions from the new velocities.
+        if commit {
+            for (var j = 0u; j < N_LAYERS; j++) {
+                let i = base + j;
+                var f_above: real = 0.0;
+                var t_above: real = 0.0;
+                if j + 1u < N_LAYERS {
+                    f_above = col_normal[j + 1u];
+                    t_above = col_tangential[j + 1u];
+                }
+                eta_dot[i] += dt * (-p.gravity) + dt_over_m * (col_normal[j] - f_above);
+                xi_dot[i] += dt_over_m * (col_tangential[j] - t_above);
+                eta[i] += eta_dot[i] * dt;
+                xi[i] += xi_dot[i] * dt;
+            }
+        }
+        r[0] -= col_tangential[0];
+        r[1] -= col_normal[0];
+        r[2] += p.trough_height * col_tangential[0] - arm * col_normal[0];
+    }
+    return r;
+}
+
 // ---------------------------------------------------- conveyor (src/model/conveyor.rs)
 
 /// Conveyor::accelerations at the current state into acc_body / eta_acc / xi_acc.
@@ -358,9 +703,9 @@ fn wrap_angle() {
     }
 }
 
-/// Conveyor::step with Scheme::SymplecticEuler and a constant ω_ss (DriveInput::constant, so
-/// the prescribed φ̈ = (ω_ss − ω_ss)/dt is 0), then wrap_angle.
-fn conveyor_step(dt: real) {
+/// Conveyor::step_symplectic_euler (Scheme::Explicit) with a constant ω_ss
+/// (DriveInput::constant, so the prescribed φ̈ = (ω_ss − ω_ss)/dt is 0).
+fn conveyor_step_symplectic_euler(dt: real) {
     conveyor_accelerations(p.omega_ss, 0.0);
     for (var i = 0u; i < 6u; i++) {
         v[i] += acc_body[i] * dt;
@@ -376,6 +721,74 @@ fn conveyor_step(dt: real) {
             xi_dot[i] += xi_acc[i] * dt;
             xi[i] += xi_dot[i] * dt;
         }
+    }
+}
+
+/// Conveyor::body_forces_without_feed: rows 1–6 of the generalised force without the feed.
+fn body_forces_without_feed(phi_sin: real, phi_cos: real) -> array<real, 6> {
+    let susp = body_suspension_forces();
+    let unb = body_unbalance_forces(phi_sin, phi_cos, v[PHI]);
+    let elim = eliminator_forces();
+    return array<real, 6>(susp[0] + unb[0], susp[1] + unb[1], susp[2], 0.0, elim[0], elim[1]);
+}
+
+/// The body accelerations of step_implicit's `body_acc` closure: base forces plus a feed
+/// reaction, through body_solve with the drive of the step (`torque` for the motor, the
+/// prescribed φ̈ = 0 for the kinematic drive).
+fn implicit_body_acc(base: array<real, 6>, rf: array<real, 3>, phi_sin: real, phi_cos: real, torque: real) -> array<real, 6> {
+    var g = base;
+    g[X] += rf[0];
+    g[Y] += rf[1];
+    g[ALPHA] += rf[2];
+    if p.drive == 0u {
+        return body_solve(phi_sin, phi_cos, g, true, torque);
+    }
+    return body_solve(phi_sin, phi_cos, g, false, 0.0);
+}
+
+/// step_implicit's `trough_at`: start-of-step position, end-of-step velocity predicted with
+/// the body accelerations `a`.
+fn trough_at(a: array<real, 6>, dt: real) -> TroughSurface {
+    return TroughSurface(q[Y], v[Y] + a[Y] * dt, q[ALPHA], v[ALPHA] + a[ALPHA] * dt, v[X] + a[X] * dt);
+}
+
+/// Conveyor::step_implicit with coupled = false (Scheme::Implicit) and a constant ω_ss: the
+/// trial pass predicts the trough with the previous step's reaction and changes nothing, the
+/// last of IMPLICIT_PASSES passes commits with the trial's reaction.
+fn conveyor_step_implicit(dt: real) {
+    let sc = real_sin_cos(q[PHI]);
+    let phi_sin = sc.x;
+    let phi_cos = sc.y;
+    let base = body_forces_without_feed(phi_sin, phi_cos);
+    var torque: real = 0.0;
+    if p.drive == 0u {
+        torque = motor_torque(p.omega_ss, v[PHI]);
+    }
+    var rf = array<real, 3>(0.0, 0.0, 0.0);
+    if p.has_feed != 0u {
+        var guess = reaction;
+        for (var t = 0u; t + 1u < IMPLICIT_PASSES; t++) {
+            guess = feed_implicit_step(trough_at(implicit_body_acc(base, guess, phi_sin, phi_cos, torque), dt), dt, false);
+        }
+        rf = feed_implicit_step(trough_at(implicit_body_acc(base, guess, phi_sin, phi_cos, torque), dt), dt, true);
+        reaction = rf;
+    }
+    acc_body = implicit_body_acc(base, rf, phi_sin, phi_cos, torque);
+    for (var i = 0u; i < 6u; i++) {
+        v[i] += acc_body[i] * dt;
+        q[i] += v[i] * dt;
+    }
+    if p.drive == 1u {
+        v[PHI] = p.omega_ss;
+    }
+}
+
+/// Conveyor::step with the scheme of run.scheme, then wrap_angle.
+fn conveyor_step(dt: real) {
+    if run.scheme == SCHEME_IMPLICIT {
+        conveyor_step_implicit(dt);
+    } else {
+        conveyor_step_symplectic_euler(dt);
     }
     wrap_angle();
 }
@@ -482,6 +895,9 @@ fn load_state(idx: u32) {
         xi[i] = state[(12u + 2u * LAYERS_TOTAL + i) * n + idx];
         xi_dot[i] = state[(12u + 3u * LAYERS_TOTAL + i) * n + idx];
     }
+    for (var r = 0u; r < 3u; r++) {
+        reaction[r] = state[(12u + 4u * LAYERS_TOTAL + r) * n + idx];
+    }
 }
 
 fn store_state(idx: u32) {
@@ -495,6 +911,9 @@ fn store_state(idx: u32) {
         state[(12u + LAYERS_TOTAL + i) * n + idx] = eta_dot[i];
         state[(12u + 2u * LAYERS_TOTAL + i) * n + idx] = xi[i];
         state[(12u + 3u * LAYERS_TOTAL + i) * n + idx] = xi_dot[i];
+    }
+    for (var r = 0u; r < 3u; r++) {
+        state[(12u + 4u * LAYERS_TOTAL + r) * n + idx] = reaction[r];
     }
 }
 
@@ -515,7 +934,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let dt = run.dt;
     let collect = (run.flags & FLAG_STATS) != 0u;
     let check = (run.flags & FLAG_CHECK) != 0u;
-    for (var s = 0u; s < run.step_count; s++) {
+    var s = 0u;
+    for (; s < run.step_count; s++) {
         let step = run.first_step + s + 1u;
         conveyor_step(dt);
         if collect && step > run.n_settle {
@@ -529,6 +949,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             }
         }
     }
+    note_loop_cut(s < run.step_count && st.status == 0u);
     store_state(idx);
     stats[idx] = st;
 }

@@ -12,6 +12,16 @@ const REAL_IS_F64: bool = false;
 
 const TAU: real = 6.283185307179586;
 
+/// The precision's machine epsilon (f32::EPSILON): the column solve's tolerances
+/// (src/model/column_solve.rs uses f64::EPSILON) scale with it.
+const REAL_EPSILON: real = 1.1920928955078125e-7;
+
+/// Stands for +∞ as the open upper bound of a column-solve unknown (f64::INFINITY on the CPU):
+/// naga rejects infinities in constants, and a computed ∞ could be folded by fast-math
+/// compilers. Far beyond any force of a non-diverging instance; the solve treats bounds with
+/// |b| >= REAL_UNBOUNDED as infinite (column_solve_scale), so the tolerances are the CPU's.
+const REAL_UNBOUNDED: real = 1e30;
+
 const SC_INV_PIO2: f32 = 0.6366197723675814;
 const SC_PIO2_1: f32 = 1.5703125;
 const SC_PIO2_2: f32 = 4.837512969970703125e-4;

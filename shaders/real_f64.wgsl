@@ -14,6 +14,16 @@ const REAL_IS_F64: bool = true;
 
 const TAU: real = 6.283185307179586;
 
+/// The precision's machine epsilon (f64::EPSILON): the column solve's tolerances
+/// (src/model/column_solve.rs uses f64::EPSILON) scale with it.
+const REAL_EPSILON: real = 2.220446049250313e-16;
+
+/// Stands for +∞ as the open upper bound of a column-solve unknown (f64::INFINITY on the CPU):
+/// naga rejects infinities in constants, and a computed ∞ could be folded by fast-math
+/// compilers. Far beyond any force of a non-diverging instance; the solve treats bounds with
+/// |b| >= REAL_UNBOUNDED as infinite (column_solve_scale), so the tolerances are the CPU's.
+const REAL_UNBOUNDED: real = 1e300;
+
 const SC_INV_PIO2: f64 = 6.36619772367581382433e-01;
 const SC_PIO2_1: f64 = 1.57079632673412561417e+00;
 const SC_PIO2_1T: f64 = 6.07710050650619224932e-11;

@@ -4,9 +4,14 @@
 //! and passes, unless VIBROMAP_REQUIRE_GPU=1 (CI), where it fails. The f64 tests likewise skip
 //! on adapters without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1. Any Vulkan driver will do;
 //! Mesa's lavapipe (llvmpipe, a CPU implementation) runs all of this in a few seconds.
+//!
+//! Every twin test runs both schemes the kernel implements: `Scheme::Implicit` (the default) and
+//! `Scheme::Explicit`, each at its own step (SCHEMES).
 
 use std::f64::consts::TAU;
 use std::sync::OnceLock;
+use vibromap::engine::cpu::DEFAULT_DT_IMPLICIT;
+use vibromap::engine::gpu::GpuError;
 use vibromap::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use vibromap::engine::{run_instance, RunSpec, Stats, Timing};
 use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
@@ -73,7 +78,22 @@ fn instance(
     }
 }
 
-/// Both contact laws, both drives, both feed masses, non-zero φ0, p = 1.5 and an empty trough.
+/// Body geometry with every asymmetric term switched on: h != 0 (trough height), H != 0 (hitch
+/// height), l1 != l2 and eliminator angles other than 45°/135°, so that swapped or dropped terms
+/// cannot pass.
+fn asymmetric(mut i: GpuInstance) -> GpuInstance {
+    let b = &mut i.params.body;
+    b.trough_height = 0.08;
+    b.hitch_height = -0.05;
+    b.support_left = 0.45;
+    b.support_right = 0.6;
+    i.params.eliminators.beta1_deg = 38.0;
+    i.params.eliminators.beta2_deg = 128.0;
+    i
+}
+
+/// Both contact laws, both drives, both feed masses, non-zero φ0, p = 1.5, an empty trough and
+/// an asymmetric body.
 fn short_horizon_set() -> Vec<GpuInstance> {
     let mut v = vec![
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
@@ -104,16 +124,37 @@ fn short_horizon_set() -> Vec<GpuInstance> {
     hertz.params.feed.exponent = 1.5;
     hertz.params.feed.stiffness = 1e10;
     v.push(hertz);
+    v.push(asymmetric(instance(
+        134.0,
+        15.0,
+        ContactLaw::Paper,
+        DriveKind::Motor,
+        3.3,
+    )));
+    v.push(asymmetric(instance(
+        137.0,
+        15.0,
+        ContactLaw::SpringDashpot,
+        DriveKind::Kinematic,
+        0.4,
+    )));
     v
 }
 
-fn cpu_steps(inst: &GpuInstance, dt: f64, steps: u32) -> State {
+/// The schemes the kernel runs, each with its step and the steps of the short horizon
+/// (30 ms, a few vibration periods with the feed taking off and landing).
+const SCHEMES: [(Scheme, f64, u32); 2] = [
+    (Scheme::Implicit, DEFAULT_DT_IMPLICIT, 940),
+    (Scheme::Explicit, DT, 3000),
+];
+
+fn cpu_steps(inst: &GpuInstance, scheme: Scheme, dt: f64, steps: u32) -> State {
     let c = Conveyor::new(&inst.params);
     let mut s = c.initial_state(inst.omega_ss, inst.phi0);
     let mut scratch = c.scratch();
     for _ in 0..steps {
         c.step(
-            Scheme::Explicit,
+            scheme,
             &mut s,
             &mut scratch,
             dt,
@@ -144,6 +185,10 @@ fn state_error(g: &State, c: &State) -> [f64; 5] {
             .max(rel(gf.xi[j], cf.xi[j], 1e-4))
             .max(rel(gf.xi_dot[j], cf.xi_dot[j], 1e-2));
     }
+    // The implicit step's reaction (N, N·m), with a floor of 1 N.
+    for r in 0..3 {
+        e[4] = e[4].max(rel(gf.reaction[r], cf.reaction[r], 1.0));
+    }
     e
 }
 
@@ -170,8 +215,8 @@ fn scaled_error(g: &State, c: &State) -> [f64; 3] {
     ]
 }
 
+/// Step of the explicit scheme in these tests.
 const DT: f64 = 1e-5;
-const SHORT_STEPS: u32 = 3000;
 
 #[test]
 fn f64_state_equals_the_cpu_reference_to_round_off_over_a_short_horizon() {
@@ -180,29 +225,34 @@ fn f64_state_equals_the_cpu_reference_to_round_off_over_a_short_horizon() {
         return;
     }
     let set = short_horizon_set();
-    let gpu = e.run_steps(&set, DT, SHORT_STEPS, Precision::F64).unwrap();
-    let mut worst = [0.0f64; 5];
-    for (i, inst) in set.iter().enumerate() {
-        let cpu = cpu_steps(inst, DT, SHORT_STEPS);
-        let err = state_error(&gpu[i], &cpu);
-        eprintln!(
-            "f64 instance {i}: body q {:.1e}, body v {:.1e}, phi {:.1e}, phidot {:.1e}, feed {:.1e}",
-            err[0], err[1], err[2], err[3], err[4]
-        );
-        for k in 0..5 {
-            worst[k] = worst[k].max(err[k]);
+    for (scheme, dt, steps) in SCHEMES {
+        let gpu = e
+            .run_steps(&set, dt, steps, scheme, Precision::F64)
+            .unwrap();
+        let mut worst = [0.0f64; 5];
+        for (i, inst) in set.iter().enumerate() {
+            let cpu = cpu_steps(inst, scheme, dt, steps);
+            let err = state_error(&gpu[i], &cpu);
+            eprintln!(
+                "f64 {} instance {i}: body q {:.1e}, body v {:.1e}, phi {:.1e}, phidot {:.1e}, feed {:.1e}",
+                scheme.name(), err[0], err[1], err[2], err[3], err[4]
+            );
+            for k in 0..5 {
+                worst[k] = worst[k].max(err[k]);
+            }
         }
-    }
-    // Measured on llvmpipe: ≤ 1e-13 in every group (docs/GPU.md).
-    for (k, name) in ["body positions", "body velocities", "phi", "phidot", "feed"]
-        .iter()
-        .enumerate()
-    {
-        assert!(
-            worst[k] < 1e-9,
-            "f64 {name}: relative difference {:.2e} > 1e-9",
-            worst[k]
-        );
+        // Measured on llvmpipe: ≤ 1e-13 in every group (docs/GPU.md).
+        for (k, name) in ["body positions", "body velocities", "phi", "phidot", "feed"]
+            .iter()
+            .enumerate()
+        {
+            assert!(
+                worst[k] < 1e-9,
+                "f64 {} {name}: relative difference {:.2e} > 1e-9",
+                scheme.name(),
+                worst[k]
+            );
+        }
     }
 }
 
@@ -210,51 +260,71 @@ fn f64_state_equals_the_cpu_reference_to_round_off_over_a_short_horizon() {
 fn f32_state_stays_within_its_bound_over_a_short_horizon() {
     let Some(e) = engine() else { return };
     let set = short_horizon_set();
-    let gpu = e.run_steps(&set, DT, SHORT_STEPS, Precision::F32).unwrap();
-    let mut worst = [0.0f64; 4];
-    for (i, inst) in set.iter().enumerate() {
-        let cpu = cpu_steps(inst, DT, SHORT_STEPS);
-        let s = scaled_error(&gpu[i], &cpu);
-        let phi = state_error(&gpu[i], &cpu)[2] * TAU;
-        eprintln!(
-            "f32 instance {i}: body q {:.1e}, body v {:.1e} (of their scales), phidot {:.1e}, phi {:.1e} rad",
-            s[0], s[1], s[2], phi
-        );
-        for k in 0..3 {
-            worst[k] = worst[k].max(s[k]);
+    for (scheme, dt, steps) in SCHEMES {
+        let gpu = e
+            .run_steps(&set, dt, steps, scheme, Precision::F32)
+            .unwrap();
+        let mut worst = [0.0f64; 4];
+        for (i, inst) in set.iter().enumerate() {
+            let cpu = cpu_steps(inst, scheme, dt, steps);
+            let s = scaled_error(&gpu[i], &cpu);
+            let phi = state_error(&gpu[i], &cpu)[2] * TAU;
+            eprintln!(
+                "f32 {} instance {i}: body q {:.1e}, body v {:.1e} (of their scales), phidot {:.1e}, phi {:.1e} rad",
+                scheme.name(), s[0], s[1], s[2], phi
+            );
+            for k in 0..3 {
+                worst[k] = worst[k].max(s[k]);
+            }
+            worst[3] = worst[3].max(phi);
         }
-        worst[3] = worst[3].max(phi);
+        // Measured on llvmpipe (docs/GPU.md), explicit: ≤ 5e-5, 2e-4, 6e-6 and 3e-4 rad;
+        // implicit: ≤ 5e-5, 2e-4, 6e-6 and 3e-4 rad; bounds 10x that.
+        let name = scheme.name();
+        assert!(
+            worst[0] < 5e-4,
+            "f32 {name} body positions off by {:.2e} of their scale",
+            worst[0]
+        );
+        assert!(
+            worst[1] < 2e-3,
+            "f32 {name} body velocities off by {:.2e} of their scale",
+            worst[1]
+        );
+        assert!(
+            worst[2] < 6e-5,
+            "f32 {name} phidot off by {:.2e} relative",
+            worst[2]
+        );
+        assert!(
+            worst[3] < 3e-3,
+            "f32 {name} phi off by {:.2e} rad",
+            worst[3]
+        );
     }
-    // Measured on llvmpipe (docs/GPU.md): ≤ 5e-5, 2e-4, 6e-6 and 3e-4 rad; bounds 10x that.
-    assert!(
-        worst[0] < 5e-4,
-        "f32 body positions off by {:.2e} of their scale",
-        worst[0]
-    );
-    assert!(
-        worst[1] < 2e-3,
-        "f32 body velocities off by {:.2e} of their scale",
-        worst[1]
-    );
-    assert!(
-        worst[2] < 6e-5,
-        "f32 phidot off by {:.2e} relative",
-        worst[2]
-    );
-    assert!(worst[3] < 3e-3, "f32 phi off by {:.2e} rad", worst[3]);
 }
 
-fn tiny_timing() -> Timing {
+/// The protocol with `t_settle` = `t_average` = `t` s for `scheme` at its step of SCHEMES,
+/// from rest and without steady-state detection (what the kernel runs).
+fn timing(scheme: Scheme, t: f64) -> Timing {
+    let dt = SCHEMES.iter().find(|s| s.0 == scheme).unwrap().1;
     Timing {
-        dt: DT,
-        t_settle: 0.2,
-        t_average: 0.2,
-        scheme: vibromap::model::Scheme::Explicit,
+        dt,
+        t_settle: t,
+        t_average: t,
+        scheme,
+        start: vibromap::linear::warm_start::Start::Rest,
+        settle_window: 0.0,
     }
+}
+
+/// The tiny protocol: 0.2 s + 0.2 s.
+fn tiny_timing(scheme: Scheme) -> Timing {
+    timing(scheme, 0.2)
 }
 
 fn tiny_study() -> Vec<GpuInstance> {
-    vec![
+    let mut v = vec![
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
         instance(
             138.0,
@@ -271,7 +341,15 @@ fn tiny_study() -> Vec<GpuInstance> {
             DriveKind::Kinematic,
             4.0,
         ),
-    ]
+    ];
+    v.push(asymmetric(instance(
+        134.0,
+        15.0,
+        ContactLaw::Paper,
+        DriveKind::Motor,
+        3.3,
+    )));
+    v
 }
 
 fn cpu_stats(set: &[GpuInstance], timing: &Timing) -> Vec<Stats> {
@@ -346,7 +424,14 @@ fn assert_statistically_equal(tag: &str, g: &Stats, c: &Stats, amp_rel: f64, phi
 #[test]
 fn protocol_statistics_agree_with_the_cpu_on_a_tiny_study() {
     let Some(e) = engine() else { return };
-    let timing = tiny_timing();
+    for (scheme, _, _) in SCHEMES {
+        protocol_statistics_agree(e, scheme);
+    }
+}
+
+fn protocol_statistics_agree(e: &GpuEngine, scheme: Scheme) {
+    let name = scheme.name();
+    let timing = tiny_timing(scheme);
     let set = tiny_study();
     let cpu = cpu_stats(&set, &timing);
     let mut calls = Vec::new();
@@ -366,7 +451,7 @@ fn protocol_statistics_agree_with_the_cpu_on_a_tiny_study() {
     );
     for (i, (g, c)) in f32.iter().zip(&cpu).enumerate() {
         // f32: amplitudes measured within 0.3 %, phidot within 5e-6 (docs/GPU.md).
-        assert_statistically_equal(&format!("f32 instance {i}"), g, c, 0.02, 5e-5);
+        assert_statistically_equal(&format!("f32 {name} instance {i}"), g, c, 0.02, 5e-5);
     }
     if !has_f64(e) {
         return;
@@ -375,7 +460,7 @@ fn protocol_statistics_agree_with_the_cpu_on_a_tiny_study() {
         .run_protocol(&set, &timing, Precision::F64, &mut |_, _| {})
         .unwrap();
     for (i, (g, c)) in f64.iter().zip(&cpu).enumerate() {
-        assert_statistically_equal(&format!("f64 instance {i}"), g, c, 0.02, 1e-5);
+        assert_statistically_equal(&format!("f64 {name} instance {i}"), g, c, 0.02, 1e-5);
     }
 }
 
@@ -384,10 +469,24 @@ fn protocol_statistics_agree_with_the_cpu_on_a_tiny_study() {
 #[test]
 fn f64_protocol_equals_the_cpu_to_round_off_for_smooth_dynamics() {
     let Some(e) = engine() else { return };
-    let timing = tiny_timing();
+    for (scheme, _, _) in SCHEMES {
+        smooth_protocol_agrees(e, scheme);
+    }
+}
+
+fn smooth_protocol_agrees(e: &GpuEngine, scheme: Scheme) {
+    let name = scheme.name();
+    let timing = tiny_timing(scheme);
     let set = vec![
         instance(133.2, 0.0, ContactLaw::Paper, DriveKind::Motor, 0.5),
         instance(150.0, 0.0, ContactLaw::Paper, DriveKind::Kinematic, 5.0),
+        asymmetric(instance(
+            140.0,
+            0.0,
+            ContactLaw::Paper,
+            DriveKind::Motor,
+            2.0,
+        )),
     ];
     let cpu = cpu_stats(&set, &timing);
     let f32 = e
@@ -404,12 +503,12 @@ fn f64_protocol_equals_the_cpu_to_round_off_for_smooth_dynamics() {
         .into_iter()
         .fold(0.0, f64::max);
         eprintln!(
-            "f32 smooth instance {i}: amplitudes {worst:.1e}, phidot {:.1e}",
+            "f32 {name} smooth instance {i}: amplitudes {worst:.1e}, phidot {:.1e}",
             rel(g.phidot_mean, c.phidot_mean)
         );
         assert!(
             worst < 1e-3 && rel(g.phidot_mean, c.phidot_mean) < 1e-5,
-            "f32 smooth instance {i}: {g:?} vs {c:?}"
+            "f32 {name} smooth instance {i}: {g:?} vs {c:?}"
         );
         assert_eq!(g.velocity_mean, 0.0);
     }
@@ -446,11 +545,11 @@ fn f64_protocol_equals_the_cpu_to_round_off_for_smooth_dynamics() {
             .iter()
             .map(|(_, a, b)| rel(*a, *b))
             .fold(0.0, f64::max);
-        eprintln!("f64 smooth instance {i}: largest relative difference {worst:.1e}");
-        for (name, a, b) in fields {
+        eprintln!("f64 {name} smooth instance {i}: largest relative difference {worst:.1e}");
+        for (field, a, b) in fields {
             assert!(
                 rel(a, b) < 1e-9,
-                "f64 smooth instance {i}: {name} {a} vs CPU {b}"
+                "f64 {name} smooth instance {i}: {field} {a} vs CPU {b}"
             );
         }
         assert_eq!(g.settled, c.settled);
@@ -460,12 +559,13 @@ fn f64_protocol_equals_the_cpu_to_round_off_for_smooth_dynamics() {
 #[test]
 fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
     let Some(e) = engine() else { return };
-    let timing = Timing {
-        dt: DT,
-        t_settle: 0.02,
-        t_average: 0.02,
-        scheme: vibromap::model::Scheme::Explicit,
-    };
+    for (scheme, _, _) in SCHEMES {
+        diverging_instance_is_flagged(e, scheme);
+    }
+}
+
+fn diverging_instance_is_flagged(e: &GpuEngine, scheme: Scheme) {
+    let timing = timing(scheme, 0.02);
     let mut set = vec![
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
         instance(
@@ -488,7 +588,8 @@ fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
     assert_eq!(
         diverged,
         [false, true, false, true],
-        "the CPU reference diverges on instances 1 and 3"
+        "{}: the CPU reference diverges on instances 1 and 3",
+        scheme.name()
     );
     for precision in [Precision::F32, Precision::F64] {
         if precision == Precision::F64 && !e.supports_f64() {
@@ -500,11 +601,16 @@ fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
         for i in [1, 3] {
             assert!(
                 st[i].diverged && st[i].velocity_mean.is_nan(),
-                "{precision:?}: instance {i} must be flagged diverged"
+                "{precision:?} {}: instance {i} must be flagged diverged",
+                scheme.name()
             );
         }
         for i in [0, 2] {
-            assert!(!st[i].diverged, "{precision:?}: instance {i} diverged");
+            assert!(
+                !st[i].diverged,
+                "{precision:?} {}: instance {i} diverged",
+                scheme.name()
+            );
             assert!(
                 st[i].velocity_mean.is_finite() && st[i].amp_y > 0.0,
                 "{precision:?}: instance {i}: {:?}",
@@ -519,13 +625,14 @@ fn a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes() {
 #[test]
 fn dispatch_length_buffer_split_and_grid_shape_do_not_change_results() {
     let Some(_) = engine() else { return };
-    let Some(mut e) = new_engine() else { return };
-    let timing = Timing {
-        dt: DT,
-        t_settle: 0.01,
-        t_average: 0.01,
-        scheme: vibromap::model::Scheme::Explicit,
-    };
+    for (scheme, _, _) in SCHEMES {
+        let Some(e) = new_engine() else { return };
+        dispatching_does_not_change_results(e, scheme);
+    }
+}
+
+fn dispatching_does_not_change_results(mut e: GpuEngine, scheme: Scheme) {
+    let timing = timing(scheme, 0.01);
     let set: Vec<GpuInstance> = (0..300)
         .map(|i| {
             let law = if i % 2 == 0 {
@@ -553,8 +660,9 @@ fn dispatch_length_buffer_split_and_grid_shape_do_not_change_results() {
         .run_protocol(&set, &timing, Precision::F32, &mut |_, _| dispatches += 1)
         .unwrap();
     assert!(
-        dispatches >= 7,
-        "2000 steps in dispatches of at most 333 steps"
+        dispatches as u64 >= timing.total_steps().div_ceil(333),
+        "{} steps in dispatches of at most 333 steps",
+        timing.total_steps()
     );
     e.set_max_instances_per_buffer(usize::MAX);
     e.set_workgroups_per_dimension_for_tests(2);
@@ -562,8 +670,15 @@ fn dispatch_length_buffer_split_and_grid_shape_do_not_change_results() {
         .run_protocol(&set, &timing, Precision::F32, &mut |_, _| {})
         .unwrap();
     for i in 0..set.len() {
-        assert_eq!(reference[i], split[i], "instance {i}: split run differs");
-        assert_eq!(reference[i], grid[i], "instance {i}: 2-D grid run differs");
+        let name = scheme.name();
+        assert_eq!(
+            reference[i], split[i],
+            "{name} instance {i}: split run differs"
+        );
+        assert_eq!(
+            reference[i], grid[i],
+            "{name} instance {i}: 2-D grid run differs"
+        );
     }
 }
 
@@ -573,17 +688,79 @@ fn batches_must_share_the_feed_shape_and_f64_needs_the_feature() {
     let mut set = tiny_study();
     set[2].params.feed.layers = 3;
     let err = e
-        .run_protocol(&set, &tiny_timing(), Precision::F32, &mut |_, _| {})
+        .run_protocol(
+            &set,
+            &tiny_timing(Scheme::Implicit),
+            Precision::F32,
+            &mut |_, _| {},
+        )
         .unwrap_err();
     assert!(err.to_string().contains("columns x layers"), "{err}");
     assert!(!err.to_string().contains('\n'));
     if !e.supports_f64() {
         let err = e
-            .run_steps(&tiny_study(), DT, 1, Precision::F64)
+            .run_steps(&tiny_study(), DT, 1, Scheme::Implicit, Precision::F64)
             .unwrap_err();
         assert!(
             matches!(err, vibromap::engine::gpu::GpuError::NoF64(_)),
             "{err}"
         );
     }
+}
+
+#[test]
+fn schemes_the_kernel_lacks_are_refused() {
+    let Some(e) = engine() else { return };
+    for scheme in [Scheme::ImplicitCoupled, Scheme::Rk4] {
+        let mut t = tiny_timing(Scheme::Implicit);
+        t.scheme = scheme;
+        let err = e
+            .run_protocol(&tiny_study(), &t, Precision::F32, &mut |_, _| {})
+            .unwrap_err();
+        assert!(matches!(err, GpuError::Invalid(_)), "{err}");
+        assert!(err.to_string().contains(scheme.name()), "{err}");
+        let err = e
+            .run_steps(&tiny_study(), DT, 1, scheme, Precision::F32)
+            .unwrap_err();
+        assert!(matches!(err, GpuError::Invalid(_)), "{err}");
+    }
+}
+
+/// llvmpipe (lavapipe) leaves every loop of an invocation once ~65535 iterations are spent:
+/// the engine keeps implicit-scheme dispatches on software adapters below that, and a dispatch
+/// that was cut anyway is an error, never a silently shortened run.
+#[test]
+fn a_dispatch_cut_by_the_driver_loop_limit_is_an_error() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    if !e.is_software() {
+        eprintln!("skipping: {} has no loop limit", e.adapter_name());
+        return;
+    }
+    let set = tiny_study();
+    let steps = 2000;
+    let capped = e
+        .run_steps(
+            &set,
+            DEFAULT_DT_IMPLICIT,
+            steps,
+            Scheme::Implicit,
+            Precision::F32,
+        )
+        .unwrap();
+    e.set_software_loop_cap_for_tests(false);
+    let err = e
+        .run_steps(
+            &set,
+            DEFAULT_DT_IMPLICIT,
+            steps,
+            Scheme::Implicit,
+            Precision::F32,
+        )
+        .unwrap_err();
+    assert!(
+        matches!(err, GpuError::Device(_)) && err.to_string().contains("loop"),
+        "{err}"
+    );
+    assert_eq!(capped.len(), set.len());
 }

@@ -10,7 +10,7 @@
 //! size with `offset_of!`/`size_of` here.
 
 use crate::engine::stats::{StatsAccumulator, N_BATCHES};
-use crate::model::{ContactLaw, Conveyor, DriveKind, Params};
+use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme};
 
 /// Status word of an instance: still running / finished normally.
 pub const STATUS_OK: u32 = 0;
@@ -21,6 +21,21 @@ pub const STATUS_DIVERGED: u32 = 1;
 pub const FLAG_STATS: u32 = 1;
 /// `GpuRun::flags`: check for divergence every 256 steps and at the last step.
 pub const FLAG_CHECK: u32 = 2;
+
+/// `GpuRun::scheme`: Scheme::Implicit (the kernel's `conveyor_step_implicit`).
+pub const SCHEME_IMPLICIT: u32 = 0;
+/// `GpuRun::scheme`: Scheme::Explicit (the kernel's `conveyor_step_symplectic_euler`).
+pub const SCHEME_EXPLICIT: u32 = 1;
+
+/// The kernel's code for a scheme; None for the schemes the kernel does not implement
+/// (ImplicitCoupled and Rk4 exist to validate the CPU's choice only).
+pub fn scheme_code(scheme: Scheme) -> Option<u32> {
+    match scheme {
+        Scheme::Implicit => Some(SCHEME_IMPLICIT),
+        Scheme::Explicit => Some(SCHEME_EXPLICIT),
+        Scheme::ImplicitCoupled | Scheme::Rk4 => None,
+    }
+}
 
 /// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ, ξ̇
 /// of every layer, then the feed's last reaction on (x, y, α) (the order of the CPU
@@ -131,7 +146,8 @@ macro_rules! define_layouts {
                     window_steps: u32,
                     /// FLAG_STATS | FLAG_CHECK.
                     flags: u32,
-                    pad0: u32,
+                    /// SCHEME_IMPLICIT or SCHEME_EXPLICIT.
+                    scheme: u32,
                 }
             }
 
@@ -165,6 +181,14 @@ macro_rules! define_layouts {
                     status: u32,
                     /// Step at which divergence was detected (0 if none).
                     diverged_step: u32,
+                    /// Column solves, active-set passes and fallbacks to projected
+                    /// Gauss–Seidel of the implicit scheme (feed.rs ColumnWork's counters).
+                    solves: u32,
+                    passes: u32,
+                    fallbacks: u32,
+                    /// 1 when a loop of the kernel ended early: the driver's loop limit
+                    /// (llvmpipe) cut the dispatch short and the results are void.
+                    loop_cut: u32,
                     pad0: u32,
                 }
             }

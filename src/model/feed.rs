@@ -229,7 +229,7 @@ impl ColumnWork {
 }
 
 /// Start-of-step rates closer to zero than this (m/s) guess the resting / sticking branch.
-const RATE_GUESS_TOLERANCE: f64 = 1e-9;
+pub const RATE_GUESS_TOLERANCE: f64 = 1e-9;
 
 impl FeedConsts {
     /// Elastic force k_s δ^p of a penetration δ > 0.
