@@ -3,7 +3,7 @@
 
 use super::study::load_study;
 use super::usage;
-use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
+use crate::engine::gpu::{GpuEngine, GpuInstance, Precision, SolverCounts};
 use crate::engine::Stats;
 use crate::study::run::status;
 use crate::study::{Instance, Study};
@@ -116,7 +116,18 @@ pub fn sample(study: &Study, n: usize) -> Vec<Instance> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let study = load_study(a.file.as_deref())?;
+    let mut study = load_study(a.file.as_deref())?;
+    // The kernel has no steady-state detection: it always settles for the full t_settle. Both
+    // backends run that protocol here, so that check compares the kernel with its CPU twin and
+    // not the detector's settling point with the cap (a detection that ends early can catch a
+    // transient still decaying near the resonance).
+    if study.timing.settle_window > 0.0 {
+        eprintln!(
+            "note: the GPU settles for the full t_settle = {} s (no steady-state detection); the CPU does the same here",
+            study.timing.t_settle
+        );
+        study.timing.settle_window = 0.0;
+    }
     let precision = a.precision.unwrap_or(study.precision);
     if a.sample == 0 {
         return Err(usage("`--sample`: must be at least 1"));
@@ -140,11 +151,37 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         gpu.adapter_name(),
         precision
     );
+    let started = std::time::Instant::now();
     let cpu: Vec<Stats> = picked.par_iter().map(|i| study.run_on_cpu(i)).collect();
+    eprintln!("CPU run: {:.1} s", started.elapsed().as_secs_f64());
     let gi: Vec<GpuInstance> = picked.iter().map(|i| study.gpu_instance(i)).collect();
-    let gpu_stats = gpu
-        .run_protocol(&gi, &study.timing, precision, &mut |_, _| {})
+    let started = std::time::Instant::now();
+    let counted = gpu
+        .run_protocol_counted(&gi, &study.timing, precision, &mut |_, _| {})
         .map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;
+    let solver = counted
+        .iter()
+        .fold(SolverCounts::default(), |a, (_, c)| SolverCounts {
+            solves: a.solves + c.solves,
+            passes: a.passes + c.passes,
+            fallbacks: a.fallbacks + c.fallbacks,
+        });
+    eprintln!(
+        "GPU run: {:.1} s, scheme {}{}",
+        started.elapsed().as_secs_f64(),
+        study.timing.scheme.name(),
+        if solver.solves > 0 {
+            format!(
+                ", {} column solves, {:.2} active-set passes each, {} fallbacks to Gauss-Seidel",
+                solver.solves,
+                solver.passes as f64 / solver.solves as f64,
+                solver.fallbacks
+            )
+        } else {
+            String::new()
+        }
+    );
+    let gpu_stats: Vec<Stats> = counted.into_iter().map(|(s, _)| s).collect();
     let tol = Tolerance::for_precision(precision);
     let rows: Vec<Row> = picked
         .iter()
@@ -171,7 +208,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!(
             "{}",
             serde_json::to_string_pretty(
-                &serde_json::json!({ "precision": precision, "tolerance": tol, "rows": rows, "failed": failed })
+                &serde_json::json!({ "precision": precision, "scheme": study.timing.scheme, "tolerance": tol, "gpu_solver": solver, "rows": rows, "failed": failed })
             )?
         );
     } else {
@@ -197,6 +234,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 r.reason.as_deref().unwrap_or("ok")
             );
         }
+        println!(
+            "solver (GPU, all instances): {} column solves, {} active-set passes, {} fallbacks",
+            solver.solves, solver.passes, solver.fallbacks
+        );
         println!(
             "{} of {} points within tolerance",
             rows.len() - failed,

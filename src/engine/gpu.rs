@@ -12,12 +12,13 @@ use super::gpu_layout::{
     STATUS_DIVERGED,
 };
 use super::stats::{SettleTolerance, Stats, StatsAccumulator};
+use crate::linear::warm_start::{initial_state, Start};
 use crate::model::body::BodyState;
 use crate::model::column_solve::{max_passes, FALLBACK_SWEEPS};
 use crate::model::conveyor::IMPLICIT_PASSES;
 use crate::model::feed::FeedState;
 use crate::model::feed::RATE_GUESS_TOLERANCE;
-use crate::model::{Conveyor, Params, Scheme, State};
+use crate::model::{Params, Scheme, State};
 use bytemuck::Pod;
 use std::collections::HashMap;
 use std::sync::{mpsc, Arc, Mutex};
@@ -148,6 +149,8 @@ struct Plan {
     window: u32,
     flags: u32,
     scheme: u32,
+    /// The initial state (cpu.rs run_instance starts from the same one).
+    start: Start,
     read_state: bool,
 }
 
@@ -486,17 +489,18 @@ impl GpuEngine {
             window: window as u32,
             flags: FLAG_STATS | FLAG_CHECK,
             scheme,
+            start: timing.start,
             read_state: false,
         };
         let stats = match precision {
             Precision::F32 => finish_all::<Single>(
                 instances,
-                window,
+                &plan,
                 self.execute::<Single>(instances, &plan, progress)?,
             ),
             Precision::F64 => finish_all::<Double>(
                 instances,
-                window,
+                &plan,
                 self.execute::<Double>(instances, &plan, progress)?,
             ),
         };
@@ -525,6 +529,7 @@ impl GpuEngine {
             window: 1,
             flags: 0,
             scheme,
+            start: Start::Rest,
             read_state: true,
         };
         let mut none = |_: u64, _: u64| {};
@@ -772,7 +777,7 @@ impl GpuEngine {
         let words = state_len(layers_total);
         let mut state = vec![V::real(0.0); words * n];
         for (i, inst) in part.iter().enumerate() {
-            let s = Conveyor::new(&inst.params).initial_state(inst.omega_ss, inst.phi0);
+            let s = initial_state(&inst.params, plan.start, inst.omega_ss, inst.phi0);
             for (e, value) in s.flatten().into_iter().enumerate() {
                 state[e * n + i] = V::real(value);
             }
@@ -926,9 +931,12 @@ fn batch_shape(instances: &[GpuInstance]) -> Result<(u32, u32), GpuError> {
     Ok((first.columns, first.layers))
 }
 
+/// The kernel's sums finished by the CPU's code. The kernel has no steady-state detection
+/// (Timing::settle_window): it always settles for the full t_settle, which is the settle time
+/// reported.
 fn finish_all<V: Variant>(
     instances: &[GpuInstance],
-    window: u64,
+    plan: &Plan,
     out: Output<V>,
 ) -> Vec<(Stats, SolverCounts)> {
     instances
@@ -938,7 +946,10 @@ fn finish_all<V: Variant>(
             let stats = if V::status(s) == STATUS_DIVERGED {
                 Stats::diverged()
             } else {
-                V::accumulator(s, window).finish(inst.params.gravity, SettleTolerance::default())
+                let mut st = V::accumulator(s, plan.window as u64)
+                    .finish(inst.params.gravity, SettleTolerance::default());
+                st.settle_time = plan.n_settle as f64 * plan.dt;
+                st
             };
             (stats, V::counts(s))
         })
@@ -967,6 +978,7 @@ fn unflatten_soa(raw: &[f64], n: usize, i: usize, layers_total: usize) -> State 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::Conveyor;
 
     #[test]
     fn shader_source_has_the_shape_and_the_precision() {
