@@ -213,6 +213,8 @@ fn motor_runs_below_synchronism_and_the_feed_moves_on_a_vibrating_trough() {
             t_settle: 1.0,
             t_average: 0.5,
             scheme: vibromap::model::Scheme::Explicit,
+            start: vibromap::linear::warm_start::Start::Rest,
+            settle_window: 0.0,
         },
     );
     let s = vibromap::engine::run_instance(&p, &spec, 0.0, None);
