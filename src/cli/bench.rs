@@ -1,9 +1,12 @@
 //! `vibromap bench`: instance-steps per second of each available backend and precision over a
-//! range of batch sizes, and the batch size where the throughput saturates. One instance-step is
-//! one time step of one conveyor with the default 5 × 4 feed, statistics included.
+//! range of batch sizes, and the batch size where the throughput saturates, for the implicit
+//! scheme (the default) and the explicit one. One instance-step is one time step of one conveyor
+//! with the default 5 × 4 feed, statistics included, at the scheme's default step (the cost of a
+//! step does not depend on its length, but the feed's motion, and so the implicit solve's passes,
+//! do a little).
 
 use super::usage;
-use crate::engine::cpu::{run_instance, RunSpec, Timing};
+use crate::engine::cpu::{default_dt, run_instance, RunSpec, Timing};
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::model::{Params, Scheme};
 use rayon::prelude::*;
@@ -23,6 +26,9 @@ pub struct Args {
     /// Print one JSON list instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Only this scheme (default: implicit and explicit).
+    #[arg(long, value_enum)]
+    pub scheme: Option<Scheme>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -35,6 +41,7 @@ pub enum BenchBackend {
 pub struct Measurement {
     pub backend: String,
     pub precision: String,
+    pub scheme: String,
     pub batch: usize,
     pub steps: u64,
     pub seconds: f64,
@@ -42,21 +49,23 @@ pub struct Measurement {
     pub adapter: String,
 }
 
-const DT: f64 = 1e-5;
 const OMEGA: f64 = 133.2;
 
-fn timing(steps: u64) -> Timing {
+fn timing(scheme: Scheme, steps: u64) -> Timing {
+    let dt = default_dt(Params::default().feed.contact, scheme);
     Timing {
-        dt: DT,
+        dt,
         t_settle: 0.0,
-        t_average: steps as f64 * DT,
-        scheme: Scheme::Explicit,
+        t_average: steps as f64 * dt,
+        scheme,
+        start: crate::linear::warm_start::Start::Rest,
+        settle_window: 0.0,
     }
 }
 
-fn cpu_measure(batch: usize, steps: u64) -> f64 {
+fn cpu_measure(scheme: Scheme, batch: usize, steps: u64) -> f64 {
     let p = Params::default();
-    let spec = RunSpec::new(OMEGA, timing(steps));
+    let spec = RunSpec::new(OMEGA, timing(scheme, steps));
     let t = std::time::Instant::now();
     let v: Vec<f64> = (0..batch)
         .into_par_iter()
@@ -68,6 +77,7 @@ fn cpu_measure(batch: usize, steps: u64) -> f64 {
 
 fn gpu_measure(
     g: &GpuEngine,
+    scheme: Scheme,
     precision: Precision,
     batch: usize,
     steps: u64,
@@ -80,7 +90,7 @@ fn gpu_measure(
         })
         .collect();
     let t = std::time::Instant::now();
-    g.run_protocol(&inst, &timing(steps), precision, &mut |_, _| {})
+    g.run_protocol(&inst, &timing(scheme, steps), precision, &mut |_, _| {})
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(t.elapsed().as_secs_f64())
 }
@@ -106,34 +116,53 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if !(a.seconds.is_finite() && a.seconds > 0.0) {
         return Err(usage("`--seconds`: must be > 0"));
     }
+    let schemes: Vec<Scheme> = match a.scheme {
+        None => vec![Scheme::Implicit, Scheme::Explicit],
+        Some(s @ (Scheme::Implicit | Scheme::Explicit)) => vec![s],
+        Some(s) => {
+            return Err(usage(format!(
+                "`--scheme`: {} is for validation only and runs on the CPU only; bench measures implicit and explicit",
+                s.name()
+            )))
+        }
+    };
     let mut out: Vec<Measurement> = Vec::new();
     let mut say = |m: Measurement, json: bool| {
         if !json {
             eprintln!(
-                "{:>4} {:>4} batch {:>8}: {:.3e} instance-steps/s ({} steps in {:.2} s)",
-                m.backend, m.precision, m.batch, m.instance_steps_per_s, m.steps, m.seconds
+                "{:>4} {:>4} {:>8} batch {:>8}: {:.3e} instance-steps/s ({} steps in {:.2} s)",
+                m.backend,
+                m.precision,
+                m.scheme,
+                m.batch,
+                m.instance_steps_per_s,
+                m.steps,
+                m.seconds
             );
         }
         out.push(m);
     };
     if a.backend != Some(BenchBackend::Gpu) {
         let threads = rayon::current_num_threads();
-        let mut b = 1;
-        while b <= 16 * threads {
-            let (steps, secs) = calibrated(a.seconds, b, |s| Ok(cpu_measure(b, s)))?;
-            say(
-                Measurement {
-                    backend: "cpu".into(),
-                    precision: "f64".into(),
-                    batch: b,
-                    steps,
-                    seconds: secs,
-                    instance_steps_per_s: (b as u64 * steps) as f64 / secs,
-                    adapter: format!("{threads} threads"),
-                },
-                a.json,
-            );
-            b *= 2;
+        for &scheme in &schemes {
+            let mut b = 1;
+            while b <= 16 * threads {
+                let (steps, secs) = calibrated(a.seconds, b, |s| Ok(cpu_measure(scheme, b, s)))?;
+                say(
+                    Measurement {
+                        backend: "cpu".into(),
+                        precision: "f64".into(),
+                        scheme: scheme.name().into(),
+                        batch: b,
+                        steps,
+                        seconds: secs,
+                        instance_steps_per_s: (b as u64 * steps) as f64 / secs,
+                        adapter: format!("{threads} threads"),
+                    },
+                    a.json,
+                );
+                b *= 2;
+            }
         }
     }
     if a.backend != Some(BenchBackend::Cpu) {
@@ -149,11 +178,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 if g.supports_f64() {
                     precisions.push(Precision::F64);
                 }
-                for precision in precisions {
+                for (precision, scheme) in precisions
+                    .iter()
+                    .flat_map(|&p| schemes.iter().map(move |&s| (p, s)))
+                {
+                    // Compile the pipeline outside the measurement.
+                    gpu_measure(&g, scheme, precision, 1, 64)?;
                     let mut b = 1usize;
                     let mut best = 0.0f64;
                     while b <= a.max_batch {
-                        let r = calibrated(a.seconds, b, |s| gpu_measure(&g, precision, b, s));
+                        let r =
+                            calibrated(a.seconds, b, |s| gpu_measure(&g, scheme, precision, b, s));
                         let (steps, secs) = match r {
                             Ok(v) => v,
                             Err(e) => {
@@ -166,6 +201,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                             Measurement {
                                 backend: "gpu".into(),
                                 precision: format!("{precision:?}").to_lowercase(),
+                                scheme: scheme.name().into(),
                                 batch: b,
                                 steps,
                                 seconds: secs,
@@ -188,32 +224,35 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("| backend | precision | batch | instance-steps/s | adapter |");
-        println!("|---|---|---|---|---|");
+        println!("| backend | precision | scheme | batch | instance-steps/s | adapter |");
+        println!("|---|---|---|---|---|---|");
         for m in &out {
             println!(
-                "| {} | {} | {} | {:.3e} | {} |",
-                m.backend, m.precision, m.batch, m.instance_steps_per_s, m.adapter
+                "| {} | {} | {} | {} | {:.3e} | {} |",
+                m.backend, m.precision, m.scheme, m.batch, m.instance_steps_per_s, m.adapter
             );
         }
-        for (backend, precision) in [("cpu", "f64"), ("gpu", "f32"), ("gpu", "f64")] {
-            if let Some(s) = saturation(&out, backend, precision) {
-                println!("{backend} {precision}: saturates at batch {} ({:.3e} instance-steps/s, ≥ 90 % of the best)", s.batch, s.instance_steps_per_s);
+        for scheme in &schemes {
+            for (backend, precision) in [("cpu", "f64"), ("gpu", "f32"), ("gpu", "f64")] {
+                if let Some(s) = saturation(&out, backend, precision, scheme.name()) {
+                    println!("{backend} {precision} {}: saturates at batch {} ({:.3e} instance-steps/s, ≥ 90 % of the best)", scheme.name(), s.batch, s.instance_steps_per_s);
+                }
             }
         }
     }
     Ok(())
 }
 
-/// The smallest batch reaching 90 % of the best throughput of a backend and precision.
+/// The smallest batch reaching 90 % of the best throughput of a backend, precision and scheme.
 pub fn saturation<'a>(
     all: &'a [Measurement],
     backend: &str,
     precision: &str,
+    scheme: &str,
 ) -> Option<&'a Measurement> {
     let rows: Vec<&Measurement> = all
         .iter()
-        .filter(|m| m.backend == backend && m.precision == precision)
+        .filter(|m| m.backend == backend && m.precision == precision && m.scheme == scheme)
         .collect();
     let best = rows
         .iter()
