@@ -8,10 +8,9 @@ use common::{vibromap, NO_GPU};
 const TINY: &str = r#"
 name = "tiny-check"
 replicas = 2
-dt = 1e-5
 t_settle = 0.3
 t_average = 0.2
-contact = "spring-dashpot"
+contact = "paper"
 
 [axes]
 omega = [133.2, 138.0]

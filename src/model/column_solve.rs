@@ -70,21 +70,28 @@ impl BoxQp<'_> {
         r
     }
 
-    /// Scale of the problem's numbers, for the tolerances.
+    /// Scale of the problem's numbers, for the tolerances, in one pass: the largest finite
+    /// bound or right side over the smallest diagonal (≥ 1 for the column matrices), and that
+    /// times the largest diagonal for the residuals.
     fn scale(&self) -> (f64, f64) {
-        let mut x_scale: f64 = 0.0;
-        let mut r_scale: f64 = 0.0;
+        let mut bound: f64 = 0.0;
+        let mut rhs: f64 = 0.0;
+        let mut d_min = f64::INFINITY;
+        let mut d_max: f64 = 0.0;
         for j in 0..self.len() {
-            for v in [self.lo[j], self.hi[j]] {
-                if v.is_finite() {
-                    x_scale = x_scale.max(v.abs());
-                }
+            let (lo, hi) = (self.lo[j].abs(), self.hi[j].abs());
+            if lo.is_finite() {
+                bound = bound.max(lo);
             }
-            r_scale = r_scale.max(self.rhs[j].abs());
+            if hi.is_finite() {
+                bound = bound.max(hi);
+            }
+            rhs = rhs.max(self.rhs[j].abs());
+            d_min = d_min.min(self.diag[j]);
+            d_max = d_max.max(self.diag[j]);
         }
-        let x_scale = x_scale.max(r_scale / self.diag.iter().cloned().fold(f64::MIN, f64::max));
-        let r_scale = r_scale.max(x_scale * self.diag.iter().cloned().fold(0.0, f64::max));
-        (x_scale, r_scale)
+        let x_scale = bound.max(rhs / d_min);
+        (x_scale, rhs.max(x_scale * d_max))
     }
 }
 
@@ -94,6 +101,11 @@ pub fn solve(qp: &BoxQp, x: &mut [f64], set: &mut [u8], work: &mut [f64]) -> Sol
     let n = qp.len();
     let mut report = SolveReport::default();
     if n == 0 {
+        return report;
+    }
+    // Every unknown fixed (a column in flight, or friction without normal force): no solve.
+    if (0..n).all(|j| qp.lo[j] == qp.hi[j]) {
+        x[..n].copy_from_slice(&qp.lo[..n]);
         return report;
     }
     let (x_scale, r_scale) = qp.scale();
