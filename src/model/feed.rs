@@ -92,11 +92,7 @@ impl FeedConsts {
     /// Normal force for penetration δ > 0 and penetration rate δ̇, Eq. (8) or the spring-dashpot law.
     #[inline]
     pub fn normal_force(&self, delta: f64, delta_dot: f64) -> f64 {
-        let elastic = if self.exponent == 1.0 {
-            self.stiffness * delta
-        } else {
-            self.stiffness * delta.powf(self.exponent)
-        };
+        let elastic = self.elastic_force(delta);
         match self.law {
             ContactLaw::Paper => {
                 let c_r = if delta_dot > 0.0 {
@@ -190,7 +186,12 @@ impl FeedConsts {
 /// Scratch space of the implicit feed step, sized for one column.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ColumnWork {
-    diag: Vec<f64>,
+    /// Diagonal of the column matrix L (1, 2, 2, …): the tangential problem's, and the normal
+    /// problem's unless an implicit dashpot shifts it.
+    chain_diag: Vec<f64>,
+    /// L + m_n/(c dt) I, the normal problem's diagonal under the implicit dashpot.
+    dashpot_diag: Vec<f64>,
+    /// Off-diagonal of L (all −1).
     off: Vec<f64>,
     rhs: Vec<f64>,
     lo: Vec<f64>,
@@ -199,37 +200,85 @@ pub struct ColumnWork {
     tangential: Vec<f64>,
     set: Vec<u8>,
     work: Vec<f64>,
-    /// Elastic force k_s δ^p of each interface at the start of the step (0 when apart).
-    elastic: Vec<f64>,
     /// Totals since creation: column solves, active-set passes, fallbacks to Gauss–Seidel.
     pub solves: u64,
     pub passes: u64,
     pub fallbacks: u64,
 }
 
+/// Which of a column's two problems a solve is for.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum ColumnProblem {
+    Normal { dashpot: bool },
+    Tangential,
+}
+
 impl ColumnWork {
     pub fn new(layers: usize) -> Self {
         let z = vec![0.0; layers];
+        let chain_diag: Vec<f64> = (0..layers)
+            .map(|j| if j == 0 { 1.0 } else { 2.0 })
+            .collect();
         Self {
-            diag: z.clone(),
-            off: vec![0.0; layers.saturating_sub(1).max(1)],
+            dashpot_diag: chain_diag.clone(),
+            chain_diag,
+            off: vec![-1.0; layers.saturating_sub(1).max(1)],
             rhs: z.clone(),
             lo: z.clone(),
             hi: z.clone(),
             normal: z.clone(),
-            tangential: z.clone(),
+            tangential: z,
             set: vec![0; layers],
             work: vec![0.0; 2 * layers],
-            elastic: z,
             solves: 0,
             passes: 0,
             fallbacks: 0,
         }
     }
+
+    /// Solve the problem set up in rhs / lo / hi / set into `normal` or `tangential`, and count it.
+    fn solve(&mut self, problem: ColumnProblem) {
+        let diag = match problem {
+            ColumnProblem::Normal { dashpot: true } => &self.dashpot_diag,
+            _ => &self.chain_diag,
+        };
+        let x = match problem {
+            ColumnProblem::Normal { .. } => &mut self.normal,
+            ColumnProblem::Tangential => &mut self.tangential,
+        };
+        let rep = column_solve::solve(
+            &BoxQp {
+                diag,
+                off: &self.off,
+                rhs: &self.rhs,
+                lo: &self.lo,
+                hi: &self.hi,
+            },
+            x,
+            &mut self.set,
+            &mut self.work,
+        );
+        self.solves += 1;
+        self.passes += rep.passes as u64;
+        self.fallbacks += rep.fallback as u64;
+    }
 }
 
 /// Start-of-step rates closer to zero than this (m/s) guess the resting / sticking branch.
 pub const RATE_GUESS_TOLERANCE: f64 = 1e-9;
+
+/// The active-set guess for an unknown from its start-of-step rate: `positive` where the rate is
+/// clearly positive, `negative` where clearly negative, free (resting, sticking) in between.
+#[inline]
+fn guess_from_rate(rate: f64, positive: u8, negative: u8) -> u8 {
+    if rate > RATE_GUESS_TOLERANCE {
+        positive
+    } else if rate < -RATE_GUESS_TOLERANCE {
+        negative
+    } else {
+        FREE
+    }
+}
 
 impl FeedConsts {
     /// Elastic force k_s δ^p of a penetration δ > 0.
@@ -263,18 +312,16 @@ impl FeedConsts {
         let dt_over_m = dt / m;
         let surface_xi_dot = trough.vx - self.trough_height * trough.valpha;
         let mut reaction = [0.0; 3];
-        for j in 0..n {
-            w.diag[j] = if j == 0 { 1.0 } else { 2.0 };
-            if j + 1 < n {
-                w.off[j] = -1.0;
-            }
-        }
         // The implicit dashpot adds m/(c dt) to the diagonal (see docs/MODEL-NOTES.md).
         let dashpot = self.law == ContactLaw::SpringDashpot && self.damping > 0.0;
-        let kappa = if dashpot { m / (self.damping * dt) } else { 0.0 };
+        let kappa = if dashpot {
+            m / (self.damping * dt)
+        } else {
+            0.0
+        };
         if dashpot {
             for j in 0..n {
-                w.diag[j] += kappa;
+                w.dashpot_diag[j] = w.chain_diag[j] + kappa;
             }
         }
         for (k, &arm) in self.arms.iter().enumerate() {
@@ -301,11 +348,10 @@ impl FeedConsts {
                 } else {
                     0.0
                 };
-                w.elastic[j] = elastic;
+                w.rhs[j] = c * m_over_dt;
                 if delta <= 0.0 {
                     w.lo[j] = 0.0;
                     w.hi[j] = 0.0;
-                    w.rhs[j] = c * m_over_dt;
                 } else if dashpot {
                     w.lo[j] = 0.0;
                     w.hi[j] = f64::INFINITY;
@@ -313,42 +359,18 @@ impl FeedConsts {
                 } else if self.law == ContactLaw::SpringDashpot {
                     w.lo[j] = elastic;
                     w.hi[j] = elastic;
-                    w.rhs[j] = c * m_over_dt;
                 } else {
                     w.lo[j] = self.restitution_sq * elastic;
                     w.hi[j] = elastic;
-                    w.rhs[j] = c * m_over_dt;
                 }
-                w.set[j] = if rate_now > RATE_GUESS_TOLERANCE {
-                    AT_HI
-                } else if rate_now < -RATE_GUESS_TOLERANCE {
-                    AT_LO
-                } else {
+                w.set[j] = if dashpot && delta > 0.0 {
                     FREE
+                } else {
+                    guess_from_rate(rate_now, AT_HI, AT_LO)
                 };
-                if dashpot && delta > 0.0 {
-                    w.set[j] = FREE;
-                }
             }
-            let rep = column_solve::solve(
-                &BoxQp {
-                    diag: &w.diag,
-                    off: &w.off,
-                    rhs: &w.rhs,
-                    lo: &w.lo,
-                    hi: &w.hi,
-                },
-                &mut w.normal,
-                &mut w.set,
-                &mut w.work,
-            );
-            w.solves += 1;
-            w.passes += rep.passes as u64;
-            w.fallbacks += rep.fallback as u64;
+            w.solve(ColumnProblem::Normal { dashpot });
             // Tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
-            for j in 0..n {
-                w.diag[j] = if j == 0 { 1.0 } else { 2.0 };
-            }
             for j in 0..n {
                 let i = base + j;
                 let below = if j == 0 {
@@ -361,49 +383,23 @@ impl FeedConsts {
                 w.lo[j] = -bound;
                 w.hi[j] = bound;
                 w.rhs[j] = -slip_free * m_over_dt;
-                w.set[j] = if slip_free > RATE_GUESS_TOLERANCE {
-                    AT_LO
-                } else if slip_free < -RATE_GUESS_TOLERANCE {
-                    AT_HI
-                } else {
-                    FREE
-                };
+                w.set[j] = guess_from_rate(slip_free, AT_LO, AT_HI);
             }
-            let rep = column_solve::solve(
-                &BoxQp {
-                    diag: &w.diag,
-                    off: &w.off,
-                    rhs: &w.rhs,
-                    lo: &w.lo,
-                    hi: &w.hi,
-                },
-                &mut w.tangential,
-                &mut w.set,
-                &mut w.work,
-            );
-            w.solves += 1;
-            w.passes += rep.passes as u64;
-            w.fallbacks += rep.fallback as u64;
-            if dashpot {
+            w.solve(ColumnProblem::Tangential);
+            if commit {
+                // New velocities from the interface forces, positions from the new velocities.
                 for j in 0..n {
-                    w.diag[j] += kappa;
+                    let i = base + j;
+                    let (f_above, t_above) = if j + 1 < n {
+                        (w.normal[j + 1], w.tangential[j + 1])
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    s.eta_dot[i] += dt * (-self.gravity) + dt_over_m * (w.normal[j] - f_above);
+                    s.xi_dot[i] += dt_over_m * (w.tangential[j] - t_above);
+                    s.eta[i] += s.eta_dot[i] * dt;
+                    s.xi[i] += s.xi_dot[i] * dt;
                 }
-            }
-            // New velocities from the interface forces, positions from the new velocities.
-            for j in 0..n {
-                if !commit {
-                    break;
-                }
-                let i = base + j;
-                let (f_above, t_above) = if j + 1 < n {
-                    (w.normal[j + 1], w.tangential[j + 1])
-                } else {
-                    (0.0, 0.0)
-                };
-                s.eta_dot[i] += dt * (-self.gravity) + dt_over_m * (w.normal[j] - f_above);
-                s.xi_dot[i] += dt_over_m * (w.tangential[j] - t_above);
-                s.eta[i] += s.eta_dot[i] * dt;
-                s.xi[i] += s.xi_dot[i] * dt;
             }
             reaction[0] -= w.tangential[0];
             reaction[1] -= w.normal[0];
@@ -518,7 +514,12 @@ mod tests {
     /// Every stick/slide/separate (and compress/restitute/rest) case of an n-layer column: the
     /// forces each case implies, kept if the case's own sign conditions hold. Returns every
     /// consistent (F, T).
-    fn brute_force(c: &FeedConsts, s: &FeedState, t: TroughSurface, dt: f64) -> Vec<(Vec<f64>, Vec<f64>)> {
+    fn brute_force(
+        c: &FeedConsts,
+        s: &FeedState,
+        t: TroughSurface,
+        dt: f64,
+    ) -> Vec<(Vec<f64>, Vec<f64>)> {
         use nalgebra::{DMatrix, DVector};
         let n = c.layers;
         let mut below = vec![t.y];
@@ -541,8 +542,12 @@ mod tests {
             e[j] = 1.0;
             e
         };
-        let ar = DMatrix::from_fn(n, n, |i, j| rates(c, s, t, dt, &unit(j), &zero).0[i] - r0[i]);
-        let asl = DMatrix::from_fn(n, n, |i, j| rates(c, s, t, dt, &zero, &unit(j)).1[i] - s0[i]);
+        let ar = DMatrix::from_fn(n, n, |i, j| {
+            rates(c, s, t, dt, &unit(j), &zero).0[i] - r0[i]
+        });
+        let asl = DMatrix::from_fn(n, n, |i, j| {
+            rates(c, s, t, dt, &zero, &unit(j)).1[i] - s0[i]
+        });
         let tol = 1e-9;
         let mut found = Vec::new();
         let cases = 3usize.pow(2 * n as u32);
@@ -618,7 +623,10 @@ mod tests {
             // Cases that differ only where the branches coincide (apart: K = 0; μF = 0) give
             // the same forces: keep distinct solutions only.
             let same = |(a, b): &(Vec<f64>, Vec<f64>)| {
-                (0..n).all(|j| (a[j] - f[j]).abs() <= 1e-9 * (1.0 + f[j].abs()) && (b[j] - tt[j]).abs() <= 1e-9 * (1.0 + tt[j].abs()))
+                (0..n).all(|j| {
+                    (a[j] - f[j]).abs() <= 1e-9 * (1.0 + f[j].abs())
+                        && (b[j] - tt[j]).abs() <= 1e-9 * (1.0 + tt[j].abs())
+                })
             };
             if tangential_ok && !found.iter().any(same) {
                 found.push((f, tt));
@@ -648,15 +656,28 @@ mod tests {
                 let d = 4e-6 * rng.signed() + 1e-6;
                 s.eta[j] = below - d;
                 below = s.eta[j];
-                s.eta_dot[j] = if rng.uniform() < 0.3 { 0.0 } else { 0.05 * rng.signed() };
-                s.xi_dot[j] = if rng.uniform() < 0.3 { 0.0 } else { 0.05 * rng.signed() };
+                s.eta_dot[j] = if rng.uniform() < 0.3 {
+                    0.0
+                } else {
+                    0.05 * rng.signed()
+                };
+                s.xi_dot[j] = if rng.uniform() < 0.3 {
+                    0.0
+                } else {
+                    0.05 * rng.signed()
+                };
             }
             let t = surface(0.05 * rng.signed(), 0.05 * rng.signed());
             let expected = brute_force(&c, &s, t, dt);
             if c.law == ContactLaw::SpringDashpot {
                 // The dashpot law is not in the 3-branch form; it is checked by its inclusion below.
             } else {
-                assert_eq!(expected.len(), 1, "trial {trial}: {} consistent cases", expected.len());
+                assert_eq!(
+                    expected.len(),
+                    1,
+                    "trial {trial}: {} consistent cases",
+                    expected.len()
+                );
             }
             let mut w = ColumnWork::new(n);
             let before = s.clone();
@@ -676,8 +697,18 @@ mod tests {
                 let (f, tt) = &expected[0];
                 for j in 0..n {
                     let scale = 1.0 + f[j].abs();
-                    assert!((normal[j] - f[j]).abs() < 1e-6 * scale, "trial {trial} F{j}: {} vs {}", normal[j], f[j]);
-                    assert!((tangential[j] - tt[j]).abs() < 1e-6 * scale, "trial {trial} T{j}: {} vs {}", tangential[j], tt[j]);
+                    assert!(
+                        (normal[j] - f[j]).abs() < 1e-6 * scale,
+                        "trial {trial} F{j}: {} vs {}",
+                        normal[j],
+                        f[j]
+                    );
+                    assert!(
+                        (tangential[j] - tt[j]).abs() < 1e-6 * scale,
+                        "trial {trial} T{j}: {} vs {}",
+                        tangential[j],
+                        tt[j]
+                    );
                 }
             } else {
                 // F = max(0, K + c δ̇⁺) with δ̇⁺ from the new velocities.
@@ -691,11 +722,17 @@ mod tests {
                     } else {
                         0.0
                     };
-                    assert!((normal[j] - want).abs() < 1e-6 * (1.0 + want), "trial {trial} dashpot F{j}");
+                    assert!(
+                        (normal[j] - want).abs() < 1e-6 * (1.0 + want),
+                        "trial {trial} dashpot F{j}"
+                    );
                     let bound = c.friction * normal[j];
                     assert!(tangential[j].abs() <= bound * (1.0 + 1e-9) + 1e-9);
                     if slip[j].abs() > 1e-9 {
-                        assert!((tangential[j] + bound * slip[j].signum()).abs() < 1e-6 * (1.0 + bound), "trial {trial} T{j} slides against its slip");
+                        assert!(
+                            (tangential[j] + bound * slip[j].signum()).abs() < 1e-6 * (1.0 + bound),
+                            "trial {trial} T{j} slides against its slip"
+                        );
                     }
                 }
             }
@@ -720,9 +757,17 @@ mod tests {
                 c.implicit_step(&mut s, surface(0.0, 0.0), 4e-5, &mut w, true);
             }
             for j in 0..4 {
-                assert!(s.eta_dot[j].abs() < 1e-12, "{law:?}: η̇{j} = {}", s.eta_dot[j]);
+                assert!(
+                    s.eta_dot[j].abs() < 1e-12,
+                    "{law:?}: η̇{j} = {}",
+                    s.eta_dot[j]
+                );
                 assert_eq!(s.xi_dot[j], 0.0, "{law:?}: slip{j}");
-                assert!((s.eta[j] - start.eta[j]).abs() < 1e-12, "{law:?}: layer {j} moved by {}", s.eta[j] - start.eta[j]);
+                assert!(
+                    (s.eta[j] - start.eta[j]).abs() < 1e-12,
+                    "{law:?}: layer {j} moved by {}",
+                    s.eta[j] - start.eta[j]
+                );
             }
         }
     }
@@ -759,11 +804,19 @@ mod tests {
             let trough = a * time;
             let limit = mu * (g + ay);
             if a <= limit {
-                assert!((s.xi_dot[0] - trough).abs() < 1e-9 * trough, "a = {a_x} μg: sticks, {} vs {trough}", s.xi_dot[0]);
+                assert!(
+                    (s.xi_dot[0] - trough).abs() < 1e-9 * trough,
+                    "a = {a_x} μg: sticks, {} vs {trough}",
+                    s.xi_dot[0]
+                );
             } else {
                 // Sliding from the first step: the block accelerates at exactly μ (g + a_y).
                 let want = limit * time;
-                assert!((s.xi_dot[0] - want).abs() < 2e-3 * want, "a = {a_x} μg: slides at μ(g + a_y), {} vs {want}", s.xi_dot[0]);
+                assert!(
+                    (s.xi_dot[0] - want).abs() < 2e-3 * want,
+                    "a = {a_x} μg: slides at μ(g + a_y), {} vs {want}",
+                    s.xi_dot[0]
+                );
             }
         }
     }
