@@ -151,13 +151,9 @@ impl Conveyor {
     pub fn accelerations(&self, s: &State, omega_ss: f64, phi_ddot: f64, out: &mut Accelerations) {
         let b = &s.body;
         let (phi_sin, phi_cos) = b.q[PHI].sin_cos();
-        let susp = self.body.suspension_forces(b);
-        let unb = self.body.unbalance_forces(phi_sin, phi_cos, b.v[PHI]);
-        let elim = self
-            .body
-            .elim
-            .forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
-        let feed = if self.has_feed() {
+        let (mut gen_force, drive) =
+            self.body_forces_without_feed(s, omega_ss, phi_ddot, phi_sin, phi_cos);
+        if self.has_feed() {
             let surface = TroughSurface {
                 y: b.q[Y],
                 vy: b.v[Y],
@@ -165,24 +161,26 @@ impl Conveyor {
                 valpha: b.v[ALPHA],
                 vx: b.v[X],
             };
-            self.feed
-                .forces(&s.feed, surface, &mut out.eta, &mut out.xi)
-        } else {
-            [0.0; 3]
-        };
-        let gen_force = [
-            susp[0] + unb[0] + feed[0],
-            susp[1] + unb[1] + feed[1],
-            susp[2] + feed[2],
-            0.0,
-            elim[0],
-            elim[1],
-        ];
-        let drive = match self.drive {
-            DriveKind::Motor => Drive::Torque(self.motor.torque(omega_ss, b.v[PHI])),
-            DriveKind::Kinematic => Drive::Prescribed(phi_ddot),
-        };
+            let feed = self
+                .feed
+                .forces(&s.feed, surface, &mut out.eta, &mut out.xi);
+            add_reaction(&mut gen_force, feed);
+        }
         out.body = self.body.solve(phi_sin, phi_cos, &gen_force, drive);
+    }
+
+    /// The semi-implicit Euler update of the body shared by every first-order scheme: velocities
+    /// with the accelerations, positions with the new velocities.
+    #[inline]
+    fn advance_body(&self, b: &mut BodyState, acc: &[f64; 6], dt: f64, input: DriveInput) {
+        for i in 0..6 {
+            b.v[i] += acc[i] * dt;
+            b.q[i] += b.v[i] * dt;
+        }
+        if self.drive == DriveKind::Kinematic {
+            // Exact in exact arithmetic already; this keeps round-off from accumulating in φ̇.
+            b.v[PHI] = input.omega_ss_next;
+        }
     }
 
     /// Advance `s` by one step of length `dt`.
@@ -213,15 +211,7 @@ impl Conveyor {
     ) {
         let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
         self.accelerations(s, input.omega_ss, phi_ddot, acc);
-        let b = &mut s.body;
-        for i in 0..6 {
-            b.v[i] += acc.body[i] * dt;
-            b.q[i] += b.v[i] * dt;
-        }
-        if self.drive == DriveKind::Kinematic {
-            // Exact in exact arithmetic already; this keeps round-off from accumulating in φ̇.
-            b.v[PHI] = input.omega_ss_next;
-        }
+        self.advance_body(&mut s.body, &acc.body, dt, input);
         if self.has_feed() {
             let f = &mut s.feed;
             for i in 0..f.eta.len() {
@@ -282,9 +272,7 @@ impl Conveyor {
             self.body_forces_without_feed(s, input.omega_ss, phi_ddot, phi_sin, phi_cos);
         let body_acc = |reaction: [f64; 3]| {
             let mut g = base;
-            g[X] += reaction[0];
-            g[Y] += reaction[1];
-            g[ALPHA] += reaction[2];
+            add_reaction(&mut g, reaction);
             self.body.solve(phi_sin, phi_cos, &g, drive)
         };
         let mut reaction = [0.0; 3];
@@ -314,12 +302,15 @@ impl Conveyor {
                     &mut acc.column,
                     false,
                 );
-                let change = (0..3)
-                    .map(|i| (trial[i] - guess[i]).abs())
-                    .fold(0.0, f64::max);
-                let size = trial.iter().map(|r| r.abs()).fold(1.0, f64::max);
+                let converged = coupled && {
+                    let change = (0..3)
+                        .map(|i| (trial[i] - guess[i]).abs())
+                        .fold(0.0, f64::max);
+                    let size = trial.iter().map(|r| r.abs()).fold(1.0, f64::max);
+                    change <= 1e-12 * size
+                };
                 guess = trial;
-                if coupled && change <= 1e-12 * size {
+                if converged {
                     break;
                 }
             }
@@ -333,14 +324,7 @@ impl Conveyor {
             s.feed.reaction = reaction;
         }
         acc.body = body_acc(reaction);
-        let b = &mut s.body;
-        for i in 0..6 {
-            b.v[i] += acc.body[i] * dt;
-            b.q[i] += b.v[i] * dt;
-        }
-        if self.drive == DriveKind::Kinematic {
-            b.v[PHI] = input.omega_ss_next;
-        }
+        self.advance_body(&mut s.body, &acc.body, dt, input);
     }
 
     fn step_rk4(&self, s: &mut State, dt: f64, input: DriveInput) {
@@ -377,6 +361,14 @@ impl Conveyor {
     pub fn feed_mean_displacement(&self, s: &State) -> f64 {
         mean(&s.feed.xi)
     }
+}
+
+/// Add the feed's reaction on (x, y, α) to the body's generalised forces.
+#[inline]
+fn add_reaction(gen_force: &mut [f64; 6], reaction: [f64; 3]) {
+    gen_force[X] += reaction[0];
+    gen_force[Y] += reaction[1];
+    gen_force[ALPHA] += reaction[2];
 }
 
 /// Largest number of body–feed fixed-point iterations of Scheme::ImplicitCoupled.
