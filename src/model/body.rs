@@ -207,24 +207,15 @@ mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector};
 
-    struct Lcg(u64);
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
-    }
+    use crate::model::test_rng::Lcg;
 
     #[test]
     fn closed_form_solve_equals_a_generic_dense_solve() {
         let c = BodyConsts::new(&Params::default());
         let mut rng = Lcg(7);
         for _ in 0..200 {
-            let phi = rng.next() * 10.0;
-            let q: [f64; 6] = std::array::from_fn(|_| rng.next() * 1e3);
+            let phi = rng.signed() * 10.0;
+            let q: [f64; 6] = std::array::from_fn(|_| rng.signed() * 1e3);
             let m = c.mass_matrix(phi);
             let mm = DMatrix::from_fn(6, 6, |i, j| m[i][j]);
             let expect = mm.clone().lu().solve(&DVector::from_row_slice(&q)).unwrap();
@@ -239,7 +230,7 @@ mod tests {
                 );
             }
             // Prescribed φ̈: the generic solve of rows {1,2,3,5,6} with φ̈ moved to the right side.
-            let phidd = rng.next() * 50.0;
+            let phidd = rng.signed() * 50.0;
             let keep = [X, Y, ALPHA, F1, F2];
             let sub = DMatrix::from_fn(5, 5, |i, j| m[keep[i]][keep[j]]);
             let rhs = DVector::from_fn(5, |i, _| q[keep[i]] - m[keep[i]][PHI] * phidd);

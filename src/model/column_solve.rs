@@ -160,7 +160,13 @@ pub fn solve(qp: &BoxQp, x: &mut [f64], set: &mut [u8], work: &mut [f64]) -> Sol
 }
 
 /// Thomas' algorithm for A x = b with the rows of bound unknowns replaced by x_j = bound.
-fn thomas_on_free_set(qp: &BoxQp, set: &[u8], x: &mut [f64], c_prime: &mut [f64], d_prime: &mut [f64]) {
+fn thomas_on_free_set(
+    qp: &BoxQp,
+    set: &[u8],
+    x: &mut [f64],
+    c_prime: &mut [f64],
+    d_prime: &mut [f64],
+) {
     let n = qp.len();
     for j in 0..n {
         let (a, b, c, d) = match set[j] {
@@ -236,16 +242,7 @@ pub fn kkt_violation(qp: &BoxQp, x: &[f64]) -> f64 {
 mod tests {
     use super::*;
 
-    struct Lcg(u64);
-    impl Lcg {
-        fn uniform(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::model::test_rng::Lcg;
 
     /// The column matrix L of an n-layer chain on a trough plus a diagonal shift.
     fn chain(n: usize, shift: f64) -> (Vec<f64>, Vec<f64>) {
@@ -260,7 +257,14 @@ mod tests {
         let mut rng = Lcg(11);
         for trial in 0..20_000 {
             let n = 1 + trial % 6;
-            let (diag, off) = chain(n, if trial % 3 == 0 { rng.uniform() * 3.0 } else { 0.0 });
+            let (diag, off) = chain(
+                n,
+                if trial % 3 == 0 {
+                    rng.uniform() * 3.0
+                } else {
+                    0.0
+                },
+            );
             let rhs: Vec<f64> = (0..n).map(|_| (rng.uniform() - 0.5) * 200.0).collect();
             let lo: Vec<f64> = (0..n).map(|_| rng.uniform() * 20.0 - 5.0).collect();
             let hi: Vec<f64> = lo

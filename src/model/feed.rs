@@ -464,19 +464,7 @@ mod tests {
         FeedConsts::new(&p)
     }
 
-    struct Lcg(u64);
-    impl Lcg {
-        fn uniform(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-        fn signed(&mut self) -> f64 {
-            2.0 * self.uniform() - 1.0
-        }
-    }
+    use crate::model::test_rng::Lcg;
 
     /// End-of-step interface rates (δ̇⁺, slip⁺) of a column for given interface forces, written
     /// from the layer equations (10) directly, independently of the solver's matrix.

@@ -7,6 +7,8 @@ pub mod eliminators;
 pub mod feed;
 pub mod motor;
 pub mod params;
+#[cfg(test)]
+mod test_rng;
 
 pub use conveyor::{Conveyor, DriveInput, Scheme, State};
 pub use params::{ContactLaw, DriveKind, Params};
