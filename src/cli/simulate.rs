@@ -2,9 +2,9 @@
 //! optional decimated time series and a JSON or human-readable summary.
 
 use super::usage;
-use crate::linear::warm_start::Start;
 use crate::engine::cpu::{replica_phase, run_instance, RunSpec, Timing};
 use crate::engine::Stats;
+use crate::linear::warm_start::Start;
 use crate::model::body::{ALPHA, F1, F2, PHI, X, Y};
 use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme, State};
 use anyhow::Context;
@@ -97,7 +97,8 @@ pub struct Args {
     /// Keep every N-th step in the time series.
     #[arg(long, default_value_t = 10)]
     pub series_every: u64,
-    /// Time-stepping scheme (symplectic Euler is the reference; RK4 for comparison).
+    /// Time-stepping scheme (implicit is the default; explicit is the old symplectic Euler,
+    /// implicit-coupled and RK4 are for comparison).
     #[arg(long, value_enum, default_value_t = Scheme::Implicit)]
     pub scheme: Scheme,
     /// Print one JSON object instead of a summary.
@@ -228,17 +229,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         m.insert("start".into(), timing.start.name().into());
         m.insert("settle_window".into(), timing.settle_window.into());
         // Steps each replica took: its settling (detected or capped) plus the window.
-        m.insert(
-            "replica_steps".into(),
-            runs.iter()
-                .map(|r| steps_taken(&timing, r))
-                .collect::<Vec<_>>()
-                .into(),
-        );
+        let steps: Vec<u64> = runs.iter().map(|r| steps_taken(&timing, r)).collect();
         m.insert(
             "steps_per_instance".into(),
-            runs.iter().map(|r| steps_taken(&timing, r)).max().unwrap_or(0).into(),
+            steps.iter().copied().max().unwrap_or(0).into(),
         );
+        m.insert("replica_steps".into(), steps.into());
         m.insert(
             "replica_velocities".into(),
             runs.iter()

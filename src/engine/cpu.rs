@@ -75,7 +75,7 @@ impl Timing {
         (self.settle_window / self.dt).round() as u64
     }
 
-    /// Check the time settings against each other and against the explicit scheme's stability
+    /// Check the time settings against each other and against the contact springs' stability
     /// limit for these parameters; the message names the key and a value that would do.
     pub fn validate(&self, params: &Params) -> Result<(), String> {
         if !(self.dt.is_finite() && self.dt > 0.0) {

@@ -257,15 +257,24 @@ pub struct SettleDetector {
 
 impl SettleDetector {
     pub fn new(window_steps: u64, tol: SteadyTolerance) -> Self {
-        Self {
+        let mut d = Self {
             window_steps: window_steps.max(1),
             tol,
             count: 0,
             velocity_sum: 0.0,
-            min: [f64::INFINITY; 2],
-            max: [f64::NEG_INFINITY; 2],
+            min: [0.0; 2],
+            max: [0.0; 2],
             previous: [f64::NAN; 3],
-        }
+        };
+        d.start_window();
+        d
+    }
+
+    fn start_window(&mut self) {
+        self.count = 0;
+        self.velocity_sum = 0.0;
+        self.min = [f64::INFINITY; 2];
+        self.max = [f64::NEG_INFINITY; 2];
     }
 
     /// Add one settling step; true when this step closes a window that agrees with the last.
@@ -287,14 +296,12 @@ impl SettleDetector {
         ];
         let prev = self.previous;
         let t = &self.tol;
-        let steady = (current[0] - prev[0]).abs() <= t.velocity_abs + t.velocity_rel * current[0].abs()
+        let steady = (current[0] - prev[0]).abs()
+            <= t.velocity_abs + t.velocity_rel * current[0].abs()
             && (current[1] - prev[1]).abs() <= t.amp_rel * current[1]
             && (current[2] - prev[2]).abs() <= t.amp_rel * current[2];
         self.previous = current;
-        self.count = 0;
-        self.velocity_sum = 0.0;
-        self.min = [f64::INFINITY; 2];
-        self.max = [f64::NEG_INFINITY; 2];
+        self.start_window();
         steady
     }
 }
