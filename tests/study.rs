@@ -38,6 +38,7 @@ fn study_files_are_validated_with_the_key_named() {
     assert!(study_err("backend = \"tpu\"\n").contains("backend"));
     assert!(study_err("omegas = [1.0]\n").contains("omegas"));
     assert!(study_err("[params.feed]\nrestitution = 2.0\n").contains("params.feed.restitution"));
+    assert!(study_err("settle_window = -0.5\n").contains("`settle_window`"));
     let e = study_err("dt = 1e-3\n");
     assert!(e.contains("`dt`") && e.contains("stability limit"), "{e}");
     let e = study_err("replicas = 2\n[axes\n");

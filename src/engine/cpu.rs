@@ -87,6 +87,12 @@ impl Timing {
         if !(self.t_settle.is_finite() && self.t_settle >= 0.0) {
             return Err(format!("`t_settle`: must be >= 0 s, got {}", self.t_settle));
         }
+        if !(self.settle_window.is_finite() && self.settle_window >= 0.0) {
+            return Err(format!(
+                "`settle_window`: must be >= 0 s (0 settles for exactly t_settle), got {}",
+                self.settle_window
+            ));
+        }
         if !(self.t_average.is_finite() && self.t_average > 0.0) {
             return Err(format!(
                 "`t_average`: must be > 0 s, got {}",
