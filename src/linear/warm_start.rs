@@ -99,21 +99,20 @@ fn warm_state(params: &Params, conveyor: &Conveyor, omega_ss: f64, phi0: f64) ->
     state.body.q[PHI] = phi0;
     state.body.v[PHI] = omega_ss;
     if conveyor.has_feed() {
-        state.feed = resting_feed(feed, &state);
+        state.feed = resting_feed(feed, &state, [0.0, load[1], load[2]]);
     }
     state
 }
 
 /// Every column resting on the trough at its static penetrations (the compression branch of
 /// the paper's law: the penetration a column reaches when it is loaded from touching), every
-/// layer moving with the trough surface under it; the reaction is the feed's weight.
-fn resting_feed(feed: &FeedConsts, state: &State) -> FeedState {
+/// layer moving with the trough surface under it; its reaction is `weight_reaction`, the feed's
+/// weight as generalised forces on (x, y, α) (the static load of the sag).
+fn resting_feed(feed: &FeedConsts, state: &State, weight_reaction: [f64; 3]) -> FeedState {
     let b = &state.body;
     let n = feed.layers;
     let mut s = FeedState::at_rest(feed.layers_total());
     let surface_vx = b.v[X] - feed.trough_height * b.v[ALPHA];
-    let mut total = 0.0;
-    let mut moment = 0.0;
     for (k, &arm) in feed.arms.iter().enumerate() {
         let mut eta = b.q[Y] + arm * b.q[ALPHA];
         let eta_dot = b.v[Y] + arm * b.v[ALPHA];
@@ -124,11 +123,8 @@ fn resting_feed(feed: &FeedConsts, state: &State) -> FeedState {
             s.eta_dot[i] = eta_dot;
             s.xi_dot[i] = surface_vx;
         }
-        let weight = n as f64 * feed.layer_mass * feed.gravity;
-        total += weight;
-        moment += arm * weight;
     }
-    s.reaction = [0.0, -total, -moment];
+    s.reaction = weight_reaction;
     s
 }
 
