@@ -35,7 +35,13 @@ fn bench_steps(cr: &mut Criterion) {
     group.throughput(Throughput::Elements(STEPS));
     group.sample_size(20);
     for (name, scheme, law, dt, feed_mass) in [
-        ("implicit_paper_law_5x4_feed", Scheme::Implicit, ContactLaw::Paper, 3.2e-5, 20.0),
+        (
+            "implicit_paper_law_5x4_feed",
+            Scheme::Implicit,
+            ContactLaw::Paper,
+            3.2e-5,
+            20.0,
+        ),
         (
             "implicit_spring_dashpot_5x4_feed",
             Scheme::Implicit,
@@ -43,7 +49,13 @@ fn bench_steps(cr: &mut Criterion) {
             1.6e-5,
             20.0,
         ),
-        ("explicit_paper_law_5x4_feed", Scheme::Explicit, ContactLaw::Paper, 1.25e-6, 20.0),
+        (
+            "explicit_paper_law_5x4_feed",
+            Scheme::Explicit,
+            ContactLaw::Paper,
+            1.25e-6,
+            20.0,
+        ),
         (
             "explicit_spring_dashpot_5x4_feed",
             Scheme::Explicit,
@@ -51,7 +63,13 @@ fn bench_steps(cr: &mut Criterion) {
             1e-5,
             20.0,
         ),
-        ("body_only", Scheme::Explicit, ContactLaw::Paper, 1.25e-6, 0.0),
+        (
+            "body_only",
+            Scheme::Explicit,
+            ContactLaw::Paper,
+            1.25e-6,
+            0.0,
+        ),
     ] {
         let mut p = Params::default();
         p.feed.contact = law;

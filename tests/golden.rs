@@ -43,9 +43,24 @@ fn points() -> Vec<(String, f64, f64, String)> {
             }
         }
     }
-    v.push(("explicit".into(), 133.2, 20.0, "scheme = \"explicit\"\n".into()));
-    v.push(("rest-start".into(), 138.0, 20.0, "start = \"rest\"\n".into()));
-    v.push(("kinematic".into(), 133.2, 20.0, "drive = \"kinematic\"\n".into()));
+    v.push((
+        "explicit".into(),
+        133.2,
+        20.0,
+        "scheme = \"explicit\"\n".into(),
+    ));
+    v.push((
+        "rest-start".into(),
+        138.0,
+        20.0,
+        "start = \"rest\"\n".into(),
+    ));
+    v.push((
+        "kinematic".into(),
+        133.2,
+        20.0,
+        "drive = \"kinematic\"\n".into(),
+    ));
     v.push((
         "h-H-l2-beta1".into(),
         136.0,

@@ -115,7 +115,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .into_iter()
         .filter(|i| i.replica == 0 && i.eccentricity == study.eccentricity[0])
         .filter(|i| {
-            let k = study.omega.iter().position(|w| *w == i.omega_ss).unwrap_or(0);
+            let k = study
+                .omega
+                .iter()
+                .position(|w| *w == i.omega_ss)
+                .unwrap_or(0);
             k % a.every == 0
         })
         .collect();
@@ -134,8 +138,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             let warm = block_velocities(&study, inst, Start::Warm, block_steps, warm_last + window);
             let tail = &cold[cold_last..cold_last + window];
             let v_ref = tail.iter().sum::<f64>() / window as f64;
-            let var = tail.iter().map(|v| (v - v_ref).powi(2)).sum::<f64>()
-                / (window.max(2) - 1) as f64;
+            let var =
+                tail.iter().map(|v| (v - v_ref).powi(2)).sum::<f64>() / (window.max(2) - 1) as f64;
             let protocol = study.run_on_cpu(inst);
             let at = |n: Option<usize>| n.map_or(f64::NAN, |n| n as f64 * block);
             Row {

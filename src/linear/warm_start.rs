@@ -144,13 +144,26 @@ mod tests {
         let mut s = initial_state(&p, Start::Warm, 133.2, 0.0);
         let y0 = s.body.q[Y];
         let expected_sag = -p.feed.mass * p.gravity / (2.0 * p.body.k_y);
-        assert!(y0 < 0.0 && (y0 - expected_sag).abs() < 0.2 * expected_sag.abs(), "{y0}");
+        assert!(
+            y0 < 0.0 && (y0 - expected_sag).abs() < 0.2 * expected_sag.abs(),
+            "{y0}"
+        );
         let mut scratch = conveyor.scratch();
         for _ in 0..2000 {
-            conveyor.step(Scheme::Implicit, &mut s, &mut scratch, 3.2e-5, DriveInput::constant(133.2));
+            conveyor.step(
+                Scheme::Implicit,
+                &mut s,
+                &mut scratch,
+                3.2e-5,
+                DriveInput::constant(133.2),
+            );
         }
         assert!((s.body.q[Y] - y0).abs() < 1e-9, "{} vs {y0}", s.body.q[Y]);
-        assert!(s.body.v.iter().take(3).all(|v| v.abs() < 1e-6), "{:?}", s.body.v);
+        assert!(
+            s.body.v.iter().take(3).all(|v| v.abs() < 1e-6),
+            "{:?}",
+            s.body.v
+        );
         assert!(s.feed.xi_dot.iter().all(|v| v.abs() < 1e-9));
     }
 }

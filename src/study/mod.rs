@@ -6,12 +6,12 @@ pub mod run;
 pub mod shard;
 
 use crate::engine::cpu::{
-    default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_SETTLE_WINDOW, DEFAULT_T_AVERAGE,
-    DEFAULT_T_SETTLE,
+    default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_SETTLE_WINDOW,
+    DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE,
 };
 use crate::engine::gpu::{GpuInstance, Precision};
-use crate::linear::warm_start::Start;
 use crate::engine::Stats;
+use crate::linear::warm_start::Start;
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 use serde::{Deserialize, Serialize};
