@@ -161,11 +161,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("GPU run failed: {e}"))?;
     let solver = counted
         .iter()
-        .fold(SolverCounts::default(), |a, (_, c)| SolverCounts {
-            solves: a.solves + c.solves,
-            passes: a.passes + c.passes,
-            fallbacks: a.fallbacks + c.fallbacks,
-        });
+        .fold(SolverCounts::default(), |a, (_, c)| a.merge(*c));
     eprintln!(
         "GPU run: {:.1} s, scheme {}{}",
         started.elapsed().as_secs_f64(),

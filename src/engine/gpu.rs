@@ -128,12 +128,7 @@ fn gpu_scheme(scheme: Scheme) -> Result<u32, GpuError> {
 
 /// What the implicit scheme's column solves took over a run of one instance (the counters of
 /// feed.rs `ColumnWork`; zero for the explicit scheme).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-pub struct SolverCounts {
-    pub solves: u64,
-    pub passes: u64,
-    pub fallbacks: u64,
-}
+pub use crate::model::column_solve::SolveCounts as SolverCounts;
 
 /// Collapse a (possibly multi-line) message into one line.
 fn one_line(s: &str) -> String {

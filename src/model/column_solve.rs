@@ -37,6 +37,32 @@ pub struct SolveReport {
     pub fallback: bool,
 }
 
+/// Totals over many solves: how many, their active-set passes, how many needed the fallback.
+/// The CPU's column scratch and the GPU kernel's per-instance counters both report these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct SolveCounts {
+    pub solves: u64,
+    pub passes: u64,
+    pub fallbacks: u64,
+}
+
+impl SolveCounts {
+    pub fn record(&mut self, report: SolveReport) {
+        self.solves += 1;
+        self.passes += report.passes as u64;
+        self.fallbacks += report.fallback as u64;
+    }
+
+    /// The totals of both.
+    pub fn merge(self, other: SolveCounts) -> SolveCounts {
+        SolveCounts {
+            solves: self.solves + other.solves,
+            passes: self.passes + other.passes,
+            fallbacks: self.fallbacks + other.fallbacks,
+        }
+    }
+}
+
 /// One box-constrained tridiagonal QP of size n = `diag.len()`. `off[j]` couples j and j + 1
 /// (length n − 1, or n with the last entry ignored).
 pub struct BoxQp<'a> {

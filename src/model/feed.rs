@@ -4,7 +4,7 @@
 //! Layer (j, k) with j = 1 … n_l counted from the bottom is stored at index k·n_l + j − 1.
 //! Layer j = 0 of a column is the trough surface under it.
 
-use super::column_solve::{self, BoxQp, AT_HI, AT_LO, FREE};
+use super::column_solve::{self, BoxQp, SolveCounts, AT_HI, AT_LO, FREE};
 use super::params::{ContactLaw, Params};
 
 /// State of every layer: vertical position η and velocity η̇ (absolute, datum = trough surface
@@ -200,10 +200,8 @@ pub struct ColumnWork {
     tangential: Vec<f64>,
     set: Vec<u8>,
     work: Vec<f64>,
-    /// Totals since creation: column solves, active-set passes, fallbacks to Gauss–Seidel.
-    pub solves: u64,
-    pub passes: u64,
-    pub fallbacks: u64,
+    /// Totals since creation.
+    pub counts: SolveCounts,
 }
 
 /// Which of a column's two problems a solve is for.
@@ -230,9 +228,7 @@ impl ColumnWork {
             tangential: z,
             set: vec![0; layers],
             work: vec![0.0; 2 * layers],
-            solves: 0,
-            passes: 0,
-            fallbacks: 0,
+            counts: SolveCounts::default(),
         }
     }
 
@@ -258,9 +254,7 @@ impl ColumnWork {
             &mut self.set,
             &mut self.work,
         );
-        self.solves += 1;
-        self.passes += rep.passes as u64;
-        self.fallbacks += rep.fallback as u64;
+        self.counts.record(rep);
     }
 }
 
@@ -670,7 +664,7 @@ mod tests {
             let mut w = ColumnWork::new(n);
             let before = s.clone();
             c.implicit_step(&mut s, t, dt, &mut w, true);
-            assert_eq!(w.fallbacks, 0);
+            assert_eq!(w.counts.fallbacks, 0);
             // Forces back from the velocity change: F_j − F_{j+1} = m (Δη̇_j/dt + g).
             let m = c.layer_mass;
             let mut normal = vec![0.0; n];
