@@ -203,14 +203,13 @@ pub fn run_instance(
     let mut scratch = conveyor.scratch();
     let dt = spec.timing.dt;
     let n_settle = spec.timing.settle_steps();
-    let n_total = spec.timing.total_steps();
     let mut acc = StatsAccumulator::new(spec.timing.average_steps());
     let input = DriveInput::constant(spec.omega_ss);
     let window = spec.timing.settle_window_steps();
     let mut detector = SettleDetector::new(window, spec.steady_tol);
     // Averaging starts after `settle_end` steps: the cap, or the end of the first steady window.
     let mut settle_end = n_settle;
-    let mut n_total = n_total;
+    let mut n_total = spec.timing.total_steps();
     for step in 1..=n_total {
         conveyor.step(spec.timing.scheme, &mut state, &mut scratch, dt, input);
         if step > settle_end {
