@@ -84,6 +84,9 @@ struct GpuParams {
 struct GpuRun {
     dt: real,
     unit: real,
+    steady_velocity_abs: real,
+    steady_velocity_rel: real,
+    steady_amp_rel: real,
     n_instances: u32,
     first_step: u32,
     step_count: u32,
@@ -92,6 +95,8 @@ struct GpuRun {
     window_steps: u32,
     flags: u32,
     scheme: u32,
+    settle_window_steps: u32,
+    pad0: u32,
 }
 
 struct GpuStats {
@@ -116,6 +121,10 @@ struct GpuStats {
     y_half_min: array<real, 2>,
     y_half_max: array<real, 2>,
     foundation_peak: real,
+    settle_velocity_sum: real,
+    settle_min: array<real, 2>,
+    settle_max: array<real, 2>,
+    settle_previous: array<real, 3>,
     count: u32,
     status: u32,
     diverged_step: u32,
@@ -123,7 +132,9 @@ struct GpuStats {
     passes: u32,
     fallbacks: u32,
     loop_cut: u32,
-    pad0: u32,
+    settle_count: u32,
+    settle_windows: u32,
+    settle_end: u32,
 }
 
 @group(0) @binding(0) var<uniform> run: GpuRun;
@@ -133,6 +144,9 @@ struct GpuStats {
 // neighbouring words.
 @group(0) @binding(2) var<storage, read_write> state: array<real>;
 @group(0) @binding(3) var<storage, read_write> stats: array<GpuStats>;
+// Instances of this buffer set still settling or averaging at the end of the dispatch (the host
+// zeroes it before each dispatch and stops once a dispatch leaves it at zero).
+@group(0) @binding(4) var<storage, read_write> unfinished: atomic<u32>;
 
 // The instance this invocation integrates, held in private memory for a whole dispatch.
 var<private> p: GpuParams;
@@ -881,6 +895,38 @@ fn stats_push() {
     st.count = i + 1u;
 }
 
+/// SettleDetector::push (stats.rs) of cpu.rs `sample` at the current state: true when this step
+/// closes a window whose mean velocity and x, y amplitudes agree with the previous window's.
+/// `settle_windows` counts closed windows (the CPU's NaN "no previous window").
+fn settle_push() -> bool {
+    let feed_velocity = feed_mean_velocity();
+    let x = q[X];
+    let y = q[Y];
+    st.settle_velocity_sum += feed_velocity;
+    st.settle_min[0] = min(st.settle_min[0], x);
+    st.settle_max[0] = max(st.settle_max[0], x);
+    st.settle_min[1] = min(st.settle_min[1], y);
+    st.settle_max[1] = max(st.settle_max[1], y);
+    st.settle_count += 1u;
+    if st.settle_count < run.settle_window_steps {
+        return false;
+    }
+    let velocity = st.settle_velocity_sum / real(run.settle_window_steps);
+    let amp_x = 0.5 * (st.settle_max[0] - st.settle_min[0]);
+    let amp_y = 0.5 * (st.settle_max[1] - st.settle_min[1]);
+    let steady = st.settle_windows > 0u
+        && abs(velocity - st.settle_previous[0]) <= run.steady_velocity_abs + run.steady_velocity_rel * abs(velocity)
+        && abs(amp_x - st.settle_previous[1]) <= run.steady_amp_rel * amp_x
+        && abs(amp_y - st.settle_previous[2]) <= run.steady_amp_rel * amp_y;
+    st.settle_previous = array<real, 3>(velocity, amp_x, amp_y);
+    st.settle_windows += 1u;
+    st.settle_count = 0u;
+    st.settle_velocity_sum = 0.0;
+    st.settle_min = array<real, 2>(REAL_UNBOUNDED, REAL_UNBOUNDED);
+    st.settle_max = array<real, 2>(-REAL_UNBOUNDED, -REAL_UNBOUNDED);
+    return steady;
+}
+
 // ------------------------------------------------------------------------- entry point
 
 fn load_state(idx: u32) {
@@ -926,30 +972,48 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     st = stats[idx];
-    if st.status != 0u {
+    let collect = (run.flags & FLAG_STATS) != 0u;
+    // Diverged, or (with statistics) the averaging window is full: nothing left to do.
+    if st.status != 0u || (collect && st.count >= run.window_steps) {
         return;
     }
     p = params[idx];
     load_state(idx);
     let dt = run.dt;
-    let collect = (run.flags & FLAG_STATS) != 0u;
     let check = (run.flags & FLAG_CHECK) != 0u;
+    let detect = collect && run.settle_window_steps > 0u;
+    var finished = false;
     var s = 0u;
     for (; s < run.step_count; s++) {
         let step = run.first_step + s + 1u;
         conveyor_step(dt);
-        if collect && step > run.n_settle {
-            stats_push();
+        // Averaging starts after settle_end steps: the cap, or the end of the first steady
+        // window (cpu.rs run_instance).
+        var settle_end = run.n_settle;
+        if st.settle_end != 0u {
+            settle_end = st.settle_end;
         }
-        if check && (step % CHECK_EVERY == 0u || step == run.n_total) {
+        if collect && step > settle_end {
+            stats_push();
+            finished = st.count >= run.window_steps;
+        } else if detect && settle_push() && step < settle_end {
+            st.settle_end = step;
+        }
+        if check && (step % CHECK_EVERY == 0u || step == run.n_total || finished) {
             if has_diverged() {
                 st.status = STATUS_DIVERGED;
                 st.diverged_step = step;
                 break;
             }
         }
+        if finished {
+            break;
+        }
     }
-    note_loop_cut(s < run.step_count && st.status == 0u);
+    note_loop_cut(s < run.step_count && st.status == 0u && !finished);
+    if st.status == 0u && !finished && !(collect && st.count >= run.window_steps) {
+        atomicAdd(&unfinished, 1u);
+    }
     store_state(idx);
     stats[idx] = st;
 }

@@ -764,3 +764,113 @@ fn a_dispatch_cut_by_the_driver_loop_limit_is_an_error() {
     );
     assert_eq!(capped.len(), set.len());
 }
+
+/// The kernel's steady-state detection (`settle_push`) is the CPU's SettleDetector: on smooth
+/// dynamics (no feed) the f64 kernel detects at exactly the CPU's step and its statistics equal
+/// the CPU's to round-off; f32 detects within one window; the dispatches stop once every
+/// instance has finished instead of running to the cap; with a feed the GPU detects before the
+/// cap too and its statistics agree.
+#[test]
+fn steady_state_detection_on_the_gpu_is_the_cpus() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    e.set_max_steps_per_dispatch(200);
+    let timing = Timing {
+        dt: DEFAULT_DT_IMPLICIT,
+        t_settle: 2.0,
+        t_average: 0.1,
+        scheme: Scheme::Implicit,
+        start: vibromap::linear::warm_start::Start::Warm,
+        settle_window: 0.05,
+    };
+    let smooth = vec![
+        instance(133.2, 0.0, ContactLaw::Paper, DriveKind::Motor, 0.5),
+        instance(150.0, 0.0, ContactLaw::Paper, DriveKind::Kinematic, 5.0),
+        asymmetric(instance(
+            140.0,
+            0.0,
+            ContactLaw::Paper,
+            DriveKind::Motor,
+            2.0,
+        )),
+    ];
+    let cpu = cpu_stats(&smooth, &timing);
+    for (i, c) in cpu.iter().enumerate() {
+        assert!(
+            c.settle_time < timing.t_settle - 0.5,
+            "precondition: CPU instance {i} detects steady state well before the cap ({} s)",
+            c.settle_time
+        );
+    }
+    let mut calls = Vec::new();
+    let f32 = e
+        .run_protocol(&smooth, &timing, Precision::F32, &mut |done, total| {
+            calls.push((done, total))
+        })
+        .unwrap();
+    let total = timing.total_steps();
+    assert_eq!(calls.last(), Some(&(total, total)), "progress ends at the total");
+    // The dispatch before the final progress call already ended past the last instance's
+    // window: the run stopped there instead of going on to the cap.
+    let latest = f32
+        .iter()
+        .chain(&cpu)
+        .map(|s| s.settle_time)
+        .fold(0.0, f64::max)
+        + timing.t_average;
+    let latest_step = (latest / timing.dt).round() as u64;
+    let before_last = calls[calls.len() - 2].0;
+    assert!(
+        before_last < total && before_last <= latest_step + 200,
+        "dispatches went on to step {before_last} of {total} for runs that all end by step {latest_step}"
+    );
+    for (i, (g, c)) in f32.iter().zip(&cpu).enumerate() {
+        assert!(
+            (g.settle_time - c.settle_time).abs() <= timing.settle_window + 1e-9,
+            "f32 smooth instance {i}: settled at {} s, CPU at {} s",
+            g.settle_time,
+            c.settle_time
+        );
+        assert!(
+            rel(g.amp_y, c.amp_y) < 1e-3 && rel(g.phidot_mean, c.phidot_mean) < 1e-5,
+            "f32 smooth instance {i}: {g:?} vs {c:?}"
+        );
+    }
+    if has_f64(&e) {
+        let f64 = e
+            .run_protocol(&smooth, &timing, Precision::F64, &mut |_, _| {})
+            .unwrap();
+        for (i, (g, c)) in f64.iter().zip(&cpu).enumerate() {
+            assert_eq!(
+                g.settle_time, c.settle_time,
+                "f64 smooth instance {i}: detection step"
+            );
+            for (field, a, b) in [
+                ("amp_x", g.amp_x, c.amp_x),
+                ("amp_y", g.amp_y, c.amp_y),
+                ("phidot_mean", g.phidot_mean, c.phidot_mean),
+                ("elim2_amp", g.elim2_amp, c.elim2_amp),
+            ] {
+                assert!(rel(a, b) < 1e-9, "f64 smooth instance {i}: {field} {a} vs CPU {b}");
+            }
+        }
+    }
+    // With a feed: both detect before the cap and agree statistically.
+    let fed = vec![instance(133.2, 20.0, ContactLaw::Paper, DriveKind::Motor, 0.0)];
+    let timing = Timing {
+        t_settle: 3.0,
+        t_average: 0.5,
+        settle_window: 0.25,
+        ..timing
+    };
+    let c = &cpu_stats(&fed, &timing)[0];
+    let g = &e
+        .run_protocol(&fed, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap()[0];
+    eprintln!(
+        "with feed: CPU settled at {} s, GPU f32 at {} s",
+        c.settle_time, g.settle_time
+    );
+    assert!(c.settle_time < timing.t_settle && g.settle_time < timing.t_settle);
+    assert_statistically_equal("f32 with feed, detected", g, c, 0.02, 5e-5);
+}

@@ -116,18 +116,9 @@ pub fn sample(study: &Study, n: usize) -> Vec<Instance> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let mut study = load_study(a.file.as_deref())?;
-    // The kernel has no steady-state detection: it always settles for the full t_settle. Both
-    // backends run that protocol here, so that check compares the kernel with its CPU twin and
-    // not the detector's settling point with the cap (a detection that ends early can catch a
-    // transient still decaying near the resonance).
-    if study.timing.settle_window > 0.0 {
-        eprintln!(
-            "note: the GPU settles for the full t_settle = {} s (no steady-state detection); the CPU does the same here",
-            study.timing.t_settle
-        );
-        study.timing.settle_window = 0.0;
-    }
+    // Both backends run the study's own protocol, steady-state detection included (the
+    // kernel's `settle_push` is the CPU detector's twin); the table shows both settle times.
+    let study = load_study(a.file.as_deref())?;
     let precision = a.precision.unwrap_or(study.precision);
     if a.sample == 0 {
         return Err(usage("`--sample`: must be at least 1"));
@@ -145,11 +136,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let picked = sample(&study, a.sample);
     eprintln!(
-        "checking {} instances of `{}`: CPU f64 vs {} {:?}",
+        "checking {} instances of `{}`: CPU f64 vs {} {}",
         picked.len(),
         study.name,
         gpu.adapter_name(),
-        precision
+        precision.name()
     );
     let started = std::time::Instant::now();
     let cpu: Vec<Stats> = picked.par_iter().map(|i| study.run_on_cpu(i)).collect();
@@ -208,11 +199,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             )?
         );
     } else {
-        println!("| index | ω_ss | feed (kg) | e (m) | v CPU (m/s) | v GPU (m/s) | |Δv| | allowed | amp_y CPU/GPU (mm) | status CPU/GPU | verdict |");
-        println!("|---|---|---|---|---|---|---|---|---|---|---|");
+        println!("| index | ω_ss | feed (kg) | e (m) | v CPU (m/s) | v GPU (m/s) | |Δv| | allowed | amp_y CPU/GPU (mm) | settled CPU/GPU (s) | status CPU/GPU | verdict |");
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
         for r in &rows {
             println!(
-                "| {} | {} | {} | {} | {:+.5} ± {:.5} | {:+.5} ± {:.5} | {:.2e} | {:.2e} | {:.4}/{:.4} | {}/{} | {} |",
+                "| {} | {} | {} | {} | {:+.5} ± {:.5} | {:+.5} ± {:.5} | {:.2e} | {:.2e} | {:.4}/{:.4} | {:.2}/{:.2} | {}/{} | {} |",
                 r.index,
                 r.omega_ss,
                 r.feed_mass,
@@ -225,6 +216,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 r.allowed_velocity_difference,
                 r.cpu.amp_y * 1e3,
                 r.gpu.amp_y * 1e3,
+                r.cpu.settle_time,
+                r.gpu.settle_time,
                 status(&r.cpu),
                 status(&r.gpu),
                 r.reason.as_deref().unwrap_or("ok")

@@ -11,7 +11,7 @@ use super::gpu_layout::{
     self, scheme_code, state_len, FLAG_CHECK, FLAG_STATS, SCHEME_EXPLICIT, SCHEME_IMPLICIT,
     STATUS_DIVERGED,
 };
-use super::stats::{SettleTolerance, Stats, StatsAccumulator};
+use super::stats::{SettleTolerance, Stats, StatsAccumulator, SteadyTolerance};
 use crate::linear::warm_start::{initial_state, Start};
 use crate::model::body::BodyState;
 use crate::model::column_solve::{max_passes, FALLBACK_SWEEPS};
@@ -142,8 +142,12 @@ struct Plan {
     n_settle: u32,
     n_total: u32,
     window: u32,
+    /// Steps of one steady-state detection window (0: settle for n_settle).
+    settle_window: u32,
     flags: u32,
     scheme: u32,
+    /// Tolerances of the steady-state detection.
+    steady: SteadyTolerance,
     /// The initial state (cpu.rs run_instance starts from the same one).
     start: Start,
     read_state: bool,
@@ -164,6 +168,8 @@ trait Variant {
     fn status(s: &Self::Stats) -> u32;
     fn counts(s: &Self::Stats) -> SolverCounts;
     fn loop_cut(s: &Self::Stats) -> bool;
+    /// The step after which averaging began, when steady state was detected before the cap.
+    fn settle_end(s: &Self::Stats) -> Option<u32>;
     fn accumulator(s: &Self::Stats, steps_total: u64) -> StatsAccumulator;
 }
 
@@ -189,6 +195,9 @@ macro_rules! variant {
                 gpu_layout::$m::GpuRun {
                     dt: plan.dt as Self::Real,
                     unit: 1.0,
+                    steady_velocity_abs: plan.steady.velocity_abs as Self::Real,
+                    steady_velocity_rel: plan.steady.velocity_rel as Self::Real,
+                    steady_amp_rel: plan.steady.amp_rel as Self::Real,
                     n_instances,
                     first_step,
                     step_count,
@@ -197,6 +206,8 @@ macro_rules! variant {
                     window_steps: plan.window,
                     flags: plan.flags,
                     scheme: plan.scheme,
+                    settle_window_steps: plan.settle_window,
+                    pad0: 0,
                 }
             }
             fn stats_init() -> Self::Stats {
@@ -204,6 +215,9 @@ macro_rules! variant {
             }
             fn status(s: &Self::Stats) -> u32 {
                 s.status
+            }
+            fn settle_end(s: &Self::Stats) -> Option<u32> {
+                (s.settle_end != 0).then_some(s.settle_end)
             }
             fn loop_cut(s: &Self::Stats) -> bool {
                 s.loop_cut != 0
@@ -349,6 +363,7 @@ impl GpuEngine {
                 storage(1, true),
                 storage(2, false),
                 storage(3, false),
+                storage(4, false),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -472,6 +487,7 @@ impl GpuEngine {
             )));
         }
         let n_total = timing.total_steps();
+        let settle_window = timing.settle_window_steps();
         if n_total > (u32::MAX / 2) as u64 || window > (u32::MAX / 16) as u64 {
             return Err(GpuError::Invalid(format!(
                 "{n_total} steps are more than the kernel's 32-bit step counters allow"
@@ -482,6 +498,8 @@ impl GpuEngine {
             n_settle: timing.settle_steps() as u32,
             n_total: n_total as u32,
             window: window as u32,
+            settle_window: settle_window as u32,
+            steady: SteadyTolerance::default(),
             flags: FLAG_STATS | FLAG_CHECK,
             scheme,
             start: timing.start,
@@ -522,6 +540,8 @@ impl GpuEngine {
             n_settle: steps,
             n_total: steps,
             window: 1,
+            settle_window: 0,
+            steady: SteadyTolerance::default(),
             flags: 0,
             scheme,
             start: Start::Rest,
@@ -664,10 +684,22 @@ impl GpuEngine {
             words,
         ) as usize;
 
+        let unfinished = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("vibromap unfinished"),
+                contents: bytemuck::bytes_of(&0u32),
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+            });
         let mut chunks = Vec::new();
         for part in instances.chunks(chunk_max) {
-            chunks.push(self.upload::<V>(part, plan, layers_total)?);
+            chunks.push(self.upload::<V>(part, plan, layers_total, &unfinished)?);
         }
+        // With steady-state detection instances finish at different steps; the dispatches stop
+        // once none is left (the kernel counts the unfinished ones).
+        let detect = plan.settle_window > 0 && plan.flags & FLAG_STATS != 0;
 
         // Integrate.
         let mut done: u32 = 0;
@@ -680,6 +712,10 @@ impl GpuEngine {
         let mut k = (FIRST_DISPATCH_WORK / n_all).clamp(1, kmax as u64) as u32;
         while done < total {
             let count = k.min(total - done);
+            if detect {
+                self.queue
+                    .write_buffer(&unfinished, 0, bytemuck::bytes_of(&0u32));
+            }
             for c in &chunks {
                 self.queue.write_buffer(
                     &c.run,
@@ -709,6 +745,9 @@ impl GpuEngine {
             self.wait(index)?;
             let elapsed = started.elapsed();
             done += count;
+            if detect && self.read_buffer::<u32>(&unfinished)?.first() == Some(&0) {
+                done = total;
+            }
             progress(done as u64, total as u64);
             // Scale the next dispatch towards the target time.
             let ratio = self.target_dispatch.as_secs_f64() / elapsed.as_secs_f64().max(1e-6);
@@ -766,6 +805,7 @@ impl GpuEngine {
         part: &[GpuInstance],
         plan: &Plan,
         layers_total: usize,
+        unfinished: &wgpu::Buffer,
     ) -> Result<Chunk, GpuError> {
         let n = part.len();
         let params: Vec<V::Params> = part.iter().map(V::params).collect();
@@ -828,6 +868,10 @@ impl GpuEngine {
                 wgpu::BindGroupEntry {
                     binding: 3,
                     resource: stats_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: unfinished.as_entire_binding(),
                 },
             ],
         });
@@ -926,9 +970,8 @@ fn batch_shape(instances: &[GpuInstance]) -> Result<(u32, u32), GpuError> {
     Ok((first.columns, first.layers))
 }
 
-/// The kernel's sums finished by the CPU's code. The kernel has no steady-state detection
-/// (Timing::settle_window): it always settles for the full t_settle, which is the settle time
-/// reported.
+/// The kernel's sums finished by the CPU's code; the settle time is the detected steady state's
+/// (Timing::settle_window, the kernel's `settle_push`) or the cap.
 fn finish_all<V: Variant>(
     instances: &[GpuInstance],
     plan: &Plan,
@@ -943,7 +986,7 @@ fn finish_all<V: Variant>(
             } else {
                 let mut st = V::accumulator(s, plan.window as u64)
                     .finish(inst.params.gravity, SettleTolerance::default());
-                st.settle_time = plan.n_settle as f64 * plan.dt;
+                st.settle_time = V::settle_end(s).unwrap_or(plan.n_settle) as f64 * plan.dt;
                 st
             };
             (stats, V::counts(s))

@@ -132,13 +132,18 @@ macro_rules! define_layouts {
                     /// Exactly 1.0; the kernel multiplies by it where an algebraic
                     /// simplification by the shader compiler would break Kahan summation.
                     unit: Real,
+                    /// SteadyTolerance (stats.rs) of the steady-state detection.
+                    steady_velocity_abs: Real,
+                    steady_velocity_rel: Real,
+                    steady_amp_rel: Real,
                     /// Instances in this buffer set; also the stride of the state array (SoA).
                     n_instances: u32,
                     /// Steps already done before this dispatch; the dispatch does steps
                     /// first_step + 1 ..= first_step + step_count (1-based like the CPU loop).
                     first_step: u32,
                     step_count: u32,
-                    /// Statistics are pushed after steps > n_settle.
+                    /// The settling cap: statistics are pushed after steps > n_settle unless
+                    /// the instance's steady state was detected earlier (GpuStats::settle_end).
                     n_settle: u32,
                     /// Last step of the protocol (divergence is checked there too).
                     n_total: u32,
@@ -148,6 +153,9 @@ macro_rules! define_layouts {
                     flags: u32,
                     /// SCHEME_IMPLICIT or SCHEME_EXPLICIT.
                     scheme: u32,
+                    /// Steps of one steady-state detection window (0: settle for n_settle).
+                    settle_window_steps: u32,
+                    pad0: u32,
                 }
             }
 
@@ -176,6 +184,12 @@ macro_rules! define_layouts {
                     y_half_min: [Real; 2],
                     y_half_max: [Real; 2],
                     foundation_peak: Real,
+                    /// SettleDetector (stats.rs): the current window's velocity sum, x/y
+                    /// extremes, and the previous window's mean velocity and amplitudes.
+                    settle_velocity_sum: Real,
+                    settle_min: [Real; 2],
+                    settle_max: [Real; 2],
+                    settle_previous: [Real; 3],
                     count: u32,
                     /// STATUS_OK or STATUS_DIVERGED.
                     status: u32,
@@ -189,7 +203,12 @@ macro_rules! define_layouts {
                     /// 1 when a loop of the kernel ended early: the driver's loop limit
                     /// (llvmpipe) cut the dispatch short and the results are void.
                     loop_cut: u32,
-                    pad0: u32,
+                    /// Steps in the current detection window; windows closed so far.
+                    settle_count: u32,
+                    settle_windows: u32,
+                    /// Step after which averaging began when steady state was detected before
+                    /// the cap (0: not detected).
+                    settle_end: u32,
                 }
             }
 
@@ -266,6 +285,8 @@ macro_rules! define_layouts {
                     s.max = [Real::NEG_INFINITY; 4];
                     s.y_half_min = [Real::INFINITY; 2];
                     s.y_half_max = [Real::NEG_INFINITY; 2];
+                    s.settle_min = [Real::INFINITY; 2];
+                    s.settle_max = [Real::NEG_INFINITY; 2];
                     s
                 }
 
