@@ -121,17 +121,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         study.precision = p;
     }
     let resume_cmd = resume_command(&a);
+    let count = a.shard.map_or(study.len(), |s| s.count(study.len()));
+    if count == 0 {
+        return Err(usage(format!("`--shard {}`: the study has only {} instances, so this shard has none; use at most {} shards", a.shard.unwrap(), study.len(), study.len())));
+    }
+    if a.dry_run {
+        return dry_run(&study, a.shard, count);
+    }
     let all = study.instances();
     let mine = match a.shard {
         Some(s) => s.select(&all),
         None => all,
     };
-    if mine.is_empty() {
-        return Err(usage(format!("`--shard {}`: the study has only {} instances, so this shard has none; use at most {} shards", a.shard.unwrap(), study.len(), study.len())));
-    }
-    if a.dry_run {
-        return dry_run(&study, &mine);
-    }
     std::fs::create_dir_all(&a.out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
     let _lock = lock_directory(&a.out)?;
@@ -206,8 +207,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         None => format!("study `{}`: {} instances", study.name, mine.len()),
     };
     eprintln!(
-        "{what} × {steps} steps on {} ({}, {:?})",
-        info.backend, info.adapter, info.precision
+        "{what} × {steps} steps on {} ({}, {})",
+        info.backend,
+        info.adapter,
+        info.precision.name()
     );
     if journal.instances_done() > 0 {
         eprintln!(
@@ -541,13 +544,19 @@ fn write_failure(e: anyhow::Error, dir: &Path, j: &Journal, resume_cmd: &str) ->
         .chain()
         .find_map(|c| c.downcast_ref::<std::io::Error>())
         .and_then(|io| io.raw_os_error());
-    let why = match os {
-        Some(28) | Some(122) => "the disk is full",
-        Some(27) => "a file-size limit was reached",
-        _ => "a write failed",
+    // The way out depends on the cause: room for a full disk, rights for a refused write.
+    let (why, fix) = match os {
+        Some(28) | Some(122) => ("the disk is full", "make room"),
+        Some(27) => ("a file-size limit was reached", "raise the limit or make room"),
+        Some(13) | Some(1) => (
+            "permission denied",
+            "make the directory and its files writable for this user",
+        ),
+        Some(30) => ("the file system is read-only", "remount it writable"),
+        _ => ("a write failed", "fix the cause"),
     };
     usage(format!(
-        "`--out`: cannot write into {}: {why} ({e:#}); {} of {} instances are saved there; make room and resume with `{resume_cmd}`",
+        "`--out`: cannot write into {}: {why} ({e:#}); {} of {} instances are saved there; {fix} and resume with `{resume_cmd}`",
         dir.display(),
         j.instances_done(),
         j.instances
@@ -640,15 +649,15 @@ pub fn write_outputs(
 /// `--dry-run`: the size of the work and its cost measured on the engine that would run it (a
 /// short integration of a sample of the instances, statistics included), so an overnight run can
 /// be sized before it starts.
-fn dry_run(study: &Study, mine: &[crate::study::Instance]) -> anyhow::Result<()> {
+fn dry_run(study: &Study, shard: Option<ShardSpec>, count: usize) -> anyhow::Result<()> {
     let (engine, fallback) = choose_engine(study.backend, study.precision).map_err(usage)?;
     let info = engine.info(study.precision, fallback);
     let steps = study.timing.total_steps();
-    let instance_steps = steps as f64 * mine.len() as f64;
+    let instance_steps = steps as f64 * count as f64;
     println!(
         "study `{}`: {} instances × {} steps = {:.3e} instance-steps",
         study.name,
-        mine.len(),
+        count,
         steps,
         instance_steps
     );
@@ -659,7 +668,13 @@ fn dry_run(study: &Study, mine: &[crate::study::Instance]) -> anyhow::Result<()>
         info.precision.name()
     );
     // A short run of as many instances as the engine runs at once, from the study's own grid.
-    let sample_len = crate::study::run::chunk_size(&engine).min(mine.len());
+    // The grid is enumerated lazily: only the sample is built.
+    let sample_len = crate::study::run::chunk_size(&engine).min(count);
+    let sample: Vec<crate::study::Instance> = study
+        .instances_iter()
+        .filter(|i| shard.is_none_or(|s| s.owns(i.index)))
+        .take(sample_len)
+        .collect();
     // Time a short probe, then a run sized to about three seconds (capped at the real length),
     // so that start-up costs do not dominate the rate.
     let measure = |probe_steps: u64| -> anyhow::Result<f64> {
@@ -671,7 +686,7 @@ fn dry_run(study: &Study, mine: &[crate::study::Instance]) -> anyhow::Result<()>
             &probe,
             &engine,
             study.precision,
-            &mine[..sample_len],
+            &sample,
             &|_| {},
             &mut |_, _| Ok(()),
         )?;

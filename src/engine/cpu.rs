@@ -6,7 +6,7 @@ use super::stats::{
 };
 use crate::linear::warm_start::{initial_state, Start};
 use crate::model::body::{F1, F2, PHI, X, Y};
-use crate::model::{ContactLaw, Conveyor, DriveInput, Params, Scheme, State};
+use crate::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
@@ -34,6 +34,12 @@ pub const DEFAULT_T_SETTLE: f64 = 15.0;
 /// Window of the steady-state detection (s).
 pub const DEFAULT_SETTLE_WINDOW: f64 = 0.5;
 pub const DEFAULT_T_AVERAGE: f64 = 5.0;
+
+/// The most time steps one instance (or one `simulate` replica) may take: settling cap plus
+/// averaging window. At the implicit scheme's ~10⁶ steps/s per core this is hours per instance;
+/// beyond it a step or window is a typo (`dt = 1e-300` would otherwise saturate the count and
+/// run for ever).
+pub const MAX_STEPS_PER_INSTANCE: f64 = 1e10;
 
 /// Time settings of the protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -99,6 +105,20 @@ impl Timing {
                 self.t_average
             ));
         }
+        // Before any count is rounded into a u64 (which saturates): a tiny step or a huge window
+        // would otherwise run for ever.
+        let steps = (self.t_settle + self.t_average) / self.dt;
+        if steps > MAX_STEPS_PER_INSTANCE {
+            return Err(format!(
+                "`dt`: {:e} s over t_settle = {} s and t_average = {} s makes {:.3e} steps per instance, beyond the bound of {:e} steps per instance; use a larger `dt` (default {:e} s) or a shorter `t_settle`/`t_average`",
+                self.dt,
+                self.t_settle,
+                self.t_average,
+                steps,
+                MAX_STEPS_PER_INSTANCE,
+                default_dt(params.feed.contact, self.scheme)
+            ));
+        }
         if self.average_steps() < 2 * N_BATCHES as u64 {
             return Err(format!(
                 "`t_average`: the window must hold at least {} steps for the batch-means error, got {} (t_average = {} s, dt = {} s)",
@@ -107,6 +127,11 @@ impl Timing {
                 self.t_average,
                 self.dt
             ));
+        }
+        if params.motor.drive == DriveKind::Prescribed && self.scheme == Scheme::Rk4 {
+            return Err(
+                "`scheme`: rk4 is not available with the prescribed drive (`motor.drive = \"prescribed\"`); use implicit (default) or explicit".into(),
+            );
         }
         let limit = params.stability_limit_dt();
         if self.dt > limit {

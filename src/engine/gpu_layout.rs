@@ -270,6 +270,7 @@ macro_rules! define_layouts {
                         drive: match c.drive {
                             DriveKind::Motor => 0,
                             DriveKind::Kinematic => 1,
+                            DriveKind::Prescribed => 2,
                         },
                         has_feed: u32::from(c.has_feed()),
                         pad0: 0,

@@ -11,7 +11,7 @@ use super::frf::unbalance_force;
 use super::modes::linear_matrices;
 use crate::model::body::{ALPHA, F1, F2, PHI, X, Y};
 use crate::model::feed::{FeedConsts, FeedState};
-use crate::model::{Conveyor, Params, State};
+use crate::model::{Conveyor, DriveKind, Params, State};
 use nalgebra::{Complex, SMatrix, SVector};
 
 /// How a run starts.
@@ -45,8 +45,29 @@ pub fn initial_state(params: &Params, start: Start, omega_ss: f64, phi0: f64) ->
     let conveyor = Conveyor::new(params);
     match start {
         Start::Rest => conveyor.initial_state(omega_ss, phi0),
+        Start::Warm if params.motor.drive == DriveKind::Prescribed => {
+            prescribed_warm_state(&conveyor, omega_ss, phi0)
+        }
         Start::Warm => warm_state(params, &conveyor, omega_ss, phi0),
     }
+}
+
+/// The warm start under the prescribed drive: the trough on its orbit at phase φ0, every layer
+/// resting on it at its static penetration and moving with it (the feed's reaction is its
+/// weight; it does not act back on a prescribed trough).
+fn prescribed_warm_state(conveyor: &Conveyor, omega_ss: f64, phi0: f64) -> State {
+    let mut state = conveyor.initial_state(omega_ss, phi0);
+    if conveyor.has_feed() {
+        let feed = &conveyor.feed;
+        let weight = feed.layer_mass * feed.layers as f64 * feed.gravity;
+        let reaction = [
+            0.0,
+            -weight * feed.arms.len() as f64,
+            -weight * feed.arms.iter().sum::<f64>(),
+        ];
+        state.feed = resting_feed(feed, &state, reaction);
+    }
+    state
 }
 
 fn warm_state(params: &Params, conveyor: &Conveyor, omega_ss: f64, phi0: f64) -> State {

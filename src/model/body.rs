@@ -41,6 +41,9 @@ pub struct BodyConsts {
     pub hitch: f64,
     pub trough_height: f64,
     pub elim: EliminatorConsts,
+    /// `motor.drive = "prescribed"`: the trough's motion is given, there is no suspension, and
+    /// the foundation force is reported as 0.
+    pub prescribed: bool,
 }
 
 impl BodyConsts {
@@ -60,6 +63,7 @@ impl BodyConsts {
             hitch: p.body.hitch_height,
             trough_height: p.body.trough_height,
             elim: EliminatorConsts::new(p),
+            prescribed: p.motor.drive == super::params::DriveKind::Prescribed,
         }
     }
 
@@ -109,9 +113,12 @@ impl BodyConsts {
     }
 
     /// Force the suspension transmits to the foundation (N, horizontal and vertical), relative
-    /// to the static load of the empty machine.
+    /// to the static load of the empty machine; 0 under the prescribed drive (no suspension).
     #[inline]
     pub fn foundation_force(&self, s: &BodyState) -> [f64; 2] {
+        if self.prescribed {
+            return [0.0; 2];
+        }
         let f = self.suspension_forces(s);
         [-f[0], -f[1]]
     }

@@ -9,6 +9,7 @@ use super::body::{BodyConsts, BodyState, Drive, ALPHA, F1, F2, PHI, X, Y};
 use super::feed::{ColumnWork, FeedConsts, FeedState, TroughSurface};
 use super::motor::MotorConsts;
 use super::params::{DriveKind, Params};
+use super::vibration::Vibration;
 use std::f64::consts::TAU;
 
 /// Full state of one conveyor instance.
@@ -107,6 +108,8 @@ pub struct Conveyor {
     pub feed: FeedConsts,
     pub drive: DriveKind,
     pub restitution: f64,
+    /// The trough's motion under `DriveKind::Prescribed` (unused by the other drives).
+    pub vibration: Vibration,
 }
 
 impl Conveyor {
@@ -117,6 +120,7 @@ impl Conveyor {
             feed: FeedConsts::new(p),
             drive: p.motor.drive,
             restitution: p.feed.restitution,
+            vibration: Vibration::new(p),
         }
     }
 
@@ -125,15 +129,23 @@ impl Conveyor {
     }
 
     /// The protocol's initial state: body at rest at equilibrium, vibrator at φ0 turning at ω_ss,
-    /// every layer at rest touching and unloaded.
+    /// every layer at rest touching and unloaded. Under the prescribed drive the trough is on
+    /// its orbit at phase φ0 instead, and the layers are at rest touching it, unloaded.
     pub fn initial_state(&self, omega_ss: f64, phi0: f64) -> State {
         let mut body = BodyState::default();
         body.q[PHI] = phi0;
         body.v[PHI] = omega_ss;
-        State {
-            body,
-            feed: FeedState::at_rest(self.feed.layers_total()),
+        let mut feed = FeedState::at_rest(self.feed.layers_total());
+        if self.drive == DriveKind::Prescribed {
+            let r = self.vibration.displacement(phi0);
+            let u = self.vibration.velocity(phi0, omega_ss);
+            body.q[X] = r[0];
+            body.q[Y] = r[1];
+            body.v[X] = u[0];
+            body.v[Y] = u[1];
+            feed.eta.iter_mut().for_each(|eta| *eta = r[1]);
         }
+        State { body, feed }
     }
 
     pub fn scratch(&self) -> Accelerations {
@@ -192,6 +204,11 @@ impl Conveyor {
         dt: f64,
         input: DriveInput,
     ) {
+        if self.drive == DriveKind::Prescribed {
+            self.step_prescribed(scheme, s, scratch, dt, input);
+            wrap_angle(&mut s.body.q[PHI]);
+            return;
+        }
         match scheme {
             Scheme::Implicit => self.step_implicit(s, scratch, dt, input, false),
             Scheme::ImplicitCoupled => self.step_implicit(s, scratch, dt, input, true),
@@ -242,7 +259,9 @@ impl Conveyor {
             .forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
         let drive = match self.drive {
             DriveKind::Motor => Drive::Torque(self.motor.torque(omega_ss, b.v[PHI])),
-            DriveKind::Kinematic => Drive::Prescribed(phi_ddot),
+            // The prescribed trough never reaches the body equations (`step_prescribed`);
+            // here it is a kinematic rotor.
+            DriveKind::Kinematic | DriveKind::Prescribed => Drive::Prescribed(phi_ddot),
         };
         (
             [
@@ -325,6 +344,69 @@ impl Conveyor {
         }
         acc.body = body_acc(reaction);
         self.advance_body(&mut s.body, &acc.body, dt, input);
+    }
+
+    /// One step under the prescribed trough vibration (docs/MODEL-NOTES.md): the phase advances
+    /// by ω dt, the trough moves to its orbit's point at the new phase with the step's mean
+    /// velocity (so that q⁺ = q + v⁺ dt holds for the trough as for the layers), and the feed
+    /// steps on that trough with the scheme's feed step (Implicit and ImplicitCoupled: the
+    /// implicit column step with the end-of-step trough velocity, one pass, since the feed does
+    /// not act back; Explicit: forces at the start of the step, symplectic Euler). RK4 is
+    /// refused by `Timing::validate`.
+    fn step_prescribed(
+        &self,
+        scheme: Scheme,
+        s: &mut State,
+        acc: &mut Accelerations,
+        dt: f64,
+        input: DriveInput,
+    ) {
+        let b = &mut s.body;
+        let theta = b.q[PHI] + 0.5 * (input.omega_ss + input.omega_ss_next) * dt;
+        let r = self.vibration.displacement(theta);
+        let v = [(r[0] - b.q[X]) / dt, (r[1] - b.q[Y]) / dt];
+        if self.has_feed() {
+            match scheme {
+                Scheme::Explicit | Scheme::Rk4 => {
+                    let surface = TroughSurface {
+                        y: b.q[Y],
+                        vy: b.v[Y],
+                        alpha: 0.0,
+                        valpha: 0.0,
+                        vx: b.v[X],
+                    };
+                    s.feed.reaction = self
+                        .feed
+                        .forces(&s.feed, surface, &mut acc.eta, &mut acc.xi);
+                    let f = &mut s.feed;
+                    for i in 0..f.eta.len() {
+                        f.eta_dot[i] += acc.eta[i] * dt;
+                        f.eta[i] += f.eta_dot[i] * dt;
+                        f.xi_dot[i] += acc.xi[i] * dt;
+                        f.xi[i] += f.xi_dot[i] * dt;
+                    }
+                }
+                Scheme::Implicit | Scheme::ImplicitCoupled => {
+                    let surface = TroughSurface {
+                        y: b.q[Y],
+                        vy: v[1],
+                        alpha: 0.0,
+                        valpha: 0.0,
+                        vx: v[0],
+                    };
+                    s.feed.reaction =
+                        self.feed
+                            .implicit_step(&mut s.feed, surface, dt, &mut acc.column, true);
+                }
+            }
+        }
+        acc.body = [0.0; 6];
+        b.q[X] = r[0];
+        b.q[Y] = r[1];
+        b.v[X] = v[0];
+        b.v[Y] = v[1];
+        b.q[PHI] = theta;
+        b.v[PHI] = input.omega_ss_next;
     }
 
     fn step_rk4(&self, s: &mut State, dt: f64, input: DriveInput) {

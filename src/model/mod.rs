@@ -9,6 +9,7 @@ pub mod motor;
 pub mod params;
 #[cfg(test)]
 mod test_rng;
+pub mod vibration;
 
 pub use conveyor::{Conveyor, DriveInput, Scheme, State};
-pub use params::{ContactLaw, DriveKind, Params};
+pub use params::{ContactLaw, DriveKind, Params, VibrationParams};

@@ -35,6 +35,10 @@ pub enum DriveKind {
     Motor,
     /// Prescribed φ̇ = ω_ss(t); the motor equation is dropped.
     Kinematic,
+    /// A prescribed trough vibration (the `[vibration]` table) at ω_ss: the trough moves
+    /// harmonically without rotation; motor, eliminators and suspension drop out and the feed
+    /// does not act back (conveying theory's setting, docs/MODEL-NOTES.md).
+    Prescribed,
 }
 
 impl DriveKind {
@@ -42,6 +46,7 @@ impl DriveKind {
         match self {
             DriveKind::Motor => "motor",
             DriveKind::Kinematic => "kinematic",
+            DriveKind::Prescribed => "prescribed",
         }
     }
 }
@@ -170,6 +175,56 @@ impl Default for MotorParams {
     }
 }
 
+/// The prescribed trough vibration of `motor.drive = "prescribed"` (ignored by the other drives):
+/// with θ = ω_ss t + φ0 the trough's displacement is
+/// A (cos β, sin β) sin θ + A_n (−sin β, cos β) sin(θ + ψ), without rotation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VibrationParams {
+    /// A, amplitude along the vibration direction (m); the prescribed drive needs A > 0.
+    pub amplitude: f64,
+    /// β, vibration direction from the trough surface (degrees, in [0, 180]).
+    pub angle_deg: f64,
+    /// A_n, amplitude of a second component normal to the first (m); 0 is linear vibration.
+    pub amplitude_normal: f64,
+    /// ψ, phase lead of the normal component (degrees); 90 with A_n > 0 is an ellipse on the
+    /// axes (cos β, sin β), (−sin β, cos β).
+    pub phase_deg: f64,
+}
+
+impl Default for VibrationParams {
+    fn default() -> Self {
+        Self {
+            amplitude: 0.0,
+            angle_deg: 30.0,
+            amplitude_normal: 0.0,
+            phase_deg: 90.0,
+        }
+    }
+}
+
+impl VibrationParams {
+    /// The displacement as x = xs sin θ + xc cos θ, y = ys sin θ + yc cos θ: [xs, xc, ys, yc].
+    pub fn coefficients(&self) -> [f64; 4] {
+        let (sb, cb) = self.angle_deg.to_radians().sin_cos();
+        let (sp, cp) = self.phase_deg.to_radians().sin_cos();
+        let a = self.amplitude;
+        let n = self.amplitude_normal;
+        [
+            a * cb - n * sb * cp,
+            -n * sb * sp,
+            a * sb + n * cb * cp,
+            n * cb * sp,
+        ]
+    }
+
+    /// The vertical amplitude of the orbit (m): Γ = (this) ω² / g is the throw number.
+    pub fn vertical_amplitude(&self) -> f64 {
+        let [_, _, ys, yc] = self.coefficients();
+        ys.hypot(yc)
+    }
+}
+
 /// The feed: columns of stacked layers with stiff contacts, restitution and Coulomb friction.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -219,6 +274,8 @@ pub struct Params {
     pub eliminators: EliminatorParams,
     pub motor: MotorParams,
     pub feed: FeedParams,
+    /// The prescribed trough vibration (`motor.drive = "prescribed"` only).
+    pub vibration: VibrationParams,
     /// g (m/s²); acts on the feed only (the machine's weight is balanced by static deflection).
     pub gravity: f64,
 }
@@ -231,6 +288,7 @@ impl Default for Params {
             eliminators: EliminatorParams::default(),
             motor: MotorParams::default(),
             feed: FeedParams::default(),
+            vibration: VibrationParams::default(),
             gravity: 9.81,
         }
     }
@@ -385,6 +443,32 @@ impl Params {
             "must lie in (0, 1]",
         )?;
         non_negative("feed.friction", f.friction)?;
+        let w = &self.vibration;
+        non_negative("vibration.amplitude", w.amplitude)?;
+        check(
+            "vibration.angle_deg",
+            w.angle_deg,
+            (0.0..=180.0).contains(&w.angle_deg),
+            "must lie in [0, 180] degrees from the trough surface",
+        )?;
+        non_negative("vibration.amplitude_normal", w.amplitude_normal)?;
+        finite("vibration.phase_deg", w.phase_deg)?;
+        if m.drive == DriveKind::Prescribed && w.amplitude + w.amplitude_normal <= 0.0 {
+            return Err(ParamError {
+                key: "vibration.amplitude".into(),
+                message: "the prescribed drive (`motor.drive = \"prescribed\"`) needs a trough vibration: set `[vibration]` amplitude (m) > 0 and angle_deg".into(),
+            });
+        }
+        if m.drive == DriveKind::Prescribed && w.amplitude + w.amplitude_normal > RUNAWAY_AMPLITUDE
+        {
+            return Err(ParamError {
+                key: "vibration.amplitude".into(),
+                message: format!(
+                    "amplitude + amplitude_normal must stay below {RUNAWAY_AMPLITUDE} m (the divergence bound on the trough's displacement), got {}",
+                    w.amplitude + w.amplitude_normal
+                ),
+            });
+        }
         check("gravity", self.gravity, self.gravity >= 0.0, "must be >= 0")?;
         Ok(())
     }
@@ -424,6 +508,10 @@ impl Params {
     }
 }
 
+/// Largest prescribed vibration amplitude (m): beyond it the trough would cross the divergence
+/// bound of the protocol (engine::cpu::RUNAWAY_DISPLACEMENT, 1 m).
+pub const RUNAWAY_AMPLITUDE: f64 = 0.5;
+
 /// Upper bound on n_c × n_l, shared with the GPU kernel's fixed-size per-instance arrays.
 pub const MAX_LAYERS: usize = 64;
 
@@ -453,5 +541,45 @@ mod tests {
         assert_eq!(p.feed.mass, 35.0);
         assert_eq!(p.feed.layers, 4);
         assert_eq!(p.body, BodyParams::default());
+    }
+
+    #[test]
+    fn a_linear_vibration_has_the_throw_number_of_its_vertical_component() {
+        let v = VibrationParams {
+            amplitude: 2e-3,
+            angle_deg: 30.0,
+            ..Default::default()
+        };
+        let [xs, xc, ys, yc] = v.coefficients();
+        assert!((xs - 2e-3 * 30f64.to_radians().cos()).abs() < 1e-18);
+        assert!((ys - 1e-3).abs() < 1e-15 && xc == 0.0 && yc == 0.0);
+        assert!((v.vertical_amplitude() - 1e-3).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_prescribed_drive_is_refused_without_or_with_a_bad_vibration() {
+        let e = Params::from_toml_str("[motor]\ndrive = \"prescribed\"\n").unwrap_err();
+        assert!(
+            e.contains("`vibration.amplitude`") && e.contains("needs"),
+            "{e}"
+        );
+        let e = Params::from_toml_str(
+            "[motor]\ndrive = \"prescribed\"\n[vibration]\namplitude = -1e-3\n",
+        )
+        .unwrap_err();
+        assert!(e.contains("`vibration.amplitude`: must be >= 0"), "{e}");
+        let e = Params::from_toml_str(
+            "[motor]\ndrive = \"prescribed\"\n[vibration]\namplitude = 1e-3\nangle_deg = 200\n",
+        )
+        .unwrap_err();
+        assert!(
+            e.contains("`vibration.angle_deg`: must lie in [0, 180]"),
+            "{e}"
+        );
+        let p = Params::from_toml_str(
+            "[motor]\ndrive = \"prescribed\"\n[vibration]\namplitude = 1e-3\nangle_deg = 45\n",
+        )
+        .unwrap();
+        assert_eq!(p.motor.drive, DriveKind::Prescribed);
     }
 }

@@ -29,14 +29,33 @@ pub enum Backend {
 }
 
 /// One axis of the grid: an explicit list, or `{ from, to, steps }` evenly spaced (ends included).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Read by [`AxisVisitor`]: unknown keys in the range form are refused (with a suggestion for the
+/// likely typos), and the message names the axis.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Axis {
     List(Vec<f64>),
     Range { from: f64, to: f64, steps: u32 },
 }
 
+/// The most instances one study may hold (the grid times the replicas). Every instance costs a
+/// row in memory and in results.csv (about 0.5 kB) and a run of the protocol; beyond this the
+/// study should be split into several studies.
+pub const MAX_INSTANCES: u64 = 10_000_000;
+
 impl Axis {
+    /// Number of values, known before any is computed.
+    pub fn len(&self) -> u64 {
+        match self {
+            Axis::List(v) => v.len() as u64,
+            Axis::Range { steps, .. } => *steps as u64,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
     pub fn values(&self) -> Vec<f64> {
         match self {
             Axis::List(v) => v.clone(),
@@ -50,6 +69,7 @@ impl Axis {
         }
     }
 
+    /// Check the axis; call only once its length is known to be within [`MAX_INSTANCES`].
     fn validate(&self, key: &str, allowed: &str, ok: fn(f64) -> bool) -> Result<(), String> {
         if let Axis::Range { from, to, steps } = self {
             if *steps == 0 {
@@ -57,6 +77,11 @@ impl Axis {
             }
             if !(from.is_finite() && to.is_finite()) {
                 return Err(format!("`axes.{key}`: `from` and `to` must be finite"));
+            }
+            if *steps == 1 && from != to {
+                return Err(format!(
+                    "`axes.{key}`: steps = 1 gives the single value `from` = {from}, so `to` = {to} would be ignored; use steps >= 2 for a range, or to = from (or a list [{from}]) for one value"
+                ));
             }
         }
         let v = self.values();
@@ -68,18 +93,137 @@ impl Axis {
                 "`axes.{key}`: every value must be {allowed}, got {bad}"
             ));
         }
+        // Identical values would run identical instances (same φ0) that points.csv then counts
+        // as replicas, shrinking the standard error with no new information.
+        let mut sorted = v.clone();
+        sorted.sort_by(f64::total_cmp);
+        let mut i = 0;
+        while i < sorted.len() {
+            let mut j = i + 1;
+            while j < sorted.len() && sorted[j] == sorted[i] {
+                j += 1;
+            }
+            if j - i > 1 {
+                let how = match self {
+                    Axis::Range { steps, .. } => {
+                        format!(" (from = to with steps = {steps}, or a range too fine to tell its values apart)")
+                    }
+                    Axis::List(_) => String::new(),
+                };
+                return Err(format!(
+                    "`axes.{key}`: the value {} appears {} times{how}; every value of an axis must be distinct (identical instances would be counted as replicas); remove the duplicates, and use `replicas` for repeated runs",
+                    if sorted[i] == 0.0 { 0.0 } else { sorted[i] },
+                    j - i
+                ));
+            }
+            i = j;
+        }
         Ok(())
     }
+}
+
+/// Reads one axis, naming it (`key`) in every message.
+struct AxisVisitor {
+    key: &'static str,
+}
+
+impl<'de> serde::de::Visitor<'de> for AxisVisitor {
+    type Value = Axis;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(
+            f,
+            "`axes.{}`: an axis must be a list of numbers or {{ from = …, to = …, steps = … }}",
+            self.key
+        )
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Axis, A::Error> {
+        // Grow as the file's own values arrive: the size is bounded by the file.
+        let mut v = Vec::new();
+        while let Some(x) = seq.next_element::<f64>()? {
+            v.push(x);
+        }
+        Ok(Axis::List(v))
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Axis, A::Error> {
+        use serde::de::Error;
+        let key = self.key;
+        let (mut from, mut to, mut steps) = (None, None, None);
+        while let Some(k) = map.next_key::<String>()? {
+            match k.as_str() {
+                "from" => from = Some(map.next_value::<f64>()?),
+                "to" => to = Some(map.next_value::<f64>()?),
+                "steps" => steps = Some(map.next_value::<u32>()?),
+                other => {
+                    let hint = match other {
+                        "step" | "n" | "num" | "count" | "points" | "number" | "len" => {
+                            "; did you mean `steps` (the number of values, both ends included)?"
+                        }
+                        "start" | "min" | "begin" | "lo" | "low" => "; did you mean `from`?",
+                        "stop" | "end" | "max" | "hi" | "high" | "until" => "; did you mean `to`?",
+                        _ => "",
+                    };
+                    return Err(A::Error::custom(format!(
+                        "`axes.{key}`: unknown key `{other}` in an axis range, which takes `from`, `to` and `steps` only{hint}"
+                    )));
+                }
+            }
+        }
+        let missing: Vec<&str> = [
+            ("from", from.is_none()),
+            ("to", to.is_none()),
+            ("steps", steps.is_none()),
+        ]
+        .iter()
+        .filter(|(_, m)| *m)
+        .map(|(n, _)| *n)
+        .collect();
+        if !missing.is_empty() {
+            return Err(A::Error::custom(format!(
+                "`axes.{key}`: an axis range needs `from`, `to` and `steps`; missing `{}`",
+                missing.join("`, `")
+            )));
+        }
+        Ok(Axis::Range {
+            from: from.unwrap(),
+            to: to.unwrap(),
+            steps: steps.unwrap(),
+        })
+    }
+}
+
+fn axis_named<'de, D: serde::Deserializer<'de>>(
+    d: D,
+    key: &'static str,
+) -> Result<Option<Axis>, D::Error> {
+    d.deserialize_any(AxisVisitor { key }).map(Some)
+}
+
+fn de_omega<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Axis>, D::Error> {
+    axis_named(d, "omega")
+}
+
+fn de_feed_mass<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Axis>, D::Error> {
+    axis_named(d, "feed_mass")
+}
+
+fn de_eccentricity<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Axis>, D::Error> {
+    axis_named(d, "eccentricity")
 }
 
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Axes {
     /// ω_ss (rad/s).
+    #[serde(default, deserialize_with = "de_omega")]
     pub omega: Option<Axis>,
     /// Feed mass (kg).
+    #[serde(default, deserialize_with = "de_feed_mass")]
     pub feed_mass: Option<Axis>,
     /// Vibrator eccentricity (m).
+    #[serde(default, deserialize_with = "de_eccentricity")]
     pub eccentricity: Option<Axis>,
 }
 
@@ -143,17 +287,7 @@ pub struct Instance {
 
 impl Study {
     pub fn from_toml_str(text: &str, name_hint: &str) -> Result<Study, String> {
-        let file: StudyFile = toml::from_str(text).map_err(|e| {
-            let s = format_toml_error(&e);
-            if s.contains("untagged enum Axis") {
-                s.replace(
-                    "data did not match any variant of untagged enum Axis",
-                    "an axis must be a list of numbers or { from = …, to = …, steps = … }",
-                )
-            } else {
-                s
-            }
-        })?;
+        let file: StudyFile = toml::from_str(text).map_err(|e| format_toml_error(&e))?;
         Study::resolve(file, name_hint)
     }
 
@@ -168,6 +302,9 @@ impl Study {
     }
 
     pub fn resolve(f: StudyFile, name_hint: &str) -> Result<Study, String> {
+        let name = f.name.clone().unwrap_or_else(|| name_hint.to_string());
+        check_plain_name(&name)?;
+        check_size(&f)?;
         let params = f.params.resolve_file_table(f.contact, f.drive)?;
         let axis = |a: &Option<Axis>,
                     key: &str,
@@ -233,7 +370,7 @@ impl Study {
         timing.validate(&lightest)?;
         let precision = f.precision.unwrap_or(Precision::F32);
         Ok(Study {
-            name: f.name.unwrap_or_else(|| name_hint.to_string()),
+            name,
             description: f.description.unwrap_or_default(),
             params,
             omega,
@@ -256,24 +393,31 @@ impl Study {
 
     /// The grid, eccentricity outermost and replica innermost; `index` is the row number.
     pub fn instances(&self) -> Vec<Instance> {
-        let mut out = Vec::with_capacity(self.len());
-        for &e in &self.eccentricity {
-            for &m in &self.feed_mass {
-                for &w in &self.omega {
-                    for r in 0..self.replicas {
-                        out.push(Instance {
-                            index: out.len(),
-                            omega_ss: w,
-                            feed_mass: m,
-                            eccentricity: e,
-                            replica: r,
-                            phi0: replica_phase(r, self.replicas),
-                        });
-                    }
-                }
-            }
+        self.instances_iter().collect()
+    }
+
+    /// The grid in the same order, one instance at a time: nothing of the size of the grid is
+    /// allocated (the dry run and the size checks use it).
+    pub fn instances_iter(&self) -> impl ExactSizeIterator<Item = Instance> + '_ {
+        (0..self.len()).map(move |i| self.instance(i))
+    }
+
+    /// Instance `index` of the grid (`index < len()`).
+    pub fn instance(&self, index: usize) -> Instance {
+        let r = self.replicas as usize;
+        let (nw, nm) = (self.omega.len(), self.feed_mass.len());
+        let replica = (index % r) as u32;
+        let w = (index / r) % nw;
+        let m = (index / r / nw) % nm;
+        let e = index / r / nw / nm;
+        Instance {
+            index,
+            omega_ss: self.omega[w],
+            feed_mass: self.feed_mass[m],
+            eccentricity: self.eccentricity[e],
+            replica,
+            phi0: replica_phase(replica, self.replicas),
         }
-        out
     }
 
     /// The parameters of one instance.
@@ -307,6 +451,49 @@ impl Study {
     pub fn total_steps(&self) -> u64 {
         self.len() as u64 * self.timing.total_steps()
     }
+}
+
+/// A study's name becomes part of file and folder names (`lookup-<name>`, Slurm job names), so it
+/// must be a plain file name: no path separators, not `.` or `..`, no control characters.
+pub fn check_plain_name(name: &str) -> Result<(), String> {
+    let bad = name.is_empty()
+        || name == "."
+        || name == ".."
+        || name.len() > 200
+        || name
+            .chars()
+            .any(|c| c == '/' || c == '\\' || c.is_control());
+    if bad {
+        return Err(format!(
+            "`name`: must be a plain file name (1 to 200 characters, no `/` or `\\`, no control characters, not `.` or `..`), because outputs are named after it; got {name:?}"
+        ));
+    }
+    Ok(())
+}
+
+/// Refuse a grid beyond [`MAX_INSTANCES`] before any of it is built, naming the count.
+fn check_size(f: &StudyFile) -> Result<(), String> {
+    let lens = [
+        ("omega", f.axes.omega.as_ref().map_or(1, Axis::len)),
+        ("feed_mass", f.axes.feed_mass.as_ref().map_or(1, Axis::len)),
+        ("eccentricity", f.axes.eccentricity.as_ref().map_or(1, Axis::len)),
+        ("replicas", f.replicas.unwrap_or(1) as u64),
+    ];
+    let total: u128 = lens.iter().map(|(_, n)| *n as u128).product();
+    if total > MAX_INSTANCES as u128 {
+        let (worst, _) = lens.iter().max_by_key(|(_, n)| *n).unwrap();
+        let key = if *worst == "replicas" {
+            "`replicas`".to_string()
+        } else {
+            format!("`axes.{worst}`")
+        };
+        let parts: Vec<String> = lens.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        return Err(format!(
+            "{key}: the study has {total} instances ({}), beyond the limit of {MAX_INSTANCES} instances per study; use fewer values, or split it into several studies",
+            parts.join(" × ")
+        ));
+    }
+    Ok(())
 }
 
 /// The study the README's main-job command runs when no file is given.

@@ -22,6 +22,15 @@ impl ShardSpec {
         index % self.n == self.k - 1
     }
 
+    /// How many of the indices `0..len` this shard owns, without listing them.
+    pub fn count(&self, len: usize) -> usize {
+        if len < self.k {
+            0
+        } else {
+            (len - self.k) / self.n + 1
+        }
+    }
+
     /// This shard's instances, in grid order.
     pub fn select(&self, instances: &[Instance]) -> Vec<Instance> {
         instances
@@ -63,6 +72,11 @@ mod tests {
             let specs: Vec<ShardSpec> = (1..=n).map(|k| ShardSpec { k, n }).collect();
             for i in 0..50 {
                 assert_eq!(specs.iter().filter(|s| s.owns(i)).count(), 1);
+            }
+            for s in &specs {
+                for len in 0..30 {
+                    assert_eq!(s.count(len), (0..len).filter(|&i| s.owns(i)).count());
+                }
             }
         }
     }
