@@ -126,10 +126,13 @@ where
     let result = (|| -> Result<()> {
         draw_svg(SVGBackend::new(&svg_tmp, SIZE).into_drawing_area())
             .with_context(|| format!("writing {}", svg.display()))?;
+        crate::output::results::crash_point();
         draw_png(BitMapBackend::new(&png_tmp, SIZE).into_drawing_area())
             .with_context(|| format!("writing {}", png.display()))?;
+        crate::output::results::crash_point();
         std::fs::rename(&svg_tmp, &svg)
             .with_context(|| format!("cannot move the figure into {}", svg.display()))?;
+        crate::output::results::crash_point();
         std::fs::rename(&png_tmp, &png)
             .with_context(|| format!("cannot move the figure into {}", png.display()))?;
         Ok(())

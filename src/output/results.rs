@@ -194,9 +194,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
     ));
     let write = || -> std::io::Result<()> {
+        crash_point();
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
+        crash_point();
         std::fs::rename(&tmp, path)?;
         if let Ok(d) = std::fs::File::open(dir) {
             let _ = d.sync_all();
@@ -209,6 +211,39 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
             anyhow::Error::new(e)
         })
         .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// A moment where a kill could land between two durable steps: before a temporary file is
+/// written, between writing it and renaming it into place (and, for plots, between the renames).
+/// Two test hooks act here, read once per process:
+/// - `VIBROMAP_TEST_KILL_AT_WRITE=N`: the N-th crash point of the process sends SIGKILL to the
+///   process itself, so the crash-consistency test (tests/resume.rs) can kill at every step of a
+///   run, the final write phase and plot drawing included, without depending on timing;
+/// - `VIBROMAP_TEST_WRITE_DELAY_MS=D`: every crash point sleeps D ms, so a test can send a signal
+///   while the outputs are being written.
+pub fn crash_point() {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::OnceLock;
+    static HOOK: OnceLock<(Option<u64>, Option<u64>)> = OnceLock::new();
+    static COUNT: AtomicU64 = AtomicU64::new(0);
+    let (kill_at, delay) = *HOOK.get_or_init(|| {
+        let var = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
+        (
+            var("VIBROMAP_TEST_KILL_AT_WRITE"),
+            var("VIBROMAP_TEST_WRITE_DELAY_MS"),
+        )
+    });
+    if let Some(ms) = delay {
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
+    if let Some(n) = kill_at {
+        if COUNT.fetch_add(1, Ordering::SeqCst) + 1 == n {
+            // SAFETY: kill(2) on our own pid; no memory is involved.
+            unsafe {
+                libc::kill(libc::getpid(), libc::SIGKILL);
+            }
+        }
+    }
 }
 
 /// Serialise rows as CSV into memory.

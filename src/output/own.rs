@@ -1,0 +1,224 @@
+//! Which files in an output directory vibromap itself writes, so that `--force`, a rerun and the
+//! sweep of leftovers touch those and nothing else: a user's notes in `plots/` or `chunks/`
+//! stay where they are.
+//!
+//! - atomic writes ([`crate::output::results::write_atomic`]) go through `.NAME.tmp` beside the
+//!   target;
+//! - plots go through `STEM.partial-PID.svg|png` ([`crate::output::plot`]);
+//! - each command has its own set of final names ([`is_study_plot`], [`is_scenario_plot`], …).
+//!
+//! A temporary or partial file of these namings outlives its process only when the process was
+//! killed (SIGKILL, power loss) between writing it and renaming it; the next run that works on
+//! the directory removes it ([`sweep_leftovers`]).
+
+use std::path::Path;
+
+/// `STEM.partial-PID.svg` / `.png`: a plot being drawn by process PID.
+pub fn is_partial_plot(name: &str) -> bool {
+    let Some(stem) = name
+        .strip_suffix(".svg")
+        .or_else(|| name.strip_suffix(".png"))
+    else {
+        return false;
+    };
+    match stem.rsplit_once(".partial-") {
+        Some((base, pid)) => {
+            !base.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit())
+        }
+        None => false,
+    }
+}
+
+/// `.NAME.tmp` where `own(NAME)`: the temporary of an atomic write of one of our files.
+pub fn is_atomic_tmp(name: &str, own: impl Fn(&str) -> bool) -> bool {
+    name.strip_prefix('.')
+        .and_then(|n| n.strip_suffix(".tmp"))
+        .is_some_and(own)
+}
+
+/// A rendered figure (`.svg` or `.png`) whose stem satisfies `stem_ok`.
+fn is_figure(name: &str, stem_ok: impl Fn(&str) -> bool) -> bool {
+    name.strip_suffix(".svg")
+        .or_else(|| name.strip_suffix(".png"))
+        .is_some_and(stem_ok)
+}
+
+/// The plots `vibromap study` and `vibromap merge` write into `plots/`
+/// ([`crate::output::study_plots::write`]).
+pub fn is_study_plot(name: &str) -> bool {
+    is_figure(name, |s| {
+        s.starts_with("velocity_vs_omega")
+            || s.starts_with("velocity_map")
+            || s.starts_with("velocity_by_eccentricity_m")
+    })
+}
+
+/// The plots `vibromap scenario` writes into `plots/` ([`crate::control::plots::scenario_plots`]).
+pub fn is_scenario_plot(name: &str) -> bool {
+    is_figure(name, |s| {
+        matches!(
+            s,
+            "feed_velocity"
+                | "omega"
+                | "feed_displacement"
+                | "feed_mass"
+                | "trough_velocity"
+                | "forces"
+        ) || s
+            .strip_prefix("forces_zoom")
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+    })
+}
+
+/// `chunk-NNNNNN.csv` ([`crate::study::journal::chunk_file`]).
+pub fn is_chunk_file(name: &str) -> bool {
+    name.strip_prefix("chunk-")
+        .and_then(|n| n.strip_suffix(".csv"))
+        .is_some_and(|n| n.len() >= 6 && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Top-level files of a study or merge directory.
+pub fn is_study_top_file(name: &str) -> bool {
+    matches!(
+        name,
+        "results.csv"
+            | "points.csv"
+            | "manifest.json"
+            | "journal.json"
+            | "merge.json"
+            | "results.partial.csv"
+    )
+}
+
+fn file_names(dir: &Path) -> Vec<String> {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    rd.filter_map(|e| e.ok())
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_file() || t.is_symlink()))
+        .filter_map(|e| e.file_name().to_str().map(str::to_string))
+        .collect()
+}
+
+fn remove_matching(dir: &Path, pred: impl Fn(&str) -> bool) -> std::io::Result<Vec<String>> {
+    let mut removed = Vec::new();
+    for n in file_names(dir) {
+        if pred(&n) {
+            match std::fs::remove_file(dir.join(&n)) {
+                Ok(()) => removed.push(n),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(e),
+            }
+        }
+    }
+    Ok(removed)
+}
+
+/// Remove the leftovers of a killed vibromap in `dir` (a study, merge, scenario or lookup
+/// directory): `.NAME.tmp` of its own files in `dir` and `chunks/`, and `plots/*.partial-PID.*`.
+/// Call it only while holding the directory (its lock, or as the one command writing there).
+/// Returns the paths removed, relative to `dir`.
+pub fn sweep_leftovers(dir: &Path) -> std::io::Result<Vec<String>> {
+    let mut out: Vec<String> = remove_matching(dir, |n| {
+        is_atomic_tmp(n, |f| {
+            is_study_top_file(f) || matches!(f, "series.csv" | "summary.json")
+        })
+    })?;
+    for (sub, pred) in [
+        (
+            "chunks",
+            Box::new(|n: &str| is_atomic_tmp(n, is_chunk_file)) as Box<dyn Fn(&str) -> bool>,
+        ),
+        ("plots", Box::new(is_partial_plot)),
+    ] {
+        out.extend(
+            remove_matching(&dir.join(sub), pred)?
+                .into_iter()
+                .map(|n| format!("{sub}/{n}")),
+        );
+    }
+    Ok(out)
+}
+
+/// Remove the files in `plots` that `own` claims and that this run did not write (`written`,
+/// relative to `plots`' parent as `plots/NAME`): a figure an earlier run drew for axes this run
+/// does not have must not stand beside the new results.
+pub fn remove_stale_plots(
+    plots: &Path,
+    written: &[String],
+    own: impl Fn(&str) -> bool,
+) -> std::io::Result<()> {
+    remove_matching(plots, |n| {
+        own(n) && !written.iter().any(|w| w == &format!("plots/{n}"))
+    })?;
+    Ok(())
+}
+
+/// Remove what a study (or merge) writes into `dir`, and nothing else: the top-level files, the
+/// chunk files, the study plots and every leftover of these namings; `chunks/` and `plots/` go
+/// only once nothing else is left in them.
+pub fn clear_study_outputs(dir: &Path) -> std::io::Result<()> {
+    sweep_leftovers(dir)?;
+    remove_matching(dir, is_study_top_file)?;
+    for (sub, pred) in [
+        ("chunks", is_chunk_file as fn(&str) -> bool),
+        ("plots", is_study_plot),
+    ] {
+        let d = dir.join(sub);
+        remove_matching(&d, pred)?;
+        if std::fs::read_dir(&d).is_ok_and(|mut r| r.next().is_none()) {
+            std::fs::remove_dir(&d)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn own_names_are_recognised_and_others_are_not() {
+        assert!(is_partial_plot("velocity_map.partial-4242.svg"));
+        assert!(is_partial_plot("a.b.partial-1.png"));
+        assert!(!is_partial_plot("my.partial-notes.svg"));
+        assert!(!is_partial_plot(".partial-12.svg"));
+        assert!(!is_partial_plot("velocity_map.partial-12.txt"));
+        assert!(is_atomic_tmp(".results.csv.tmp", is_study_top_file));
+        assert!(!is_atomic_tmp(".my.tmp", is_study_top_file));
+        assert!(is_atomic_tmp(".chunk-000005.csv.tmp", is_chunk_file));
+        assert!(is_chunk_file("chunk-000123.csv") && !is_chunk_file("chunk-1.csv"));
+        assert!(is_study_plot("velocity_map_e0.086.svg") && !is_study_plot("notes.txt"));
+        assert!(is_scenario_plot("forces_zoom12.png") && !is_scenario_plot("forces_zoom.png"));
+        assert!(!is_scenario_plot("velocity_map.svg"));
+    }
+
+    #[test]
+    fn clearing_keeps_a_users_files() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path();
+        for f in ["chunks", "plots"] {
+            std::fs::create_dir_all(p.join(f)).unwrap();
+        }
+        for f in [
+            "results.csv",
+            "journal.json",
+            "notes.txt",
+            "chunks/chunk-000000.csv",
+            "chunks/README",
+            "plots/velocity_map.svg",
+            "plots/velocity_map.partial-9.png",
+        ] {
+            std::fs::write(p.join(f), "x").unwrap();
+        }
+        clear_study_outputs(p).unwrap();
+        let left = |sub: &str| {
+            let mut v = file_names(&p.join(sub));
+            v.sort();
+            v
+        };
+        assert_eq!(left(""), vec!["notes.txt"]);
+        assert_eq!(left("chunks"), vec!["README"]);
+        assert!(!p.join("plots").exists());
+    }
+}
