@@ -2,11 +2,16 @@
 //! into the results.csv, points.csv, manifest.json and plots a single run would have written,
 //! after checking that the shards belong to one study and program version, are finished and
 //! intact, and cover the grid exactly once.
+//!
+//! `--out` is refused when it already holds outputs, unless they are this same merge, intact
+//! (nothing to do), or `--force` is given, which replaces only vibromap's own files there (see
+//! `output::own`). The merge records its files and their sums in `merge.json`.
 
 use super::study::{write_outputs, RunRecord, ShardRecord};
 use super::usage;
+use crate::output::own;
 use crate::output::results::ResultRow;
-use crate::study::journal::{Journal, JOURNAL_FILE};
+use crate::study::journal::{Journal, MergeRecord, JOURNAL_FILE, JOURNAL_FORMAT, MERGE_FILE};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -17,6 +22,10 @@ pub struct Args {
     /// Where the merged results go (created if missing).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace the outputs already in `--out` (vibromap's own files only: results.csv,
+    /// points.csv, manifest.json, merge.json, the study plots); other files stay.
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -48,7 +57,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             )));
         }
         if let Some(d0) = j.verify(d).first() {
-            return Err(usage(format!("{shown} ({name}): {} is {}; repair it with `vibromap study STUDY --out {shown} --resume --repair`", d0.file, d0.what)));
+            return Err(usage(format!(
+                "{shown} ({name}): {}/{} is {}; repair it with `vibromap study STUDY --out {shown}{} --resume --repair`",
+                shown,
+                d0.file,
+                d0.what,
+                j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default()
+            )));
         }
         if j.version != env!("CARGO_PKG_VERSION") {
             return Err(usage(format!(
@@ -155,6 +170,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.out.display()
         )));
     }
+    let fingerprint = shards[0].1.fingerprint.clone();
+    let dirs: Vec<String> = shards
+        .iter()
+        .map(|(d, _)| d.display().to_string())
+        .collect();
+    if a.force {
+        own::clear_study_outputs(&a.out)
+            .map_err(|e| usage(format!("`--force`: cannot clear {}: {e}", a.out.display())))?;
+    } else if let Some(msg) = occupied(&a.out, &fingerprint, &study.name, rows.len())? {
+        return msg;
+    }
+    own::sweep_leftovers(&a.out).map_err(|e| {
+        usage(format!(
+            "`--out`: cannot remove leftover temporary files in {}: {e}",
+            a.out.display()
+        ))
+    })?;
     let records: Vec<ShardRecord> = shards
         .iter()
         .map(|(d, j)| ShardRecord {
@@ -180,12 +212,27 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         sessions: Vec::new(),
         shards: records,
     };
-    let (files, _) = write_outputs(&a.out, &study, &rows, record).map_err(|e| {
+    let cannot = |e: anyhow::Error| {
         usage(format!(
             "`--out`: cannot write into {}: {e:#}",
             a.out.display()
         ))
-    })?;
+    };
+    let (files, results, outputs) =
+        write_outputs(&a.out, &study, &rows, record, &|| false).map_err(cannot)?;
+    MergeRecord {
+        format: JOURNAL_FORMAT,
+        program: "vibromap".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        fingerprint,
+        study: study.name.clone(),
+        instances: rows.len(),
+        shards: dirs,
+        results,
+        outputs,
+    }
+    .save(&a.out)
+    .map_err(cannot)?;
     eprintln!(
         "merged {} shard(s) of study `{}`: {} instances",
         shards.len(),
@@ -196,6 +243,66 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("{}", a.out.join(f).display());
     }
     Ok(())
+}
+
+/// Whether `out` may take the merge: `Ok(None)` when it holds no outputs; `Ok(Some(Ok(())))`
+/// ("nothing to do") when it holds this same merge, intact; `Ok(Some(Err(refusal)))` otherwise.
+fn occupied(
+    out: &std::path::Path,
+    fingerprint: &str,
+    name: &str,
+    instances: usize,
+) -> anyhow::Result<Option<anyhow::Result<()>>> {
+    let shown = out.display();
+    let record = MergeRecord::load(out);
+    if let Ok(Some(r)) = &record {
+        if r.fingerprint == fingerprint {
+            let damage = r.verify(out);
+            if damage.is_empty() {
+                eprintln!("nothing to do: {shown} holds the merge of study `{name}` ({instances} instances), intact; --force merges again");
+                return Ok(Some(Ok(())));
+            }
+            let list: Vec<String> = damage
+                .iter()
+                .map(|d| format!("{} ({})", d.file, d.what))
+                .collect();
+            return Ok(Some(Err(usage(format!(
+                "`--out`: {shown} already holds the merge of study `{name}`, with damaged files: {}; use --force to merge it again",
+                list.join(", ")
+            )))));
+        }
+        return Ok(Some(Err(usage(format!(
+            "`--out`: {shown} already holds the merge of another study (study `{}`, {} instances); use --force to replace vibromap's files there (other files stay), or choose another --out",
+            r.study, r.instances
+        )))));
+    }
+    if let Err(e) = &record {
+        return Ok(Some(Err(usage(format!(
+            "`--out`: {e}; use --force to replace vibromap's files in {shown}, or choose another --out"
+        )))));
+    }
+    let mut found: Vec<String> = ["results.csv", "points.csv", "manifest.json", MERGE_FILE]
+        .iter()
+        .filter(|f| out.join(f).exists())
+        .map(|f| f.to_string())
+        .collect();
+    if let Ok(rd) = std::fs::read_dir(out.join("plots")) {
+        let mut plots: Vec<String> = rd
+            .filter_map(|e| e.ok())
+            .filter_map(|e| e.file_name().to_str().map(str::to_string))
+            .filter(|n| own::is_study_plot(n))
+            .map(|n| format!("plots/{n}"))
+            .collect();
+        plots.sort();
+        found.extend(plots);
+    }
+    if found.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(Err(usage(format!(
+        "`--out`: {shown} already holds {} (not from a `vibromap merge` of this study: no {MERGE_FILE} vouches for it); use --force to replace it, or choose another --out",
+        found.join(", ")
+    )))))
 }
 
 fn describe(j: &Journal) -> String {

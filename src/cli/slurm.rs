@@ -192,9 +192,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let dirs: Vec<String> = (1..=shards)
         .map(|k| q(&out.join(format!("shard-{k}"))))
         .collect();
+    // The merge job owns the merged outputs in `--out`: --force lets a resubmitted merge replace
+    // those of a merge that was cut off (a timeout), and touches no other file there.
     writeln!(
         merge,
-        "exec {} merge {} --out {}",
+        "exec {} merge {} --out {} --force",
         q(&exe),
         dirs.join(" "),
         q(&out)

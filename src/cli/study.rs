@@ -5,9 +5,11 @@
 
 use super::usage;
 use crate::engine::gpu::Precision;
+use crate::output::own;
 use crate::output::results::{combine_points, csv_bytes, write_atomic, ResultRow};
 use crate::study::journal::{
-    Damage, FileSum, Journal, Session, CHUNK_DIR, JOURNAL_FILE, LOCK_FILE, OUTPUT_FILES,
+    recover, Damage, FileSum, Journal, OutputSum, Session, CHUNK_DIR, JOURNAL_FILE, LOCK_FILE,
+    OUTPUT_FILES,
 };
 use crate::study::run::{
     choose_engine, chunk_size, spawn_worker, ChunkJob, EngineInfo, WorkerEvent,
@@ -136,7 +138,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
     let _lock = lock_directory(&a.out)?;
-    let existing = open_existing(&a, &study)?;
+    let existing = open_existing(&a, &study, &mine)?;
+    // The directory is ours now (locked, and approved above): a kill -9 may have left temporary
+    // and partial files of our naming in it, which no later step would replace.
+    own::sweep_leftovers(&a.out).map_err(|e| {
+        usage(format!(
+            "`--out`: cannot remove leftover temporary files in {}: {e}",
+            a.out.display()
+        ))
+    })?;
     if let Some(j) = existing
         .as_ref()
         .filter(|j| j.all_chunks_done() && j.results.is_some())
@@ -340,12 +350,40 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         sessions: journal.sessions.clone(),
         shards: Vec::new(),
     };
-    let (files, results) = write_outputs(&a.out, &study, &rows, record)
-        .map_err(|e| write_failure(e, &a.out, &journal, &resume_cmd))?;
+    // A signal during the final write phase stops it between two files (each written
+    // atomically), leaves the journal without `results` and exits 128 + signal: `--resume`
+    // writes the outputs again from the chunks. A second signal exits at once (see above); the
+    // temporary files that may leave are swept by the next run.
+    let stopped = || signal.load(Ordering::SeqCst) != 0;
+    let exit_on_signal = |when: &str| {
+        let sig = signal.load(Ordering::SeqCst);
+        if sig != 0 {
+            let name = if sig == signal_hook::consts::SIGINT as usize {
+                "SIGINT"
+            } else {
+                "SIGTERM"
+            };
+            eprintln!("interrupted by {name} {when}");
+            std::process::exit(128 + sig as i32);
+        }
+    };
+    let written = write_outputs(&a.out, &study, &rows, record, &stopped);
+    exit_on_signal(&format!(
+        "while writing the outputs: all {} instances are saved in {}, and every file there is complete; write the outputs with `{resume_cmd}`",
+        rows.len(),
+        a.out.display()
+    ));
+    let (files, results, outputs) =
+        written.map_err(|e| write_failure(e, &a.out, &journal, &resume_cmd))?;
     journal.results = Some(results);
+    journal.outputs = outputs;
     journal
         .save(&a.out)
         .map_err(|e| write_failure(e, &a.out, &journal, &resume_cmd))?;
+    exit_on_signal(&format!(
+        "after the outputs were written: the study is complete in {}",
+        a.out.display()
+    ));
     let counts = count_status(&rows);
     eprintln!(
         "done: {} instances, {wall:.1} s of compute ({:.3e} instance-steps/s): {}",
@@ -366,19 +404,46 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 /// Decide what `--out` may be used for: the journal to continue, `None` to start afresh (after
 /// clearing it under `--force`), or a refusal that names the flag that would help. Nothing is
 /// modified unless the run may go ahead.
-fn open_existing(a: &Args, study: &Study) -> anyhow::Result<Option<Journal>> {
+fn open_existing(
+    a: &Args,
+    study: &Study,
+    mine: &[crate::study::Instance],
+) -> anyhow::Result<Option<Journal>> {
     let dir = &a.out;
     let shown = dir.display();
     if a.force {
-        clear_outputs(dir).map_err(|e| usage(format!("`--force`: cannot clear {shown}: {e}")))?;
+        own::clear_study_outputs(dir)
+            .map_err(|e| usage(format!("`--force`: cannot clear {shown}: {e}")))?;
         return Ok(None);
     }
-    let journal = Journal::load(dir).map_err(|e| {
-        usage(format!(
-            "`--out`: {e}; use --force to start the study over in {shown}"
-        ))
-    })?;
+    let has_chunks = std::fs::read_dir(dir.join(CHUNK_DIR)).is_ok_and(|rd| {
+        rd.filter_map(|e| e.ok())
+            .any(|e| e.file_name().to_str().is_some_and(own::is_chunk_file))
+    });
+    let journal = match Journal::load(dir) {
+        Ok(j) => j,
+        Err(e) if a.repair => return rebuild_journal(a, study, mine, &e).map(Some),
+        Err(e) => {
+            return Err(usage(format!(
+                "`--out`: {e}; rerun with --resume --repair to rebuild it from the chunk files that verify against the study, or use --force to start the study over in {shown}"
+            )))
+        }
+    };
     let Some(mut j) = journal else {
+        if has_chunks {
+            if a.repair {
+                return rebuild_journal(
+                    a,
+                    study,
+                    mine,
+                    &format!("{shown}/{JOURNAL_FILE} is missing"),
+                )
+                .map(Some);
+            }
+            return Err(usage(format!(
+                "`--out`: {shown} holds chunk files but no {JOURNAL_FILE}; rerun with --resume --repair to rebuild the journal from the chunk files that verify against the study, or use --force to start over"
+            )));
+        }
         if let Some(f) = OUTPUT_FILES
             .iter()
             .chain(&["results.partial.csv", CHUNK_DIR])
@@ -401,8 +466,12 @@ fn open_existing(a: &Args, study: &Study) -> anyhow::Result<Option<Journal>> {
     if !a.resume {
         // Running a finished study again into its own directory is a no-op, not an error, so
         // that the README's command can be repeated.
-        if same && j.all_chunks_done() && j.results.is_some() && j.verify(dir).is_empty() {
-            return Ok(Some(j));
+        if same && j.all_chunks_done() && j.results.is_some() {
+            let damage = j.verify(dir);
+            if damage.is_empty() {
+                return Ok(Some(j));
+            }
+            return Err(usage(damage_message(dir, &j, &damage)));
         }
         let msg = if same {
             format!("`--out`: {shown} already holds {held} ({progress}); use --resume to continue it or --force to start over")
@@ -446,12 +515,70 @@ fn open_existing(a: &Args, study: &Study) -> anyhow::Result<Option<Journal>> {
             .filter_map(|d| d.chunk)
             .map(|c| j.chunk_range(c).len())
             .sum();
-        eprintln!("repairing: {} damaged file(s); computing {lost} instances again and assembling results.csv again", damage.len());
+        eprintln!("repairing: {} damaged file(s); computing {lost} instances again and writing results.csv and the other outputs again", damage.len());
         j.drop_damaged(&damage);
         j.save(dir)
             .map_err(|e| usage(format!("`--out`: cannot write into {shown}: {e:#}")))?;
     }
     Ok(Some(j))
+}
+
+/// `--resume --repair` on a directory whose journal is missing (with chunk files beside it) or
+/// unusable: a journal rebuilt from the chunk files that verify against `study`, saved, and a
+/// report of what was recovered. Refused when no chunk file verifies and some were written for
+/// another study, so that a wrong study file does not overwrite another study's chunks.
+fn rebuild_journal(
+    a: &Args,
+    study: &Study,
+    mine: &[crate::study::Instance],
+    why: &str,
+) -> anyhow::Result<Journal> {
+    let dir = &a.out;
+    let default_cs = a
+        .chunk_size
+        .map(|c| c as usize)
+        .unwrap_or_else(|| 8 * rayon::current_num_threads().max(1));
+    let r = recover(dir, study, a.shard, mine, default_cs);
+    if r.recovered == 0 && r.foreign {
+        return Err(usage(format!(
+            "`--repair`: {why}, and none of the {} chunk files in {} belongs to this study ({}); rerun with that study's own file and --shard, or use --force to start over",
+            r.files,
+            dir.display(),
+            r.rejected
+                .first()
+                .map(|(f, w)| format!("{f}: {w}"))
+                .unwrap_or_default()
+        )));
+    }
+    let j = r.journal;
+    let done = j.instances_done();
+    let mut msg = format!(
+        "repairing: {why}; rebuilt it from {}/{CHUNK_DIR}: recovered {} of {} chunk files ({done} of {} instances)",
+        dir.display(),
+        r.recovered,
+        r.files,
+        j.instances
+    );
+    if !r.rejected.is_empty() {
+        let list: Vec<String> = r
+            .rejected
+            .iter()
+            .map(|(f, w)| format!("{f} ({w})"))
+            .collect();
+        msg.push_str(&format!("; not recovered: {}", list.join(", ")));
+    }
+    msg.push_str(&format!(
+        "; computing {} instances again",
+        j.instances - done
+    ));
+    eprintln!("{msg}");
+    j.save(dir).map_err(|e| {
+        usage(format!(
+            "`--out`: cannot write into {}: {e:#}",
+            dir.display()
+        ))
+    })?;
+    Ok(j)
 }
 
 fn damage_message(dir: &Path, j: &Journal, damage: &[Damage]) -> String {
@@ -466,8 +593,10 @@ fn damage_message(dir: &Path, j: &Journal, damage: &[Damage]) -> String {
         .sum();
     let fix = if lost > 0 {
         format!("rerun with --resume --repair to compute those {lost} instances again and keep the other {}", j.instances_done() - lost)
-    } else {
+    } else if damage.len() == 1 {
         "rerun with --resume --repair to assemble it again from the chunks (nothing needs computing)".to_string()
+    } else {
+        "rerun with --resume --repair to assemble them again from the chunks (nothing needs computing)".to_string()
     };
     format!("`--resume`: {} holds damaged files: {}; nothing was changed; {fix}, or use --force to start over", dir.display(), list.join(", "))
 }
@@ -521,22 +650,6 @@ fn is_empty_dir(p: &Path) -> bool {
     std::fs::read_dir(p).is_ok_and(|mut d| d.next().is_none())
 }
 
-/// Remove what a study writes into `dir`, and nothing else: a user's other files stay.
-fn clear_outputs(dir: &Path) -> std::io::Result<()> {
-    for f in OUTPUT_FILES
-        .iter()
-        .chain(&[JOURNAL_FILE, CHUNK_DIR, "results.partial.csv"])
-    {
-        let p = dir.join(f);
-        match std::fs::symlink_metadata(&p) {
-            Ok(m) if m.is_dir() => std::fs::remove_dir_all(&p)?,
-            Ok(_) => std::fs::remove_file(&p)?,
-            Err(_) => {}
-        }
-    }
-    Ok(())
-}
-
 /// A failed write into the output directory: a usage error (exit status 2) that says whether the
 /// disk is full, what is saved and how to go on.
 fn write_failure(e: anyhow::Error, dir: &Path, j: &Journal, resume_cmd: &str) -> anyhow::Error {
@@ -547,7 +660,10 @@ fn write_failure(e: anyhow::Error, dir: &Path, j: &Journal, resume_cmd: &str) ->
     // The way out depends on the cause: room for a full disk, rights for a refused write.
     let (why, fix) = match os {
         Some(28) | Some(122) => ("the disk is full", "make room"),
-        Some(27) => ("a file-size limit was reached", "raise the limit or make room"),
+        Some(27) => (
+            "a file-size limit was reached",
+            "raise the limit or make room",
+        ),
         Some(13) | Some(1) => (
             "permission denied",
             "make the directory and its files writable for this user",
@@ -603,25 +719,51 @@ pub fn count_status(rows: &[ResultRow]) -> std::collections::BTreeMap<String, us
     m
 }
 
+/// Written outputs: the files (relative to the directory), results.csv's sum and the sums of the
+/// other files.
+pub type Written = (Vec<String>, FileSum, Vec<OutputSum>);
+
 /// results.csv, then (for a whole study, not a shard) points.csv and plots, then manifest.json
-/// (last, so its presence means a complete run). Returns the files written and results.csv's sum.
+/// (last, so its presence means a complete run). Every file is written atomically; study plots
+/// of an earlier run that this one does not draw are removed. `stop()` is asked before each
+/// step: when it holds, the phase ends there with an error and every file on disk is complete.
+/// Returns the files written, results.csv's sum and the sums of the others.
 pub fn write_outputs(
     dir: &Path,
     study: &Study,
     rows: &[ResultRow],
     record: RunRecord,
-) -> anyhow::Result<(Vec<String>, FileSum)> {
+    stop: &dyn Fn() -> bool,
+) -> anyhow::Result<Written> {
+    let check = || -> anyhow::Result<()> {
+        anyhow::ensure!(!stop(), "interrupted while writing the outputs");
+        Ok(())
+    };
     let mut files = vec!["results.csv".to_string()];
+    let mut sums = Vec::new();
+    check()?;
     let results = csv_bytes(rows)?;
     write_atomic(&dir.join("results.csv"), &results)?;
     if record.shard.is_none() {
+        check()?;
         files.push("points.csv".into());
-        let points = combine_points(rows);
-        write_atomic(&dir.join("points.csv"), &csv_bytes(&points)?)?;
-        files.extend(
-            crate::output::study_plots::write(dir, study, &points).context("writing plots")?,
-        );
+        let points = csv_bytes(&combine_points(rows))?;
+        write_atomic(&dir.join("points.csv"), &points)?;
+        sums.push(OutputSum {
+            file: "points.csv".into(),
+            sum: FileSum::of(&points),
+        });
+        check()?;
+        let plots = crate::output::study_plots::write(dir, study, &combine_points(rows))
+            .context("writing plots")?;
+        own::remove_stale_plots(&dir.join("plots"), &plots, own::is_study_plot)
+            .context("removing the plots of an earlier run")?;
+        for p in &plots {
+            sums.push(OutputSum::of_file(dir, p)?);
+        }
+        files.extend(plots);
     }
+    check()?;
     files.push("manifest.json".into());
     let steps = rows.len() as u64 * study.timing.total_steps();
     let manifest = Manifest {
@@ -639,11 +781,13 @@ pub fn write_outputs(
         sessions: record.sessions,
         shards: record.shards,
     };
-    write_atomic(
-        &dir.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)?.as_bytes(),
-    )?;
-    Ok((files, FileSum::of(&results)))
+    let manifest = serde_json::to_string_pretty(&manifest)?;
+    write_atomic(&dir.join("manifest.json"), manifest.as_bytes())?;
+    sums.push(OutputSum {
+        file: "manifest.json".into(),
+        sum: FileSum::of(manifest.as_bytes()),
+    });
+    Ok((files, FileSum::of(&results), sums))
 }
 
 /// `--dry-run`: the size of the work and its cost measured on the engine that would run it (a
@@ -656,10 +800,7 @@ fn dry_run(study: &Study, shard: Option<ShardSpec>, count: usize) -> anyhow::Res
     let instance_steps = steps as f64 * count as f64;
     println!(
         "study `{}`: {} instances × {} steps = {:.3e} instance-steps",
-        study.name,
-        count,
-        steps,
-        instance_steps
+        study.name, count, steps, instance_steps
     );
     println!(
         "engine: {} ({}, {})",
