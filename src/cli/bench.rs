@@ -51,6 +51,9 @@ pub struct Measurement {
 
 const OMEGA: f64 = 133.2;
 
+/// The largest `--max-batch` (16 Mi instances; the GPU buffers of one batch must fit the device).
+pub const MAX_BATCH: usize = 1 << 24;
+
 fn timing(scheme: Scheme, steps: u64) -> Timing {
     let dt = default_dt(Params::default().feed.contact, scheme);
     Timing {
@@ -114,7 +117,16 @@ fn calibrated(
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     if !(a.seconds.is_finite() && a.seconds > 0.0) {
-        return Err(usage("`--seconds`: must be > 0"));
+        return Err(usage(format!(
+            "`--seconds`: must be a finite time > 0 s, got {}",
+            a.seconds
+        )));
+    }
+    if a.max_batch == 0 || a.max_batch > MAX_BATCH {
+        return Err(usage(format!(
+            "`--max-batch`: must be at least 1 and at most {MAX_BATCH} instances, got {}",
+            a.max_batch
+        )));
     }
     let schemes: Vec<Scheme> = match a.scheme {
         None => vec![Scheme::Implicit, Scheme::Explicit],
@@ -200,7 +212,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                         say(
                             Measurement {
                                 backend: "gpu".into(),
-                                precision: format!("{precision:?}").to_lowercase(),
+                                precision: precision.name().into(),
                                 scheme: scheme.name().into(),
                                 batch: b,
                                 steps,

@@ -42,6 +42,9 @@ pub const HEADER: [&str; 7] = [
     "vibration_angle_deg",
 ];
 
+/// The most speeds one `frf` computes (each a complex linear solve, all held for the table).
+pub const MAX_STEPS: usize = 1_000_000;
+
 /// `steps` evenly spaced values from `from` to `to`, both included.
 pub fn grid(from: f64, to: f64, steps: usize) -> Vec<f64> {
     (0..steps)
@@ -74,13 +77,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.steps
         )));
     }
+    if a.steps > MAX_STEPS {
+        return Err(usage(format!(
+            "`--steps`: {} speeds is beyond the limit of {MAX_STEPS} (a plot shows a few thousand); use fewer, or several ranges",
+            a.steps
+        )));
+    }
     let p = load_params(a.config.as_deref(), a.eccentricity)?;
+    // An unusable output folder is bad input (exit 2), as for every command.
     std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create --out folder {}", a.out.display()))?;
+        .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
 
     let points = frf(&p, &grid(a.from, a.to, a.steps));
     let csv_path = a.out.join("frf.csv");
-    write_csv(&csv_path, &points)?;
+    write_csv(&csv_path, &points).map_err(|e| usage(format!("`--out`: {e:#}")))?;
 
     let report = modal_report(&p);
     let mut markers: Vec<VMarker> = report

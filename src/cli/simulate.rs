@@ -7,7 +7,6 @@ use crate::engine::Stats;
 use crate::linear::warm_start::Start;
 use crate::model::body::{ALPHA, F1, F2, PHI, X, Y};
 use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme, State};
-use anyhow::Context;
 use rayon::prelude::*;
 use std::path::PathBuf;
 
@@ -169,38 +168,73 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.series_every == 0 {
         return Err(usage("`--series-every`: must be at least 1"));
     }
+    if a.replicas > MAX_REPLICAS {
+        return Err(usage(format!(
+            "`--replicas`: {} is beyond the limit of {MAX_REPLICAS} replicas for one point; use a study (`replicas` there) for more runs",
+            a.replicas
+        )));
+    }
+    // The series target is checked before minutes of computing, not after.
+    let series_tmp = match &a.series {
+        Some(path) => Some(check_series_target(path)?),
+        None => None,
+    };
     let spec = RunSpec::new(a.point.omega, timing);
     let started = std::time::Instant::now();
+    let bar = progress_bar(timing.total_steps() * a.replicas as u64);
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let tick = |step: u64| {
+        if step % PROGRESS_EVERY == 0 {
+            let n = done.fetch_add(PROGRESS_EVERY, std::sync::atomic::Ordering::Relaxed);
+            bar.set_position(n + PROGRESS_EVERY);
+        }
+    };
 
     let mut runs: Vec<Stats> = Vec::with_capacity(a.replicas as usize);
-    let first = if let Some(path) = &a.series {
-        let tmp = path.with_extension("csv.partial");
-        let mut w = csv::Writer::from_path(&tmp)
-            .with_context(|| format!("cannot write --series file {}", tmp.display()))?;
-        w.write_record(SERIES_HEADER)?;
-        let mut err: Option<csv::Error> = None;
-        let every = a.series_every;
-        let mut observe = |step: u64, t: f64, c: &Conveyor, s: &State| {
-            if step % every == 0 && err.is_none() {
-                if let Err(e) = w.serialize(series_row(t, c, s)) {
-                    err = Some(e);
+    let first = if let (Some(path), Some(tmp)) = (&a.series, &series_tmp) {
+        let result = (|| -> anyhow::Result<Stats> {
+            let mut w = csv::Writer::from_path(tmp).map_err(|e| {
+                usage(format!("`--series`: cannot write {}: {e}", tmp.display()))
+            })?;
+            w.write_record(SERIES_HEADER)?;
+            let mut err: Option<csv::Error> = None;
+            let every = a.series_every;
+            let mut observe = |step: u64, t: f64, c: &Conveyor, s: &State| {
+                if step % every == 0 && err.is_none() {
+                    if let Err(e) = w.serialize(series_row(t, c, s)) {
+                        err = Some(e);
+                    }
                 }
+                tick(step);
+            };
+            let st = run_instance(
+                &params,
+                &spec,
+                replica_phase(0, a.replicas),
+                Some(&mut observe),
+            );
+            if let Some(e) = err {
+                return Err(usage(format!(
+                    "`--series`: cannot write {}: {e}",
+                    tmp.display()
+                )));
             }
-        };
-        let st = run_instance(
-            &params,
-            &spec,
-            replica_phase(0, a.replicas),
-            Some(&mut observe),
-        );
-        if let Some(e) = err {
-            return Err(e).context("writing the time series");
+            w.flush().map_err(|e| {
+                usage(format!("`--series`: cannot write {}: {e}", tmp.display()))
+            })?;
+            drop(w);
+            std::fs::rename(tmp, path).map_err(|e| {
+                usage(format!(
+                    "`--series`: cannot move the series into {}: {e}",
+                    path.display()
+                ))
+            })?;
+            Ok(st)
+        })();
+        if result.is_err() {
+            let _ = std::fs::remove_file(tmp);
         }
-        w.flush()?;
-        drop(w);
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move the series into {}", path.display()))?;
-        Some(st)
+        Some(result?)
     } else {
         None
     };
@@ -209,9 +243,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     runs.extend(
         (start..a.replicas)
             .into_par_iter()
-            .map(|r| run_instance(&params, &spec, replica_phase(r, a.replicas), None))
+            .map(|r| {
+                let mut observe = |step: u64, _: f64, _: &Conveyor, _: &State| tick(step);
+                run_instance(
+                    &params,
+                    &spec,
+                    replica_phase(r, a.replicas),
+                    Some(&mut observe),
+                )
+            })
             .collect::<Vec<_>>(),
     );
+    bar.finish_and_clear();
     let stats = Stats::combine(&runs);
     let wall = started.elapsed().as_secs_f64();
     if a.json {
@@ -248,6 +291,66 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         print_summary(&params, &spec, &stats, wall);
     }
     Ok(())
+}
+
+/// The most replicas `simulate` runs for one point (each a full protocol run, all held in memory).
+pub const MAX_REPLICAS: u32 = 100_000;
+
+/// Steps between progress updates.
+const PROGRESS_EVERY: u64 = 16_384;
+
+/// A progress bar with ETA on a terminal for runs long enough to need one (over about 10⁷
+/// instance-steps, several seconds); hidden otherwise and when stderr is not a terminal.
+fn progress_bar(total_steps: u64) -> indicatif::ProgressBar {
+    if total_steps < 10_000_000 {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total_steps);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {percent:>3}% of at most {len} steps, ETA {eta}",
+        )
+        .unwrap()
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// Check that `--series` names a file that can be written, before anything is computed, and
+/// return the temporary name it is written under (renamed into place at the end, removed on
+/// failure).
+pub fn check_series_target(path: &std::path::Path) -> anyhow::Result<PathBuf> {
+    if path.is_dir() {
+        return Err(usage(format!(
+            "`--series`: {} is a directory; give a file name such as {}",
+            path.display(),
+            path.join("series.csv").display()
+        )));
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => std::path::Path::new("."),
+    };
+    if !parent.is_dir() {
+        return Err(usage(format!(
+            "`--series`: cannot write {}: the folder {} does not exist",
+            path.display(),
+            parent.display()
+        )));
+    }
+    let name = path
+        .file_name()
+        .ok_or_else(|| usage(format!("`--series`: {} is not a file name", path.display())))?;
+    let tmp = parent.join(format!(
+        ".{}.partial-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    // Create and remove the temporary file now: a read-only folder fails here, not at the end.
+    std::fs::File::create(&tmp)
+        .map_err(|e| usage(format!("`--series`: cannot write {}: {e}", path.display())))?;
+    let _ = std::fs::remove_file(&tmp);
+    Ok(tmp)
 }
 
 /// Steps a finished run took (a diverged run: the most it could have taken).
