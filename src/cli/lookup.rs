@@ -70,6 +70,70 @@ impl VelocityOracle for CpuOracle<'_> {
     }
 }
 
+/// A control law drives a machine, so the map it is built from must be the one computed: when
+/// `csv` is the results.csv of a study directory (its journal) or of a merge (merge.json), its
+/// size and SHA-256 must be the ones recorded, and the study must be finished. A results.csv with
+/// no such record beside it is taken as given (it may come from elsewhere, with `--study`).
+fn verify_map(csv: &Path, dir: &Path) -> anyhow::Result<()> {
+    use crate::study::journal::{Journal, MergeRecord};
+    if csv.file_name().is_none_or(|n| n != "results.csv") {
+        return Ok(());
+    }
+    let shown = dir.display();
+    let named = |file: &str| {
+        if dir.as_os_str().is_empty() {
+            file.to_string()
+        } else {
+            format!("{shown}/{file}")
+        }
+    };
+    match Journal::load(dir) {
+        Err(e) => {
+            return Err(usage(format!(
+                "`INPUT`: {e}, so {} cannot be verified; repair the study with `vibromap study STUDY --out {shown} --resume --repair`",
+                named("results.csv")
+            )))
+        }
+        Ok(Some(j)) => {
+            let shard = j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default();
+            if j.results.is_none() {
+                return Err(usage(format!(
+                    "`INPUT`: {shown} holds an unfinished study ({} of {} instances done); finish it with `vibromap study STUDY --out {shown}{shard} --resume`",
+                    j.instances_done(),
+                    j.instances
+                )));
+            }
+            let damage = j.verify(dir);
+            if let Some(d) = damage.iter().find(|d| d.file == "results.csv" || d.file == "manifest.json").or(damage.first()) {
+                return Err(usage(format!(
+                    "`INPUT`: {} ({}) does not match the study's journal, so no control law is built from it; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
+                    named(&d.file),
+                    d.what
+                )));
+            }
+        }
+        Ok(None) => match MergeRecord::load(dir) {
+            Err(e) => {
+                return Err(usage(format!(
+                    "`INPUT`: {e}, so {} cannot be verified; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
+                    named("results.csv")
+                )))
+            }
+            Ok(Some(r)) => {
+                if let Some(d) = r.verify(dir).first() {
+                    return Err(usage(format!(
+                        "`INPUT`: {} ({}) does not match the merge record, so no control law is built from it; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
+                        named(&d.file),
+                        d.what
+                    )));
+                }
+            }
+            Ok(None) => {}
+        },
+    }
+    Ok(())
+}
+
 fn study_from_manifest(path: &Path) -> anyhow::Result<Study> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -161,6 +225,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 dir.display()
             )));
         }
+        verify_map(&csv, &dir)?;
         let study = match &a.study {
             Some(p) => Study::from_file(p).map_err(usage)?,
             None => {
