@@ -75,6 +75,10 @@ struct GpuParams {
     column_spacing: real,
     omega_ss: real,
     phi0: real,
+    vib_xs: real,
+    vib_xc: real,
+    vib_ys: real,
+    vib_yc: real,
     contact_law: u32,
     drive: u32,
     has_feed: u32,
@@ -196,6 +200,10 @@ fn body_suspension_forces() -> array<real, 3> {
 
 /// BodyConsts::foundation_force (N, horizontal and vertical).
 fn body_foundation_force() -> vec2<real> {
+    if p.drive == 2u {
+        // The prescribed drive: no suspension (BodyConsts::prescribed).
+        return vec2<real>(0.0, 0.0);
+    }
     let f = body_suspension_forces();
     return vec2<real>(-f[0], -f[1]);
 }
@@ -797,9 +805,50 @@ fn conveyor_step_implicit(dt: real) {
     }
 }
 
-/// Conveyor::step with the scheme of run.scheme, then wrap_angle.
+/// Vibration::displacement: the prescribed trough's (x, y) at phase θ.
+fn prescribed_displacement(theta: real) -> vec2<real> {
+    let sc = real_sin_cos(theta);
+    return vec2<real>(p.vib_xs * sc.x + p.vib_xc * sc.y, p.vib_ys * sc.x + p.vib_yc * sc.y);
+}
+
+/// Conveyor::step_prescribed with a constant ω_ss: the phase advances by ω dt, the trough moves
+/// to its orbit's point with the step's mean velocity, the feed steps on it (implicit: one
+/// committing column pass, the feed does not act back; explicit: forces at the start of the
+/// step, symplectic Euler).
+fn conveyor_step_prescribed(dt: real) {
+    let theta = q[PHI] + 0.5 * (p.omega_ss + p.omega_ss) * dt;
+    let r = prescribed_displacement(theta);
+    let vx = (r.x - q[X]) / dt;
+    let vy = (r.y - q[Y]) / dt;
+    if p.has_feed != 0u {
+        if run.scheme == SCHEME_IMPLICIT {
+            reaction = feed_implicit_step(TroughSurface(q[Y], vy, 0.0, 0.0, vx), dt, true);
+        } else {
+            reaction = feed_forces(q[Y], v[Y], 0.0, 0.0, v[X]);
+            for (var i = 0u; i < LAYERS_TOTAL; i++) {
+                eta_dot[i] += eta_acc[i] * dt;
+                eta[i] += eta_dot[i] * dt;
+                xi_dot[i] += xi_acc[i] * dt;
+                xi[i] += xi_dot[i] * dt;
+            }
+        }
+    }
+    for (var i = 0u; i < 6u; i++) {
+        acc_body[i] = 0.0;
+    }
+    q[X] = r.x;
+    q[Y] = r.y;
+    v[X] = vx;
+    v[Y] = vy;
+    q[PHI] = theta;
+    v[PHI] = p.omega_ss;
+}
+
+/// Conveyor::step with the scheme of run.scheme (the prescribed drive first), then wrap_angle.
 fn conveyor_step(dt: real) {
-    if run.scheme == SCHEME_IMPLICIT {
+    if p.drive == 2u {
+        conveyor_step_prescribed(dt);
+    } else if run.scheme == SCHEME_IMPLICIT {
         conveyor_step_implicit(dt);
     } else {
         conveyor_step_symplectic_euler(dt);

@@ -115,9 +115,15 @@ macro_rules! define_layouts {
                     column_spacing: Real,
                     omega_ss: Real,
                     phi0: Real,
+                    /// Vibration::coefficients of the prescribed drive: x = vib_xs sin θ +
+                    /// vib_xc cos θ, y = vib_ys sin θ + vib_yc cos θ (0 for the other drives).
+                    vib_xs: Real,
+                    vib_xc: Real,
+                    vib_ys: Real,
+                    vib_yc: Real,
                     /// 0 = paper (8), 1 = spring-dashpot.
                     contact_law: u32,
-                    /// 0 = motor (Kloss), 1 = kinematic.
+                    /// 0 = motor (Kloss), 1 = kinematic, 2 = prescribed trough vibration.
                     drive: u32,
                     /// 1 when the layer mass is > 0 (`Conveyor::has_feed`).
                     has_feed: u32,
@@ -263,6 +269,10 @@ macro_rules! define_layouts {
                         column_spacing: r(spacing),
                         omega_ss: r(omega_ss),
                         phi0: r(phi0),
+                        vib_xs: r(c.vibration.coefficients[0]),
+                        vib_xc: r(c.vibration.coefficients[1]),
+                        vib_ys: r(c.vibration.coefficients[2]),
+                        vib_yc: r(c.vibration.coefficients[3]),
                         contact_law: match f.law {
                             ContactLaw::Paper => 0,
                             ContactLaw::SpringDashpot => 1,
