@@ -268,3 +268,27 @@ fn bad_prescribed_vibrations_are_refused_with_the_key_named() {
         assert!(err.contains(needle), "{config}: {err}");
     }
 }
+
+/// The bridge of docs/VALIDATION.md §7: the point-mass theory on the machine's own trough orbit
+/// at 133.2 rad/s, 20 kg (a = 2.179 mm along 33.47°, b = 0.229 mm normal to it, turning as
+/// ψ = +90°; fitted from `vibromap simulate --series`). Prints; run with --ignored.
+#[test]
+#[ignore]
+fn bridge_point_mass_on_the_machines_orbit() {
+    let (a, b, beta) = (
+        2.178788142288828e-3,
+        2.2902800480201717e-4,
+        33.47418466869109f64,
+    );
+    let (sb, cb) = beta.to_radians().sin_cos();
+    for (name, normal) in [("ellipse", b), ("line", 0.0)] {
+        let tr = conveying_theory::Trough {
+            coefficients: [a * cb, -normal * sb, a * sb, normal * cb],
+            omega: OMEGA,
+            friction: MU,
+            gravity: G,
+        };
+        let o = run(&tr, 80, 20);
+        println!("{name}: point-mass v = {:.4} m/s ({o:?})", o.velocity);
+    }
+}
