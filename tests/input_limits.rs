@@ -104,9 +104,12 @@ fn duplicated_axis_values_are_refused_with_the_value_and_axis_named() {
 
 #[test]
 fn axis_tables_refuse_unknown_keys_and_say_what_was_meant() {
-    let typo = parse("[axes]\nomega = { from = 130, to = 140, steps = 3, typo = \"x\" }\n")
-        .unwrap_err();
-    assert!(typo.contains("`axes.omega`") && typo.contains("`typo`"), "{typo}");
+    let typo =
+        parse("[axes]\nomega = { from = 130, to = 140, steps = 3, typo = \"x\" }\n").unwrap_err();
+    assert!(
+        typo.contains("`axes.omega`") && typo.contains("`typo`"),
+        "{typo}"
+    );
     assert!(typo.contains("`from`, `to` and `steps`"), "{typo}");
     let step = parse("[axes]\nomega = { from = 130, to = 140, step = 0.5 }\n").unwrap_err();
     assert!(
@@ -203,7 +206,15 @@ fn studies_beyond_the_size_limit_are_refused_up_front() {
     )
     .unwrap();
     let o = run_limited(
-        &["study", "big.toml", "--out", "big", "--dry-run", "--shard", "2/3"],
+        &[
+            "study",
+            "big.toml",
+            "--out",
+            "big",
+            "--dry-run",
+            "--shard",
+            "2/3",
+        ],
         d,
         Duration::from_secs(120),
     );
@@ -219,11 +230,7 @@ fn other_commands_refuse_sizes_beyond_their_limits() {
     let d = dir.path();
     let lim = Duration::from_secs(30);
     refused(
-        &run_limited(
-            &["frf", "--steps", "1000000000", "--out", "f"],
-            d,
-            lim,
-        ),
+        &run_limited(&["frf", "--steps", "1000000000", "--out", "f"], d, lim),
         &["`--steps`", "1000000000", "1000000"],
     );
     assert!(!d.join("f").exists());
@@ -322,9 +329,11 @@ fn simulate_series_target_is_checked_before_computing_and_leaves_no_partial() {
         lim,
     ));
     assert!(d.join("ok.csv").is_file());
-    assert!(std::fs::read_dir(d)
+    assert!(std::fs::read_dir(d).unwrap().all(|e| !e
         .unwrap()
-        .all(|e| !e.unwrap().file_name().to_string_lossy().contains("partial")));
+        .file_name()
+        .to_string_lossy()
+        .contains("partial")));
 }
 
 #[test]
@@ -354,4 +363,34 @@ fn lookup_on_a_one_mass_map_names_the_reason() {
     let o = vibromap(&["lookup", "one.toml", "--targets", "0.1", "--quiet"], d);
     let e = refused(&o, &["2 feed masses", "axes.feed_mass"]);
     assert!(!e.contains("unreachable"), "{e}");
+}
+
+#[test]
+fn scenarios_beyond_the_step_and_record_bounds_are_refused() {
+    // The fuzzer's find: `duration = 1e300` parsed and would have run for ever.
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/scenarios");
+    let text = std::fs::read_to_string(base.join("direction-left-to-right.toml")).unwrap();
+    let parse = |t: &str| vibromap::control::scenario::Scenario::from_toml_str(t, "s", &base, None);
+    parse(&text).unwrap();
+    let long = format!(
+        "duration = 1e300\n{}",
+        text.lines()
+            .filter(|l| !l.starts_with("duration"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    let e = parse(&long).unwrap_err();
+    assert!(e.contains("`dt`") && e.contains("steps per run"), "{e}");
+    let dense = format!(
+        "duration = 1e5\nrecord_every = 1e-4\n{}",
+        text.lines()
+            .filter(|l| !l.starts_with("duration") && !l.starts_with("record_every"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    let e = parse(&dense).unwrap_err();
+    assert!(
+        e.contains("`record_every`") && e.contains("10000000 records"),
+        "{e}"
+    );
 }

@@ -193,9 +193,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut runs: Vec<Stats> = Vec::with_capacity(a.replicas as usize);
     let first = if let (Some(path), Some(tmp)) = (&a.series, &series_tmp) {
         let result = (|| -> anyhow::Result<Stats> {
-            let mut w = csv::Writer::from_path(tmp).map_err(|e| {
-                usage(format!("`--series`: cannot write {}: {e}", tmp.display()))
-            })?;
+            let mut w = csv::Writer::from_path(tmp)
+                .map_err(|e| usage(format!("`--series`: cannot write {}: {e}", tmp.display())))?;
             w.write_record(SERIES_HEADER)?;
             let mut err: Option<csv::Error> = None;
             let every = a.series_every;
@@ -219,9 +218,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     tmp.display()
                 )));
             }
-            w.flush().map_err(|e| {
-                usage(format!("`--series`: cannot write {}: {e}", tmp.display()))
-            })?;
+            w.flush()
+                .map_err(|e| usage(format!("`--series`: cannot write {}: {e}", tmp.display())))?;
             drop(w);
             std::fs::rename(tmp, path).map_err(|e| {
                 usage(format!(

@@ -9,7 +9,7 @@
 use super::controller::{ControllerConfig, FeedForwardController, FirstOrderFilter};
 use super::law::{ControlLaw, Direction};
 use super::schedule::Schedule;
-use crate::engine::cpu::{default_dt, has_diverged};
+use crate::engine::cpu::{default_dt, has_diverged, MAX_STEPS_PER_INSTANCE};
 use crate::model::body::{F1, F2, PHI, X, Y};
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
@@ -100,6 +100,9 @@ fn positive(key: &str, v: f64) -> Result<(), String> {
     }
 }
 
+/// The most records one scenario keeps (each a row of the time series, held until written).
+pub const MAX_RECORDS: u64 = 10_000_000;
+
 impl Scenario {
     /// Parse and check a scenario; `base` is the folder relative law paths start from and
     /// `law_override` replaces the controller's law file.
@@ -144,6 +147,22 @@ impl Scenario {
         if record_every < dt {
             return Err(format!(
                 "`record_every`: must be at least one step (dt = {dt} s), got {record_every}"
+            ));
+        }
+        // Bounds before anything is counted into a u64 or allocated: the run's steps (as for a
+        // study instance) and the records kept in memory for the series and plots.
+        let steps = (f.duration + f.warmup) / dt;
+        if steps > MAX_STEPS_PER_INSTANCE {
+            return Err(format!(
+                "`dt`: {dt:e} s over warmup = {} s and duration = {} s makes {steps:.3e} steps, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per run; use a larger `dt` or a shorter `duration`/`warmup`",
+                f.warmup, f.duration
+            ));
+        }
+        let records = f.duration / record_every;
+        if records > MAX_RECORDS as f64 {
+            return Err(format!(
+                "`record_every`: {record_every} s over duration = {} s makes {records:.3e} records, beyond the limit of {MAX_RECORDS} records held for the series and plots; record less often or shorten `duration`",
+                f.duration
             ));
         }
         let velocity_filter_tau = f.velocity_filter_tau.unwrap_or(0.5);

@@ -476,7 +476,10 @@ fn check_size(f: &StudyFile) -> Result<(), String> {
     let lens = [
         ("omega", f.axes.omega.as_ref().map_or(1, Axis::len)),
         ("feed_mass", f.axes.feed_mass.as_ref().map_or(1, Axis::len)),
-        ("eccentricity", f.axes.eccentricity.as_ref().map_or(1, Axis::len)),
+        (
+            "eccentricity",
+            f.axes.eccentricity.as_ref().map_or(1, Axis::len),
+        ),
         ("replicas", f.replicas.unwrap_or(1) as u64),
     ];
     let total: u128 = lens.iter().map(|(_, n)| *n as u128).product();
