@@ -150,6 +150,157 @@ fn a_study_killed_at_random_moments_resumes_to_identical_results() {
     );
 }
 
+/// Files under `dir` whose names say they are temporary or partial (vibromap's `.NAME.tmp` and
+/// `*.partial-PID.*`).
+fn strays(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let n = p.file_name().unwrap().to_string_lossy().into_owned();
+                if n.ends_with(".tmp") || n.contains(".partial") {
+                    out.push(p.display().to_string());
+                }
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The crash-consistency test: SIGKILL at randomised durable steps of a run (every write of a
+/// chunk, of the journal, of each output in the final write phase, and inside plot drawing
+/// between the temporary figure files and their renames, placed by the
+/// `VIBROMAP_TEST_KILL_AT_WRITE` hook so that no kill depends on timing), each followed by a
+/// resume. After every kill the journal is whole and every final-named file on disk is complete
+/// (equal to the uninterrupted run's); every run that then finishes has results.csv, points.csv
+/// and plots byte-identical to the uninterrupted run and no temporary or partial file left.
+#[test]
+fn kills_at_randomised_write_steps_resume_byte_for_byte_with_no_leftovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    let args = [
+        "study",
+        "t.toml",
+        "--out",
+        "k",
+        "--quiet",
+        "--resume",
+        "--chunk-size",
+        "2",
+    ];
+    ok(&vibromap(
+        &[
+            "study",
+            "t.toml",
+            "--out",
+            "ref",
+            "--quiet",
+            "--chunk-size",
+            "2",
+        ],
+        d,
+        &[],
+    ));
+    let reference = d.join("ref");
+    let finals = [
+        "results.csv",
+        "points.csv",
+        "plots/velocity_vs_omega.svg",
+        "plots/velocity_vs_omega.png",
+        "plots/velocity_map.svg",
+        "plots/velocity_map.png",
+    ];
+    let seed = std::env::var("VIBROMAP_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64
+        });
+    eprintln!("kill steps from seed {seed} (VIBROMAP_TEST_SEED replays them)");
+    let mut rng = Lcg(seed);
+    let out = d.join("k");
+    let (mut kills, mut in_final_phase, mut in_plots, mut finished_after_kills) = (0, 0, 0, 0);
+    let mut killed_since_start = false;
+    let check_finished = |killed: bool| {
+        for f in finals {
+            assert!(
+                read(&out.join(f)) == read(&reference.join(f)),
+                "{f} differs from the uninterrupted run's (killed before: {killed})"
+            );
+        }
+        assert_eq!(strays(&out), Vec::<String>::new());
+        let j = Journal::load(&out).unwrap().unwrap();
+        assert_eq!(j.verify(&out), vec![]);
+        assert!(j.results.is_some() && !j.outputs.is_empty());
+    };
+    for round in 0..300 {
+        if kills >= 60 && in_final_phase >= 10 && in_plots >= 3 {
+            break;
+        }
+        // A fresh run has about 40 steps; a resumed one fewer.
+        let at = 1 + (rng.unit() * 44.0) as u64;
+        let at_s = at.to_string();
+        let o = vibromap(&args, d, &[("VIBROMAP_TEST_KILL_AT_WRITE", &at_s)]);
+        if o.status.success() {
+            check_finished(killed_since_start);
+            finished_after_kills += usize::from(killed_since_start);
+            std::fs::remove_dir_all(&out).unwrap();
+            killed_since_start = false;
+            continue;
+        }
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(
+            o.status.signal(),
+            Some(9),
+            "round {round}, step {at}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        kills += 1;
+        killed_since_start = true;
+        let Some(j) = Journal::load(&out).expect("the journal is never half-written") else {
+            continue;
+        };
+        assert_eq!(j.verify(&out), vec![], "after a kill at step {at}");
+        if j.all_chunks_done() && j.results.is_none() {
+            in_final_phase += 1;
+        }
+        if std::fs::read_dir(out.join("plots")).is_ok_and(|rd| {
+            rd.filter_map(|e| e.ok())
+                .any(|e| e.file_name().to_string_lossy().contains(".partial-"))
+        }) {
+            in_plots += 1;
+        }
+        for f in finals {
+            if out.join(f).exists() {
+                assert!(
+                    read(&out.join(f)) == read(&reference.join(f)),
+                    "{f} is on disk but incomplete after a kill at step {at}"
+                );
+            }
+        }
+        if out.join("manifest.json").exists() {
+            serde_json::from_slice::<serde_json::Value>(&read(&out.join("manifest.json")))
+                .expect("manifest.json is whole");
+        }
+    }
+    eprintln!("{kills} kills ({in_final_phase} in the final write phase, {in_plots} while drawing plots), {finished_after_kills} interrupted runs finished");
+    assert!(
+        kills >= 60 && in_final_phase >= 10 && in_plots >= 3,
+        "the kills did not cover the write phase: {kills} kills, {in_final_phase} in the final phase, {in_plots} in plots (seed {seed})"
+    );
+    ok(&vibromap(&args, d, &[]));
+    check_finished(killed_since_start);
+}
+
 #[test]
 fn sigterm_stops_between_chunks_keeps_the_journal_and_says_how_to_resume() {
     let dir = tempfile::tempdir().unwrap();

@@ -46,10 +46,16 @@ fn is_figure(name: &str, stem_ok: impl Fn(&str) -> bool) -> bool {
 /// The plots `vibromap study` and `vibromap merge` write into `plots/`
 /// ([`crate::output::study_plots::write`]).
 pub fn is_study_plot(name: &str) -> bool {
+    let number = |n: &str| {
+        !n.is_empty()
+            && n.bytes().any(|b| b.is_ascii_digit())
+            && n.bytes().all(|b| b.is_ascii_digit() || b"+-.eE".contains(&b))
+    };
+    let axis_suffix = |rest: &str| rest.is_empty() || rest.strip_prefix("_e").is_some_and(number);
     is_figure(name, |s| {
-        s.starts_with("velocity_vs_omega")
-            || s.starts_with("velocity_map")
-            || s.starts_with("velocity_by_eccentricity_m")
+        s.strip_prefix("velocity_vs_omega").is_some_and(axis_suffix)
+            || s.strip_prefix("velocity_map").is_some_and(axis_suffix)
+            || s.strip_prefix("velocity_by_eccentricity_m").is_some_and(number)
     })
 }
 
@@ -189,6 +195,9 @@ mod tests {
         assert!(is_atomic_tmp(".chunk-000005.csv.tmp", is_chunk_file));
         assert!(is_chunk_file("chunk-000123.csv") && !is_chunk_file("chunk-1.csv"));
         assert!(is_study_plot("velocity_map_e0.086.svg") && !is_study_plot("notes.txt"));
+        assert!(is_study_plot("velocity_by_eccentricity_m20.png"));
+        assert!(!is_study_plot("velocity_map.partial-12.svg"));
+        assert!(!is_study_plot("velocity_map_notes.svg"));
         assert!(is_scenario_plot("forces_zoom12.png") && !is_scenario_plot("forces_zoom.png"));
         assert!(!is_scenario_plot("velocity_map.svg"));
     }
