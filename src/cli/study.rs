@@ -471,7 +471,11 @@ fn open_existing(
             if damage.is_empty() {
                 return Ok(Some(j));
             }
-            return Err(usage(damage_message(dir, &j, &damage)));
+            return Err(usage(damage_message(dir, &j, &damage).replacen(
+                "`--resume`",
+                "`--out`",
+                1,
+            )));
         }
         let msg = if same {
             format!("`--out`: {shown} already holds {held} ({progress}); use --resume to continue it or --force to start over")
@@ -567,10 +571,14 @@ fn rebuild_journal(
             .collect();
         msg.push_str(&format!("; not recovered: {}", list.join(", ")));
     }
-    msg.push_str(&format!(
-        "; computing {} instances again",
-        j.instances - done
-    ));
+    if done == j.instances {
+        msg.push_str("; nothing needs computing");
+    } else {
+        msg.push_str(&format!(
+            "; computing {} instances again",
+            j.instances - done
+        ));
+    }
     eprintln!("{msg}");
     j.save(dir).map_err(|e| {
         usage(format!(

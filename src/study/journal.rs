@@ -95,6 +95,9 @@ impl MergeRecord {
             });
         }
         out.extend(verify_outputs(dir, &self.outputs));
+        for d in &mut out {
+            d.what = d.what.replace("the journal", MERGE_FILE);
+        }
         out
     }
 }
