@@ -267,22 +267,22 @@ fn motor_torque(omega_ss: real, phidot: real) -> real {
     let slip = omega_ss - phidot;
     let breakover = p.breakover_slip * omega_ss;
     let denom = breakover * breakover + slip * slip;
-    if denom == 0.0 {
-        return 0.0;
+    var torque: real = 0.0;
+    if denom != 0.0 {
+        torque = 2.0 * p.breakover_torque * slip * breakover / denom;
     }
-    return 2.0 * p.breakover_torque * slip * breakover / denom;
+    return torque;
 }
 
 // --------------------------------------------------------------- feed (src/model/feed.rs)
 
+// The functions called per layer have one exit each: Mesa lowers an early return of an
+// inlined call into a one-trip loop, and llvmpipe's per-invocation loop limit counts those
+// (docs/GPU.md), so early returns would shorten the steps a software dispatch may take.
+
 /// sgn with sgn(0) = 0 (feed.rs `sign`).
 fn sign_of(x: real) -> real {
-    if x > 0.0 {
-        return 1.0;
-    } else if x < 0.0 {
-        return -1.0;
-    }
-    return 0.0;
+    return select(select(real(0.0), real(-1.0), x < 0.0), real(1.0), x > 0.0);
 }
 
 /// FeedConsts::normal_force for δ > 0: Eq. (8) (`paper`) or the spring-dashpot law.
@@ -293,6 +293,7 @@ fn feed_normal_force(delta: real, delta_dot: real) -> real {
     } else {
         elastic = p.stiffness * real_pow(delta, p.exponent);
     }
+    var force: real;
     if p.contact_law == 0u {
         var c_r: real;
         if delta_dot > 0.0 {
@@ -302,10 +303,12 @@ fn feed_normal_force(delta: real, delta_dot: real) -> real {
         } else {
             c_r = 0.5 * (1.0 + p.restitution_sq);
         }
-        return elastic * c_r;
+        force = elastic * c_r;
+    } else {
+        let f = elastic + p.damping * delta_dot;
+        force = select(0.0, f, f > 0.0);
     }
-    let f = elastic + p.damping * delta_dot;
-    return select(0.0, f, f > 0.0);
+    return force;
 }
 
 /// FeedConsts::friction_force (9) on the upper body of a contact.
@@ -383,18 +386,6 @@ fn note_loop_cut(cut: bool) {
 const FREE: u32 = 0u;
 const AT_LO: u32 = 1u;
 const AT_HI: u32 = 2u;
-
-/// BoxQp::residual: r = A x − b at row j.
-fn column_residual(j: u32) -> real {
-    var r: real = qp_diag[j] * qp_x[j] - qp_rhs[j];
-    if j > 0u {
-        r += qp_off[j - 1u] * qp_x[j - 1u];
-    }
-    if j + 1u < N_LAYERS {
-        r += qp_off[j] * qp_x[j + 1u];
-    }
-    return r;
-}
 
 /// BoxQp::scale: (x_scale, r_scale). Bounds at ±REAL_UNBOUNDED count as infinite.
 fn column_solve_scale() -> vec2<real> {
@@ -474,6 +465,15 @@ fn column_solve() -> vec2<u32> {
         thomas_on_free_set();
         var changed = false;
         for (var j = 0u; j < N_LAYERS; j++) {
+            // BoxQp::residual r = A x − b at row j, written out where it is used: as a function,
+// its row parameter would index qp_* with a run-time index (engine::wgsl_unroll).
+            var r: real = qp_diag[j] * qp_x[j] - qp_rhs[j];
+            if j > 0u {
+                r += qp_off[j - 1u] * qp_x[j - 1u];
+            }
+            if j + 1u < N_LAYERS {
+                r += qp_off[j] * qp_x[j + 1u];
+            }
             let fixed = qp_lo[j] == qp_hi[j];
             let at = qp_set[j];
             if at == FREE {
@@ -485,12 +485,12 @@ fn column_solve() -> vec2<u32> {
                     changed = true;
                 }
             } else if at == AT_LO && !fixed {
-                if column_residual(j) < -r_tol {
+                if r < -r_tol {
                     qp_set[j] = FREE;
                     changed = true;
                 }
             } else if at == AT_HI {
-                if column_residual(j) > r_tol {
+                if r > r_tol {
                     qp_set[j] = FREE;
                     changed = true;
                 }
@@ -521,7 +521,16 @@ fn projected_gauss_seidel(r_tol: real) {
     for (; sweep < FALLBACK_SWEEPS; sweep++) {
         var largest: real = 0.0;
         for (var j = 0u; j < N_LAYERS; j++) {
-            let r = column_residual(j);
+            // BoxQp::residual r = A x − b at row j, written out where it is used: as a function,
+// its row parameter would index qp_* with a run-time index (engine::wgsl_unroll).
+            var r: real = qp_diag[j] * qp_x[j] - qp_rhs[j];
+            if j > 0u {
+                r += qp_off[j - 1u] * qp_x[j - 1u];
+            }
+            if j + 1u < N_LAYERS {
+                r += qp_off[j] * qp_x[j + 1u];
+            }
+
             let new_x = min(max(qp_x[j] - r / qp_diag[j], qp_lo[j]), qp_hi[j]);
             largest = max(largest, abs(new_x - qp_x[j]) * qp_diag[j]);
             qp_x[j] = new_x;
@@ -547,20 +556,18 @@ struct TroughSurface {
 
 /// FeedConsts::elastic_force: k_s δ^p of a penetration δ > 0.
 fn feed_elastic_force(delta: real) -> real {
+    var force: real;
     if p.exponent == 1.0 {
-        return p.stiffness * delta;
+        force = p.stiffness * delta;
+    } else {
+        force = p.stiffness * real_pow(delta, p.exponent);
     }
-    return p.stiffness * real_pow(delta, p.exponent);
+    return force;
 }
 
 /// Guess of the active set from a start-of-step rate (feed.rs RATE_GUESS_TOLERANCE).
 fn rate_guess(rate: real, positive: u32, negative: u32) -> u32 {
-    if rate > RATE_GUESS_TOLERANCE {
-        return positive;
-    } else if rate < -RATE_GUESS_TOLERANCE {
-        return negative;
-    }
-    return FREE;
+    return select(select(FREE, negative, rate < -RATE_GUESS_TOLERANCE), positive, rate > RATE_GUESS_TOLERANCE);
 }
 
 /// FeedConsts::implicit_step: one implicit (Moreau–Jean type) step of every column, the normal
@@ -861,22 +868,17 @@ fn conveyor_step(dt: real) {
 /// cpu.rs has_diverged: non-finite body, |x|, |y|, |f1|, |f2| > 1 m, or feed η, η̇ non-finite
 /// or beyond 1e3.
 fn has_diverged() -> bool {
+    var diverged = false;
     for (var i = 0u; i < 6u; i++) {
-        if !real_is_finite(q[i]) || !real_is_finite(v[i]) {
-            return true;
-        }
+        diverged = diverged || !real_is_finite(q[i]) || !real_is_finite(v[i]);
     }
     let bound: real = RUNAWAY_DISPLACEMENT;
-    if abs(q[X]) > bound || abs(q[Y]) > bound || abs(q[F1]) > bound || abs(q[F2]) > bound {
-        return true;
-    }
+    diverged = diverged || abs(q[X]) > bound || abs(q[Y]) > bound || abs(q[F1]) > bound || abs(q[F2]) > bound;
     let feed_bound: real = FEED_BOUND;
     for (var i = 0u; i < LAYERS_TOTAL; i++) {
-        if !real_is_finite(eta[i]) || abs(eta[i]) > feed_bound || !real_is_finite(eta_dot[i]) || abs(eta_dot[i]) > feed_bound {
-            return true;
-        }
+        diverged = diverged || !real_is_finite(eta[i]) || abs(eta[i]) > feed_bound || !real_is_finite(eta_dot[i]) || abs(eta_dot[i]) > feed_bound;
     }
-    return false;
+    return diverged;
 }
 
 // ------------------------------------------------------- statistics (src/engine/stats.rs)
@@ -908,10 +910,15 @@ fn stats_push() {
     }
     // batch_of(i) = i * N_BATCHES / steps_total in integers.
     let b = (i * N_BATCHES) / run.window_steps;
-    var k = kahan(st.batch_sum[b], st.batch_sum_c[b], feed_velocity);
-    st.batch_sum[b] = k.x;
-    st.batch_sum_c[b] = k.y;
-    k = kahan(st.phidot_sum, st.phidot_sum_c, phidot);
+    // Predicated over every batch so that the indices are constants (engine::wgsl_unroll).
+    for (var n = 0u; n < N_BATCHES; n++) {
+        if n == b {
+            let kb = kahan(st.batch_sum[n], st.batch_sum_c[n], feed_velocity);
+            st.batch_sum[n] = kb.x;
+            st.batch_sum_c[n] = kb.y;
+        }
+    }
+    var k = kahan(st.phidot_sum, st.phidot_sum_c, phidot);
     st.phidot_sum = k.x;
     st.phidot_sum_c = k.y;
     let dx = x - st.origin_x;
@@ -937,8 +944,12 @@ fn stats_push() {
         st.max[m] = max(st.max[m], vals[m]);
     }
     let half = select(0u, 1u, 2u * i >= run.window_steps);
-    st.y_half_min[half] = min(st.y_half_min[half], y);
-    st.y_half_max[half] = max(st.y_half_max[half], y);
+    for (var h = 0u; h < 2u; h++) {
+        if h == half {
+            st.y_half_min[h] = min(st.y_half_min[h], y);
+            st.y_half_max[h] = max(st.y_half_max[h], y);
+        }
+    }
     let f = sqrt(foundation.x * foundation.x + foundation.y * foundation.y);
     st.foundation_peak = max(st.foundation_peak, f);
     st.count = i + 1u;

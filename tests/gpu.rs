@@ -874,3 +874,31 @@ fn steady_state_detection_on_the_gpu_is_the_cpus() {
     assert!(c.settle_time < timing.t_settle && g.settle_time < timing.t_settle);
     assert_statistically_equal("f32 with feed, detected", g, c, 0.02, 5e-5);
 }
+
+/// The unrolled kernel (what hardware adapters run, engine::wgsl_unroll) on this adapter, with
+/// dispatches short enough for llvmpipe's loop limit: f64 equals the CPU to round-off over the
+/// short horizon for both schemes, as the loop form does.
+#[test]
+fn the_unrolled_kernel_equals_the_cpu_reference_to_round_off() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    if !has_f64(&e) {
+        return;
+    }
+    e.set_unrolled_kernel_for_tests(true);
+    e.set_max_steps_per_dispatch(200);
+    let set = short_horizon_set();
+    for (scheme, dt, steps) in SCHEMES {
+        let gpu = e
+            .run_steps(&set, dt, steps, scheme, Precision::F64)
+            .unwrap();
+        for (i, inst) in set.iter().enumerate() {
+            let err = state_error(&gpu[i], &cpu_steps(inst, scheme, dt, steps));
+            assert!(
+                err.iter().all(|&x| x < 1e-9),
+                "unrolled f64 {} instance {i}: errors {err:?}",
+                scheme.name()
+            );
+        }
+    }
+}

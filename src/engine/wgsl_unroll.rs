@@ -1,0 +1,294 @@
+//! Loop unrolling of the kernel's WGSL at shader-generation time.
+//!
+//! NVIDIA's compiler keeps a private array in registers only when every index into it is a
+//! constant after its own unrolling; naga emits loops with no unroll hint, so the feed state and
+//! the column solve's arrays would live in local memory. The feed shape (columns × layers) is a
+//! compile-time header of every kernel, so the loops over layers, columns, the body's six
+//! coordinates and the statistics' batches have constant trip counts: this module rewrites
+//!
+//! ```text
+//! for (var j = 0u; j < N_LAYERS; j++) { BODY }
+//! ```
+//!
+//! into `{ let j: u32 = 0u; BODY } { let j: u32 = 1u; BODY } …`, innermost loops first. A loop
+//! is unrolled only when its bound is a literal or one of the named constants given and its body
+//! holds no `break` or `continue` (those stay loops; the kernel's loops that end early — active-set
+//! passes, Gauss–Seidel sweeps, the step loop — are of that kind or have a run-time bound).
+
+use std::collections::HashMap;
+
+/// Largest trip count unrolled: a bound above it leaves the loop as it is.
+pub const MAX_UNROLL: u32 = 64;
+
+/// `src` with every unrollable counted loop unrolled; `consts` gives the values of named bounds.
+pub fn unroll(src: &str, consts: &HashMap<&str, u32>) -> String {
+    let mut out = String::with_capacity(src.len() * 4);
+    let mut rest = src;
+    while let Some(at) = rest.find("for (") {
+        out.push_str(&rest[..at]);
+        let tail = &rest[at..];
+        match parse_loop(tail, consts) {
+            Some(lp) => {
+                let body = unroll(lp.body, consts);
+                if body.contains("break") || body.contains("continue") {
+                    out.push_str(&tail[..lp.body_start]);
+                    out.push_str(&body);
+                    out.push('}');
+                } else {
+                    for value in lp.from..lp.to {
+                        out.push_str(&format!("{{ let {}: u32 = {value}u;", lp.var));
+                        out.push_str(&body);
+                        out.push('}');
+                    }
+                }
+                rest = &tail[lp.end..];
+            }
+            None => {
+                // Not a counted loop: copy its header and go on inside it.
+                out.push_str("for (");
+                rest = &tail["for (".len()..];
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+struct Loop<'a> {
+    var: &'a str,
+    from: u32,
+    to: u32,
+    /// Byte offset of the body's first character (after `{`) in the loop's text.
+    body_start: usize,
+    body: &'a str,
+    /// Byte offset just after the closing `}`.
+    end: usize,
+}
+
+/// `for (var NAME = Au; NAME < BOUND; NAME++) {` … `}` at the start of `s`.
+fn parse_loop<'a>(s: &'a str, consts: &HashMap<&str, u32>) -> Option<Loop<'a>> {
+    let header_end = s.find(')')?;
+    let header = s["for (".len()..header_end].trim();
+    let mut parts = header.split(';').map(str::trim);
+    let init = parts.next()?.strip_prefix("var ")?;
+    let (var, from) = init.split_once('=')?;
+    let var = var.trim();
+    let from = literal_u32(from.trim())?;
+    let cond = parts.next()?;
+    let (lhs, bound) = cond.split_once('<')?;
+    if lhs.trim() != var || bound.starts_with('=') {
+        return None;
+    }
+    let bound = bound.trim();
+    let to = literal_u32(bound).or_else(|| consts.get(bound).copied())?;
+    if parts.next()? != format!("{var}++") || parts.next().is_some() {
+        return None;
+    }
+    if to > MAX_UNROLL || !var.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        return None;
+    }
+    let open = header_end + s[header_end..].find('{')?;
+    if !s[header_end + 1..open].trim().is_empty() {
+        return None;
+    }
+    let mut depth = 0usize;
+    for (i, c) in s[open..].char_indices() {
+        match c {
+            '{' => depth += 1,
+            '}' => {
+                depth -= 1;
+                if depth == 0 {
+                    let close = open + i;
+                    return Some(Loop {
+                        var,
+                        from,
+                        to,
+                        body_start: open + 1,
+                        body: &s[open + 1..close],
+                        end: close + 1,
+                    });
+                }
+            }
+            _ => {}
+        }
+    }
+    None
+}
+
+fn literal_u32(s: &str) -> Option<u32> {
+    s.strip_suffix('u')?.parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn consts() -> HashMap<&'static str, u32> {
+        HashMap::from([("N", 3)])
+    }
+
+    #[test]
+    fn counted_loops_become_blocks_with_the_index_bound_to_a_constant() {
+        let src = "fn f() { for (var j = 0u; j < N; j++) { a[j] = j; } }";
+        assert_eq!(
+            unroll(src, &consts()),
+            "fn f() { { let j: u32 = 0u; a[j] = j; }{ let j: u32 = 1u; a[j] = j; }{ let j: u32 = 2u; a[j] = j; } }"
+        );
+    }
+
+    #[test]
+    fn nested_loops_unroll_and_other_loops_stay() {
+        let src = "for (var k = 1u; k < 3u; k++) { for (var j = 0u; j < N; j++) { x += k * j; } } \
+                   for (; s < run.n; s++) { y(); } for (var p = 0u; p < N; p++) { if z { break; } }";
+        let out = unroll(src, &consts());
+        assert_eq!(out.matches("let k: u32").count(), 2);
+        assert_eq!(out.matches("let j: u32").count(), 6);
+        assert!(out.contains("for (; s < run.n; s++) { y(); }"));
+        assert!(out.contains("for (var p = 0u; p < N; p++) { if z { break; } }"));
+    }
+
+    #[test]
+    fn unknown_bounds_and_other_shapes_are_left_alone() {
+        for src in [
+            "for (var j = 0u; j < M; j++) { a[j] = 0.0; }",
+            "for (var j = 0u; j <= N; j++) { a[j] = 0.0; }",
+            "for (var t = 0u; t + 1u < N; t++) { g(); }",
+            "for (var j = 0u; j < 100u; j++) { a[j] = 0.0; }",
+        ] {
+            assert_eq!(unroll(src, &consts()), src);
+        }
+    }
+}
+
+/// The generated kernel compiled to SPIR-V (naga, in process): no access chain into a
+/// private or function-local variable (the instance's state, the column solve's arrays, the
+/// statistics) may use a non-constant index, for either precision, scheme code or contact law
+/// (they are run-time branches of one module per feed shape).
+#[cfg(test)]
+mod spirv {
+    use crate::engine::gpu::{shader_source, Precision};
+    use std::collections::{HashMap, HashSet};
+    use wgpu::naga;
+
+    const OP_NAME: u32 = 5;
+    const OP_CONSTANT_TRUE: u32 = 41;
+    const OP_CONSTANT_FALSE: u32 = 42;
+    const OP_CONSTANT: u32 = 43;
+    const OP_CONSTANT_COMPOSITE: u32 = 44;
+    const OP_CONSTANT_NULL: u32 = 46;
+    const OP_VARIABLE: u32 = 59;
+    const OP_ACCESS_CHAIN: u32 = 65;
+    const OP_IN_BOUNDS_ACCESS_CHAIN: u32 = 66;
+    const OP_IADD: u32 = 128;
+    const OP_ISUB: u32 = 130;
+    const OP_IMUL: u32 = 132;
+    const OP_UDIV: u32 = 134;
+    const OP_UMOD: u32 = 137;
+    const OP_SELECT: u32 = 169;
+    const STORAGE_PRIVATE: u32 = 6;
+    const STORAGE_FUNCTION: u32 = 7;
+
+    fn spirv(precision: Precision, columns: u32, layers: u32) -> Vec<u32> {
+        let src = shader_source(precision, columns, layers);
+        let module = naga::front::wgsl::parse_str(&src).expect("the kernel parses");
+        let info = naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::all(),
+        )
+        .validate(&module)
+        .expect("the kernel validates");
+        let options = naga::back::spv::Options {
+            flags: naga::back::spv::WriterFlags::DEBUG,
+            ..Default::default()
+        };
+        naga::back::spv::write_vec(&module, &info, &options, None).expect("SPIR-V is written")
+    }
+
+    /// Names of the private/function variables indexed with a non-constant index.
+    fn dynamically_indexed(words: &[u32]) -> Vec<String> {
+        let mut names: HashMap<u32, String> = HashMap::new();
+        let mut constants = HashSet::new();
+        let mut local_pointers: HashMap<u32, u32> = HashMap::new(); // pointer → its variable
+        let mut found = Vec::new();
+        let mut at = 5;
+        while at < words.len() {
+            let count = (words[at] >> 16) as usize;
+            let op = words[at] & 0xffff;
+            let w = &words[at..at + count];
+            match op {
+                OP_NAME => {
+                    let bytes: Vec<u8> = w[2..].iter().flat_map(|x| x.to_le_bytes()).collect();
+                    let name = String::from_utf8_lossy(&bytes)
+                        .trim_end_matches('\0')
+                        .to_string();
+                    names.insert(w[1], name);
+                }
+                OP_CONSTANT_TRUE | OP_CONSTANT_FALSE | OP_CONSTANT | OP_CONSTANT_COMPOSITE
+                | OP_CONSTANT_NULL => {
+                    constants.insert(w[2]);
+                }
+                OP_VARIABLE if w[3] == STORAGE_PRIVATE || w[3] == STORAGE_FUNCTION => {
+                    local_pointers.insert(w[2], w[2]);
+                }
+                // Integer arithmetic and selects whose operands are all constants fold to
+                // constants in any driver compiler (the unrolled code's j - 1u, k * N + j).
+                OP_IADD | OP_ISUB | OP_IMUL | OP_UDIV | OP_UMOD | OP_SELECT
+                    if w[3..].iter().all(|i| constants.contains(i)) =>
+                {
+                    constants.insert(w[2]);
+                }
+                OP_ACCESS_CHAIN | OP_IN_BOUNDS_ACCESS_CHAIN => {
+                    if let Some(&var) = local_pointers.get(&w[3]) {
+                        local_pointers.insert(w[2], var);
+                        if w[4..].iter().any(|i| !constants.contains(i)) {
+                            let name = names.get(&var).cloned().unwrap_or(format!("%{var}"));
+                            if !found.contains(&name) {
+                                found.push(name);
+                            }
+                        }
+                    }
+                }
+                _ => {}
+            }
+            at += count.max(1);
+        }
+        found
+    }
+
+    #[test]
+    fn no_private_array_is_indexed_with_a_run_time_index() {
+        for precision in [Precision::F32, Precision::F64] {
+            for (columns, layers) in [(5, 4), (1, 1), (3, 2)] {
+                let found = dynamically_indexed(&spirv(precision, columns, layers));
+                assert!(
+                    found.is_empty(),
+                    "{} kernel for {columns}x{layers}: run-time indices into {found:?}",
+                    precision.name()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_check_catches_a_run_time_index() {
+        // Without unrolling, the loops index the feed state with their counters.
+        let src = shader_source(Precision::F32, 5, 4);
+        assert!(src.contains("let j: u32 = 3u;"), "the generated kernel is unrolled");
+        let module = naga::front::wgsl::parse_str(
+            "var<private> a: array<f32, 4>;\n@compute @workgroup_size(1) fn main() { for (var j = 0u; j < 4u; j++) { a[j] = 1.0; } }",
+        )
+        .unwrap();
+        let info = naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::all(),
+        )
+        .validate(&module)
+        .unwrap();
+        let options = naga::back::spv::Options {
+            flags: naga::back::spv::WriterFlags::DEBUG,
+            ..Default::default()
+        };
+        let words = naga::back::spv::write_vec(&module, &info, &options, None).unwrap();
+        assert_eq!(dynamically_indexed(&words), vec!["a".to_string()]);
+    }
+}
