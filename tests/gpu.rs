@@ -902,3 +902,14 @@ fn the_unrolled_kernel_equals_the_cpu_reference_to_round_off() {
         }
     }
 }
+
+/// The adapter is named in words in normal output, not with Rust debug names (issue 12).
+#[test]
+fn the_adapter_is_named_in_words() {
+    let Some(e) = engine() else { return };
+    let name = e.adapter_name();
+    assert!(!name.contains("Cpu)") && !name.contains("Vulkan,"), "{name}");
+    if e.is_software() {
+        assert!(name.ends_with(", software (CPU)"), "{name}");
+    }
+}

@@ -414,12 +414,17 @@ impl GpuEngine {
         })
     }
 
-    /// Adapter name, backend and device type, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan, Cpu)".
+    /// Adapter name, backend and device type in words, e.g. "llvmpipe (LLVM 15.0.6, 256 bits),
+    /// vulkan, software (CPU)" or "NVIDIA H100 80GB HBM3, vulkan, discrete GPU" (no debug names).
     pub fn adapter_name(&self) -> String {
-        format!(
-            "{} ({:?}, {:?})",
-            self.info.name, self.info.backend, self.info.device_type
-        )
+        let kind = match self.info.device_type {
+            wgpu::DeviceType::DiscreteGpu => "discrete GPU",
+            wgpu::DeviceType::IntegratedGpu => "integrated GPU",
+            wgpu::DeviceType::VirtualGpu => "virtual GPU",
+            wgpu::DeviceType::Cpu => "software (CPU)",
+            wgpu::DeviceType::Other => "other device",
+        };
+        format!("{}, {}, {kind}", self.info.name, self.info.backend)
     }
 
     /// Whether the device has SHADER_F64 (the f64 kernel can run).

@@ -104,7 +104,32 @@ fn with_suffix(stem: &Path, suffix: &str) -> PathBuf {
 }
 
 fn plot_err(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow!("drawing failed: {e}")
+    anyhow!("drawing failed: {}", readable_plot_error(&e.to_string()))
+}
+
+/// plotters' bitmap backend error displays as its Debug form (`ImageError(IoError(Os { code:
+/// 28, kind: StorageFull, message: "No space left on device" }))`); say what the I/O error says
+/// instead, with the kind, and leave any other message as it is.
+fn readable_plot_error(text: &str) -> String {
+    let quoted = |key: &str| {
+        let start = text.find(key)? + key.len();
+        let end = text[start..].find('"')?;
+        Some(text[start..start + end].to_string())
+    };
+    let kind = text.find("kind: ").map(|i| {
+        text[i + 6..]
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric())
+            .collect::<String>()
+    });
+    match (quoted("message: \""), quoted("error: \""), kind) {
+        (Some(m), _, Some(k)) | (None, Some(m), Some(k)) => format!("{m} ({k})"),
+        (Some(m), _, None) | (None, Some(m), None) => m,
+        (None, None, Some(k)) if text.contains("IoError(") || text.contains("IOError(") => {
+            format!("I/O error ({k})")
+        }
+        _ => text.to_string(),
+    }
 }
 
 /// Render `draw` to STEM.svg and STEM.png via temporary files and renames. The temporary names
@@ -809,6 +834,18 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn bitmap_io_errors_are_said_in_words_not_as_a_debug_dump() {
+        let dump = r#"ImageError(IoError(Os { code: 28, kind: StorageFull, message: "No space left on device" }))"#;
+        assert_eq!(
+            super::readable_plot_error(dump),
+            "No space left on device (StorageFull)"
+        );
+        let custom = r#"ImageError(IoError(Custom { kind: StorageFull, error: "write zero" }))"#;
+        assert_eq!(super::readable_plot_error(custom), "write zero (StorageFull)");
+        assert_eq!(super::readable_plot_error("font missing"), "font missing");
+    }
+
     use super::*;
 
     fn tmpdir(name: &str) -> PathBuf {
