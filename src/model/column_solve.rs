@@ -129,9 +129,12 @@ pub fn solve(qp: &BoxQp, x: &mut [f64], set: &mut [u8], work: &mut [f64]) -> Sol
     if n == 0 {
         return report;
     }
+    // Every slice cut to n once, so that the loops below index without bounds checks.
+    let (lo, hi) = (&qp.lo[..n], &qp.hi[..n]);
+    let (x, set) = (&mut x[..n], &mut set[..n]);
     // Every unknown fixed (a column in flight, or friction without normal force): no solve.
-    if (0..n).all(|j| qp.lo[j] == qp.hi[j]) {
-        x[..n].copy_from_slice(&qp.lo[..n]);
+    if lo.iter().zip(hi).all(|(l, h)| l == h) {
+        x.copy_from_slice(lo);
         return report;
     }
     let (x_scale, r_scale) = qp.scale();
@@ -139,23 +142,23 @@ pub fn solve(qp: &BoxQp, x: &mut [f64], set: &mut [u8], work: &mut [f64]) -> Sol
     let x_tol = 64.0 * f64::EPSILON * x_scale;
     let r_tol = 64.0 * f64::EPSILON * r_scale;
     for j in 0..n {
-        if qp.lo[j] == qp.hi[j] {
+        if lo[j] == hi[j] {
             set[j] = AT_LO;
         }
     }
-    let (c_prime, d_prime) = work.split_at_mut(n);
+    let (c_prime, d_prime) = work[..2 * n].split_at_mut(n);
     for _ in 0..max_passes(n) {
         report.passes += 1;
         thomas_on_free_set(qp, set, x, c_prime, d_prime);
         let mut changed = false;
         for j in 0..n {
-            let fixed = qp.lo[j] == qp.hi[j];
+            let fixed = lo[j] == hi[j];
             match set[j] {
                 FREE => {
-                    if x[j] < qp.lo[j] - x_tol {
+                    if x[j] < lo[j] - x_tol {
                         set[j] = AT_LO;
                         changed = true;
-                    } else if x[j] > qp.hi[j] + x_tol {
+                    } else if x[j] > hi[j] + x_tol {
                         set[j] = AT_HI;
                         changed = true;
                     }
@@ -194,25 +197,26 @@ fn thomas_on_free_set(
     d_prime: &mut [f64],
 ) {
     let n = qp.len();
+    let (diag, rhs, lo, hi) = (&qp.diag[..n], &qp.rhs[..n], &qp.lo[..n], &qp.hi[..n]);
+    let (set, x, c_prime, d_prime) = (&set[..n], &mut x[..n], &mut c_prime[..n], &mut d_prime[..n]);
+    let off = &qp.off[..n - 1];
+    let (mut cp_prev, mut dp_prev) = (0.0, 0.0);
     for j in 0..n {
         let (a, b, c, d) = match set[j] {
             FREE => (
-                if j > 0 { qp.off[j - 1] } else { 0.0 },
-                qp.diag[j],
-                if j + 1 < n { qp.off[j] } else { 0.0 },
-                qp.rhs[j],
+                if j > 0 { off[j - 1] } else { 0.0 },
+                diag[j],
+                if j + 1 < n { off[j] } else { 0.0 },
+                rhs[j],
             ),
-            AT_LO => (0.0, 1.0, 0.0, qp.lo[j]),
-            _ => (0.0, 1.0, 0.0, qp.hi[j]),
-        };
-        let (cp_prev, dp_prev) = if j > 0 {
-            (c_prime[j - 1], d_prime[j - 1])
-        } else {
-            (0.0, 0.0)
+            AT_LO => (0.0, 1.0, 0.0, lo[j]),
+            _ => (0.0, 1.0, 0.0, hi[j]),
         };
         let denom = b - a * cp_prev;
-        c_prime[j] = c / denom;
-        d_prime[j] = (d - a * dp_prev) / denom;
+        cp_prev = c / denom;
+        dp_prev = (d - a * dp_prev) / denom;
+        c_prime[j] = cp_prev;
+        d_prime[j] = dp_prev;
     }
     x[n - 1] = d_prime[n - 1];
     for j in (0..n - 1).rev() {
@@ -221,8 +225,9 @@ fn thomas_on_free_set(
 }
 
 fn clamp(qp: &BoxQp, x: &mut [f64]) {
-    for j in 0..qp.len() {
-        x[j] = x[j].max(qp.lo[j]).min(qp.hi[j]);
+    let n = qp.len();
+    for ((x, lo), hi) in x[..n].iter_mut().zip(&qp.lo[..n]).zip(&qp.hi[..n]) {
+        *x = x.max(*lo).min(*hi);
     }
 }
 

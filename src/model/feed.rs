@@ -319,85 +319,104 @@ impl FeedConsts {
             }
         }
         for (k, &arm) in self.arms.iter().enumerate() {
-            let base = k * n;
+            let column = k * n..(k + 1) * n;
             let surface_eta = trough.y + arm * trough.alpha;
             let surface_eta_dot = trough.vy + arm * trough.valpha;
             // Normal problem: δ̇⁺ = c − (dt/m) L F with c from the contact-free prediction.
-            for j in 0..n {
-                let i = base + j;
-                let (below_eta, below_rate_now, below_free) = if j == 0 {
-                    (surface_eta, surface_eta_dot, surface_eta_dot)
-                } else {
-                    (
-                        s.eta[i - 1],
-                        s.eta_dot[i - 1],
-                        s.eta_dot[i - 1] - self.gravity * dt,
-                    )
-                };
-                let delta = below_eta - s.eta[i];
-                let c = below_free - (s.eta_dot[i] - self.gravity * dt);
-                let rate_now = below_rate_now - s.eta_dot[i];
-                let elastic = if delta > 0.0 {
-                    self.elastic_force(delta)
-                } else {
-                    0.0
-                };
-                w.rhs[j] = c * m_over_dt;
-                if delta <= 0.0 {
-                    w.lo[j] = 0.0;
-                    w.hi[j] = 0.0;
-                } else if dashpot {
-                    w.lo[j] = 0.0;
-                    w.hi[j] = f64::INFINITY;
-                    w.rhs[j] = kappa * elastic + c * m_over_dt;
-                } else if self.law == ContactLaw::SpringDashpot {
-                    w.lo[j] = elastic;
-                    w.hi[j] = elastic;
-                } else {
-                    w.lo[j] = self.restitution_sq * elastic;
-                    w.hi[j] = elastic;
+            {
+                // The column's slices, cut once so that the loop indexes without bounds checks.
+                let eta = &s.eta[column.clone()];
+                let eta_dot = &s.eta_dot[column.clone()];
+                let (rhs, lo, hi, set) = (
+                    &mut w.rhs[..n],
+                    &mut w.lo[..n],
+                    &mut w.hi[..n],
+                    &mut w.set[..n],
+                );
+                for j in 0..n {
+                    let (below_eta, below_rate_now, below_free) = if j == 0 {
+                        (surface_eta, surface_eta_dot, surface_eta_dot)
+                    } else {
+                        (
+                            eta[j - 1],
+                            eta_dot[j - 1],
+                            eta_dot[j - 1] - self.gravity * dt,
+                        )
+                    };
+                    let delta = below_eta - eta[j];
+                    let c = below_free - (eta_dot[j] - self.gravity * dt);
+                    let rate_now = below_rate_now - eta_dot[j];
+                    let elastic = if delta > 0.0 {
+                        self.elastic_force(delta)
+                    } else {
+                        0.0
+                    };
+                    rhs[j] = c * m_over_dt;
+                    if delta <= 0.0 {
+                        lo[j] = 0.0;
+                        hi[j] = 0.0;
+                    } else if dashpot {
+                        lo[j] = 0.0;
+                        hi[j] = f64::INFINITY;
+                        rhs[j] = kappa * elastic + c * m_over_dt;
+                    } else if self.law == ContactLaw::SpringDashpot {
+                        lo[j] = elastic;
+                        hi[j] = elastic;
+                    } else {
+                        lo[j] = self.restitution_sq * elastic;
+                        hi[j] = elastic;
+                    }
+                    set[j] = if dashpot && delta > 0.0 {
+                        FREE
+                    } else {
+                        guess_from_rate(rate_now, AT_HI, AT_LO)
+                    };
                 }
-                w.set[j] = if dashpot && delta > 0.0 {
-                    FREE
-                } else {
-                    guess_from_rate(rate_now, AT_HI, AT_LO)
-                };
             }
             w.solve(ColumnProblem::Normal { dashpot });
             // Tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
-            for j in 0..n {
-                let i = base + j;
-                let below = if j == 0 {
-                    surface_xi_dot
-                } else {
-                    s.xi_dot[i - 1]
-                };
-                let slip_free = s.xi_dot[i] - below;
-                let bound = self.friction * w.normal[j];
-                w.lo[j] = -bound;
-                w.hi[j] = bound;
-                w.rhs[j] = -slip_free * m_over_dt;
-                w.set[j] = guess_from_rate(slip_free, AT_LO, AT_HI);
+            {
+                let xi_dot = &s.xi_dot[column.clone()];
+                let (rhs, lo, hi, set, normal) = (
+                    &mut w.rhs[..n],
+                    &mut w.lo[..n],
+                    &mut w.hi[..n],
+                    &mut w.set[..n],
+                    &w.normal[..n],
+                );
+                for j in 0..n {
+                    let below = if j == 0 { surface_xi_dot } else { xi_dot[j - 1] };
+                    let slip_free = xi_dot[j] - below;
+                    let bound = self.friction * normal[j];
+                    lo[j] = -bound;
+                    hi[j] = bound;
+                    rhs[j] = -slip_free * m_over_dt;
+                    set[j] = guess_from_rate(slip_free, AT_LO, AT_HI);
+                }
             }
             w.solve(ColumnProblem::Tangential);
+            let (normal, tangential) = (&w.normal[..n], &w.tangential[..n]);
             if commit {
                 // New velocities from the interface forces, positions from the new velocities.
+                let eta = &mut s.eta[column.clone()];
+                let eta_dot = &mut s.eta_dot[column.clone()];
+                let xi = &mut s.xi[column.clone()];
+                let xi_dot = &mut s.xi_dot[column.clone()];
                 for j in 0..n {
-                    let i = base + j;
                     let (f_above, t_above) = if j + 1 < n {
-                        (w.normal[j + 1], w.tangential[j + 1])
+                        (normal[j + 1], tangential[j + 1])
                     } else {
                         (0.0, 0.0)
                     };
-                    s.eta_dot[i] += dt * (-self.gravity) + dt_over_m * (w.normal[j] - f_above);
-                    s.xi_dot[i] += dt_over_m * (w.tangential[j] - t_above);
-                    s.eta[i] += s.eta_dot[i] * dt;
-                    s.xi[i] += s.xi_dot[i] * dt;
+                    eta_dot[j] += dt * (-self.gravity) + dt_over_m * (normal[j] - f_above);
+                    xi_dot[j] += dt_over_m * (tangential[j] - t_above);
+                    eta[j] += eta_dot[j] * dt;
+                    xi[j] += xi_dot[j] * dt;
                 }
             }
-            reaction[0] -= w.tangential[0];
-            reaction[1] -= w.normal[0];
-            reaction[2] += self.trough_height * w.tangential[0] - arm * w.normal[0];
+            reaction[0] -= tangential[0];
+            reaction[1] -= normal[0];
+            reaction[2] += self.trough_height * tangential[0] - arm * normal[0];
         }
         reaction
     }
