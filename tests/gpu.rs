@@ -809,7 +809,11 @@ fn steady_state_detection_on_the_gpu_is_the_cpus() {
         })
         .unwrap();
     let total = timing.total_steps();
-    assert_eq!(calls.last(), Some(&(total, total)), "progress ends at the total");
+    assert_eq!(
+        calls.last(),
+        Some(&(total, total)),
+        "progress ends at the total"
+    );
     // The dispatch before the final progress call already ended past the last instance's
     // window: the run stopped there instead of going on to the cap.
     let latest = f32
@@ -851,12 +855,21 @@ fn steady_state_detection_on_the_gpu_is_the_cpus() {
                 ("phidot_mean", g.phidot_mean, c.phidot_mean),
                 ("elim2_amp", g.elim2_amp, c.elim2_amp),
             ] {
-                assert!(rel(a, b) < 1e-9, "f64 smooth instance {i}: {field} {a} vs CPU {b}");
+                assert!(
+                    rel(a, b) < 1e-9,
+                    "f64 smooth instance {i}: {field} {a} vs CPU {b}"
+                );
             }
         }
     }
     // With a feed: both detect before the cap and agree statistically.
-    let fed = vec![instance(133.2, 20.0, ContactLaw::Paper, DriveKind::Motor, 0.0)];
+    let fed = vec![instance(
+        133.2,
+        20.0,
+        ContactLaw::Paper,
+        DriveKind::Motor,
+        0.0,
+    )];
     let timing = Timing {
         t_settle: 3.0,
         t_average: 0.5,
@@ -908,8 +921,64 @@ fn the_unrolled_kernel_equals_the_cpu_reference_to_round_off() {
 fn the_adapter_is_named_in_words() {
     let Some(e) = engine() else { return };
     let name = e.adapter_name();
-    assert!(!name.contains("Cpu)") && !name.contains("Vulkan,"), "{name}");
+    assert!(
+        !name.contains("Cpu)") && !name.contains("Vulkan,"),
+        "{name}"
+    );
     if e.is_software() {
         assert!(name.ends_with(", software (CPU)"), "{name}");
+    }
+}
+
+/// `--adapter` picks by name, a name no adapter has is refused naming the flag and the adapters
+/// found, and a software adapter is refused without `--allow-software` (issue 9 item 5).
+#[test]
+fn the_adapter_is_chosen_by_name_and_software_needs_permission() {
+    use vibromap::engine::gpu::AdapterChoice;
+    let Some(e) = engine() else { return };
+    let info = e.adapter_info();
+    assert!(!info.name.is_empty() && !info.driver.is_empty(), "{info:?}");
+    assert_eq!(info.software, e.is_software());
+    let shown = info.to_string();
+    assert!(
+        shown.contains(&info.driver) && shown.contains(&info.device_type),
+        "{shown}"
+    );
+
+    let err = GpuEngine::open(&AdapterChoice {
+        name: Some("no-such-adapter-xyz".into()),
+        allow_software: true,
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("`no-such-adapter-xyz` (--adapter)") && err.contains(&info.name),
+        "{err}"
+    );
+
+    // A substring of the adapter's name, in another case, finds it.
+    let part: String = info.name.chars().take(6).collect::<String>().to_uppercase();
+    let picked = GpuEngine::open(&AdapterChoice {
+        name: Some(part.clone()),
+        allow_software: true,
+    })
+    .unwrap_or_else(|e| panic!("--adapter {part}: {e}"));
+    assert!(
+        picked.adapter_info().name.to_uppercase().contains(&part),
+        "{:?}",
+        picked.adapter_info()
+    );
+
+    if info.software {
+        let err = GpuEngine::open(&AdapterChoice {
+            name: Some(info.name.clone()),
+            allow_software: false,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("software renderer") && err.contains("--allow-software"),
+            "{err}"
+        );
     }
 }

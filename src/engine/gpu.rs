@@ -74,8 +74,23 @@ const PRELUDE_F64: &str = include_str!("../../shaders/real_f64.wgsl");
 
 /// Workgroup size of the kernel (`@workgroup_size(64)`).
 pub const WORKGROUP_SIZE: u32 = 64;
-/// Default upper bound on the steps one dispatch advances every instance by.
-pub const DEFAULT_MAX_STEPS_PER_DISPATCH: u32 = 2000;
+/// Upper bound on the steps one dispatch advances every instance by on a software adapter
+/// (llvmpipe's per-invocation loop limit, docs/GPU.md; the implicit scheme is capped lower by
+/// [`software_implicit_steps`]). Hardware adapters have no step cap: the wall-time target
+/// alone sizes their dispatches.
+pub const SOFTWARE_MAX_STEPS_PER_DISPATCH: u32 = 2000;
+/// Submissions kept in flight: the next dispatch is queued before the previous one is waited
+/// for, so the device does not idle through the host's round trip.
+const IN_FLIGHT: usize = 2;
+
+/// A submitted dispatch: its submission, its read-back slot, its steps and the steps done
+/// once it completes.
+struct InFlight {
+    index: wgpu::SubmissionIndex,
+    slot: usize,
+    count: u32,
+    done: u32,
+}
 /// Default wall-time target of one dispatch; the step count per dispatch adapts to it.
 pub const DEFAULT_TARGET_DISPATCH: Duration = Duration::from_millis(40);
 /// Instance-steps of the first dispatch of a run, before its duration has been measured.
@@ -108,7 +123,12 @@ pub fn shader_source(precision: Precision, columns: u32, layers: u32) -> String 
 /// adapter gets, so that the instance's arrays stay in registers) or left as loops (what a
 /// software adapter gets: llvmpipe unrolls them itself, and its per-invocation loop limit cuts
 /// the unrolled kernel's step loop at half the steps per dispatch, docs/GPU.md).
-pub fn shader_source_with(precision: Precision, columns: u32, layers: u32, unrolled: bool) -> String {
+pub fn shader_source_with(
+    precision: Precision,
+    columns: u32,
+    layers: u32,
+    unrolled: bool,
+) -> String {
     let prelude = match precision {
         Precision::F32 => PRELUDE_F32,
         Precision::F64 => PRELUDE_F64,
@@ -134,6 +154,85 @@ pub fn shader_source_with(precision: Precision, columns: u32, layers: u32, unrol
         precision.name(),
         max_passes(layers as usize),
     )
+}
+
+/// Which adapter [`GpuEngine::open`] takes (the `--adapter` and `--allow-software` flags).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct AdapterChoice {
+    /// A substring of the adapter's name (case-insensitive); None: the best adapter.
+    pub name: Option<String>,
+    /// Accept a software renderer (llvmpipe/lavapipe): CI, or a deliberate CPU emulation.
+    pub allow_software: bool,
+}
+
+/// The adapter a [`GpuEngine`] runs on, in words: what results, manifests and `bench` record.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct AdapterInfo {
+    /// e.g. "NVIDIA H100 80GB HBM3", "llvmpipe (LLVM 15.0.6, 256 bits)".
+    pub name: String,
+    /// Driver name and version, e.g. "NVIDIA 550.54.15", "llvmpipe Mesa 22.3.6".
+    pub driver: String,
+    /// "discrete GPU", "integrated GPU", "virtual GPU", "software (CPU)" or "other device".
+    pub device_type: String,
+    /// "vulkan" (the only backend built in).
+    pub backend: String,
+    /// True for a software renderer.
+    pub software: bool,
+}
+
+impl AdapterInfo {
+    fn of(info: &wgpu::AdapterInfo) -> AdapterInfo {
+        let driver = [info.driver.trim(), info.driver_info.trim()]
+            .into_iter()
+            .filter(|s| !s.is_empty())
+            .collect::<Vec<_>>()
+            .join(" ");
+        AdapterInfo {
+            name: info.name.clone(),
+            driver: if driver.is_empty() {
+                "unknown driver".into()
+            } else {
+                one_line(&driver)
+            },
+            device_type: device_type_words(info.device_type).into(),
+            backend: info.backend.to_string(),
+            software: info.device_type == wgpu::DeviceType::Cpu,
+        }
+    }
+}
+
+impl std::fmt::Display for AdapterInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} ({}, {}, {})",
+            self.name, self.driver, self.backend, self.device_type
+        )
+    }
+}
+
+fn device_type_words(t: wgpu::DeviceType) -> &'static str {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => "discrete GPU",
+        wgpu::DeviceType::IntegratedGpu => "integrated GPU",
+        wgpu::DeviceType::VirtualGpu => "virtual GPU",
+        wgpu::DeviceType::Cpu => "software (CPU)",
+        wgpu::DeviceType::Other => "other device",
+    }
+}
+
+fn device_type_rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+fn desc_backends() -> wgpu::Backends {
+    wgpu::Backends::all().with_env()
 }
 
 /// The kernel's code for `scheme`, or the error that names the schemes it runs.
@@ -286,7 +385,8 @@ pub struct GpuEngine {
     pipelines: Mutex<HashMap<(Precision, u32, u32, bool), Arc<wgpu::ComputePipeline>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
     lost: Arc<Mutex<Option<String>>>,
-    max_steps_per_dispatch: u32,
+    /// Set by tests; None: no cap on hardware, SOFTWARE_MAX_STEPS_PER_DISPATCH on software.
+    max_steps_per_dispatch: Option<u32>,
     target_dispatch: Duration,
     chunk_limit: usize,
     grid_limit: u32,
@@ -306,21 +406,74 @@ impl std::fmt::Debug for GpuEngine {
 
 impl GpuEngine {
     /// Open the best adapter (high-performance preference; a software one such as llvmpipe if
-    /// nothing else exists) and a device with SHADER_F64 when the adapter has it.
+    /// nothing else exists) and a device with SHADER_F64 when the adapter has it. Library and
+    /// test entry point: any adapter is accepted. Commands that must not run on a software
+    /// renderer by accident open through [`GpuEngine::open`].
     pub fn new() -> Result<GpuEngine, GpuError> {
+        GpuEngine::open(&AdapterChoice {
+            name: None,
+            allow_software: true,
+        })
+    }
+
+    /// Open the adapter `choice` asks for: the first whose name contains `choice.name`
+    /// (case-insensitive; hardware adapters before software ones), else the best one. A
+    /// software adapter (llvmpipe/lavapipe, SwiftShader) is refused unless
+    /// `choice.allow_software`, with an error naming `--allow-software` and the adapters seen.
+    pub fn open(choice: &AdapterChoice) -> Result<GpuEngine, GpuError> {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::all().with_env();
         desc.flags = wgpu::InstanceFlags::empty().with_env();
         let instance = wgpu::Instance::new(desc);
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
-            compatible_surface: None,
-            apply_limit_buckets: false,
-        }))
-        .map_err(|e| {
-            GpuError::NoAdapter(one_line(&format!("{e} (is a Vulkan driver installed?)")))
-        })?;
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(desc_backends()));
+        // Hardware first (discrete, integrated, virtual, other), software last.
+        adapters.sort_by_key(|a| device_type_rank(a.get_info().device_type));
+        let seen = || {
+            let names: Vec<String> = adapters
+                .iter()
+                .map(|a| AdapterInfo::of(&a.get_info()).to_string())
+                .collect();
+            if names.is_empty() {
+                "none".to_string()
+            } else {
+                names.join("; ")
+            }
+        };
+        let adapter = match choice.name.as_deref().filter(|n| !n.trim().is_empty()) {
+            Some(want) => {
+                let w = want.to_lowercase();
+                let found = adapters
+                    .iter()
+                    .position(|a| a.get_info().name.to_lowercase().contains(&w));
+                match found {
+                    Some(i) => adapters.swap_remove(i),
+                    None => {
+                        return Err(GpuError::NoAdapter(format!(
+                            "no adapter name contains `{want}` (--adapter); adapters found: {}",
+                            seen()
+                        )))
+                    }
+                }
+            }
+            None if adapters.is_empty() => {
+                pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::HighPerformance,
+                    force_fallback_adapter: false,
+                    compatible_surface: None,
+                    apply_limit_buckets: false,
+                }))
+                .map_err(|e| {
+                    GpuError::NoAdapter(one_line(&format!("{e} (is a Vulkan driver installed?)")))
+                })?
+            }
+            None => adapters.remove(0),
+        };
+        if adapter.get_info().device_type == wgpu::DeviceType::Cpu && !choice.allow_software {
+            return Err(GpuError::NoAdapter(format!(
+                "the only usable adapter is the software renderer {} (no GPU driver found?); pass --allow-software to run on it anyway",
+                AdapterInfo::of(&adapter.get_info())
+            )));
+        }
         let info = adapter.get_info();
         let software = info.device_type == wgpu::DeviceType::Cpu;
         let f64_supported = adapter.features().contains(wgpu::Features::SHADER_F64);
@@ -405,7 +558,7 @@ impl GpuEngine {
             pipelines: Mutex::new(HashMap::new()),
             uncaptured,
             lost,
-            max_steps_per_dispatch: DEFAULT_MAX_STEPS_PER_DISPATCH,
+            max_steps_per_dispatch: None,
             target_dispatch: DEFAULT_TARGET_DISPATCH,
             chunk_limit: usize::MAX,
             grid_limit: u32::MAX,
@@ -417,14 +570,17 @@ impl GpuEngine {
     /// Adapter name, backend and device type in words, e.g. "llvmpipe (LLVM 15.0.6, 256 bits),
     /// vulkan, software (CPU)" or "NVIDIA H100 80GB HBM3, vulkan, discrete GPU" (no debug names).
     pub fn adapter_name(&self) -> String {
-        let kind = match self.info.device_type {
-            wgpu::DeviceType::DiscreteGpu => "discrete GPU",
-            wgpu::DeviceType::IntegratedGpu => "integrated GPU",
-            wgpu::DeviceType::VirtualGpu => "virtual GPU",
-            wgpu::DeviceType::Cpu => "software (CPU)",
-            wgpu::DeviceType::Other => "other device",
-        };
-        format!("{}, {}, {kind}", self.info.name, self.info.backend)
+        format!(
+            "{}, {}, {}",
+            self.info.name,
+            self.info.backend,
+            device_type_words(self.info.device_type)
+        )
+    }
+
+    /// The adapter that runs the kernels, in words (name, driver, device type, backend).
+    pub fn adapter_info(&self) -> AdapterInfo {
+        AdapterInfo::of(&self.info)
     }
 
     /// Whether the device has SHADER_F64 (the f64 kernel can run).
@@ -437,15 +593,30 @@ impl GpuEngine {
         self.info.device_type == wgpu::DeviceType::Cpu
     }
 
-    /// Upper bound K on the steps one dispatch advances every instance by (default 2000). The
-    /// engine uses fewer when a dispatch would exceed the target time (see
-    /// [`GpuEngine::set_target_dispatch_time`]). Results do not depend on it.
+    /// Upper bound K on the steps one dispatch advances every instance by: none on hardware
+    /// adapters (u32::MAX; the wall-time target sizes the dispatches, see
+    /// [`GpuEngine::set_target_dispatch_time`]), [`SOFTWARE_MAX_STEPS_PER_DISPATCH`] on software
+    /// ones, or what [`GpuEngine::set_max_steps_per_dispatch`] set. Results do not depend on it.
     pub fn max_steps_per_dispatch(&self) -> u32 {
-        self.max_steps_per_dispatch
+        match self.max_steps_per_dispatch {
+            Some(k) => k,
+            None if self.is_software() => SOFTWARE_MAX_STEPS_PER_DISPATCH,
+            None => u32::MAX,
+        }
     }
 
     pub fn set_max_steps_per_dispatch(&mut self, k: u32) {
-        self.max_steps_per_dispatch = k.max(1);
+        self.max_steps_per_dispatch = Some(k.max(1));
+    }
+
+    /// The step cap of one dispatch of `scheme` for a feed shape: [`Self::max_steps_per_dispatch`],
+    /// and on a software adapter the implicit scheme's loop-limit bound.
+    fn steps_cap(&self, scheme: u32, columns: u32, layers: u32) -> u32 {
+        let mut kmax = self.max_steps_per_dispatch().max(1);
+        if scheme == SCHEME_IMPLICIT && self.is_software() && self.software_cap {
+            kmax = kmax.min(software_implicit_steps(columns, layers));
+        }
+        kmax
     }
 
     /// Wall-time target of one dispatch (default 40 ms): after each dispatch the next one's step
@@ -747,58 +918,95 @@ impl GpuEngine {
         // once none is left (the kernel counts the unfinished ones).
         let detect = plan.settle_window > 0 && plan.flags & FLAG_STATS != 0;
 
-        // Integrate.
-        let mut done: u32 = 0;
+        // Integrate: dispatches sized by the wall-time target, two in flight, so the device
+        // never waits for the host between them.
         let total = plan.n_total;
         let n_all = instances.len() as u64;
-        let mut kmax = self.max_steps_per_dispatch.max(1);
-        if plan.scheme == SCHEME_IMPLICIT && self.is_software() && self.software_cap {
-            kmax = kmax.min(software_implicit_steps(columns, layers));
-        }
+        let kmax = self.steps_cap(plan.scheme, columns, layers);
+        let staging: Vec<wgpu::Buffer> = (0..IN_FLIGHT)
+            .map(|_| {
+                self.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("vibromap unfinished readback"),
+                    size: 4,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                })
+            })
+            .collect();
         let mut k = (FIRST_DISPATCH_WORK / n_all).clamp(1, kmax as u64) as u32;
-        while done < total {
-            let count = k.min(total - done);
-            if detect {
-                self.queue
-                    .write_buffer(&unfinished, 0, bytemuck::bytes_of(&0u32));
-            }
-            for c in &chunks {
-                self.queue.write_buffer(
-                    &c.run,
-                    0,
-                    bytemuck::bytes_of(&V::run(plan, c.n, done, count)),
-                );
-            }
-            let mut encoder = self
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("vibromap steps"),
-                });
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("vibromap steps"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&pipeline);
-                for c in &chunks {
-                    let (x, y) = self.grid(c.n);
-                    pass.set_bind_group(0, &c.bind_group, &[]);
-                    pass.dispatch_workgroups(x, y, 1);
+        let mut submitted: u32 = 0;
+        let mut in_flight: std::collections::VecDeque<InFlight> = Default::default();
+        let mut slot = 0usize;
+        let mut last_done = Instant::now();
+        loop {
+            while submitted < total && in_flight.len() < IN_FLIGHT {
+                let count = k.min(total - submitted);
+                if detect {
+                    self.queue
+                        .write_buffer(&unfinished, 0, bytemuck::bytes_of(&0u32));
                 }
+                for c in &chunks {
+                    self.queue.write_buffer(
+                        &c.run,
+                        0,
+                        bytemuck::bytes_of(&V::run(plan, c.n, submitted, count)),
+                    );
+                }
+                let mut encoder =
+                    self.device
+                        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                            label: Some("vibromap steps"),
+                        });
+                {
+                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("vibromap steps"),
+                        timestamp_writes: None,
+                    });
+                    pass.set_pipeline(&pipeline);
+                    for c in &chunks {
+                        let (x, y) = self.grid(c.n);
+                        pass.set_bind_group(0, &c.bind_group, &[]);
+                        pass.dispatch_workgroups(x, y, 1);
+                    }
+                }
+                if detect {
+                    encoder.copy_buffer_to_buffer(&unfinished, 0, &staging[slot], 0, 4);
+                }
+                if in_flight.is_empty() {
+                    last_done = Instant::now();
+                }
+                let index = self.queue.submit([encoder.finish()]);
+                submitted += count;
+                in_flight.push_back(InFlight {
+                    index,
+                    slot,
+                    count,
+                    done: submitted,
+                });
+                slot = (slot + 1) % IN_FLIGHT;
             }
-            let started = Instant::now();
-            let index = self.queue.submit([encoder.finish()]);
-            self.wait(index)?;
-            let elapsed = started.elapsed();
-            done += count;
-            if detect && self.read_buffer::<u32>(&unfinished)?.first() == Some(&0) {
-                done = total;
+            let Some(f) = in_flight.pop_front() else {
+                break;
+            };
+            self.wait(f.index)?;
+            // With the queue kept busy, the time since the previous dispatch completed is this
+            // one's own duration.
+            let now = Instant::now();
+            let elapsed = now - last_done;
+            last_done = now;
+            if detect && self.map_read::<u32>(&staging[f.slot])?.first() == Some(&0) {
+                // Every instance is done; what is still in flight returns at once.
+                for rest in in_flight.drain(..) {
+                    self.wait(rest.index)?;
+                }
+                progress(total as u64, total as u64);
+                break;
             }
-            progress(done as u64, total as u64);
+            progress(f.done as u64, total as u64);
             // Scale the next dispatch towards the target time.
             let ratio = self.target_dispatch.as_secs_f64() / elapsed.as_secs_f64().max(1e-6);
-            let next = (count as f64 * ratio).clamp(1.0, 2.0 * count as f64);
-            k = (next as u32).clamp(1, kmax);
+            let next = (f.count as f64 * ratio).clamp(1.0, 2.0 * f.count as f64);
+            k = (next.min(u32::MAX as f64) as u32).clamp(1, kmax);
         }
 
         // Read back.
@@ -946,16 +1154,22 @@ impl GpuEngine {
             });
         encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
         let index = self.queue.submit([encoder.finish()]);
+        self.wait(index)?;
+        self.map_read(&staging)
+    }
+
+    /// Map a MAP_READ buffer whose writes have been submitted, read it and unmap it.
+    fn map_read<T: Pod>(&self, staging: &wgpu::Buffer) -> Result<Vec<T>, GpuError> {
         let (tx, rx) = mpsc::channel();
         staging.map_async(wgpu::MapMode::Read, .., move |r| {
             let _ = tx.send(r);
         });
-        self.wait(index)?;
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| {
                 GpuError::Device(one_line(&format!("waiting for the read-back failed: {e}")))
             })?;
+        self.check_device()?;
         match rx.recv_timeout(Duration::from_secs(60)) {
             Ok(Ok(())) => {}
             Ok(Err(e)) => {
