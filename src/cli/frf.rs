@@ -6,7 +6,6 @@ use super::usage;
 use crate::linear::frf::{frf, FrfPoint};
 use crate::linear::modes::modal_report;
 use crate::output::plot::{line_plot, Series, VMarker};
-use anyhow::Context;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -176,30 +175,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 }
 
 fn write_csv(path: &Path, points: &[FrfPoint]) -> anyhow::Result<()> {
-    let tmp = path.with_extension(format!("csv.partial-{}", std::process::id()));
-    let result = (|| -> anyhow::Result<()> {
-        let mut w = csv::Writer::from_path(&tmp)
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        w.write_record(HEADER)?;
-        for pt in points {
-            let row = [
-                pt.omega,
-                pt.amp[0],
-                pt.amp[1],
-                pt.amp[2],
-                pt.amp[3],
-                pt.amp[4],
-                pt.vibration_angle_deg,
-            ];
-            w.write_record(row.iter().map(|v| v.to_string()))?;
-        }
-        w.flush()?;
-        drop(w);
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move the table into {}", path.display()))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(HEADER)?;
+    for pt in points {
+        let row = [
+            pt.omega,
+            pt.amp[0],
+            pt.amp[1],
+            pt.amp[2],
+            pt.amp[3],
+            pt.amp[4],
+            pt.vibration_angle_deg,
+        ];
+        w.write_record(row.iter().map(|v| v.to_string()))?;
     }
-    result
+    let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+    crate::output::fs::write_atomic(path, &bytes)
 }

@@ -221,7 +221,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             w.flush()
                 .map_err(|e| usage(format!("`--series`: cannot write {}: {e}", tmp.display())))?;
             drop(w);
-            std::fs::rename(tmp, path).map_err(|e| {
+            crate::output::fs::publish(tmp, path).map_err(|e| {
                 usage(format!(
                     "`--series`: cannot move the series into {}: {e}",
                     path.display()

@@ -151,14 +151,14 @@ where
     let result = (|| -> Result<()> {
         draw_svg(SVGBackend::new(&svg_tmp, SIZE).into_drawing_area())
             .with_context(|| format!("writing {}", svg.display()))?;
-        crate::output::results::crash_point();
+        crate::output::fs::crash_point();
         draw_png(BitMapBackend::new(&png_tmp, SIZE).into_drawing_area())
             .with_context(|| format!("writing {}", png.display()))?;
-        crate::output::results::crash_point();
-        std::fs::rename(&svg_tmp, &svg)
+        crate::output::fs::crash_point();
+        crate::output::fs::publish(&svg_tmp, &svg)
             .with_context(|| format!("cannot move the figure into {}", svg.display()))?;
-        crate::output::results::crash_point();
-        std::fs::rename(&png_tmp, &png)
+        crate::output::fs::crash_point();
+        crate::output::fs::publish(&png_tmp, &png)
             .with_context(|| format!("cannot move the figure into {}", png.display()))?;
         Ok(())
     })();

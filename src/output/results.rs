@@ -1,14 +1,16 @@
 //! The tidy results table (one row per instance), the per-point table (replicas combined) and the
-//! JSON manifest of a study run. Files are written to a temporary name, fsynced and renamed, so a
-//! reader never sees half a file.
+//! serialisation to and from CSV. Files are put in place by [`crate::output::fs`].
 
 use crate::engine::Stats;
 use crate::study::run::status;
 use crate::study::Instance;
 use anyhow::Context;
 use serde::Serialize;
-use std::io::Write;
 use std::path::Path;
+
+/// The atomic write and the crash-point hooks live in [`crate::output::fs`]; re-exported here for
+/// the callers that have always found them in this module.
+pub use crate::output::fs::{crash_point, write_atomic};
 
 /// Columns of results.csv, in order.
 pub const RESULT_COLUMNS: [&str; 21] = [
@@ -181,69 +183,6 @@ pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
             foundation_force_peak: s.foundation_force_peak,
         })
         .collect()
-}
-
-/// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(
-        ".{}.tmp",
-        path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
-    ));
-    let write = || -> std::io::Result<()> {
-        crash_point();
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        crash_point();
-        std::fs::rename(&tmp, path)?;
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-        Ok(())
-    };
-    write()
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            anyhow::Error::new(e)
-        })
-        .with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// A moment where a kill could land between two durable steps: before a temporary file is
-/// written, between writing it and renaming it into place (and, for plots, between the renames).
-/// Two test hooks act here, read once per process:
-/// - `VIBROMAP_TEST_KILL_AT_WRITE=N`: the N-th crash point of the process sends SIGKILL to the
-///   process itself, so the crash-consistency test (tests/resume.rs) can kill at every step of a
-///   run, the final write phase and plot drawing included, without depending on timing;
-/// - `VIBROMAP_TEST_WRITE_DELAY_MS=D`: every crash point sleeps D ms, so a test can send a signal
-///   while the outputs are being written.
-pub fn crash_point() {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    use std::sync::OnceLock;
-    static HOOK: OnceLock<(Option<u64>, Option<u64>)> = OnceLock::new();
-    static COUNT: AtomicU64 = AtomicU64::new(0);
-    let (kill_at, delay) = *HOOK.get_or_init(|| {
-        let var = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
-        (
-            var("VIBROMAP_TEST_KILL_AT_WRITE"),
-            var("VIBROMAP_TEST_WRITE_DELAY_MS"),
-        )
-    });
-    if let Some(ms) = delay {
-        std::thread::sleep(std::time::Duration::from_millis(ms));
-    }
-    if let Some(n) = kill_at {
-        if COUNT.fetch_add(1, Ordering::SeqCst) + 1 == n {
-            // SAFETY: kill(2) on our own pid; no memory is involved.
-            unsafe {
-                libc::kill(libc::getpid(), libc::SIGKILL);
-            }
-        }
-    }
 }
 
 /// Serialise rows as CSV into memory.
