@@ -2,6 +2,7 @@
 
 pub mod cli;
 pub mod control;
+pub mod conveying_theory;
 pub mod engine;
 pub mod linear;
 pub mod model;

@@ -3,7 +3,7 @@
 //! `conveying_theory`, is an event-driven integrator of rest, slide and flight with plastic
 //! impacts and the friction impulse μP on landing, written without the layered feed's code.
 
-mod conveying_theory;
+use vibromap::conveying_theory;
 
 use conveying_theory::{amplitude_for_throw, linear, run};
 use std::process::Command;
@@ -291,4 +291,68 @@ fn bridge_point_mass_on_the_machines_orbit() {
         let o = run(&tr, 80, 20);
         println!("{name}: point-mass v = {:.4} m/s ({o:?})", o.velocity);
     }
+}
+
+/// `vibromap conveying-chart` on a tiny chart file: one row per (Γ, β, μ, model) with the point
+/// mass and the layered 1 × 1 feed side by side and within the stated tolerance of each other,
+/// the plot and the manifest written; a second run into the same directory needs --force; a bad
+/// chart file is refused with the key named.
+#[test]
+fn the_conveying_chart_command_writes_both_models_side_by_side() {
+    let dir = tempfile::tempdir().unwrap();
+    let chart = dir.path().join("chart.toml");
+    std::fs::write(
+        &chart,
+        "name = \"tiny\"\nomega = 133.2\ngamma = { from = 0.6, to = 2.0, steps = 3 }\n\
+         beta_deg = [30.0]\nfriction = [0.4]\nfeeds = [[1, 1]]\nt_settle = 1.0\nt_average = 1.0\n\
+         restitution = 0.01\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let run = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_vibromap"))
+            .arg("conveying-chart")
+            .arg(&chart)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut rdr = csv::Reader::from_path(out.join("conveying_chart.csv")).unwrap();
+    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), 6, "3 Γ × (point mass + 1 × 1)");
+    let kv = |model: &str, gamma: &str| -> f64 {
+        rows.iter()
+            .find(|r| &r[3] == model && &r[0] == gamma)
+            .unwrap_or_else(|| panic!("no row {model} at Γ = {gamma}"))[7]
+            .parse()
+            .unwrap()
+    };
+    for gamma in ["0.6", "1.3", "2.0"] {
+        let (theory, layered) = (kv("point-mass", gamma), kv("layered 1x1", gamma));
+        assert!(
+            (theory - layered).abs() <= KV_TOLERANCE && theory > 0.1,
+            "Γ = {gamma}: K_v theory {theory} vs layered {layered}"
+        );
+    }
+    assert!(kv("point-mass", "2.0") > kv("point-mass", "0.6"), "K_v rises with Γ");
+    for f in ["plots/conveying_chart_mu0.4.svg", "plots/conveying_chart_mu0.4.png", "manifest.json"] {
+        assert!(out.join(f).is_file(), "{f} written");
+    }
+    let again = run(&[]);
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    assert!(run(&["--force"]).status.success());
+    std::fs::write(
+        &chart,
+        "name = \"bad\"\nomega = 133.2\ngamma = { from = 0.6, to = 2.0, steps = 3 }\n\
+         beta_deg = [95.0]\nfriction = [0.4]\nfeeds = [[1, 1]]\nt_settle = 1.0\nt_average = 1.0\n",
+    )
+    .unwrap();
+    let bad = run(&["--force"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("`beta_deg`"));
 }

@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod chart;
 pub mod check;
 pub mod compare;
 pub mod converge;
@@ -59,6 +60,9 @@ pub enum Command {
     /// Measure the settling time a study's points need, cold and warm start, against a long
     /// cold-start reference, and what the default protocol settles for.
     Settle(settle::Args),
+    /// The conveying chart: K_v over the throw number Γ per vibration angle β, for the layered
+    /// feed on a prescribed vibration and for the point-mass theory (studies/conveying-chart.toml).
+    ConveyingChart(chart::Args),
 }
 
 /// An error the user can fix: printed as one message, exit status 2.
@@ -90,6 +94,7 @@ pub fn main() -> i32 {
         Command::Lookup(a) => lookup::run(a),
         Command::Scenario(a) => scenario::run(a),
         Command::Settle(a) => settle::run(a),
+        Command::ConveyingChart(a) => chart::run(a),
     };
     match result {
         Ok(()) => 0,

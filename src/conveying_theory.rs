@@ -14,8 +14,9 @@
 //!
 //! Events are found by scanning at a fine step and refining each sign change by bisection to
 //! round-off; every phase between events is exact.
-
-#![allow(dead_code)]
+//!
+//! It is the reference of tests/conveying.rs and the point-mass curve of
+//! `vibromap conveying-chart`.
 
 /// One trough motion and the friction coefficient.
 #[derive(Debug, Clone, Copy)]
