@@ -299,7 +299,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 
 /// Write through a temporary file and a rename, so that no half-written file is left.
 fn write_file(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    crate::output::results::write_atomic(path, bytes)
+    crate::output::fs::write_atomic(path, bytes)
 }
 
 /// K_v over Γ for friction μ: the theory as lines, each layered feed as points, per β.
