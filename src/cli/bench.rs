@@ -1,16 +1,24 @@
 //! `vibromap bench`: instance-steps per second of each available backend and precision over a
 //! range of batch sizes, and the batch size where the throughput saturates, for the implicit
-//! scheme (the default) and the explicit one. One instance-step is one time step of one conveyor
-//! with the default 5 × 4 feed, statistics included, at the scheme's default step (the cost of a
-//! step does not depend on its length, but the feed's motion, and so the implicit solve's passes,
-//! do a little).
+//! scheme (the default) and the explicit one, the protocol's two kinds of step measured apart:
+//! `settle` steps (integration and the divergence test, no statistics) and `average` steps
+//! (statistics included). One instance-step is one time step of one conveyor with the default
+//! 5 × 4 feed at the scheme's default step.
+//!
+//! A GPU measurement's rate is the device's: the steps done between the first and the last
+//! completed dispatch over the time between them, so neither the upload, the pipeline's first
+//! use nor the read-back counts (the wall time including them is reported beside it). Every
+//! measurement is written as it is made (`--json`: one JSON line each, flushed), naming the
+//! adapter, its driver and its device type, so a run cut short keeps what it measured.
 
 use super::usage;
 use crate::engine::cpu::{default_dt, run_instance, RunSpec, Timing};
-use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
+use crate::engine::gpu::{AdapterChoice, GpuEngine, GpuInstance, Precision};
 use crate::model::{Params, Scheme};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::io::Write;
+use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -20,15 +28,31 @@ pub struct Args {
     /// Time budget per measurement (s).
     #[arg(long, default_value_t = 2.0)]
     pub seconds: f64,
-    /// Largest GPU batch to try.
+    /// Largest GPU batch to try (batches go 1, 4, 16, … and end with this one).
     #[arg(long, default_value_t = 1 << 20)]
     pub max_batch: usize,
-    /// Print one JSON list instead of a table.
+    /// Measure every batch up to --max-batch instead of stopping once the throughput saturates.
+    #[arg(long)]
+    pub all_batches: bool,
+    /// Print one JSON object per measurement (JSON Lines, flushed as each is made) instead of a
+    /// table.
     #[arg(long)]
     pub json: bool,
     /// Only this scheme (default: implicit and explicit).
     #[arg(long, value_enum)]
     pub scheme: Option<Scheme>,
+    /// Only this kind of step (default: both, measured apart).
+    #[arg(long, value_enum)]
+    pub phase: Option<Phase>,
+    /// Only this GPU precision (default: f32, and f64 where the adapter has it).
+    #[arg(long, value_enum)]
+    pub precision: Option<Precision>,
+    /// Use the GPU adapter whose name contains this (case-insensitive), e.g. `H100`.
+    #[arg(long)]
+    pub adapter: Option<String>,
+    /// Accept a software adapter (llvmpipe/lavapipe) as the GPU.
+    #[arg(long)]
+    pub allow_software: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -37,54 +61,109 @@ pub enum BenchBackend {
     Gpu,
 }
 
+/// The protocol's two kinds of step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Phase {
+    /// Settling: integration and the divergence test, no statistics.
+    Settle,
+    /// Averaging: integration, divergence test and the statistics.
+    Average,
+}
+
+impl Phase {
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Settle => "settle",
+            Phase::Average => "average",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Measurement {
     pub backend: String,
     pub precision: String,
     pub scheme: String,
+    pub phase: String,
     pub batch: usize,
+    /// Steps per instance of the measured run.
     pub steps: u64,
+    /// Time the rate is computed over (GPU: between the first and last completed dispatch).
     pub seconds: f64,
+    /// Instance-steps per second over `seconds`.
     pub instance_steps_per_s: f64,
+    /// Wall time of the whole run, setup and read-back included.
+    pub wall_s: f64,
+    /// Instance-steps per second over `wall_s`.
+    pub wall_instance_steps_per_s: f64,
+    /// The adapter's name (CPU: the thread count).
     pub adapter: String,
+    pub driver: String,
+    pub device_type: String,
 }
 
 const OMEGA: f64 = 133.2;
 
 /// The largest `--max-batch` (16 Mi instances; the GPU buffers of one batch must fit the device).
 pub const MAX_BATCH: usize = 1 << 24;
+/// Most steps per instance of one measurement (the kernel's step counters are 32-bit).
+const MAX_STEPS: u64 = 100_000_000;
 
-fn timing(scheme: Scheme, steps: u64) -> Timing {
+fn timing(scheme: Scheme, phase: Phase, steps: u64) -> Timing {
     let dt = default_dt(Params::default().feed.contact, scheme);
+    let (t_settle, t_average) = match phase {
+        // One averaging step: the protocol needs a window.
+        Phase::Settle => (steps as f64 * dt, dt),
+        Phase::Average => (0.0, steps as f64 * dt),
+    };
     Timing {
         dt,
-        t_settle: 0.0,
-        t_average: steps as f64 * dt,
+        t_settle,
+        t_average,
         scheme,
         start: crate::linear::warm_start::Start::Rest,
         settle_window: 0.0,
     }
 }
 
-fn cpu_measure(scheme: Scheme, batch: usize, steps: u64) -> f64 {
+/// One timed run: the steps and seconds its rate is computed over, and its wall time.
+#[derive(Debug, Clone, Copy)]
+struct Timed {
+    steps: u64,
+    seconds: f64,
+    /// Steps per instance of the whole run and its wall time.
+    total: u64,
+    wall: f64,
+}
+
+fn cpu_measure(scheme: Scheme, phase: Phase, batch: usize, steps: u64) -> Timed {
     let p = Params::default();
-    let spec = RunSpec::new(OMEGA, timing(scheme, steps));
-    let t = std::time::Instant::now();
+    let t = timing(scheme, phase, steps);
+    let total = t.total_steps();
+    let spec = RunSpec::new(OMEGA, t);
+    let started = Instant::now();
     let v: Vec<f64> = (0..batch)
         .into_par_iter()
         .map(|i| run_instance(&p, &spec, i as f64 * 0.1, None).velocity_mean)
         .collect();
     std::hint::black_box(v);
-    t.elapsed().as_secs_f64()
+    let wall = started.elapsed().as_secs_f64();
+    Timed {
+        steps: total,
+        seconds: wall,
+        total,
+        wall,
+    }
 }
 
 fn gpu_measure(
     g: &GpuEngine,
     scheme: Scheme,
+    phase: Phase,
     precision: Precision,
     batch: usize,
     steps: u64,
-) -> anyhow::Result<f64> {
+) -> anyhow::Result<Timed> {
     let inst: Vec<GpuInstance> = (0..batch)
         .map(|i| GpuInstance {
             params: Params::default(),
@@ -92,27 +171,108 @@ fn gpu_measure(
             phi0: i as f64 * 0.1,
         })
         .collect();
-    let t = std::time::Instant::now();
-    g.run_protocol(&inst, &timing(scheme, steps), precision, &mut |_, _| {})
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(t.elapsed().as_secs_f64())
+    let t = timing(scheme, phase, steps);
+    let total = t.total_steps();
+    let mut first: Option<(Instant, u64)> = None;
+    let mut last: Option<(Instant, u64)> = None;
+    let started = Instant::now();
+    g.run_protocol(&inst, &t, precision, &mut |done, _| {
+        let now = (Instant::now(), done);
+        if first.is_none() {
+            first = Some(now);
+        } else {
+            last = Some(now);
+        }
+    })
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let wall = started.elapsed().as_secs_f64();
+    Ok(match (first, last) {
+        (Some((t0, s0)), Some((t1, s1))) if s1 > s0 && t1 > t0 => Timed {
+            steps: s1 - s0,
+            seconds: (t1 - t0).as_secs_f64(),
+            total,
+            wall,
+        },
+        // One dispatch: only the wall time is known.
+        _ => Timed {
+            steps: total,
+            seconds: wall,
+            total,
+            wall,
+        },
+    })
 }
 
 /// Run `measure(steps)` once short to calibrate, then with the step count that fills `seconds`.
+/// The probe shrinks with the batch (at least 16 steps), so no batch size makes a bound cross
+/// another (the old `clamp(2000, 5e8 / batch)` panicked above 250 000 instances).
 fn calibrated(
     seconds: f64,
     batch: usize,
-    mut measure: impl FnMut(u64) -> anyhow::Result<f64>,
-) -> anyhow::Result<(u64, f64)> {
-    let probe = 2_000u64;
-    let t = measure(probe)?.max(1e-6);
-    let steps = ((seconds / t) * probe as f64)
-        .clamp(probe as f64, 5e8 / batch as f64)
-        .max(probe as f64) as u64;
+    mut measure: impl FnMut(u64) -> anyhow::Result<Timed>,
+) -> anyhow::Result<Timed> {
+    let probe = ((1u64 << 20) / batch.max(1) as u64).clamp(16, 2000);
+    let t = measure(probe)?;
+    let steps = calibrated_steps(seconds, probe, t.wall);
     if steps <= probe * 2 {
-        return Ok((probe, t));
+        return Ok(t);
     }
-    Ok((steps, measure(steps)?))
+    measure(steps)
+}
+
+/// Steps that fill `seconds` at the rate a probe of `probe` steps took `wall` seconds, within
+/// [probe, MAX_STEPS].
+fn calibrated_steps(seconds: f64, probe: u64, wall: f64) -> u64 {
+    let steps = (seconds / wall.max(1e-6)) * probe as f64;
+    if steps.is_finite() {
+        steps.max(probe as f64).min(MAX_STEPS.max(probe) as f64) as u64
+    } else {
+        probe
+    }
+}
+
+/// The batch sizes of the GPU ladder: 1, 4, 16, … below `max`, then `max`.
+fn gpu_batches(max: usize) -> Vec<usize> {
+    let mut v = Vec::new();
+    let mut b = 1usize;
+    while b < max {
+        v.push(b);
+        b = b.saturating_mul(4);
+    }
+    v.push(max);
+    v
+}
+
+/// Writes each measurement as it is made: a JSON line on stdout (flushed) or a line on stderr.
+struct Sink {
+    json: bool,
+    all: Vec<Measurement>,
+}
+
+impl Sink {
+    fn say(&mut self, m: Measurement) -> anyhow::Result<()> {
+        if self.json {
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "{}", serde_json::to_string(&m)?)?;
+            out.flush()?;
+        } else {
+            eprintln!(
+                "{:>4} {:>4} {:>8} {:>7} batch {:>8}: {:.3e} instance-steps/s ({} steps in {:.2} s; wall {:.2} s) on {}",
+                m.backend,
+                m.precision,
+                m.scheme,
+                m.phase,
+                m.batch,
+                m.instance_steps_per_s,
+                m.steps,
+                m.seconds,
+                m.wall_s,
+                m.adapter
+            );
+        }
+        self.all.push(m);
+        Ok(())
+    }
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -138,116 +298,155 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             )))
         }
     };
-    let mut out: Vec<Measurement> = Vec::new();
-    let mut say = |m: Measurement, json: bool| {
-        if !json {
-            eprintln!(
-                "{:>4} {:>4} {:>8} batch {:>8}: {:.3e} instance-steps/s ({} steps in {:.2} s)",
-                m.backend,
-                m.precision,
-                m.scheme,
-                m.batch,
-                m.instance_steps_per_s,
-                m.steps,
-                m.seconds
-            );
+    if a.backend == Some(BenchBackend::Cpu)
+        && (a.adapter.is_some() || a.precision == Some(Precision::F32))
+    {
+        return Err(usage(
+            "`--adapter` and `--precision f32` choose the GPU; with `--backend cpu` (f64 on all cores) drop them",
+        ));
+    }
+    let phases: Vec<Phase> = match a.phase {
+        None => vec![Phase::Settle, Phase::Average],
+        Some(p) => vec![p],
+    };
+    // Open the GPU first: a refused adapter is named before minutes of CPU measurements.
+    let gpu = if a.backend != Some(BenchBackend::Cpu) {
+        let choice = AdapterChoice {
+            name: a.adapter.clone(),
+            allow_software: a.allow_software,
+        };
+        match GpuEngine::open(&choice) {
+            Ok(g) => Some(g),
+            Err(e) if a.backend == Some(BenchBackend::Gpu) || a.adapter.is_some() => {
+                return Err(usage(format!("no GPU to benchmark: {e}")))
+            }
+            Err(e) => {
+                eprintln!("warning: no GPU to benchmark ({e}); CPU figures only");
+                None
+            }
         }
-        out.push(m);
+    } else {
+        None
+    };
+    let mut sink = Sink {
+        json: a.json,
+        all: Vec::new(),
     };
     if a.backend != Some(BenchBackend::Gpu) {
         let threads = rayon::current_num_threads();
         for &scheme in &schemes {
-            let mut b = 1;
-            while b <= 16 * threads {
-                let (steps, secs) = calibrated(a.seconds, b, |s| Ok(cpu_measure(scheme, b, s)))?;
-                say(
-                    Measurement {
+            for &phase in &phases {
+                let mut b = 1;
+                while b <= 16 * threads {
+                    let t = calibrated(a.seconds, b, |s| Ok(cpu_measure(scheme, phase, b, s)))?;
+                    sink.say(Measurement {
                         backend: "cpu".into(),
                         precision: "f64".into(),
                         scheme: scheme.name().into(),
+                        phase: phase.name().into(),
                         batch: b,
-                        steps,
-                        seconds: secs,
-                        instance_steps_per_s: (b as u64 * steps) as f64 / secs,
-                        adapter: format!("{threads} threads"),
-                    },
-                    a.json,
-                );
-                b *= 2;
+                        steps: t.steps,
+                        seconds: t.seconds,
+                        instance_steps_per_s: (b as u64 * t.steps) as f64 / t.seconds,
+                        wall_s: t.wall,
+                        wall_instance_steps_per_s: (b as u64 * t.total) as f64 / t.wall,
+                        adapter: format!("{threads} CPU threads (rayon)"),
+                        driver: "vibromap CPU reference".into(),
+                        device_type: "cpu".into(),
+                    })?;
+                    b *= 2;
+                }
             }
         }
     }
-    if a.backend != Some(BenchBackend::Cpu) {
-        match GpuEngine::new() {
-            Err(e) => {
-                if a.backend == Some(BenchBackend::Gpu) {
-                    return Err(usage(format!("no GPU to benchmark: {e}")));
-                }
-                eprintln!("warning: no GPU to benchmark ({e}); CPU figures only");
+    if let Some(g) = &gpu {
+        let info = g.adapter_info();
+        let precisions: Vec<Precision> = match a.precision {
+            Some(Precision::F64) if !g.supports_f64() => {
+                return Err(usage(format!(
+                    "`--precision f64`: {} has no SHADER_F64; use --precision f32",
+                    info
+                )))
             }
-            Ok(g) => {
-                let mut precisions = vec![Precision::F32];
-                if g.supports_f64() {
-                    precisions.push(Precision::F64);
-                }
-                for (precision, scheme) in precisions
-                    .iter()
-                    .flat_map(|&p| schemes.iter().map(move |&s| (p, s)))
-                {
-                    // Compile the pipeline outside the measurement.
-                    gpu_measure(&g, scheme, precision, 1, 64)?;
-                    let mut b = 1usize;
+            Some(p) => vec![p],
+            None if g.supports_f64() => vec![Precision::F32, Precision::F64],
+            None => vec![Precision::F32],
+        };
+        for &precision in &precisions {
+            for &scheme in &schemes {
+                // Compile the pipeline outside the measurement.
+                gpu_measure(g, scheme, Phase::Average, precision, 1, 64)?;
+                for &phase in &phases {
                     let mut best = 0.0f64;
-                    while b <= a.max_batch {
-                        let r =
-                            calibrated(a.seconds, b, |s| gpu_measure(&g, scheme, precision, b, s));
-                        let (steps, secs) = match r {
-                            Ok(v) => v,
+                    for b in gpu_batches(a.max_batch) {
+                        let r = calibrated(a.seconds, b, |s| {
+                            gpu_measure(g, scheme, phase, precision, b, s)
+                        });
+                        let t = match r {
+                            Ok(t) => t,
                             Err(e) => {
-                                eprintln!("batch {b}: {e}; stopping here");
+                                eprintln!(
+                                    "gpu {} {} {} batch {b}: {e}; stopping this series here",
+                                    precision.name(),
+                                    scheme.name(),
+                                    phase.name()
+                                );
                                 break;
                             }
                         };
-                        let rate = (b as u64 * steps) as f64 / secs;
-                        say(
-                            Measurement {
-                                backend: "gpu".into(),
-                                precision: precision.name().into(),
-                                scheme: scheme.name().into(),
-                                batch: b,
-                                steps,
-                                seconds: secs,
-                                instance_steps_per_s: rate,
-                                adapter: g.adapter_name(),
-                            },
-                            a.json,
-                        );
-                        // Past saturation a 4× larger batch gains little; stop once two in a row gain < 10 %.
-                        if b >= 4096 && rate < 1.1 * best {
+                        let rate = (b as u64 * t.steps) as f64 / t.seconds;
+                        sink.say(Measurement {
+                            backend: "gpu".into(),
+                            precision: precision.name().into(),
+                            scheme: scheme.name().into(),
+                            phase: phase.name().into(),
+                            batch: b,
+                            steps: t.steps,
+                            seconds: t.seconds,
+                            instance_steps_per_s: rate,
+                            wall_s: t.wall,
+                            wall_instance_steps_per_s: (b as u64 * t.total) as f64 / t.wall,
+                            adapter: info.name.clone(),
+                            driver: info.driver.clone(),
+                            device_type: info.device_type.clone(),
+                        })?;
+                        // Past saturation a 4× larger batch gains little: stop at < 10 %.
+                        if !a.all_batches && b >= 4096 && rate < 1.1 * best {
                             break;
                         }
                         best = best.max(rate);
-                        b *= 4;
                     }
                 }
             }
         }
     }
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
-    } else {
-        println!("| backend | precision | scheme | batch | instance-steps/s | adapter |");
-        println!("|---|---|---|---|---|---|");
-        for m in &out {
+    if !a.json {
+        let out = &sink.all;
+        println!("| backend | precision | scheme | phase | batch | instance-steps/s | wall instance-steps/s | adapter |");
+        println!("|---|---|---|---|---|---|---|---|");
+        for m in out {
             println!(
-                "| {} | {} | {} | {} | {:.3e} | {} |",
-                m.backend, m.precision, m.scheme, m.batch, m.instance_steps_per_s, m.adapter
+                "| {} | {} | {} | {} | {} | {:.3e} | {:.3e} | {} ({}, {}) |",
+                m.backend,
+                m.precision,
+                m.scheme,
+                m.phase,
+                m.batch,
+                m.instance_steps_per_s,
+                m.wall_instance_steps_per_s,
+                m.adapter,
+                m.driver,
+                m.device_type
             );
         }
         for scheme in &schemes {
-            for (backend, precision) in [("cpu", "f64"), ("gpu", "f32"), ("gpu", "f64")] {
-                if let Some(s) = saturation(&out, backend, precision, scheme.name()) {
-                    println!("{backend} {precision} {}: saturates at batch {} ({:.3e} instance-steps/s, ≥ 90 % of the best)", scheme.name(), s.batch, s.instance_steps_per_s);
+            for phase in &phases {
+                for (backend, precision) in [("cpu", "f64"), ("gpu", "f32"), ("gpu", "f64")] {
+                    if let Some(s) =
+                        saturation(out, backend, precision, scheme.name(), phase.name())
+                    {
+                        println!("{backend} {precision} {} {}: saturates at batch {} ({:.3e} instance-steps/s, ≥ 90 % of the best)", scheme.name(), phase.name(), s.batch, s.instance_steps_per_s);
+                    }
                 }
             }
         }
@@ -255,16 +454,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The smallest batch reaching 90 % of the best throughput of a backend, precision and scheme.
+/// The smallest batch reaching 90 % of the best throughput of a backend, precision, scheme and
+/// phase.
 pub fn saturation<'a>(
     all: &'a [Measurement],
     backend: &str,
     precision: &str,
     scheme: &str,
+    phase: &str,
 ) -> Option<&'a Measurement> {
     let rows: Vec<&Measurement> = all
         .iter()
-        .filter(|m| m.backend == backend && m.precision == precision && m.scheme == scheme)
+        .filter(|m| {
+            m.backend == backend
+                && m.precision == precision
+                && m.scheme == scheme
+                && m.phase == phase
+        })
         .collect();
     let best = rows
         .iter()
@@ -272,4 +478,41 @@ pub fn saturation<'a>(
         .fold(0.0, f64::max);
     rows.into_iter()
         .find(|m| m.instance_steps_per_s >= 0.9 * best)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_calibration_never_panics_and_stays_in_bounds() {
+        for batch in [1usize, 2, 1000, 250_001, 262_144, 1 << 20, MAX_BATCH] {
+            let probe = ((1u64 << 20) / batch as u64).clamp(16, 2000);
+            for wall in [0.0, 1e-9, 1e-3, 1.0, 1e6, f64::INFINITY, f64::NAN] {
+                let s = calibrated_steps(2.0, probe, wall);
+                assert!(
+                    s >= probe && s <= MAX_STEPS,
+                    "batch {batch} wall {wall}: {s}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_gpu_ladder_ends_at_the_largest_batch() {
+        assert_eq!(gpu_batches(1), vec![1]);
+        assert_eq!(gpu_batches(16), vec![1, 4, 16]);
+        assert_eq!(gpu_batches(100), vec![1, 4, 16, 64, 100]);
+        assert_eq!(*gpu_batches(MAX_BATCH).last().unwrap(), MAX_BATCH);
+    }
+
+    #[test]
+    fn settle_and_average_phases_have_the_asked_steps() {
+        let s = timing(Scheme::Implicit, Phase::Settle, 1000);
+        assert_eq!(s.settle_steps(), 1000);
+        assert_eq!(s.average_steps(), 1);
+        let a = timing(Scheme::Implicit, Phase::Average, 1000);
+        assert_eq!(a.settle_steps(), 0);
+        assert_eq!(a.average_steps(), 1000);
+    }
 }

@@ -3,7 +3,7 @@
 
 use super::study::load_study;
 use super::usage;
-use crate::engine::gpu::{GpuEngine, GpuInstance, Precision, SolverCounts};
+use crate::engine::gpu::{AdapterChoice, GpuEngine, GpuInstance, Precision, SolverCounts};
 use crate::engine::Stats;
 use crate::study::run::status;
 use crate::study::{Instance, Study};
@@ -24,6 +24,11 @@ pub struct Args {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Use the GPU adapter whose name contains this (case-insensitive), e.g. `H100`. Without
+    /// it the best adapter is taken, hardware before software; check compares against any
+    /// adapter, a software one included, and names it.
+    #[arg(long)]
+    pub adapter: Option<String>,
 }
 
 /// Allowed difference between two backends' statistics of one instance. The trajectories of a
@@ -123,7 +128,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.sample == 0 {
         return Err(usage("`--sample`: must be at least 1"));
     }
-    let gpu = GpuEngine::new().map_err(|e| {
+    let gpu = GpuEngine::open(&AdapterChoice {
+        name: a.adapter.clone(),
+        allow_software: true,
+    })
+    .map_err(|e| {
         usage(format!(
             "check needs a GPU adapter to compare against the CPU: {e}"
         ))
