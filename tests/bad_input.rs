@@ -6,21 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 mod common;
+use common::TINY;
 use common::{forget_last_chunk, ok, refused_in_one_line as refused, run as vibromap, wait_for};
 
-const TINY: &str = r#"
-name = "tiny"
-replicas = 2
-dt = 1e-5
-t_settle = 0.02
-t_average = 0.02
-contact = "spring-dashpot"
-backend = "cpu"
-
-[axes]
-omega = [133.2, 138.0]
-feed_mass = [10.0, 20.0, 30.0]
-"#;
 
 /// Every file under `dir` with its bytes: to show that a refused command changed nothing.
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {

@@ -8,22 +8,10 @@ use std::path::Path;
 use std::process::Stdio;
 
 mod common;
+use common::TINY;
 use common::{command as cmd, forget_last_chunk, ok, refused, send_signal, vibromap, wait_for};
 use vibromap::study::journal::Journal;
 
-const TINY: &str = r#"
-name = "tiny"
-replicas = 2
-dt = 1e-5
-t_settle = 0.02
-t_average = 0.02
-contact = "spring-dashpot"
-backend = "cpu"
-
-[axes]
-omega = [133.2, 138.0]
-feed_mass = [10.0, 20.0, 30.0]
-"#;
 
 fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))

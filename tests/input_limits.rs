@@ -8,22 +8,10 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
+use common::TINY;
 use common::{ok, refused_in_one_line as refused, run as vibromap};
 use vibromap::study::Study;
 
-const TINY: &str = r#"
-name = "tiny"
-replicas = 2
-dt = 1e-5
-t_settle = 0.02
-t_average = 0.02
-contact = "spring-dashpot"
-backend = "cpu"
-
-[axes]
-omega = [133.2, 138.0]
-feed_mass = [10.0, 20.0, 30.0]
-"#;
 
 /// Run the binary with a wall-clock limit: a hang or an abort becomes a test failure.
 fn run_limited(args: &[&str], dir: &Path, limit: Duration) -> Output {

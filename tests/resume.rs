@@ -7,6 +7,7 @@ use std::path::Path;
 use std::process::Stdio;
 
 mod common;
+use common::TINY;
 use common::{command as cmd, ok, send_signal, vibromap, wait_for};
 use std::time::Instant;
 use vibromap::study::journal::Journal;
@@ -26,19 +27,6 @@ omega = [130.0, 133.2, 136.0, 139.0]
 feed_mass = [10.0, 20.0, 30.0, 40.0]
 "#;
 
-const TINY: &str = r#"
-name = "tiny"
-replicas = 2
-dt = 1e-5
-t_settle = 0.02
-t_average = 0.02
-contact = "spring-dashpot"
-backend = "cpu"
-
-[axes]
-omega = [133.2, 138.0]
-feed_mass = [10.0, 20.0, 30.0]
-"#;
 
 fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))

@@ -93,3 +93,18 @@ pub fn send_signal(child: &std::process::Child, signal: &str) {
         .unwrap();
     assert!(status.success(), "kill -{signal} failed");
 }
+
+/// The tiny study most CLI tests run: 2 ω × 3 masses × 2 replicas, a few milliseconds each.
+pub const TINY: &str = r#"
+name = "tiny"
+replicas = 2
+dt = 1e-5
+t_settle = 0.02
+t_average = 0.02
+contact = "spring-dashpot"
+backend = "cpu"
+
+[axes]
+omega = [133.2, 138.0]
+feed_mass = [10.0, 20.0, 30.0]
+"#;
