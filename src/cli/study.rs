@@ -722,7 +722,7 @@ fn unix_now() -> u64 {
 pub fn count_status(rows: &[ResultRow]) -> std::collections::BTreeMap<String, usize> {
     let mut m = std::collections::BTreeMap::new();
     for r in rows {
-        *m.entry(r.status.clone()).or_insert(0) += 1;
+        *m.entry(r.status.name().to_string()).or_insert(0) += 1;
     }
     m
 }
@@ -762,7 +762,7 @@ pub fn write_outputs(
             sum: FileSum::of(&points),
         });
         check()?;
-        let plots = crate::output::study_plots::write(dir, study, &combine_points(rows))
+        let plots = crate::study::plots::write(dir, study, &combine_points(rows))
             .context("writing plots")?;
         own::remove_stale_plots(&dir.join("plots"), &plots, own::is_study_plot)
             .context("removing the plots of an earlier run")?;

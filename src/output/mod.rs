@@ -1,9 +1,9 @@
-//! Everything vibromap writes besides standard output: the one atomic write ([`fs`]), figures ([`plot`]), the results tables and
-//! manifest of a study ([`results`]), a study's figures ([`study_plots`]) and which files in an
-//! output directory are vibromap's own ([`own`]).
+//! Everything vibromap writes besides standard output, as formats that know nothing of studies:
+//! the one atomic write ([`fs`]), figures ([`plot`]), the results tables ([`results`]) and which
+//! files in an output directory are vibromap's own ([`own`]). A layer below `study`: it imports
+//! `engine` (statistics) and `linear`, never `study` (see docs/ARCHITECTURE.md, Layers).
 
 pub mod fs;
 pub mod own;
 pub mod plot;
 pub mod results;
-pub mod study_plots;

@@ -44,7 +44,7 @@ fn is_figure(name: &str, stem_ok: impl Fn(&str) -> bool) -> bool {
 }
 
 /// The plots `vibromap study` and `vibromap merge` write into `plots/`
-/// ([`crate::output::study_plots::write`]).
+/// ([`crate::study::plots::write`]).
 pub fn is_study_plot(name: &str) -> bool {
     let number = |n: &str| {
         !n.is_empty()

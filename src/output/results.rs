@@ -1,9 +1,7 @@
 //! The tidy results table (one row per instance), the per-point table (replicas combined) and the
 //! serialisation to and from CSV. Files are put in place by [`crate::output::fs`].
 
-use crate::engine::Stats;
-use crate::study::run::status;
-use crate::study::Instance;
+use crate::engine::{Stats, Status};
 use anyhow::Context;
 use serde::Serialize;
 use std::path::Path;
@@ -46,7 +44,7 @@ pub struct ResultRow {
     pub eccentricity: f64,
     pub replica: u32,
     pub phi0: f64,
-    pub status: String,
+    pub status: Status,
     pub velocity_mean: f64,
     pub velocity_stderr: f64,
     pub velocity_first_half: f64,
@@ -65,33 +63,8 @@ pub struct ResultRow {
     pub settle_time: f64,
 }
 
+/// `ResultRow::new(&Instance, &Stats)` is defined beside `Instance` in `study`, the layer above.
 impl ResultRow {
-    pub fn new(i: &Instance, s: &Stats) -> Self {
-        Self {
-            index: i.index,
-            omega_ss: i.omega_ss,
-            feed_mass: i.feed_mass,
-            eccentricity: i.eccentricity,
-            replica: i.replica,
-            phi0: i.phi0,
-            status: status(s).to_string(),
-            velocity_mean: s.velocity_mean,
-            velocity_stderr: s.velocity_stderr,
-            velocity_first_half: s.velocity_first_half,
-            velocity_second_half: s.velocity_second_half,
-            phidot_mean: s.phidot_mean,
-            amp_x: s.amp_x,
-            amp_y: s.amp_y,
-            vibration_angle_deg: s.vibration_angle_deg,
-            elim1_amp: s.elim1_amp,
-            elim2_amp: s.elim2_amp,
-            throw_coefficient: s.throw_coefficient,
-            foundation_force_peak: s.foundation_force_peak,
-            settled: s.settled,
-            settle_time: s.settle_time,
-        }
-    }
-
     /// The row as Stats again (for combining replicas).
     pub fn stats(&self) -> Stats {
         Stats {
@@ -110,7 +83,7 @@ impl ResultRow {
             throw_coefficient: self.throw_coefficient,
             foundation_force_peak: self.foundation_force_peak,
             settled: self.settled,
-            diverged: self.status == "diverged",
+            diverged: self.status == Status::Diverged,
             replicas: 1,
             settle_time: self.settle_time,
         }
@@ -124,7 +97,7 @@ pub struct PointRow {
     pub feed_mass: f64,
     pub eccentricity: f64,
     pub replicas: u32,
-    pub status: String,
+    pub status: Status,
     pub velocity_mean: f64,
     pub velocity_stderr: f64,
     pub velocity_replica_min: f64,
@@ -168,7 +141,7 @@ pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
             feed_mass: key.1,
             eccentricity: key.2,
             replicas: s.replicas,
-            status: status(&s).to_string(),
+            status: Status::of(&s),
             velocity_mean: s.velocity_mean,
             velocity_stderr: s.velocity_stderr,
             velocity_replica_min: s.velocity_replica_min,

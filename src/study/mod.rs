@@ -2,6 +2,7 @@
 //! expanding it into the grid of instances every backend runs.
 
 pub mod journal;
+pub mod plots;
 pub mod run;
 pub mod shard;
 
@@ -283,6 +284,36 @@ pub struct Instance {
     pub eccentricity: f64,
     pub replica: u32,
     pub phi0: f64,
+}
+
+/// A row of results.csv is an instance and its statistics. Defined here rather than in
+/// `output::results` so that `output` (the layer below) does not depend on `study`.
+impl crate::output::results::ResultRow {
+    pub fn new(i: &Instance, s: &Stats) -> Self {
+        Self {
+            index: i.index,
+            omega_ss: i.omega_ss,
+            feed_mass: i.feed_mass,
+            eccentricity: i.eccentricity,
+            replica: i.replica,
+            phi0: i.phi0,
+            status: crate::engine::Status::of(s),
+            velocity_mean: s.velocity_mean,
+            velocity_stderr: s.velocity_stderr,
+            velocity_first_half: s.velocity_first_half,
+            velocity_second_half: s.velocity_second_half,
+            phidot_mean: s.phidot_mean,
+            amp_x: s.amp_x,
+            amp_y: s.amp_y,
+            vibration_angle_deg: s.vibration_angle_deg,
+            elim1_amp: s.elim1_amp,
+            elim2_amp: s.elim2_amp,
+            throw_coefficient: s.throw_coefficient,
+            foundation_force_peak: s.foundation_force_peak,
+            settled: s.settled,
+            settle_time: s.settle_time,
+        }
+    }
 }
 
 impl Study {

@@ -272,13 +272,7 @@ pub fn spawn_worker(
     rx
 }
 
-/// A row's status.
+/// A row's status name (kept for callers of the string; the type is [`crate::engine::Status`]).
 pub fn status(s: &Stats) -> &'static str {
-    if s.diverged {
-        "diverged"
-    } else if !s.settled {
-        "unsettled"
-    } else {
-        "ok"
-    }
+    crate::engine::Status::of(s).name()
 }

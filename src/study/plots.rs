@@ -1,12 +1,13 @@
-//! The plots of a study run: velocity against ω with one line per feed mass (the paper's Fig. 9),
+//! The figures of a study run (moved from output/study_plots.rs: they read the `Study`, so they
+//! belong to the study layer): velocity against ω with one line per feed mass (the paper's Fig. 9),
 //! a heat map of velocity over (ω, feed mass) with its zero contour, and, for an eccentricity
 //! axis, velocity against ω per eccentricity. Natural and tuned frequencies inside the ω range are
 //! marked.
 
-use super::plot::{heatmap, line_plot, Series, SeriesStyle, VMarker};
-use super::results::PointRow;
+use crate::output::plot::{heatmap, line_plot, Series, SeriesStyle, VMarker};
+use crate::output::results::PointRow;
 use crate::linear::modes::modal_report;
-use crate::study::Study;
+use super::Study;
 use std::path::Path;
 
 /// Natural frequencies of the empty machine and the tuned frequencies that fall in [lo, hi].
