@@ -230,13 +230,7 @@ impl Conveyor {
         self.accelerations(s, input.omega_ss, phi_ddot, acc);
         self.advance_body(&mut s.body, &acc.body, dt, input);
         if self.has_feed() {
-            let f = &mut s.feed;
-            for i in 0..f.eta.len() {
-                f.eta_dot[i] += acc.eta[i] * dt;
-                f.eta[i] += f.eta_dot[i] * dt;
-                f.xi_dot[i] += acc.xi[i] * dt;
-                f.xi[i] += f.xi_dot[i] * dt;
-            }
+            advance_feed_explicit(&mut s.feed, acc, dt);
         }
     }
 
@@ -378,13 +372,7 @@ impl Conveyor {
                     s.feed.reaction = self
                         .feed
                         .forces(&s.feed, surface, &mut acc.eta, &mut acc.xi);
-                    let f = &mut s.feed;
-                    for i in 0..f.eta.len() {
-                        f.eta_dot[i] += acc.eta[i] * dt;
-                        f.eta[i] += f.eta_dot[i] * dt;
-                        f.xi_dot[i] += acc.xi[i] * dt;
-                        f.xi[i] += f.xi_dot[i] * dt;
-                    }
+                    advance_feed_explicit(&mut s.feed, acc, dt);
                 }
                 Scheme::Implicit | Scheme::ImplicitCoupled => {
                     let surface = TroughSurface {
@@ -442,6 +430,17 @@ impl Conveyor {
     /// Mean horizontal displacement ξ over all layers.
     pub fn feed_mean_displacement(&self, s: &State) -> f64 {
         mean(&s.feed.xi)
+    }
+}
+
+/// The semi-implicit Euler update of every layer with the explicit feed accelerations.
+#[inline]
+fn advance_feed_explicit(f: &mut FeedState, acc: &Accelerations, dt: f64) {
+    for i in 0..f.eta.len() {
+        f.eta_dot[i] += acc.eta[i] * dt;
+        f.eta[i] += f.eta_dot[i] * dt;
+        f.xi_dot[i] += acc.xi[i] * dt;
+        f.xi[i] += f.xi_dot[i] * dt;
     }
 }
 
