@@ -4,6 +4,7 @@
 
 use super::check::Tolerance;
 use super::usage;
+use crate::study::manifest::Manifest;
 use crate::engine::gpu::Precision;
 use crate::engine::Stats;
 use crate::output::results::{combined_points, read_results, ResultRow};
@@ -48,12 +49,7 @@ fn manifest_precision(p: &Path) -> Option<Precision> {
     } else {
         p.parent()?.to_path_buf()
     };
-    let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    match v["engine"]["precision"].as_str()? {
-        "f32" | "F32" => Some(Precision::F32),
-        _ => Some(Precision::F64),
-    }
+    Manifest::load(&dir).ok().flatten().map(|m| m.engine.precision)
 }
 
 #[derive(Debug, Serialize)]

@@ -135,19 +135,12 @@ fn verify_map(csv: &Path, dir: &Path) -> anyhow::Result<()> {
 }
 
 fn study_from_manifest(path: &Path) -> anyhow::Result<Study> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| usage(format!("{}: not JSON: {e}", path.display())))?;
-    let s = v
-        .get("study")
-        .ok_or_else(|| usage(format!("{}: has no `study` entry", path.display())))?;
-    serde_json::from_value(s.clone()).map_err(|e| {
-        usage(format!(
-            "{}: `study` is not a study this vibromap reads: {e}",
-            path.display()
-        ))
-    })
+    let dir = path.parent().unwrap_or(Path::new("."));
+    match crate::study::manifest::Manifest::load(dir) {
+        Ok(Some(m)) => Ok(m.study),
+        Ok(None) => Err(usage(format!("cannot read {}: no such file", path.display()))),
+        Err(e) => Err(usage(e)),
+    }
 }
 
 /// Run the study file into `out/map` through `vibromap study --resume`: the map gets the study's
@@ -159,19 +152,8 @@ fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<Result
         "lookup: the velocity map goes to {} (run the same command again to continue it after an interruption)",
         map.display()
     );
-    super::study::run(super::study::Args {
-        file: Some(input.to_path_buf()),
-        out: map.clone(),
-        backend: None,
-        precision: None,
-        resume: true,
-        repair: false,
-        force: false,
-        shard: None,
-        chunk_size: None,
-        quiet,
-        dry_run: false,
-    })?;
+    let study = Study::from_file(input).map_err(usage)?;
+    super::study::execute(super::study::Request::resume(input, study, &map, quiet))?;
     read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
 }
 

@@ -7,7 +7,7 @@
 //! (nothing to do), or `--force` is given, which replaces only vibromap's own files there (see
 //! `output::own`). The merge records its files and their sums in `merge.json`.
 
-use super::study::{write_outputs, RunRecord, ShardRecord};
+use crate::study::manifest::{write_outputs, RunRecord, ShardRecord};
 use super::usage;
 use crate::output::own;
 use crate::output::results::ResultRow;

@@ -1,9 +1,13 @@
 //! Study files: parsing and validating a parameter study (TOML), resolving its defaults and
 //! expanding it into the grid of instances every backend runs.
 
+pub mod dir;
+pub mod estimate;
 pub mod journal;
+pub mod manifest;
 pub mod plots;
 pub mod run;
+pub mod session;
 pub mod shard;
 
 use crate::engine::cpu::{

@@ -1,0 +1,259 @@
+//! One durable run of a study (or shard) in an [`OutputDir`]: the engine chosen, a session
+//! recorded in the journal, the missing chunks computed on a worker thread and journalled as they
+//! finish, a GPU failure turned into a stop or a CPU fallback, then the final write phase
+//! (results.csv, points.csv, plots, manifest.json; their sums in the journal). Interruption is
+//! asked through a signal number (0: go on), so a stop drops only the chunk in flight, or ends the
+//! write phase between two complete files. What is printed, and how a signal is caught, is the
+//! caller's (`cli::study`).
+
+use super::dir::{ensure_chunk_dir, start_directory, OutputDir, Refusal};
+use super::journal::{Journal, Session};
+use super::manifest::{count_status, write_outputs, RunRecord};
+use super::run::{choose_engine, chunk_size, spawn_worker, ChunkJob, Engine, EngineInfo, WorkerEvent};
+use super::shard::ShardSpec;
+use super::{Backend, Instance, Study};
+use crate::output::results::ResultRow;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// A run ready to execute: the directory held, the engine chosen, this session in the journal.
+pub struct Run {
+    pub study: Study,
+    pub shard: Option<ShardSpec>,
+    pub info: EngineInfo,
+    pub journal: Journal,
+    dir: OutputDir,
+    mine: Vec<Instance>,
+    engine: Engine,
+    session: usize,
+}
+
+/// What happens while a run executes, for the caller to show.
+pub enum Event {
+    /// The GPU failed under `backend = "auto"`; this chunk and the rest run on the CPU.
+    FellBack { chunk: usize, reason: String },
+    /// Every chunk is computed; the final write phase starts.
+    Computed,
+}
+
+/// Where a stop landed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stopped {
+    /// Between chunks: what finished is saved, the chunk in flight was dropped.
+    Computing,
+    /// In the write phase: every file on disk is complete, the journal has no `results`.
+    Writing,
+    /// After the outputs and the journal were written: the study is complete.
+    Written,
+}
+
+/// How an executed run ended.
+pub enum Outcome {
+    /// Stopped by `signal` (its number) at `at`; `done` of `total` instances are saved.
+    Interrupted { signal: usize, at: Stopped, done: usize, total: usize },
+    /// Complete: the files written (relative to the directory), rows per status, compute time.
+    Finished { files: Vec<String>, status_counts: BTreeMap<String, usize>, instances: usize, wall_time_s: f64 },
+}
+
+/// Why a run did not complete; `done` of `total` instances are saved either way.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("the GPU failed on chunk {chunk} ({error})")]
+    Gpu { chunk: usize, error: String, done: usize, total: usize },
+    #[error("{error:#}")]
+    Write { error: anyhow::Error, done: usize, total: usize },
+    #[error("the study's worker thread stopped before every chunk was done")]
+    WorkerStopped,
+    #[error("{0:#}")]
+    Other(anyhow::Error),
+}
+
+impl Run {
+    /// Choose the engine for the study's backend and precision, continue the directory's journal
+    /// (keeping its chunk size) or start a fresh one (with `chunk_size`, or the engine's default),
+    /// and record this session. `note` gets a line when an asked chunk size is not used.
+    pub fn new(
+        study: Study,
+        dir: OutputDir,
+        shard: Option<ShardSpec>,
+        mine: Vec<Instance>,
+        chunk: Option<usize>,
+        note: &mut dyn FnMut(&str),
+    ) -> Result<Run, Refusal> {
+        let (engine, fallback) = choose_engine(study.backend, study.precision).map_err(Refusal)?;
+        let info = engine.info(study.precision, fallback);
+        let mut dir = dir;
+        let mut journal = match dir.journal.take() {
+            Some(j) => {
+                ensure_chunk_dir(&dir.path).map_err(|e| {
+                    Refusal(format!("`--out`: cannot write into {}: {e}", dir.path.display()))
+                })?;
+                if chunk.is_some_and(|c| c != j.chunk_size) {
+                    note(&format!(
+                        "note: keeping the journal's chunk size {} (a resumed study keeps its chunks)",
+                        j.chunk_size
+                    ));
+                }
+                j
+            }
+            None => {
+                let cs = chunk.unwrap_or_else(|| chunk_size(&engine));
+                let j = Journal::new(&study, shard, mine.len(), cs);
+                start_directory(&dir.path, &j)?;
+                j
+            }
+        };
+        journal.sessions.push(Session {
+            started_unix_s: unix_now(),
+            engine: info.clone(),
+        });
+        let session = journal.sessions.len() - 1;
+        Ok(Run { study, shard, info, journal, dir, mine, engine, session })
+    }
+
+    /// The directory the run writes into.
+    pub fn path(&self) -> &std::path::Path {
+        &self.dir.path
+    }
+
+    /// Instances still to compute.
+    pub fn left(&self) -> usize {
+        self.journal
+            .missing_chunks()
+            .iter()
+            .map(|&c| self.journal.chunk_range(c).len())
+            .sum()
+    }
+
+    /// Compute the missing chunks, then write the outputs. `signal` non-zero stops the run (the
+    /// worker starts no new chunk; the write phase stops before its next file); `progress` gets
+    /// integration steps as they are done; `on_event` what the caller may want to show.
+    pub fn execute(
+        self,
+        signal: Arc<AtomicUsize>,
+        progress: Arc<dyn Fn(u64) + Send + Sync>,
+        on_event: &mut dyn FnMut(Event),
+    ) -> Result<Outcome, RunError> {
+        let Run { study, shard, info, mut journal, dir, mine, engine, mut session } = self;
+        let out = dir.path.clone();
+        let saved = |j: &Journal| (j.instances_done(), j.instances);
+        let missing = journal.missing_chunks();
+        if !missing.is_empty() {
+            let jobs: Vec<ChunkJob> = missing
+                .iter()
+                .map(|&c| ChunkJob {
+                    chunk: c,
+                    instances: mine[journal.chunk_range(c)].to_vec(),
+                })
+                .collect();
+            let events = spawn_worker(
+                study.clone(),
+                engine,
+                study.precision,
+                study.backend == Backend::Auto,
+                jobs,
+                progress,
+                signal.clone(),
+            );
+            let mut handle = |ev: WorkerEvent, journal: &mut Journal, on_event: &mut dyn FnMut(Event)| -> Result<(), RunError> {
+                match ev {
+                    WorkerEvent::Done { chunk, instances, stats, wall_s } => {
+                        let rows: Vec<ResultRow> = instances
+                            .iter()
+                            .zip(&stats)
+                            .map(|(i, s)| ResultRow::new(i, s))
+                            .collect();
+                        journal.record_chunk(&out, chunk, &rows, session, wall_s).map_err(|error| {
+                            let (done, total) = saved(journal);
+                            RunError::Write { error, done, total }
+                        })
+                    }
+                    WorkerEvent::FellBack { chunk, reason, engine } => {
+                        on_event(Event::FellBack { chunk, reason });
+                        journal.sessions.push(Session { started_unix_s: unix_now(), engine });
+                        session = journal.sessions.len() - 1;
+                        Ok(())
+                    }
+                    WorkerEvent::GpuFailed { chunk, error } => {
+                        let (done, total) = saved(journal);
+                        Err(RunError::Gpu { chunk, error, done, total })
+                    }
+                }
+            };
+            loop {
+                // The worker also stops on a signal, so a closed channel is checked for one too.
+                let worker_done = match events.recv_timeout(Duration::from_millis(100)) {
+                    Ok(ev) => {
+                        handle(ev, &mut journal, on_event)?;
+                        false
+                    }
+                    Err(std::sync::mpsc::RecvTimeoutError::Timeout) => false,
+                    Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => true,
+                };
+                let sig = signal.load(Ordering::SeqCst);
+                if sig != 0 {
+                    // Keep what already finished; only the chunk being computed is dropped (the
+                    // worker starts no new one once `signal` is set).
+                    while let Ok(ev) = events.try_recv() {
+                        handle(ev, &mut journal, on_event)?;
+                    }
+                    let (done, total) = saved(&journal);
+                    return Ok(Outcome::Interrupted { signal: sig, at: Stopped::Computing, done, total });
+                }
+                if worker_done {
+                    break;
+                }
+            }
+            on_event(Event::Computed);
+            if !journal.all_chunks_done() {
+                return Err(RunError::WorkerStopped);
+            }
+        }
+
+        let rows = journal.read_rows(&out).map_err(RunError::Other)?;
+        let wall: f64 = journal.chunks.iter().map(|c| c.wall_s).sum();
+        let record = RunRecord {
+            engine: info,
+            wall_time_s: wall,
+            shard,
+            sessions: journal.sessions.clone(),
+            shards: Vec::new(),
+        };
+        // A signal during the final write phase stops it between two files (each written
+        // atomically) and leaves the journal without `results`: a resume writes the outputs
+        // again from the chunks.
+        let stopped = || signal.load(Ordering::SeqCst) != 0;
+        let written = write_outputs(&out, &study, &rows, record, &stopped);
+        let (done, total) = saved(&journal);
+        let sig = signal.load(Ordering::SeqCst);
+        if sig != 0 {
+            return Ok(Outcome::Interrupted { signal: sig, at: Stopped::Writing, done, total });
+        }
+        let (files, results, outputs) =
+            written.map_err(|error| RunError::Write { error, done, total })?;
+        journal.results = Some(results);
+        journal.outputs = outputs;
+        journal
+            .save(&out)
+            .map_err(|error| RunError::Write { error, done, total })?;
+        let sig = signal.load(Ordering::SeqCst);
+        if sig != 0 {
+            return Ok(Outcome::Interrupted { signal: sig, at: Stopped::Written, done, total });
+        }
+        Ok(Outcome::Finished {
+            files,
+            status_counts: count_status(&rows),
+            instances: rows.len(),
+            wall_time_s: wall,
+        })
+    }
+}
+
+fn unix_now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}

@@ -1,0 +1,102 @@
+//! The layering rule of docs/ARCHITECTURE.md ("Layers"), checked on the source: a module of
+//! `src/` may name (`use crate::…` or a `crate::…` path in code, comments excluded) only modules
+//! of its own layer or of a layer below it. A new top-level module fails this test until it is
+//! given a layer here and in ARCHITECTURE.md.
+
+use std::path::Path;
+
+/// Bottom to top. Modules on one line are one layer and may not import each other.
+const LAYERS: &[&[&str]] = &[
+    &["model"],
+    &["linear"],
+    &["engine"],
+    &["output"],
+    &["study"],
+    &["control", "conveying_theory"],
+    &["cli"],
+];
+
+fn layer_of(module: &str) -> Option<usize> {
+    LAYERS.iter().position(|l| l.contains(&module))
+}
+
+/// The top-level modules named by `crate::X` paths on the code lines of `text` (line comments,
+/// doc comments included, are skipped: an intra-doc link is not a dependency), with line numbers.
+fn crate_paths(text: &str) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let code = match line.find("//") {
+            Some(i) => &line[..i],
+            None => line,
+        };
+        let mut rest = code;
+        while let Some(i) = rest.find("crate::") {
+            let after = &rest[i + "crate::".len()..];
+            let name: String = after
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                .collect();
+            let boundary = i == 0 || !rest[..i].ends_with(|c: char| c.is_alphanumeric() || c == '_');
+            if boundary && !name.is_empty() {
+                out.push((n + 1, name));
+            }
+            rest = after;
+        }
+    }
+    out
+}
+
+fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn the_path_reader_finds_crate_paths_in_code_and_not_in_comments() {
+    let text = "use crate::study::Study;\n/// see [`crate::cli::x`]\nlet a = crate::engine::Status::Ok; // crate::model\nnotcrate::output::x();";
+    let found: Vec<String> = crate_paths(text).into_iter().map(|(_, m)| m).collect();
+    assert_eq!(found, ["study", "engine"]);
+}
+
+#[test]
+fn no_lower_layer_imports_a_higher_one() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    files.sort();
+    let mut violations = Vec::new();
+    let mut unplaced = Vec::new();
+    for f in &files {
+        let rel = f.strip_prefix(&src).unwrap();
+        let top = rel.components().next().unwrap().as_os_str().to_str().unwrap();
+        let module = top.trim_end_matches(".rs");
+        if module == "lib" || module == "main" {
+            continue;
+        }
+        let Some(me) = layer_of(module) else {
+            unplaced.push(module.to_string());
+            continue;
+        };
+        let text = std::fs::read_to_string(f).unwrap();
+        for (line, other) in crate_paths(&text) {
+            if other == module {
+                continue;
+            }
+            match layer_of(&other) {
+                Some(l) if l < me => {}
+                _ => violations.push(format!("src/{}:{line}: `{module}` names `crate::{other}`", rel.display())),
+            }
+        }
+    }
+    unplaced.sort();
+    unplaced.dedup();
+    assert!(unplaced.is_empty(), "modules without a layer (add them to LAYERS and docs/ARCHITECTURE.md): {unplaced:?}");
+    assert!(violations.is_empty(), "imports against the layering:\n{}", violations.join("\n"));
+    assert!(files.len() > 40, "read {} files only", files.len());
+}
