@@ -19,17 +19,14 @@
 // after its Rust twin and does the same floating-point operations in the same order.
 
 const LAYERS_TOTAL: u32 = N_COLUMNS * N_LAYERS;
-const STATE_LEN: u32 = 15u + 4u * LAYERS_TOTAL;
-const N_BATCHES: u32 = 16u;
+// STATE_LEN, N_BATCHES, WORKGROUP_SIZE, FLAG_STATS, FLAG_CHECK, STATUS_DIVERGED, STATUS_POISONED
+// and WITH_AVERAGING come from the header (gpu_layout.rs, stats.rs, gpu.rs): one Rust source each.
 /// Steps between divergence checks (src/engine/cpu.rs CHECK_EVERY).
 const CHECK_EVERY: u32 = 256u;
 /// src/engine/cpu.rs RUNAWAY_DISPLACEMENT (m) and the feed bound of has_diverged.
 const RUNAWAY_DISPLACEMENT = 1.0;
 const FEED_BOUND = 1e3;
 
-const FLAG_STATS: u32 = 1u;
-const FLAG_CHECK: u32 = 2u;
-const STATUS_DIVERGED: u32 = 1u;
 
 // Generalised coordinates q = (x, y, α, φ, f1, f2) (src/model/body.rs).
 const X: u32 = 0u;
@@ -143,9 +140,10 @@ struct GpuStats {
 
 @group(0) @binding(0) var<uniform> run: GpuRun;
 @group(0) @binding(1) var<storage, read> params: array<GpuParams>;
-// Structure of arrays: element e (0..STATE_LEN, the order of the CPU's `flatten`: q, v, η, η̇,
-// ξ, ξ̇, reaction) of instance i lives at e * run.n_instances + i, so neighbouring invocations touch
-// neighbouring words.
+// Structure of arrays: element e (0..STATE_LEN: q, v, η, η̇, ξ̇, reaction, the order of the CPU's
+// `flatten` without ξ, which no output reads and the kernel therefore does not integrate;
+// gpu_layout::state_len) of instance i lives at e * run.n_instances + i, so neighbouring
+// invocations touch neighbouring words.
 @group(0) @binding(2) var<storage, read_write> state: array<real>;
 @group(0) @binding(3) var<storage, read_write> stats: array<GpuStats>;
 // Instances of this buffer set still settling or averaging at the end of the dispatch (the host
@@ -158,7 +156,6 @@ var<private> q: array<real, 6>;
 var<private> v: array<real, 6>;
 var<private> eta: array<real, LAYERS_TOTAL>;
 var<private> eta_dot: array<real, LAYERS_TOTAL>;
-var<private> xi: array<real, LAYERS_TOTAL>;
 var<private> xi_dot: array<real, LAYERS_TOTAL>;
 // FeedState::reaction: the feed's reaction on (x, y, α) over the last implicit step.
 var<private> reaction: array<real, 3>;
@@ -684,7 +681,6 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
                 eta_dot[i] += dt * (-p.gravity) + dt_over_m * (col_normal[j] - f_above);
                 xi_dot[i] += dt_over_m * (col_tangential[j] - t_above);
                 eta[i] += eta_dot[i] * dt;
-                xi[i] += xi_dot[i] * dt;
             }
         }
         r[0] -= col_tangential[0];
@@ -748,7 +744,6 @@ fn conveyor_step_symplectic_euler(dt: real) {
             eta_dot[i] += eta_acc[i] * dt;
             eta[i] += eta_dot[i] * dt;
             xi_dot[i] += xi_acc[i] * dt;
-            xi[i] += xi_dot[i] * dt;
         }
     }
 }
@@ -783,7 +778,24 @@ fn trough_at(a: array<real, 6>, dt: real) -> TroughSurface {
 
 /// Conveyor::step_implicit with coupled = false (Scheme::Implicit) and a constant ω_ss: the
 /// trial pass predicts the trough with the previous step's reaction and changes nothing, the
-/// last of IMPLICIT_PASSES passes commits with the trial's reaction.
+/// trial pass predicts the trough with the previous reaction, the committing pass with the
+/// trial's (or the trial's own trough when that moved the prediction by at most
+/// IMPLICIT_SKIP_TOLERANCE).
+/// Conveyor::surface_velocity_change: the largest change of the trough surface's velocity
+/// under any column between two predictions.
+fn surface_velocity_change(a: TroughSurface, b: TroughSurface) -> real {
+    let dvy = b.vy - a.vy;
+    let dva = b.valpha - a.valpha;
+    let dvx = b.vx - a.vx;
+    var change: real = 0.0;
+    for (var k = 0u; k < N_COLUMNS; k++) {
+        // Params::column_arm.
+        let arm = (real(k) - p.arm_centre) * p.column_spacing;
+        change = max(change, abs(dvy + arm * dva));
+    }
+    return max(change, abs(dvx - p.trough_height * dva));
+}
+
 fn conveyor_step_implicit(dt: real) {
     let sc = real_sin_cos(q[PHI]);
     let phi_sin = sc.x;
@@ -795,11 +807,16 @@ fn conveyor_step_implicit(dt: real) {
     }
     var rf = array<real, 3>(0.0, 0.0, 0.0);
     if p.has_feed != 0u {
-        var guess = reaction;
-        for (var t = 0u; t + 1u < IMPLICIT_PASSES; t++) {
-            guess = feed_implicit_step(trough_at(implicit_body_acc(base, guess, phi_sin, phi_cos, torque), dt), dt, false);
+        // The trial pass with the previous step's reaction; when its own reaction moves the
+        // trough prediction by at most IMPLICIT_SKIP_TOLERANCE under every column the CPU commits
+        // the trial's forces, which is what a committing pass at the trial's trough computes.
+        let predicted = trough_at(implicit_body_acc(base, reaction, phi_sin, phi_cos, torque), dt);
+        let trial = feed_implicit_step(predicted, dt, false);
+        var commit_at = trough_at(implicit_body_acc(base, trial, phi_sin, phi_cos, torque), dt);
+        if surface_velocity_change(predicted, commit_at) <= IMPLICIT_SKIP_TOLERANCE {
+            commit_at = predicted;
         }
-        rf = feed_implicit_step(trough_at(implicit_body_acc(base, guess, phi_sin, phi_cos, torque), dt), dt, true);
+        rf = feed_implicit_step(commit_at, dt, true);
         reaction = rf;
     }
     acc_body = implicit_body_acc(base, rf, phi_sin, phi_cos, torque);
@@ -836,7 +853,6 @@ fn conveyor_step_prescribed(dt: real) {
                 eta_dot[i] += eta_acc[i] * dt;
                 eta[i] += eta_dot[i] * dt;
                 xi_dot[i] += xi_acc[i] * dt;
-                xi[i] += xi_dot[i] * dt;
             }
         }
     }
@@ -998,11 +1014,10 @@ fn load_state(idx: u32) {
     for (var i = 0u; i < LAYERS_TOTAL; i++) {
         eta[i] = state[(12u + i) * n + idx];
         eta_dot[i] = state[(12u + LAYERS_TOTAL + i) * n + idx];
-        xi[i] = state[(12u + 2u * LAYERS_TOTAL + i) * n + idx];
-        xi_dot[i] = state[(12u + 3u * LAYERS_TOTAL + i) * n + idx];
+        xi_dot[i] = state[(12u + 2u * LAYERS_TOTAL + i) * n + idx];
     }
     for (var r = 0u; r < 3u; r++) {
-        reaction[r] = state[(12u + 4u * LAYERS_TOTAL + r) * n + idx];
+        reaction[r] = state[(12u + 3u * LAYERS_TOTAL + r) * n + idx];
     }
 }
 
@@ -1015,19 +1030,18 @@ fn store_state(idx: u32) {
     for (var i = 0u; i < LAYERS_TOTAL; i++) {
         state[(12u + i) * n + idx] = eta[i];
         state[(12u + LAYERS_TOTAL + i) * n + idx] = eta_dot[i];
-        state[(12u + 2u * LAYERS_TOTAL + i) * n + idx] = xi[i];
-        state[(12u + 3u * LAYERS_TOTAL + i) * n + idx] = xi_dot[i];
+        state[(12u + 2u * LAYERS_TOTAL + i) * n + idx] = xi_dot[i];
     }
     for (var r = 0u; r < 3u; r++) {
-        state[(12u + 4u * LAYERS_TOTAL + r) * n + idx] = reaction[r];
+        state[(12u + 3u * LAYERS_TOTAL + r) * n + idx] = reaction[r];
     }
 }
 
 /// Advances instance gid.x + gid.y · (64 · num_workgroups.x) by run.step_count steps (a 2-D
 /// grid covers batches beyond 65535 workgroups). Diverged instances are frozen.
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * 64u;
+    let idx = gid.x + gid.y * nwg.x * WORKGROUP_SIZE;
     if idx >= run.n_instances {
         return;
     }
@@ -1054,8 +1068,15 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             settle_end = st.settle_end;
         }
         if collect && step > settle_end {
-            stats_push();
-            finished = st.count >= run.window_steps;
+            // The settle pipeline (WITH_AVERAGING = false) is only dispatched over settling
+            // steps; reaching an averaging step in it poisons the instance instead of skipping.
+            if WITH_AVERAGING {
+                stats_push();
+                finished = st.count >= run.window_steps;
+            } else {
+                st.status = STATUS_POISONED;
+                break;
+            }
         } else if detect && settle_push() && step < settle_end {
             st.settle_end = step;
         }

@@ -176,7 +176,15 @@ fn gpu_measure(
     let mut first: Option<(Instant, u64)> = None;
     let mut last: Option<(Instant, u64)> = None;
     let started = Instant::now();
+    // The settle phase's one averaging step runs in a dispatch of its own: it is left out.
+    let upto = match phase {
+        Phase::Settle => t.settle_steps(),
+        Phase::Average => total,
+    };
     g.run_protocol(&inst, &t, precision, &mut |done, _| {
+        if done > upto {
+            return;
+        }
         let now = (Instant::now(), done);
         if first.is_none() {
             first = Some(now);

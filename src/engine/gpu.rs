@@ -9,14 +9,14 @@
 use super::cpu::Timing;
 use super::gpu_layout::{
     self, scheme_code, state_len, FLAG_CHECK, FLAG_STATS, SCHEME_EXPLICIT, SCHEME_IMPLICIT,
-    STATUS_DIVERGED,
+    STATUS_DIVERGED, STATUS_OK, STATUS_POISONED,
 };
 use super::stats::{SettleTolerance, Stats, StatsAccumulator, SteadyTolerance, N_BATCHES};
 use super::wgsl_unroll::unroll;
 use crate::linear::warm_start::{initial_state, Start};
 use crate::model::body::BodyState;
 use crate::model::column_solve::{max_passes, FALLBACK_SWEEPS};
-use crate::model::conveyor::IMPLICIT_PASSES;
+use crate::model::conveyor::{IMPLICIT_PASSES, IMPLICIT_SKIP_TOLERANCE};
 use crate::model::feed::FeedState;
 use crate::model::feed::RATE_GUESS_TOLERANCE;
 use crate::model::{Params, Scheme, State};
@@ -119,6 +119,14 @@ pub fn shader_source(precision: Precision, columns: u32, layers: u32) -> String 
     shader_source_with(precision, columns, layers, true)
 }
 
+/// Which kernel of a precision and feed shape: unrolled or loop form, and with the averaging
+/// statistics or without (the settle pipeline, dispatched only over settling steps).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct KernelForm {
+    pub unrolled: bool,
+    pub averaging: bool,
+}
+
 /// [`shader_source`] with the counted loops unrolled (`engine::wgsl_unroll`: what a hardware
 /// adapter gets, so that the instance's arrays stay in registers) or left as loops (what a
 /// software adapter gets: llvmpipe unrolls them itself, and its per-invocation loop limit cuts
@@ -129,6 +137,25 @@ pub fn shader_source_with(
     layers: u32,
     unrolled: bool,
 ) -> String {
+    shader_source_form(
+        precision,
+        columns,
+        layers,
+        KernelForm {
+            unrolled,
+            averaging: true,
+        },
+    )
+}
+
+/// [`shader_source_with`] for any [`KernelForm`].
+pub fn shader_source_form(
+    precision: Precision,
+    columns: u32,
+    layers: u32,
+    form: KernelForm,
+) -> String {
+    let unrolled = form.unrolled;
     let prelude = match precision {
         Precision::F32 => PRELUDE_F32,
         Precision::F64 => PRELUDE_F64,
@@ -149,10 +176,16 @@ pub fn shader_source_with(
          const N_COLUMNS: u32 = {columns}u;\nconst N_LAYERS: u32 = {layers}u;\n\
          const SCHEME_IMPLICIT: u32 = {SCHEME_IMPLICIT}u;\nconst SCHEME_EXPLICIT: u32 = {SCHEME_EXPLICIT}u;\n\
          const COLUMN_MAX_PASSES: u32 = {}u;\nconst FALLBACK_SWEEPS: u32 = {FALLBACK_SWEEPS}u;\n\
-         const RATE_GUESS_TOLERANCE = {RATE_GUESS_TOLERANCE:e};\nconst IMPLICIT_PASSES: u32 = {IMPLICIT_PASSES}u;\n\n\
+         const RATE_GUESS_TOLERANCE = {RATE_GUESS_TOLERANCE:e};\nconst IMPLICIT_PASSES: u32 = {IMPLICIT_PASSES}u;\nconst IMPLICIT_SKIP_TOLERANCE = {IMPLICIT_SKIP_TOLERANCE:e};\n\
+         const STATE_LEN: u32 = {}u;\nconst N_BATCHES: u32 = {N_BATCHES}u;\nconst WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;\n\
+         const FLAG_STATS: u32 = {FLAG_STATS}u;\nconst FLAG_CHECK: u32 = {FLAG_CHECK}u;\n\
+         const STATUS_DIVERGED: u32 = {STATUS_DIVERGED}u;\nconst STATUS_POISONED: u32 = {STATUS_POISONED}u;\n\
+         const WITH_AVERAGING: bool = {};\n\n\
          {prelude}\n{kernel}",
         precision.name(),
         max_passes(layers as usize),
+        state_len((columns * layers) as usize),
+        form.averaging,
     )
 }
 
@@ -382,7 +415,7 @@ pub struct GpuEngine {
     f64_supported: bool,
     bind_group_layout: wgpu::BindGroupLayout,
     pipeline_layout: wgpu::PipelineLayout,
-    pipelines: Mutex<HashMap<(Precision, u32, u32, bool), Arc<wgpu::ComputePipeline>>>,
+    pipelines: Mutex<HashMap<(Precision, u32, u32, KernelForm), Arc<wgpu::ComputePipeline>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
     lost: Arc<Mutex<Option<String>>>,
     /// Set by tests; None: no cap on hardware, SOFTWARE_MAX_STEPS_PER_DISPATCH on software.
@@ -768,12 +801,17 @@ impl GpuEngine {
         precision: Precision,
         columns: u32,
         layers: u32,
+        averaging: bool,
     ) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
-        let key = (precision, columns, layers, self.unrolled);
+        let form = KernelForm {
+            unrolled: self.unrolled,
+            averaging,
+        };
+        let key = (precision, columns, layers, form);
         if let Some(p) = self.pipelines.lock().map_err(|_| poisoned())?.get(&key) {
             return Ok(p.clone());
         }
-        let src = shader_source_with(precision, columns, layers, self.unrolled);
+        let src = shader_source_form(precision, columns, layers, form);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         // Bounds checks stay; wgpu's loop bounding (an extra counter and exit in every loop) is
         // left out: every loop of the kernel has a constant or uniform trip bound.
@@ -886,7 +924,8 @@ impl GpuEngine {
         }
         let (columns, layers) = batch_shape(instances)?;
         let layers_total = (columns * layers) as usize;
-        let pipeline = self.pipeline(V::PRECISION, columns, layers)?;
+        let pipeline = self.pipeline(V::PRECISION, columns, layers, true)?;
+        let settle_pipeline = self.pipeline(V::PRECISION, columns, layers, false)?;
         self.check_device()?;
 
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
@@ -940,7 +979,14 @@ impl GpuEngine {
         let mut last_done = Instant::now();
         loop {
             while submitted < total && in_flight.len() < IN_FLIGHT {
-                let count = k.min(total - submitted);
+                let mut count = k.min(total - submitted);
+                // Without detection the settling steps are known: they run on the settle
+                // pipeline (no statistics code), and a dispatch ends where averaging begins.
+                let settling = plan.flags & FLAG_STATS == 0
+                    || (plan.settle_window == 0 && submitted < plan.n_settle);
+                if plan.flags & FLAG_STATS != 0 && settling {
+                    count = count.min(plan.n_settle - submitted);
+                }
                 if detect {
                     self.queue
                         .write_buffer(&unfinished, 0, bytemuck::bytes_of(&0u32));
@@ -962,7 +1008,11 @@ impl GpuEngine {
                         label: Some("vibromap steps"),
                         timestamp_writes: None,
                     });
-                    pass.set_pipeline(&pipeline);
+                    pass.set_pipeline(if settling {
+                        &settle_pipeline
+                    } else {
+                        &pipeline
+                    });
                     for c in &chunks {
                         let (x, y) = self.grid(c.n);
                         pass.set_bind_group(0, &c.bind_group, &[]);
@@ -1034,6 +1084,15 @@ impl GpuEngine {
             ))));
         }
         self.check_device()?;
+        if let Some(i) = stats
+            .iter()
+            .position(|s| ![STATUS_OK, STATUS_DIVERGED].contains(&V::status(s)))
+        {
+            return Err(GpuError::Device(format!(
+                "instance {i} came back with status {} (STATUS_POISONED = {STATUS_POISONED}: the settle pipeline reached an averaging step); this is a vibromap bug, the results are refused",
+                V::status(&stats[i])
+            )));
+        }
         if let Some(i) = stats.iter().position(V::loop_cut) {
             return Err(GpuError::Device(format!(
                 "{} cut the kernel's loops short (instance {i}): its per-invocation loop limit was reached; lower the steps per dispatch (GpuEngine::set_max_steps_per_dispatch)",
@@ -1067,7 +1126,7 @@ impl GpuEngine {
         let mut state = vec![V::real(0.0); words * n];
         for (i, inst) in part.iter().enumerate() {
             let s = initial_state(&inst.params, plan.start, inst.omega_ss, inst.phi0);
-            for (e, value) in s.flatten().into_iter().enumerate() {
+            for (e, value) in gpu_layout::kernel_state(&s).into_iter().enumerate() {
                 state[e * n + i] = V::real(value);
             }
         }
@@ -1266,9 +1325,11 @@ fn unflatten_soa(raw: &[f64], n: usize, i: usize, layers_total: usize) -> State 
     let feed = FeedState {
         eta: (0..l).map(|j| at(12 + j)).collect(),
         eta_dot: (0..l).map(|j| at(12 + l + j)).collect(),
-        xi: (0..l).map(|j| at(12 + 2 * l + j)).collect(),
-        xi_dot: (0..l).map(|j| at(12 + 3 * l + j)).collect(),
-        reaction: std::array::from_fn(|r| at(12 + 4 * l + r)),
+        // The kernel does not integrate ξ (gpu_layout::state_len): NaN, so no one mistakes it
+        // for a position.
+        xi: vec![f64::NAN; l],
+        xi_dot: (0..l).map(|j| at(12 + 2 * l + j)).collect(),
+        reaction: std::array::from_fn(|r| at(12 + 3 * l + r)),
     };
     State { body, feed }
 }
@@ -1292,12 +1353,21 @@ mod tests {
         let mut s = c.initial_state(140.0, 1.0);
         s.feed.eta[3] = 0.5;
         s.feed.xi_dot[19] = -2.0;
-        let flat = s.flatten();
+        let flat = gpu_layout::kernel_state(&s);
+        assert_eq!(flat.len(), state_len(20));
         let n = 3;
         let mut raw = vec![0.0; flat.len() * n];
         for (e, v) in flat.iter().enumerate() {
             raw[e * n + 1] = *v;
         }
-        assert_eq!(unflatten_soa(&raw, n, 1, 20), s);
+        let back = unflatten_soa(&raw, n, 1, 20);
+        assert!(back.feed.xi.iter().all(|x| x.is_nan()), "ξ is not carried");
+        let mut expected = s.clone();
+        expected.feed.xi = back.feed.xi.clone();
+        assert_eq!(back.body, expected.body);
+        assert_eq!(back.feed.eta, expected.feed.eta);
+        assert_eq!(back.feed.eta_dot, expected.feed.eta_dot);
+        assert_eq!(back.feed.xi_dot, expected.feed.xi_dot);
+        assert_eq!(back.feed.reaction, expected.feed.reaction);
     }
 }

@@ -16,6 +16,9 @@ use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme};
 pub const STATUS_OK: u32 = 0;
 /// Status word of an instance that left the physical range (see `has_diverged` in the kernel).
 pub const STATUS_DIVERGED: u32 = 1;
+/// Status word of an instance whose run reached code the host said it would not (the settle
+/// pipeline at an averaging step): its result is refused, never used.
+pub const STATUS_POISONED: u32 = 2;
 
 /// `GpuRun::flags`: accumulate statistics after the settling steps.
 pub const FLAG_STATS: u32 = 1;
@@ -37,11 +40,26 @@ pub fn scheme_code(scheme: Scheme) -> Option<u32> {
     }
 }
 
-/// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ, ξ̇
-/// of every layer, then the feed's last reaction on (x, y, α) (the order of the CPU
-/// integrator's `flatten`).
+/// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ̇
+/// of every layer, then the feed's last reaction on (x, y, α): the order of the CPU
+/// integrator's `flatten` without the layers' horizontal positions ξ, which no output reads
+/// (velocities, amplitudes and forces do not depend on them), so the kernel neither integrates,
+/// loads nor stores them.
 pub fn state_len(layers_total: usize) -> usize {
-    15 + 4 * layers_total
+    15 + 3 * layers_total
+}
+
+/// A state as the kernel holds it ([`state_len`] reals: `State::flatten` without ξ).
+pub fn kernel_state(s: &crate::model::State) -> Vec<f64> {
+    let f = &s.feed;
+    let mut y = Vec::with_capacity(state_len(f.eta.len()));
+    y.extend_from_slice(&s.body.q);
+    y.extend_from_slice(&s.body.v);
+    y.extend_from_slice(&f.eta);
+    y.extend_from_slice(&f.eta_dot);
+    y.extend_from_slice(&f.xi_dot);
+    y.extend_from_slice(&f.reaction);
+    y
 }
 
 /// Defines a `#[repr(C)]` Pod struct and the list of its fields with their byte offsets.
