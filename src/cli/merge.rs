@@ -211,6 +211,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         shard: None,
         sessions: Vec::new(),
         shards: records,
+        adapter: None,
     };
     let cannot = |e: anyhow::Error| {
         usage(format!(

@@ -7,6 +7,7 @@ use super::journal::{FileSum, OutputSum, Session};
 use super::run::EngineInfo;
 use super::shard::ShardSpec;
 use super::Study;
+use crate::engine::gpu::AdapterInfo;
 use crate::output::fs::write_atomic;
 use crate::output::own;
 use crate::output::results::{combine_points, csv_bytes, ResultRow};
@@ -43,6 +44,10 @@ pub struct Manifest {
     /// Set by `vibromap merge`: the shards combined.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shards: Vec<ShardRecord>,
+    /// The GPU adapter (name, driver, device type) the last invocation ran on; absent for a run
+    /// on the CPU and for a merge (each shard's sessions name their engines).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adapter: Option<AdapterInfo>,
 }
 
 /// One shard as the merged manifest records it.
@@ -62,6 +67,8 @@ pub struct RunRecord {
     pub shard: Option<ShardSpec>,
     pub sessions: Vec<Session>,
     pub shards: Vec<ShardRecord>,
+    /// The GPU adapter that computed this invocation's chunks, if any.
+    pub adapter: Option<AdapterInfo>,
 }
 
 impl Manifest {
@@ -150,6 +157,7 @@ pub fn write_outputs(
         shard: record.shard,
         sessions: record.sessions,
         shards: record.shards,
+        adapter: record.adapter,
     };
     let manifest = serde_json::to_string_pretty(&manifest)?;
     write_atomic(&dir.join(MANIFEST_FILE), manifest.as_bytes())?;
@@ -168,6 +176,10 @@ mod tests {
 
     /// What `write_outputs` writes is read back typed, and writing the value read gives the same
     /// bytes: the schema has one definition for both directions.
+    fn text_of(d: &Path) -> String {
+        std::fs::read_to_string(d.join(MANIFEST_FILE)).unwrap()
+    }
+
     #[test]
     fn a_written_manifest_reads_back_typed_and_writes_the_same_bytes() {
         let d = tempfile::tempdir().unwrap();
@@ -199,6 +211,7 @@ mod tests {
             shard: Some(ShardSpec { k: 1, n: 1 }),
             sessions: vec![session],
             shards: Vec::new(),
+            adapter: None,
         };
         let (files, _, sums) = write_outputs(d.path(), &study, &rows, record, &|| false).unwrap();
         assert_eq!(files, ["results.csv", "manifest.json"]);
@@ -209,6 +222,10 @@ mod tests {
         assert_eq!(m.status_counts.get("diverged"), Some(&(rows.len() - 1)));
         assert_eq!(m.status_counts.get("ok"), Some(&1));
         assert_eq!(m.sessions[0].started_unix_s, 7);
+        assert_eq!(m.adapter, None);
+        let v: serde_json::Value = serde_json::from_str(&text_of(d.path())).unwrap();
+        assert!(v.get("adapter").is_none(), "no top-level adapter key for a CPU run");
+        assert_eq!(v["engine"]["adapter"], "test");
         let text = std::fs::read_to_string(d.path().join(MANIFEST_FILE)).unwrap();
         assert_eq!(serde_json::to_string_pretty(&m).unwrap(), text);
         assert_eq!(sums.last().unwrap().sum, FileSum::of(text.as_bytes()));

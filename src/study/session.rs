@@ -139,6 +139,10 @@ impl Run {
         let Run { study, shard, info, mut journal, dir, mine, engine, mut session } = self;
         let out = dir.path.clone();
         let saved = |j: &Journal| (j.instances_done(), j.instances);
+        let adapter = match &engine {
+            Engine::Gpu(g) => Some(g.adapter_info()),
+            Engine::Cpu => None,
+        };
         let missing = journal.missing_chunks();
         if !missing.is_empty() {
             let jobs: Vec<ChunkJob> = missing
@@ -220,6 +224,7 @@ impl Run {
             shard,
             sessions: journal.sessions.clone(),
             shards: Vec::new(),
+            adapter,
         };
         // A signal during the final write phase stops it between two files (each written
         // atomically) and leaves the journal without `results`: a resume writes the outputs
