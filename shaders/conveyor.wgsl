@@ -9,7 +9,7 @@
 //     the scheme codes SCHEME_IMPLICIT / SCHEME_EXPLICIT (src/engine/gpu_layout.rs) and the
 //     constants of the implicit step taken from the Rust model: COLUMN_MAX_PASSES
 //     (column_solve::max_passes(N_LAYERS)), FALLBACK_SWEEPS, RATE_GUESS_TOLERANCE (feed.rs) and
-//     IMPLICIT_PASSES (conveyor.rs);
+//     IMPLICIT_PASSES and IMPLICIT_SKIP_TOLERANCE (conveyor.rs);
 //   * a precision prelude (shaders/real_f32.wgsl or shaders/real_f64.wgsl) that defines
 //     `alias real = f32|f64;`, TAU, REAL_EPSILON, REAL_UNBOUNDED, real_sin_cos, real_pow and
 //     real_is_finite.
@@ -776,11 +776,6 @@ fn trough_at(a: array<real, 6>, dt: real) -> TroughSurface {
     return TroughSurface(q[Y], v[Y] + a[Y] * dt, q[ALPHA], v[ALPHA] + a[ALPHA] * dt, v[X] + a[X] * dt);
 }
 
-/// Conveyor::step_implicit with coupled = false (Scheme::Implicit) and a constant ω_ss: the
-/// trial pass predicts the trough with the previous step's reaction and changes nothing, the
-/// trial pass predicts the trough with the previous reaction, the committing pass with the
-/// trial's (or the trial's own trough when that moved the prediction by at most
-/// IMPLICIT_SKIP_TOLERANCE).
 /// Conveyor::surface_velocity_change: the largest change of the trough surface's velocity
 /// under any column between two predictions.
 fn surface_velocity_change(a: TroughSurface, b: TroughSurface) -> real {
@@ -796,6 +791,11 @@ fn surface_velocity_change(a: TroughSurface, b: TroughSurface) -> real {
     return max(change, abs(dvx - p.trough_height * dva));
 }
 
+/// Conveyor::step_implicit with coupled = false (Scheme::Implicit) and a constant ω_ss: the
+/// trial pass predicts the trough with the previous step's reaction and changes nothing; the
+/// committing pass solves at the trough predicted with the trial's reaction, or at the trial's
+/// own trough when that prediction moved by at most IMPLICIT_SKIP_TOLERANCE (the CPU then
+/// commits the trial's forces, which is the same computation).
 fn conveyor_step_implicit(dt: real) {
     let sc = real_sin_cos(q[PHI]);
     let phi_sin = sc.x;

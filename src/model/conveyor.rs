@@ -110,6 +110,10 @@ pub struct Conveyor {
     pub restitution: f64,
     /// The trough's motion under `DriveKind::Prescribed` (unused by the other drives).
     pub vibration: Vibration,
+    /// IMPLICIT_SKIP_TOLERANCE; a negative value makes Scheme::Implicit take both passes in
+    /// every step (0 gives the same results: it skips only where the second pass would repeat
+    /// the first exactly).
+    pub skip_tolerance: f64,
 }
 
 impl Conveyor {
@@ -121,6 +125,7 @@ impl Conveyor {
             drive: p.motor.drive,
             restitution: p.feed.restitution,
             vibration: Vibration::new(p),
+            skip_tolerance: IMPLICIT_SKIP_TOLERANCE,
         }
     }
 
@@ -298,46 +303,77 @@ impl Conveyor {
                 valpha: b.v[ALPHA] + a[ALPHA] * dt,
                 vx: b.v[X] + a[X] * dt,
             };
-            // Trial passes predict the trough with the latest reaction and change nothing; the
-            // last pass commits. Two passes in all (Implicit) leave < 0.05 % of the fully
-            // coupled answer (docs/MODEL-NOTES.md).
-            let trials = if coupled {
-                COUPLING_ITERATIONS
-            } else {
-                IMPLICIT_PASSES - 1
-            };
-            let mut guess = s.feed.reaction;
-            for _ in 0..trials {
-                let trial = self.feed.implicit_step(
-                    &mut s.feed,
-                    trough_at(&body_acc(guess)),
-                    dt,
-                    &mut acc.column,
-                    false,
-                );
-                let converged = coupled && {
+            if coupled {
+                // Trial passes predict the trough with the latest reaction and change nothing,
+                // to the fixed point; the last pass commits.
+                let mut guess = s.feed.reaction;
+                for _ in 0..COUPLING_ITERATIONS {
+                    let trial = self.feed.implicit_step(
+                        &mut s.feed,
+                        trough_at(&body_acc(guess)),
+                        dt,
+                        &mut acc.column,
+                        false,
+                    );
                     let change = (0..3)
                         .map(|i| (trial[i] - guess[i]).abs())
                         .fold(0.0, f64::max);
                     let size = trial.iter().map(|r| r.abs()).fold(1.0, f64::max);
-                    change <= 1e-12 * size
-                };
-                guess = trial;
-                if converged {
-                    break;
+                    guess = trial;
+                    if change <= 1e-12 * size {
+                        break;
+                    }
+                }
+                reaction = self.feed.implicit_step(
+                    &mut s.feed,
+                    trough_at(&body_acc(guess)),
+                    dt,
+                    &mut acc.column,
+                    true,
+                );
+            } else {
+                // The trial pass predicts the trough with the previous step's reaction. If its
+                // own reaction moves that prediction by at most `skip_tolerance` under every
+                // column, its forces are committed as they are (a column solve at a trough
+                // velocity within the tolerance of the corrected one); otherwise a second pass
+                // solves at the corrected prediction and commits (docs/MODEL-NOTES.md).
+                let predicted = trough_at(&body_acc(s.feed.reaction));
+                let trial =
+                    self.feed
+                        .implicit_step(&mut s.feed, predicted, dt, &mut acc.column, false);
+                let corrected = trough_at(&body_acc(trial));
+                if self.surface_velocity_change(&predicted, &corrected) <= self.skip_tolerance {
+                    self.feed.commit_trial(&mut s.feed, dt, &acc.column);
+                    reaction = trial;
+                    acc.column.trials_committed += 1;
+                } else {
+                    reaction = self.feed.implicit_step(
+                        &mut s.feed,
+                        corrected,
+                        dt,
+                        &mut acc.column,
+                        true,
+                    );
                 }
             }
-            reaction = self.feed.implicit_step(
-                &mut s.feed,
-                trough_at(&body_acc(guess)),
-                dt,
-                &mut acc.column,
-                true,
-            );
             s.feed.reaction = reaction;
         }
         acc.body = body_acc(reaction);
         self.advance_body(&mut s.body, &acc.body, dt, input);
+    }
+
+    /// The largest change of the trough surface's velocity under any column between two
+    /// predictions: |Δv_y + s_k Δα̇| over the column arms s_k, and |Δv_x − h Δα̇|.
+    #[inline]
+    fn surface_velocity_change(&self, a: &TroughSurface, b: &TroughSurface) -> f64 {
+        let (dvy, dva, dvx) = (b.vy - a.vy, b.valpha - a.valpha, b.vx - a.vx);
+        let normal = self
+            .feed
+            .arms
+            .iter()
+            .map(|&arm| (dvy + arm * dva).abs())
+            .fold(0.0, f64::max);
+        normal.max((dvx - self.feed.trough_height * dva).abs())
     }
 
     /// One step under the prescribed trough vibration (docs/MODEL-NOTES.md): the phase advances
@@ -455,9 +491,14 @@ fn add_reaction(gen_force: &mut [f64; 6], reaction: [f64; 3]) {
 /// Largest number of body–feed fixed-point iterations of Scheme::ImplicitCoupled.
 const COUPLING_ITERATIONS: usize = 50;
 
-/// Column solves per step of Scheme::Implicit: one trial with the previous step's reaction,
-/// one with the trial's (the first two iterations of the coupled fixed point).
+/// Column solves per step of Scheme::Implicit at most: one trial with the previous step's
+/// reaction, one with the trial's (the first two iterations of the coupled fixed point) when
+/// the trial's own reaction moves the trough prediction by more than IMPLICIT_SKIP_TOLERANCE.
 pub const IMPLICIT_PASSES: usize = 2;
+
+/// Largest change of the trough surface's predicted velocity (m/s) under any column for which
+/// Scheme::Implicit commits its trial pass instead of solving again (docs/MODEL-NOTES.md).
+pub const IMPLICIT_SKIP_TOLERANCE: f64 = 1e-6;
 
 fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
@@ -504,4 +545,53 @@ fn derivative(s: &State, acc: &Accelerations, has_feed: bool) -> Vec<f64> {
     // The implicit step's reaction is no state of the explicit schemes.
     d.extend_from_slice(&[0.0; 3]);
     d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linear::warm_start::{initial_state, Start};
+
+    /// Steps of Scheme::Implicit from the warm start at an operating point; returns the state and
+    /// how many steps committed their trial pass.
+    fn run(c: &Conveyor, p: &Params, steps: usize) -> (State, u64) {
+        let mut s = initial_state(p, Start::Warm, 133.2, 0.3);
+        let mut scratch = c.scratch();
+        for _ in 0..steps {
+            c.step(Scheme::Implicit, &mut s, &mut scratch, 3.2e-5, DriveInput::constant(133.2));
+        }
+        (s, scratch.column.trials_committed)
+    }
+
+    #[test]
+    fn the_second_pass_runs_where_the_reaction_jumps_and_only_there() {
+        let mut p = Params::default();
+        p.feed.mass = 20.0;
+        let c = Conveyor::new(&p);
+        let steps = 5000;
+        let (_, committed) = run(&c, &p, steps);
+        let fraction = committed as f64 / steps as f64;
+        assert!(
+            (0.8..1.0).contains(&fraction),
+            "{committed} of {steps} steps took one pass"
+        );
+        let mut always_two = c.clone();
+        always_two.skip_tolerance = -1.0;
+        let (two, none) = run(&always_two, &p, steps);
+        assert_eq!(none, 0, "a negative skip_tolerance always takes the second pass");
+        // Where the trial moves the prediction by exactly nothing (the feed in flight), its commit
+        // is the second pass's computation: skip_tolerance = 0 changes nothing, bit for bit.
+        let mut exact = c.clone();
+        exact.skip_tolerance = 0.0;
+        let (zero, some) = run(&exact, &p, steps);
+        assert!(some > 0);
+        assert_eq!(zero, two);
+        // Over 0.16 s the one-pass commits leave the state within the size of their tolerance
+        // (1e-6 m/s per step) of the two-pass trajectory, far from chaos' amplification.
+        let (one, _) = run(&c, &p, steps);
+        let dv = (0..6)
+            .map(|i| (one.body.v[i] - two.body.v[i]).abs())
+            .fold(0.0, f64::max);
+        assert!(dv > 0.0 && dv < 1e-3, "body velocities differ by {dv}");
+    }
 }

@@ -202,6 +202,11 @@ pub struct ColumnWork {
     work: Vec<f64>,
     /// Totals since creation.
     pub counts: SolveCounts,
+    /// Steps of Scheme::Implicit whose trial pass was committed (one pass instead of two).
+    pub trials_committed: u64,
+    /// Every column's interface forces of the last trial pass (normal then tangential, column
+    /// by column), for [`FeedConsts::commit_trial`].
+    trial_forces: Vec<f64>,
 }
 
 /// Which of a column's two problems a solve is for.
@@ -229,6 +234,8 @@ impl ColumnWork {
             set: vec![0; layers],
             work: vec![0.0; 2 * layers],
             counts: SolveCounts::default(),
+            trials_committed: 0,
+            trial_forces: Vec::new(),
         }
     }
 
@@ -303,7 +310,6 @@ impl FeedConsts {
         let n = self.layers;
         let m = self.layer_mass;
         let m_over_dt = m / dt;
-        let dt_over_m = dt / m;
         let surface_xi_dot = trough.vx - self.trough_height * trough.valpha;
         let mut reaction = [0.0; 3];
         // The implicit dashpot adds m/(c dt) to the diagonal (see docs/MODEL-NOTES.md).
@@ -397,28 +403,62 @@ impl FeedConsts {
             w.solve(ColumnProblem::Tangential);
             let (normal, tangential) = (&w.normal[..n], &w.tangential[..n]);
             if commit {
-                // New velocities from the interface forces, positions from the new velocities.
-                let eta = &mut s.eta[column.clone()];
-                let eta_dot = &mut s.eta_dot[column.clone()];
-                let xi = &mut s.xi[column.clone()];
-                let xi_dot = &mut s.xi_dot[column.clone()];
-                for j in 0..n {
-                    let (f_above, t_above) = if j + 1 < n {
-                        (normal[j + 1], tangential[j + 1])
-                    } else {
-                        (0.0, 0.0)
-                    };
-                    eta_dot[j] += dt * (-self.gravity) + dt_over_m * (normal[j] - f_above);
-                    xi_dot[j] += dt_over_m * (tangential[j] - t_above);
-                    eta[j] += eta_dot[j] * dt;
-                    xi[j] += xi_dot[j] * dt;
+                self.apply_column_forces(s, k, normal, tangential, dt);
+            } else {
+                if w.trial_forces.len() != 2 * self.layers_total() {
+                    w.trial_forces.resize(2 * self.layers_total(), 0.0);
                 }
+                let stored = &mut w.trial_forces[2 * k * n..2 * (k + 1) * n];
+                stored[..n].copy_from_slice(normal);
+                stored[n..].copy_from_slice(tangential);
             }
             reaction[0] -= tangential[0];
             reaction[1] -= normal[0];
             reaction[2] += self.trough_height * tangential[0] - arm * normal[0];
         }
         reaction
+    }
+
+    /// Commit the forces of the last trial pass ([`FeedConsts::implicit_step`] with `commit`
+    /// false): the state becomes exactly what a committing pass at that pass's trough would have
+    /// made of it.
+    pub fn commit_trial(&self, s: &mut FeedState, dt: f64, w: &ColumnWork) {
+        let n = self.layers;
+        for k in 0..self.arms.len() {
+            let stored = &w.trial_forces[2 * k * n..2 * (k + 1) * n];
+            self.apply_column_forces(s, k, &stored[..n], &stored[n..], dt);
+        }
+    }
+
+    /// New velocities of column k from its interface forces, positions from the new velocities.
+    #[inline]
+    fn apply_column_forces(
+        &self,
+        s: &mut FeedState,
+        k: usize,
+        normal: &[f64],
+        tangential: &[f64],
+        dt: f64,
+    ) {
+        let n = self.layers;
+        let dt_over_m = dt / self.layer_mass;
+        let column = k * n..(k + 1) * n;
+        let eta = &mut s.eta[column.clone()];
+        let eta_dot = &mut s.eta_dot[column.clone()];
+        let xi = &mut s.xi[column.clone()];
+        let xi_dot = &mut s.xi_dot[column];
+        let (normal, tangential) = (&normal[..n], &tangential[..n]);
+        for j in 0..n {
+            let (f_above, t_above) = if j + 1 < n {
+                (normal[j + 1], tangential[j + 1])
+            } else {
+                (0.0, 0.0)
+            };
+            eta_dot[j] += dt * (-self.gravity) + dt_over_m * (normal[j] - f_above);
+            xi_dot[j] += dt_over_m * (tangential[j] - t_above);
+            eta[j] += eta_dot[j] * dt;
+            xi[j] += xi_dot[j] * dt;
+        }
     }
 }
 
@@ -465,6 +505,36 @@ mod tests {
             alpha: 0.0,
             valpha: 0.0,
             vx,
+        }
+    }
+
+    /// Committing a trial pass's forces is exactly a committing pass at the trial's trough.
+    #[test]
+    fn committing_the_trial_equals_a_committing_pass_at_its_trough() {
+        let mut p = Params::default();
+        p.feed.mass = 20.0;
+        let c = FeedConsts::new(&p);
+        let mut rng = Lcg(5);
+        for law in [ContactLaw::Paper, ContactLaw::SpringDashpot] {
+            let mut c = c.clone();
+            c.law = law;
+            for _ in 0..50 {
+                let mut s = FeedState::at_rest(c.layers_total());
+                for i in 0..s.eta.len() {
+                    s.eta[i] = (rng.uniform() - 0.6) * 1e-5 - 1e-5 * (i % c.layers) as f64;
+                    s.eta_dot[i] = (rng.uniform() - 0.5) * 0.2;
+                    s.xi_dot[i] = (rng.uniform() - 0.5) * 0.2;
+                }
+                let t = surface((rng.uniform() - 0.5) * 0.3, (rng.uniform() - 0.5) * 0.3);
+                let mut w = ColumnWork::new(c.layers);
+                let (mut trial, mut direct) = (s.clone(), s.clone());
+                let r_trial = c.implicit_step(&mut trial, t, 3.2e-5, &mut w, false);
+                assert_eq!(trial, s, "a trial pass changes nothing");
+                c.commit_trial(&mut trial, 3.2e-5, &w);
+                let r_direct = c.implicit_step(&mut direct, t, 3.2e-5, &mut w, true);
+                assert_eq!(r_trial, r_direct);
+                assert_eq!(trial, direct, "{law:?}");
+            }
         }
     }
 
