@@ -72,6 +72,24 @@ pub struct RunRecord {
 }
 
 impl Manifest {
+    /// The study recorded in `dir`'s manifest (all `lookup` needs of it: a manifest written by
+    /// hand or by another tool may hold only `study`). `Ok(None)` when there is no manifest.
+    pub fn load_study(dir: &Path) -> Result<Option<Study>, String> {
+        #[derive(Deserialize)]
+        struct StudyOnly {
+            study: Study,
+        }
+        let path = dir.join(MANIFEST_FILE);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+        };
+        serde_json::from_str::<StudyOnly>(&text)
+            .map(|m| Some(m.study))
+            .map_err(|e| format!("{}: `study` is not a study this vibromap reads: {e}", path.display()))
+    }
+
     /// The manifest of `dir` (a study's or a merge's output directory): `Ok(None)` when there is
     /// none, an error naming the file when it cannot be read as one.
     pub fn load(dir: &Path) -> Result<Option<Manifest>, String> {
