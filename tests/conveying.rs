@@ -356,3 +356,16 @@ fn the_conveying_chart_command_writes_both_models_side_by_side() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("`beta_deg`"));
 }
+
+/// The shipped chart file parses and validates (it is a chart file, kept apart from the study
+/// files in studies/charts/).
+#[test]
+fn the_shipped_conveying_chart_file_is_valid() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/charts/conveying-chart.toml");
+    let chart: vibromap::cli::chart::Chart =
+        toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    chart.validate().unwrap();
+    assert_eq!(chart.gammas().len(), 32);
+    assert_eq!(chart.gammas()[0], 0.2);
+    assert_eq!(*chart.gammas().last().unwrap(), 3.3);
+}

@@ -2,7 +2,7 @@
 //! K_v = v / (A ω cos β) over the throw number Γ = A ω² sin β / g for several vibration angles β
 //! and friction coefficients μ — for the layered feed on a prescribed straight-line vibration
 //! (`motor.drive = "prescribed"`) and for the point-mass theory (`crate::conveying_theory`),
-//! side by side. The chart file (studies/conveying-chart.toml) gives the grid; until any
+//! side by side. The chart file (studies/charts/conveying-chart.toml) gives the grid; until any
 //! parameter can be a study axis (issue 11) this command is how the chart is run.
 
 use super::usage;
@@ -21,7 +21,7 @@ use std::time::Instant;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Chart file (TOML): name, omega, gamma = { from, to, steps }, beta_deg, friction, feeds,
-    /// t_settle, t_average (studies/conveying-chart.toml).
+    /// t_settle, t_average (studies/charts/conveying-chart.toml).
     pub chart: PathBuf,
     /// Output directory: conveying_chart.csv, manifest.json, plots/conveying_chart_mu*.svg|png.
     #[arg(long)]

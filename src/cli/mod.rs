@@ -61,7 +61,7 @@ pub enum Command {
     /// cold-start reference, and what the default protocol settles for.
     Settle(settle::Args),
     /// The conveying chart: K_v over the throw number Γ per vibration angle β, for the layered
-    /// feed on a prescribed vibration and for the point-mass theory (studies/conveying-chart.toml).
+    /// feed on a prescribed vibration and for the point-mass theory (studies/charts/conveying-chart.toml).
     ConveyingChart(chart::Args),
 }
 

@@ -550,12 +550,11 @@ fn derivative(s: &State, acc: &Accelerations, has_feed: bool) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::linear::warm_start::{initial_state, Start};
 
-    /// Steps of Scheme::Implicit from the warm start at an operating point; returns the state and
-    /// how many steps committed their trial pass.
-    fn run(c: &Conveyor, p: &Params, steps: usize) -> (State, u64) {
-        let mut s = initial_state(p, Start::Warm, 133.2, 0.3);
+    /// Steps of Scheme::Implicit from rest at an operating point; returns the state and how many
+    /// steps committed their trial pass.
+    fn run(c: &Conveyor, steps: usize) -> (State, u64) {
+        let mut s = c.initial_state(133.2, 0.3);
         let mut scratch = c.scratch();
         for _ in 0..steps {
             c.step(Scheme::Implicit, &mut s, &mut scratch, 3.2e-5, DriveInput::constant(133.2));
@@ -569,7 +568,7 @@ mod tests {
         p.feed.mass = 20.0;
         let c = Conveyor::new(&p);
         let steps = 5000;
-        let (_, committed) = run(&c, &p, steps);
+        let (_, committed) = run(&c, steps);
         let fraction = committed as f64 / steps as f64;
         assert!(
             (0.8..1.0).contains(&fraction),
@@ -577,18 +576,18 @@ mod tests {
         );
         let mut always_two = c.clone();
         always_two.skip_tolerance = -1.0;
-        let (two, none) = run(&always_two, &p, steps);
+        let (two, none) = run(&always_two, steps);
         assert_eq!(none, 0, "a negative skip_tolerance always takes the second pass");
         // Where the trial moves the prediction by exactly nothing (the feed in flight), its commit
         // is the second pass's computation: skip_tolerance = 0 changes nothing, bit for bit.
         let mut exact = c.clone();
         exact.skip_tolerance = 0.0;
-        let (zero, some) = run(&exact, &p, steps);
+        let (zero, some) = run(&exact, steps);
         assert!(some > 0);
         assert_eq!(zero, two);
         // Over 0.16 s the one-pass commits leave the state within the size of their tolerance
         // (1e-6 m/s per step) of the two-pass trajectory, far from chaos' amplification.
-        let (one, _) = run(&c, &p, steps);
+        let (one, _) = run(&c, steps);
         let dv = (0..6)
             .map(|i| (one.body.v[i] - two.body.v[i]).abs())
             .fold(0.0, f64::max);
