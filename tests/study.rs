@@ -286,3 +286,37 @@ fn a_dry_run_sizes_the_study_and_writes_nothing() {
         String::from_utf8_lossy(&shard.stdout)
     );
 }
+
+/// The manifest counts the steps the runs took: with steady-state detection a point stops
+/// settling early, and `instance_steps` is its detected settling plus the averaging window, not
+/// the cap.
+#[test]
+fn the_manifest_counts_the_steps_the_runs_took() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("smooth.toml"),
+        "name = \"smooth\"\nreplicas = 1\nbackend = \"cpu\"\nt_settle = 2.0\nt_average = 0.05\n\
+         settle_window = 0.05\n\n[axes]\nomega = [150.0]\nfeed_mass = [0.0]\n",
+    )
+    .unwrap();
+    let out = vibromap(
+        &["study", "smooth.toml", "--out", "res", "--quiet"],
+        dir.path(),
+        &[],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let res = dir.path().join("res");
+    let mut rdr = csv::Reader::from_path(res.join("results.csv")).unwrap();
+    let headers = rdr.headers().unwrap().clone();
+    let col = headers.iter().position(|h| h == "settle_time").unwrap();
+    let row = rdr.records().next().unwrap().unwrap();
+    let settle: f64 = row[col].parse().unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("manifest.json")).unwrap()).unwrap();
+    let study = Study::from_file(&dir.path().join("smooth.toml")).unwrap();
+    let dt = study.timing.dt;
+    assert!(settle < 1.0, "precondition: detected early ({settle} s)");
+    let expected = (settle / dt).round() as u64 + study.timing.average_steps();
+    assert_eq!(m["instance_steps"].as_u64().unwrap(), expected);
+    assert!(expected < study.timing.total_steps());
+}

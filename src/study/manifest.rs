@@ -7,6 +7,7 @@ use super::journal::{FileSum, OutputSum, Session};
 use super::run::EngineInfo;
 use super::shard::ShardSpec;
 use super::Study;
+use crate::engine::cpu::Timing;
 use crate::engine::gpu::AdapterInfo;
 use crate::output::fs::write_atomic;
 use crate::output::own;
@@ -118,6 +119,21 @@ pub fn count_status(rows: &[ResultRow]) -> BTreeMap<String, usize> {
 /// other files.
 pub type Written = (Vec<String>, FileSum, Vec<OutputSum>);
 
+/// Steps the rows' runs integrated: each settled for its `settle_time` (the detected steady
+/// state or the cap) and then averaged; a diverged row counts the whole protocol (it stopped
+/// earlier, at a step no row records).
+fn integrated_steps(rows: &[ResultRow], timing: &Timing) -> u64 {
+    rows.iter()
+        .map(|r| {
+            if r.settle_time.is_finite() && r.settle_time >= 0.0 {
+                (r.settle_time / timing.dt).round() as u64 + timing.average_steps()
+            } else {
+                timing.total_steps()
+            }
+        })
+        .sum()
+}
+
 /// results.csv, then (for a whole study, not a shard) points.csv and plots, then manifest.json
 /// (last, so its presence means a complete run). Every file is written atomically; study plots
 /// of an earlier run that this one does not draw are removed. `stop()` is asked before each
@@ -160,7 +176,7 @@ pub fn write_outputs(
     }
     check()?;
     files.push(MANIFEST_FILE.into());
-    let steps = rows.len() as u64 * study.timing.total_steps();
+    let steps = integrated_steps(rows, &study.timing);
     let manifest = Manifest {
         program: "vibromap".into(),
         version: env!("CARGO_PKG_VERSION").into(),
