@@ -440,7 +440,8 @@ fn a_gpu_failing_mid_study_stops_resumably_and_auto_continues_on_the_cpu() {
     // backend = "gpu": stop after the one good chunk, journal intact, resumable.
     let o = vibromap(&args("g", "gpu"), dir.path(), &fail);
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    // The status itself in the message: a run ended by a signal shows which one.
+    assert_eq!(o.status.code(), Some(1), "{}: {stderr}", o.status);
     assert!(
         stderr.contains("the GPU failed on chunk 1") && stderr.contains("--resume --backend cpu"),
         "{stderr}"
