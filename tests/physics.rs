@@ -203,31 +203,39 @@ fn a_lifted_layer_falls_freely_until_contact() {
     );
 }
 
+/// The shipped protocol (`engine::run_instance`: warm start, implicit scheme) at the defaults
+/// (20 kg): below eliminator 2's tuned frequency the feed goes right, above it left
+/// (docs/MODEL-NOTES.md: +0.197 m/s at 133.2 rad/s, −0.177 m/s at 138 rad/s over 15 s). The
+/// bands are wide enough for the short protocol's averaging but exclude a reversed direction,
+/// a stalled feed and a doubled or halved speed.
 #[test]
-fn motor_runs_below_synchronism_and_the_feed_moves_on_a_vibrating_trough() {
+fn motor_runs_below_synchronism_and_the_feed_goes_right_at_133_and_left_at_138_rad_s() {
     let p = Params::default();
-    let spec = vibromap::engine::RunSpec::new(
-        133.2,
-        vibromap::engine::Timing {
-            dt: 1e-5,
-            t_settle: 1.0,
-            t_average: 0.5,
-            scheme: vibromap::model::Scheme::Explicit,
-            start: vibromap::linear::warm_start::Start::Rest,
-            settle_window: 0.0,
-        },
-    );
-    let s = vibromap::engine::run_instance(&p, &spec, 0.0, None);
-    assert!(!s.diverged);
-    assert!(
-        s.phidot_mean < 133.2 && s.phidot_mean > 0.95 * 133.2,
-        "φ̇ = {}",
-        s.phidot_mean
-    );
-    assert!(
-        s.velocity_mean.abs() > 1e-3,
-        "the feed should be transported, got {}",
-        s.velocity_mean
-    );
-    assert!(s.amp_x > 1e-4 && s.amp_y > 1e-4);
+    for (omega, lo, hi) in [(133.2, 0.15, 0.25), (138.0, -0.23, -0.13)] {
+        let spec = vibromap::engine::RunSpec::new(
+            omega,
+            vibromap::engine::Timing {
+                dt: 1e-5,
+                t_settle: 1.0,
+                t_average: 0.5,
+                scheme: Scheme::Implicit,
+                start: vibromap::linear::warm_start::Start::Warm,
+                settle_window: 0.0,
+            },
+        );
+        let s = vibromap::engine::run_instance(&p, &spec, 0.0, None);
+        assert!(!s.diverged, "ω_ss = {omega}: diverged");
+        assert!(
+            s.phidot_mean < omega && s.phidot_mean > 0.99 * omega,
+            "ω_ss = {omega}: φ̇ = {}",
+            s.phidot_mean
+        );
+        assert!(
+            s.velocity_mean > lo && s.velocity_mean < hi,
+            "ω_ss = {omega}: transport velocity {} m/s outside ({lo}, {hi}) (the direction is \
+             the sign: right > 0 at 133.2 rad/s, left < 0 at 138 rad/s)",
+            s.velocity_mean
+        );
+        assert!(s.amp_x > 1e-4 && s.amp_y > 1e-4);
+    }
 }
