@@ -1,7 +1,7 @@
 //! Physical sanity of the reference model: energy, a resting feed column, free fall.
 
 use vibromap::model::body::{ALPHA, F1, F2, X, Y};
-use vibromap::model::feed::{FeedConsts, FeedState, TroughSurface};
+use vibromap::model::feed::FeedState;
 use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme};
 
 /// The body without feed, motor or damping, kinematically held at φ̇ = 0, from a displaced state.
@@ -90,43 +90,48 @@ fn damped_body_loses_energy_monotonically() {
     );
 }
 
-/// Integrate only the feed on a still trough with the same symplectic-Euler update as the model.
-fn settle_column(
-    seconds: f64,
-    dt: f64,
-    mut feed: FeedState,
-    c: &FeedConsts,
-    observe: &mut dyn FnMut(f64, &FeedState),
-) -> FeedState {
-    let still = TroughSurface {
-        y: 0.0,
-        vy: 0.0,
-        alpha: 0.0,
-        valpha: 0.0,
-        vx: 0.0,
-    };
-    let n = feed.eta.len();
-    let (mut ea, mut xa) = (vec![0.0; n], vec![0.0; n]);
-    for step in 0..(seconds / dt) as usize {
-        c.forces(&feed, still, &mut ea, &mut xa);
-        for i in 0..n {
-            feed.eta_dot[i] += ea[i] * dt;
-            feed.eta[i] += feed.eta_dot[i] * dt;
-            feed.xi_dot[i] += xa[i] * dt;
-            feed.xi[i] += feed.xi_dot[i] * dt;
-        }
-        observe((step + 1) as f64 * dt, &feed);
-    }
-    feed
-}
-
-fn one_column(law: ContactLaw) -> FeedConsts {
+/// One column of 4 layers, 4 kg, on a still trough, stepped by the shipped integrator: the
+/// prescribed drive (the feed on a trough that does not feel it) with a zero vibration, so that
+/// `Conveyor::step` runs the explicit feed step (`Scheme::Explicit`) on a trough at rest.
+fn one_column(law: ContactLaw) -> Conveyor {
     let mut p = Params::default();
     p.feed.columns = 1;
     p.feed.layers = 4;
     p.feed.mass = 4.0;
     p.feed.contact = law;
-    FeedConsts::new(&p)
+    p.motor.drive = DriveKind::Prescribed;
+    p.vibration.amplitude = 0.0;
+    p.vibration.amplitude_normal = 0.0;
+    Conveyor::new(&p)
+}
+
+/// Step the feed `feed` for `seconds` with `Conveyor::step`, calling `observe` after each step.
+fn settle_column(
+    seconds: f64,
+    dt: f64,
+    feed: FeedState,
+    c: &Conveyor,
+    observe: &mut dyn FnMut(f64, &FeedState),
+) -> FeedState {
+    let mut s = c.initial_state(0.0, 0.0);
+    s.feed = feed;
+    let mut scratch = c.scratch();
+    for step in 0..(seconds / dt) as usize {
+        c.step(
+            Scheme::Explicit,
+            &mut s,
+            &mut scratch,
+            dt,
+            DriveInput::constant(0.0),
+        );
+        assert_eq!(
+            (s.body.q[X], s.body.q[Y], s.body.q[ALPHA]),
+            (0.0, 0.0, 0.0),
+            "the trough moved"
+        );
+        observe((step + 1) as f64 * dt, &s.feed);
+    }
+    s.feed
 }
 
 #[test]
@@ -137,7 +142,7 @@ fn a_feed_column_on_a_still_trough_comes_to_rest_at_its_static_penetration() {
         for j in 1..=4 {
             let below = if j == 1 { 0.0 } else { feed.eta[j - 2] };
             let delta = below - feed.eta[j - 1];
-            let (lo, hi) = c.static_penetration(j);
+            let (lo, hi) = c.feed.static_penetration(j);
             let slack = 0.02 * lo;
             assert!(
                 delta >= lo - slack && delta <= hi + slack,
