@@ -112,7 +112,45 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
             "missing plot {f}"
         );
     }
-    assert!(!res.join("results.partial.csv").exists());
+    // Exactly these files, recursively: no atomic-write temporary, no plot partial, nothing
+    // else left behind (`results.partial.csv`, checked here before, is a name nothing writes).
+    let mut files = Vec::new();
+    let mut todo = vec![res.clone()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                todo.push(p);
+            } else {
+                files.push(p.strip_prefix(&res).unwrap().to_string_lossy().into_owned());
+            }
+        }
+    }
+    files.sort();
+    // The chunk count follows the thread count (8 instances per thread): chunk-000000.csv first.
+    let (chunks, files): (Vec<_>, Vec<_>) =
+        files.into_iter().partition(|f| f.starts_with("chunks/"));
+    assert_eq!(chunks[0], "chunks/chunk-000000.csv");
+    assert!(
+        chunks.iter().all(|c| c.len() == "chunks/chunk-000000.csv".len()
+            && c.starts_with("chunks/chunk-")
+            && c.ends_with(".csv")),
+        "{chunks:?}"
+    );
+    assert_eq!(
+        files,
+        [
+            ".vibromap.lock",
+            "journal.json",
+            "manifest.json",
+            "plots/velocity_map.png",
+            "plots/velocity_map.svg",
+            "plots/velocity_vs_omega.png",
+            "plots/velocity_vs_omega.svg",
+            "points.csv",
+            "results.csv",
+        ]
+    );
 }
 
 #[test]
