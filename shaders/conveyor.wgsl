@@ -1,7 +1,7 @@
 // vibromap GPU kernel: one conveyor instance per invocation, integrated with a scheme of the
 // CPU reference (src/model/conveyor.rs: Scheme::Implicit or Scheme::Explicit, chosen by
-// run.scheme) through the protocol of src/engine/cpu.rs, with the statistics of
-// src/engine/stats.rs accumulated on the fly.
+// run.scheme) through the protocol of src/engine/protocol.rs and src/engine/cpu.rs, with the
+// statistics of src/engine/stats.rs accumulated on the fly.
 //
 // This file is written once for both precisions. `vibromap::engine::gpu::shader_source`
 // prepends
@@ -9,7 +9,8 @@
 //     the scheme codes SCHEME_IMPLICIT / SCHEME_EXPLICIT (src/engine/gpu_layout.rs) and the
 //     constants of the implicit step taken from the Rust model: COLUMN_MAX_PASSES
 //     (column_solve::max_passes(N_LAYERS)), FALLBACK_SWEEPS, RATE_GUESS_TOLERANCE (feed.rs) and
-//     IMPLICIT_PASSES and IMPLICIT_SKIP_TOLERANCE (conveyor.rs);
+//     IMPLICIT_PASSES and IMPLICIT_SKIP_TOLERANCE (conveyor.rs), and the divergence test's
+//     CHECK_EVERY, RUNAWAY_DISPLACEMENT and FEED_BOUND (src/engine/protocol.rs);
 //   * a precision prelude (shaders/real_f32.wgsl or shaders/real_f64.wgsl) that defines
 //     `alias real = f32|f64;`, TAU, REAL_EPSILON, REAL_UNBOUNDED, real_sin_cos, real_pow and
 //     real_is_finite.
@@ -19,13 +20,9 @@
 // after its Rust twin and does the same floating-point operations in the same order.
 
 const LAYERS_TOTAL: u32 = N_COLUMNS * N_LAYERS;
-// STATE_LEN, N_BATCHES, WORKGROUP_SIZE, FLAG_STATS, FLAG_CHECK, STATUS_DIVERGED, STATUS_POISONED
-// and WITH_AVERAGING come from the header (gpu_layout.rs, stats.rs, gpu.rs): one Rust source each.
-/// Steps between divergence checks (src/engine/cpu.rs CHECK_EVERY).
-const CHECK_EVERY: u32 = 256u;
-/// src/engine/cpu.rs RUNAWAY_DISPLACEMENT (m) and the feed bound of has_diverged.
-const RUNAWAY_DISPLACEMENT = 1.0;
-const FEED_BOUND = 1e3;
+// STATE_LEN, N_BATCHES, WORKGROUP_SIZE, FLAG_STATS, FLAG_CHECK, STATUS_DIVERGED, STATUS_POISONED,
+// WITH_AVERAGING and the divergence test's CHECK_EVERY, RUNAWAY_DISPLACEMENT (m) and FEED_BOUND
+// come from the header (gpu_layout.rs, stats.rs, protocol.rs, gpu.rs): one Rust source each.
 
 
 // Generalised coordinates q = (x, y, α, φ, f1, f2) (src/model/body.rs).
@@ -879,10 +876,10 @@ fn conveyor_step(dt: real) {
     wrap_angle();
 }
 
-// ---------------------------------------------------------- protocol (src/engine/cpu.rs)
+// ----------------------------------------------------- protocol (src/engine/protocol.rs)
 
-/// cpu.rs has_diverged: non-finite body, |x|, |y|, |f1|, |f2| > 1 m, or feed η, η̇ non-finite
-/// or beyond 1e3.
+/// protocol.rs has_diverged: non-finite body, |x|, |y|, |f1|, |f2| > RUNAWAY_DISPLACEMENT, or
+/// feed η, η̇ non-finite or beyond FEED_BOUND.
 fn has_diverged() -> bool {
     var diverged = false;
     for (var i = 0u; i < 6u; i++) {

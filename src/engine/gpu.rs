@@ -6,11 +6,11 @@
 //! CPU's [`StatsAccumulator`] and finished by the same Rust code. Design, dispatch sizing and the
 //! measured agreement with the CPU are in docs/GPU.md.
 
-use super::cpu::Timing;
 use super::gpu_layout::{
     self, scheme_code, state_len, FLAG_CHECK, FLAG_STATS, SCHEME_EXPLICIT, SCHEME_IMPLICIT,
     STATUS_DIVERGED, STATUS_OK, STATUS_POISONED,
 };
+use super::protocol::{Timing, CHECK_EVERY, FEED_BOUND, RUNAWAY_DISPLACEMENT};
 use super::stats::{SettleTolerance, Stats, StatsAccumulator, SteadyTolerance, N_BATCHES};
 use super::wgsl_unroll::unroll;
 use crate::linear::warm_start::{initial_state, Start};
@@ -180,6 +180,7 @@ pub fn shader_source_form(
          const STATE_LEN: u32 = {}u;\nconst N_BATCHES: u32 = {N_BATCHES}u;\nconst WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;\n\
          const FLAG_STATS: u32 = {FLAG_STATS}u;\nconst FLAG_CHECK: u32 = {FLAG_CHECK}u;\n\
          const STATUS_DIVERGED: u32 = {STATUS_DIVERGED}u;\nconst STATUS_POISONED: u32 = {STATUS_POISONED}u;\n\
+         const CHECK_EVERY: u32 = {CHECK_EVERY}u;\nconst RUNAWAY_DISPLACEMENT = {RUNAWAY_DISPLACEMENT:?};\nconst FEED_BOUND = {FEED_BOUND:?};\n\
          const WITH_AVERAGING: bool = {};\n\n\
          {prelude}\n{kernel}",
         precision.name(),

@@ -3,6 +3,7 @@
 pub mod cpu;
 pub mod gpu;
 pub mod gpu_layout;
+pub mod protocol;
 pub mod stats;
 pub mod status;
 pub mod wgsl_unroll;

@@ -509,7 +509,7 @@ impl Params {
 }
 
 /// Largest prescribed vibration amplitude (m): beyond it the trough would cross the divergence
-/// bound of the protocol (engine::cpu::RUNAWAY_DISPLACEMENT, 1 m).
+/// bound of the protocol (engine::protocol::RUNAWAY_DISPLACEMENT, 1 m).
 pub const RUNAWAY_AMPLITUDE: f64 = 0.5;
 
 /// Upper bound on n_c × n_l, shared with the GPU kernel's fixed-size per-instance arrays.
