@@ -168,3 +168,52 @@ fn an_unfinished_shard_is_not_merged() {
     ));
     assert!(read(&d.join("m/results.csv")) == read(&d.join("single/results.csv")));
 }
+
+/// Edit `dir/journal.json` as JSON.
+fn edit_journal(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let path = dir.join("journal.json");
+    let mut j: serde_json::Value = serde_json::from_slice(&read(&path)).unwrap();
+    edit(&mut j);
+    std::fs::write(&path, serde_json::to_string_pretty(&j).unwrap()).unwrap();
+}
+
+#[test]
+fn a_hand_edited_journal_without_sessions_is_a_named_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "single", "--quiet"],
+        d,
+    ));
+    // `sessions: []` in a finished study.
+    std::fs::create_dir(d.join("a")).unwrap();
+    for f in ["journal.json", "results.csv"] {
+        std::fs::copy(d.join("single").join(f), d.join("a").join(f)).unwrap();
+    }
+    std::fs::create_dir(d.join("a/chunks")).unwrap();
+    for e in std::fs::read_dir(d.join("single/chunks")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), d.join("a/chunks").join(e.file_name())).unwrap();
+    }
+    edit_journal(&d.join("a"), |j| j["sessions"] = serde_json::json!([]));
+    refused(
+        &vibromap(&["merge", "a", "--out", "m"], d),
+        &["a/journal.json", "`sessions: []`", "edited or damaged"],
+    );
+    // Before: a journal with no sessions and nothing in it (a shard that owns no instance, no
+    // chunks) passed every check and `merge` panicked ("a finished shard has a session").
+    std::fs::create_dir(d.join("empty")).unwrap();
+    std::fs::copy(d.join("single/journal.json"), d.join("empty/journal.json")).unwrap();
+    edit_journal(&d.join("empty"), |j| {
+        j["shard"] = serde_json::json!({"k": 13, "n": 13});
+        j["instances"] = 0.into();
+        j["chunks"] = serde_json::json!([]);
+        j["sessions"] = serde_json::json!([]);
+    });
+    refused(
+        &vibromap(&["merge", "empty", "single", "--out", "m"], d),
+        &["empty/journal.json", "`shard` 13/13", "owns none", "edited or damaged"],
+    );
+    assert!(!d.join("m/results.csv").exists());
+}

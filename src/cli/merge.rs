@@ -199,12 +199,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             sessions: j.sessions.clone(),
         })
         .collect();
-    let engine = shards[0]
-        .1
-        .sessions
-        .last()
-        .map(|s| s.engine.clone())
-        .expect("a finished shard has a session");
+    // `Journal::load` refuses a finished journal without sessions; this names the file rather
+    // than panic should one get through.
+    let engine = match shards[0].1.sessions.last() {
+        Some(s) => s.engine.clone(),
+        None => {
+            return Err(usage(format!(
+                "{}: {}/{JOURNAL_FILE} has `sessions: []`: it was edited or damaged",
+                shards[0].0.display(),
+                shards[0].0.display()
+            )))
+        }
+    };
     let record = RunRecord {
         engine,
         wall_time_s: records.iter().map(|r| r.wall_time_s).sum(),

@@ -332,6 +332,16 @@ impl Journal {
             Some(s) => return Err(format!("names an impossible shard {}/{}", s.k, s.n)),
             None => len,
         };
+        if owned == 0 {
+            // `vibromap study --shard` refuses a shard without instances; a journal naming one
+            // was edited (and would pass every check below with nothing in it).
+            return Err(match self.shard {
+                Some(s) => {
+                    format!("names `shard` {s}, which owns none of the study's {len} instances")
+                }
+                None => "holds a study without instances".into(),
+            });
+        }
         if self.instances != owned {
             return Err(format!(
                 "records {} instances where its {} has {owned}",
@@ -339,6 +349,13 @@ impl Journal {
                 self.shard
                     .map(|s| format!("shard {s}"))
                     .unwrap_or_else(|| "study".into())
+            ));
+        }
+        if self.sessions.is_empty() && (!self.chunks.is_empty() || self.results.is_some()) {
+            return Err(format!(
+                "has `sessions: []` but records {} finished chunk(s){} (each names the session that computed it)",
+                self.chunks.len(),
+                if self.results.is_some() { " and results.csv" } else { "" }
             ));
         }
         let n = self.chunk_count();
