@@ -2,8 +2,8 @@
 //! GPU run against a CPU run of it) row by row with the tolerance of `vibromap check`, and report
 //! the fraction of points within it. Unlike `check` it simulates nothing.
 
-use super::check::Tolerance;
 use super::usage;
+use crate::engine::agreement::Tolerance;
 use crate::study::manifest::Manifest;
 use crate::engine::gpu::Precision;
 use crate::engine::Stats;

@@ -1,5 +1,6 @@
 //! Integrating instances: the CPU reference integrator and the statistics both engines return.
 
+pub mod agreement;
 pub mod cpu;
 pub mod gpu;
 pub mod gpu_layout;

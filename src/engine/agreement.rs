@@ -1,0 +1,122 @@
+//! The agreement of two runs of one instance (CPU and GPU, or two finished studies): `Tolerance`,
+//! the allowed difference between their statistics justified in docs/VALIDATION.md, used by
+//! `vibromap check` and `vibromap compare`.
+
+use super::gpu::Precision;
+use super::Stats;
+use serde::Serialize;
+
+/// Allowed difference between two backends' statistics of one instance. The trajectories of a
+/// bouncing feed separate after a few thousand steps, so the two runs are two samples of the same
+/// statistical steady state: their mean velocities differ by a few combined standard errors, plus
+/// a floor for the bias of the reduced precision.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Tolerance {
+    pub sigmas: f64,
+    pub velocity_abs: f64,
+    pub velocity_rel: f64,
+    pub amplitude_rel: f64,
+}
+
+impl Tolerance {
+    pub fn for_precision(p: Precision) -> Self {
+        match p {
+            Precision::F64 => Tolerance {
+                sigmas: 4.0,
+                velocity_abs: 2e-3,
+                velocity_rel: 0.02,
+                amplitude_rel: 0.10,
+            },
+            Precision::F32 => Tolerance {
+                sigmas: 4.0,
+                velocity_abs: 5e-3,
+                velocity_rel: 0.03,
+                amplitude_rel: 0.10,
+            },
+        }
+    }
+
+    pub fn velocity_allowed(&self, a: &Stats, b: &Stats) -> f64 {
+        self.sigmas * (a.velocity_stderr.powi(2) + b.velocity_stderr.powi(2)).sqrt()
+            + self.velocity_abs
+            + self.velocity_rel * 0.5 * (a.velocity_mean.abs() + b.velocity_mean.abs())
+    }
+
+    /// Whether two runs of one instance agree; the reason when they do not.
+    pub fn compare(&self, cpu: &Stats, gpu: &Stats) -> Result<(), String> {
+        if cpu.diverged != gpu.diverged {
+            return Err(format!(
+                "diverged on {} only",
+                if cpu.diverged { "the CPU" } else { "the GPU" }
+            ));
+        }
+        if cpu.diverged {
+            return Ok(());
+        }
+        let dv = (cpu.velocity_mean - gpu.velocity_mean).abs();
+        let allowed = self.velocity_allowed(cpu, gpu);
+        if !(dv <= allowed) {
+            return Err(format!("velocity differs by {dv:.2e} m/s > {allowed:.2e}"));
+        }
+        for (name, a, b) in [
+            ("amp_x", cpu.amp_x, gpu.amp_x),
+            ("amp_y", cpu.amp_y, gpu.amp_y),
+            ("elim2_amp", cpu.elim2_amp, gpu.elim2_amp),
+        ] {
+            let rel = (a - b).abs() / a.abs().max(b.abs()).max(1e-9);
+            if !(rel <= self.amplitude_rel) {
+                return Err(format!("{name} differs by {:.1} %", 100.0 * rel));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stats(v: f64, se: f64, amp_y: f64) -> Stats {
+        let mut s = Stats::diverged();
+        s.diverged = false;
+        s.velocity_mean = v;
+        s.velocity_stderr = se;
+        s.amp_x = 1e-3;
+        s.amp_y = amp_y;
+        s.elim2_amp = 1e-2;
+        s
+    }
+
+    #[test]
+    fn the_tolerance_separates_noise_from_a_model_difference() {
+        let t = Tolerance::for_precision(Precision::F64);
+        let cpu = stats(0.180, 2e-4, 1.2e-3);
+        assert!(
+            t.compare(&cpu, &stats(0.181, 2e-4, 1.2e-3)).is_ok(),
+            "within 4σ and the floor"
+        );
+        // 0.180 vs 0.198 is the size of the gap between the two contact laws (docs/VALIDATION.md).
+        let err = t.compare(&cpu, &stats(0.198, 2e-4, 1.2e-3)).unwrap_err();
+        assert!(err.contains("velocity differs"), "{err}");
+        let err = t.compare(&cpu, &stats(0.180, 2e-4, 1.5e-3)).unwrap_err();
+        assert!(err.contains("amp_y"), "{err}");
+        assert!(
+            t.compare(&cpu, &stats(-0.180, 2e-4, 1.2e-3)).is_err(),
+            "a flipped sign is caught"
+        );
+    }
+
+    #[test]
+    fn divergence_on_one_backend_only_fails_and_f32_allows_more() {
+        let t = Tolerance::for_precision(Precision::F64);
+        let cpu = stats(0.1, 1e-4, 1e-3);
+        assert!(t
+            .compare(&cpu, &Stats::diverged())
+            .unwrap_err()
+            .contains("GPU"));
+        assert!(t.compare(&Stats::diverged(), &Stats::diverged()).is_ok());
+        let f32 = Tolerance::for_precision(Precision::F32);
+        let gpu = stats(0.106, 1e-4, 1e-3);
+        assert!(t.compare(&cpu, &gpu).is_err() && f32.compare(&cpu, &gpu).is_ok());
+    }
+}
