@@ -213,7 +213,12 @@ fn a_hand_edited_journal_without_sessions_is_a_named_error_not_a_panic() {
     });
     refused(
         &vibromap(&["merge", "empty", "single", "--out", "m"], d),
-        &["empty/journal.json", "`shard` 13/13", "owns none", "edited or damaged"],
+        &[
+            "empty/journal.json",
+            "`shard` 13/13",
+            "owns none",
+            "edited or damaged",
+        ],
     );
     assert!(!d.join("m/results.csv").exists());
 }

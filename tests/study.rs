@@ -132,9 +132,11 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
         files.into_iter().partition(|f| f.starts_with("chunks/"));
     assert_eq!(chunks[0], "chunks/chunk-000000.csv");
     assert!(
-        chunks.iter().all(|c| c.len() == "chunks/chunk-000000.csv".len()
-            && c.starts_with("chunks/chunk-")
-            && c.ends_with(".csv")),
+        chunks
+            .iter()
+            .all(|c| c.len() == "chunks/chunk-000000.csv".len()
+                && c.starts_with("chunks/chunk-")
+                && c.ends_with(".csv")),
         "{chunks:?}"
     );
     assert_eq!(
@@ -342,7 +344,11 @@ fn the_manifest_counts_the_steps_the_runs_took() {
         dir.path(),
         &[],
     );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let res = dir.path().join("res");
     let mut rdr = csv::Reader::from_path(res.join("results.csv")).unwrap();
     let headers = rdr.headers().unwrap().clone();
@@ -357,4 +363,59 @@ fn the_manifest_counts_the_steps_the_runs_took() {
     let expected = (settle / dt).round() as u64 + study.timing.average_steps();
     assert_eq!(m["instance_steps"].as_u64().unwrap(), expected);
     assert!(expected < study.timing.total_steps());
+}
+
+/// Edit the JSON file `path` in place.
+fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    edit(&mut v);
+    std::fs::write(path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn a_study_read_back_from_the_journal_or_the_manifest_is_validated_as_a_study_file() {
+    use vibromap::study::manifest::Manifest;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    let out = vibromap(&["study", "tiny.toml", "--out", "res", "--quiet"], d, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let res = d.join("res");
+    assert!(Manifest::load(&res).unwrap().is_some());
+    assert!(Manifest::load_study(&res).unwrap().is_some());
+    // A step beyond the stability limit, which the study file would refuse: merge used to take
+    // it as it was (nothing recomputes the rows) and write a manifest claiming it.
+    edit_json(&res.join("journal.json"), |j| {
+        j["study"]["timing"]["dt"] = 1e-3.into()
+    });
+    let out = vibromap(&["merge", "res", "--out", "m"], d, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    for must in [
+        "res/journal.json",
+        "`dt`",
+        "stability limit",
+        "edited or damaged",
+    ] {
+        assert!(stderr.contains(must), "expected `{must}` in: {stderr}");
+    }
+    assert!(!d.join("m/results.csv").exists());
+    // The manifest, read by `compare` (Manifest::load) and `lookup` (Manifest::load_study).
+    edit_json(&res.join("manifest.json"), |m| {
+        m["study"]["params"]["feed"]["restitution"] = 2.0.into()
+    });
+    for e in [
+        Manifest::load(&res).map(|_| ()).unwrap_err(),
+        Manifest::load_study(&res).map(|_| ()).unwrap_err(),
+    ] {
+        assert!(
+            e.contains("manifest.json") && e.contains("params.feed.restitution"),
+            "{e}"
+        );
+    }
 }

@@ -308,6 +308,12 @@ impl Journal {
                 j.program
             ));
         }
+        j.study.validate().map_err(|e| {
+            format!(
+                "{} holds a `study` that is not valid ({e}): it was edited or damaged",
+                path.display()
+            )
+        })?;
         j.validate()
             .map_err(|e| format!("{} {e}: it was edited or damaged", path.display()))?;
         Ok(Some(j))

@@ -86,9 +86,21 @@ impl Manifest {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
         };
-        serde_json::from_str::<StudyOnly>(&text)
-            .map(|m| Some(m.study))
-            .map_err(|e| format!("{}: `study` is not a study this vibromap reads: {e}", path.display()))
+        let study = serde_json::from_str::<StudyOnly>(&text)
+            .map(|m| m.study)
+            .map_err(|e| {
+                format!(
+                    "{}: `study` is not a study this vibromap reads: {e}",
+                    path.display()
+                )
+            })?;
+        study.validate().map_err(|e| {
+            format!(
+                "{}: `study` is not a valid study ({e}): it was edited or damaged",
+                path.display()
+            )
+        })?;
+        Ok(Some(study))
     }
 
     /// The manifest of `dir` (a study's or a merge's output directory): `Ok(None)` when there is
@@ -100,9 +112,19 @@ impl Manifest {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
         };
-        serde_json::from_str(&text)
-            .map(Some)
-            .map_err(|e| format!("{}: not a manifest this vibromap reads: {e}", path.display()))
+        let m: Manifest = serde_json::from_str(&text).map_err(|e| {
+            format!(
+                "{}: not a manifest this vibromap reads: {e}",
+                path.display()
+            )
+        })?;
+        m.study.validate().map_err(|e| {
+            format!(
+                "{}: `study` is not a valid study ({e}): it was edited or damaged",
+                path.display()
+            )
+        })?;
+        Ok(Some(m))
     }
 }
 
@@ -238,7 +260,10 @@ mod tests {
             precision: Precision::F64,
             fallback_reason: None,
         };
-        let session = Session { started_unix_s: 7, engine: engine.clone() };
+        let session = Session {
+            started_unix_s: 7,
+            engine: engine.clone(),
+        };
         let record = RunRecord {
             engine,
             wall_time_s: 2.0,
@@ -258,7 +283,10 @@ mod tests {
         assert_eq!(m.sessions[0].started_unix_s, 7);
         assert_eq!(m.adapter, None);
         let v: serde_json::Value = serde_json::from_str(&text_of(d.path())).unwrap();
-        assert!(v.get("adapter").is_none(), "no top-level adapter key for a CPU run");
+        assert!(
+            v.get("adapter").is_none(),
+            "no top-level adapter key for a CPU run"
+        );
         assert_eq!(v["engine"]["adapter"], "test");
         let text = std::fs::read_to_string(d.path().join(MANIFEST_FILE)).unwrap();
         assert_eq!(serde_json::to_string_pretty(&m).unwrap(), text);
@@ -267,6 +295,8 @@ mod tests {
         let e = tempfile::tempdir().unwrap();
         assert_eq!(Manifest::load(e.path()), Ok(None));
         std::fs::write(e.path().join(MANIFEST_FILE), "{\"program\": 1").unwrap();
-        assert!(Manifest::load(e.path()).unwrap_err().contains("manifest.json"));
+        assert!(Manifest::load(e.path())
+            .unwrap_err()
+            .contains("manifest.json"));
     }
 }

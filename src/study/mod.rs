@@ -418,6 +418,36 @@ impl Study {
         })
     }
 
+    /// The checks of a study file on a study read back from JSON (`manifest.json`,
+    /// `journal.json`), which serde alone does not make: the study file this study is, written
+    /// out with every value explicit, resolved again. `Err` names the key as a study file's
+    /// error does.
+    pub fn validate(&self) -> Result<(), String> {
+        let list = |v: &[f64]| Some(Axis::List(v.to_vec()));
+        let file = StudyFile {
+            name: Some(self.name.clone()),
+            description: Some(self.description.clone()),
+            params: self.params.clone(),
+            axes: Axes {
+                omega: list(&self.omega),
+                feed_mass: list(&self.feed_mass),
+                eccentricity: list(&self.eccentricity),
+            },
+            replicas: Some(self.replicas),
+            dt: Some(self.timing.dt),
+            t_settle: Some(self.timing.t_settle),
+            t_average: Some(self.timing.t_average),
+            scheme: Some(self.timing.scheme),
+            start: Some(self.timing.start),
+            settle_window: Some(self.timing.settle_window),
+            contact: None,
+            drive: None,
+            backend: Some(self.backend),
+            precision: Some(self.precision),
+        };
+        Study::resolve(file, &self.name).map(|_| ())
+    }
+
     pub fn len(&self) -> usize {
         self.omega.len() * self.feed_mass.len() * self.eccentricity.len() * self.replicas as usize
     }
