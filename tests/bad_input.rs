@@ -9,7 +9,6 @@ mod common;
 use common::TINY;
 use common::{forget_last_chunk, ok, refused_in_one_line as refused, run as vibromap, wait_for};
 
-
 /// Every file under `dir` with its bytes: to show that a refused command changed nothing.
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     let mut out = BTreeMap::new();

@@ -338,8 +338,15 @@ fn the_conveying_chart_command_writes_both_models_side_by_side() {
             "Γ = {gamma}: K_v theory {theory} vs layered {layered}"
         );
     }
-    assert!(kv("point-mass", "2.0") > kv("point-mass", "0.6"), "K_v rises with Γ");
-    for f in ["plots/conveying_chart_mu0.4.svg", "plots/conveying_chart_mu0.4.png", "manifest.json"] {
+    assert!(
+        kv("point-mass", "2.0") > kv("point-mass", "0.6"),
+        "K_v rises with Γ"
+    );
+    for f in [
+        "plots/conveying_chart_mu0.4.svg",
+        "plots/conveying_chart_mu0.4.png",
+        "manifest.json",
+    ] {
         assert!(out.join(f).is_file(), "{f} written");
     }
     let again = run(&[]);
@@ -361,7 +368,8 @@ fn the_conveying_chart_command_writes_both_models_side_by_side() {
 /// files in studies/charts/).
 #[test]
 fn the_shipped_conveying_chart_file_is_valid() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/charts/conveying-chart.toml");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("studies/charts/conveying-chart.toml");
     let chart: vibromap::cli::chart::Chart =
         toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     chart.validate().unwrap();

@@ -12,7 +12,6 @@ use common::TINY;
 use common::{command as cmd, forget_last_chunk, ok, refused, send_signal, vibromap, wait_for};
 use vibromap::study::journal::Journal;
 
-
 fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }

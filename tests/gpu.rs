@@ -184,7 +184,10 @@ fn state_error(g: &State, c: &State) -> [f64; 5] {
             .max(rel(gf.eta_dot[j], cf.eta_dot[j], 1e-2))
             .max(rel(gf.xi_dot[j], cf.xi_dot[j], 1e-2));
         // ξ is not integrated on the GPU (no output reads it): the state says so with NaN.
-        assert!(gf.xi[j].is_nan(), "the GPU returned a ξ it does not integrate");
+        assert!(
+            gf.xi[j].is_nan(),
+            "the GPU returned a ξ it does not integrate"
+        );
     }
     // The implicit step's reaction (N, N·m), with a floor of 1 N.
     for r in 0..3 {

@@ -12,7 +12,6 @@ use common::TINY;
 use common::{ok, refused_in_one_line as refused, run as vibromap};
 use vibromap::study::Study;
 
-
 /// Run the binary with a wall-clock limit: a hang or an abort becomes a test failure.
 fn run_limited(args: &[&str], dir: &Path, limit: Duration) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_vibromap"))

@@ -36,7 +36,8 @@ fn crate_paths(text: &str) -> Vec<(usize, String)> {
                 .chars()
                 .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
                 .collect();
-            let boundary = i == 0 || !rest[..i].ends_with(|c: char| c.is_alphanumeric() || c == '_');
+            let boundary =
+                i == 0 || !rest[..i].ends_with(|c: char| c.is_alphanumeric() || c == '_');
             if boundary && !name.is_empty() {
                 out.push((n + 1, name));
             }
@@ -74,7 +75,13 @@ fn no_lower_layer_imports_a_higher_one() {
     let mut unplaced = Vec::new();
     for f in &files {
         let rel = f.strip_prefix(&src).unwrap();
-        let top = rel.components().next().unwrap().as_os_str().to_str().unwrap();
+        let top = rel
+            .components()
+            .next()
+            .unwrap()
+            .as_os_str()
+            .to_str()
+            .unwrap();
         let module = top.trim_end_matches(".rs");
         if module == "lib" || module == "main" {
             continue;
@@ -90,13 +97,23 @@ fn no_lower_layer_imports_a_higher_one() {
             }
             match layer_of(&other) {
                 Some(l) if l < me => {}
-                _ => violations.push(format!("src/{}:{line}: `{module}` names `crate::{other}`", rel.display())),
+                _ => violations.push(format!(
+                    "src/{}:{line}: `{module}` names `crate::{other}`",
+                    rel.display()
+                )),
             }
         }
     }
     unplaced.sort();
     unplaced.dedup();
-    assert!(unplaced.is_empty(), "modules without a layer (add them to LAYERS and docs/ARCHITECTURE.md): {unplaced:?}");
-    assert!(violations.is_empty(), "imports against the layering:\n{}", violations.join("\n"));
+    assert!(
+        unplaced.is_empty(),
+        "modules without a layer (add them to LAYERS and docs/ARCHITECTURE.md): {unplaced:?}"
+    );
+    assert!(
+        violations.is_empty(),
+        "imports against the layering:\n{}",
+        violations.join("\n")
+    );
     assert!(files.len() > 40, "read {} files only", files.len());
 }

@@ -27,7 +27,6 @@ omega = [130.0, 133.2, 136.0, 139.0]
 feed_mass = [10.0, 20.0, 30.0, 40.0]
 "#;
 
-
 fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }

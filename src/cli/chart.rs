@@ -82,7 +82,10 @@ impl Chart {
     pub fn validate(&self) -> Result<(), String> {
         let finite_pos = |v: f64| v.is_finite() && v > 0.0;
         if !finite_pos(self.omega) {
-            return Err(format!("`omega`: must be a finite frequency > 0 rad/s, got {}", self.omega));
+            return Err(format!(
+                "`omega`: must be a finite frequency > 0 rad/s, got {}",
+                self.omega
+            ));
         }
         let g = &self.gamma;
         if g.steps == 0 || (g.steps == 1 && g.from != g.to) {
@@ -97,7 +100,12 @@ impl Chart {
                 g.from, g.to
             ));
         }
-        if self.beta_deg.is_empty() || self.beta_deg.iter().any(|b| !(b.is_finite() && *b > 0.0 && *b < 90.0)) {
+        if self.beta_deg.is_empty()
+            || self
+                .beta_deg
+                .iter()
+                .any(|b| !(b.is_finite() && *b > 0.0 && *b < 90.0))
+        {
             return Err(format!(
                 "`beta_deg`: give one or more vibration angles strictly between 0° and 90°, got {:?}",
                 self.beta_deg
@@ -109,7 +117,11 @@ impl Chart {
                 self.friction
             ));
         }
-        if self.feeds.iter().any(|[c, l]| *c == 0 || *l == 0 || *c > 64 || *l > 64) {
+        if self
+            .feeds
+            .iter()
+            .any(|[c, l]| *c == 0 || *l == 0 || *c > 64 || *l > 64)
+        {
             return Err(format!(
                 "`feeds`: each feed is [columns, layers] with 1 to 64 of each, got {:?}",
                 self.feeds
@@ -160,10 +172,18 @@ enum Model {
 }
 
 /// The prescribed-vibration parameters of a layered feed at one chart point.
-fn layered_params(chart: &Chart, gamma: f64, beta: f64, mu: f64, columns: u32, layers: u32) -> Params {
+fn layered_params(
+    chart: &Chart,
+    gamma: f64,
+    beta: f64,
+    mu: f64,
+    columns: u32,
+    layers: u32,
+) -> Params {
     let mut p = Params::default();
     p.motor.drive = DriveKind::Prescribed;
-    p.vibration.amplitude = conveying_theory::amplitude_for_throw(gamma, beta, chart.omega, p.gravity);
+    p.vibration.amplitude =
+        conveying_theory::amplitude_for_throw(gamma, beta, chart.omega, p.gravity);
     p.vibration.angle_deg = beta;
     p.feed.columns = columns;
     p.feed.layers = layers;
@@ -174,7 +194,13 @@ fn layered_params(chart: &Chart, gamma: f64, beta: f64, mu: f64, columns: u32, l
     p
 }
 
-fn compute(chart: &Chart, gamma: f64, beta: f64, mu: f64, model: Model) -> anyhow::Result<ChartRow> {
+fn compute(
+    chart: &Chart,
+    gamma: f64,
+    beta: f64,
+    mu: f64,
+    model: Model,
+) -> anyhow::Result<ChartRow> {
     let g = Params::default().gravity;
     let a = conveying_theory::amplitude_for_throw(gamma, beta, chart.omega, g);
     let scale = a * chart.omega * beta.to_radians().cos();
@@ -186,7 +212,11 @@ fn compute(chart: &Chart, gamma: f64, beta: f64, mu: f64, model: Model) -> anyho
         }
         Model::Layered(c, l) => {
             let p = layered_params(chart, gamma, beta, mu, c, l);
-            p.validate().map_err(|e| usage(format!("chart point Γ = {gamma}, β = {beta}°, μ = {mu}: {e}")))?;
+            p.validate().map_err(|e| {
+                usage(format!(
+                    "chart point Γ = {gamma}, β = {beta}°, μ = {mu}: {e}"
+                ))
+            })?;
             let timing = Timing {
                 dt: default_dt(p.feed.contact, Scheme::Implicit),
                 t_settle: chart.t_settle,
@@ -198,7 +228,12 @@ fn compute(chart: &Chart, gamma: f64, beta: f64, mu: f64, model: Model) -> anyho
             timing.validate(&p).map_err(usage)?;
             let s = run_instance(&p, &RunSpec::new(chart.omega, timing), 0.0, None);
             let status = if s.diverged { "diverged" } else { "ok" };
-            (format!("layered {c}x{l}"), s.velocity_mean, s.velocity_stderr, status)
+            (
+                format!("layered {c}x{l}"),
+                s.velocity_mean,
+                s.velocity_stderr,
+                status,
+            )
         }
     };
     Ok(ChartRow {
@@ -240,8 +275,12 @@ pub fn run_chart(chart: &Chart, progress: &ProgressBar) -> anyhow::Result<Vec<Ch
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&a.chart)
-        .map_err(|e| usage(format!("cannot read the chart file {}: {e}", a.chart.display())))?;
+    let text = std::fs::read_to_string(&a.chart).map_err(|e| {
+        usage(format!(
+            "cannot read the chart file {}: {e}",
+            a.chart.display()
+        ))
+    })?;
     let chart: Chart = toml::from_str(&text)
         .map_err(|e| usage(format!("{}: {}", a.chart.display(), e.message())))?;
     chart
@@ -255,7 +294,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         )));
     }
     if a.out.exists() && !a.out.is_dir() {
-        return Err(usage(format!("`--out`: {} is not a directory", a.out.display())));
+        return Err(usage(format!(
+            "`--out`: {} is not a directory",
+            a.out.display()
+        )));
     }
     std::fs::create_dir_all(a.out.join("plots"))
         .with_context(|| format!("creating {}", a.out.display()))?;
@@ -271,7 +313,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for r in &rows {
         w.serialize(r)?;
     }
-    write_file(&csv_path, &w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)?;
+    write_file(
+        &csv_path,
+        &w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
+    )?;
     let mut plots = Vec::new();
     for &mu in &chart.friction {
         plots.extend(plot_chart(&a.out, &chart, &rows, mu)?);
@@ -286,7 +331,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "wall_time_s": started.elapsed().as_secs_f64(),
         "plots": plots.iter().map(|p| p.strip_prefix(&a.out).unwrap_or(p).display().to_string()).collect::<Vec<_>>(),
     });
-    write_file(&a.out.join("manifest.json"), serde_json::to_string_pretty(&manifest)?.as_bytes())?;
+    write_file(
+        &a.out.join("manifest.json"),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
     eprintln!(
         "conveying chart `{}`: {} points in {:.1} s -> {}",
         chart.name,
@@ -303,16 +351,27 @@ fn write_file(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 }
 
 /// K_v over Γ for friction μ: the theory as lines, each layered feed as points, per β.
-fn plot_chart(out: &Path, chart: &Chart, rows: &[ChartRow], mu: f64) -> anyhow::Result<[PathBuf; 2]> {
+fn plot_chart(
+    out: &Path,
+    chart: &Chart,
+    rows: &[ChartRow],
+    mu: f64,
+) -> anyhow::Result<[PathBuf; 2]> {
     let mut series = Vec::new();
     for &beta in &chart.beta_deg {
         let mut models: Vec<&str> = vec!["point-mass"];
-        let layered: Vec<String> = chart.feeds.iter().map(|[c, l]| format!("layered {c}x{l}")).collect();
+        let layered: Vec<String> = chart
+            .feeds
+            .iter()
+            .map(|[c, l]| format!("layered {c}x{l}"))
+            .collect();
         models.extend(layered.iter().map(String::as_str));
         for model in models {
             let points: Vec<(f64, f64)> = rows
                 .iter()
-                .filter(|r| r.friction == mu && r.beta_deg == beta && r.model == model && r.status == "ok")
+                .filter(|r| {
+                    r.friction == mu && r.beta_deg == beta && r.model == model && r.status == "ok"
+                })
                 .map(|r| (r.gamma, r.kv))
                 .collect();
             let label = format!("β = {beta}°, {model}");

@@ -4,10 +4,10 @@
 
 use super::usage;
 use crate::engine::agreement::Tolerance;
-use crate::study::manifest::Manifest;
 use crate::engine::gpu::Precision;
 use crate::engine::Stats;
 use crate::output::results::{combined_points, read_results, ResultRow};
+use crate::study::manifest::Manifest;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -49,7 +49,10 @@ fn manifest_precision(p: &Path) -> Option<Precision> {
     } else {
         p.parent()?.to_path_buf()
     };
-    Manifest::load(&dir).ok().flatten().map(|m| m.engine.precision)
+    Manifest::load(&dir)
+        .ok()
+        .flatten()
+        .map(|m| m.engine.precision)
 }
 
 #[derive(Debug, Serialize)]

@@ -138,7 +138,10 @@ fn study_from_manifest(path: &Path) -> anyhow::Result<Study> {
     let dir = path.parent().unwrap_or(Path::new("."));
     match crate::study::manifest::Manifest::load_study(dir) {
         Ok(Some(s)) => Ok(s),
-        Ok(None) => Err(usage(format!("cannot read {}: no such file", path.display()))),
+        Ok(None) => Err(usage(format!(
+            "cannot read {}: no such file",
+            path.display()
+        ))),
         Err(e) => Err(usage(e)),
     }
 }

@@ -7,11 +7,11 @@
 //! (nothing to do), or `--force` is given, which replaces only vibromap's own files there (see
 //! `output::own`). The merge records its files and their sums in `merge.json`.
 
-use crate::study::manifest::{write_outputs, RunRecord, ShardRecord};
 use super::usage;
 use crate::output::own;
 use crate::output::results::ResultRow;
 use crate::study::journal::{Journal, MergeRecord, JOURNAL_FILE, JOURNAL_FORMAT, MERGE_FILE};
+use crate::study::manifest::{write_outputs, RunRecord, ShardRecord};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]

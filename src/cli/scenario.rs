@@ -98,7 +98,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         eprintln!(
             "DIVERGED at t = {} s: the state became non-finite or ran away; try a smaller dt",
             // Rounded to the step's resolution: t is a sum of steps (0.30000000000000004 s).
-            format!("{t:.9}").trim_end_matches('0').trim_end_matches('.')
+            format!("{t:.9}")
+                .trim_end_matches('0')
+                .trim_end_matches('.')
         );
     }
     eprintln!("done in {wall:.1} s; mean feed velocity {:+.4} m/s over the first and {:+.4} m/s over the last {} s", summary.velocity_first_window, summary.velocity_last_window, sc.summary_window);

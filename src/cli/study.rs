@@ -155,8 +155,8 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
             .context("installing signal handlers")?;
     }
 
-    let run = Run::new(r.study.clone(), dir, r.shard, mine, r.chunk_size, say)
-        .map_err(|e| usage(e.0))?;
+    let run =
+        Run::new(r.study.clone(), dir, r.shard, mine, r.chunk_size, say).map_err(|e| usage(e.0))?;
     let study = &r.study;
     let steps = study.timing.total_steps();
     let left = run.left();
@@ -168,7 +168,10 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
             run.journal.instances,
             study.len()
         ),
-        None => format!("study `{}`: {} instances", study.name, run.journal.instances),
+        None => format!(
+            "study `{}`: {} instances",
+            study.name, run.journal.instances
+        ),
     };
     eprintln!(
         "{what} × {steps} steps on {} ({}, {})",
@@ -215,7 +218,12 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
         }
     })?;
     match outcome {
-        Outcome::Interrupted { signal: sig, at, done, total } => {
+        Outcome::Interrupted {
+            signal: sig,
+            at,
+            done,
+            total,
+        } => {
             bar.abandon();
             let name = if sig == signal_hook::consts::SIGINT as usize {
                 "SIGINT"
@@ -235,7 +243,12 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
             }
             std::process::exit(128 + sig as i32);
         }
-        Outcome::Finished { files, status_counts, instances, wall_time_s: wall } => {
+        Outcome::Finished {
+            files,
+            status_counts,
+            instances,
+            wall_time_s: wall,
+        } => {
             eprintln!(
                 "done: {} instances, {wall:.1} s of compute ({:.3e} instance-steps/s): {}",
                 instances,

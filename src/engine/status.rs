@@ -90,6 +90,9 @@ mod tests {
         assert_eq!(back.iter().map(|b| b.0).collect::<Vec<_>>(), Status::ALL);
         let mut sorted = Status::ALL;
         sorted.sort();
-        assert!(sorted.windows(2).all(|w| w[0].name() < w[1].name()), "Ord follows the names");
+        assert!(
+            sorted.windows(2).all(|w| w[0].name() < w[1].name()),
+            "Ord follows the names"
+        );
     }
 }

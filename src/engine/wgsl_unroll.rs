@@ -223,7 +223,10 @@ mod spirv {
                         .to_string();
                     names.insert(w[1], name);
                 }
-                OP_CONSTANT_TRUE | OP_CONSTANT_FALSE | OP_CONSTANT | OP_CONSTANT_COMPOSITE
+                OP_CONSTANT_TRUE
+                | OP_CONSTANT_FALSE
+                | OP_CONSTANT
+                | OP_CONSTANT_COMPOSITE
                 | OP_CONSTANT_NULL => {
                     constants.insert(w[2]);
                 }
@@ -273,7 +276,10 @@ mod spirv {
     fn the_check_catches_a_run_time_index() {
         // Without unrolling, the loops index the feed state with their counters.
         let src = shader_source(Precision::F32, 5, 4);
-        assert!(src.contains("let j: u32 = 3u;"), "the generated kernel is unrolled");
+        assert!(
+            src.contains("let j: u32 = 3u;"),
+            "the generated kernel is unrolled"
+        );
         let module = naga::front::wgsl::parse_str(
             "var<private> a: array<f32, 4>;\n@compute @workgroup_size(1) fn main() { for (var j = 0u; j < 4u; j++) { a[j] = 1.0; } }",
         )

@@ -347,13 +347,9 @@ impl Conveyor {
                     reaction = trial;
                     acc.column.trials_committed += 1;
                 } else {
-                    reaction = self.feed.implicit_step(
-                        &mut s.feed,
-                        corrected,
-                        dt,
-                        &mut acc.column,
-                        true,
-                    );
+                    reaction =
+                        self.feed
+                            .implicit_step(&mut s.feed, corrected, dt, &mut acc.column, true);
                 }
             }
             s.feed.reaction = reaction;
@@ -557,7 +553,13 @@ mod tests {
         let mut s = c.initial_state(133.2, 0.3);
         let mut scratch = c.scratch();
         for _ in 0..steps {
-            c.step(Scheme::Implicit, &mut s, &mut scratch, 3.2e-5, DriveInput::constant(133.2));
+            c.step(
+                Scheme::Implicit,
+                &mut s,
+                &mut scratch,
+                3.2e-5,
+                DriveInput::constant(133.2),
+            );
         }
         (s, scratch.column.trials_committed)
     }
@@ -577,7 +579,10 @@ mod tests {
         let mut always_two = c.clone();
         always_two.skip_tolerance = -1.0;
         let (two, none) = run(&always_two, steps);
-        assert_eq!(none, 0, "a negative skip_tolerance always takes the second pass");
+        assert_eq!(
+            none, 0,
+            "a negative skip_tolerance always takes the second pass"
+        );
         // Where the trial moves the prediction by exactly nothing (the feed in flight), its commit
         // is the second pass's computation: skip_tolerance = 0 changes nothing, bit for bit.
         let mut exact = c.clone();

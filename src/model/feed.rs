@@ -391,7 +391,11 @@ impl FeedConsts {
                     &w.normal[..n],
                 );
                 for j in 0..n {
-                    let below = if j == 0 { surface_xi_dot } else { xi_dot[j - 1] };
+                    let below = if j == 0 {
+                        surface_xi_dot
+                    } else {
+                        xi_dot[j - 1]
+                    };
                     let slip_free = xi_dot[j] - below;
                     let bound = self.friction * normal[j];
                     lo[j] = -bound;

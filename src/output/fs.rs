@@ -38,7 +38,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 /// Put a complete temporary file `tmp` (written by the caller in `path`'s directory) in place
 /// under `path`: fsync it, rename it, fsync the directory. The caller removes `tmp` on failure.
 pub fn publish(tmp: &Path, path: &Path) -> std::io::Result<()> {
-    std::fs::OpenOptions::new().write(true).open(tmp)?.sync_all()?;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(tmp)?
+        .sync_all()?;
     std::fs::rename(tmp, path)?;
     sync_dir(parent(path));
     Ok(())
@@ -101,7 +104,10 @@ mod tests {
         std::fs::write(&p, b"old contents, longer").unwrap();
         write_atomic(&p, b"new").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"new");
-        let names: Vec<_> = std::fs::read_dir(d.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("a.csv")]);
     }
 

@@ -49,13 +49,15 @@ pub fn is_study_plot(name: &str) -> bool {
     let number = |n: &str| {
         !n.is_empty()
             && n.bytes().any(|b| b.is_ascii_digit())
-            && n.bytes().all(|b| b.is_ascii_digit() || b"+-.eE".contains(&b))
+            && n.bytes()
+                .all(|b| b.is_ascii_digit() || b"+-.eE".contains(&b))
     };
     let axis_suffix = |rest: &str| rest.is_empty() || rest.strip_prefix("_e").is_some_and(number);
     is_figure(name, |s| {
         s.strip_prefix("velocity_vs_omega").is_some_and(axis_suffix)
             || s.strip_prefix("velocity_map").is_some_and(axis_suffix)
-            || s.strip_prefix("velocity_by_eccentricity_m").is_some_and(number)
+            || s.strip_prefix("velocity_by_eccentricity_m")
+                .is_some_and(number)
     })
 }
 

@@ -842,7 +842,10 @@ mod tests {
             "No space left on device (StorageFull)"
         );
         let custom = r#"ImageError(IoError(Custom { kind: StorageFull, error: "write zero" }))"#;
-        assert_eq!(super::readable_plot_error(custom), "write zero (StorageFull)");
+        assert_eq!(
+            super::readable_plot_error(custom),
+            "write zero (StorageFull)"
+        );
         assert_eq!(super::readable_plot_error("font missing"), "font missing");
     }
 

@@ -5,7 +5,9 @@
 //! refusal is a [`Refusal`]: one message the user can act on (the CLI exits with status 2). The
 //! files and their naming are `study::journal`'s and `output::own`'s.
 
-use super::journal::{fingerprint, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, LOCK_FILE, OUTPUT_FILES};
+use super::journal::{
+    fingerprint, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, LOCK_FILE, OUTPUT_FILES,
+};
 use super::shard::ShardSpec;
 use super::{Instance, Study};
 use crate::output::own;
@@ -363,7 +365,13 @@ fn is_empty_dir(p: &Path) -> bool {
 /// A failed write into the output directory, in words: whether the disk is full (the errno of the
 /// first I/O error in `e`'s chain), what is saved (`done` of `total` instances) and how to go on
 /// (`resume_cmd`, the command that continues the run). A refusal: the user can fix it.
-pub fn write_failure(e: &anyhow::Error, dir: &Path, done: usize, total: usize, resume_cmd: &str) -> Refusal {
+pub fn write_failure(
+    e: &anyhow::Error,
+    dir: &Path,
+    done: usize,
+    total: usize,
+    resume_cmd: &str,
+) -> Refusal {
     let os = e
         .chain()
         .find_map(|c| c.downcast_ref::<std::io::Error>())

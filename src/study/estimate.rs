@@ -60,7 +60,14 @@ pub fn estimate(
         probe.timing.t_settle = 0.0;
         probe.timing.t_average = probe_steps as f64 * study.timing.dt;
         let started = std::time::Instant::now();
-        run_instances(&probe, &engine, study.precision, &sample, &|_| {}, &mut |_, _| Ok(()))?;
+        run_instances(
+            &probe,
+            &engine,
+            study.precision,
+            &sample,
+            &|_| {},
+            &mut |_, _| Ok(()),
+        )?;
         Ok(started.elapsed().as_secs_f64().max(1e-9))
     };
     let first = 4_000u64.min(steps.max(64));

@@ -4,10 +4,10 @@
 //! axis, velocity against ω per eccentricity. Natural and tuned frequencies inside the ω range are
 //! marked.
 
+use super::Study;
+use crate::linear::modes::modal_report;
 use crate::output::plot::{heatmap, line_plot, Series, SeriesStyle, VMarker};
 use crate::output::results::PointRow;
-use crate::linear::modes::modal_report;
-use super::Study;
 use std::path::Path;
 
 /// Natural frequencies of the empty machine and the tuned frequencies that fall in [lo, hi].

@@ -9,7 +9,9 @@
 use super::dir::{ensure_chunk_dir, start_directory, OutputDir, Refusal};
 use super::journal::{Journal, Session};
 use super::manifest::{count_status, write_outputs, RunRecord};
-use super::run::{choose_engine, chunk_size, spawn_worker, ChunkJob, Engine, EngineInfo, WorkerEvent};
+use super::run::{
+    choose_engine, chunk_size, spawn_worker, ChunkJob, Engine, EngineInfo, WorkerEvent,
+};
 use super::shard::ShardSpec;
 use super::{Backend, Instance, Study};
 use crate::output::results::ResultRow;
@@ -52,18 +54,37 @@ pub enum Stopped {
 /// How an executed run ended.
 pub enum Outcome {
     /// Stopped by `signal` (its number) at `at`; `done` of `total` instances are saved.
-    Interrupted { signal: usize, at: Stopped, done: usize, total: usize },
+    Interrupted {
+        signal: usize,
+        at: Stopped,
+        done: usize,
+        total: usize,
+    },
     /// Complete: the files written (relative to the directory), rows per status, compute time.
-    Finished { files: Vec<String>, status_counts: BTreeMap<String, usize>, instances: usize, wall_time_s: f64 },
+    Finished {
+        files: Vec<String>,
+        status_counts: BTreeMap<String, usize>,
+        instances: usize,
+        wall_time_s: f64,
+    },
 }
 
 /// Why a run did not complete; `done` of `total` instances are saved either way.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     #[error("the GPU failed on chunk {chunk} ({error})")]
-    Gpu { chunk: usize, error: String, done: usize, total: usize },
+    Gpu {
+        chunk: usize,
+        error: String,
+        done: usize,
+        total: usize,
+    },
     #[error("{error:#}")]
-    Write { error: anyhow::Error, done: usize, total: usize },
+    Write {
+        error: anyhow::Error,
+        done: usize,
+        total: usize,
+    },
     #[error("the study's worker thread stopped before every chunk was done")]
     WorkerStopped,
     #[error("{0:#}")]
@@ -88,7 +109,10 @@ impl Run {
         let mut journal = match dir.journal.take() {
             Some(j) => {
                 ensure_chunk_dir(&dir.path).map_err(|e| {
-                    Refusal(format!("`--out`: cannot write into {}: {e}", dir.path.display()))
+                    Refusal(format!(
+                        "`--out`: cannot write into {}: {e}",
+                        dir.path.display()
+                    ))
                 })?;
                 if chunk.is_some_and(|c| c != j.chunk_size) {
                     note(&format!(
@@ -110,7 +134,16 @@ impl Run {
             engine: info.clone(),
         });
         let session = journal.sessions.len() - 1;
-        Ok(Run { study, shard, info, journal, dir, mine, engine, session })
+        Ok(Run {
+            study,
+            shard,
+            info,
+            journal,
+            dir,
+            mine,
+            engine,
+            session,
+        })
     }
 
     /// The directory the run writes into.
@@ -136,7 +169,16 @@ impl Run {
         progress: Arc<dyn Fn(u64) + Send + Sync>,
         on_event: &mut dyn FnMut(Event),
     ) -> Result<Outcome, RunError> {
-        let Run { study, shard, info, mut journal, dir, mine, engine, mut session } = self;
+        let Run {
+            study,
+            shard,
+            info,
+            mut journal,
+            dir,
+            mine,
+            engine,
+            mut session,
+        } = self;
         let out = dir.path.clone();
         let saved = |j: &Journal| (j.instances_done(), j.instances);
         let adapter = match &engine {
@@ -161,28 +203,50 @@ impl Run {
                 progress,
                 signal.clone(),
             );
-            let mut handle = |ev: WorkerEvent, journal: &mut Journal, on_event: &mut dyn FnMut(Event)| -> Result<(), RunError> {
+            let mut handle = |ev: WorkerEvent,
+                              journal: &mut Journal,
+                              on_event: &mut dyn FnMut(Event)|
+             -> Result<(), RunError> {
                 match ev {
-                    WorkerEvent::Done { chunk, instances, stats, wall_s } => {
+                    WorkerEvent::Done {
+                        chunk,
+                        instances,
+                        stats,
+                        wall_s,
+                    } => {
                         let rows: Vec<ResultRow> = instances
                             .iter()
                             .zip(&stats)
                             .map(|(i, s)| ResultRow::new(i, s))
                             .collect();
-                        journal.record_chunk(&out, chunk, &rows, session, wall_s).map_err(|error| {
-                            let (done, total) = saved(journal);
-                            RunError::Write { error, done, total }
-                        })
+                        journal
+                            .record_chunk(&out, chunk, &rows, session, wall_s)
+                            .map_err(|error| {
+                                let (done, total) = saved(journal);
+                                RunError::Write { error, done, total }
+                            })
                     }
-                    WorkerEvent::FellBack { chunk, reason, engine } => {
+                    WorkerEvent::FellBack {
+                        chunk,
+                        reason,
+                        engine,
+                    } => {
                         on_event(Event::FellBack { chunk, reason });
-                        journal.sessions.push(Session { started_unix_s: unix_now(), engine });
+                        journal.sessions.push(Session {
+                            started_unix_s: unix_now(),
+                            engine,
+                        });
                         session = journal.sessions.len() - 1;
                         Ok(())
                     }
                     WorkerEvent::GpuFailed { chunk, error } => {
                         let (done, total) = saved(journal);
-                        Err(RunError::Gpu { chunk, error, done, total })
+                        Err(RunError::Gpu {
+                            chunk,
+                            error,
+                            done,
+                            total,
+                        })
                     }
                 }
             };
@@ -204,7 +268,12 @@ impl Run {
                         handle(ev, &mut journal, on_event)?;
                     }
                     let (done, total) = saved(&journal);
-                    return Ok(Outcome::Interrupted { signal: sig, at: Stopped::Computing, done, total });
+                    return Ok(Outcome::Interrupted {
+                        signal: sig,
+                        at: Stopped::Computing,
+                        done,
+                        total,
+                    });
                 }
                 if worker_done {
                     break;
@@ -234,7 +303,12 @@ impl Run {
         let (done, total) = saved(&journal);
         let sig = signal.load(Ordering::SeqCst);
         if sig != 0 {
-            return Ok(Outcome::Interrupted { signal: sig, at: Stopped::Writing, done, total });
+            return Ok(Outcome::Interrupted {
+                signal: sig,
+                at: Stopped::Writing,
+                done,
+                total,
+            });
         }
         let (files, results, outputs) =
             written.map_err(|error| RunError::Write { error, done, total })?;
@@ -245,7 +319,12 @@ impl Run {
             .map_err(|error| RunError::Write { error, done, total })?;
         let sig = signal.load(Ordering::SeqCst);
         if sig != 0 {
-            return Ok(Outcome::Interrupted { signal: sig, at: Stopped::Written, done, total });
+            return Ok(Outcome::Interrupted {
+                signal: sig,
+                at: Stopped::Written,
+                done,
+                total,
+            });
         }
         Ok(Outcome::Finished {
             files,
