@@ -67,18 +67,7 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
         let series: Vec<Series> = study
             .feed_mass
             .iter()
-            .map(|&m| {
-                let rows: Vec<&PointRow> = points
-                    .iter()
-                    .filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e))
-                    .collect();
-                Series::new(
-                    format!("{m} kg"),
-                    rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(),
-                    SeriesStyle::LineWithPoints,
-                )
-                .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
-            })
+            .map(|&m| velocity_series(points, m, e, format!("{m} kg")))
             .collect();
         if series
             .iter()
@@ -135,18 +124,7 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
             let series: Vec<Series> = study
                 .eccentricity
                 .iter()
-                .map(|&e| {
-                    let rows: Vec<&PointRow> = points
-                        .iter()
-                        .filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e))
-                        .collect();
-                    Series::new(
-                        format!("e = {e} m"),
-                        rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(),
-                        SeriesStyle::LineWithPoints,
-                    )
-                    .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
-                })
+                .map(|&e| velocity_series(points, m, e, format!("e = {e} m")))
                 .collect();
             record(line_plot(
                 &plots.join(format!("velocity_by_eccentricity_m{m}")),
@@ -161,4 +139,19 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
         }
     }
     Ok(files)
+}
+
+/// Velocity against ω_ss, with batch-means error bars, of the points at feed mass `m` and
+/// eccentricity `e`.
+fn velocity_series(points: &[PointRow], m: f64, e: f64, label: String) -> Series {
+    let rows: Vec<&PointRow> = points
+        .iter()
+        .filter(|p| same(p.feed_mass, m) && same(p.eccentricity, e))
+        .collect();
+    Series::new(
+        label,
+        rows.iter().map(|p| (p.omega_ss, p.velocity_mean)).collect(),
+        SeriesStyle::LineWithPoints,
+    )
+    .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
 }
