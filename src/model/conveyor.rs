@@ -45,7 +45,9 @@ pub enum Scheme {
     /// The default: the feed's set-valued laws (normal law at δ̇ = 0, Coulomb friction at zero
     /// slip) solved implicitly in the end-of-step velocities, column by column, to convergence;
     /// the body by semi-implicit Euler with the feed's reaction from that solve. The trough's
-    /// end-of-step velocity in the column solve is predicted with the previous step's reaction.
+    /// end-of-step velocity in the column solve is predicted with the previous step's reaction,
+    /// and once more with the trial's own where that moves it by more than
+    /// IMPLICIT_SKIP_TOLERANCE (impacts, lift-offs).
     Implicit,
     /// As `implicit`, but the body and all columns are iterated to a common fixed point (the
     /// fully coupled step); for validating the prediction only.
@@ -159,7 +161,7 @@ impl Conveyor {
             body: [0.0; 6],
             eta: vec![0.0; n],
             xi: vec![0.0; n],
-            column: ColumnWork::new(self.feed.layers),
+            column: ColumnWork::new(self.feed.columns, self.feed.layers),
         }
     }
 

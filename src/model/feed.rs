@@ -217,7 +217,8 @@ enum ColumnProblem {
 }
 
 impl ColumnWork {
-    pub fn new(layers: usize) -> Self {
+    /// Scratch for a feed of `columns` × `layers`.
+    pub fn new(columns: usize, layers: usize) -> Self {
         let z = vec![0.0; layers];
         let chain_diag: Vec<f64> = (0..layers)
             .map(|j| if j == 0 { 1.0 } else { 2.0 })
@@ -235,7 +236,7 @@ impl ColumnWork {
             work: vec![0.0; 2 * layers],
             counts: SolveCounts::default(),
             trials_committed: 0,
-            trial_forces: Vec::new(),
+            trial_forces: vec![0.0; 2 * columns * layers],
         }
     }
 
@@ -409,9 +410,6 @@ impl FeedConsts {
             if commit {
                 self.apply_column_forces(s, k, normal, tangential, dt);
             } else {
-                if w.trial_forces.len() != 2 * self.layers_total() {
-                    w.trial_forces.resize(2 * self.layers_total(), 0.0);
-                }
                 let stored = &mut w.trial_forces[2 * k * n..2 * (k + 1) * n];
                 stored[..n].copy_from_slice(normal);
                 stored[n..].copy_from_slice(tangential);
@@ -530,7 +528,7 @@ mod tests {
                     s.xi_dot[i] = (rng.uniform() - 0.5) * 0.2;
                 }
                 let t = surface((rng.uniform() - 0.5) * 0.3, (rng.uniform() - 0.5) * 0.3);
-                let mut w = ColumnWork::new(c.layers);
+                let mut w = ColumnWork::new(c.columns, c.layers);
                 let (mut trial, mut direct) = (s.clone(), s.clone());
                 let r_trial = c.implicit_step(&mut trial, t, 3.2e-5, &mut w, false);
                 assert_eq!(trial, s, "a trial pass changes nothing");
@@ -754,7 +752,7 @@ mod tests {
                     expected.len()
                 );
             }
-            let mut w = ColumnWork::new(n);
+            let mut w = ColumnWork::new(1, n);
             let before = s.clone();
             c.implicit_step(&mut s, t, dt, &mut w, true);
             assert_eq!(w.counts.fallbacks, 0);
@@ -827,7 +825,7 @@ mod tests {
                 s.eta[j] = below;
             }
             let start = s.clone();
-            let mut w = ColumnWork::new(4);
+            let mut w = ColumnWork::new(1, 4);
             for _ in 0..100_000 {
                 c.implicit_step(&mut s, surface(0.0, 0.0), 4e-5, &mut w, true);
             }
@@ -861,7 +859,7 @@ mod tests {
             let ay = a_y * g;
             let mut s = FeedState::at_rest(1);
             s.eta[0] = -c.static_penetration(1).0;
-            let mut w = ColumnWork::new(1);
+            let mut w = ColumnWork::new(1, 1);
             let mut y = 0.0;
             for i in 0..steps {
                 let t_next = (i + 1) as f64 * dt;
