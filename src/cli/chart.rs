@@ -10,6 +10,7 @@ use crate::conveying_theory;
 use crate::engine::cpu::{default_dt, run_instance, RunSpec, Timing};
 use crate::linear::warm_start::Start;
 use crate::model::{DriveKind, Params, Scheme};
+use crate::output::fs::write_atomic;
 use crate::output::plot::{line_plot, Series};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -171,10 +172,28 @@ enum Model {
     Layered(u32, u32),
 }
 
-/// The prescribed-vibration parameters of a layered feed at one chart point.
+impl Model {
+    /// The point mass first, then the chart's layered feeds.
+    fn all(chart: &Chart) -> Vec<Model> {
+        let mut models = vec![Model::PointMass];
+        models.extend(chart.feeds.iter().map(|&[c, l]| Model::Layered(c, l)));
+        models
+    }
+
+    /// The `model` column of the chart's rows.
+    fn label(self) -> String {
+        match self {
+            Model::PointMass => "point-mass".to_string(),
+            Model::Layered(c, l) => format!("layered {c}x{l}"),
+        }
+    }
+}
+
+/// The prescribed-vibration parameters of a layered feed on a straight-line vibration of
+/// amplitude `amplitude` at `beta`.
 fn layered_params(
     chart: &Chart,
-    gamma: f64,
+    amplitude: f64,
     beta: f64,
     mu: f64,
     columns: u32,
@@ -182,8 +201,7 @@ fn layered_params(
 ) -> Params {
     let mut p = Params::default();
     p.motor.drive = DriveKind::Prescribed;
-    p.vibration.amplitude =
-        conveying_theory::amplitude_for_throw(gamma, beta, chart.omega, p.gravity);
+    p.vibration.amplitude = amplitude;
     p.vibration.angle_deg = beta;
     p.feed.columns = columns;
     p.feed.layers = layers;
@@ -204,14 +222,14 @@ fn compute(
     let g = Params::default().gravity;
     let a = conveying_theory::amplitude_for_throw(gamma, beta, chart.omega, g);
     let scale = a * chart.omega * beta.to_radians().cos();
-    let (name, v, se, status) = match model {
+    let (v, se, status) = match model {
         Model::PointMass => {
             let tr = conveying_theory::linear(a, beta, chart.omega, mu, g);
             let out = conveying_theory::run(&tr, THEORY_PERIODS, THEORY_AVERAGE);
-            ("point-mass".to_string(), out.velocity, 0.0, "ok")
+            (out.velocity, 0.0, "ok")
         }
         Model::Layered(c, l) => {
-            let p = layered_params(chart, gamma, beta, mu, c, l);
+            let p = layered_params(chart, a, beta, mu, c, l);
             p.validate().map_err(|e| {
                 usage(format!(
                     "chart point Γ = {gamma}, β = {beta}°, μ = {mu}: {e}"
@@ -228,19 +246,14 @@ fn compute(
             timing.validate(&p).map_err(usage)?;
             let s = run_instance(&p, &RunSpec::new(chart.omega, timing), 0.0, None);
             let status = if s.diverged { "diverged" } else { "ok" };
-            (
-                format!("layered {c}x{l}"),
-                s.velocity_mean,
-                s.velocity_stderr,
-                status,
-            )
+            (s.velocity_mean, s.velocity_stderr, status)
         }
     };
     Ok(ChartRow {
         gamma,
         beta_deg: beta,
         friction: mu,
-        model: name,
+        model: model.label(),
         amplitude_m: a,
         velocity_m_s: v,
         velocity_stderr_m_s: se,
@@ -251,13 +264,13 @@ fn compute(
 
 /// Every point of the chart, in grid order (μ, β, model, Γ), computed in parallel.
 pub fn run_chart(chart: &Chart, progress: &ProgressBar) -> anyhow::Result<Vec<ChartRow>> {
-    let mut models = vec![Model::PointMass];
-    models.extend(chart.feeds.iter().map(|&[c, l]| Model::Layered(c, l)));
+    let models = Model::all(chart);
+    let gammas = chart.gammas();
     let mut tasks = Vec::new();
     for &mu in &chart.friction {
         for &beta in &chart.beta_deg {
             for &model in &models {
-                for gamma in chart.gammas() {
+                for &gamma in &gammas {
                     tasks.push((gamma, beta, mu, model));
                 }
             }
@@ -313,7 +326,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for r in &rows {
         w.serialize(r)?;
     }
-    write_file(
+    write_atomic(
         &csv_path,
         &w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?,
     )?;
@@ -331,7 +344,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "wall_time_s": started.elapsed().as_secs_f64(),
         "plots": plots.iter().map(|p| p.strip_prefix(&a.out).unwrap_or(p).display().to_string()).collect::<Vec<_>>(),
     });
-    write_file(
+    write_atomic(
         &a.out.join("manifest.json"),
         serde_json::to_string_pretty(&manifest)?.as_bytes(),
     )?;
@@ -345,11 +358,6 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Write through a temporary file and a rename, so that no half-written file is left.
-fn write_file(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    crate::output::fs::write_atomic(path, bytes)
-}
-
 /// K_v over Γ for friction μ: the theory as lines, each layered feed as points, per β.
 fn plot_chart(
     out: &Path,
@@ -357,28 +365,22 @@ fn plot_chart(
     rows: &[ChartRow],
     mu: f64,
 ) -> anyhow::Result<[PathBuf; 2]> {
+    let models = Model::all(chart);
     let mut series = Vec::new();
     for &beta in &chart.beta_deg {
-        let mut models: Vec<&str> = vec!["point-mass"];
-        let layered: Vec<String> = chart
-            .feeds
-            .iter()
-            .map(|[c, l]| format!("layered {c}x{l}"))
-            .collect();
-        models.extend(layered.iter().map(String::as_str));
-        for model in models {
+        for &model in &models {
+            let name = model.label();
             let points: Vec<(f64, f64)> = rows
                 .iter()
                 .filter(|r| {
-                    r.friction == mu && r.beta_deg == beta && r.model == model && r.status == "ok"
+                    r.friction == mu && r.beta_deg == beta && r.model == name && r.status == "ok"
                 })
                 .map(|r| (r.gamma, r.kv))
                 .collect();
-            let label = format!("β = {beta}°, {model}");
-            series.push(if model == "point-mass" {
-                Series::line(label, points)
-            } else {
-                Series::points(label, points)
+            let label = format!("β = {beta}°, {name}");
+            series.push(match model {
+                Model::PointMass => Series::line(label, points),
+                Model::Layered(..) => Series::points(label, points),
             });
         }
     }
