@@ -274,6 +274,11 @@ fn motor_torque(omega_ss: real, phidot: real) -> real {
 // inlined call into a one-trip loop, and llvmpipe's per-invocation loop limit counts those
 // (docs/GPU.md), so early returns would shorten the steps a software dispatch may take.
 
+/// Params::column_arm: the lever arm of column k about the mass centre.
+fn column_arm(k: u32) -> real {
+    return (real(k) - p.arm_centre) * p.column_spacing;
+}
+
 /// sgn with sgn(0) = 0 (feed.rs `sign`).
 fn sign_of(x: real) -> real {
     return select(select(real(0.0), real(-1.0), x < 0.0), real(1.0), x > 0.0);
@@ -317,8 +322,7 @@ fn feed_forces(y: real, vy: real, alpha: real, valpha: real, vx: real) -> array<
     let surface_xi_dot = vx - p.trough_height * valpha;
     var reaction = array<real, 3>(0.0, 0.0, 0.0);
     for (var k = 0u; k < N_COLUMNS; k++) {
-        // Params::column_arm.
-        let arm = (real(k) - p.arm_centre) * p.column_spacing;
+        let arm = column_arm(k);
         let base = k * N_LAYERS;
         var below_eta: real = y + arm * alpha;
         var below_eta_dot: real = vy + arm * valpha;
@@ -588,8 +592,7 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
         }
     }
     for (var k = 0u; k < N_COLUMNS; k++) {
-        // Params::column_arm.
-        let arm = (real(k) - p.arm_centre) * p.column_spacing;
+        let arm = column_arm(k);
         let base = k * N_LAYERS;
         let surface_eta = trough.y + arm * trough.alpha;
         let surface_eta_dot = trough.vy + arm * trough.valpha;
@@ -781,8 +784,7 @@ fn surface_velocity_change(a: TroughSurface, b: TroughSurface) -> real {
     let dvx = b.vx - a.vx;
     var change: real = 0.0;
     for (var k = 0u; k < N_COLUMNS; k++) {
-        // Params::column_arm.
-        let arm = (real(k) - p.arm_centre) * p.column_spacing;
+        let arm = column_arm(k);
         change = max(change, abs(dvy + arm * dva));
     }
     return max(change, abs(dvx - p.trough_height * dva));

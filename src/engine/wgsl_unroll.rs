@@ -188,20 +188,24 @@ mod spirv {
     const STORAGE_PRIVATE: u32 = 6;
     const STORAGE_FUNCTION: u32 = 7;
 
-    fn spirv(precision: Precision, columns: u32, layers: u32) -> Vec<u32> {
-        let src = shader_source(precision, columns, layers);
-        let module = naga::front::wgsl::parse_str(&src).expect("the kernel parses");
+    /// WGSL to SPIR-V with debug names, through naga's front end, validator and SPIR-V back end.
+    fn spirv_of(src: &str) -> Vec<u32> {
+        let module = naga::front::wgsl::parse_str(src).expect("the WGSL parses");
         let info = naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
             naga::valid::Capabilities::all(),
         )
         .validate(&module)
-        .expect("the kernel validates");
+        .expect("the module validates");
         let options = naga::back::spv::Options {
             flags: naga::back::spv::WriterFlags::DEBUG,
             ..Default::default()
         };
         naga::back::spv::write_vec(&module, &info, &options, None).expect("SPIR-V is written")
+    }
+
+    fn spirv(precision: Precision, columns: u32, layers: u32) -> Vec<u32> {
+        spirv_of(&shader_source(precision, columns, layers))
     }
 
     /// Names of the private/function variables indexed with a non-constant index.
@@ -280,21 +284,9 @@ mod spirv {
             src.contains("let j: u32 = 3u;"),
             "the generated kernel is unrolled"
         );
-        let module = naga::front::wgsl::parse_str(
+        let words = spirv_of(
             "var<private> a: array<f32, 4>;\n@compute @workgroup_size(1) fn main() { for (var j = 0u; j < 4u; j++) { a[j] = 1.0; } }",
-        )
-        .unwrap();
-        let info = naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::all(),
-        )
-        .validate(&module)
-        .unwrap();
-        let options = naga::back::spv::Options {
-            flags: naga::back::spv::WriterFlags::DEBUG,
-            ..Default::default()
-        };
-        let words = naga::back::spv::write_vec(&module, &info, &options, None).unwrap();
+        );
         assert_eq!(dynamically_indexed(&words), vec!["a".to_string()]);
     }
 }
