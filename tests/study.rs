@@ -4,7 +4,7 @@
 use std::path::Path;
 
 mod common;
-use common::vibromap;
+use common::{ok, vibromap};
 use vibromap::study::Study;
 
 const TINY: &str = r#"
@@ -70,11 +70,7 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
         dir.path(),
         &[],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let res = dir.path().join("res");
     let mut rdr = csv::Reader::from_path(res.join("results.csv")).unwrap();
     let header: Vec<String> = rdr.headers().unwrap().iter().map(String::from).collect();
@@ -169,11 +165,7 @@ fn a_diverging_instance_is_flagged_and_the_batch_goes_on() {
         dir.path(),
         &[],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let rows =
         vibromap::output::results::read_results(&dir.path().join("res/results.csv")).unwrap();
     assert_eq!(rows.len(), 8);
@@ -206,11 +198,7 @@ fn without_an_adapter_auto_falls_back_to_the_cpu_and_gpu_fails_clearly() {
         dir.path(),
         &no_gpu,
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
         stderr.matches("warning:").count(),
@@ -296,11 +284,7 @@ fn a_dry_run_sizes_the_study_and_writes_nothing() {
         &[],
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     assert!(stdout.contains("12 instances × 10000 steps"), "{stdout}");
     assert!(stdout.contains("estimated wall time"), "{stdout}");
     assert!(
@@ -344,11 +328,7 @@ fn the_manifest_counts_the_steps_the_runs_took() {
         dir.path(),
         &[],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let res = dir.path().join("res");
     let mut rdr = csv::Reader::from_path(res.join("results.csv")).unwrap();
     let headers = rdr.headers().unwrap().clone();
@@ -380,11 +360,7 @@ fn a_study_read_back_from_the_journal_or_the_manifest_is_validated_as_a_study_fi
     let d = dir.path();
     std::fs::write(d.join("tiny.toml"), TINY).unwrap();
     let out = vibromap(&["study", "tiny.toml", "--out", "res", "--quiet"], d, &[]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let res = d.join("res");
     assert!(Manifest::load(&res).unwrap().is_some());
     assert!(Manifest::load_study(&res).unwrap().is_some());
