@@ -109,7 +109,7 @@ fn points(rows: &[ResultRow]) -> Vec<Entry> {
         .into_iter()
         .enumerate()
         .map(
-            |(index, ((omega_ss, feed_mass, eccentricity), stats))| Entry {
+            |(index, ((omega_ss, feed_mass, eccentricity), _design, stats))| Entry {
                 index,
                 omega_ss,
                 feed_mass,

@@ -200,6 +200,20 @@ pub fn full_modes(m: &Mat5, k: &Mat5) -> Vec<Mode> {
     modes
 }
 
+/// The resonance the operating bands must stay below: the lowest full natural frequency above
+/// the lower tuned eliminator frequency (both of the paper's operating points lie just below it;
+/// ω4 ≈ 142 rad/s at the defaults). `f64::INFINITY` if there is none.
+pub fn operating_resonance(p: &Params) -> f64 {
+    let (m, k, _) = linear_matrices(p);
+    let tuned = tuned_frequencies(p);
+    let lower_tuned = tuned[0].min(tuned[1]);
+    full_modes(&m, &k)
+        .iter()
+        .map(|m| m.omega)
+        .filter(|w| *w > lower_tuned)
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// Tuned, simplified and full natural frequencies of the machine described by `p`.
 pub fn modal_report(p: &Params) -> ModalReport {
     let (m, k, _) = linear_matrices(p);

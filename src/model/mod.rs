@@ -6,6 +6,7 @@ pub mod conveyor;
 pub mod eliminators;
 pub mod feed;
 pub mod motor;
+pub mod param_keys;
 pub mod params;
 #[cfg(test)]
 mod test_rng;

@@ -91,6 +91,8 @@ pub fn is_study_top_file(name: &str) -> bool {
         name,
         "results.csv"
             | "points.csv"
+            | "designs.csv"
+            | "designs_by_mass.csv"
             | "manifest.json"
             | "journal.json"
             | "merge.json"

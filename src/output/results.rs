@@ -61,6 +61,10 @@ pub struct ResultRow {
     /// Time settled before averaging (s): the detected steady state or the cap.
     #[serde(default)]
     pub settle_time: f64,
+    /// The values of the study's design axes, in the order of its keys; written as columns named
+    /// by the keys after `eccentricity` ([`results_csv`]), absent when the study has none.
+    #[serde(skip)]
+    pub design: Vec<f64>,
 }
 
 /// `ResultRow::new(&Instance, &Stats)` is defined beside `Instance` in `study`, the layer above.
@@ -110,23 +114,28 @@ pub struct PointRow {
     pub elim2_amp: f64,
     pub throw_coefficient: f64,
     pub foundation_force_peak: f64,
+    /// The design axes' values, as in [`ResultRow::design`].
+    #[serde(skip)]
+    pub design: Vec<f64>,
 }
 
-/// One operating point: its axis values (ω_ss, feed mass, e) and its replicas' statistics combined.
-pub type CombinedPoint = ((f64, f64, f64), Stats);
+/// One operating point: its axis values (ω_ss, feed mass, e), its design values and its
+/// replicas' statistics combined.
+pub type CombinedPoint = ((f64, f64, f64), Vec<f64>, Stats);
 
 /// Group the rows of each operating point (consecutive replicas of the grid) and combine them.
 pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
+    let key = |r: &ResultRow| (r.omega_ss, r.feed_mass, r.eccentricity);
     let mut out = Vec::new();
     let mut i = 0;
     while i < rows.len() {
-        let key = (rows[i].omega_ss, rows[i].feed_mass, rows[i].eccentricity);
         let mut j = i;
-        while j < rows.len() && (rows[j].omega_ss, rows[j].feed_mass, rows[j].eccentricity) == key {
+        while j < rows.len() && key(&rows[j]) == key(&rows[i]) && rows[j].design == rows[i].design
+        {
             j += 1;
         }
         let stats: Vec<Stats> = rows[i..j].iter().map(|r| r.stats()).collect();
-        out.push((key, Stats::combine(&stats)));
+        out.push((key(&rows[i]), rows[i].design.clone(), Stats::combine(&stats)));
         i = j;
     }
     out
@@ -136,7 +145,8 @@ pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
 pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
     combined_points(rows)
         .into_iter()
-        .map(|(key, s)| PointRow {
+        .map(|(key, design, s)| PointRow {
+            design,
             omega_ss: key.0,
             feed_mass: key.1,
             eccentricity: key.2,
@@ -167,13 +177,188 @@ pub fn csv_bytes<T: Serialize>(rows: &[T]) -> anyhow::Result<Vec<u8>> {
     Ok(w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)
 }
 
-/// Read results.csv back.
-pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
-    let mut r =
-        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut out = Vec::new();
-    for (i, row) in r.deserialize().enumerate() {
-        out.push(row.with_context(|| format!("{}: row {} is malformed", path.display(), i + 1))?);
+/// A table row that carries a study's design values beside its fixed columns.
+pub trait DesignValues {
+    fn design(&self) -> &[f64];
+    fn set_design(&mut self, values: Vec<f64>);
+}
+
+impl DesignValues for ResultRow {
+    fn design(&self) -> &[f64] {
+        &self.design
     }
-    Ok(out)
+    fn set_design(&mut self, values: Vec<f64>) {
+        self.design = values;
+    }
+}
+
+impl DesignValues for PointRow {
+    fn design(&self) -> &[f64] {
+        &self.design
+    }
+    fn set_design(&mut self, values: Vec<f64>) {
+        self.design = values;
+    }
+}
+
+/// The design columns come right after the grid's own axes, so that a row reads as "where" then
+/// "what was measured".
+const DESIGN_COLUMNS_AFTER: &str = "eccentricity";
+
+/// results.csv (or a chunk's body): the fixed columns with one column per design key spliced in
+/// after `eccentricity`. Without design keys the bytes are exactly [`csv_bytes`]'s.
+pub fn results_csv(design_keys: &[String], rows: &[ResultRow]) -> anyhow::Result<Vec<u8>> {
+    csv_with_design(design_keys, rows, DESIGN_COLUMNS_AFTER)
+}
+
+/// points.csv, with the design columns placed as in [`results_csv`].
+pub fn points_csv(design_keys: &[String], rows: &[PointRow]) -> anyhow::Result<Vec<u8>> {
+    csv_with_design(design_keys, rows, DESIGN_COLUMNS_AFTER)
+}
+
+/// Any table of rows with design values: the fixed columns as serde writes them, with one
+/// column per design key spliced in after the column `after`. Without design keys the bytes are
+/// exactly [`csv_bytes`]'s.
+pub fn csv_with_design<T: Serialize + DesignValues>(
+    keys: &[String],
+    rows: &[T],
+    after: &str,
+) -> anyhow::Result<Vec<u8>> {
+    let fixed = csv_bytes(rows)?;
+    // No rows, no header (serde names the columns from a row): as without design columns.
+    if keys.is_empty() || rows.is_empty() {
+        return Ok(fixed);
+    }
+    // Both parts go through the same serialiser, so a design value is formatted exactly as the
+    // fixed columns' numbers are.
+    let mut reader = csv::Reader::from_reader(fixed.as_slice());
+    let headers = reader.headers()?.clone();
+    let at = 1 + headers
+        .iter()
+        .position(|h| h == after)
+        .with_context(|| format!("the table has no `{after}` column"))?;
+    let splice = |fixed: &csv::StringRecord, design: &csv::StringRecord| {
+        let mut out = csv::StringRecord::new();
+        fixed.iter().take(at).for_each(|f| out.push_field(f));
+        design.iter().for_each(|f| out.push_field(f));
+        fixed.iter().skip(at).for_each(|f| out.push_field(f));
+        out
+    };
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(&splice(&headers, &csv::StringRecord::from(keys.to_vec())))?;
+    for (record, row) in reader.records().zip(rows) {
+        anyhow::ensure!(
+            row.design().len() == keys.len(),
+            "a row has {} design values for {} design columns",
+            row.design().len(),
+            keys.len()
+        );
+        let mut one = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(Vec::new());
+        one.serialize(row.design())?;
+        let bytes = one.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let design = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .from_reader(bytes.as_slice())
+            .records()
+            .next()
+            .context("a design record vanished")??;
+        w.write_record(&splice(&record?, &design))?;
+    }
+    Ok(w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)
+}
+
+/// Rows of results.csv from any reader, with the names of its design columns (every column that
+/// is not one of [`RESULT_COLUMNS`]; each must hold numbers). `what` names the source in errors.
+pub fn parse_results<R: std::io::Read>(
+    reader: csv::Reader<R>,
+    what: &str,
+) -> anyhow::Result<(Vec<String>, Vec<ResultRow>)> {
+    parse_with_design(reader, &RESULT_COLUMNS, what)
+}
+
+/// Rows of points.csv from any reader, as [`parse_results`].
+pub fn parse_points<R: std::io::Read>(
+    reader: csv::Reader<R>,
+    what: &str,
+) -> anyhow::Result<(Vec<String>, Vec<PointRow>)> {
+    parse_with_design(reader, &POINT_COLUMNS, what)
+}
+
+/// Columns of points.csv, in order (without design columns).
+pub const POINT_COLUMNS: [&str; 17] = [
+    "omega_ss",
+    "feed_mass",
+    "eccentricity",
+    "replicas",
+    "status",
+    "velocity_mean",
+    "velocity_stderr",
+    "velocity_replica_min",
+    "velocity_replica_max",
+    "phidot_mean",
+    "amp_x",
+    "amp_y",
+    "vibration_angle_deg",
+    "elim1_amp",
+    "elim2_amp",
+    "throw_coefficient",
+    "foundation_force_peak",
+];
+
+fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignValues>(
+    mut reader: csv::Reader<R>,
+    fixed: &[&str],
+    what: &str,
+) -> anyhow::Result<(Vec<String>, Vec<T>)> {
+    let headers = reader
+        .headers()
+        .with_context(|| format!("{what}: the header is unreadable"))?
+        .clone();
+    let design_at: Vec<usize> = (0..headers.len())
+        .filter(|&i| !fixed.contains(&&headers[i]))
+        .collect();
+    let keys: Vec<String> = design_at.iter().map(|&i| headers[i].to_string()).collect();
+    let kept: csv::StringRecord = (0..headers.len())
+        .filter(|i| !design_at.contains(i))
+        .map(|i| &headers[i])
+        .collect();
+    let mut out = Vec::new();
+    for (n, record) in reader.records().enumerate() {
+        let record = record.with_context(|| format!("{what}: row {} is malformed", n + 1))?;
+        let mut design = Vec::with_capacity(design_at.len());
+        for (&i, key) in design_at.iter().zip(&keys) {
+            let text = record.get(i).unwrap_or("");
+            let value: f64 = text.parse().map_err(|_| {
+                anyhow::anyhow!(
+                    "{what}: row {} is malformed: the design column `{key}` holds {text:?}, not a number",
+                    n + 1
+                )
+            })?;
+            design.push(value);
+        }
+        let rest: csv::StringRecord = (0..record.len())
+            .filter(|i| !design_at.contains(i))
+            .map(|i| &record[i])
+            .collect();
+        let mut row: T = rest
+            .deserialize(Some(&kept))
+            .with_context(|| format!("{what}: row {} is malformed", n + 1))?;
+        row.set_design(design);
+        out.push(row);
+    }
+    Ok((keys, out))
+}
+
+/// Read results.csv back (design values included; [`read_results_with_keys`] also names them).
+pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
+    Ok(read_results_with_keys(path)?.1)
+}
+
+/// Read results.csv back with the names of its design columns.
+pub fn read_results_with_keys(path: &Path) -> anyhow::Result<(Vec<String>, Vec<ResultRow>)> {
+    let r =
+        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    parse_results(r, &path.display().to_string())
 }

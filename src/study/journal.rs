@@ -28,7 +28,7 @@ use super::run::EngineInfo;
 use super::shard::ShardSpec;
 use super::{Backend, Study};
 use crate::engine::gpu::Precision;
-use crate::output::results::{csv_bytes, write_atomic, ResultRow};
+use crate::output::results::{parse_results, results_csv, write_atomic, ResultRow};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -44,7 +44,14 @@ pub const LOCK_FILE: &str = ".vibromap.lock";
 /// Bumped whenever the journal's meaning changes; older journals are refused.
 pub const JOURNAL_FORMAT: u32 = 1;
 /// Files a finished study writes besides the journal and chunks (cleared by `--force`).
-pub const OUTPUT_FILES: [&str; 4] = ["results.csv", "points.csv", "manifest.json", "plots"];
+pub const OUTPUT_FILES: [&str; 6] = [
+    "results.csv",
+    "points.csv",
+    "designs.csv",
+    "designs_by_mass.csv",
+    "manifest.json",
+    "plots",
+];
 
 /// The record `vibromap merge` writes beside its outputs (a merged directory has no journal):
 /// which study, from which shards, and the sum of every file it wrote, so that a later merge
@@ -467,7 +474,7 @@ impl Journal {
             rows.len(),
             range.len()
         );
-        let body = csv_bytes(rows)?;
+        let body = results_csv(self.study.design_keys(), rows)?;
         let header = ChunkHeader {
             program: "vibromap".into(),
             version: env!("CARGO_PKG_VERSION").into(),
@@ -561,12 +568,18 @@ impl Journal {
                 "{} changed while the study ran (checksum mismatch)",
                 path.display()
             );
-            let mut r = csv::ReaderBuilder::new()
+            let r = csv::ReaderBuilder::new()
                 .comment(Some(b'#'))
                 .from_reader(bytes.as_slice());
-            for row in r.deserialize() {
-                rows.push(row.with_context(|| format!("{}: a row is malformed", path.display()))?);
-            }
+            let (keys, chunk) = parse_results(r, &path.display().to_string())?;
+            anyhow::ensure!(
+                keys == self.study.design_keys(),
+                "{}: its design columns ({}) are not the study's ({})",
+                path.display(),
+                keys.join(", "),
+                self.study.design_keys().join(", ")
+            );
+            rows.extend(chunk);
         }
         Ok(rows)
     }
@@ -680,18 +693,18 @@ pub fn recover(
                     false,
                 ));
             }
-            let mut r = csv::ReaderBuilder::new()
+            let r = csv::ReaderBuilder::new()
                 .comment(Some(b'#'))
                 .from_reader(body);
-            let rows: Vec<ResultRow> = r
-                .deserialize()
-                .collect::<Result<_, _>>()
-                .map_err(|e| (format!("a row is malformed ({e})"), false))?;
+            let (keys, rows) =
+                parse_results(r, "the chunk").map_err(|e| (format!("{e:#}"), false))?;
             let expected = &mine[h.first..h.first + h.count];
-            let same = rows.len() == expected.len()
+            let same = keys == study.design_keys()
+                && rows.len() == expected.len()
                 && rows.iter().zip(expected).all(|(r, i)| {
                     (r.index, r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
                         == (i.index, i.omega_ss, i.feed_mass, i.eccentricity, i.replica)
+                        && r.design == study.design.point(i.design)
                 });
             if !same {
                 return Err((
@@ -828,7 +841,7 @@ mod tests {
         assert_eq!((j.chunk_count(), j.chunk_range(2)), (3, 4..5));
         let rows: Vec<ResultRow> = s.instances()[..2]
             .iter()
-            .map(|i| ResultRow::new(i, &crate::engine::Stats::diverged()))
+            .map(|i| s.result_row(i, &crate::engine::Stats::diverged()))
             .collect();
         j.record_chunk(dir.path(), 0, &rows, 0, 0.1).unwrap();
         assert!(

@@ -11,7 +11,7 @@ use crate::engine::cpu::Timing;
 use crate::engine::gpu::AdapterInfo;
 use crate::output::fs::write_atomic;
 use crate::output::own;
-use crate::output::results::{combine_points, csv_bytes, ResultRow};
+use crate::output::results::{combine_points, points_csv, results_csv, ResultRow};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -175,17 +175,38 @@ pub fn write_outputs(
     let mut files = vec!["results.csv".to_string()];
     let mut sums = Vec::new();
     check()?;
-    let results = csv_bytes(rows)?;
+    let results = results_csv(study.design_keys(), rows)?;
     write_atomic(&dir.join("results.csv"), &results)?;
     if record.shard.is_none() {
         check()?;
         files.push("points.csv".into());
-        let points = csv_bytes(&combine_points(rows))?;
+        let points = points_csv(study.design_keys(), &combine_points(rows))?;
         write_atomic(&dir.join("points.csv"), &points)?;
         sums.push(OutputSum {
             file: "points.csv".into(),
             sum: FileSum::of(&points),
         });
+        check()?;
+        for (file, bytes) in design_tables(study, rows)? {
+            match bytes {
+                Some(bytes) => {
+                    write_atomic(&dir.join(file), &bytes)?;
+                    files.push(file.into());
+                    sums.push(OutputSum {
+                        file: file.into(),
+                        sum: FileSum::of(&bytes),
+                    });
+                }
+                // A map without bands (no ω axis) leaves no designs table of an earlier run.
+                None => match std::fs::remove_file(dir.join(file)) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(anyhow::Error::new(e)
+                            .context(format!("removing the {file} of an earlier run")))
+                    }
+                    _ => {}
+                },
+            }
+        }
         check()?;
         let plots =
             super::plots::write(dir, study, &combine_points(rows)).context("writing plots")?;
@@ -222,6 +243,24 @@ pub fn write_outputs(
         sum: FileSum::of(manifest.as_bytes()),
     });
     Ok((files, FileSum::of(&results), sums))
+}
+
+/// designs.csv and designs_by_mass.csv (`None` where the map has no ω axis to find bands on).
+fn design_tables(
+    study: &Study,
+    rows: &[ResultRow],
+) -> anyhow::Result<[(&'static str, Option<Vec<u8>>); 2]> {
+    use super::designs;
+    if !designs::applies(study) {
+        return Ok([("designs.csv", None), ("designs_by_mass.csv", None)]);
+    }
+    let threshold = designs::threshold_of(study);
+    let metrics = designs::metrics(study, &combine_points(rows), threshold);
+    let (per_design, by_mass) = designs::tables(study, &metrics, threshold)?;
+    Ok([
+        ("designs.csv", Some(per_design)),
+        ("designs_by_mass.csv", Some(by_mass)),
+    ])
 }
 
 #[cfg(test)]

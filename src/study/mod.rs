@@ -1,6 +1,8 @@
 //! Study files: parsing and validating a parameter study (TOML), resolving its defaults and
 //! expanding it into the grid of instances every backend runs.
 
+pub mod design_space;
+pub mod designs;
 pub mod dir;
 pub mod estimate;
 pub mod journal;
@@ -19,6 +21,7 @@ use crate::engine::Stats;
 use crate::linear::warm_start::Start;
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
+pub use design_space::{DesignSpace, Sampling};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -33,14 +36,22 @@ pub enum Backend {
     Cpu,
 }
 
-/// One axis of the grid: an explicit list, or `{ from, to, steps }` evenly spaced (ends included).
-/// Read by [`AxisVisitor`]: unknown keys in the range form are refused (with a suggestion for the
-/// likely typos), and the message names the axis.
+/// One axis of the grid: an explicit list, or `{ from, to, steps }` evenly spaced (ends included);
+/// a sampled design axis (`sampling = "sobol"` …) is the range `{ from, to }` alone. Read by
+/// [`AxisVisitor`]: unknown keys in the range form are refused (with a suggestion for the likely
+/// typos), and the message names the axis.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Axis {
     List(Vec<f64>),
     Range { from: f64, to: f64, steps: u32 },
+    Interval { from: f64, to: f64 },
+}
+
+impl<'de> Deserialize<'de> for Axis {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Axis, D::Error> {
+        d.deserialize_any(AxisVisitor { key: "axis".into() })
+    }
 }
 
 /// The most instances one study may hold (the grid times the replicas). Every instance costs a
@@ -54,6 +65,8 @@ impl Axis {
         match self {
             Axis::List(v) => v.len() as u64,
             Axis::Range { steps, .. } => *steps as u64,
+            // Sampled: the count is the study's `samples`.
+            Axis::Interval { .. } => 0,
         }
     }
 
@@ -71,11 +84,17 @@ impl Axis {
                     .map(|i| from + (to - from) * i as f64 / (*n - 1) as f64)
                     .collect(),
             },
+            Axis::Interval { .. } => vec![],
         }
     }
 
     /// Check the axis; call only once its length is known to be within [`MAX_INSTANCES`].
     fn validate(&self, key: &str, allowed: &str, ok: fn(f64) -> bool) -> Result<(), String> {
+        if let Axis::Interval { .. } = self {
+            return Err(format!(
+                "`axes.{key}`: an axis range needs `from`, `to` and `steps`; missing `steps`"
+            ));
+        }
         if let Axis::Range { from, to, steps } = self {
             if *steps == 0 {
                 return Err(format!("`axes.{key}.steps`: must be at least 1"));
@@ -113,7 +132,7 @@ impl Axis {
                     Axis::Range { steps, .. } => {
                         format!(" (from = to with steps = {steps}, or a range too fine to tell its values apart)")
                     }
-                    Axis::List(_) => String::new(),
+                    Axis::List(_) | Axis::Interval { .. } => String::new(),
                 };
                 return Err(format!(
                     "`axes.{key}`: the value {} appears {} times{how}; every value of an axis must be distinct (identical instances would be counted as replicas); remove the duplicates, and use `replicas` for repeated runs",
@@ -129,7 +148,15 @@ impl Axis {
 
 /// Reads one axis, naming it (`key`) in every message.
 struct AxisVisitor {
-    key: &'static str,
+    key: String,
+}
+
+impl<'de> serde::de::DeserializeSeed<'de> for AxisVisitor {
+    type Value = Axis;
+
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Axis, D::Error> {
+        d.deserialize_any(self)
+    }
 }
 
 impl<'de> serde::de::Visitor<'de> for AxisVisitor {
@@ -154,7 +181,7 @@ impl<'de> serde::de::Visitor<'de> for AxisVisitor {
 
     fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Axis, A::Error> {
         use serde::de::Error;
-        let key = self.key;
+        let key = &self.key;
         let (mut from, mut to, mut steps) = (None, None, None);
         while let Some(k) = map.next_key::<String>()? {
             match k.as_str() {
@@ -175,6 +202,9 @@ impl<'de> serde::de::Visitor<'de> for AxisVisitor {
                     )));
                 }
             }
+        }
+        if let (Some(from), Some(to), None) = (from, to, steps) {
+            return Ok(Axis::Interval { from, to });
         }
         let missing: Vec<&str> = [
             ("from", from.is_none()),
@@ -199,37 +229,137 @@ impl<'de> serde::de::Visitor<'de> for AxisVisitor {
     }
 }
 
-fn axis_named<'de, D: serde::Deserializer<'de>>(
-    d: D,
-    key: &'static str,
-) -> Result<Option<Axis>, D::Error> {
-    d.deserialize_any(AxisVisitor { key }).map(Some)
-}
+/// The tables of the parameter set: an axis key that starts with one may be written as a dotted
+/// TOML key (`eliminators.k_f2 = […]`, a nested table) or quoted (`"eliminators.k_f2" = […]`).
+const PARAM_TABLES: [&str; 6] = ["body", "vibrator", "eliminators", "motor", "vibration", "feed"];
 
-fn de_omega<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Axis>, D::Error> {
-    axis_named(d, "omega")
-}
-
-fn de_feed_mass<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Axis>, D::Error> {
-    axis_named(d, "feed_mass")
-}
-
-fn de_eccentricity<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Axis>, D::Error> {
-    axis_named(d, "eccentricity")
-}
-
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// The `[axes]` table: the operating axes by name, every other key a design axis (a numeric
+/// parameter by its dotted key, docs/PARAMETERS.md). `feed.mass` and `vibrator.eccentricity` are
+/// the operating axes `feed_mass` and `eccentricity` under their parameter names.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Axes {
     /// ω_ss (rad/s).
-    #[serde(default, deserialize_with = "de_omega")]
     pub omega: Option<Axis>,
     /// Feed mass (kg).
-    #[serde(default, deserialize_with = "de_feed_mass")]
     pub feed_mass: Option<Axis>,
     /// Vibrator eccentricity (m).
-    #[serde(default, deserialize_with = "de_eccentricity")]
     pub eccentricity: Option<Axis>,
+    /// Design axes, in the file's order.
+    pub design: Vec<(String, Axis)>,
+}
+
+impl Axes {
+    fn put(&mut self, key: String, axis: Axis) -> Result<(), String> {
+        let slot = match key.as_str() {
+            "omega" => &mut self.omega,
+            "feed_mass" | "feed.mass" => &mut self.feed_mass,
+            "eccentricity" | "vibrator.eccentricity" => &mut self.eccentricity,
+            _ => {
+                if self.design.iter().any(|(k, _)| *k == key) {
+                    return Err(format!("`axes.{key}`: the axis is given twice"));
+                }
+                self.design.push((key, axis));
+                return Ok(());
+            }
+        };
+        if slot.is_some() {
+            return Err(format!(
+                "`axes.{key}`: the axis is given twice (`feed.mass` is `feed_mass`, `vibrator.eccentricity` is `eccentricity`)"
+            ));
+        }
+        *slot = Some(axis);
+        Ok(())
+    }
+}
+
+impl Serialize for Axes {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(None)?;
+        for (k, a) in [
+            ("omega", &self.omega),
+            ("feed_mass", &self.feed_mass),
+            ("eccentricity", &self.eccentricity),
+        ] {
+            if let Some(a) = a {
+                m.serialize_entry(k, a)?;
+            }
+        }
+        for (k, a) in &self.design {
+            m.serialize_entry(k, a)?;
+        }
+        m.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Axes {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Axes, D::Error> {
+        d.deserialize_map(AxesVisitor { prefix: None })
+    }
+}
+
+/// Reads `[axes]`, or one parameter table nested in it (`prefix`).
+struct AxesVisitor {
+    prefix: Option<String>,
+}
+
+impl<'de> serde::de::DeserializeSeed<'de> for AxesVisitor {
+    type Value = Axes;
+
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Axes, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for AxesVisitor {
+    type Value = Axes;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match &self.prefix {
+            None => write!(f, "`axes`: a table of axes"),
+            Some(p) => write!(f, "`axes.{p}`: a table of axes"),
+        }
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Axes, A::Error> {
+        use serde::de::Error;
+        let mut axes = Axes::default();
+        while let Some(k) = map.next_key::<String>()? {
+            let key = match &self.prefix {
+                Some(p) => format!("{p}.{k}"),
+                None => k.clone(),
+            };
+            if self.prefix.is_none() && PARAM_TABLES.contains(&k.as_str()) {
+                let inner = map.next_value_seed(AxesVisitor {
+                    prefix: Some(key),
+                })?;
+                for (k, a) in inner.into_pairs() {
+                    axes.put(k, a).map_err(A::Error::custom)?;
+                }
+                continue;
+            }
+            let axis = map.next_value_seed(AxisVisitor { key: key.clone() })?;
+            axes.put(key, axis).map_err(A::Error::custom)?;
+        }
+        Ok(axes)
+    }
+}
+
+impl Axes {
+    /// Every axis with the key it was read under (the operating axes by their own names).
+    fn into_pairs(self) -> Vec<(String, Axis)> {
+        let mut out = Vec::new();
+        for (k, a) in [
+            ("feed.mass", self.feed_mass),
+            ("vibrator.eccentricity", self.eccentricity),
+        ] {
+            if let Some(a) = a {
+                out.push((k.to_string(), a));
+            }
+        }
+        out.extend(self.design);
+        out
+    }
 }
 
 /// A study file as written.
@@ -259,6 +389,14 @@ pub struct StudyFile {
     pub drive: Option<DriveKind>,
     pub backend: Option<Backend>,
     pub precision: Option<Precision>,
+    /// How the design axes become design points: `grid` (default), `sobol`, `latin-hypercube`.
+    pub sampling: Option<design_space::Sampling>,
+    /// The number of sampled design points (`sobol`, `latin-hypercube`).
+    pub samples: Option<u32>,
+    /// The seed of the sample (default 1).
+    pub seed: Option<u64>,
+    /// |v| (m/s) from which a point belongs to an operating band in designs.csv (default 0.1).
+    pub band_threshold: Option<f64>,
 }
 
 /// A study with every default resolved and every value validated.
@@ -274,6 +412,13 @@ pub struct Study {
     pub timing: Timing,
     pub backend: Backend,
     pub precision: Precision,
+    /// The design axes and their points; empty (and absent from JSON) for an operating-space
+    /// study, whose one design is `params`.
+    #[serde(default, skip_serializing_if = "DesignSpace::is_empty")]
+    pub design: DesignSpace,
+    /// The band threshold of designs.csv when the study file sets one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub band_threshold: Option<f64>,
 }
 
 /// Default ω_ss when a study leaves the axis out: the right-moving operating point of Table 1.
@@ -288,6 +433,9 @@ pub struct Instance {
     pub eccentricity: f64,
     pub replica: u32,
     pub phi0: f64,
+    /// Which of the study's design points (0 without design axes).
+    #[serde(default)]
+    pub design: usize,
 }
 
 /// A row of results.csv is an instance and its statistics. Defined here rather than in
@@ -316,6 +464,7 @@ impl crate::output::results::ResultRow {
             foundation_force_peak: s.foundation_force_peak,
             settled: s.settled,
             settle_time: s.settle_time,
+            design: Vec::new(),
         }
     }
 }
@@ -392,17 +541,39 @@ impl Study {
             t_settle: f.t_settle.unwrap_or(DEFAULT_T_SETTLE),
             t_average: f.t_average.unwrap_or(DEFAULT_T_AVERAGE),
         };
-        // The stiffest instance (lightest feed) sets the stability limit.
-        let mut lightest = params.clone();
-        lightest.feed.mass = feed_mass
+        let backend = f.backend.unwrap_or_default();
+        let design = DesignSpace::resolve(
+            f.axes.design.clone(),
+            f.sampling.unwrap_or_default(),
+            f.samples,
+            f.seed,
+            &params,
+            backend == Backend::Cpu,
+        )?;
+        // The stiffest instance (lightest feed) sets the stability limit, in every design.
+        let lightest_mass = feed_mass
             .iter()
             .cloned()
             .filter(|m| *m > 0.0)
             .fold(f64::INFINITY, f64::min);
-        if !lightest.feed.mass.is_finite() {
-            lightest.feed.mass = 0.0;
+        for d in 0..design.len() {
+            let mut lightest = design.apply(&params, d);
+            lightest.feed.mass = if lightest_mass.is_finite() { lightest_mass } else { 0.0 };
+            timing.validate(&lightest).map_err(|e| {
+                if design.is_empty() {
+                    e
+                } else {
+                    format!("{e} (at design point {d}: {})", design.describe(d))
+                }
+            })?;
         }
-        timing.validate(&lightest)?;
+        if let Some(t) = f.band_threshold {
+            if !(t.is_finite() && t > 0.0) {
+                return Err(format!(
+                    "`band_threshold`: the |v| that counts as an operating band must be a finite speed > 0 m/s, got {t}"
+                ));
+            }
+        }
         let precision = f.precision.unwrap_or(Precision::F32);
         Ok(Study {
             name,
@@ -413,8 +584,10 @@ impl Study {
             eccentricity,
             replicas,
             timing,
-            backend: f.backend.unwrap_or_default(),
+            backend,
             precision,
+            design,
+            band_threshold: f.band_threshold,
         })
     }
 
@@ -432,6 +605,13 @@ impl Study {
                 omega: list(&self.omega),
                 feed_mass: list(&self.feed_mass),
                 eccentricity: list(&self.eccentricity),
+                design: self
+                    .design
+                    .keys
+                    .iter()
+                    .cloned()
+                    .zip(self.design.axes.iter().cloned())
+                    .collect(),
             },
             replicas: Some(self.replicas),
             dt: Some(self.timing.dt),
@@ -444,19 +624,32 @@ impl Study {
             drive: None,
             backend: Some(self.backend),
             precision: Some(self.precision),
+            sampling: Some(self.design.sampling).filter(|_| !self.design.is_empty()),
+            samples: self.design.samples,
+            seed: self.design.seed,
+            band_threshold: self.band_threshold,
         };
-        Study::resolve(file, &self.name).map(|_| ())
+        let again = Study::resolve(file, &self.name)?;
+        if again.design.points != self.design.points {
+            return Err("`axes`: the design points are not the ones the design axes give (edited by hand?)".into());
+        }
+        Ok(())
     }
 
     pub fn len(&self) -> usize {
-        self.omega.len() * self.feed_mass.len() * self.eccentricity.len() * self.replicas as usize
+        self.design.len()
+            * self.omega.len()
+            * self.feed_mass.len()
+            * self.eccentricity.len()
+            * self.replicas as usize
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
-    /// The grid, eccentricity outermost and replica innermost; `index` is the row number.
+    /// The grid, design point outermost, then eccentricity, feed mass, ω_ss, and replica
+    /// innermost; `index` is the row number.
     pub fn instances(&self) -> Vec<Instance> {
         self.instances_iter().collect()
     }
@@ -474,7 +667,8 @@ impl Study {
         let replica = (index % r) as u32;
         let w = (index / r) % nw;
         let m = (index / r / nw) % nm;
-        let e = index / r / nw / nm;
+        let e = (index / r / nw / nm) % self.eccentricity.len();
+        let design = index / r / nw / nm / self.eccentricity.len();
         Instance {
             index,
             omega_ss: self.omega[w],
@@ -482,12 +676,13 @@ impl Study {
             eccentricity: self.eccentricity[e],
             replica,
             phi0: replica_phase(replica, self.replicas),
+            design,
         }
     }
 
     /// The parameters of one instance.
     pub fn params_for(&self, inst: &Instance) -> Params {
-        let mut p = self.params.clone();
+        let mut p = self.design.apply(&self.params, inst.design);
         p.feed.mass = inst.feed_mass;
         p.vibrator.eccentricity = inst.eccentricity;
         p
@@ -510,6 +705,18 @@ impl Study {
             omega_ss: inst.omega_ss,
             phi0: inst.phi0,
         }
+    }
+
+    /// An instance's row of results.csv, its design values included.
+    pub fn result_row(&self, inst: &Instance, s: &Stats) -> crate::output::results::ResultRow {
+        let mut row = crate::output::results::ResultRow::new(inst, s);
+        row.design = self.design.point(inst.design).to_vec();
+        row
+    }
+
+    /// The names of the design columns of results.csv and points.csv.
+    pub fn design_keys(&self) -> &[String] {
+        &self.design.keys
     }
 
     /// Total number of time steps over the whole grid.
@@ -546,12 +753,19 @@ fn check_size(f: &StudyFile) -> Result<(), String> {
             f.axes.eccentricity.as_ref().map_or(1, Axis::len),
         ),
         ("replicas", f.replicas.unwrap_or(1) as u64),
+        (
+            "design",
+            DesignSpace::count(&f.axes.design, f.sampling.unwrap_or_default(), f.samples)
+                .clamp(1, u64::MAX as u128) as u64,
+        ),
     ];
     let total: u128 = lens.iter().map(|(_, n)| *n as u128).product();
     if total > MAX_INSTANCES as u128 {
         let (worst, _) = lens.iter().max_by_key(|(_, n)| *n).unwrap();
         let key = if *worst == "replicas" {
             "`replicas`".to_string()
+        } else if *worst == "design" {
+            "`axes` (the design axes)".to_string()
         } else {
             format!("`axes.{worst}`")
         };

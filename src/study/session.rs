@@ -217,7 +217,7 @@ impl Run {
                         let rows: Vec<ResultRow> = instances
                             .iter()
                             .zip(&stats)
-                            .map(|(i, s)| ResultRow::new(i, s))
+                            .map(|(i, s)| study.result_row(i, s))
                             .collect();
                         journal
                             .record_chunk(&out, chunk, &rows, session, wall_s)
