@@ -74,7 +74,7 @@ impl VelocityOracle for CpuOracle<'_> {
 /// `csv` is the results.csv of a study directory (its journal) or of a merge (merge.json), its
 /// size and SHA-256 must be the ones recorded, and the study must be finished. A results.csv with
 /// no such record beside it is taken as given (it may come from elsewhere, with `--study`).
-fn verify_map(csv: &Path, dir: &Path) -> anyhow::Result<()> {
+pub(crate) fn verify_map(csv: &Path, dir: &Path, purpose: &str) -> anyhow::Result<()> {
     use crate::study::journal::{Journal, MergeRecord};
     if csv.file_name().is_none_or(|n| n != "results.csv") {
         return Ok(());
@@ -106,7 +106,7 @@ fn verify_map(csv: &Path, dir: &Path) -> anyhow::Result<()> {
             let damage = j.verify(dir);
             if let Some(d) = damage.iter().find(|d| d.file == "results.csv" || d.file == "manifest.json").or(damage.first()) {
                 return Err(usage(format!(
-                    "`INPUT`: {} ({}) does not match the study's journal, so no control law is built from it; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
+                    "`INPUT`: {} ({}) does not match the study's journal, so {purpose}; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
                     named(&d.file),
                     d.what
                 )));
@@ -122,7 +122,7 @@ fn verify_map(csv: &Path, dir: &Path) -> anyhow::Result<()> {
             Ok(Some(r)) => {
                 if let Some(d) = r.verify(dir).first() {
                     return Err(usage(format!(
-                        "`INPUT`: {} ({}) does not match the merge record, so no control law is built from it; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
+                        "`INPUT`: {} ({}) does not match the merge record, so {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
                         named(&d.file),
                         d.what
                     )));
@@ -158,6 +158,23 @@ fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<Result
     let study = Study::from_file(input).map_err(usage)?;
     super::study::execute(super::study::Request::resume(input, study, &map, quiet))?;
     read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
+}
+
+/// A control law maps (feed mass, target) to ω_ss for one machine. A study with several design
+/// points holds several machines, and which one the law is for would be a guess; a study with a
+/// single design point is that machine, with the design's values folded into its parameters.
+fn one_design(mut study: Study) -> anyhow::Result<Study> {
+    match study.design.points.len() {
+        0 => Ok(study),
+        1 => {
+            study.params = study.design.apply(&study.params, 0);
+            Ok(study)
+        }
+        n => Err(usage(format!(
+            "`INPUT`: the study has {n} design points ({}); a control law is for one machine: run `lookup` on a study with the chosen design's values in `[params]` and only the `omega` and `feed_mass` axes",
+            study.design.keys.join(", ")
+        ))),
+    }
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -210,7 +227,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 dir.display()
             )));
         }
-        verify_map(&csv, &dir)?;
+        verify_map(&csv, &dir, "no control law is built from it")?;
         let study = match &a.study {
             Some(p) => Study::from_file(p).map_err(usage)?,
             None => {
@@ -228,6 +245,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let out = a.out.clone().unwrap_or_else(|| dir.join("lookup"));
         (study, rows, out)
     };
+    let study = one_design(study)?;
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
 

@@ -7,6 +7,7 @@ pub mod chart;
 pub mod check;
 pub mod compare;
 pub mod converge;
+pub mod designs;
 pub mod frf;
 pub mod lookup;
 pub mod merge;
@@ -53,6 +54,9 @@ pub enum Command {
     Bench(bench::Args),
     /// Print the parameter set (defaults, or a --config file resolved against them) as TOML.
     Params(params::Args),
+    /// Design metrics of a finished study (bands, reversal, resonance margin per design point),
+    /// recomputed, e.g. with another band threshold.
+    Designs(designs::Args),
     /// Control law from a velocity map: ω_ss per feed mass and target velocity (Table 1, Fig. 11).
     Lookup(lookup::Args),
     /// Run a time-varying scenario (schedules or the feed-forward controller; Figs. 12–14).
@@ -92,6 +96,7 @@ pub fn main() -> i32 {
         Command::Bench(a) => bench::run(a),
         Command::Params(a) => params::run(a),
         Command::Lookup(a) => lookup::run(a),
+        Command::Designs(a) => designs::run(a),
         Command::Scenario(a) => scenario::run(a),
         Command::Settle(a) => settle::run(a),
         Command::ConveyingChart(a) => chart::run(a),

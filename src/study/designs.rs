@@ -3,7 +3,7 @@
 //! |v| ≥ the threshold and the velocity keeps its sign across replicas), the reversal frequency
 //! between them, the peak velocity, trough amplitude and foundation force inside each band, the
 //! margin of the left band to the resonance of that design, and the reversal the linear
-//! frequency response predicts (where the vibration angle crosses 90°) to check against.
+//! frequency response predicts (where the orbit's direction changes side) to check against.
 //! `designs_by_mass.csv` holds one row per design point, eccentricity and feed mass;
 //! `designs.csv` one row per design point and eccentricity with each metric's least and greatest
 //! value over the feed masses (the spread a robust design keeps small).
@@ -54,8 +54,8 @@ pub struct MassMetrics {
     pub left: Option<Band>,
     /// The zero crossing of v(ω) between the two bands (rad/s).
     pub reversal_omega: Option<f64>,
-    /// Where the linear FRF's vibration angle crosses 90° (the nearest crossing to the simulated
-    /// reversal, else the first in the map's ω range).
+    /// Where the linear FRF's direction changes ([`frf_direction_changes`]; the change nearest
+    /// the simulated reversal, else the first in the map's ω range).
     pub frf_reversal_omega: Option<f64>,
     /// [`operating_resonance`] of the design (rad/s).
     pub resonance_omega: f64,
@@ -181,17 +181,19 @@ fn reversal(curve: &[&PointRow], right: Band, left: Band) -> Option<f64> {
     })
 }
 
-/// Where the linear response's vibration angle passes 90° within [lo, hi]: the orbit turns
-/// from one diagonal to the other there (a jump across 0°/180° is a wrap, not a crossing).
-pub fn frf_angle_crossings(p: &crate::model::Params, lo: f64, hi: f64) -> Vec<f64> {
+/// Where the linear response's vibration direction changes side: the orbit's angle θ (from the
+/// horizontal, in [0°, 180°)) conveys right for θ < 90° and left for θ > 90°, so the direction
+/// changes where sin 2θ changes sign — through the vertical (90°) or the horizontal (the wrap
+/// 0°/180°; at the defaults the orbit turns through the horizontal near 136.6 rad/s).
+pub fn frf_direction_changes(p: &crate::model::Params, lo: f64, hi: f64) -> Vec<f64> {
     let n = 800;
     let omegas: Vec<f64> = (0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect();
-    let pts = frf(p, &omegas);
-    pts.windows(2)
+    let side = |deg: f64| (2.0 * deg.to_radians()).sin();
+    frf(p, &omegas)
+        .windows(2)
         .filter_map(|w| {
-            let (a, b) = (w[0].vibration_angle_deg - 90.0, w[1].vibration_angle_deg - 90.0);
-            let crosses = a * b < 0.0 && (a - b).abs() < 90.0;
-            crosses.then(|| w[0].omega + a / (a - b) * (w[1].omega - w[0].omega))
+            let (a, b) = (side(w[0].vibration_angle_deg), side(w[1].vibration_angle_deg));
+            (a * b < 0.0).then(|| w[0].omega + a / (a - b) * (w[1].omega - w[0].omega))
         })
         .collect()
 }
@@ -225,7 +227,7 @@ pub fn metrics(study: &Study, points: &[PointRow], threshold: f64) -> Vec<MassMe
             let mut params = study.design.apply(&study.params, d);
             params.feed.mass = m;
             params.vibrator.eccentricity = e;
-            let crossings = frf_angle_crossings(&params, lo, hi);
+            let crossings = frf_direction_changes(&params, lo, hi);
             let frf_reversal_omega = match reversal_omega {
                 Some(r) => crossings
                     .iter()
@@ -538,7 +540,8 @@ mod tests {
     /// operating points (the paper's reversal lies between 133 and 138 rad/s).
     #[test]
     fn the_linear_response_reverses_between_the_operating_points() {
-        let c = frf_angle_crossings(&crate::model::Params::default(), 128.0, 141.0);
-        assert!(c.iter().any(|w| (133.0..138.0).contains(w)), "{c:?}");
+        let c = frf_direction_changes(&crate::model::Params::default(), 128.0, 141.0);
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert!((136.0..137.0).contains(&c[0]), "{c:?}");
     }
 }
