@@ -1,0 +1,315 @@
+//! Design axes end to end: any numeric parameter as an axis (quoted or nested dotted keys),
+//! columns of results.csv and points.csv, sampled design spaces (Sobol', Latin hypercube) that
+//! shards, resumes and merges reproduce byte for byte, designs.csv and `vibromap designs`, the
+//! refusals of bad axes, `lookup` on a study of several designs, and the CPU/GPU check on a
+//! design-axis study (lavapipe in CI).
+
+mod common;
+use common::{forget_last_chunk, ok, refused_in_one_line, run, vibromap};
+use std::path::Path;
+use vibromap::study::Study;
+
+/// Two designs of eliminator 2 × two friction coefficients, nested and quoted keys mixed.
+const DESIGN: &str = r#"
+name = "design"
+replicas = 2
+dt = 1e-5
+t_settle = 0.02
+t_average = 0.02
+contact = "spring-dashpot"
+backend = "cpu"
+
+[axes]
+omega = [133.2, 136.0, 138.0]
+feed_mass = [20.0]
+"eliminators.k_f2" = [300000.0, 330000.0]
+feed.friction = [0.3, 0.5]
+"#;
+
+const SOBOL: &str = r#"
+name = "sobol"
+replicas = 1
+dt = 1e-5
+t_settle = 0.02
+t_average = 0.02
+contact = "spring-dashpot"
+backend = "cpu"
+sampling = "sobol"
+samples = 8
+seed = 42
+
+[axes]
+omega = [133.2, 138.0]
+"eliminators.k_f2" = { from = 290000.0, to = 350000.0 }
+"eliminators.beta1_deg" = { from = 40.0, to = 50.0 }
+"body.k_x" = { from = 60000.0, to = 90000.0 }
+"#;
+
+fn read(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn write_study(dir: &Path, name: &str, text: &str) {
+    std::fs::write(dir.join(name), text).unwrap();
+}
+
+#[test]
+fn design_axes_set_their_parameters_and_become_columns() {
+    let s = Study::from_toml_str(DESIGN, "design").unwrap();
+    assert_eq!(s.design_keys(), ["eliminators.k_f2", "feed.friction"]);
+    assert_eq!(s.len(), 4 * 3 * 2, "4 designs × 3 ω × 2 replicas");
+    // Design outermost: the first 6 instances are design 0, the last 6 design 3.
+    let p0 = s.params_for(&s.instance(0));
+    assert_eq!((p0.eliminators.k_f2, p0.feed.friction), (3.0e5, 0.3));
+    let p3 = s.params_for(&s.instance(23));
+    assert_eq!((p3.eliminators.k_f2, p3.feed.friction), (3.3e5, 0.5));
+    assert_eq!(s.instance(6).design, 1);
+
+    let d = tempfile::tempdir().unwrap();
+    write_study(d.path(), "design.toml", DESIGN);
+    ok(&run(&["study", "design.toml", "--out", "out"], d.path()));
+    let results = String::from_utf8(read(&d.path().join("out/results.csv"))).unwrap();
+    let header: Vec<&str> = results.lines().next().unwrap().split(',').collect();
+    assert_eq!(
+        header[..6],
+        ["index", "omega_ss", "feed_mass", "eccentricity", "eliminators.k_f2", "feed.friction"]
+    );
+    // Each row is the instance run with its own design (the CPU reference is deterministic).
+    let rows = vibromap::output::results::read_results(&d.path().join("out/results.csv")).unwrap();
+    for i in [0, 13, 23] {
+        let inst = s.instance(i);
+        assert_eq!(rows[i].design, s.design.point(inst.design));
+        assert_eq!(rows[i].velocity_mean, s.run_on_cpu(&inst).velocity_mean, "row {i}");
+    }
+    assert_ne!(
+        rows[0].velocity_mean, rows[18].velocity_mean,
+        "another design gives another velocity at the same operating point"
+    );
+    let points = String::from_utf8(read(&d.path().join("out/points.csv"))).unwrap();
+    assert!(points
+        .lines()
+        .next()
+        .unwrap()
+        .starts_with("omega_ss,feed_mass,eccentricity,eliminators.k_f2,feed.friction,replicas"));
+    assert_eq!(points.lines().count(), 1 + 4 * 3);
+    // designs.csv: one row per design point (3 ω are enough to look for bands).
+    let designs = String::from_utf8(read(&d.path().join("out/designs.csv"))).unwrap();
+    assert!(designs
+        .lines()
+        .next()
+        .unwrap()
+        .starts_with("design_point,eliminators.k_f2,feed.friction,eccentricity"));
+    assert_eq!(designs.lines().count(), 1 + 4);
+    assert_eq!(
+        read(&d.path().join("out/designs_by_mass.csv"))
+            .split(|b| *b == b'\n')
+            .filter(|l| !l.is_empty())
+            .count(),
+        1 + 4
+    );
+}
+
+#[test]
+fn designs_recomputes_the_table_the_study_wrote_and_another_threshold_moves_the_bands() {
+    let d = tempfile::tempdir().unwrap();
+    write_study(d.path(), "design.toml", DESIGN);
+    ok(&run(&["study", "design.toml", "--out", "out"], d.path()));
+    ok(&run(&["designs", "out"], d.path()));
+    assert_eq!(
+        read(&d.path().join("out/designs/designs.csv")),
+        read(&d.path().join("out/designs.csv")),
+        "the same threshold gives the study's own table"
+    );
+    // A threshold above every |v| leaves no band anywhere.
+    let o = run(&["designs", "out", "--threshold", "100", "--out", "high"], d.path());
+    ok(&o);
+    let high = String::from_utf8(read(&d.path().join("high/designs_by_mass.csv"))).unwrap();
+    let header: Vec<&str> = high.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for line in high.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f[col("right_band_width")], "0.0", "{line}");
+        assert_eq!(f[col("left_band_width")], "0.0", "{line}");
+        assert_eq!(f[col("reversal_omega")], "", "{line}");
+    }
+    // A tampered results.csv is refused before anything is computed.
+    let csv = d.path().join("out/results.csv");
+    let mut bytes = read(&csv);
+    let at = bytes.len() - 5;
+    bytes[at] = if bytes[at] == b'1' { b'2' } else { b'1' };
+    std::fs::write(&csv, bytes).unwrap();
+    refused_in_one_line(
+        &run(&["designs", "out"], d.path()),
+        &["results.csv", "does not match", "no design table is computed"],
+    );
+}
+
+#[test]
+fn a_sobol_design_is_fixed_by_its_seed_and_shards_merge_to_the_single_run() {
+    let s = Study::from_toml_str(SOBOL, "sobol").unwrap();
+    assert_eq!(s.design.points.len(), 8);
+    assert!(s.design.points.iter().all(|p| (2.9e5..3.5e5).contains(&p[0])
+        && (40.0..50.0).contains(&p[1])
+        && (6.0e4..9.0e4).contains(&p[2])));
+    let again = Study::from_toml_str(SOBOL, "sobol").unwrap();
+    assert_eq!(again.design.points, s.design.points);
+    let other = Study::from_toml_str(&SOBOL.replace("seed = 42", "seed = 43"), "sobol").unwrap();
+    assert_ne!(other.design.points, s.design.points);
+    let lhs = Study::from_toml_str(&SOBOL.replace("\"sobol\"", "\"latin-hypercube\""), "lhs")
+        .unwrap();
+    assert_eq!(lhs.design.points.len(), 8);
+    assert_ne!(lhs.design.points, s.design.points);
+
+    let d = tempfile::tempdir().unwrap();
+    let d = d.path();
+    write_study(d, "sobol.toml", SOBOL);
+    ok(&run(&["study", "sobol.toml", "--out", "single"], d));
+    for k in 1..=2 {
+        let (shard, out) = (format!("{k}/2"), format!("s{k}"));
+        ok(&run(
+            &["study", "sobol.toml", "--out", &out, "--shard", &shard, "--chunk-size", "3"],
+            d,
+        ));
+    }
+    ok(&run(&["merge", "s1", "s2", "--out", "merged"], d));
+    for f in ["results.csv", "points.csv"] {
+        assert!(
+            read(&d.join("merged").join(f)) == read(&d.join("single").join(f)),
+            "merged {f} differs from the single run"
+        );
+    }
+    // A run that lost its last chunk continues to the same bytes.
+    forget_last_chunk(&d.join("single"));
+    let before = read(&d.join("merged/results.csv"));
+    ok(&run(&["study", "sobol.toml", "--out", "single", "--resume"], d));
+    assert!(read(&d.join("single/results.csv")) == before);
+    // The manifest's study reads back and validates, design points included.
+    let m = vibromap::study::manifest::Manifest::load_study(&d.join("single"))
+        .unwrap()
+        .unwrap();
+    assert_eq!(m.design.points, s.design.points);
+}
+
+#[test]
+fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
+    let d = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str]); 7] = [
+        (
+            "\"eliminators.kf2\" = [300000.0]",
+            &["`axes.eliminators.kf2`: unknown axis", "did you mean"],
+        ),
+        (
+            "\"feed.contact\" = [1.0]",
+            &["`axes.feed.contact`: not a numeric parameter", "one study per law"],
+        ),
+        (
+            "\"eliminators.k_f2\" = [-1.0]",
+            &["`axes.eliminators.k_f2`: must be > 0"],
+        ),
+        (
+            "\"feed.friction\" = { from = 0.3, to = 0.5 }",
+            &["`axes.feed.friction`: a grid axis needs `steps`", "sampling"],
+        ),
+        (
+            "\"feed.friction\" = [0.3, 0.3]",
+            &["`axes.feed.friction`: the value 0.3 appears 2 times"],
+        ),
+        (
+            "\"feed.friction\" = [0.3]\nfeed.friction = [0.4]",
+            &["`axes.feed.friction`", "given twice"],
+        ),
+        (
+            "\"feed.mass\" = [10.0]\nfeed_mass = [20.0]",
+            &["given twice"],
+        ),
+    ];
+    for (i, (axis, must)) in cases.iter().enumerate() {
+        let text = format!(
+            "name = \"bad\"\nbackend = \"cpu\"\n[axes]\nomega = [133.2]\n{axis}\n"
+        );
+        let file = format!("bad{i}.toml");
+        write_study(d.path(), &file, &text);
+        refused_in_one_line(&run(&["study", &file, "--out", "o", "--dry-run"], d.path()), must);
+    }
+    // The feed's shape varies on the CPU only.
+    write_study(
+        d.path(),
+        "shape.toml",
+        "name = \"shape\"\n[axes]\nomega = [133.2]\n\"feed.layers\" = [2.0, 4.0]\n",
+    );
+    refused_in_one_line(
+        &run(&["study", "shape.toml", "--out", "o", "--dry-run"], d.path()),
+        &["`axes.feed.layers`", "GPU batch", "backend = \"cpu\""],
+    );
+    write_study(
+        d.path(),
+        "sampled-list.toml",
+        "name = \"s\"\nbackend = \"cpu\"\nsampling = \"sobol\"\nsamples = 4\n[axes]\n\"feed.friction\" = [0.3, 0.5]\n",
+    );
+    refused_in_one_line(
+        &run(&["study", "sampled-list.toml", "--out", "o", "--dry-run"], d.path()),
+        &["`axes.feed.friction`", "samples a range", "{ from = …, to = … }"],
+    );
+}
+
+#[test]
+fn lookup_refuses_a_map_of_several_designs() {
+    let d = tempfile::tempdir().unwrap();
+    write_study(d.path(), "design.toml", DESIGN);
+    ok(&run(&["study", "design.toml", "--out", "out"], d.path()));
+    refused_in_one_line(
+        &run(&["lookup", "out", "--targets", "0.1"], d.path()),
+        &["4 design points", "one machine"],
+    );
+}
+
+fn gpu_available() -> bool {
+    match vibromap::engine::gpu::GpuEngine::new() {
+        Ok(_) => true,
+        Err(e) => {
+            if std::env::var("VIBROMAP_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {e}");
+            }
+            eprintln!("skipping: {e}");
+            false
+        }
+    }
+}
+
+/// The GPU takes each instance's own parameters, so a design-axis study agrees with the CPU.
+#[test]
+fn check_passes_on_a_study_with_design_axes() {
+    if !gpu_available() {
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    let text = r#"
+name = "design-check"
+replicas = 1
+t_settle = 0.3
+t_average = 0.2
+contact = "paper"
+
+[axes]
+omega = [133.2, 138.0]
+"eliminators.k_f2" = [300000.0, 340000.0]
+"eliminators.beta1_deg" = [40.0, 50.0]
+"body.trough_height" = [0.05]
+"#;
+    write_study(d.path(), "dc.toml", text);
+    let o = vibromap(&["check", "dc.toml", "--sample", "8", "--json"], d.path(), &[]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 8, "all 4 designs × 2 ω");
+    assert_eq!(v["failed"], 0);
+    // The designs differ, so the check compared different machines, not one machine 8 times.
+    let mut velocities: Vec<f64> = rows
+        .iter()
+        .map(|r| r["cpu"]["velocity_mean"].as_f64().unwrap())
+        .collect();
+    velocities.sort_by(f64::total_cmp);
+    velocities.dedup();
+    assert_eq!(velocities.len(), 8);
+}
