@@ -101,10 +101,30 @@ pub fn suggestions(key: &str) -> Vec<&'static str> {
     if !same_leaf.is_empty() {
         return same_leaf;
     }
+    let nearest = numeric().map(|k| edit_distance(k, key)).min().unwrap_or(usize::MAX);
+    if nearest <= 2 {
+        return numeric().filter(|k| edit_distance(k, key) == nearest).collect();
+    }
     let table = key.split('.').next().unwrap_or("");
     numeric()
         .filter(|k| k.contains('.') && k.split('.').next() == Some(table))
         .collect()
+}
+
+/// Levenshtein distance (insertions, deletions, substitutions), for typos in keys.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diagonal = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let above = row[j + 1];
+            row[j + 1] = (above + 1).min(row[j] + 1).min(diagonal + usize::from(ca != *cb));
+            diagonal = above;
+        }
+    }
+    row[b.len()]
 }
 
 impl Params {
@@ -263,6 +283,8 @@ mod tests {
         assert!(Params::default().numeric("feed.contact").is_none());
         assert_eq!(lookup("eliminators.kf2"), KeyLookup::Unknown);
         assert_eq!(suggestions("elim.k_f2"), vec!["eliminators.k_f2"]);
-        assert!(suggestions("eliminators.kf2").contains(&"eliminators.k_f1"));
+        assert_eq!(suggestions("eliminators.kf2"), vec!["eliminators.k_f2"]);
+        assert_eq!(suggestions("feed.frction"), vec!["feed.friction"]);
+        assert!(suggestions("feed.nothing_like_it").contains(&"feed.stiffness"));
     }
 }
