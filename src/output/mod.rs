@@ -7,3 +7,4 @@ pub mod fs;
 pub mod own;
 pub mod plot;
 pub mod results;
+pub mod table;

@@ -1,0 +1,186 @@
+//! Any of vibromap's CSV tables (results, points, designs) read back by column name, and sliced
+//! for a figure: rows kept by `KEY=VALUE` conditions, the distinct values of a column, one series
+//! per combination of the remaining grouping columns. Knows nothing of studies: the caller says
+//! which columns are the table's axes.
+
+use anyhow::Context;
+use std::path::Path;
+
+/// A CSV table held as text, by column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    pub headers: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+/// One `KEY=VALUE` condition of `--where`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Condition {
+    pub key: String,
+    pub value: f64,
+}
+
+impl std::str::FromStr for Condition {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Condition, String> {
+        let (key, value) = s
+            .split_once('=')
+            .ok_or_else(|| format!("`{s}`: a condition is KEY=VALUE, e.g. feed_mass=20"))?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{s}`: the value of `{}` must be a number", key.trim()))?;
+        Ok(Condition {
+            key: key.trim().to_string(),
+            value,
+        })
+    }
+}
+
+/// Values closer than this (relative) are the same axis value: a value typed on the command line
+/// need not repeat every digit of one computed as `from + (to − from) i / (n − 1)`.
+const SAME_VALUE: f64 = 1e-9;
+
+fn same(a: f64, b: f64) -> bool {
+    a == b || (a - b).abs() <= SAME_VALUE * a.abs().max(b.abs())
+}
+
+impl Table {
+    pub fn read(path: &Path) -> anyhow::Result<Table> {
+        let mut r = csv::Reader::from_path(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let headers = r
+            .headers()
+            .with_context(|| format!("{}: the header is unreadable", path.display()))?
+            .iter()
+            .map(str::to_string)
+            .collect();
+        let mut rows = Vec::new();
+        for (i, rec) in r.records().enumerate() {
+            let rec = rec.with_context(|| format!("{}: row {} is malformed", path.display(), i + 1))?;
+            rows.push(rec.iter().map(str::to_string).collect());
+        }
+        Ok(Table { headers, rows })
+    }
+
+    /// The index of column `key`, or an error listing the columns there are.
+    pub fn column(&self, key: &str) -> Result<usize, String> {
+        self.headers.iter().position(|h| h == key).ok_or_else(|| {
+            format!(
+                "no column `{key}`; the table has {}",
+                self.headers
+                    .iter()
+                    .map(|h| format!("`{h}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })
+    }
+
+    /// Row `r`'s value in column `c` as a number (NaN for an empty or non-numeric cell).
+    pub fn number(&self, r: usize, c: usize) -> f64 {
+        self.rows[r][c].parse().unwrap_or(f64::NAN)
+    }
+
+    /// The rows that meet every condition; an error names a condition no row meets, with the
+    /// values its column has.
+    pub fn select(&self, conditions: &[Condition]) -> Result<Vec<usize>, String> {
+        let mut keep: Vec<usize> = (0..self.rows.len()).collect();
+        for c in conditions {
+            let col = self.column(&c.key)?;
+            let next: Vec<usize> = keep
+                .iter()
+                .cloned()
+                .filter(|&r| same(self.number(r, col), c.value))
+                .collect();
+            if next.is_empty() {
+                let values = self.distinct(&keep, col);
+                let shown: Vec<String> = values.iter().take(12).map(|v| v.to_string()).collect();
+                return Err(format!(
+                    "`{}={}` matches no row{}; `{}` has {}{}",
+                    c.key,
+                    c.value,
+                    if conditions.len() > 1 { " (with the other conditions)" } else { "" },
+                    c.key,
+                    shown.join(", "),
+                    if values.len() > 12 { ", …" } else { "" }
+                ));
+            }
+            keep = next;
+        }
+        Ok(keep)
+    }
+
+    /// The distinct finite values of column `c` among `rows`, ascending.
+    pub fn distinct(&self, rows: &[usize], c: usize) -> Vec<f64> {
+        let mut v: Vec<f64> = rows
+            .iter()
+            .map(|&r| self.number(r, c))
+            .filter(|x| x.is_finite())
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v.dedup_by(|a, b| same(*a, *b));
+        v
+    }
+
+    /// `rows` grouped by their values in `by` (columns), in order of first appearance.
+    pub fn groups(&self, rows: &[usize], by: &[usize]) -> Vec<(Vec<f64>, Vec<usize>)> {
+        let mut out: Vec<(Vec<f64>, Vec<usize>)> = Vec::new();
+        for &r in rows {
+            let key: Vec<f64> = by.iter().map(|&c| self.number(r, c)).collect();
+            match out.iter_mut().find(|(k, _)| {
+                k.len() == key.len() && k.iter().zip(&key).all(|(a, b)| same(*a, *b) || (a.is_nan() && b.is_nan()))
+            }) {
+                Some((_, g)) => g.push(r),
+                None => out.push((key, vec![r])),
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> Table {
+        let rows = [
+            ["133", "10", "0.3", "0.1"],
+            ["138", "10", "0.3", "-0.2"],
+            ["133", "20", "0.3", "0.12"],
+            ["138", "20", "0.5", ""],
+        ];
+        Table {
+            headers: ["omega_ss", "feed_mass", "feed.friction", "velocity_mean"]
+                .map(String::from)
+                .to_vec(),
+            rows: rows.iter().map(|r| r.map(String::from).to_vec()).collect(),
+        }
+    }
+
+    #[test]
+    fn conditions_select_rows_and_name_what_is_there_when_none_match() {
+        let t = table();
+        let c: Condition = "feed_mass=20".parse().unwrap();
+        assert_eq!(t.select(&[c]).unwrap(), vec![2, 3]);
+        let near: Condition = "omega_ss=133.0000000001".parse().unwrap();
+        assert_eq!(t.select(&[near]).unwrap(), vec![0, 2]);
+        let e = t.select(&["feed_mass=30".parse().unwrap()]).unwrap_err();
+        assert!(e.contains("`feed_mass` has 10, 20"), "{e}");
+        let e = t.select(&["mass=30".parse().unwrap()]).unwrap_err();
+        assert!(e.contains("no column `mass`") && e.contains("`feed_mass`"), "{e}");
+        assert!("feed_mass".parse::<Condition>().is_err());
+        assert!("feed_mass=heavy".parse::<Condition>().is_err());
+    }
+
+    #[test]
+    fn groups_keep_first_appearance_and_empty_cells_are_nan() {
+        let t = table();
+        let g = t.groups(&[0, 1, 2, 3], &[1]);
+        assert_eq!(g.len(), 2);
+        assert_eq!((g[0].0.clone(), g[0].1.clone()), (vec![10.0], vec![0, 1]));
+        assert!(t.number(3, 3).is_nan());
+        assert_eq!(t.distinct(&[0, 1, 2, 3], 0), vec![133.0, 138.0]);
+    }
+}
