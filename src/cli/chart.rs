@@ -11,7 +11,7 @@ use crate::engine::cpu::{default_dt, run_instance, RunSpec, Timing};
 use crate::linear::warm_start::Start;
 use crate::model::{DriveKind, Params, Scheme};
 use crate::output::fs::write_atomic;
-use crate::output::plot::{line_plot, Series};
+use crate::output::plot::{LinePlot, Series};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -384,14 +384,12 @@ fn plot_chart(
             });
         }
     }
-    line_plot(
-        &out.join("plots").join(format!("conveying_chart_mu{mu}")),
-        &format!("Conveying chart, μ = {mu}, ω = {} rad/s", chart.omega),
-        "throw number Γ = A ω² sin β / g",
-        "K_v = v / (A ω cos β)",
-        &series,
-        &[],
-        &[],
-        false,
-    )
+    LinePlot {
+        title: &format!("Conveying chart, μ = {mu}, ω = {} rad/s", chart.omega),
+        x_label: "throw number Γ = A ω² sin β / g",
+        y_label: "K_v = v / (A ω cos β)",
+        series: &series,
+        ..Default::default()
+    }
+    .write(&out.join("plots").join(format!("conveying_chart_mu{mu}")))
 }

@@ -5,7 +5,7 @@ use super::modes::load_params;
 use super::usage;
 use crate::linear::frf::{frf, FrfPoint};
 use crate::linear::modes::modal_report;
-use crate::output::plot::{line_plot, Series, VMarker};
+use crate::output::plot::{LinePlot, Series, VMarker};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -145,16 +145,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "Steady response to the unbalance (m_w e = {:.3} kg·m), no feed",
         p.vibrator.mass * p.vibrator.eccentricity
     );
-    let [svg, png] = line_plot(
-        &stem,
-        &title,
-        "ω (rad/s)",
-        "amplitude (mm, mrad)",
-        &series,
-        &markers,
-        &[],
-        true,
-    )?;
+    let [svg, png] = LinePlot {
+        title: &title,
+        x_label: "ω (rad/s)",
+        y_label: "amplitude (mm, mrad)",
+        series: &series,
+        markers: &markers,
+        log_y: true,
+        ..Default::default()
+    }
+    .write(&stem)?;
 
     println!(
         "wrote {} ({} speeds, {} to {} rad/s)",

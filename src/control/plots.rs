@@ -4,7 +4,7 @@
 use super::law::{ControlLaw, ControlLawFile, FitMethod};
 use super::lookup::TableRow;
 use super::scenario::{Record, Scenario};
-use crate::output::plot::{heatmap, line_plot, Series, SeriesStyle};
+use crate::output::plot::{HeatMap, LinePlot, Series, SeriesStyle};
 use std::path::{Path, PathBuf};
 
 fn relative(dir: &Path, paths: [PathBuf; 2], into: &mut Vec<String>) {
@@ -75,20 +75,22 @@ pub fn lookup_plots(
         }
         relative(
             dir,
-            line_plot(
-                &plots.join(format!("law_{}_{}", c.direction.name(), tag(c.velocity))),
-                &format!(
+            LinePlot {
+                title: &format!(
                     "ω_ss giving {} m/s (to the {}) against feed mass",
                     c.velocity,
                     c.direction.name()
                 ),
-                "feed mass (kg)",
-                "ω_ss (rad/s)",
-                &series,
-                &[],
-                &[],
-                false,
-            )?,
+                x_label: "feed mass (kg)",
+                y_label: "ω_ss (rad/s)",
+                series: &series,
+                ..Default::default()
+            }
+            .write(&plots.join(format!(
+                "law_{}_{}",
+                c.direction.name(),
+                tag(c.velocity)
+            )))?,
             &mut files,
         );
     }
@@ -120,20 +122,19 @@ pub fn surface_plot(
     let mut files = Vec::new();
     relative(
         dir,
-        heatmap(
-            &plots.join(format!("surface_{name}")),
-            &format!(
+        HeatMap {
+            title: &format!(
                 "ω_ss(feed mass, velocity), transport to the {name}; colour: ω − {mean:.3} rad/s"
             ),
-            "target velocity (m/s)",
-            "feed mass (kg)",
-            speeds,
-            masses,
-            &values,
-            &format!("ω − {mean:.2} (rad/s)"),
-            false,
-            &[],
-        )?,
+            x_label: "target velocity (m/s)",
+            y_label: "feed mass (kg)",
+            xs: speeds,
+            ys: masses,
+            values: &values,
+            colorbar_label: &format!("ω − {mean:.2} (rad/s)"),
+            ..Default::default()
+        }
+        .write(&plots.join(format!("surface_{name}")))?,
         &mut files,
     );
     Ok(files)
@@ -156,12 +157,11 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
     hl.push((0.0, String::new()));
     relative(
         dir,
-        line_plot(
-            &plots.join("feed_velocity"),
-            &title("feed velocity (Figs. 12a, 13a)"),
-            "t (s)",
-            "feed velocity (m/s)",
-            &[
+        LinePlot {
+            title: &title("feed velocity (Figs. 12a, 13a)"),
+            x_label: "t (s)",
+            y_label: "feed velocity (m/s)",
+            series: &[
                 Series::line(
                     format!("{} ms means", sc.record_every * 1e3),
                     col(|x| x.feed_velocity_interval),
@@ -171,44 +171,40 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
                     col(|x| x.feed_velocity_avg),
                 ),
             ],
-            &[],
-            &hl,
-            false,
-        )?,
+            hlines: &hl,
+            ..Default::default()
+        }
+        .write(&plots.join("feed_velocity"))?,
         &mut files,
     );
     relative(
         dir,
-        line_plot(
-            &plots.join("omega"),
-            &title("ω_ss (Fig. 12b)"),
-            "t (s)",
-            "rad/s",
-            &[
+        LinePlot {
+            title: &title("ω_ss (Fig. 12b)"),
+            x_label: "t (s)",
+            y_label: "rad/s",
+            series: &[
                 Series::line("ω_ss command", col(|x| x.omega_cmd)),
                 Series::line("φ̇", col(|x| x.phidot)),
             ],
-            &[],
-            &[],
-            false,
-        )?,
+            ..Default::default()
+        }
+        .write(&plots.join("omega"))?,
         &mut files,
     );
     relative(
         dir,
-        line_plot(
-            &plots.join("feed_displacement"),
-            &title("feed displacement (Fig. 12b, 13b)"),
-            "t (s)",
-            "mean ξ (m)",
-            &[Series::line(
+        LinePlot {
+            title: &title("feed displacement (Fig. 12b, 13b)"),
+            x_label: "t (s)",
+            y_label: "mean ξ (m)",
+            series: &[Series::line(
                 "feed displacement",
                 col(|x| x.feed_displacement),
             )],
-            &[],
-            &[],
-            false,
-        )?,
+            ..Default::default()
+        }
+        .write(&plots.join("feed_displacement"))?,
         &mut files,
     );
     let mut mass = vec![
@@ -221,16 +217,14 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
     }
     relative(
         dir,
-        line_plot(
-            &plots.join("feed_mass"),
-            &title("feed mass (Fig. 13b)"),
-            "t (s)",
-            "kg",
-            &mass,
-            &[],
-            &[],
-            false,
-        )?,
+        LinePlot {
+            title: &title("feed mass (Fig. 13b)"),
+            x_label: "t (s)",
+            y_label: "kg",
+            series: &mass,
+            ..Default::default()
+        }
+        .write(&plots.join("feed_mass"))?,
         &mut files,
     );
     let half = 0.5 * sc.duration;
@@ -242,12 +236,11 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
     };
     relative(
         dir,
-        line_plot(
-            &plots.join("trough_velocity"),
-            &title("trough velocity (Fig. 12c)"),
-            "ẋ (m/s)",
-            "ẏ (m/s)",
-            &[
+        LinePlot {
+            title: &title("trough velocity (Fig. 12c)"),
+            x_label: "ẋ (m/s)",
+            y_label: "ẏ (m/s)",
+            series: &[
                 Series::new(format!("0 – {half} s"), orbit(true), SeriesStyle::Line),
                 Series::new(
                     format!("{half} – {} s", sc.duration),
@@ -255,10 +248,9 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
                     SeriesStyle::Line,
                 ),
             ],
-            &[],
-            &[],
-            false,
-        )?,
+            ..Default::default()
+        }
+        .write(&plots.join("trough_velocity"))?,
         &mut files,
     );
     let forces = |from: f64, to: f64| -> Vec<Series> {
@@ -275,16 +267,14 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
     };
     relative(
         dir,
-        line_plot(
-            &plots.join("forces"),
-            &title("forces along u2 (Fig. 14a)"),
-            "t (s)",
-            "N",
-            &forces(0.0, sc.duration),
-            &[],
-            &[],
-            false,
-        )?,
+        LinePlot {
+            title: &title("forces along u2 (Fig. 14a)"),
+            x_label: "t (s)",
+            y_label: "N",
+            series: &forces(0.0, sc.duration),
+            ..Default::default()
+        }
+        .write(&plots.join("forces"))?,
         &mut files,
     );
     for (i, z) in sc.zoom.iter().enumerate() {
@@ -294,21 +284,19 @@ pub fn scenario_plots(dir: &Path, sc: &Scenario, r: &[Record]) -> anyhow::Result
         }
         relative(
             dir,
-            line_plot(
-                &plots.join(format!("forces_zoom{}", i + 1)),
-                &title(&format!(
+            LinePlot {
+                title: &title(&format!(
                     "forces along u2, {} – {} s (Fig. 14{})",
                     z[0],
                     z[1],
                     ['b', 'c', 'd', 'e'][i.min(3)]
                 )),
-                "t (s)",
-                "N",
-                &s,
-                &[],
-                &[],
-                false,
-            )?,
+                x_label: "t (s)",
+                y_label: "N",
+                series: &s,
+                ..Default::default()
+            }
+            .write(&plots.join(format!("forces_zoom{}", i + 1)))?,
             &mut files,
         );
     }

@@ -6,7 +6,7 @@
 
 use super::Study;
 use crate::linear::modes::modal_report;
-use crate::output::plot::{heatmap, line_plot, Series, SeriesStyle, VMarker};
+use crate::output::plot::{HeatMap, LinePlot, Series, SeriesStyle, VMarker};
 use crate::output::results::PointRow;
 use std::path::Path;
 
@@ -73,16 +73,18 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
             .iter()
             .any(|s| s.points.iter().any(|(_, y)| y.is_finite()))
         {
-            record(line_plot(
-                &plots.join(format!("velocity_vs_omega{suffix}")),
-                &format!("Transport velocity, e = {e} m ({})", study.name),
-                "ω_ss (rad/s)",
-                "transport velocity (m/s)",
-                &series,
-                &markers,
-                &zero,
-                false,
-            )?);
+            record(
+                LinePlot {
+                    title: &format!("Transport velocity, e = {e} m ({})", study.name),
+                    x_label: "ω_ss (rad/s)",
+                    y_label: "transport velocity (m/s)",
+                    series: &series,
+                    markers: &markers,
+                    hlines: &zero,
+                    ..Default::default()
+                }
+                .write(&plots.join(format!("velocity_vs_omega{suffix}")))?,
+            );
         }
         if study.feed_mass.len() > 1 {
             let values: Vec<Vec<f64>> = study
@@ -105,18 +107,20 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
                         .collect()
                 })
                 .collect();
-            record(heatmap(
-                &plots.join(format!("velocity_map{suffix}")),
-                &format!("Transport velocity over (ω, feed mass), e = {e} m"),
-                "ω_ss (rad/s)",
-                "feed mass (kg)",
-                &study.omega,
-                &study.feed_mass,
-                &values,
-                "velocity (m/s)",
-                true,
-                &markers,
-            )?);
+            record(
+                HeatMap {
+                    title: &format!("Transport velocity over (ω, feed mass), e = {e} m"),
+                    x_label: "ω_ss (rad/s)",
+                    y_label: "feed mass (kg)",
+                    xs: &study.omega,
+                    ys: &study.feed_mass,
+                    values: &values,
+                    colorbar_label: "velocity (m/s)",
+                    zero_contour: true,
+                    markers: &markers,
+                }
+                .write(&plots.join(format!("velocity_map{suffix}")))?,
+            );
         }
     }
     if multi_e {
@@ -126,16 +130,18 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
                 .iter()
                 .map(|&e| velocity_series(points, m, e, format!("e = {e} m")))
                 .collect();
-            record(line_plot(
-                &plots.join(format!("velocity_by_eccentricity_m{m}")),
-                &format!("Transport velocity by eccentricity, feed {m} kg"),
-                "ω_ss (rad/s)",
-                "transport velocity (m/s)",
-                &series,
-                &markers,
-                &zero,
-                false,
-            )?);
+            record(
+                LinePlot {
+                    title: &format!("Transport velocity by eccentricity, feed {m} kg"),
+                    x_label: "ω_ss (rad/s)",
+                    y_label: "transport velocity (m/s)",
+                    series: &series,
+                    markers: &markers,
+                    hlines: &zero,
+                    ..Default::default()
+                }
+                .write(&plots.join(format!("velocity_by_eccentricity_m{m}")))?,
+            );
         }
     }
     Ok(files)
