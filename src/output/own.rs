@@ -13,6 +13,14 @@
 
 use std::path::Path;
 
+/// The page `study`, `merge`, `lookup`, `scenario` and `vibromap report` write into an output
+/// directory (one of its outputs: `--force` clears it, a rerun replaces it).
+pub const REPORT_FILE: &str = "report.html";
+
+/// The study file as given, kept verbatim beside a study's outputs for the report (the manifest
+/// holds the study resolved, not its text).
+pub const STUDY_COPY: &str = "study.toml";
+
 /// `STEM.partial-PID.svg` / `.png`: a plot being drawn by process PID.
 pub fn is_partial_plot(name: &str) -> bool {
     let Some(stem) = name
@@ -95,6 +103,8 @@ pub fn is_study_top_file(name: &str) -> bool {
             | "journal.json"
             | "merge.json"
             | "results.partial.csv"
+            | REPORT_FILE
+            | STUDY_COPY
     )
 }
 
@@ -129,7 +139,7 @@ fn remove_matching(dir: &Path, pred: impl Fn(&str) -> bool) -> std::io::Result<V
 pub fn sweep_leftovers(dir: &Path) -> std::io::Result<Vec<String>> {
     let mut out: Vec<String> = remove_matching(dir, |n| {
         is_atomic_tmp(n, |f| {
-            is_study_top_file(f) || matches!(f, "series.csv" | "summary.json")
+            is_study_top_file(f) || matches!(f, "series.csv" | "summary.json" | REPORT_FILE)
         })
     })?;
     for (sub, pred) in [
@@ -193,6 +203,8 @@ mod tests {
         assert!(!is_partial_plot(".partial-12.svg"));
         assert!(!is_partial_plot("velocity_map.partial-12.txt"));
         assert!(is_atomic_tmp(".results.csv.tmp", is_study_top_file));
+        assert!(is_atomic_tmp(".report.html.tmp", is_study_top_file));
+        assert!(is_study_top_file("report.html") && is_study_top_file("study.toml"));
         assert!(!is_atomic_tmp(".my.tmp", is_study_top_file));
         assert!(is_atomic_tmp(".chunk-000005.csv.tmp", is_chunk_file));
         assert!(is_chunk_file("chunk-000123.csv") && !is_chunk_file("chunk-1.csv"));

@@ -45,7 +45,7 @@ impl VMarker {
 }
 
 /// Ten colours that stay distinguishable on white (the "tab10" set).
-const PALETTE: [RGBColor; 10] = [
+pub(crate) const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
