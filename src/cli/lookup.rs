@@ -390,6 +390,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 .context("writing the surface plot")?,
         );
     }
+    files.push(crate::control::report::write_lookup(&out)?);
     for f in files {
         println!("{}", out.join(f).display());
     }

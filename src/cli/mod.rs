@@ -12,6 +12,7 @@ pub mod lookup;
 pub mod merge;
 pub mod modes;
 pub mod params;
+pub mod report;
 pub mod scenario;
 pub mod settle;
 pub mod simulate;
@@ -63,6 +64,8 @@ pub enum Command {
     /// The conveying chart: K_v over the throw number Γ per vibration angle β, for the layered
     /// feed on a prescribed vibration and for the point-mass theory (studies/charts/conveying-chart.toml).
     ConveyingChart(chart::Args),
+    /// Write report.html again for a finished output directory, after verifying its checksums.
+    Report(report::Args),
 }
 
 /// An error the user can fix: printed as one message, exit status 2.
@@ -95,6 +98,7 @@ pub fn main() -> i32 {
         Command::Scenario(a) => scenario::run(a),
         Command::Settle(a) => settle::run(a),
         Command::ConveyingChart(a) => chart::run(a),
+        Command::Report(a) => report::run(a),
     };
     match result {
         Ok(()) => 0,

@@ -94,6 +94,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     own::remove_stale_plots(&a.out.join("plots"), &files, own::is_scenario_plot)
         .context("removing the plots of an earlier run")?;
+    files.push(crate::control::report::write_scenario(&a.out)?);
     if let Some(t) = result.diverged_at {
         eprintln!(
             "DIVERGED at t = {} s: the state became non-finite or ran away; try a smaller dt",

@@ -157,6 +157,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
 
     let run =
         Run::new(r.study.clone(), dir, r.shard, mine, r.chunk_size, say).map_err(|e| usage(e.0))?;
+    crate::study::report::keep_study_file(&r.out, r.file.as_deref())?;
     let study = &r.study;
     let steps = study.timing.total_steps();
     let left = run.left();

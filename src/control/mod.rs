@@ -10,5 +10,6 @@ pub mod lookup;
 pub mod pchip;
 pub mod plots;
 pub mod regression;
+pub mod report;
 pub mod scenario;
 pub mod schedule;

@@ -316,7 +316,7 @@ fn damage_message(dir: &Path, j: &Journal, damage: &[Damage]) -> String {
 /// Hold an exclusive lock on `dir` for the life of the process, so that two runs (a requeued
 /// Slurm task next to its predecessor, two terminals) cannot interleave their journals. The
 /// kernel releases a `flock` when the process dies, even by `kill -9`, so no stale lock remains.
-fn lock_directory(dir: &Path) -> Result<std::fs::File, Refusal> {
+pub(crate) fn lock_directory(dir: &Path) -> Result<std::fs::File, Refusal> {
     use std::os::unix::io::AsRawFd;
     let path = dir.join(LOCK_FILE);
     let f = std::fs::OpenOptions::new()

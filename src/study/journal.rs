@@ -44,7 +44,13 @@ pub const LOCK_FILE: &str = ".vibromap.lock";
 /// Bumped whenever the journal's meaning changes; older journals are refused.
 pub const JOURNAL_FORMAT: u32 = 1;
 /// Files a finished study writes besides the journal and chunks (cleared by `--force`).
-pub const OUTPUT_FILES: [&str; 4] = ["results.csv", "points.csv", "manifest.json", "plots"];
+pub const OUTPUT_FILES: [&str; 5] = [
+    "results.csv",
+    "points.csv",
+    "manifest.json",
+    "plots",
+    crate::output::own::REPORT_FILE,
+];
 
 /// The record `vibromap merge` writes beside its outputs (a merged directory has no journal):
 /// which study, from which shards, and the sum of every file it wrote, so that a later merge

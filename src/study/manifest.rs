@@ -221,6 +221,7 @@ pub fn write_outputs(
         file: MANIFEST_FILE.into(),
         sum: FileSum::of(manifest.as_bytes()),
     });
+    super::report::write_into(dir, &mut files, &mut sums)?;
     Ok((files, FileSum::of(&results), sums))
 }
 
@@ -273,7 +274,7 @@ mod tests {
             adapter: None,
         };
         let (files, _, sums) = write_outputs(d.path(), &study, &rows, record, &|| false).unwrap();
-        assert_eq!(files, ["results.csv", "manifest.json"]);
+        assert_eq!(files, ["results.csv", "manifest.json", "report.html"]);
         let m = Manifest::load(d.path()).unwrap().expect("a manifest");
         assert_eq!(m.study, study);
         assert_eq!(m.instances, rows.len());
@@ -290,7 +291,8 @@ mod tests {
         assert_eq!(v["engine"]["adapter"], "test");
         let text = std::fs::read_to_string(d.path().join(MANIFEST_FILE)).unwrap();
         assert_eq!(serde_json::to_string_pretty(&m).unwrap(), text);
-        assert_eq!(sums.last().unwrap().sum, FileSum::of(text.as_bytes()));
+        let manifest_sum = sums.iter().find(|s| s.file == MANIFEST_FILE).unwrap();
+        assert_eq!(manifest_sum.sum, FileSum::of(text.as_bytes()));
         // No manifest: None; a damaged one: an error naming the file.
         let e = tempfile::tempdir().unwrap();
         assert_eq!(Manifest::load(e.path()), Ok(None));

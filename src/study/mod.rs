@@ -6,6 +6,7 @@ pub mod estimate;
 pub mod journal;
 pub mod manifest;
 pub mod plots;
+pub mod report;
 pub mod run;
 pub mod session;
 pub mod shard;

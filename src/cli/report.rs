@@ -1,0 +1,54 @@
+//! `vibromap report DIR`: write report.html again for a finished output directory of `study`,
+//! `merge`, `lookup` or `scenario` (after an upgrade, or after deleting it), verifying the
+//! directory's checksums first where it keeps them (study, shard, merge).
+
+use super::usage;
+use crate::study::manifest::MANIFEST_FILE;
+use crate::study::report::{regenerate, Regenerate};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The output directory (`--out`) of a finished `vibromap study`, `merge`, `lookup` or
+    /// `scenario`
+    pub dir: PathBuf,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    use crate::control::report::{write_lookup, write_scenario, LOOKUP_FILES, SCENARIO_FILES};
+    let dir = &a.dir;
+    if !dir.is_dir() {
+        return Err(usage(format!(
+            "`DIR`: {} is not a directory; give the `--out` folder of a finished `vibromap study`, `merge`, `lookup` or `scenario`",
+            dir.display()
+        )));
+    }
+    let has = |files: &[&str]| files.iter().all(|f| dir.join(f).is_file());
+    if dir.join(MANIFEST_FILE).is_file() {
+        regenerate(dir).map_err(|e| match e {
+            Regenerate::Refused(m) => usage(m),
+            Regenerate::Failed(e) => e,
+        })?;
+    } else if has(&LOOKUP_FILES) {
+        write_lookup(dir).map_err(|e| {
+            usage(format!(
+                "`DIR`: {e:#}; run `vibromap lookup` again to write it afresh"
+            ))
+        })?;
+    } else if has(&SCENARIO_FILES) {
+        write_scenario(dir).map_err(|e| {
+            usage(format!(
+                "`DIR`: {e:#}; run `vibromap scenario` again to write it afresh"
+            ))
+        })?;
+    } else {
+        return Err(usage(format!(
+            "`DIR`: {} holds no finished run: a study or merge has {MANIFEST_FILE}, a lookup {}, a scenario {}; give the `--out` folder of one of those",
+            dir.display(),
+            LOOKUP_FILES.join(" and "),
+            SCENARIO_FILES.join(" and ")
+        )));
+    }
+    println!("{}", dir.join(crate::output::own::REPORT_FILE).display());
+    Ok(())
+}

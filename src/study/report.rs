@@ -1,0 +1,654 @@
+//! `report.html` of a study's (or a merge's, or a shard's) output directory, composed from what
+//! the directory holds: `manifest.json` (engine, adapter, timing, counts), `journal.json` or the
+//! merged manifest's shards (sessions and their wall times), `results.csv` (the points, combined
+//! as in points.csv), `study.toml` (the study file verbatim, kept by `vibromap study`) and every
+//! figure in `plots/`. Written as the last step of [`super::manifest::write_outputs`] and again
+//! by `vibromap report`; it reads only files, so both give the same bytes for the same
+//! directory (nothing in it depends on when it was written).
+
+use super::journal::{fingerprint, FileSum, Journal, OutputSum};
+use super::manifest::{Manifest, MANIFEST_FILE};
+use super::Study;
+use crate::engine::Status;
+use crate::output::fs::write_atomic;
+use crate::output::html::{number, utc, Page};
+use crate::output::own::{REPORT_FILE, STUDY_COPY};
+use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker};
+use crate::output::results::{combine_points, read_results, PointRow};
+use anyhow::Context;
+use std::path::Path;
+
+/// Keep the study file's text (the embedded quick study when there is none) as `study.toml`
+/// in `dir`, for the report to show verbatim.
+pub fn keep_study_file(dir: &Path, file: Option<&Path>) -> anyhow::Result<()> {
+    let text = match file {
+        Some(p) => std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?,
+        None => super::EMBEDDED_QUICK_STUDY.as_bytes().to_vec(),
+    };
+    write_atomic(&dir.join(STUDY_COPY), &text)
+}
+
+/// Write `dir/report.html` and add it to the files written and their sums (the hook of
+/// `write_outputs`).
+pub fn write_into(
+    dir: &Path,
+    files: &mut Vec<String>,
+    sums: &mut Vec<OutputSum>,
+) -> anyhow::Result<()> {
+    sums.push(write(dir).context("writing report.html")?);
+    files.push(REPORT_FILE.into());
+    Ok(())
+}
+
+/// Write `dir/report.html` from the directory's files; returns its sum.
+pub fn write(dir: &Path) -> anyhow::Result<OutputSum> {
+    let html = render(dir)?;
+    write_atomic(&dir.join(REPORT_FILE), html.as_bytes())?;
+    Ok(OutputSum {
+        file: REPORT_FILE.into(),
+        sum: FileSum::of(html.as_bytes()),
+    })
+}
+
+/// "ω_ss = 137.25 rad/s, m = 20 kg: v = −0.056 ± 0.001 m/s, 2 replicas, ok": what a point's
+/// tooltip and its row in the attention list say.
+pub fn point_title(p: &PointRow, with_e: bool) -> String {
+    let e = if with_e {
+        format!(", e = {} m", number(p.eccentricity, 6))
+    } else {
+        String::new()
+    };
+    let v = if p.velocity_mean.is_finite() {
+        format!(
+            "v = {} ± {} m/s",
+            number(p.velocity_mean, 4),
+            number(p.velocity_stderr, 2)
+        )
+    } else {
+        "no velocity".to_string()
+    };
+    format!(
+        "ω_ss = {} rad/s, m = {} kg{e}: {v}, {} replica{}, {}",
+        number(p.omega_ss, 8),
+        number(p.feed_mass, 6),
+        p.replicas,
+        if p.replicas == 1 { "" } else { "s" },
+        p.status.name()
+    )
+}
+
+fn class_of(s: Status) -> &'static str {
+    match s {
+        Status::Ok => "ok",
+        Status::Unsettled => "warn",
+        Status::Diverged => "bad",
+    }
+}
+
+/// The page of `dir`; errors name the file that is missing or unreadable.
+pub fn render(dir: &Path) -> anyhow::Result<String> {
+    let m = Manifest::load(dir)
+        .map_err(anyhow::Error::msg)?
+        .with_context(|| format!("{} has no {MANIFEST_FILE}", dir.display()))?;
+    let journal = Journal::load(dir).map_err(anyhow::Error::msg)?;
+    let rows = read_results(&dir.join("results.csv"))?;
+    let points = combine_points(&rows);
+    let study = &m.study;
+    let what = match (&m.shard, m.shards.is_empty()) {
+        (Some(s), _) => format!("shard {s} of study `{}`", study.name),
+        (None, false) => format!(
+            "study `{}`, merged from {} shards",
+            study.name,
+            m.shards.len()
+        ),
+        (None, true) => format!("study `{}`", study.name),
+    };
+    let mut page = Page::new(&format!("vibromap report: {what}"));
+    if !study.description.is_empty() {
+        page.paragraph(&study.description);
+    }
+
+    page.section("summary", "Summary");
+    let worst = points
+        .iter()
+        .map(|p| p.status)
+        .fold(Status::Ok, |w, s| match (w, s) {
+            (Status::Diverged, _) | (_, Status::Diverged) => Status::Diverged,
+            (Status::Unsettled, _) | (_, Status::Unsettled) => Status::Unsettled,
+            _ => Status::Ok,
+        });
+    let counts: Vec<String> = m
+        .status_counts
+        .iter()
+        .map(|(k, v)| format!("{v} {k}"))
+        .collect();
+    page.note(
+        class_of(worst),
+        &format!(
+            "Finished: {} instances ({}), {} points with replicas combined.",
+            m.instances,
+            counts.join(", "),
+            points.len()
+        ),
+    );
+    page.raw(&status_table(&m));
+    let attention: Vec<&PointRow> = points.iter().filter(|p| p.status != Status::Ok).collect();
+    page.subheading("Unsettled and diverged points");
+    if attention.is_empty() {
+        page.paragraph("None: every point settled and none diverged.");
+    } else {
+        let with_e = study.eccentricity.len() > 1;
+        let rows: Vec<(String, Vec<String>)> = attention
+            .iter()
+            .map(|p| {
+                (
+                    p.status.name().to_string(),
+                    vec![p.status.name().to_string(), point_title(p, with_e)],
+                )
+            })
+            .collect();
+        page.table(
+            "attention",
+            &["status".into(), "point".into()],
+            &rows,
+            false,
+        );
+    }
+
+    page.section("provenance", "Provenance");
+    page.key_values(&provenance(&m, journal.as_ref()));
+    page.subheading("Sessions");
+    page.raw(&sessions_table(&m, journal.as_ref()));
+    page.subheading("Study file");
+    match std::fs::read_to_string(dir.join(STUDY_COPY)) {
+        Ok(text) if matches_study(&text, study) => {
+            page.note(
+                "note",
+                &format!("{STUDY_COPY}, verbatim as given to vibromap study:"),
+            );
+            page.preformatted("study-file", &text);
+        }
+        other => {
+            page.note(
+                "note",
+                &match other {
+                    Ok(_) => format!("{STUDY_COPY} does not describe this run's study (edited since?), so the study is shown as the manifest records it, every default resolved:"),
+                    Err(_) => format!("no {STUDY_COPY} in this directory (a merge, or a run of an older vibromap), so the study is shown as the manifest records it, every default resolved:"),
+                },
+            );
+            page.preformatted(
+                "study-file",
+                &toml::to_string(study).unwrap_or_else(|e| format!("(cannot show: {e})")),
+            );
+        }
+    }
+
+    page.section("figures", "Map (hover a point for its values)");
+    interactive_figures(&mut page, study, &points);
+
+    page.section("plots", "Plots");
+    let embedded = page
+        .svg_files(dir, "plots", |n| format!("{n}, as written"))
+        .context("reading plots/")?;
+    if embedded.is_empty() {
+        page.paragraph("This run wrote no plots (a shard, or a single ω).");
+    }
+
+    page.section("points", "Points");
+    page.note(
+        "note",
+        "Replicas combined (as points.csv); click a column to sort. Rows: yellow unsettled, red diverged.",
+    );
+    let csv = crate::output::results::csv_bytes(&points)?;
+    page.csv_table(
+        "points-table",
+        &String::from_utf8_lossy(&csv),
+        Some("status"),
+    )
+    .map_err(anyhow::Error::msg)?;
+
+    page.section("files", "Files");
+    let mut files: Vec<(String, String)> = Vec::new();
+    let mut add = |f: &str, what: &str| {
+        if dir.join(f).exists() {
+            files.push((f.to_string(), what.to_string()));
+        }
+    };
+    add("results.csv", "one row per instance (replica)");
+    add("points.csv", "one row per point, replicas combined");
+    add(MANIFEST_FILE, "how the rows came to be");
+    add("journal.json", "chunks and checksums");
+    add("merge.json", "the merge's shards and checksums");
+    add(STUDY_COPY, "the study file as given");
+    for f in &embedded {
+        add(f, "figure (SVG)");
+        add(&f.replace(".svg", ".png"), "figure (PNG)");
+    }
+    page.file_links(&files);
+    Ok(page.finish())
+}
+
+/// Whether a study file's text resolves to `study` (the backend and precision aside: a command
+/// line may override them).
+fn matches_study(text: &str, study: &Study) -> bool {
+    Study::from_toml_str(text, &study.name)
+        .map(|s| fingerprint(&s) == fingerprint(study))
+        .unwrap_or(false)
+}
+
+fn status_table(m: &Manifest) -> String {
+    let mut out = String::from("<table class=\"kv\" id=\"status-counts\">");
+    for s in [Status::Ok, Status::Unsettled, Status::Diverged] {
+        let n = m.status_counts.get(s.name()).copied().unwrap_or(0);
+        out.push_str(&format!(
+            "<tr data-status=\"{}\"><th>{}</th><td>{n}</td></tr>",
+            s.name(),
+            s.name()
+        ));
+    }
+    out.push_str("</table>");
+    out
+}
+
+fn provenance(m: &Manifest, j: Option<&Journal>) -> Vec<(&'static str, &'static str, String)> {
+    let s = &m.study;
+    let t = &s.timing;
+    let mut rows = vec![
+        (
+            "version",
+            "vibromap",
+            format!(
+                "{} {} (this page: {})",
+                m.program,
+                m.version,
+                env!("CARGO_PKG_VERSION")
+            ),
+        ),
+        ("study", "study", s.name.clone()),
+        ("engine", "engine", m.engine.backend.clone()),
+        ("adapter", "adapter", m.engine.adapter.clone()),
+        (
+            "precision",
+            "precision",
+            m.engine.precision.name().to_string(),
+        ),
+    ];
+    if let Some(r) = &m.engine.fallback_reason {
+        rows.push(("fallback", "fallback reason", r.clone()));
+    }
+    if let Some(a) = &m.adapter {
+        rows.push((
+            "gpu",
+            "GPU adapter",
+            format!(
+                "{} ({}, {}, {})",
+                a.name, a.device_type, a.driver, a.backend
+            ),
+        ));
+    }
+    rows.extend([
+        (
+            "requested",
+            "requested",
+            format!("backend {:?}, GPU precision {}", s.backend, s.precision.name()).to_lowercase(),
+        ),
+        ("scheme", "scheme", t.scheme.name().to_string()),
+        ("dt", "dt", format!("{} s", t.dt)),
+        (
+            "protocol",
+            "protocol",
+            format!(
+                "start {}, settle up to t_settle = {} s ({}), then average over t_average = {} s; {} replica{} per point",
+                t.start.name(),
+                t.t_settle,
+                if t.settle_window > 0.0 {
+                    format!("steady-state windows of {} s", t.settle_window)
+                } else {
+                    "fixed".to_string()
+                },
+                t.t_average,
+                s.replicas,
+                if s.replicas == 1 { "" } else { "s" }
+            ),
+        ),
+        (
+            "model",
+            "model",
+            format!(
+                "contact {}, drive {}, feed {} columns × {} layers",
+                s.params.feed.contact.name(),
+                s.params.motor.drive.name(),
+                s.params.feed.columns,
+                s.params.feed.layers
+            ),
+        ),
+        (
+            "grid",
+            "grid",
+            format!(
+                "{} ω_ss ({} – {} rad/s) × {} feed mass{} × {} eccentricit{} × {} replica{} = {} instances",
+                s.omega.len(),
+                number(s.omega.iter().cloned().fold(f64::INFINITY, f64::min), 8),
+                number(s.omega.iter().cloned().fold(f64::NEG_INFINITY, f64::max), 8),
+                s.feed_mass.len(),
+                if s.feed_mass.len() == 1 { "" } else { "es" },
+                s.eccentricity.len(),
+                if s.eccentricity.len() == 1 { "y" } else { "ies" },
+                s.replicas,
+                if s.replicas == 1 { "" } else { "s" },
+                s.len()
+            ),
+        ),
+        ("wall_time", "compute time", format!("{:.1} s (summed over chunks and shards)", m.wall_time_s)),
+        ("instance_steps", "instance-steps", m.instance_steps.to_string()),
+        (
+            "steps_per_s",
+            "instance-steps/s",
+            format!("{:.4e}", m.instance_steps_per_s),
+        ),
+    ]);
+    if let Some(sh) = &m.shard {
+        rows.push(("shard", "shard", sh.to_string()));
+    }
+    if let Some(j) = j {
+        rows.push(("fingerprint", "study fingerprint", j.fingerprint.clone()));
+    }
+    rows
+}
+
+/// One row per session: when it started, its engine, the chunks it computed and their wall time
+/// (from the journal; a merge lists each shard's sessions under the shard).
+fn sessions_table(m: &Manifest, j: Option<&Journal>) -> String {
+    let mut page = Page::new("");
+    let headers: Vec<String> = [
+        "shard",
+        "session",
+        "started",
+        "engine",
+        "adapter",
+        "precision",
+        "chunks",
+        "instances",
+        "wall time (s)",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut rows = Vec::new();
+    let engine = |e: &super::run::EngineInfo| {
+        (
+            e.backend.clone(),
+            e.adapter.clone(),
+            e.precision.name().to_string(),
+        )
+    };
+    if let Some(j) = j {
+        for (k, s) in j.sessions.iter().enumerate() {
+            let mine: Vec<_> = j.chunks.iter().filter(|c| c.session == k).collect();
+            let (b, a, p) = engine(&s.engine);
+            rows.push((
+                String::new(),
+                vec![
+                    m.shard.map(|s| s.to_string()).unwrap_or("–".into()),
+                    (k + 1).to_string(),
+                    utc(s.started_unix_s),
+                    b,
+                    a,
+                    p,
+                    mine.len().to_string(),
+                    mine.iter().map(|c| c.count).sum::<usize>().to_string(),
+                    format!("{:.2}", mine.iter().map(|c| c.wall_s).sum::<f64>()),
+                ],
+            ));
+        }
+    } else {
+        for sh in &m.shards {
+            for (k, s) in sh.sessions.iter().enumerate() {
+                let (b, a, p) = engine(&s.engine);
+                rows.push((
+                    String::new(),
+                    vec![
+                        format!("{} ({})", sh.shard, sh.dir),
+                        (k + 1).to_string(),
+                        utc(s.started_unix_s),
+                        b,
+                        a,
+                        p,
+                        "–".into(),
+                        if k == 0 {
+                            sh.instances.to_string()
+                        } else {
+                            "–".into()
+                        },
+                        if k == 0 {
+                            format!("{:.2}", sh.wall_time_s)
+                        } else {
+                            "–".into()
+                        },
+                    ],
+                ));
+            }
+        }
+        if rows.is_empty() {
+            for (k, s) in m.sessions.iter().enumerate() {
+                let (b, a, p) = engine(&s.engine);
+                rows.push((
+                    String::new(),
+                    vec![
+                        "–".into(),
+                        (k + 1).to_string(),
+                        utc(s.started_unix_s),
+                        b,
+                        a,
+                        p,
+                        "–".into(),
+                        "–".into(),
+                        "–".into(),
+                    ],
+                ));
+            }
+        }
+    }
+    page.table("sessions", &headers, &rows, false);
+    let html = page.finish();
+    // Only the table: the page around it is a throwaway.
+    let start = html.find("<div class=\"scroll\">").unwrap_or(0);
+    let end = html
+        .rfind("</div>")
+        .map_or(html.len(), |i| i + "</div>".len());
+    html[start..end].to_string()
+}
+
+/// The heat map of velocity over (ω, feed mass) and velocity against ω per feed mass, for each
+/// eccentricity, drawn so that every point carries its tooltip and its status mark.
+fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
+    let with_e = study.eccentricity.len() > 1;
+    let find = |w: f64, mass: f64, e: f64| {
+        points
+            .iter()
+            .find(|p| p.omega_ss == w && p.feed_mass == mass && p.eccentricity == e)
+    };
+    let lo = study.omega.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = study
+        .omega
+        .iter()
+        .cloned()
+        .fold(f64::NEG_INFINITY, f64::max);
+    let vlines: Vec<(f64, String)> = super::plots::frequency_markers(study, lo, hi)
+        .into_iter()
+        .map(|v| (v.x, v.label))
+        .collect();
+    let mut drawn = false;
+    for (k, &e) in study.eccentricity.iter().enumerate() {
+        if study.feed_mass.len() > 1 && study.omega.len() > 1 {
+            let cells: Vec<Vec<Cell>> = study
+                .feed_mass
+                .iter()
+                .map(|&mass| {
+                    study
+                        .omega
+                        .iter()
+                        .map(|&w| match find(w, mass, e) {
+                            Some(p) => Cell {
+                                value: p.velocity_mean,
+                                title: point_title(p, with_e),
+                                status: Some(p.status),
+                            },
+                            None => Cell {
+                                value: f64::NAN,
+                                title: format!(
+                                    "ω_ss = {} rad/s, m = {} kg: not in this directory",
+                                    number(w, 8),
+                                    number(mass, 6)
+                                ),
+                                status: None,
+                            },
+                        })
+                        .collect()
+                })
+                .collect();
+            if let Some(svg) = (HeatFigure {
+                id: &format!("map-{k}"),
+                title: &format!("Transport velocity over (ω, feed mass), e = {e} m"),
+                x_label: "ω_ss (rad/s)",
+                y_label: "feed mass (kg)",
+                colorbar_label: "velocity (m/s)",
+                xs: &study.omega,
+                ys: &study.feed_mass,
+                cells: &cells,
+                zero_contour: true,
+            })
+            .svg()
+            {
+                page.figure(
+                    &svg,
+                    "Velocity map; the black line is v = 0 (the direction change). Hover a cell for its point.",
+                    None,
+                );
+                drawn = true;
+            }
+        }
+        let curves: Vec<Curve> = study
+            .feed_mass
+            .iter()
+            .map(|&mass| Curve {
+                label: format!("{} kg", number(mass, 6)),
+                markers: study
+                    .omega
+                    .iter()
+                    .filter_map(|&w| find(w, mass, e))
+                    .map(|p| Marker {
+                        x: p.omega_ss,
+                        y: p.velocity_mean,
+                        err: p.velocity_stderr,
+                        title: point_title(p, with_e),
+                        status: Some(p.status),
+                    })
+                    .collect(),
+                line: true,
+            })
+            .collect();
+        if let Some(svg) = (LineFigure {
+            id: &format!("velocity-{k}"),
+            title: &format!("Transport velocity against ω_ss, e = {e} m"),
+            x_label: "ω_ss (rad/s)",
+            y_label: "transport velocity (m/s)",
+            curves: &curves,
+            hlines: &[0.0],
+            vlines: &vlines,
+        })
+        .svg()
+        {
+            page.figure(
+                &svg,
+                "Velocity against ω_ss per feed mass, batch-means error bars; dashed: natural and tuned frequencies. Hover a marker for its point.",
+                None,
+            );
+            drawn = true;
+        }
+    }
+    if !drawn {
+        page.paragraph("No point to draw.");
+    }
+}
+
+/// Why `vibromap report` made no page: a directory the user must repair or finish first (exit
+/// 2, the message names the command that helps), or a failure to read or write.
+#[derive(Debug)]
+pub enum Regenerate {
+    Refused(String),
+    Failed(anyhow::Error),
+}
+
+/// `vibromap report DIR` for a study, shard or merge directory: hold the directory's lock,
+/// verify every file its journal (or merge.json) vouches for — all but the report itself, which
+/// is what is being replaced — write report.html from the verified files and record its sum
+/// where the directory keeps its sums, so a later `--resume` or `lookup` verifies it too.
+pub fn regenerate(dir: &Path) -> Result<OutputSum, Regenerate> {
+    use super::journal::{Damage, MergeRecord, JOURNAL_FILE, MERGE_FILE};
+    let shown = dir.display();
+    let refused = |m: String| Regenerate::Refused(m);
+    let _lock = super::dir::lock_directory(dir)
+        .map_err(|r| refused(r.0.replacen("`--out`", "`DIR`", 1)))?;
+    let first_damage = |damage: Vec<Damage>| damage.into_iter().find(|d| d.file != REPORT_FILE);
+    let record = |outputs: &mut Vec<OutputSum>, sum: &OutputSum| -> bool {
+        match outputs.iter_mut().find(|o| o.file == REPORT_FILE) {
+            Some(o) if o == sum => false,
+            Some(o) => {
+                *o = sum.clone();
+                true
+            }
+            None => {
+                outputs.push(sum.clone());
+                true
+            }
+        }
+    };
+    match Journal::load(dir) {
+        Err(e) => Err(refused(format!(
+            "`DIR`: {e}, so the outputs cannot be verified; repair the study with `vibromap study STUDY --out {shown} --resume --repair`"
+        ))),
+        Ok(Some(mut j)) => {
+            let shard = j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default();
+            if j.results.is_none() {
+                return Err(refused(format!(
+                    "`DIR`: {shown} holds an unfinished study ({} of {} instances done); finish it with `vibromap study STUDY --out {shown}{shard} --resume`, which writes the report",
+                    j.instances_done(),
+                    j.instances
+                )));
+            }
+            if let Some(d) = first_damage(j.verify(dir)) {
+                return Err(refused(format!(
+                    "`DIR`: {shown}/{} ({}) does not match the study's {JOURNAL_FILE}, so no report is made from it; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
+                    d.file, d.what
+                )));
+            }
+            let sum = write(dir).map_err(Regenerate::Failed)?;
+            if record(&mut j.outputs, &sum) {
+                j.save(dir).map_err(Regenerate::Failed)?;
+            }
+            Ok(sum)
+        }
+        Ok(None) => match MergeRecord::load(dir) {
+            Err(e) => Err(refused(format!(
+                "`DIR`: {e}, so the outputs cannot be verified; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`"
+            ))),
+            Ok(Some(mut r)) => {
+                if let Some(d) = first_damage(r.verify(dir)) {
+                    return Err(refused(format!(
+                        "`DIR`: {shown}/{} ({}) does not match {MERGE_FILE}, so no report is made from it; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
+                        d.file, d.what
+                    )));
+                }
+                let sum = write(dir).map_err(Regenerate::Failed)?;
+                if record(&mut r.outputs, &sum) {
+                    r.save(dir).map_err(Regenerate::Failed)?;
+                }
+                Ok(sum)
+            }
+            Ok(None) => Err(refused(format!(
+                "`DIR`: {shown} holds a {MANIFEST_FILE} but neither {JOURNAL_FILE} nor {MERGE_FILE}, so its files cannot be verified; run the study again with `vibromap study STUDY --out {shown} --force`"
+            ))),
+        },
+    }
+}
