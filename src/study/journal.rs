@@ -44,13 +44,14 @@ pub const LOCK_FILE: &str = ".vibromap.lock";
 /// Bumped whenever the journal's meaning changes; older journals are refused.
 pub const JOURNAL_FORMAT: u32 = 1;
 /// Files a finished study writes besides the journal and chunks (cleared by `--force`).
-pub const OUTPUT_FILES: [&str; 6] = [
+pub const OUTPUT_FILES: [&str; 7] = [
     "results.csv",
     "points.csv",
     "designs.csv",
     "designs_by_mass.csv",
     "manifest.json",
     "plots",
+    crate::output::own::REPORT_FILE,
 ];
 
 /// The record `vibromap merge` writes beside its outputs (a merged directory has no journal):
