@@ -1,0 +1,12 @@
+//! Scenarios: time-varying runs of the CPU reference integrator (`studies/scenarios/*.toml`),
+//! open-loop schedules or the feed-forward controller. The file format and its checks are
+//! `file`, the time-stepping loop and the recorded series `run`, the per-event summary
+//! `summary`; their items are re-exported here, so callers name `control::scenario::…`.
+
+mod file;
+mod run;
+mod summary;
+
+pub use file::{Input, Scenario, ScenarioFile, MAX_RECORDS};
+pub use run::{apply_feed_mass, run, Record, ScenarioRun, FORCE_FILTER_TAU};
+pub use summary::{direction_name, events, summarise, EventSummary, Summary};
