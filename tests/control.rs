@@ -407,7 +407,7 @@ fn the_controller_follows_a_mass_step_at_the_rate_limit() {
     let mut t = 0.0;
     let mut max_step: f64 = 0.0;
     for _ in 0..2000 {
-        let w = c.sample(t, 50.0, 9.81);
+        let w = c.sample(t, 50.0);
         max_step = max_step.max((w - prev).abs());
         prev = w;
         t += 1e-3;
@@ -440,7 +440,7 @@ fn the_dead_zone_stops_noise_from_moving_the_command() {
         let mut moves = 0;
         let mut prev = c.out.omega_cmd;
         for i in 0..3000 {
-            let w = c.sample(i as f64 * 1e-3, 30.0, 9.81);
+            let w = c.sample(i as f64 * 1e-3, 30.0);
             if w != prev {
                 moves += 1;
             }

@@ -149,6 +149,21 @@ fn bad_scenarios_name_the_key() {
     )
     .unwrap_err();
     assert!(e.contains("`dt`") && e.contains("stability"), "{e}");
+    // A step that holds for the initial 10 kg but not for the lightest mass the schedule reaches:
+    // the protocol's check, with the mass that set the limit and a step that would do.
+    let e = Scenario::from_toml_str(
+        &format!("{SHORT}\n[feed_mass]\ninitial = 10.0\nchanges = [{{ at = 0.02, to = 0.01 }}]\n"),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err();
+    assert!(
+        e.contains("`dt`: 0.00001 s is beyond the stability limit")
+            && e.contains("use dt <=")
+            && e.contains("the lightest feed mass of the schedule, 0.01 kg"),
+        "{e}"
+    );
 }
 
 const LAW: &str = r#"format = 1

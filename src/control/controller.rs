@@ -79,8 +79,12 @@ fn default_period() -> f64 {
     1e-3
 }
 fn default_force_filter_tau() -> f64 {
-    0.5
+    DEFAULT_FORCE_FILTER_TAU
 }
+
+/// Default time constant of the foundation-force filter (s): the controller's, and that of the
+/// estimate a scenario records in every run, controlled or not.
+pub const DEFAULT_FORCE_FILTER_TAU: f64 = 0.5;
 
 impl ControllerConfig {
     pub fn validate(&self) -> Result<(), String> {
@@ -155,6 +159,37 @@ impl FirstOrderFilter {
     }
 }
 
+/// The feed mass inferred from the foundation's vertical force, m̂ = −F̄_y/g with F̄_y through a
+/// first-order filter: the mean vertical force the suspension passes on is the feed's weight.
+/// One type for the controller's `foundation-force` mass source and the estimate every scenario
+/// records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceMassEstimate {
+    filter: FirstOrderFilter,
+    gravity: f64,
+}
+
+impl ForceMassEstimate {
+    /// Start as after a long run at `initial_mass`.
+    pub fn new(tau: f64, initial_mass: f64, gravity: f64) -> Self {
+        Self {
+            filter: FirstOrderFilter::new(tau, -initial_mass * gravity),
+            gravity,
+        }
+    }
+
+    /// Feed the foundation's vertical force (N, as `BodyConsts::foundation_force`); called every
+    /// integration step of length `dt` so the estimate sees the whole vibration, not samples of it.
+    pub fn observe(&mut self, fy: f64, dt: f64) {
+        self.filter.update(fy, dt);
+    }
+
+    /// The mass inferred now (kg).
+    pub fn mass(&self) -> f64 {
+        -self.filter.value / self.gravity
+    }
+}
+
 /// The law's input moves to the filtered value only when it leaves ±`width` around the input.
 pub fn dead_zone(current: f64, filtered: f64, width: f64) -> f64 {
     if (filtered - current).abs() > width {
@@ -224,7 +259,7 @@ pub struct FeedForwardController {
     pub config: ControllerConfig,
     law: ControlLaw,
     mass_filter: FirstOrderFilter,
-    force_filter: FirstOrderFilter,
+    force_estimate: ForceMassEstimate,
     noise: Noise,
     mass_used: f64,
     pub out: ControllerOutput,
@@ -251,9 +286,10 @@ impl FeedForwardController {
         let omega = law.omega(d, v, initial_mass_signal, config.method)?;
         Ok(Self {
             mass_filter: FirstOrderFilter::new(config.mass_filter_tau, initial_mass_signal),
-            force_filter: FirstOrderFilter::new(
+            force_estimate: ForceMassEstimate::new(
                 config.force_filter_tau,
-                -initial_mass_signal * gravity,
+                initial_mass_signal,
+                gravity,
             ),
             noise: Noise::new(0x5EED_CAFE),
             mass_used: initial_mass_signal,
@@ -269,24 +305,22 @@ impl FeedForwardController {
         })
     }
 
-    /// Feed the foundation's vertical force (N, as `BodyConsts::foundation_force`) into the
-    /// estimator; called every integration step of length `dt` so the estimate sees the whole
-    /// vibration, not samples of it.
+    /// Feed the foundation's vertical force into the estimate (see [`ForceMassEstimate::observe`]).
     pub fn observe_foundation_force(&mut self, fy: f64, dt: f64) {
-        self.force_filter.update(fy, dt);
+        self.force_estimate.observe(fy, dt);
     }
 
-    /// The mass the estimator currently infers from the foundation force (kg).
-    pub fn force_mass_estimate(&self, gravity: f64) -> f64 {
-        -self.force_filter.value / gravity
+    /// The estimate of the feed mass from the foundation force.
+    pub fn force_estimate(&self) -> &ForceMassEstimate {
+        &self.force_estimate
     }
 
     /// One controller sample at time `t` with the true feed mass `true_mass`; returns ω_ss.
-    pub fn sample(&mut self, t: f64, true_mass: f64, gravity: f64) -> f64 {
+    pub fn sample(&mut self, t: f64, true_mass: f64) -> f64 {
         let period = self.config.period;
         let signal = match self.config.mass_source {
             MassSource::Measured => true_mass + self.config.measurement_noise * self.noise.normal(),
-            MassSource::FoundationForce => self.force_mass_estimate(gravity),
+            MassSource::FoundationForce => self.force_estimate.mass(),
         };
         let filtered = self.mass_filter.update(signal, period);
         self.mass_used = dead_zone(self.mass_used, filtered, self.config.dead_zone);

@@ -134,21 +134,27 @@ impl Timing {
                 "`scheme`: rk4 is not available with the prescribed drive (`motor.drive = \"prescribed\"`); use implicit (default) or explicit".into(),
             );
         }
-        let limit = params.stability_limit_dt();
-        if self.dt > limit {
-            return Err(format!(
-                "`dt`: {} s is beyond the stability limit {:.3e} s of the contact springs (explicit in both schemes) for contact stiffness k_s = {:e} N/m and layer mass m_n = {} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {:.1e} s (the accuracy default for the `{}` law is {:e} s)",
-                self.dt,
-                limit,
-                params.feed.stiffness,
-                params.layer_mass(),
-                round_down_1sig(limit * 0.5),
-                params.feed.contact.name(),
-                default_dt(params.feed.contact, self.scheme)
-            ));
-        }
-        Ok(())
+        check_stability(self.dt, self.scheme, params)
     }
+}
+
+/// Check a time step against the contact springs' stability limit for these parameters (the
+/// feed's mass sets the layer mass); the message gives the limit and a step that would do.
+pub fn check_stability(dt: f64, scheme: Scheme, params: &Params) -> Result<(), String> {
+    let limit = params.stability_limit_dt();
+    if dt > limit {
+        return Err(format!(
+            "`dt`: {} s is beyond the stability limit {:.3e} s of the contact springs (explicit in both schemes) for contact stiffness k_s = {:e} N/m and layer mass m_n = {} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {:.1e} s (the accuracy default for the `{}` law is {:e} s)",
+            dt,
+            limit,
+            params.feed.stiffness,
+            params.layer_mass(),
+            round_down_1sig(limit * 0.5),
+            params.feed.contact.name(),
+            default_dt(params.feed.contact, scheme)
+        ));
+    }
+    Ok(())
 }
 
 fn round_down_1sig(v: f64) -> f64 {

@@ -5,7 +5,7 @@
 use crate::control::controller::ControllerConfig;
 use crate::control::law::ControlLaw;
 use crate::control::schedule::Schedule;
-use crate::engine::cpu::{default_dt, MAX_STEPS_PER_INSTANCE};
+use crate::engine::protocol::{check_stability, default_dt, MAX_STEPS_PER_INSTANCE};
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 use serde::{Deserialize, Serialize};
@@ -196,10 +196,12 @@ impl Scenario {
             .fold(f64::INFINITY, f64::min);
         let mut p = params.clone();
         p.feed.mass = if lightest.is_finite() { lightest } else { 0.0 };
-        let limit = p.stability_limit_dt();
-        if dt > limit {
-            return Err(format!("`dt`: {dt} s is beyond the explicit scheme's stability limit {limit:.3e} s for the lightest feed mass {} kg", p.feed.mass));
-        }
+        check_stability(dt, scheme, &p).map_err(|e| {
+            format!(
+                "{e}; the lightest feed mass of the schedule, {} kg, sets the limit",
+                p.feed.mass
+            )
+        })?;
         let zoom = f.zoom.unwrap_or_else(|| {
             let w = 0.2f64.min(f.duration / 4.0);
             vec![

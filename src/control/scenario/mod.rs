@@ -8,5 +8,5 @@ mod run;
 mod summary;
 
 pub use file::{Input, Scenario, ScenarioFile, MAX_RECORDS};
-pub use run::{apply_feed_mass, run, Record, ScenarioRun, FORCE_FILTER_TAU};
+pub use run::{apply_feed_mass, run, Record, ScenarioRun};
 pub use summary::{direction_name, events, summarise, EventSummary, Summary};

@@ -7,8 +7,10 @@
 //! bed, spread evenly over all layers). The contacts then find their new static penetration.
 
 use super::file::{Input, Scenario};
-use crate::control::controller::{FeedForwardController, FirstOrderFilter};
-use crate::engine::cpu::has_diverged;
+use crate::control::controller::{
+    FeedForwardController, FirstOrderFilter, ForceMassEstimate, DEFAULT_FORCE_FILTER_TAU,
+};
+use crate::engine::protocol::{has_diverged, CHECK_EVERY};
 use crate::model::body::{F1, F2, PHI, X, Y};
 use crate::model::{Conveyor, DriveInput, Params, State};
 use serde::Serialize;
@@ -63,9 +65,6 @@ pub struct ScenarioRun {
     pub steps: u64,
 }
 
-/// Default time constant of the foundation-force estimate recorded in every run (s).
-pub const FORCE_FILTER_TAU: f64 = 0.5;
-
 fn force_components(conveyor: &Conveyor, s: &State) -> (f64, f64) {
     let b = &s.body;
     let el = &conveyor.body.elim;
@@ -101,23 +100,21 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
     };
     let mut state = conveyor.initial_state(omega0, sc.phi0);
     let mut scratch = conveyor.scratch();
-    let force_tau = controller
-        .as_ref()
-        .map(|c| c.config.force_filter_tau)
-        .unwrap_or(FORCE_FILTER_TAU);
-    let mut force_filter = FirstOrderFilter::new(force_tau, -mass_now * g);
+    // The recorded mass from the foundation force is the controller's own estimate (the one a
+    // `foundation-force` controller acts on) and, open-loop, this one at the default filter.
+    let mut force_estimate = ForceMassEstimate::new(DEFAULT_FORCE_FILTER_TAU, mass_now, g);
     let mut velocity_filter = FirstOrderFilter::new(sc.velocity_filter_tau, 0.0);
     let report_every = 100_000u64;
     let hold = DriveInput::constant(omega0);
     let after_step = |c: &Conveyor,
                       s: &State,
-                      ff: &mut FirstOrderFilter,
+                      ff: &mut ForceMassEstimate,
                       vf: &mut FirstOrderFilter,
                       ctl: &mut Option<FeedForwardController>| {
         let fy = c.body.foundation_force(&s.body)[1];
-        ff.update(fy, dt);
-        if let Some(ctl) = ctl.as_mut() {
-            ctl.observe_foundation_force(fy, dt);
+        match ctl.as_mut() {
+            Some(ctl) => ctl.observe_foundation_force(fy, dt),
+            None => ff.observe(fy, dt),
         }
         vf.update(c.feed_mean_velocity(s), dt)
     };
@@ -127,11 +124,11 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
         after_step(
             &conveyor,
             &state,
-            &mut force_filter,
+            &mut force_estimate,
             &mut velocity_filter,
             &mut controller,
         );
-        if i % 256 == 0 && has_diverged(&state) {
+        if i % CHECK_EVERY == 0 && has_diverged(&state) {
             return Ok(ScenarioRun {
                 records: vec![],
                 diverged_at: Some(-sc.warmup + i as f64 * dt),
@@ -153,12 +150,16 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
                 avg: f64,
                 mass: f64,
                 ctl: &Option<FeedForwardController>,
-                ff: &FirstOrderFilter| {
+                ff: &ForceMassEstimate| {
         let (f_s2, f_f2) = force_components(c, s);
         let b = &s.body;
-        let (measured, used) = match ctl {
-            Some(k) => (k.out.mass_signal, k.out.mass_used),
-            None => (mass, f64::NAN),
+        let (measured, used, from_force) = match ctl {
+            Some(k) => (
+                k.out.mass_signal,
+                k.out.mass_used,
+                k.force_estimate().mass(),
+            ),
+            None => (mass, f64::NAN, ff.mass()),
         };
         Record {
             t,
@@ -178,7 +179,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
             mass_true: mass,
             mass_measured: measured,
             mass_used: used,
-            mass_from_force: -ff.value / g,
+            mass_from_force: from_force,
         }
     };
     let v0 = conveyor.feed_mean_velocity(&state);
@@ -191,7 +192,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
         velocity_filter.value,
         mass_now,
         &controller,
-        &force_filter,
+        &force_estimate,
     ));
     let mut omega_end = omega0;
     let mut next_sample = 0.0f64;
@@ -214,7 +215,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
             (_, Some(ctl)) => {
                 // Half a step of tolerance keeps round-off in t from skipping or doubling a sample.
                 if t_prev + 0.5 * dt >= next_sample {
-                    ctl.sample(t_prev, mass_now, g);
+                    ctl.sample(t_prev, mass_now);
                     next_sample += ctl.config.period;
                 }
                 DriveInput {
@@ -229,7 +230,7 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
         let avg = after_step(
             &conveyor,
             &state,
-            &mut force_filter,
+            &mut force_estimate,
             &mut velocity_filter,
             &mut controller,
         );
@@ -246,12 +247,12 @@ pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String>
                 avg,
                 sc.feed_mass.value(t),
                 &controller,
-                &force_filter,
+                &force_estimate,
             ));
             interval_sum = 0.0;
             interval_n = 0;
         }
-        if i % 256 == 0 && has_diverged(&state) {
+        if i % CHECK_EVERY == 0 && has_diverged(&state) {
             return Ok(ScenarioRun {
                 records,
                 diverged_at: Some(t),
