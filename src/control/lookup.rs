@@ -88,10 +88,6 @@ impl RootStatus {
             RootStatus::NoRoot => "no-root",
         }
     }
-
-    pub fn has_root(self) -> bool {
-        self != RootStatus::NoRoot
-    }
 }
 
 /// One row of table.csv.

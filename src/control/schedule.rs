@@ -97,23 +97,11 @@ impl Schedule {
         v
     }
 
-    /// (start, end) of every change.
-    pub fn change_windows(&self) -> Vec<(f64, f64)> {
-        self.changes.iter().map(|c| (c.at, c.at + c.over)).collect()
-    }
-
     pub fn min(&self) -> f64 {
         self.changes
             .iter()
             .map(|c| c.to)
             .fold(self.initial, f64::min)
-    }
-
-    pub fn max(&self) -> f64 {
-        self.changes
-            .iter()
-            .map(|c| c.to)
-            .fold(self.initial, f64::max)
     }
 }
 

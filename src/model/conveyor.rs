@@ -109,7 +109,6 @@ pub struct Conveyor {
     pub motor: MotorConsts,
     pub feed: FeedConsts,
     pub drive: DriveKind,
-    pub restitution: f64,
     /// The trough's motion under `DriveKind::Prescribed` (unused by the other drives).
     pub vibration: Vibration,
     /// IMPLICIT_SKIP_TOLERANCE; a negative value makes Scheme::Implicit take both passes in
@@ -125,7 +124,6 @@ impl Conveyor {
             motor: MotorConsts::new(p),
             feed: FeedConsts::new(p),
             drive: p.motor.drive,
-            restitution: p.feed.restitution,
             vibration: Vibration::new(p),
             skip_tolerance: IMPLICIT_SKIP_TOLERANCE,
         }

@@ -89,12 +89,7 @@ pub fn is_chunk_file(name: &str) -> bool {
 pub fn is_study_top_file(name: &str) -> bool {
     matches!(
         name,
-        "results.csv"
-            | "points.csv"
-            | "manifest.json"
-            | "journal.json"
-            | "merge.json"
-            | "results.partial.csv"
+        "results.csv" | "points.csv" | "manifest.json" | "journal.json" | "merge.json"
     )
 }
 

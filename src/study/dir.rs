@@ -150,7 +150,7 @@ fn open_existing(
         }
         if let Some(f) = OUTPUT_FILES
             .iter()
-            .chain(&["results.partial.csv", CHUNK_DIR])
+            .chain(&[CHUNK_DIR])
             .find(|f| dir.join(f).exists() && !is_empty_dir(&dir.join(f)))
         {
             return Err(refuse(format!(

@@ -9,4 +9,4 @@ mod summary;
 
 pub use file::{Input, Scenario, ScenarioFile, MAX_RECORDS};
 pub use run::{apply_feed_mass, run, Record, ScenarioRun};
-pub use summary::{direction_name, events, summarise, EventSummary, Summary};
+pub use summary::{events, summarise, EventSummary, Summary};

@@ -4,7 +4,6 @@
 
 use super::file::{Input, Scenario};
 use super::run::{Record, ScenarioRun};
-use crate::control::law::Direction;
 use serde::Serialize;
 
 /// One event (a change of ω_ss, feed mass or setpoint) and what the run did around it.
@@ -278,9 +277,4 @@ pub fn summarise(sc: &Scenario, run: &ScenarioRun, wall: f64) -> Summary {
         ),
         events: out,
     }
-}
-
-/// Direction of a signed velocity, for messages.
-pub fn direction_name(v: f64) -> &'static str {
-    Direction::of_velocity(v).name()
 }
