@@ -4,15 +4,12 @@
 
 mod control_common;
 
+use approx::{abs_diff_eq, assert_abs_diff_eq};
 use control_common::synthetic_law;
 use vibromap::control::controller::{
     dead_zone, rate_limit, ControllerConfig, FeedForwardController, FirstOrderFilter, MassSource,
 };
 use vibromap::control::law::{Direction, FitMethod};
-
-fn close(a: f64, b: f64, tol: f64) -> bool {
-    (a - b).abs() <= tol
-}
 
 #[test]
 fn filter_dead_zone_and_rate_limit_do_what_they_say() {
@@ -21,7 +18,7 @@ fn filter_dead_zone_and_rate_limit_do_what_they_say() {
         f.update(1.0, 1e-3);
     }
     assert!(
-        close(f.value, 1.0 - (-1.0f64).exp(), 1e-12),
+        abs_diff_eq!(f.value, 1.0 - (-1.0f64).exp(), epsilon = 1e-12),
         "after one τ: {}",
         f.value
     );
@@ -84,8 +81,8 @@ fn the_controller_follows_a_mass_step_at_the_rate_limit() {
             .unwrap(),
         "ends on the law"
     );
-    assert!(close(prev, 131.7, 0.03), "{prev}");
-    assert!(close(c.out.mass_filtered, 50.0, 1e-6));
+    assert!(abs_diff_eq!(prev, 131.7, epsilon = 0.03), "{prev}");
+    assert_abs_diff_eq!(c.out.mass_filtered, 50.0, epsilon = 1e-6);
 }
 
 #[test]

@@ -1,12 +1,9 @@
 //! The fits a control law is made of, against hand computations: Fritsch–Carlson PCHIP (flat
 //! pieces, extrema, unequal steps, the limited end slope) and the least-squares line.
 
+use approx::{abs_diff_eq, assert_abs_diff_eq};
 use vibromap::control::pchip::Pchip;
 use vibromap::control::regression::LinearFit;
-
-fn close(a: f64, b: f64, tol: f64) -> bool {
-    (a - b).abs() <= tol
-}
 
 // Hand computation, equal steps h = 1, secants δ = (1, 0, 1): the interior knots touch a flat
 // piece, so d1 = d2 = 0; the ends use d = ((2h0 + h1)δ0 − h0 δ1)/(h0 + h1) = 3/2.
@@ -15,13 +12,13 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 fn pchip_matches_hand_values_on_monotone_data_with_a_flat_piece() {
     let p = Pchip::new(&[0.0, 1.0, 2.0, 3.0], &[0.0, 1.0, 1.0, 2.0]).unwrap();
     assert_eq!(p.derivatives(), &[1.5, 0.0, 0.0, 1.5]);
-    assert!(close(p.eval(0.5), 0.6875, 1e-15), "{}", p.eval(0.5));
+    assert_abs_diff_eq!(p.eval(0.5), 0.6875, epsilon = 1e-15);
     assert!(
-        close(p.eval(1.5), 1.0, 1e-15),
+        abs_diff_eq!(p.eval(1.5), 1.0, epsilon = 1e-15),
         "flat piece stays flat: {}",
         p.eval(1.5)
     );
-    assert!(close(p.eval(2.5), 1.3125, 1e-15), "{}", p.eval(2.5));
+    assert_abs_diff_eq!(p.eval(2.5), 1.3125, epsilon = 1e-15);
     // Monotone data give a monotone curve.
     let mut prev = f64::NEG_INFINITY;
     for i in 0..=300 {
@@ -39,9 +36,9 @@ fn pchip_matches_hand_values_on_non_monotone_data_without_overshoot() {
     let y = [0.0, 2.0, 1.0, 3.0];
     let p = Pchip::new(&x, &y).unwrap();
     assert_eq!(p.derivatives(), &[3.5, 0.0, 0.0, 3.5]);
-    assert!(close(p.eval(0.5), 1.4375, 1e-15));
-    assert!(close(p.eval(1.5), 1.5, 1e-15));
-    assert!(close(p.eval(2.5), 1.5625, 1e-15));
+    assert_abs_diff_eq!(p.eval(0.5), 1.4375, epsilon = 1e-15);
+    assert_abs_diff_eq!(p.eval(1.5), 1.5, epsilon = 1e-15);
+    assert_abs_diff_eq!(p.eval(2.5), 1.5625, epsilon = 1e-15);
     for k in 0..3 {
         let (lo, hi) = (y[k].min(y[k + 1]), y[k].max(y[k + 1]));
         for i in 0..=100 {
@@ -62,16 +59,12 @@ fn pchip_uses_the_weighted_harmonic_mean_on_unequal_steps() {
     let p = Pchip::new(&[0.0, 1.0, 3.0], &[0.0, 1.0, 4.0]).unwrap();
     let d = p.derivatives();
     assert!(
-        close(d[0], 5.0 / 6.0, 1e-15)
-            && close(d[1], 27.0 / 23.0, 1e-15)
-            && close(d[2], 11.0 / 6.0, 1e-15),
+        abs_diff_eq!(d[0], 5.0 / 6.0, epsilon = 1e-15)
+            && abs_diff_eq!(d[1], 27.0 / 23.0, epsilon = 1e-15)
+            && abs_diff_eq!(d[2], 11.0 / 6.0, epsilon = 1e-15),
         "{d:?}"
     );
-    assert!(
-        close(p.eval(2.0), 2.5 - 91.0 / 552.0, 1e-14),
-        "{}",
-        p.eval(2.0)
-    );
+    assert_abs_diff_eq!(p.eval(2.0), 2.5 - 91.0 / 552.0, epsilon = 1e-14);
 }
 
 // δ = (1, −10): the three-point end value (3·1 + 10)/2 = 6.5 exceeds 3δ0 where the data turn,
@@ -91,10 +84,11 @@ fn pchip_limits_the_end_slope_where_the_data_turn() {
 fn regression_matches_the_hand_fit() {
     let f = LinearFit::fit(&[1.0, 2.0, 3.0], &[1.0, 2.0, 2.0]).unwrap();
     assert!(
-        close(f.slope, 0.5, 1e-15) && close(f.intercept, 2.0 / 3.0, 1e-15),
+        abs_diff_eq!(f.slope, 0.5, epsilon = 1e-15)
+            && abs_diff_eq!(f.intercept, 2.0 / 3.0, epsilon = 1e-15),
         "{f:?}"
     );
-    assert!(close(f.r_squared, 0.75, 1e-14), "{}", f.r_squared);
-    assert!(close(f.rms_residual, (1.0f64 / 18.0).sqrt(), 1e-15));
+    assert_abs_diff_eq!(f.r_squared, 0.75, epsilon = 1e-14);
+    assert_abs_diff_eq!(f.rms_residual, (1.0f64 / 18.0).sqrt(), epsilon = 1e-15);
     assert!(LinearFit::fit(&[2.0, 2.0], &[1.0, 3.0]).is_err());
 }

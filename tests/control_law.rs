@@ -3,12 +3,9 @@
 
 mod control_common;
 
+use approx::assert_abs_diff_eq;
 use control_common::synthetic_law;
 use vibromap::control::law::{ControlLaw, Direction, FitMethod};
-
-fn close(a: f64, b: f64, tol: f64) -> bool {
-    (a - b).abs() <= tol
-}
 
 #[test]
 fn the_law_interpolates_between_speeds_clamps_masses_and_refuses_other_speeds() {
@@ -18,12 +15,12 @@ fn the_law_interpolates_between_speeds_clamps_masses_and_refuses_other_speeds() 
             .unwrap(),
         132.6
     );
-    assert!(close(
+    assert_abs_diff_eq!(
         law.omega(Direction::Right, 0.15, 30.0, FitMethod::Pchip)
             .unwrap(),
         132.1,
-        1e-12
-    ));
+        epsilon = 1e-12
+    );
     assert_eq!(
         law.omega(Direction::Right, 0.1, 80.0, FitMethod::Pchip)
             .unwrap(),
@@ -33,7 +30,7 @@ fn the_law_interpolates_between_speeds_clamps_masses_and_refuses_other_speeds() 
     let lin = law
         .omega(Direction::Left, 0.1, 10.0, FitMethod::Linear)
         .unwrap();
-    assert!(close(lin, law.file.curves[2].linear.eval(10.0), 1e-12));
+    assert_abs_diff_eq!(lin, law.file.curves[2].linear.eval(10.0), epsilon = 1e-12);
     let e = law
         .omega(Direction::Left, 0.3, 10.0, FitMethod::Pchip)
         .unwrap_err();

@@ -2,6 +2,7 @@
 //! eigen-solution against its defining equations, the linear matrices against the nonlinear
 //! model's forces, and the `modes --json` command.
 
+use approx::{abs_diff_eq, assert_abs_diff_eq};
 use nalgebra::{DMatrix, DVector};
 use vibromap::linear::modes::{
     full_modes, linear_matrices, modal_report, omega3_simplified, Mat5, N,
@@ -26,13 +27,6 @@ fn asymmetric() -> Params {
     p
 }
 
-fn close(got: f64, want: f64, tol: f64, what: &str) {
-    assert!(
-        (got - want).abs() <= tol,
-        "{what}: got {got}, want {want} ± {tol}"
-    );
-}
-
 #[test]
 fn simplified_formulas_reproduce_the_papers_numbers() {
     let r = modal_report(&Params::default());
@@ -40,11 +34,18 @@ fn simplified_formulas_reproduce_the_papers_numbers() {
     let want = [21.89, 21.90, 38.73, 142.18, 167.20];
     assert_eq!(r.simplified.len(), 5);
     for (s, w) in r.simplified.iter().zip(want) {
-        close(s.omega, w, 0.01, &format!("{} {}", s.label, s.formula));
+        assert!(
+            abs_diff_eq!(s.omega, w, epsilon = 0.01),
+            "{} {}: got {}, want {w}",
+            s.label,
+            s.formula,
+            s.omega
+        );
     }
-    close(omega3_simplified(&Params::default()), 38.73, 0.01, "(13)");
-    close(r.tuned[0], 157.08, 0.01, "√(k_f1/m1)");
-    close(r.tuned[1], 133.52, 0.01, "√(k_f2/m2)");
+    // (13), then √(k_f1/m1) and √(k_f2/m2).
+    assert_abs_diff_eq!(omega3_simplified(&Params::default()), 38.73, epsilon = 0.01);
+    assert_abs_diff_eq!(r.tuned[0], 157.08, epsilon = 0.01);
+    assert_abs_diff_eq!(r.tuned[1], 133.52, epsilon = 0.01);
     assert_eq!(r.omega3_paper_printed, 65.46);
 }
 
@@ -209,10 +210,10 @@ fn the_modes_json_command_returns_the_three_lists() {
     let simplified = list(&v, "simplified");
     let full = list(&v, "full");
     assert_eq!((tuned.len(), simplified.len(), full.len()), (2, 5, 5));
-    close(tuned[0], 157.08, 0.01, "tuned 1");
-    close(tuned[1], 133.52, 0.01, "tuned 2");
-    close(simplified[2], 38.73, 0.01, "ω3");
-    close(simplified[4], 167.20, 0.01, "ω5");
+    assert_abs_diff_eq!(tuned[0], 157.08, epsilon = 0.01);
+    assert_abs_diff_eq!(tuned[1], 133.52, epsilon = 0.01);
+    assert_abs_diff_eq!(simplified[2], 38.73, epsilon = 0.01);
+    assert_abs_diff_eq!(simplified[4], 167.20, epsilon = 0.01);
     assert!(full.windows(2).all(|w| w[0] <= w[1]));
     assert_eq!(v["omega3_paper_printed"].as_f64(), Some(65.46));
 
@@ -227,11 +228,10 @@ fn the_modes_json_command_returns_the_three_lists() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    close(
+    assert_abs_diff_eq!(
         list(&v, "tuned")[0],
         (500_000.0f64 / 18.0).sqrt(),
-        1e-9,
-        "tuned 1 with k_f1 = 5e5",
+        epsilon = 1e-9
     );
 
     let out = vibromap(&[
