@@ -5,6 +5,7 @@ pub mod dir;
 pub mod estimate;
 pub mod journal;
 pub mod manifest;
+pub mod merge;
 pub mod plots;
 pub mod run;
 pub mod session;

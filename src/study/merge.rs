@@ -1,0 +1,375 @@
+//! Merging the shard directories of one study (`vibromap study --shard K/N`) into the outputs a
+//! single run would have written: the checks that the shards belong to one study and program
+//! version, are finished and intact (`load_shards`), that they cover the grid exactly once
+//! (`combine`), the policy for an occupied `--out` (this same merge intact: nothing to do;
+//! `force`: vibromap's own files replaced), and the write (`write_outputs`, then `merge.json`
+//! with the files' sums). Every refusal is a [`Refusal`] whose message says what to do.
+
+use super::dir::Refusal;
+use super::journal::{Journal, MergeRecord, JOURNAL_FILE, JOURNAL_FORMAT, MERGE_FILE};
+use super::manifest::{write_outputs, RunRecord, ShardRecord};
+use super::shard::ShardSpec;
+use crate::output::own;
+use crate::output::results::ResultRow;
+use std::path::{Path, PathBuf};
+
+/// One shard directory and its journal, checked.
+pub struct Shard {
+    pub dir: PathBuf,
+    pub journal: Journal,
+}
+
+/// Why a merge did not happen.
+#[derive(Debug, thiserror::Error)]
+pub enum MergeError {
+    /// Something the user can fix (exit status 2 in the CLI).
+    #[error(transparent)]
+    Refused(#[from] Refusal),
+    /// A shard's chunk file could not be read although its journal verified.
+    #[error(transparent)]
+    Read(anyhow::Error),
+}
+
+/// What a merge did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Merged {
+    /// `--out` already holds this same merge, intact.
+    NothingToDo { study: String, instances: usize },
+    /// The outputs were written; `files` relative to `--out`.
+    Written {
+        shards: usize,
+        study: String,
+        instances: usize,
+        files: Vec<String>,
+    },
+}
+
+fn refuse(msg: String) -> Refusal {
+    Refusal(msg)
+}
+
+/// Merge the shards in `dirs` into `out`; `force` replaces vibromap's own files there.
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<Merged, MergeError> {
+    let shards = load_shards(dirs)?;
+    let rows = combine(&shards)?;
+    let study = &shards[0].journal.study;
+    if let Some(done) = prepare_out(out, &shards, rows.len(), force)? {
+        return Ok(done);
+    }
+    let files = write(out, &shards, &rows)?;
+    Ok(Merged::Written {
+        shards: shards.len(),
+        study: study.name.clone(),
+        instances: rows.len(),
+        files,
+    })
+}
+
+/// Load each directory's journal and check that it is a finished, intact shard computed by this
+/// version, of the same study as the first.
+pub fn load_shards(dirs: &[PathBuf]) -> Result<Vec<Shard>, Refusal> {
+    let mut shards: Vec<Shard> = Vec::new();
+    for d in dirs {
+        let shown = d.display();
+        if !d.is_dir() {
+            return Err(refuse(format!(
+                "{shown} is not a directory: give the `--out` directories of the shards"
+            )));
+        }
+        let j = Journal::load(d)
+            .map_err(|e| refuse(format!("{shown}: {e}")))?
+            .ok_or_else(|| {
+                refuse(format!(
+                    "{shown} holds no {JOURNAL_FILE}: not the output directory of `vibromap study`"
+                ))
+            })?;
+        let name = j
+            .shard
+            .map(|s| format!("shard {s}"))
+            .unwrap_or_else(|| "the whole study".into());
+        if !(j.all_chunks_done() && j.results.is_some()) {
+            return Err(refuse(format!(
+                "{shown} ({name}) is not finished: {} of {} instances done; finish it with `vibromap study STUDY --out {shown}{} --resume`",
+                j.instances_done(),
+                j.instances,
+                j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default()
+            )));
+        }
+        if let Some(d0) = j.verify(d).first() {
+            return Err(refuse(format!(
+                "{shown} ({name}): {}/{} is {}; repair it with `vibromap study STUDY --out {shown}{} --resume --repair`",
+                shown,
+                d0.file,
+                d0.what,
+                j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default()
+            )));
+        }
+        if j.version != env!("CARGO_PKG_VERSION") {
+            return Err(refuse(format!(
+                "{shown} was computed by vibromap {}, this is {}; merge it with that version",
+                j.version,
+                env!("CARGO_PKG_VERSION")
+            )));
+        }
+        if let Some(first) = shards.first() {
+            let j1 = &first.journal;
+            if j.fingerprint != j1.fingerprint {
+                return Err(refuse(format!(
+                    "{shown} holds study `{}` and {} holds study `{}`, which differ (fingerprints {} and {}); merge shards of one study only",
+                    j.study.name,
+                    first.dir.display(),
+                    j1.study.name,
+                    j.fingerprint,
+                    j1.fingerprint
+                )));
+            }
+        }
+        shards.push(Shard {
+            dir: d.clone(),
+            journal: j,
+        });
+    }
+    Ok(shards)
+}
+
+/// The shards' rows in grid order, after checking that every grid index comes from exactly one
+/// directory and matches the study's instance.
+pub fn combine(shards: &[Shard]) -> Result<Vec<ResultRow>, MergeError> {
+    let expected = shards[0].journal.study.instances();
+    let mut owner: Vec<Option<usize>> = vec![None; expected.len()];
+    let mut rows: Vec<ResultRow> = Vec::with_capacity(expected.len());
+    for (s, shard) in shards.iter().enumerate() {
+        let (d, j) = (&shard.dir, &shard.journal);
+        for r in j.read_rows(d).map_err(MergeError::Read)? {
+            let Some(inst) = expected.get(r.index) else {
+                return Err(refuse(format!(
+                    "{}: row index {} is outside the study's {} instances",
+                    d.display(),
+                    r.index,
+                    expected.len()
+                ))
+                .into());
+            };
+            if (r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
+                != (
+                    inst.omega_ss,
+                    inst.feed_mass,
+                    inst.eccentricity,
+                    inst.replica,
+                )
+            {
+                return Err(refuse(format!(
+                    "{}: row {} does not match the study's instance {} (edited by hand?)",
+                    d.display(),
+                    r.index,
+                    r.index
+                ))
+                .into());
+            }
+            if let Some(o) = owner[r.index] {
+                return Err(refuse(format!(
+                    "{} and {} overlap: both hold instance {} (shards {} and {}); give each shard once",
+                    shards[o].dir.display(),
+                    d.display(),
+                    r.index,
+                    describe(&shards[o].journal),
+                    describe(j)
+                ))
+                .into());
+            }
+            owner[r.index] = Some(s);
+            rows.push(r);
+        }
+    }
+    let gaps: Vec<usize> = owner
+        .iter()
+        .enumerate()
+        .filter(|(_, o)| o.is_none())
+        .map(|(i, _)| i)
+        .collect();
+    if !gaps.is_empty() {
+        let n = shards.iter().find_map(|s| s.journal.shard.map(|s| s.n));
+        let missing_shards: Vec<String> = match n {
+            Some(n) => (1..=n)
+                .filter(|k| {
+                    !shards
+                        .iter()
+                        .any(|s| s.journal.shard.map(|s| s.k) == Some(*k))
+                })
+                .map(|k| format!("{k}/{n}"))
+                .collect(),
+            None => vec![],
+        };
+        let first: Vec<String> = gaps.iter().take(5).map(|i| i.to_string()).collect();
+        return Err(refuse(format!(
+            "the shards leave a gap: {} of {} instances are in no directory given (indices {}{}){}",
+            gaps.len(),
+            expected.len(),
+            first.join(", "),
+            if gaps.len() > 5 { ", …" } else { "" },
+            if missing_shards.is_empty() {
+                String::new()
+            } else {
+                format!("; missing shard(s) {}", missing_shards.join(", "))
+            }
+        ))
+        .into());
+    }
+    rows.sort_by_key(|r| r.index);
+    Ok(rows)
+}
+
+/// Make `out` ready for the merge: created, not a study's own directory, cleared under `force`
+/// or else free of outputs other than this same merge, and swept of a killed run's temporaries.
+/// `Some(NothingToDo)` when it already holds this merge, intact.
+fn prepare_out(
+    out: &Path,
+    shards: &[Shard],
+    instances: usize,
+    force: bool,
+) -> Result<Option<Merged>, Refusal> {
+    std::fs::create_dir_all(out)
+        .map_err(|e| refuse(format!("`--out`: cannot create {}: {e}", out.display())))?;
+    if out.join(JOURNAL_FILE).exists() {
+        return Err(refuse(format!(
+            "`--out`: {} holds a study's journal; merge into a directory of its own",
+            out.display()
+        )));
+    }
+    let j = &shards[0].journal;
+    if force {
+        own::clear_study_outputs(out)
+            .map_err(|e| refuse(format!("`--force`: cannot clear {}: {e}", out.display())))?;
+    } else if occupied(out, &j.fingerprint, &j.study.name)? {
+        return Ok(Some(Merged::NothingToDo {
+            study: j.study.name.clone(),
+            instances,
+        }));
+    }
+    own::sweep_leftovers(out).map_err(|e| {
+        refuse(format!(
+            "`--out`: cannot remove leftover temporary files in {}: {e}",
+            out.display()
+        ))
+    })?;
+    Ok(None)
+}
+
+/// Write results.csv, points.csv, manifest.json and the plots, then merge.json; returns the
+/// files written, relative to `out`.
+fn write(out: &Path, shards: &[Shard], rows: &[ResultRow]) -> Result<Vec<String>, Refusal> {
+    let first = &shards[0];
+    let study = &first.journal.study;
+    let records: Vec<ShardRecord> = shards
+        .iter()
+        .map(|s| ShardRecord {
+            dir: s.dir.display().to_string(),
+            shard: s.journal.shard.unwrap_or(ShardSpec { k: 1, n: 1 }),
+            instances: s.journal.instances,
+            wall_time_s: s.journal.chunks.iter().map(|c| c.wall_s).sum(),
+            sessions: s.journal.sessions.clone(),
+        })
+        .collect();
+    // `Journal::load` refuses a finished journal without sessions; this names the file rather
+    // than panic should one get through.
+    let engine = match first.journal.sessions.last() {
+        Some(s) => s.engine.clone(),
+        None => {
+            return Err(refuse(format!(
+                "{}: {}/{JOURNAL_FILE} has `sessions: []`: it was edited or damaged",
+                first.dir.display(),
+                first.dir.display()
+            )))
+        }
+    };
+    let record = RunRecord {
+        engine,
+        wall_time_s: records.iter().map(|r| r.wall_time_s).sum(),
+        shard: None,
+        sessions: Vec::new(),
+        shards: records,
+        adapter: None,
+    };
+    let cannot = |e: anyhow::Error| {
+        refuse(format!(
+            "`--out`: cannot write into {}: {e:#}",
+            out.display()
+        ))
+    };
+    let (files, results, outputs) =
+        write_outputs(out, study, rows, record, &|| false).map_err(cannot)?;
+    MergeRecord {
+        format: JOURNAL_FORMAT,
+        program: "vibromap".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        fingerprint: first.journal.fingerprint.clone(),
+        study: study.name.clone(),
+        instances: rows.len(),
+        shards: shards.iter().map(|s| s.dir.display().to_string()).collect(),
+        results,
+        outputs,
+    }
+    .save(out)
+    .map_err(cannot)?;
+    Ok(files)
+}
+
+/// Whether `out` may take the merge: `Ok(false)` when it holds no outputs, `Ok(true)` ("nothing
+/// to do") when it holds this same merge, intact; a refusal otherwise.
+fn occupied(out: &Path, fingerprint: &str, name: &str) -> Result<bool, Refusal> {
+    let shown = out.display();
+    let record = MergeRecord::load(out);
+    if let Ok(Some(r)) = &record {
+        if r.fingerprint == fingerprint {
+            let damage = r.verify(out);
+            if damage.is_empty() {
+                return Ok(true);
+            }
+            let list: Vec<String> = damage
+                .iter()
+                .map(|d| format!("{} ({})", d.file, d.what))
+                .collect();
+            return Err(refuse(format!(
+                "`--out`: {shown} already holds the merge of study `{name}`, with damaged files: {}; use --force to merge it again",
+                list.join(", ")
+            )));
+        }
+        return Err(refuse(format!(
+            "`--out`: {shown} already holds the merge of another study (study `{}`, {} instances); use --force to replace vibromap's files there (other files stay), or choose another --out",
+            r.study, r.instances
+        )));
+    }
+    if let Err(e) = &record {
+        return Err(refuse(format!(
+            "`--out`: {e}; use --force to replace vibromap's files in {shown}, or choose another --out"
+        )));
+    }
+    let mut found: Vec<String> = ["results.csv", "points.csv", "manifest.json", MERGE_FILE]
+        .iter()
+        .filter(|f| out.join(f).exists())
+        .map(|f| f.to_string())
+        .collect();
+    if let Ok(rd) = std::fs::read_dir(out.join("plots")) {
+        let mut plots: Vec<String> = rd
+            .filter_map(|e| e.ok())
+            .filter_map(|e| e.file_name().to_str().map(str::to_string))
+            .filter(|n| own::is_study_plot(n))
+            .map(|n| format!("plots/{n}"))
+            .collect();
+        plots.sort();
+        found.extend(plots);
+    }
+    if found.is_empty() {
+        return Ok(false);
+    }
+    Err(refuse(format!(
+        "`--out`: {shown} already holds {} (not from a `vibromap merge` of this study: no {MERGE_FILE} vouches for it); use --force to replace it, or choose another --out",
+        found.join(", ")
+    )))
+}
+
+fn describe(j: &Journal) -> String {
+    j.shard
+        .map(|s| s.to_string())
+        .unwrap_or_else(|| "(whole study)".into())
+}
