@@ -117,3 +117,52 @@ fn no_lower_layer_imports_a_higher_one() {
     );
     assert!(files.len() > 40, "read {} files only", files.len());
 }
+
+/// The command line's parser is the command line's business: the library's option enums get
+/// their `clap::ValueEnum` in `src/cli/value_enums.rs`, so no module below `cli` (nor `lib.rs`)
+/// mentions clap at all, not even in a comment.
+#[test]
+fn only_the_command_line_mentions_clap() {
+    // Temporary: `engine::gpu::Precision` still derives `clap::ValueEnum` while the GPU engine is
+    // being split into `engine/gpu/`; its impl moves to `cli/value_enums.rs` after that.
+    const TEMPORARY: &[&str] = &["engine/gpu.rs", "engine/gpu/"];
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    files.sort();
+    let mut found = Vec::new();
+    let mut exempt = 0;
+    for f in &files {
+        let rel = f
+            .strip_prefix(&src)
+            .unwrap()
+            .to_string_lossy()
+            .replace('\\', "/");
+        if rel.starts_with("cli/") || rel == "main.rs" {
+            continue;
+        }
+        if TEMPORARY
+            .iter()
+            .any(|t| rel == *t || (t.ends_with('/') && rel.starts_with(t)))
+        {
+            exempt += 1;
+            continue;
+        }
+        let text = std::fs::read_to_string(f).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            if line.contains("clap") {
+                found.push(format!("src/{rel}:{}: {}", n + 1, line.trim()));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "clap outside src/cli/ (give the enum its ValueEnum in src/cli/value_enums.rs):\n{}",
+        found.join("\n")
+    );
+    assert!(
+        files.len() > 40 && exempt <= files.len() / 4,
+        "read {} files, {exempt} exempt",
+        files.len()
+    );
+}

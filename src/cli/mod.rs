@@ -17,6 +17,7 @@ pub mod settle;
 pub mod simulate;
 pub mod slurm;
 pub mod study;
+mod value_enums;
 
 #[derive(Parser, Debug)]
 #[command(

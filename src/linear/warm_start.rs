@@ -15,9 +15,7 @@ use crate::model::{Conveyor, DriveKind, Params, State};
 use nalgebra::{Complex, SMatrix, SVector};
 
 /// How a run starts.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Start {
     /// Body at rest at its unloaded equilibrium, feed touching and unloaded (the first protocol).

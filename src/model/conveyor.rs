@@ -37,9 +37,7 @@ impl State {
 }
 
 /// Time-stepping scheme.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Scheme {
     /// The default: the feed's set-valued laws (normal law at δ̇ = 0, Coulomb friction at zero
@@ -55,7 +53,6 @@ pub enum Scheme {
     /// Semi-implicit (symplectic) Euler with every force explicit: v ← v + a(q, v) dt, then
     /// q ← q + v dt. The scheme before the implicit one, kept for comparison.
     #[serde(alias = "symplectic-euler")]
-    #[value(alias = "symplectic-euler")]
     Explicit,
     /// Classical Runge–Kutta 4 with explicit forces, four evaluations per step (comparison only).
     Rk4,

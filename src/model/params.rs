@@ -9,7 +9,7 @@ use std::fmt;
 use std::path::Path;
 
 /// Normal-force law between feed layers (and between the bottom layer and the trough).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ContactLaw {
     /// Eq. (8): F = k_s δ^p c_R with c_R = 1 in compression, R² in restitution, (1+R²)/2 at δ̇ = 0.
@@ -28,7 +28,7 @@ impl ContactLaw {
 }
 
 /// How the vibrator's rotation is driven.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DriveKind {
     /// Induction motor with Kloss's static characteristic, Eq. (11); ω_ss is the control value.
