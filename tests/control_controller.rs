@@ -7,9 +7,10 @@ mod control_common;
 use approx::{abs_diff_eq, assert_abs_diff_eq};
 use control_common::synthetic_law;
 use vibromap::control::controller::{
-    dead_zone, rate_limit, ControllerConfig, FeedForwardController, FirstOrderFilter, MassSource,
+    dead_zone, rate_limit, ControllerConfig, ControllerError, FeedForwardController,
+    FirstOrderFilter, MassSource,
 };
-use vibromap::control::law::{Direction, FitMethod};
+use vibromap::control::law::{Direction, FitMethod, LawError};
 
 #[test]
 fn filter_dead_zone_and_rate_limit_do_what_they_say() {
@@ -110,5 +111,16 @@ fn a_setpoint_the_law_lacks_is_refused_when_the_controller_is_built() {
     let mut cfg = config(0.0, 0.5);
     cfg.velocity = 0.5;
     let e = FeedForwardController::new(cfg, synthetic_law(), 10.0, 9.81).unwrap_err();
-    assert!(e.contains("controller.velocity"), "{e}");
+    assert!(
+        matches!(
+            e,
+            ControllerError::Setpoint(LawError::OutsideSpeeds { speed, .. }) if speed == 0.5
+        ),
+        "{e:?}"
+    );
+    assert!(
+        e.to_string()
+            .starts_with("`controller.velocity`/`direction`: "),
+        "{e}"
+    );
 }

@@ -5,7 +5,7 @@ mod control_common;
 
 use approx::assert_abs_diff_eq;
 use control_common::synthetic_law;
-use vibromap::control::law::{ControlLaw, Direction, FitMethod};
+use vibromap::control::law::{ControlLaw, Direction, FitMethod, LawError};
 
 #[test]
 fn the_law_interpolates_between_speeds_clamps_masses_and_refuses_other_speeds() {
@@ -34,7 +34,11 @@ fn the_law_interpolates_between_speeds_clamps_masses_and_refuses_other_speeds() 
     let e = law
         .omega(Direction::Left, 0.3, 10.0, FitMethod::Pchip)
         .unwrap_err();
-    assert!(e.contains("outside"), "{e}");
+    assert!(
+        matches!(e, LawError::OutsideSpeeds { speed, .. } if speed == 0.3),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("0.3 m/s is outside them"), "{e}");
     // The file round-trips.
     let again = ControlLaw::from_toml_str(&law.to_toml_string()).unwrap();
     assert_eq!(again.file, law.file);
@@ -43,5 +47,8 @@ fn the_law_interpolates_between_speeds_clamps_masses_and_refuses_other_speeds() 
             .replace("format = 1", "format = 1\nextra = 2"),
     )
     .unwrap_err();
-    assert!(e.contains("extra"), "{e}");
+    assert!(
+        matches!(&e, LawError::Toml(m) if m.contains("extra")),
+        "{e:?}"
+    );
 }

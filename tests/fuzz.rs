@@ -228,7 +228,7 @@ fn check_scenario(text: &str) {
         Ok(sc) => {
             assert!(sc.steps() as f64 + sc.warmup_steps() as f64 <= 1.01e10);
         }
-        Err(e) => assert!(!e.trim().is_empty(), "an empty error message"),
+        Err(e) => assert!(!e.to_string().trim().is_empty(), "an empty error message"),
     }
 }
 

@@ -366,7 +366,7 @@ fn scenarios_beyond_the_step_and_record_bounds_are_refused() {
             .collect::<Vec<_>>()
             .join("\n")
     );
-    let e = parse(&long).unwrap_err();
+    let e = parse(&long).unwrap_err().to_string();
     assert!(e.contains("`dt`") && e.contains("steps per run"), "{e}");
     let dense = format!(
         "duration = 1e5\nrecord_every = 1e-4\n{}",
@@ -375,7 +375,7 @@ fn scenarios_beyond_the_step_and_record_bounds_are_refused() {
             .collect::<Vec<_>>()
             .join("\n")
     );
-    let e = parse(&dense).unwrap_err();
+    let e = parse(&dense).unwrap_err().to_string();
     assert!(
         e.contains("`record_every`") && e.contains("10000000 records"),
         "{e}"

@@ -105,7 +105,8 @@ fn a_feed_mass_step_happens_at_its_time_and_keeps_the_motion() {
 fn bad_scenarios_name_the_key() {
     let base = Path::new(".");
     let e = Scenario::from_toml_str(&SHORT.replace("duration", "durration"), "x", base, None)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("durration"), "{e}");
     let e = Scenario::from_toml_str(
         &SHORT.replace("over = 0.02", "over = 0.02, ovr = 1"),
@@ -113,7 +114,8 @@ fn bad_scenarios_name_the_key() {
         base,
         None,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("ovr"), "{e}");
     let e = Scenario::from_toml_str(
         &SHORT.replace("initial = 133.1", "initial = -1.0"),
@@ -121,7 +123,8 @@ fn bad_scenarios_name_the_key() {
         base,
         None,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("omega.initial"), "{e}");
     let e = Scenario::from_toml_str(
         &SHORT.replace("{ at = 0.04", "{ at = 0.02"),
@@ -129,7 +132,8 @@ fn bad_scenarios_name_the_key() {
         base,
         None,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("omega.changes[1].at"), "{e}");
     let e = Scenario::from_toml_str(
         &format!(
@@ -139,7 +143,8 @@ fn bad_scenarios_name_the_key() {
         base,
         None,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("not both"), "{e}");
     let e = Scenario::from_toml_str(
         &SHORT.replace("mass = 10.0", "mass = 10.0\nstiffness = 1e12"),
@@ -147,7 +152,8 @@ fn bad_scenarios_name_the_key() {
         base,
         None,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("`dt`") && e.contains("stability"), "{e}");
     // A step that holds for the initial 10 kg but not for the lightest mass the schedule reaches:
     // the protocol's check, with the mass that set the limit and a step that would do.
@@ -157,7 +163,8 @@ fn bad_scenarios_name_the_key() {
         base,
         None,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(
         e.contains("`dt`: 0.00001 s is beyond the stability limit")
             && e.contains("use dt <=")

@@ -111,6 +111,6 @@ pub fn main() -> i32 {
 }
 
 /// Shorthand for a user-fixable error.
-pub fn usage(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(UsageError(msg.into()))
+pub fn usage(msg: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(UsageError(msg.to_string()))
 }

@@ -5,9 +5,29 @@
 //!
 //! The controller runs at a fixed sample period and holds ω_ss between samples (zero-order hold).
 
-use super::law::{ControlLaw, Direction, FitMethod};
+use super::law::{ControlLaw, Direction, FitMethod, LawError};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+
+/// Why a `[controller]` table is refused or the controller cannot start on its law.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    #[error("`controller.{key}`: must be > 0, got {value}")]
+    NotPositive { key: String, value: f64 },
+    #[error("`controller.{key}`: must be >= 0, got {value}")]
+    Negative { key: &'static str, value: f64 },
+    #[error(
+        "`controller.setpoint_changes[{index}].at`: must be >= 0 s and in time order, got {at}"
+    )]
+    SetpointOrder { index: usize, at: f64 },
+    /// The initial setpoint is not one the law has.
+    #[error("`controller.velocity`/`direction`: {0}")]
+    Setpoint(LawError),
+    #[error("`controller.setpoint_changes[{index}]`: {err}")]
+    SetpointChange { index: usize, err: LawError },
+    #[error(transparent)]
+    Law(#[from] LawError),
+}
 
 /// Where the controller's mass signal comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -87,19 +107,22 @@ fn default_force_filter_tau() -> f64 {
 pub const DEFAULT_FORCE_FILTER_TAU: f64 = 0.5;
 
 impl ControllerConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ControllerError> {
         let pos = |k: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(format!("`controller.{k}`: must be > 0, got {v}"))
+                Err(ControllerError::NotPositive {
+                    key: k.to_string(),
+                    value: v,
+                })
             }
         };
-        let nonneg = |k: &str, v: f64| {
+        let nonneg = |k: &'static str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(format!("`controller.{k}`: must be >= 0, got {v}"))
+                Err(ControllerError::Negative { key: k, value: v })
             }
         };
         pos("velocity", self.velocity)?;
@@ -112,7 +135,7 @@ impl ControllerConfig {
         let mut last = f64::NEG_INFINITY;
         for (i, c) in self.setpoint_changes.iter().enumerate() {
             if !(c.at.is_finite() && c.at >= 0.0 && c.at >= last) {
-                return Err(format!("`controller.setpoint_changes[{i}].at`: must be >= 0 s and in time order, got {}", c.at));
+                return Err(ControllerError::SetpointOrder { index: i, at: c.at });
             }
             if let Some(v) = c.velocity {
                 pos(&format!("setpoint_changes[{i}].velocity"), v)?;
@@ -273,15 +296,15 @@ impl FeedForwardController {
         law: ControlLaw,
         initial_mass_signal: f64,
         gravity: f64,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ControllerError> {
         config.validate()?;
         let (d, v) = config.setpoint(0.0);
         law.check_setpoint(d, v)
-            .map_err(|e| format!("`controller.velocity`/`direction`: {e}"))?;
+            .map_err(ControllerError::Setpoint)?;
         for (i, c) in config.setpoint_changes.iter().enumerate() {
             let (d, v) = config.setpoint(c.at);
             law.check_setpoint(d, v)
-                .map_err(|e| format!("`controller.setpoint_changes[{i}]`: {e}"))?;
+                .map_err(|err| ControllerError::SetpointChange { index: i, err })?;
         }
         let omega = law.omega(d, v, initial_mass_signal, config.method)?;
         Ok(Self {

@@ -2,11 +2,46 @@
 //! controller loads: for each transport direction and target velocity, the table of
 //! (feed mass, ω_ss) with uncertainties and both fits of it (least-squares line, PCHIP).
 
-use super::pchip::Pchip;
+use super::pchip::{Pchip, PchipError};
 use super::regression::LinearFit;
 use crate::model::params::format_toml_error;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Why a control law cannot be loaded or evaluated.
+#[derive(Debug, thiserror::Error)]
+pub enum LawError {
+    #[error("`format`: this vibromap reads control-law format {LAW_FORMAT}, got {0}")]
+    Format(u32),
+    #[error("`curves`: the law has no curves")]
+    NoCurves,
+    #[error("`{key}.velocity`: must be non-zero with the sign of direction `{direction}`, got {velocity}")]
+    Velocity {
+        key: String,
+        direction: &'static str,
+        velocity: f64,
+    },
+    #[error("`{0}`: feed_mass, omega and omega_uncertainty must have the same length")]
+    Lengths(String),
+    #[error("`{key}`: {err}")]
+    Curve { key: String, err: PchipError },
+    /// The TOML did not parse (the parser's message, with line and column).
+    #[error("{0}")]
+    Toml(String),
+    #[error("cannot read control law {}: {err}", path.display())]
+    Read { path: PathBuf, err: std::io::Error },
+    /// A law file that does not load, and why.
+    #[error("{}: {err}", path.display())]
+    File { path: PathBuf, err: Box<LawError> },
+    #[error("the control law has no curve for direction `{0}`")]
+    NoDirection(&'static str),
+    #[error("the control law covers speeds {available} m/s for direction `{direction}`; {speed} m/s is outside them (run `vibromap lookup` with that target)")]
+    OutsideSpeeds {
+        available: String,
+        direction: &'static str,
+        speed: f64,
+    },
+}
 
 /// Transport direction; + velocity is to the right.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Hash, PartialOrd, Ord)]
@@ -96,15 +131,12 @@ pub struct ControlLaw {
 }
 
 impl ControlLaw {
-    pub fn new(file: ControlLawFile) -> Result<ControlLaw, String> {
+    pub fn new(file: ControlLawFile) -> Result<ControlLaw, LawError> {
         if file.format != LAW_FORMAT {
-            return Err(format!(
-                "`format`: this vibromap reads control-law format {LAW_FORMAT}, got {}",
-                file.format
-            ));
+            return Err(LawError::Format(file.format));
         }
         if file.curves.is_empty() {
-            return Err("`curves`: the law has no curves".into());
+            return Err(LawError::NoCurves);
         }
         let mut pchips = Vec::new();
         for (i, c) in file.curves.iter().enumerate() {
@@ -112,32 +144,38 @@ impl ControlLaw {
             if !(c.velocity.is_finite() && c.velocity != 0.0)
                 || Direction::of_velocity(c.velocity) != c.direction
             {
-                return Err(format!(
-                    "`{key}.velocity`: must be non-zero with the sign of direction `{}`, got {}",
-                    c.direction.name(),
-                    c.velocity
-                ));
+                return Err(LawError::Velocity {
+                    key,
+                    direction: c.direction.name(),
+                    velocity: c.velocity,
+                });
             }
             if c.omega.len() != c.feed_mass.len() || c.omega_uncertainty.len() != c.feed_mass.len()
             {
-                return Err(format!(
-                    "`{key}`: feed_mass, omega and omega_uncertainty must have the same length"
-                ));
+                return Err(LawError::Lengths(key));
             }
-            pchips.push(Pchip::new(&c.feed_mass, &c.omega).map_err(|e| format!("`{key}`: {e}"))?);
+            pchips.push(
+                Pchip::new(&c.feed_mass, &c.omega).map_err(|err| LawError::Curve { key, err })?,
+            );
         }
         Ok(ControlLaw { file, pchips })
     }
 
-    pub fn from_toml_str(text: &str) -> Result<ControlLaw, String> {
-        let file: ControlLawFile = toml::from_str(text).map_err(|e| format_toml_error(&e))?;
+    pub fn from_toml_str(text: &str) -> Result<ControlLaw, LawError> {
+        let file: ControlLawFile =
+            toml::from_str(text).map_err(|e| LawError::Toml(format_toml_error(&e)))?;
         ControlLaw::new(file)
     }
 
-    pub fn from_file(path: &Path) -> Result<ControlLaw, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read control law {}: {e}", path.display()))?;
-        ControlLaw::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn from_file(path: &Path) -> Result<ControlLaw, LawError> {
+        let text = std::fs::read_to_string(path).map_err(|err| LawError::Read {
+            path: path.to_path_buf(),
+            err,
+        })?;
+        ControlLaw::from_toml_str(&text).map_err(|err| LawError::File {
+            path: path.to_path_buf(),
+            err: Box::new(err),
+        })
     }
 
     pub fn to_toml_string(&self) -> String {
@@ -158,7 +196,7 @@ impl ControlLaw {
     }
 
     /// Check that `omega` can be evaluated for this setpoint (used when a scenario is loaded).
-    pub fn check_setpoint(&self, dir: Direction, speed: f64) -> Result<(), String> {
+    pub fn check_setpoint(&self, dir: Direction, speed: f64) -> Result<(), LawError> {
         self.omega(
             dir,
             speed,
@@ -187,7 +225,7 @@ impl ControlLaw {
         speed: f64,
         mass: f64,
         method: FitMethod,
-    ) -> Result<f64, String> {
+    ) -> Result<f64, LawError> {
         let mut idx: Vec<usize> = (0..self.file.curves.len())
             .filter(|&i| self.file.curves[i].direction == dir)
             .collect();
@@ -209,10 +247,7 @@ impl ControlLaw {
                 .join(", ")
         };
         if idx.is_empty() {
-            return Err(format!(
-                "the control law has no curve for direction `{}`",
-                dir.name()
-            ));
+            return Err(LawError::NoDirection(dir.name()));
         }
         let tol = 1e-9;
         if let Some(k) = speeds
@@ -229,10 +264,10 @@ impl ControlLaw {
                 return Ok(a + w * (b - a));
             }
         }
-        Err(format!(
-            "the control law covers speeds {} m/s for direction `{}`; {speed} m/s is outside them (run `vibromap lookup` with that target)",
-            available(),
-            dir.name()
-        ))
+        Err(LawError::OutsideSpeeds {
+            available: available(),
+            direction: dir.name(),
+            speed,
+        })
     }
 }

@@ -365,7 +365,8 @@ pub fn find_root(
 }
 
 /// A lookup that cannot give a usable law.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
 pub struct Unreachable(pub String);
 
 /// Fit both forms of the law to the rows of each target; every target needs a root at two or
@@ -410,7 +411,7 @@ pub fn build_law(
         }
         let m: Vec<f64> = with_root.iter().map(|r| r.feed_mass).collect();
         let w: Vec<f64> = with_root.iter().map(|r| r.omega).collect();
-        let linear = LinearFit::fit(&m, &w).map_err(Unreachable)?;
+        let linear = LinearFit::fit(&m, &w).map_err(|e| Unreachable(e.to_string()))?;
         curves.push(LawCurve {
             direction: Direction::of_velocity(t),
             velocity: t,

@@ -5,6 +5,19 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Why a PCHIP cannot be built through the given points.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PchipError {
+    #[error("pchip: {x} abscissae but {y} values")]
+    Lengths { x: usize, y: usize },
+    #[error("pchip: needs at least 2 points, got {0}")]
+    TooFew(usize),
+    #[error("pchip: every point must be finite")]
+    NotFinite,
+    #[error("pchip: abscissae must be strictly increasing, got {0} then {1}")]
+    NotIncreasing(f64, f64),
+}
+
 /// A PCHIP interpolant through (x[i], y[i]) with strictly increasing x.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Pchip {
@@ -16,25 +29,21 @@ pub struct Pchip {
 
 impl Pchip {
     /// Build the interpolant. Needs at least two knots, finite values and strictly increasing x.
-    pub fn new(x: &[f64], y: &[f64]) -> Result<Pchip, String> {
+    pub fn new(x: &[f64], y: &[f64]) -> Result<Pchip, PchipError> {
         if x.len() != y.len() {
-            return Err(format!(
-                "pchip: {} abscissae but {} values",
-                x.len(),
-                y.len()
-            ));
+            return Err(PchipError::Lengths {
+                x: x.len(),
+                y: y.len(),
+            });
         }
         if x.len() < 2 {
-            return Err(format!("pchip: needs at least 2 points, got {}", x.len()));
+            return Err(PchipError::TooFew(x.len()));
         }
         if x.iter().chain(y).any(|v| !v.is_finite()) {
-            return Err("pchip: every point must be finite".into());
+            return Err(PchipError::NotFinite);
         }
         if let Some(w) = x.windows(2).find(|w| w[1] <= w[0]) {
-            return Err(format!(
-                "pchip: abscissae must be strictly increasing, got {} then {}",
-                w[0], w[1]
-            ));
+            return Err(PchipError::NotIncreasing(w[0], w[1]));
         }
         Ok(Pchip {
             x: x.to_vec(),

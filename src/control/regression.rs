@@ -3,6 +3,17 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Why no line can be fitted through the given points.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RegressionError {
+    #[error("regression: {x} abscissae but {y} values")]
+    Lengths { x: usize, y: usize },
+    #[error("regression: needs at least 2 points, got {0}")]
+    TooFew(usize),
+    #[error("regression: the abscissae must not all be equal")]
+    EqualAbscissae,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LinearFit {
     pub slope: f64,
@@ -15,19 +26,15 @@ pub struct LinearFit {
 
 impl LinearFit {
     /// Fit through at least two points with distinct x.
-    pub fn fit(x: &[f64], y: &[f64]) -> Result<LinearFit, String> {
+    pub fn fit(x: &[f64], y: &[f64]) -> Result<LinearFit, RegressionError> {
         if x.len() != y.len() {
-            return Err(format!(
-                "regression: {} abscissae but {} values",
-                x.len(),
-                y.len()
-            ));
+            return Err(RegressionError::Lengths {
+                x: x.len(),
+                y: y.len(),
+            });
         }
         if x.len() < 2 {
-            return Err(format!(
-                "regression: needs at least 2 points, got {}",
-                x.len()
-            ));
+            return Err(RegressionError::TooFew(x.len()));
         }
         let n = x.len() as f64;
         let mx = x.iter().sum::<f64>() / n;
@@ -36,7 +43,7 @@ impl LinearFit {
         let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
         let syy: f64 = y.iter().map(|v| (v - my).powi(2)).sum();
         if sxx <= 0.0 || !sxx.is_finite() {
-            return Err("regression: the abscissae must not all be equal".into());
+            return Err(RegressionError::EqualAbscissae);
         }
         let slope = sxy / sxx;
         let intercept = my - slope * mx;

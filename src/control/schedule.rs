@@ -5,6 +5,33 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Why a schedule is refused; `key` is the dotted key of the value or change at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScheduleError {
+    #[error("`{key}`: must be {allowed}, got {value}")]
+    Value {
+        key: String,
+        allowed: String,
+        value: f64,
+    },
+    #[error("`{key}.at`: must be a time >= 0 s, got {at}")]
+    At { key: String, at: f64 },
+    #[error("`{key}.over`: must be a duration >= 0 s, got {over}")]
+    Over { key: String, over: f64 },
+    #[error("`{key}.over`: {schedule} changes are steps only, got a ramp of {over} s")]
+    Ramp {
+        key: String,
+        schedule: String,
+        over: f64,
+    },
+    #[error("`{key}.at`: changes must be in time order and must not overlap; this one starts at {at} s, before the previous one ends at {previous_end} s")]
+    Order {
+        key: String,
+        at: f64,
+        previous_end: f64,
+    },
+}
+
 /// One change: from whatever the value is at `at`, go to `to`, linearly over `over` seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -43,10 +70,14 @@ impl Schedule {
         allowed: &str,
         ok: fn(f64) -> bool,
         steps_only: bool,
-    ) -> Result<(), String> {
-        let bad_value = |k: String, v: f64| -> Result<(), String> {
+    ) -> Result<(), ScheduleError> {
+        let bad_value = |k: String, v: f64| -> Result<(), ScheduleError> {
             if !v.is_finite() || !ok(v) {
-                Err(format!("`{k}`: must be {allowed}, got {v}"))
+                Err(ScheduleError::Value {
+                    key: k,
+                    allowed: allowed.to_string(),
+                    value: v,
+                })
             } else {
                 Ok(())
             }
@@ -57,25 +88,27 @@ impl Schedule {
             let k = format!("{key}.changes[{i}]");
             bad_value(format!("{k}.to"), c.to)?;
             if !(c.at.is_finite() && c.at >= 0.0) {
-                return Err(format!("`{k}.at`: must be a time >= 0 s, got {}", c.at));
+                return Err(ScheduleError::At { key: k, at: c.at });
             }
             if !(c.over.is_finite() && c.over >= 0.0) {
-                return Err(format!(
-                    "`{k}.over`: must be a duration >= 0 s, got {}",
-                    c.over
-                ));
+                return Err(ScheduleError::Over {
+                    key: k,
+                    over: c.over,
+                });
             }
             if steps_only && c.over != 0.0 {
-                return Err(format!(
-                    "`{k}.over`: {key} changes are steps only, got a ramp of {} s",
-                    c.over
-                ));
+                return Err(ScheduleError::Ramp {
+                    key: k,
+                    schedule: key.to_string(),
+                    over: c.over,
+                });
             }
             if c.at < free_from {
-                return Err(format!(
-                    "`{k}.at`: changes must be in time order and must not overlap; this one starts at {} s, before the previous one ends at {free_from} s",
-                    c.at
-                ));
+                return Err(ScheduleError::Order {
+                    key: k,
+                    at: c.at,
+                    previous_end: free_from,
+                });
             }
             free_from = c.at + c.over;
         }

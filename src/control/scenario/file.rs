@@ -2,9 +2,9 @@
 //! the checked, defaults-resolved `Scenario` the run and the summary read, with the velocity
 //! the summary compares against (`target_at`, `target_levels`).
 
-use crate::control::controller::ControllerConfig;
-use crate::control::law::ControlLaw;
-use crate::control::schedule::Schedule;
+use crate::control::controller::{ControllerConfig, ControllerError};
+use crate::control::law::{ControlLaw, LawError};
+use crate::control::schedule::{Schedule, ScheduleError};
 use crate::engine::protocol::{check_stability, default_dt, MAX_STEPS_PER_INSTANCE};
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
@@ -87,11 +87,63 @@ pub struct Scenario {
     pub target_velocity: Option<Schedule>,
 }
 
-fn positive(key: &str, v: f64) -> Result<(), String> {
+/// Why a scenario file is refused; the message names the key and, where there is one, the fix.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The TOML did not parse (the parser's message, with line and column).
+    #[error("{0}")]
+    Toml(String),
+    #[error("cannot read scenario file {}: {err}", path.display())]
+    Read { path: PathBuf, err: std::io::Error },
+    /// A scenario file that does not load, and why.
+    #[error("{}: {err}", path.display())]
+    File {
+        path: PathBuf,
+        err: Box<ScenarioError>,
+    },
+    #[error("{0}")]
+    Params(String),
+    #[error("`{key}`: must be > 0, got {value}")]
+    NotPositive { key: &'static str, value: f64 },
+    #[error("`warmup`: must be >= 0 s, got {0}")]
+    Warmup(f64),
+    #[error("`record_every`: must be at least one step (dt = {dt} s), got {record_every}")]
+    RecordBelowStep { dt: f64, record_every: f64 },
+    #[error("`dt`: {dt:e} s over warmup = {warmup} s and duration = {duration} s makes {steps:.3e} steps, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per run; use a larger `dt` or a shorter `duration`/`warmup`")]
+    TooManySteps {
+        dt: f64,
+        warmup: f64,
+        duration: f64,
+        steps: f64,
+    },
+    #[error("`record_every`: {record_every} s over duration = {duration} s makes {records:.3e} records, beyond the limit of {MAX_RECORDS} records held for the series and plots; record less often or shorten `duration`")]
+    TooManyRecords {
+        record_every: f64,
+        duration: f64,
+        records: f64,
+    },
+    #[error(transparent)]
+    Schedule(#[from] ScheduleError),
+    #[error("`omega` and `controller`: give one of them — an open-loop ω_ss schedule or a controller — not both")]
+    BothInputs,
+    #[error("missing `omega` or `controller`: a scenario needs an ω_ss schedule or a controller")]
+    NoInput,
+    #[error(transparent)]
+    Controller(#[from] ControllerError),
+    #[error("`controller.law`: {0}")]
+    Law(LawError),
+    /// The step is beyond the stability limit of the lightest feed mass the schedule reaches.
+    #[error("{err}; the lightest feed mass of the schedule, {mass} kg, sets the limit")]
+    Stability { err: String, mass: f64 },
+    #[error("`zoom[{index}]`: must be [from, to] with from < to, got {zoom:?}")]
+    Zoom { index: usize, zoom: [f64; 2] },
+}
+
+fn positive(key: &'static str, v: f64) -> Result<(), ScenarioError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(format!("`{key}`: must be > 0, got {v}"))
+        Err(ScenarioError::NotPositive { key, value: v })
     }
 }
 
@@ -106,21 +158,28 @@ impl Scenario {
         name_hint: &str,
         base: &Path,
         law_override: Option<&Path>,
-    ) -> Result<Scenario, String> {
-        let f: ScenarioFile = toml::from_str(text).map_err(|e| format_toml_error(&e))?;
+    ) -> Result<Scenario, ScenarioError> {
+        let f: ScenarioFile =
+            toml::from_str(text).map_err(|e| ScenarioError::Toml(format_toml_error(&e)))?;
         Scenario::resolve(f, name_hint, base, law_override)
     }
 
-    pub fn from_file(path: &Path, law_override: Option<&Path>) -> Result<Scenario, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read scenario file {}: {e}", path.display()))?;
+    pub fn from_file(path: &Path, law_override: Option<&Path>) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|err| ScenarioError::Read {
+            path: path.to_path_buf(),
+            err,
+        })?;
         let hint = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "scenario".into());
         let base = path.parent().unwrap_or(Path::new("."));
-        Scenario::from_toml_str(&text, &hint, base, law_override)
-            .map_err(|e| format!("{}: {e}", path.display()))
+        Scenario::from_toml_str(&text, &hint, base, law_override).map_err(|err| {
+            ScenarioError::File {
+                path: path.to_path_buf(),
+                err: Box::new(err),
+            }
+        })
     }
 
     pub fn resolve(
@@ -128,11 +187,14 @@ impl Scenario {
         name_hint: &str,
         base: &Path,
         law_override: Option<&Path>,
-    ) -> Result<Scenario, String> {
-        let params = f.params.resolve_file_table(f.contact, f.drive)?;
+    ) -> Result<Scenario, ScenarioError> {
+        let params = f
+            .params
+            .resolve_file_table(f.contact, f.drive)
+            .map_err(ScenarioError::Params)?;
         positive("duration", f.duration)?;
         if !(f.warmup.is_finite() && f.warmup >= 0.0) {
-            return Err(format!("`warmup`: must be >= 0 s, got {}", f.warmup));
+            return Err(ScenarioError::Warmup(f.warmup));
         }
         let scheme = f.scheme.unwrap_or(Scheme::Implicit);
         let dt = f.dt.unwrap_or(default_dt(params.feed.contact, scheme));
@@ -140,25 +202,26 @@ impl Scenario {
         let record_every = f.record_every.unwrap_or(1e-3);
         positive("record_every", record_every)?;
         if record_every < dt {
-            return Err(format!(
-                "`record_every`: must be at least one step (dt = {dt} s), got {record_every}"
-            ));
+            return Err(ScenarioError::RecordBelowStep { dt, record_every });
         }
         // Bounds before anything is counted into a u64 or allocated: the run's steps (as for a
         // study instance) and the records kept in memory for the series and plots.
         let steps = (f.duration + f.warmup) / dt;
         if steps > MAX_STEPS_PER_INSTANCE {
-            return Err(format!(
-                "`dt`: {dt:e} s over warmup = {} s and duration = {} s makes {steps:.3e} steps, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per run; use a larger `dt` or a shorter `duration`/`warmup`",
-                f.warmup, f.duration
-            ));
+            return Err(ScenarioError::TooManySteps {
+                dt,
+                warmup: f.warmup,
+                duration: f.duration,
+                steps,
+            });
         }
         let records = f.duration / record_every;
         if records > MAX_RECORDS as f64 {
-            return Err(format!(
-                "`record_every`: {record_every} s over duration = {} s makes {records:.3e} records, beyond the limit of {MAX_RECORDS} records held for the series and plots; record less often or shorten `duration`",
-                f.duration
-            ));
+            return Err(ScenarioError::TooManyRecords {
+                record_every,
+                duration: f.duration,
+                records,
+            });
         }
         let velocity_filter_tau = f.velocity_filter_tau.unwrap_or(0.5);
         positive("velocity_filter_tau", velocity_filter_tau)?;
@@ -172,8 +235,8 @@ impl Scenario {
             t.validate("target_velocity", "a finite velocity", |_| true, false)?;
         }
         let input = match (f.omega, f.controller) {
-            (Some(_), Some(_)) => return Err("`omega` and `controller`: give one of them — an open-loop ω_ss schedule or a controller — not both".into()),
-            (None, None) => return Err("missing `omega` or `controller`: a scenario needs an ω_ss schedule or a controller".into()),
+            (Some(_), Some(_)) => return Err(ScenarioError::BothInputs),
+            (None, None) => return Err(ScenarioError::NoInput),
             (Some(s), None) => {
                 s.validate("omega", "a frequency > 0 rad/s", |w| w > 0.0, false)?;
                 Input::OpenLoop(s)
@@ -183,9 +246,17 @@ impl Scenario {
                     config.law = p.to_path_buf();
                 }
                 config.validate()?;
-                let law_path = if config.law.is_absolute() || law_override.is_some() { config.law.clone() } else { base.join(&config.law) };
-                let law = ControlLaw::from_file(&law_path).map_err(|e| format!("`controller.law`: {e}"))?;
-                Input::Controlled { config, law, law_path }
+                let law_path = if config.law.is_absolute() || law_override.is_some() {
+                    config.law.clone()
+                } else {
+                    base.join(&config.law)
+                };
+                let law = ControlLaw::from_file(&law_path).map_err(ScenarioError::Law)?;
+                Input::Controlled {
+                    config,
+                    law,
+                    law_path,
+                }
             }
         };
         // The lightest feed in the schedule has the stiffest contacts and sets the stability limit.
@@ -196,11 +267,9 @@ impl Scenario {
             .fold(f64::INFINITY, f64::min);
         let mut p = params.clone();
         p.feed.mass = if lightest.is_finite() { lightest } else { 0.0 };
-        check_stability(dt, scheme, &p).map_err(|e| {
-            format!(
-                "{e}; the lightest feed mass of the schedule, {} kg, sets the limit",
-                p.feed.mass
-            )
+        check_stability(dt, scheme, &p).map_err(|err| ScenarioError::Stability {
+            err,
+            mass: p.feed.mass,
         })?;
         let zoom = f.zoom.unwrap_or_else(|| {
             let w = 0.2f64.min(f.duration / 4.0);
@@ -211,9 +280,7 @@ impl Scenario {
         });
         for (i, z) in zoom.iter().enumerate() {
             if !(z[0].is_finite() && z[1].is_finite() && z[0] < z[1]) {
-                return Err(format!(
-                    "`zoom[{i}]`: must be [from, to] with from < to, got {z:?}"
-                ));
+                return Err(ScenarioError::Zoom { index: i, zoom: *z });
             }
         }
         Ok(Scenario {

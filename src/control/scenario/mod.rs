@@ -7,6 +7,6 @@ mod file;
 mod run;
 mod summary;
 
-pub use file::{Input, Scenario, ScenarioFile, MAX_RECORDS};
+pub use file::{Input, Scenario, ScenarioError, ScenarioFile, MAX_RECORDS};
 pub use run::{apply_feed_mass, run, Record, ScenarioRun};
 pub use summary::{events, summarise, EventSummary, Summary};

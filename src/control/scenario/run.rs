@@ -8,7 +8,8 @@
 
 use super::file::{Input, Scenario};
 use crate::control::controller::{
-    FeedForwardController, FirstOrderFilter, ForceMassEstimate, DEFAULT_FORCE_FILTER_TAU,
+    ControllerError, FeedForwardController, FirstOrderFilter, ForceMassEstimate,
+    DEFAULT_FORCE_FILTER_TAU,
 };
 use crate::engine::protocol::{has_diverged, CHECK_EVERY};
 use crate::model::body::{F1, F2, PHI, X, Y};
@@ -76,7 +77,7 @@ fn force_components(conveyor: &Conveyor, s: &State) -> (f64, f64) {
 }
 
 /// Run the scenario; `progress(steps)` is called now and then with the steps done since the last call.
-pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, String> {
+pub fn run(sc: &Scenario, progress: &dyn Fn(u64)) -> Result<ScenarioRun, ControllerError> {
     let p = &sc.params;
     let g = p.gravity;
     let dt = sc.dt;
