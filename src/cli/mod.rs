@@ -19,6 +19,7 @@ pub mod settle;
 pub mod simulate;
 pub mod slurm;
 pub mod study;
+mod value_enums;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -119,6 +120,6 @@ pub fn main() -> i32 {
 }
 
 /// Shorthand for a user-fixable error.
-pub fn usage(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(UsageError(msg.into()))
+pub fn usage(msg: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(UsageError(msg.to_string()))
 }

@@ -5,9 +5,29 @@
 //!
 //! The controller runs at a fixed sample period and holds ω_ss between samples (zero-order hold).
 
-use super::law::{ControlLaw, Direction, FitMethod};
+use super::law::{ControlLaw, Direction, FitMethod, LawError};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+
+/// Why a `[controller]` table is refused or the controller cannot start on its law.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    #[error("`controller.{key}`: must be > 0, got {value}")]
+    NotPositive { key: String, value: f64 },
+    #[error("`controller.{key}`: must be >= 0, got {value}")]
+    Negative { key: &'static str, value: f64 },
+    #[error(
+        "`controller.setpoint_changes[{index}].at`: must be >= 0 s and in time order, got {at}"
+    )]
+    SetpointOrder { index: usize, at: f64 },
+    /// The initial setpoint is not one the law has.
+    #[error("`controller.velocity`/`direction`: {0}")]
+    Setpoint(LawError),
+    #[error("`controller.setpoint_changes[{index}]`: {err}")]
+    SetpointChange { index: usize, err: LawError },
+    #[error(transparent)]
+    Law(#[from] LawError),
+}
 
 /// Where the controller's mass signal comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -79,23 +99,30 @@ fn default_period() -> f64 {
     1e-3
 }
 fn default_force_filter_tau() -> f64 {
-    0.5
+    DEFAULT_FORCE_FILTER_TAU
 }
 
+/// Default time constant of the foundation-force filter (s): the controller's, and that of the
+/// estimate a scenario records in every run, controlled or not.
+pub const DEFAULT_FORCE_FILTER_TAU: f64 = 0.5;
+
 impl ControllerConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ControllerError> {
         let pos = |k: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(format!("`controller.{k}`: must be > 0, got {v}"))
+                Err(ControllerError::NotPositive {
+                    key: k.to_string(),
+                    value: v,
+                })
             }
         };
-        let nonneg = |k: &str, v: f64| {
+        let nonneg = |k: &'static str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(format!("`controller.{k}`: must be >= 0, got {v}"))
+                Err(ControllerError::Negative { key: k, value: v })
             }
         };
         pos("velocity", self.velocity)?;
@@ -108,7 +135,7 @@ impl ControllerConfig {
         let mut last = f64::NEG_INFINITY;
         for (i, c) in self.setpoint_changes.iter().enumerate() {
             if !(c.at.is_finite() && c.at >= 0.0 && c.at >= last) {
-                return Err(format!("`controller.setpoint_changes[{i}].at`: must be >= 0 s and in time order, got {}", c.at));
+                return Err(ControllerError::SetpointOrder { index: i, at: c.at });
             }
             if let Some(v) = c.velocity {
                 pos(&format!("setpoint_changes[{i}].velocity"), v)?;
@@ -152,6 +179,37 @@ impl FirstOrderFilter {
         };
         self.value += gain * (input - self.value);
         self.value
+    }
+}
+
+/// The feed mass inferred from the foundation's vertical force, m̂ = −F̄_y/g with F̄_y through a
+/// first-order filter: the mean vertical force the suspension passes on is the feed's weight.
+/// One type for the controller's `foundation-force` mass source and the estimate every scenario
+/// records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceMassEstimate {
+    filter: FirstOrderFilter,
+    gravity: f64,
+}
+
+impl ForceMassEstimate {
+    /// Start as after a long run at `initial_mass`.
+    pub fn new(tau: f64, initial_mass: f64, gravity: f64) -> Self {
+        Self {
+            filter: FirstOrderFilter::new(tau, -initial_mass * gravity),
+            gravity,
+        }
+    }
+
+    /// Feed the foundation's vertical force (N, as `BodyConsts::foundation_force`); called every
+    /// integration step of length `dt` so the estimate sees the whole vibration, not samples of it.
+    pub fn observe(&mut self, fy: f64, dt: f64) {
+        self.filter.update(fy, dt);
+    }
+
+    /// The mass inferred now (kg).
+    pub fn mass(&self) -> f64 {
+        -self.filter.value / self.gravity
     }
 }
 
@@ -224,7 +282,7 @@ pub struct FeedForwardController {
     pub config: ControllerConfig,
     law: ControlLaw,
     mass_filter: FirstOrderFilter,
-    force_filter: FirstOrderFilter,
+    force_estimate: ForceMassEstimate,
     noise: Noise,
     mass_used: f64,
     pub out: ControllerOutput,
@@ -238,22 +296,23 @@ impl FeedForwardController {
         law: ControlLaw,
         initial_mass_signal: f64,
         gravity: f64,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ControllerError> {
         config.validate()?;
         let (d, v) = config.setpoint(0.0);
         law.check_setpoint(d, v)
-            .map_err(|e| format!("`controller.velocity`/`direction`: {e}"))?;
+            .map_err(ControllerError::Setpoint)?;
         for (i, c) in config.setpoint_changes.iter().enumerate() {
             let (d, v) = config.setpoint(c.at);
             law.check_setpoint(d, v)
-                .map_err(|e| format!("`controller.setpoint_changes[{i}]`: {e}"))?;
+                .map_err(|err| ControllerError::SetpointChange { index: i, err })?;
         }
         let omega = law.omega(d, v, initial_mass_signal, config.method)?;
         Ok(Self {
             mass_filter: FirstOrderFilter::new(config.mass_filter_tau, initial_mass_signal),
-            force_filter: FirstOrderFilter::new(
+            force_estimate: ForceMassEstimate::new(
                 config.force_filter_tau,
-                -initial_mass_signal * gravity,
+                initial_mass_signal,
+                gravity,
             ),
             noise: Noise::new(0x5EED_CAFE),
             mass_used: initial_mass_signal,
@@ -269,24 +328,22 @@ impl FeedForwardController {
         })
     }
 
-    /// Feed the foundation's vertical force (N, as `BodyConsts::foundation_force`) into the
-    /// estimator; called every integration step of length `dt` so the estimate sees the whole
-    /// vibration, not samples of it.
+    /// Feed the foundation's vertical force into the estimate (see [`ForceMassEstimate::observe`]).
     pub fn observe_foundation_force(&mut self, fy: f64, dt: f64) {
-        self.force_filter.update(fy, dt);
+        self.force_estimate.observe(fy, dt);
     }
 
-    /// The mass the estimator currently infers from the foundation force (kg).
-    pub fn force_mass_estimate(&self, gravity: f64) -> f64 {
-        -self.force_filter.value / gravity
+    /// The estimate of the feed mass from the foundation force.
+    pub fn force_estimate(&self) -> &ForceMassEstimate {
+        &self.force_estimate
     }
 
     /// One controller sample at time `t` with the true feed mass `true_mass`; returns ω_ss.
-    pub fn sample(&mut self, t: f64, true_mass: f64, gravity: f64) -> f64 {
+    pub fn sample(&mut self, t: f64, true_mass: f64) -> f64 {
         let period = self.config.period;
         let signal = match self.config.mass_source {
             MassSource::Measured => true_mass + self.config.measurement_noise * self.noise.normal(),
-            MassSource::FoundationForce => self.force_mass_estimate(gravity),
+            MassSource::FoundationForce => self.force_estimate.mass(),
         };
         let filtered = self.mass_filter.update(signal, period);
         self.mass_used = dead_zone(self.mass_used, filtered, self.config.dead_zone);

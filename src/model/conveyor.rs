@@ -37,9 +37,7 @@ impl State {
 }
 
 /// Time-stepping scheme.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Scheme {
     /// The default: the feed's set-valued laws (normal law at δ̇ = 0, Coulomb friction at zero
@@ -55,7 +53,6 @@ pub enum Scheme {
     /// Semi-implicit (symplectic) Euler with every force explicit: v ← v + a(q, v) dt, then
     /// q ← q + v dt. The scheme before the implicit one, kept for comparison.
     #[serde(alias = "symplectic-euler")]
-    #[value(alias = "symplectic-euler")]
     Explicit,
     /// Classical Runge–Kutta 4 with explicit forces, four evaluations per step (comparison only).
     Rk4,
@@ -109,7 +106,6 @@ pub struct Conveyor {
     pub motor: MotorConsts,
     pub feed: FeedConsts,
     pub drive: DriveKind,
-    pub restitution: f64,
     /// The trough's motion under `DriveKind::Prescribed` (unused by the other drives).
     pub vibration: Vibration,
     /// IMPLICIT_SKIP_TOLERANCE; a negative value makes Scheme::Implicit take both passes in
@@ -125,7 +121,6 @@ impl Conveyor {
             motor: MotorConsts::new(p),
             feed: FeedConsts::new(p),
             drive: p.motor.drive,
-            restitution: p.feed.restitution,
             vibration: Vibration::new(p),
             skip_tolerance: IMPLICIT_SKIP_TOLERANCE,
         }

@@ -104,7 +104,6 @@ pub fn is_study_top_file(name: &str) -> bool {
             | "manifest.json"
             | "journal.json"
             | "merge.json"
-            | "results.partial.csv"
             | REPORT_FILE
             | STUDY_COPY
     )

@@ -7,6 +7,7 @@ pub mod dir;
 pub mod estimate;
 pub mod journal;
 pub mod manifest;
+pub mod merge;
 pub mod plots;
 pub mod report;
 pub mod run;
@@ -27,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Which engine runs a study.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     /// A hardware GPU if there is one, else all CPU cores.
