@@ -5,33 +5,29 @@
 //
 // This file is written once for both precisions. `vibromap::engine::gpu::shader_source`
 // prepends
-//   * a header with the batch's feed shape (`const N_COLUMNS: u32 = …u; const N_LAYERS: u32 = …u;`),
-//     the scheme codes SCHEME_IMPLICIT / SCHEME_EXPLICIT (src/engine/gpu_layout.rs) and the
-//     constants of the implicit step taken from the Rust model: COLUMN_MAX_PASSES
-//     (column_solve::max_passes(N_LAYERS)), FALLBACK_SWEEPS, RATE_GUESS_TOLERANCE (feed.rs) and
-//     IMPLICIT_PASSES and IMPLICIT_SKIP_TOLERANCE (conveyor.rs), and the divergence test's
-//     CHECK_EVERY, RUNAWAY_DISPLACEMENT and FEED_BOUND (src/engine/protocol.rs);
+//   * the header of src/engine/gpu/abi.rs (`abi::header`): the batch's feed shape (N_COLUMNS,
+//     N_LAYERS), every code the host writes (SCHEME_*, CONTACT_*, DRIVE_*, FLAG_*, STATUS_*),
+//     the state's layout (STATE_LEN, STATE_FEED_OFFSET, the coordinate indices X … F2), the
+//     column solve's set codes and bounds (FREE, AT_LO, AT_HI, COLUMN_MAX_PASSES,
+//     FALLBACK_SWEEPS), the implicit step's RATE_GUESS_TOLERANCE, IMPLICIT_PASSES and
+//     IMPLICIT_SKIP_TOLERANCE, and the divergence test's CHECK_EVERY, RUNAWAY_DISPLACEMENT and
+//     FEED_BOUND: each with one Rust source, none of them spelt here;
 //   * a precision prelude (shaders/real_f32.wgsl or shaders/real_f64.wgsl) that defines
 //     `alias real = f32|f64;`, TAU, REAL_EPSILON, REAL_UNBOUNDED, real_sin_cos, real_pow and
 //     real_is_finite.
 //
-// The structs below are mirrored byte for byte by src/engine/gpu_layout.rs (a unit test there
+// The structs below are mirrored byte for byte by src/engine/gpu/layout.rs (a unit test there
 // parses this file with naga and compares offsets and sizes). Each physics function is named
-// after its Rust twin and does the same floating-point operations in the same order.
+// after its Rust twin and does the same floating-point operations in the same order
+// (tests/gpu_probe.rs runs each one alone against its twin, shaders/probe.wgsl).
+//
+// Every branch on a code the host writes is a `switch` whose `default:` calls unknown_code():
+// a code without a case (a contact law or drive added on the Rust side only) poisons the
+// instance (STATUS_UNKNOWN_CODE, a NaN result) instead of running some other case's physics.
+// A function no instance of some code reaches (the body's equations under DRIVE_PRESCRIBED) has
+// no case for it either.
 
 const LAYERS_TOTAL: u32 = N_COLUMNS * N_LAYERS;
-// STATE_LEN, N_BATCHES, WORKGROUP_SIZE, FLAG_STATS, FLAG_CHECK, STATUS_DIVERGED, STATUS_POISONED,
-// WITH_AVERAGING and the divergence test's CHECK_EVERY, RUNAWAY_DISPLACEMENT (m) and FEED_BOUND
-// come from the header (gpu_layout.rs, stats.rs, protocol.rs, gpu.rs): one Rust source each.
-
-
-// Generalised coordinates q = (x, y, α, φ, f1, f2) (src/model/body.rs).
-const X: u32 = 0u;
-const Y: u32 = 1u;
-const ALPHA: u32 = 2u;
-const PHI: u32 = 3u;
-const F1: u32 = 4u;
-const F2: u32 = 5u;
 
 struct GpuParams {
     total_mass: real,
@@ -98,8 +94,8 @@ struct GpuRun {
 }
 
 struct GpuStats {
-    batch_sum: array<real, 16>,
-    batch_sum_c: array<real, 16>,
+    batch_sum: array<real, N_BATCHES>,
+    batch_sum_c: array<real, N_BATCHES>,
     phidot_sum: real,
     phidot_sum_c: real,
     origin_x: real,
@@ -175,6 +171,14 @@ var<private> qp_d_prime: array<real, N_LAYERS>;
 var<private> col_normal: array<real, N_LAYERS>;
 var<private> col_tangential: array<real, N_LAYERS>;
 
+/// The `default:` arm of every switch on a host-written code: marks the instance
+/// STATUS_UNKNOWN_CODE (the host refuses the batch; the step loop stops) and returns a NaN, so
+/// that nothing computed from it looks like a result.
+fn unknown_code() -> real {
+    st.status = STATUS_UNKNOWN_CODE;
+    return real(bitcast<f32>(0x7fc00000u | st.status));
+}
+
 // ---------------------------------------------------------------- body (src/model/body.rs)
 
 /// BodyConsts::suspension_forces: rows 1–3 of (6) without the unbalance and feed terms.
@@ -194,12 +198,19 @@ fn body_suspension_forces() -> array<real, 3> {
 
 /// BodyConsts::foundation_force (N, horizontal and vertical).
 fn body_foundation_force() -> vec2<real> {
-    if p.drive == 2u {
+    var force = vec2<real>(0.0, 0.0);
+    switch p.drive {
+        case DRIVE_MOTOR, DRIVE_KINEMATIC: {
+            let f = body_suspension_forces();
+            force = vec2<real>(-f[0], -f[1]);
+        }
         // The prescribed drive: no suspension (BodyConsts::prescribed).
-        return vec2<real>(0.0, 0.0);
+        case DRIVE_PRESCRIBED: {}
+        default: {
+            force.x = unknown_code();
+        }
     }
-    let f = body_suspension_forces();
-    return vec2<real>(-f[0], -f[1]);
+    return force;
 }
 
 /// BodyConsts::unbalance_forces: centrifugal terms in rows 1–2 of (6).
@@ -293,19 +304,25 @@ fn feed_normal_force(delta: real, delta_dot: real) -> real {
         elastic = p.stiffness * real_pow(delta, p.exponent);
     }
     var force: real;
-    if p.contact_law == 0u {
-        var c_r: real;
-        if delta_dot > 0.0 {
-            c_r = 1.0;
-        } else if delta_dot < 0.0 {
-            c_r = p.restitution_sq;
-        } else {
-            c_r = 0.5 * (1.0 + p.restitution_sq);
+    switch p.contact_law {
+        case CONTACT_PAPER: {
+            var c_r: real;
+            if delta_dot > 0.0 {
+                c_r = 1.0;
+            } else if delta_dot < 0.0 {
+                c_r = p.restitution_sq;
+            } else {
+                c_r = 0.5 * (1.0 + p.restitution_sq);
+            }
+            force = elastic * c_r;
         }
-        force = elastic * c_r;
-    } else {
-        let f = elastic + p.damping * delta_dot;
-        force = select(0.0, f, f > 0.0);
+        case CONTACT_SPRING_DASHPOT: {
+            let f = elastic + p.damping * delta_dot;
+            force = select(0.0, f, f > 0.0);
+        }
+        default: {
+            force = unknown_code();
+        }
     }
     return force;
 }
@@ -379,11 +396,6 @@ fn note_loop_cut(cut: bool) {
         st.loop_cut = 1u;
     }
 }
-
-// column_solve FREE / AT_LO / AT_HI.
-const FREE: u32 = 0u;
-const AT_LO: u32 = 1u;
-const AT_HI: u32 = 2u;
 
 /// BoxQp::scale: (x_scale, r_scale). Bounds at ±REAL_UNBOUNDED count as infinite.
 fn column_solve_scale() -> vec2<real> {
@@ -582,8 +594,24 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
         qp_diag[j] = select(real(2.0), real(1.0), j == 0u);
         qp_off[j] = -1.0;
     }
-    // The implicit dashpot adds m/(c dt) to the diagonal (see docs/MODEL-NOTES.md).
-    let dashpot = p.contact_law == 1u && p.damping > 0.0;
+    // The implicit dashpot adds m/(c dt) to the diagonal (see docs/MODEL-NOTES.md). The law
+    // is decided here, once, not per layer: lo_factor is the lower bound of an elastic
+    // contact's force as a fraction of k_s δ^p (R² under the paper's law, 1 under the
+    // spring-dashpot law's; times 1 is exact, so both are the CPU's bounds).
+    var dashpot = false;
+    var lo_factor: real;
+    switch p.contact_law {
+        case CONTACT_PAPER: {
+            lo_factor = p.restitution_sq;
+        }
+        case CONTACT_SPRING_DASHPOT: {
+            dashpot = p.damping > 0.0;
+            lo_factor = 1.0;
+        }
+        default: {
+            lo_factor = unknown_code();
+        }
+    }
     var kappa: real = 0.0;
     if dashpot {
         kappa = m / (p.damping * dt);
@@ -622,12 +650,8 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
                 qp_lo[j] = 0.0;
                 qp_hi[j] = REAL_UNBOUNDED;
                 qp_rhs[j] = kappa * elastic + c * m_over_dt;
-            } else if p.contact_law == 1u {
-                qp_lo[j] = elastic;
-                qp_hi[j] = elastic;
-                qp_rhs[j] = c * m_over_dt;
             } else {
-                qp_lo[j] = p.restitution_sq * elastic;
+                qp_lo[j] = lo_factor * elastic;
                 qp_hi[j] = elastic;
                 qp_rhs[j] = c * m_over_dt;
             }
@@ -712,10 +736,16 @@ fn conveyor_accelerations(omega_ss: real, phi_ddot: real) {
         elim[0],
         elim[1],
     );
-    if p.drive == 0u {
-        acc_body = body_solve(phi_sin, phi_cos, gen_force, true, motor_torque(omega_ss, v[PHI]));
-    } else {
-        acc_body = body_solve(phi_sin, phi_cos, gen_force, false, phi_ddot);
+    switch p.drive {
+        case DRIVE_MOTOR: {
+            acc_body = body_solve(phi_sin, phi_cos, gen_force, true, motor_torque(omega_ss, v[PHI]));
+        }
+        case DRIVE_KINEMATIC: {
+            acc_body = body_solve(phi_sin, phi_cos, gen_force, false, phi_ddot);
+        }
+        default: {
+            acc_body[X] = unknown_code();
+        }
     }
 }
 
@@ -728,6 +758,19 @@ fn wrap_angle() {
     }
 }
 
+/// advance_body's kinematic drive: φ̇ = ω_ss exactly, so round-off does not accumulate in it.
+fn kinematic_phidot() {
+    switch p.drive {
+        case DRIVE_KINEMATIC: {
+            v[PHI] = p.omega_ss;
+        }
+        case DRIVE_MOTOR: {}
+        default: {
+            v[PHI] = unknown_code();
+        }
+    }
+}
+
 /// Conveyor::step_symplectic_euler (Scheme::Explicit) with a constant ω_ss
 /// (DriveInput::constant, so the prescribed φ̈ = (ω_ss − ω_ss)/dt is 0).
 fn conveyor_step_symplectic_euler(dt: real) {
@@ -736,9 +779,7 @@ fn conveyor_step_symplectic_euler(dt: real) {
         v[i] += acc_body[i] * dt;
         q[i] += v[i] * dt;
     }
-    if p.drive == 1u {
-        v[PHI] = p.omega_ss;
-    }
+    kinematic_phidot();
     if p.has_feed != 0u {
         for (var i = 0u; i < LAYERS_TOTAL; i++) {
             eta_dot[i] += eta_acc[i] * dt;
@@ -764,10 +805,19 @@ fn implicit_body_acc(base: array<real, 6>, rf: array<real, 3>, phi_sin: real, ph
     g[X] += rf[0];
     g[Y] += rf[1];
     g[ALPHA] += rf[2];
-    if p.drive == 0u {
-        return body_solve(phi_sin, phi_cos, g, true, torque);
+    var a: array<real, 6>;
+    switch p.drive {
+        case DRIVE_MOTOR: {
+            a = body_solve(phi_sin, phi_cos, g, true, torque);
+        }
+        case DRIVE_KINEMATIC: {
+            a = body_solve(phi_sin, phi_cos, g, false, 0.0);
+        }
+        default: {
+            a[X] = unknown_code();
+        }
     }
-    return body_solve(phi_sin, phi_cos, g, false, 0.0);
+    return a;
 }
 
 /// step_implicit's `trough_at`: start-of-step position, end-of-step velocity predicted with
@@ -801,8 +851,14 @@ fn conveyor_step_implicit(dt: real) {
     let phi_cos = sc.y;
     let base = body_forces_without_feed(phi_sin, phi_cos);
     var torque: real = 0.0;
-    if p.drive == 0u {
-        torque = motor_torque(p.omega_ss, v[PHI]);
+    switch p.drive {
+        case DRIVE_MOTOR: {
+            torque = motor_torque(p.omega_ss, v[PHI]);
+        }
+        case DRIVE_KINEMATIC: {}
+        default: {
+            torque = unknown_code();
+        }
     }
     var rf = array<real, 3>(0.0, 0.0, 0.0);
     if p.has_feed != 0u {
@@ -823,9 +879,7 @@ fn conveyor_step_implicit(dt: real) {
         v[i] += acc_body[i] * dt;
         q[i] += v[i] * dt;
     }
-    if p.drive == 1u {
-        v[PHI] = p.omega_ss;
-    }
+    kinematic_phidot();
 }
 
 /// Vibration::displacement: the prescribed trough's (x, y) at phase θ.
@@ -844,14 +898,20 @@ fn conveyor_step_prescribed(dt: real) {
     let vx = (r.x - q[X]) / dt;
     let vy = (r.y - q[Y]) / dt;
     if p.has_feed != 0u {
-        if run.scheme == SCHEME_IMPLICIT {
-            reaction = feed_implicit_step(TroughSurface(q[Y], vy, 0.0, 0.0, vx), dt, true);
-        } else {
-            reaction = feed_forces(q[Y], v[Y], 0.0, 0.0, v[X]);
-            for (var i = 0u; i < LAYERS_TOTAL; i++) {
-                eta_dot[i] += eta_acc[i] * dt;
-                eta[i] += eta_dot[i] * dt;
-                xi_dot[i] += xi_acc[i] * dt;
+        switch run.scheme {
+            case SCHEME_IMPLICIT: {
+                reaction = feed_implicit_step(TroughSurface(q[Y], vy, 0.0, 0.0, vx), dt, true);
+            }
+            case SCHEME_EXPLICIT: {
+                reaction = feed_forces(q[Y], v[Y], 0.0, 0.0, v[X]);
+                for (var i = 0u; i < LAYERS_TOTAL; i++) {
+                    eta_dot[i] += eta_acc[i] * dt;
+                    eta[i] += eta_dot[i] * dt;
+                    xi_dot[i] += xi_acc[i] * dt;
+                }
+            }
+            default: {
+                reaction[0] = unknown_code();
             }
         }
     }
@@ -868,12 +928,26 @@ fn conveyor_step_prescribed(dt: real) {
 
 /// Conveyor::step with the scheme of run.scheme (the prescribed drive first), then wrap_angle.
 fn conveyor_step(dt: real) {
-    if p.drive == 2u {
-        conveyor_step_prescribed(dt);
-    } else if run.scheme == SCHEME_IMPLICIT {
-        conveyor_step_implicit(dt);
-    } else {
-        conveyor_step_symplectic_euler(dt);
+    switch p.drive {
+        case DRIVE_PRESCRIBED: {
+            conveyor_step_prescribed(dt);
+        }
+        case DRIVE_MOTOR, DRIVE_KINEMATIC: {
+            switch run.scheme {
+                case SCHEME_IMPLICIT: {
+                    conveyor_step_implicit(dt);
+                }
+                case SCHEME_EXPLICIT: {
+                    conveyor_step_symplectic_euler(dt);
+                }
+                default: {
+                    q[X] = unknown_code();
+                }
+            }
+        }
+        default: {
+            q[X] = unknown_code();
+        }
     }
     wrap_angle();
 }
@@ -1011,12 +1085,12 @@ fn load_state(idx: u32) {
         v[e] = state[(6u + e) * n + idx];
     }
     for (var i = 0u; i < LAYERS_TOTAL; i++) {
-        eta[i] = state[(12u + i) * n + idx];
-        eta_dot[i] = state[(12u + LAYERS_TOTAL + i) * n + idx];
-        xi_dot[i] = state[(12u + 2u * LAYERS_TOTAL + i) * n + idx];
+        eta[i] = state[(STATE_FEED_OFFSET + i) * n + idx];
+        eta_dot[i] = state[(STATE_FEED_OFFSET + LAYERS_TOTAL + i) * n + idx];
+        xi_dot[i] = state[(STATE_FEED_OFFSET + 2u * LAYERS_TOTAL + i) * n + idx];
     }
     for (var r = 0u; r < 3u; r++) {
-        reaction[r] = state[(12u + 3u * LAYERS_TOTAL + r) * n + idx];
+        reaction[r] = state[(STATE_FEED_OFFSET + 3u * LAYERS_TOTAL + r) * n + idx];
     }
 }
 
@@ -1027,12 +1101,12 @@ fn store_state(idx: u32) {
         state[(6u + e) * n + idx] = v[e];
     }
     for (var i = 0u; i < LAYERS_TOTAL; i++) {
-        state[(12u + i) * n + idx] = eta[i];
-        state[(12u + LAYERS_TOTAL + i) * n + idx] = eta_dot[i];
-        state[(12u + 2u * LAYERS_TOTAL + i) * n + idx] = xi_dot[i];
+        state[(STATE_FEED_OFFSET + i) * n + idx] = eta[i];
+        state[(STATE_FEED_OFFSET + LAYERS_TOTAL + i) * n + idx] = eta_dot[i];
+        state[(STATE_FEED_OFFSET + 2u * LAYERS_TOTAL + i) * n + idx] = xi_dot[i];
     }
     for (var r = 0u; r < 3u; r++) {
-        state[(12u + 3u * LAYERS_TOTAL + r) * n + idx] = reaction[r];
+        state[(STATE_FEED_OFFSET + 3u * LAYERS_TOTAL + r) * n + idx] = reaction[r];
     }
 }
 
@@ -1047,7 +1121,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     st = stats[idx];
     let collect = (run.flags & FLAG_STATS) != 0u;
     // Diverged, or (with statistics) the averaging window is full: nothing left to do.
-    if st.status != 0u || (collect && st.count >= run.window_steps) {
+    if st.status != STATUS_OK || (collect && st.count >= run.window_steps) {
         return;
     }
     p = params[idx];
@@ -1060,6 +1134,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     for (; s < run.step_count; s++) {
         let step = run.first_step + s + 1u;
         conveyor_step(dt);
+        if st.status != STATUS_OK {
+            // An unknown code: nothing this instance computes is a result.
+            break;
+        }
         // Averaging starts after settle_end steps: the cap, or the end of the first steady
         // window (cpu.rs run_instance).
         var settle_end = run.n_settle;
@@ -1090,8 +1168,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             break;
         }
     }
-    note_loop_cut(s < run.step_count && st.status == 0u && !finished);
-    if st.status == 0u && !finished && !(collect && st.count >= run.window_steps) {
+    note_loop_cut(s < run.step_count && st.status == STATUS_OK && !finished);
+    if st.status == STATUS_OK && !finished && !(collect && st.count >= run.window_steps) {
         atomicAdd(&unfinished, 1u);
     }
     store_state(idx);

@@ -3,11 +3,9 @@
 pub mod agreement;
 pub mod cpu;
 pub mod gpu;
-pub mod gpu_layout;
 pub mod protocol;
 pub mod stats;
 pub mod status;
-pub mod wgsl_unroll;
 
 pub use cpu::{run_instance, run_replicas, RunSpec, Timing};
 pub use stats::{Stats, StatsAccumulator};

@@ -10,35 +10,8 @@
 //! size with `offset_of!`/`size_of` here.
 
 use crate::engine::stats::{StatsAccumulator, N_BATCHES};
-use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme};
-
-/// Status word of an instance: still running / finished normally.
-pub const STATUS_OK: u32 = 0;
-/// Status word of an instance that left the physical range (see `has_diverged` in the kernel).
-pub const STATUS_DIVERGED: u32 = 1;
-/// Status word of an instance whose run reached code the host said it would not (the settle
-/// pipeline at an averaging step): its result is refused, never used.
-pub const STATUS_POISONED: u32 = 2;
-
-/// `GpuRun::flags`: accumulate statistics after the settling steps.
-pub const FLAG_STATS: u32 = 1;
-/// `GpuRun::flags`: check for divergence every 256 steps and at the last step.
-pub const FLAG_CHECK: u32 = 2;
-
-/// `GpuRun::scheme`: Scheme::Implicit (the kernel's `conveyor_step_implicit`).
-pub const SCHEME_IMPLICIT: u32 = 0;
-/// `GpuRun::scheme`: Scheme::Explicit (the kernel's `conveyor_step_symplectic_euler`).
-pub const SCHEME_EXPLICIT: u32 = 1;
-
-/// The kernel's code for a scheme; None for the schemes the kernel does not implement
-/// (ImplicitCoupled and Rk4 exist to validate the CPU's choice only).
-pub fn scheme_code(scheme: Scheme) -> Option<u32> {
-    match scheme {
-        Scheme::Implicit => Some(SCHEME_IMPLICIT),
-        Scheme::Explicit => Some(SCHEME_EXPLICIT),
-        Scheme::ImplicitCoupled | Scheme::Rk4 => None,
-    }
-}
+use super::abi::{contact_law_code, drive_code};
+use crate::model::{Conveyor, Params};
 
 /// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ̇
 /// of every layer, then the feed's last reaction on (x, y, α): the order of the CPU
@@ -139,9 +112,9 @@ macro_rules! define_layouts {
                     vib_xc: Real,
                     vib_ys: Real,
                     vib_yc: Real,
-                    /// 0 = paper (8), 1 = spring-dashpot.
+                    /// abi::contact_law_code (CONTACT_*).
                     contact_law: u32,
-                    /// 0 = motor (Kloss), 1 = kinematic, 2 = prescribed trough vibration.
+                    /// abi::drive_code (DRIVE_*).
                     drive: u32,
                     /// 1 when the layer mass is > 0 (`Conveyor::has_feed`).
                     has_feed: u32,
@@ -291,15 +264,8 @@ macro_rules! define_layouts {
                         vib_xc: r(c.vibration.coefficients[1]),
                         vib_ys: r(c.vibration.coefficients[2]),
                         vib_yc: r(c.vibration.coefficients[3]),
-                        contact_law: match f.law {
-                            ContactLaw::Paper => 0,
-                            ContactLaw::SpringDashpot => 1,
-                        },
-                        drive: match c.drive {
-                            DriveKind::Motor => 0,
-                            DriveKind::Kinematic => 1,
-                            DriveKind::Prescribed => 2,
-                        },
+                        contact_law: contact_law_code(f.law),
+                        drive: drive_code(c.drive),
                         has_feed: u32::from(c.has_feed()),
                         pad0: 0,
                     }

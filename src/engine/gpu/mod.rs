@@ -1,0 +1,321 @@
+//! The GPU engine: runs many instances of the conveyor through the measuring protocol at once,
+//! one instance per shader invocation (`shaders/conveyor.wgsl`), with wgpu on Vulkan.
+//!
+//! The kernel mirrors the CPU reference step for step (same model, scheme, initial state,
+//! divergence test and statistics); the statistics it accumulates are converted back into the
+//! CPU's [`StatsAccumulator`](crate::engine::StatsAccumulator) and finished by the same Rust
+//! code. This module owns the public surface (the engine, its instances, precisions and errors,
+//! the protocol runs); the parts live beside it:
+//!
+//! | module | owns |
+//! |---|---|
+//! | [`abi`] | every code and constant shared with the kernel, and the header that emits them |
+//! | [`layout`] | the `#[repr(C)]` mirrors of the WGSL structs, the state's word order |
+//! | `device` | adapter choice, device and layouts, error capture |
+//! | `shader` | the generated source, pipelines |
+//! | [`unroll`] | the unrolling of counted loops for hardware adapters |
+//! | `dispatch` | buffers, the dispatch loop and its sizing rules |
+//! | `readback` | reading results back, refusing void ones, finishing the statistics |
+//! | `variant` | the two precisions as one generic engine |
+//!
+//! Design, dispatch sizing and the measured agreement with the CPU are in docs/GPU.md.
+
+pub mod abi;
+mod device;
+mod dispatch;
+pub mod layout;
+mod readback;
+mod shader;
+pub mod unroll;
+mod variant;
+
+pub use abi::WORKGROUP_SIZE;
+pub use device::{AdapterChoice, AdapterInfo};
+pub use dispatch::{
+    software_implicit_steps, DEFAULT_TARGET_DISPATCH, SOFTWARE_MAX_STEPS_PER_DISPATCH,
+};
+pub use shader::{shader_source, shader_source_form, shader_source_with, KernelForm};
+
+use abi::{scheme_code, FLAG_CHECK, FLAG_STATS};
+use crate::engine::protocol::Timing;
+use crate::engine::stats::{Stats, SteadyTolerance};
+use crate::linear::warm_start::Start;
+use crate::model::{Params, Scheme, State};
+use readback::finish_all;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use variant::{Double, Single};
+
+/// Floating-point precision of the kernel.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    F32,
+    F64,
+}
+
+impl Precision {
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::F64 => "f64",
+        }
+    }
+}
+
+/// One instance of a batch: its parameters and operating point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GpuInstance {
+    pub params: Params,
+    pub omega_ss: f64,
+    pub phi0: f64,
+}
+
+/// What can go wrong on the GPU path; every message is one line.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+    #[error("f64 not supported: {0}")]
+    NoF64(String),
+    #[error("GPU device error: {0}")]
+    Device(String),
+    #[error("instances do not fit one batch: {0}")]
+    Mismatch(String),
+    #[error("invalid GPU run: {0}")]
+    Invalid(String),
+}
+
+/// The kernel's code for `scheme`, or the error that names the schemes it runs.
+fn gpu_scheme(scheme: Scheme) -> Result<u32, GpuError> {
+    scheme_code(scheme).ok_or_else(|| {
+        GpuError::Invalid(format!(
+            "scheme `{}` runs on the CPU only; the GPU kernel runs `implicit` and `explicit`",
+            scheme.name()
+        ))
+    })
+}
+
+/// What the implicit scheme's column solves took over a run of one instance (the counters of
+/// feed.rs `ColumnWork`; zero for the explicit scheme).
+pub use crate::model::column_solve::SolveCounts as SolverCounts;
+
+/// The protocol of one run as the kernel sees it.
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    dt: f64,
+    n_settle: u32,
+    n_total: u32,
+    window: u32,
+    /// Steps of one steady-state detection window (0: settle for n_settle).
+    settle_window: u32,
+    flags: u32,
+    scheme: u32,
+    /// Tolerances of the steady-state detection.
+    steady: SteadyTolerance,
+    /// The initial state (cpu.rs run_instance starts from the same one).
+    start: Start,
+    read_state: bool,
+}
+
+/// Codes the engine writes over the ones it derives (tests of the kernel's `default:` arms:
+/// what a variant added on the Rust side only would meet).
+#[doc(hidden)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CodeOverride {
+    pub contact_law: Option<u32>,
+    pub drive: Option<u32>,
+    pub scheme: Option<u32>,
+}
+
+/// A wgpu device with the kernel's pipelines, cached per (precision, columns, layers, form).
+pub struct GpuEngine {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    f64_supported: bool,
+    bind_group_layout: wgpu::BindGroupLayout,
+    pipeline_layout: wgpu::PipelineLayout,
+    pipelines: Mutex<HashMap<(Precision, u32, u32, KernelForm), Arc<wgpu::ComputePipeline>>>,
+    uncaptured: Arc<Mutex<Vec<String>>>,
+    lost: Arc<Mutex<Option<String>>>,
+    /// Set by tests; None: no cap on hardware, SOFTWARE_MAX_STEPS_PER_DISPATCH on software.
+    max_steps_per_dispatch: Option<u32>,
+    target_dispatch: Duration,
+    chunk_limit: usize,
+    grid_limit: u32,
+    software_cap: bool,
+    /// Kernels with the counted loops unrolled (default: on hardware adapters).
+    unrolled: bool,
+    /// Codes written over the ones the instances' parameters give (tests only).
+    code_override: CodeOverride,
+}
+
+impl std::fmt::Debug for GpuEngine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuEngine")
+            .field("adapter", &self.adapter_name())
+            .field("f64", &self.f64_supported)
+            .finish()
+    }
+}
+
+impl GpuEngine {
+    /// Run with these codes instead of the derived ones (tests only).
+    #[doc(hidden)]
+    pub fn set_code_override_for_tests(&mut self, codes: CodeOverride) {
+        self.code_override = codes;
+    }
+
+    /// The kernel's code for `scheme` (or the override).
+    fn kernel_scheme(&self, scheme: Scheme) -> Result<u32, GpuError> {
+        let code = gpu_scheme(scheme)?;
+        Ok(self.code_override.scheme.unwrap_or(code))
+    }
+
+    /// Run every instance through the full protocol (MODEL.md §6, as in `engine::cpu`) with
+    /// `timing.scheme` (`implicit` or `explicit`; the others are refused with
+    /// [`GpuError::Invalid`]); `progress(steps_done_so_far_per_instance, total_steps)` is called
+    /// after each dispatch. Returns one [`Stats`] per instance, in order ([`Stats::diverged`]
+    /// for diverged ones).
+    pub fn run_protocol(
+        &self,
+        instances: &[GpuInstance],
+        timing: &Timing,
+        precision: Precision,
+        progress: &mut dyn FnMut(u64, u64),
+    ) -> Result<Vec<Stats>, GpuError> {
+        Ok(self
+            .run_protocol_counted(instances, timing, precision, progress)?
+            .into_iter()
+            .map(|(s, _)| s)
+            .collect())
+    }
+
+    /// [`GpuEngine::run_protocol`] with each instance's column-solve counters (up to the step
+    /// where a diverged instance stopped).
+    pub fn run_protocol_counted(
+        &self,
+        instances: &[GpuInstance],
+        timing: &Timing,
+        precision: Precision,
+        progress: &mut dyn FnMut(u64, u64),
+    ) -> Result<Vec<(Stats, SolverCounts)>, GpuError> {
+        if instances.is_empty() {
+            return Ok(Vec::new());
+        }
+        check_dt(timing.dt)?;
+        let scheme = self.kernel_scheme(timing.scheme)?;
+        let window = timing.average_steps();
+        if window == 0 {
+            return Err(GpuError::Invalid(format!(
+                "the averaging window holds no step (t_average = {} s, dt = {} s)",
+                timing.t_average, timing.dt
+            )));
+        }
+        let n_total = timing.total_steps();
+        let settle_window = timing.settle_window_steps();
+        if n_total > (u32::MAX / 2) as u64 || window > (u32::MAX / 16) as u64 {
+            return Err(GpuError::Invalid(format!(
+                "{n_total} steps are more than the kernel's 32-bit step counters allow"
+            )));
+        }
+        let plan = Plan {
+            dt: timing.dt,
+            n_settle: timing.settle_steps() as u32,
+            n_total: n_total as u32,
+            window: window as u32,
+            settle_window: settle_window as u32,
+            steady: SteadyTolerance::default(),
+            flags: FLAG_STATS | FLAG_CHECK,
+            scheme,
+            start: timing.start,
+            read_state: false,
+        };
+        let stats = match precision {
+            Precision::F32 => finish_all::<Single>(
+                instances,
+                &plan,
+                self.execute::<Single>(instances, &plan, progress)?,
+            ),
+            Precision::F64 => finish_all::<Double>(
+                instances,
+                &plan,
+                self.execute::<Double>(instances, &plan, progress)?,
+            ),
+        };
+        Ok(stats)
+    }
+
+    /// For tests: integrate `steps` steps of `scheme` from the initial state (no statistics, no
+    /// divergence check) and return each instance's final state, converted to f64.
+    pub fn run_steps(
+        &self,
+        instances: &[GpuInstance],
+        dt: f64,
+        steps: u32,
+        scheme: Scheme,
+        precision: Precision,
+    ) -> Result<Vec<State>, GpuError> {
+        if instances.is_empty() {
+            return Ok(Vec::new());
+        }
+        check_dt(dt)?;
+        let scheme = self.kernel_scheme(scheme)?;
+        let plan = Plan {
+            dt,
+            n_settle: steps,
+            n_total: steps,
+            window: 1,
+            settle_window: 0,
+            steady: SteadyTolerance::default(),
+            flags: 0,
+            scheme,
+            start: Start::Rest,
+            read_state: true,
+        };
+        let mut none = |_: u64, _: u64| {};
+        let state = match precision {
+            Precision::F32 => self.execute::<Single>(instances, &plan, &mut none)?.state,
+            Precision::F64 => self.execute::<Double>(instances, &plan, &mut none)?.state,
+        };
+        Ok(state.unwrap_or_default())
+    }
+
+}
+
+fn check_dt(dt: f64) -> Result<(), GpuError> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(GpuError::Invalid(format!(
+            "the time step must be a finite number > 0 s, got {dt}"
+        )));
+    }
+    Ok(())
+}
+
+/// Columns × layers shared by every instance of a batch; parameters validated.
+pub(super) fn batch_shape(instances: &[GpuInstance]) -> Result<(u32, u32), GpuError> {
+    let first = &instances[0].params.feed;
+    for (i, inst) in instances.iter().enumerate() {
+        inst.params
+            .validate()
+            .map_err(|e| GpuError::Invalid(format!("instance {i}: {e}")))?;
+        let f = &inst.params.feed;
+        if (f.columns, f.layers) != (first.columns, first.layers) {
+            return Err(GpuError::Mismatch(format!(
+                "instance {i} has {}x{} feed layers but instance 0 has {}x{}; a batch shares columns x layers",
+                f.columns, f.layers, first.columns, first.layers
+            )));
+        }
+        if !(inst.omega_ss.is_finite() && inst.phi0.is_finite()) {
+            return Err(GpuError::Invalid(format!(
+                "instance {i}: omega_ss and phi0 must be finite"
+            )));
+        }
+    }
+    Ok((first.columns, first.layers))
+}
