@@ -459,6 +459,16 @@ fn thomas_on_free_set() {
 /// column_solve::solve of the private QP (qp_*) into qp_x; qp_set holds the initial guess and
 /// returns the final one. Returns (active-set passes, 1 if projected Gauss–Seidel finished it).
 fn column_solve() -> vec2<u32> {
+    // Every unknown fixed (a column in flight, or friction without normal force): no solve and
+    // no pass counted, as on the CPU (the solve would return the bounds too).
+    var all_fixed = true;
+    for (var j = 0u; j < N_LAYERS; j++) {
+        all_fixed = all_fixed && qp_lo[j] == qp_hi[j];
+    }
+    if all_fixed {
+        qp_x = qp_lo;
+        return vec2<u32>(0u, 0u);
+    }
     var passes = 0u;
     let scale = column_solve_scale();
     // Relative tolerances: the KKT signs are decided beyond round-off of the solve.
@@ -610,6 +620,8 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
         }
         default: {
             lo_factor = unknown_code();
+            // Through the reaction as well: a NaN bound need not survive the solve's min/max.
+            r[0] = lo_factor;
         }
     }
     var kappa: real = 0.0;
