@@ -19,6 +19,9 @@ pub enum ContactLaw {
 }
 
 impl ContactLaw {
+    /// Every law (what tests that must cover each one iterate).
+    pub const ALL: [ContactLaw; 2] = [ContactLaw::Paper, ContactLaw::SpringDashpot];
+
     pub fn name(self) -> &'static str {
         match self {
             ContactLaw::Paper => "paper",
@@ -42,6 +45,9 @@ pub enum DriveKind {
 }
 
 impl DriveKind {
+    /// Every drive (what tests that must cover each one iterate).
+    pub const ALL: [DriveKind; 3] = [DriveKind::Motor, DriveKind::Kinematic, DriveKind::Prescribed];
+
     pub fn name(self) -> &'static str {
         match self {
             DriveKind::Motor => "motor",

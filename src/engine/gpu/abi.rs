@@ -142,14 +142,13 @@ mod tests {
 
     #[test]
     fn codes_of_one_kind_are_distinct() {
-        let laws = [ContactLaw::Paper, ContactLaw::SpringDashpot].map(contact_law_code);
-        assert_ne!(laws[0], laws[1]);
-        let drives = [DriveKind::Motor, DriveKind::Kinematic, DriveKind::Prescribed].map(drive_code);
-        assert!(drives[0] != drives[1] && drives[1] != drives[2] && drives[0] != drives[2]);
-        let statuses = [STATUS_OK, STATUS_DIVERGED, STATUS_POISONED, STATUS_UNKNOWN_CODE];
-        for (i, a) in statuses.iter().enumerate() {
-            assert!(statuses[i + 1..].iter().all(|b| a != b));
+        fn distinct(codes: &[u32]) -> bool {
+            codes.iter().enumerate().all(|(i, a)| codes[i + 1..].iter().all(|b| a != b))
         }
+        assert!(distinct(&ContactLaw::ALL.map(contact_law_code)));
+        assert!(distinct(&DriveKind::ALL.map(drive_code)));
+        assert!(distinct(&[SCHEME_IMPLICIT, SCHEME_EXPLICIT]));
+        assert!(distinct(&[STATUS_OK, STATUS_DIVERGED, STATUS_POISONED, STATUS_UNKNOWN_CODE]));
         assert_eq!(FLAG_STATS & FLAG_CHECK, 0, "flags are bits");
     }
 

@@ -247,6 +247,7 @@ impl GpuEngine {
             bind_group_layout,
             pipeline_layout,
             pipelines: Mutex::new(HashMap::new()),
+            probe_pipelines: Mutex::new(HashMap::new()),
             uncaptured,
             lost,
             max_steps_per_dispatch: None,

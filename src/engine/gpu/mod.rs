@@ -17,6 +17,7 @@
 //! | `dispatch` | buffers, the dispatch loop and its sizing rules |
 //! | `readback` | reading results back, refusing void ones, finishing the statistics |
 //! | `variant` | the two precisions as one generic engine |
+//! | [`probe`] | one entry point per physics function, for the per-function twin tests |
 //!
 //! Design, dispatch sizing and the measured agreement with the CPU are in docs/GPU.md.
 
@@ -24,6 +25,7 @@ pub mod abi;
 mod device;
 mod dispatch;
 pub mod layout;
+pub mod probe;
 mod readback;
 mod shader;
 pub mod unroll;
@@ -141,6 +143,8 @@ pub struct GpuEngine {
     bind_group_layout: wgpu::BindGroupLayout,
     pipeline_layout: wgpu::PipelineLayout,
     pipelines: Mutex<HashMap<(Precision, u32, u32, KernelForm), Arc<wgpu::ComputePipeline>>>,
+    /// The probes' pipelines per (precision, columns, layers, unrolled, probe).
+    probe_pipelines: Mutex<HashMap<(Precision, u32, u32, bool, probe::Probe), Arc<wgpu::ComputePipeline>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
     lost: Arc<Mutex<Option<String>>>,
     /// Set by tests; None: no cap on hardware, SOFTWARE_MAX_STEPS_PER_DISPATCH on software.

@@ -1,0 +1,661 @@
+//! Per-function twin tests: every physics function of the kernel, run alone through its probe
+//! entry point (`shaders/probe.wgsl`, `engine::gpu::probe`), against its Rust twin on seeded
+//! random inputs, for every contact law and drive, both schemes where the function has them,
+//! and both precisions.
+//!
+//! The machine is asymmetric on purpose (h ≠ 0, H ≠ 0, l1 ≠ l2, β1 = 38°, β2 = 128°): on the
+//! default machine (h = H = 0, l1 = l2, cos β1 = sin β1) a swapped cosine or a dropped lever arm
+//! gives the same numbers, which is why the end-to-end tests in tests/gpu.rs passed such bugs
+//! (docs/VALIDATION.md, "Probe twin tests catch…").
+//!
+//! Bounds: f64 agrees to 1e-12 of each output component's range over the cases (the twins do
+//! the same operations in the same order; what is left is sin/cos and contraction round-off).
+//! f32 runs on the inputs rounded to f32 and agrees to F32_BOUND (5e-4) of that range: a
+//! penetration of ~1e-6 m is the difference of positions of ~1e-3 m, which f32 holds to
+//! ~1e-10 m, so contact forces carry ~1e-4 (measured: 1.4e-4 for the paper law's 1.5e-6 m
+//! penetrations); the column solves and steps to F32_SOLVE_BOUND (2e-3).
+//!
+//! Without an adapter every test prints "skipping: <reason>" and passes, unless
+//! VIBROMAP_REQUIRE_GPU=1, where it fails; under VIBROMAP_REQUIRE_GPU=1 an adapter without
+//! SHADER_F64 fails too, unless VIBROMAP_REQUIRE_GPU_F64=0 says f64 may be missing.
+
+use std::sync::OnceLock;
+use vibromap::engine::gpu::abi::{STATUS_OK, STATUS_UNKNOWN_CODE};
+use vibromap::engine::gpu::probe::{Probe, ProbeCase, ProbeResult};
+use vibromap::engine::gpu::{CodeOverride, GpuEngine, GpuError, GpuInstance, Precision};
+use vibromap::engine::Timing;
+use vibromap::linear::warm_start::Start;
+use vibromap::model::body::{BodyConsts, BodyState, Drive};
+use vibromap::model::column_solve::SolveCounts;
+use vibromap::model::eliminators::EliminatorConsts;
+use vibromap::model::feed::{ColumnWork, FeedConsts, FeedState, TroughSurface};
+use vibromap::model::motor::MotorConsts;
+use vibromap::model::vibration::Vibration;
+use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
+
+const F64_BOUND: f64 = 1e-12;
+const F32_BOUND: f64 = 5e-4;
+const F32_SOLVE_BOUND: f64 = 2e-3;
+/// Cases per (law, drive) combination.
+const CASES: usize = 48;
+const COLUMNS: u32 = 3;
+const LAYERS: u32 = 3;
+const LT: usize = (COLUMNS * LAYERS) as usize;
+const DT: f64 = 3.2e-5;
+
+fn env(key: &str) -> Option<String> {
+    std::env::var(key).ok()
+}
+
+fn new_engine() -> Option<GpuEngine> {
+    match GpuEngine::new() {
+        Ok(e) => {
+            eprintln!("GPU adapter: {} (f64: {})", e.adapter_name(), e.supports_f64());
+            Some(e)
+        }
+        Err(err) => {
+            if env("VIBROMAP_REQUIRE_GPU").as_deref() == Some("1") {
+                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {err}");
+            }
+            eprintln!("skipping: {err}");
+            None
+        }
+    }
+}
+
+fn engine() -> Option<&'static GpuEngine> {
+    static ENGINE: OnceLock<Option<GpuEngine>> = OnceLock::new();
+    ENGINE.get_or_init(new_engine).as_ref()
+}
+
+/// The precisions this adapter runs; a missing f64 fails where the environment requires it.
+fn precisions(e: &GpuEngine) -> Vec<Precision> {
+    if e.supports_f64() {
+        return vec![Precision::F32, Precision::F64];
+    }
+    let required = match env("VIBROMAP_REQUIRE_GPU_F64").as_deref() {
+        Some("1") => true,
+        Some("0") => false,
+        _ => env("VIBROMAP_REQUIRE_GPU").as_deref() == Some("1"),
+    };
+    if required {
+        panic!("{} lacks SHADER_F64 and f64 is required (VIBROMAP_REQUIRE_GPU=1; VIBROMAP_REQUIRE_GPU_F64=0 allows this)", e.adapter_name());
+    }
+    eprintln!("f64 skipped: {} has no SHADER_F64", e.adapter_name());
+    vec![Precision::F32]
+}
+
+/// SplitMix64: seeded, so every failure can be rerun exactly.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [a, b).
+    fn range(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * ((self.next() >> 11) as f64 / (1u64 << 53) as f64)
+    }
+    fn signed(&mut self, s: f64) -> f64 {
+        self.range(-s, s)
+    }
+}
+
+/// Every asymmetric term switched on: trough height h, hitch height H, l1 ≠ l2, β1/β2 off
+/// 45°/135°, a Hertzian exponent for the spring–dashpot law, an elliptic prescribed orbit.
+fn machine(law: ContactLaw, drive: DriveKind) -> Params {
+    let mut p = Params::default();
+    p.body.trough_height = 0.08;
+    p.body.hitch_height = -0.05;
+    p.body.support_left = 0.45;
+    p.body.support_right = 0.6;
+    p.eliminators.beta1_deg = 38.0;
+    p.eliminators.beta2_deg = 128.0;
+    p.feed.columns = COLUMNS;
+    p.feed.layers = LAYERS;
+    p.feed.mass = 15.0;
+    p.feed.contact = law;
+    if law == ContactLaw::SpringDashpot {
+        p.feed.exponent = 1.5;
+        p.feed.stiffness = 1e10;
+    }
+    p.motor.drive = drive;
+    p.vibration.amplitude = 2.5e-3;
+    p.vibration.angle_deg = 25.0;
+    p.vibration.amplitude_normal = 0.8e-3;
+    p.vibration.phase_deg = 70.0;
+    p.validate().expect("the asymmetric machine is valid");
+    p
+}
+
+/// A random state of the right scale: body displacements of millimetres, φ away from the wrap,
+/// layers stacked with penetrations of a few static penetrations, about a third separated.
+fn random_state(rng: &mut Rng, p: &Params, omega: f64) -> State {
+    let feed = FeedConsts::new(p);
+    let load = p.feed.layers as f64 * feed.layer_mass * p.gravity;
+    let delta = 3.0 * (load / feed.stiffness).powf(1.0 / feed.exponent);
+    let mut body = BodyState::default();
+    for (i, s) in [2e-3, 2e-3, 5e-3, 0.0, 3e-3, 3e-3].into_iter().enumerate() {
+        body.q[i] = rng.signed(s);
+        body.v[i] = rng.signed(s * 150.0);
+    }
+    body.q[3] = rng.range(0.5, 5.5);
+    body.v[3] = omega + rng.signed(5.0);
+    let mut f = FeedState::at_rest(LT);
+    let n = p.feed.layers as usize;
+    for k in 0..p.feed.columns as usize {
+        let mut below = body.q[1] + p.column_arm(k) * body.q[2];
+        for j in 0..n {
+            let i = k * n + j;
+            f.eta[i] = below - delta * rng.range(-0.5, 1.0);
+            f.eta_dot[i] = rng.signed(0.2);
+            f.xi_dot[i] = rng.signed(0.3);
+            below = f.eta[i];
+        }
+    }
+    for r in 0..3 {
+        f.reaction[r] = rng.signed(300.0);
+    }
+    State { body, feed: f }
+}
+
+fn to_f32(x: f64) -> f64 {
+    x as f32 as f64
+}
+
+/// The state as the f32 kernel sees it (rounded to f32), so that the twin computes on the same
+/// inputs.
+fn rounded(s: &State) -> State {
+    let mut s = s.clone();
+    s.body.q.iter_mut().chain(s.body.v.iter_mut()).for_each(|x| *x = to_f32(*x));
+    for v in [&mut s.feed.eta, &mut s.feed.eta_dot, &mut s.feed.xi_dot] {
+        v.iter_mut().for_each(|x| *x = to_f32(*x));
+    }
+    s.feed.reaction.iter_mut().for_each(|x| *x = to_f32(*x));
+    s
+}
+
+/// One case and its twin's results.
+struct Case {
+    case: ProbeCase,
+    want: Vec<f64>,
+}
+
+/// Builds a case: the random state, `args` drawn from the rng, both rounded for f32; `twin`
+/// computes the expected results from the (rounded) state and arguments.
+fn case(
+    rng: &mut Rng,
+    precision: Precision,
+    law: ContactLaw,
+    drive: DriveKind,
+    args: impl FnOnce(&mut Rng, &State, f64) -> Vec<f64>,
+    twin: impl FnOnce(&Params, &State, &[f64], f64) -> Vec<f64>,
+) -> Case {
+    let params = machine(law, drive);
+    let omega = rng.range(128.0, 142.0);
+    let mut state = random_state(rng, &params, omega);
+    let mut a = args(rng, &state, omega);
+    let mut omega = omega;
+    if precision == Precision::F32 {
+        state = rounded(&state);
+        a.iter_mut().for_each(|x| *x = to_f32(*x));
+        omega = to_f32(omega);
+    }
+    let want = twin(&params, &state, &a, omega);
+    Case {
+        case: ProbeCase {
+            instance: GpuInstance {
+                params,
+                omega_ss: omega,
+                phi0: 0.0,
+            },
+            state,
+            args: a,
+        },
+        want,
+    }
+}
+
+/// The kernel's state words of a CPU state (`layout::kernel_state`: ξ left out).
+fn kernel_words(s: &State) -> Vec<f64> {
+    vibromap::engine::gpu::layout::kernel_state(s)
+}
+
+/// Largest error of `got` against `want` over every case, per output component relative to
+/// that component's largest magnitude over the cases (exactly zero components must be zero).
+fn worst(got: &[ProbeResult], want: &[Vec<f64>]) -> (f64, String) {
+    let width = want[0].len();
+    let mut scale = vec![0.0f64; width];
+    for w in want {
+        for (s, x) in scale.iter_mut().zip(w) {
+            *s = s.max(x.abs());
+        }
+    }
+    let mut worst = (0.0, String::new());
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        for k in 0..width {
+            let err = (g.values[k] - w[k]).abs();
+            let err = if scale[k] > 0.0 { err / scale[k] } else { err };
+            // NaN counts as infinitely wrong.
+            if !(err <= worst.0) {
+                worst = (
+                    if err.is_nan() { f64::INFINITY } else { err },
+                    format!("case {i}, output {k}: GPU {:e}, CPU {:e} (range {:e})", g.values[k], w[k], scale[k]),
+                );
+            }
+        }
+    }
+    worst
+}
+
+/// Runs `probe` on CASES cases for every contact law × drive (`drives`) and `scheme`, both
+/// precisions, and checks every result against its twin within the precision's bound.
+#[allow(clippy::too_many_arguments)]
+fn check(
+    probe: Probe,
+    drives: &[DriveKind],
+    schemes: &[Scheme],
+    seed: u64,
+    f32_bound: f64,
+    args: impl Fn(&mut Rng, &State, f64) -> Vec<f64>,
+    twin: impl Fn(&Params, &State, &[f64], f64, Scheme) -> Vec<f64>,
+) {
+    let Some(e) = engine() else { return };
+    let mut failures = Vec::new();
+    for precision in precisions(e) {
+        let bound = match precision {
+            Precision::F32 => f32_bound,
+            Precision::F64 => F64_BOUND,
+        };
+        for &scheme in schemes {
+            for law in ContactLaw::ALL {
+                for &drive in drives {
+                    let mut rng = Rng(seed);
+                    let cases: Vec<Case> = (0..CASES)
+                        .map(|_| {
+                            case(&mut rng, precision, law, drive, &args, |p, s, a, w| {
+                                twin(p, s, a, w, scheme)
+                            })
+                        })
+                        .collect();
+                    let probe_cases: Vec<ProbeCase> = cases.iter().map(|c| c.case.clone()).collect();
+                    let got = e
+                        .run_probe(probe, precision, scheme, &probe_cases)
+                        .unwrap_or_else(|err| panic!("{}: {err}", probe.entry()));
+                    assert!(got.iter().all(|g| g.status == STATUS_OK), "{}: status", probe.entry());
+                    let want: Vec<Vec<f64>> = cases.into_iter().map(|c| c.want).collect();
+                    let (err, at) = worst(&got, &want);
+                    let tag = format!(
+                        "{} {} {} {} {}",
+                        probe.entry(),
+                        precision.name(),
+                        law.name(),
+                        drive.name(),
+                        scheme.name()
+                    );
+                    eprintln!("{tag}: worst relative error {err:.2e}");
+                    if !(err <= bound) {
+                        failures.push(format!("{tag}: {err:.3e} > {bound:e} at {at}"));
+                    }
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "GPU and CPU twins differ:\n{}", failures.join("\n"));
+}
+
+const ALL_DRIVES: [DriveKind; 3] = DriveKind::ALL;
+const ONE_SCHEME: [Scheme; 1] = [Scheme::Implicit];
+
+fn none(_: &mut Rng, _: &State, _: f64) -> Vec<f64> {
+    Vec::new()
+}
+
+#[test]
+fn feed_normal_force_equals_its_twin() {
+    check(
+        Probe::FeedNormalForce,
+        &ALL_DRIVES,
+        &ONE_SCHEME,
+        11,
+        F32_BOUND,
+        |rng, _, _| {
+            // δ̇ = 0 exactly in some cases: the paper law's middle branch.
+            let rate = if rng.range(0.0, 1.0) < 0.2 { 0.0 } else { rng.signed(0.5) };
+            vec![rng.range(1e-7, 2e-5), rate]
+        },
+        |p, _, a, _, _| vec![FeedConsts::new(p).normal_force(a[0], a[1])],
+    );
+}
+
+#[test]
+fn feed_elastic_force_equals_its_twin() {
+    check(
+        Probe::FeedElasticForce,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        12,
+        F32_BOUND,
+        |rng, _, _| vec![rng.range(1e-7, 2e-5)],
+        |p, _, a, _, _| vec![FeedConsts::new(p).elastic_force(a[0])],
+    );
+}
+
+#[test]
+fn feed_friction_force_equals_its_twin() {
+    check(
+        Probe::FeedFrictionForce,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        13,
+        F32_BOUND,
+        |rng, _, _| {
+            let slip = if rng.range(0.0, 1.0) < 0.2 { 0.0 } else { rng.signed(0.3) };
+            vec![rng.range(0.0, 500.0), slip]
+        },
+        |p, _, a, _, _| vec![FeedConsts::new(p).friction_force(a[0], a[1])],
+    );
+}
+
+fn surface_args(rng: &mut Rng, s: &State, _: f64) -> Vec<f64> {
+    let b = &s.body;
+    // The trough's start-of-step position, an end-of-step velocity near the current one.
+    vec![
+        b.q[1],
+        b.v[1] + rng.signed(0.01),
+        b.q[2],
+        b.v[2] + rng.signed(0.01),
+        b.v[0] + rng.signed(0.01),
+    ]
+}
+
+fn surface(a: &[f64]) -> TroughSurface {
+    TroughSurface {
+        y: a[0],
+        vy: a[1],
+        alpha: a[2],
+        valpha: a[3],
+        vx: a[4],
+    }
+}
+
+#[test]
+fn feed_forces_equal_their_twin() {
+    check(
+        Probe::FeedForces,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        14,
+        F32_BOUND,
+        surface_args,
+        |p, s, a, _, _| {
+            let (mut eta_acc, mut xi_acc) = (vec![0.0; LT], vec![0.0; LT]);
+            let r = FeedConsts::new(p).forces(&s.feed, surface(a), &mut eta_acc, &mut xi_acc);
+            [r.to_vec(), eta_acc, xi_acc].concat()
+        },
+    );
+}
+
+#[test]
+fn feed_implicit_step_equals_its_twin_committed_and_as_a_trial() {
+    for commit in [true, false] {
+        check(
+            Probe::FeedImplicitStep,
+            &ALL_DRIVES[..1],
+            &ONE_SCHEME,
+            15 + commit as u64,
+            F32_SOLVE_BOUND,
+            |rng, s, w| {
+                let mut a = surface_args(rng, s, w);
+                a.extend([DT, f64::from(commit)]);
+                a
+            },
+            |p, s, a, _, _| {
+                let f = FeedConsts::new(p);
+                let mut feed = s.feed.clone();
+                let mut work = ColumnWork::new(COLUMNS as usize, LAYERS as usize);
+                let r = f.implicit_step(&mut feed, surface(a), a[5], &mut work, a[6] != 0.0);
+                let SolveCounts { solves, passes, fallbacks } = work.counts;
+                [
+                    r.to_vec(),
+                    feed.eta,
+                    feed.eta_dot,
+                    feed.xi_dot,
+                    vec![solves as f64, passes as f64, fallbacks as f64],
+                ]
+                .concat()
+            },
+        );
+    }
+}
+
+#[test]
+fn body_suspension_and_foundation_forces_equal_their_twins() {
+    check(
+        Probe::BodySuspensionForces,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        17,
+        F32_BOUND,
+        none,
+        |p, s, _, _, _| BodyConsts::new(p).suspension_forces(&s.body).to_vec(),
+    );
+    check(
+        Probe::BodyFoundationForce,
+        &ALL_DRIVES,
+        &ONE_SCHEME,
+        18,
+        F32_BOUND,
+        none,
+        |p, s, _, _, _| BodyConsts::new(p).foundation_force(&s.body).to_vec(),
+    );
+}
+
+#[test]
+fn body_unbalance_forces_equal_their_twin() {
+    check(
+        Probe::BodyUnbalanceForces,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        19,
+        F32_BOUND,
+        |rng, s, _| {
+            let (sin, cos) = s.body.q[3].sin_cos();
+            vec![sin, cos, s.body.v[3] + rng.signed(1.0)]
+        },
+        |p, _, a, _, _| BodyConsts::new(p).unbalance_forces(a[0], a[1], a[2]).to_vec(),
+    );
+}
+
+#[test]
+fn body_solve_equals_its_twin_for_both_drive_inputs() {
+    check(
+        Probe::BodySolve,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        20,
+        F32_BOUND,
+        |rng, _, _| {
+            let phi = rng.range(0.0, std::f64::consts::TAU);
+            let (sin, cos) = phi.sin_cos();
+            let mut a = vec![sin, cos];
+            a.extend((0..6).map(|_| rng.signed(2e4)));
+            // Torque (motor) or a prescribed φ̈ (kinematic), half the cases each.
+            let torque = rng.range(0.0, 1.0) < 0.5;
+            a.extend([f64::from(torque), rng.signed(if torque { 300.0 } else { 50.0 })]);
+            a
+        },
+        |p, _, a, _, _| {
+            let g: [f64; 6] = std::array::from_fn(|k| a[2 + k]);
+            let drive = if a[8] != 0.0 {
+                Drive::Torque(a[9])
+            } else {
+                Drive::Prescribed(a[9])
+            };
+            BodyConsts::new(p).solve(a[0], a[1], &g, drive).to_vec()
+        },
+    );
+}
+
+#[test]
+fn eliminator_forces_equal_their_twin() {
+    check(
+        Probe::EliminatorForces,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        21,
+        F32_BOUND,
+        none,
+        |p, s, _, _, _| {
+            let (q, v) = (&s.body.q, &s.body.v);
+            EliminatorConsts::new(p).forces([q[4], q[5]], [v[4], v[5]]).to_vec()
+        },
+    );
+}
+
+#[test]
+fn motor_torque_equals_its_twin() {
+    check(
+        Probe::MotorTorque,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        22,
+        F32_BOUND,
+        |rng, _, w| vec![w, w + rng.signed(20.0)],
+        |p, _, a, _, _| vec![MotorConsts::new(p).torque(a[0], a[1])],
+    );
+}
+
+#[test]
+fn prescribed_displacement_equals_its_twin() {
+    check(
+        Probe::PrescribedDisplacement,
+        &[DriveKind::Prescribed],
+        &ONE_SCHEME,
+        23,
+        F32_BOUND,
+        |rng, _, _| vec![rng.range(0.0, 40.0)],
+        |p, _, a, _, _| Vibration::new(p).displacement(a[0]).to_vec(),
+    );
+}
+
+#[test]
+fn conveyor_accelerations_equal_their_twin() {
+    // The prescribed drive never evaluates them (its trough moves on its orbit).
+    check(
+        Probe::ConveyorAccelerations,
+        &[DriveKind::Motor, DriveKind::Kinematic],
+        &ONE_SCHEME,
+        24,
+        F32_BOUND,
+        |rng, _, w| vec![w, rng.signed(50.0)],
+        |p, s, a, _, _| {
+            let c = Conveyor::new(p);
+            let mut out = c.scratch();
+            c.accelerations(s, a[0], a[1], &mut out);
+            [out.body.to_vec(), out.eta, out.xi].concat()
+        },
+    );
+}
+
+#[test]
+fn one_conveyor_step_equals_its_twin_for_every_drive_and_scheme() {
+    check(
+        Probe::ConveyorStep,
+        &ALL_DRIVES,
+        &[Scheme::Implicit, Scheme::Explicit],
+        25,
+        F32_SOLVE_BOUND,
+        |_, _, _| vec![DT],
+        |p, s, a, w, scheme| {
+            let c = Conveyor::new(p);
+            let mut scratch = c.scratch();
+            let mut s = s.clone();
+            c.step(scheme, &mut s, &mut scratch, a[0], DriveInput::constant(w));
+            kernel_words(&s)
+        },
+    );
+}
+
+/// An engine of its own: the code override is per engine.
+fn engine_with(codes: CodeOverride) -> Option<GpuEngine> {
+    let mut e = new_engine()?;
+    e.set_code_override_for_tests(codes);
+    Some(e)
+}
+
+#[test]
+fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
+    let Some(reference) = engine() else { return };
+    let unknown_law = CodeOverride {
+        contact_law: Some(ContactLaw::ALL.len() as u32 + 5),
+        ..Default::default()
+    };
+    let unknown_drive = CodeOverride {
+        drive: Some(DriveKind::ALL.len() as u32 + 5),
+        ..Default::default()
+    };
+    let unknown_scheme = CodeOverride {
+        scheme: Some(7),
+        ..Default::default()
+    };
+    for precision in precisions(reference) {
+        let mut rng = Rng(30);
+        let cases: Vec<ProbeCase> = (0..8)
+            .map(|_| {
+                case(&mut rng, precision, ContactLaw::Paper, DriveKind::Motor, |_, _, _| vec![DT], |_, _, _, _| Vec::new())
+                    .case
+            })
+            .collect();
+        let mut normal = cases.clone();
+        normal.iter_mut().for_each(|c| c.args = vec![1e-5, -0.1]);
+        // The known codes give plausible, finite numbers and status ok.
+        for (probe, cs) in [(Probe::FeedNormalForce, &normal), (Probe::ConveyorStep, &cases)] {
+            let ok = reference.run_probe(probe, precision, Scheme::Implicit, cs).unwrap();
+            assert!(ok.iter().all(|r| r.status == STATUS_OK && r.values.iter().all(|x| x.is_finite())));
+        }
+        for (codes, probes) in [
+            (unknown_law, vec![(Probe::FeedNormalForce, &normal), (Probe::FeedImplicitStep, &cases), (Probe::ConveyorStep, &cases)]),
+            (unknown_drive, vec![(Probe::BodyFoundationForce, &cases), (Probe::ConveyorAccelerations, &cases), (Probe::ConveyorStep, &cases)]),
+            (unknown_scheme, vec![(Probe::ConveyorStep, &cases)]),
+        ] {
+            let Some(e) = engine_with(codes) else { return };
+            for (probe, cs) in probes {
+                let mut cs = cs.clone();
+                if probe == Probe::FeedImplicitStep {
+                    cs.iter_mut().for_each(|c| c.args = [surface_args(&mut rng, &c.state, 0.0), vec![DT, 1.0]].concat());
+                }
+                let got = e.run_probe(probe, precision, Scheme::Implicit, &cs).unwrap();
+                for r in &got {
+                    assert_eq!(r.status, STATUS_UNKNOWN_CODE, "{codes:?} {}: status", probe.entry());
+                    assert!(
+                        r.values.iter().any(|x| x.is_nan()),
+                        "{codes:?} {}: a plausible result {:?} from an unknown code",
+                        probe.entry(),
+                        r.values
+                    );
+                }
+            }
+            // A protocol run refuses the batch, naming the cause.
+            let timing = Timing {
+                dt: DT,
+                t_settle: 0.002,
+                t_average: 0.002,
+                scheme: Scheme::Implicit,
+                start: Start::Rest,
+                settle_window: 0.0,
+            };
+            let err = e
+                .run_protocol(&[cases[0].instance.clone()], &timing, precision, &mut |_, _| {})
+                .expect_err("an unknown code must not give statistics");
+            assert!(
+                matches!(&err, GpuError::Device(m) if m.contains("STATUS_UNKNOWN_CODE")),
+                "{codes:?}: {err}"
+            );
+        }
+    }
+}
