@@ -50,7 +50,11 @@ fn env(key: &str) -> Option<String> {
 fn new_engine() -> Option<GpuEngine> {
     match GpuEngine::new() {
         Ok(e) => {
-            eprintln!("GPU adapter: {} (f64: {})", e.adapter_name(), e.supports_f64());
+            eprintln!(
+                "GPU adapter: {} (f64: {})",
+                e.adapter_name(),
+                e.supports_f64()
+            );
             Some(e)
         }
         Err(err) => {
@@ -171,7 +175,11 @@ fn to_f32(x: f64) -> f64 {
 /// inputs.
 fn rounded(s: &State) -> State {
     let mut s = s.clone();
-    s.body.q.iter_mut().chain(s.body.v.iter_mut()).for_each(|x| *x = to_f32(*x));
+    s.body
+        .q
+        .iter_mut()
+        .chain(s.body.v.iter_mut())
+        .for_each(|x| *x = to_f32(*x));
     for v in [&mut s.feed.eta, &mut s.feed.eta_dot, &mut s.feed.xi_dot] {
         v.iter_mut().for_each(|x| *x = to_f32(*x));
     }
@@ -244,7 +252,10 @@ fn worst(got: &[ProbeResult], want: &[Vec<f64>]) -> (f64, String) {
             if !(err <= worst.0) {
                 worst = (
                     if err.is_nan() { f64::INFINITY } else { err },
-                    format!("case {i}, output {k}: GPU {:e}, CPU {:e} (range {:e})", g.values[k], w[k], scale[k]),
+                    format!(
+                        "case {i}, output {k}: GPU {:e}, CPU {:e} (range {:e})",
+                        g.values[k], w[k], scale[k]
+                    ),
                 );
             }
         }
@@ -282,11 +293,16 @@ fn check(
                             })
                         })
                         .collect();
-                    let probe_cases: Vec<ProbeCase> = cases.iter().map(|c| c.case.clone()).collect();
+                    let probe_cases: Vec<ProbeCase> =
+                        cases.iter().map(|c| c.case.clone()).collect();
                     let got = e
                         .run_probe(probe, precision, scheme, &probe_cases)
                         .unwrap_or_else(|err| panic!("{}: {err}", probe.entry()));
-                    assert!(got.iter().all(|g| g.status == STATUS_OK), "{}: status", probe.entry());
+                    assert!(
+                        got.iter().all(|g| g.status == STATUS_OK),
+                        "{}: status",
+                        probe.entry()
+                    );
                     let want: Vec<Vec<f64>> = cases.into_iter().map(|c| c.want).collect();
                     let (err, at) = worst(&got, &want);
                     let tag = format!(
@@ -305,7 +321,11 @@ fn check(
             }
         }
     }
-    assert!(failures.is_empty(), "GPU and CPU twins differ:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "GPU and CPU twins differ:\n{}",
+        failures.join("\n")
+    );
 }
 
 const ALL_DRIVES: [DriveKind; 3] = DriveKind::ALL;
@@ -325,7 +345,11 @@ fn feed_normal_force_equals_its_twin() {
         F32_BOUND,
         |rng, _, _| {
             // δ̇ = 0 exactly in some cases: the paper law's middle branch.
-            let rate = if rng.range(0.0, 1.0) < 0.2 { 0.0 } else { rng.signed(0.5) };
+            let rate = if rng.range(0.0, 1.0) < 0.2 {
+                0.0
+            } else {
+                rng.signed(0.5)
+            };
             vec![rng.range(1e-7, 2e-5), rate]
         },
         |p, _, a, _, _| vec![FeedConsts::new(p).normal_force(a[0], a[1])],
@@ -354,7 +378,11 @@ fn feed_friction_force_equals_its_twin() {
         13,
         F32_BOUND,
         |rng, _, _| {
-            let slip = if rng.range(0.0, 1.0) < 0.2 { 0.0 } else { rng.signed(0.3) };
+            let slip = if rng.range(0.0, 1.0) < 0.2 {
+                0.0
+            } else {
+                rng.signed(0.3)
+            };
             vec![rng.range(0.0, 500.0), slip]
         },
         |p, _, a, _, _| vec![FeedConsts::new(p).friction_force(a[0], a[1])],
@@ -419,7 +447,11 @@ fn feed_implicit_step_equals_its_twin_committed_and_as_a_trial() {
                 let mut feed = s.feed.clone();
                 let mut work = ColumnWork::new(COLUMNS as usize, LAYERS as usize);
                 let r = f.implicit_step(&mut feed, surface(a), a[5], &mut work, a[6] != 0.0);
-                let SolveCounts { solves, passes, fallbacks } = work.counts;
+                let SolveCounts {
+                    solves,
+                    passes,
+                    fallbacks,
+                } = work.counts;
                 [
                     r.to_vec(),
                     feed.eta,
@@ -467,7 +499,11 @@ fn body_unbalance_forces_equal_their_twin() {
             let (sin, cos) = s.body.q[3].sin_cos();
             vec![sin, cos, s.body.v[3] + rng.signed(1.0)]
         },
-        |p, _, a, _, _| BodyConsts::new(p).unbalance_forces(a[0], a[1], a[2]).to_vec(),
+        |p, _, a, _, _| {
+            BodyConsts::new(p)
+                .unbalance_forces(a[0], a[1], a[2])
+                .to_vec()
+        },
     );
 }
 
@@ -486,7 +522,10 @@ fn body_solve_equals_its_twin_for_both_drive_inputs() {
             a.extend((0..6).map(|_| rng.signed(2e4)));
             // Torque (motor) or a prescribed φ̈ (kinematic), half the cases each.
             let torque = rng.range(0.0, 1.0) < 0.5;
-            a.extend([f64::from(torque), rng.signed(if torque { 300.0 } else { 50.0 })]);
+            a.extend([
+                f64::from(torque),
+                rng.signed(if torque { 300.0 } else { 50.0 }),
+            ]);
             a
         },
         |p, _, a, _, _| {
@@ -512,7 +551,9 @@ fn eliminator_forces_equal_their_twin() {
         none,
         |p, s, _, _, _| {
             let (q, v) = (&s.body.q, &s.body.v);
-            EliminatorConsts::new(p).forces([q[4], q[5]], [v[4], v[5]]).to_vec()
+            EliminatorConsts::new(p)
+                .forces([q[4], q[5]], [v[4], v[5]])
+                .to_vec()
         },
     );
 }
@@ -607,31 +648,68 @@ fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
         let mut rng = Rng(30);
         let cases: Vec<ProbeCase> = (0..8)
             .map(|_| {
-                case(&mut rng, precision, ContactLaw::Paper, DriveKind::Motor, |_, _, _| vec![DT], |_, _, _, _| Vec::new())
-                    .case
+                case(
+                    &mut rng,
+                    precision,
+                    ContactLaw::Paper,
+                    DriveKind::Motor,
+                    |_, _, _| vec![DT],
+                    |_, _, _, _| Vec::new(),
+                )
+                .case
             })
             .collect();
         let mut normal = cases.clone();
         normal.iter_mut().for_each(|c| c.args = vec![1e-5, -0.1]);
         // The known codes give plausible, finite numbers and status ok.
-        for (probe, cs) in [(Probe::FeedNormalForce, &normal), (Probe::ConveyorStep, &cases)] {
-            let ok = reference.run_probe(probe, precision, Scheme::Implicit, cs).unwrap();
-            assert!(ok.iter().all(|r| r.status == STATUS_OK && r.values.iter().all(|x| x.is_finite())));
+        for (probe, cs) in [
+            (Probe::FeedNormalForce, &normal),
+            (Probe::ConveyorStep, &cases),
+        ] {
+            let ok = reference
+                .run_probe(probe, precision, Scheme::Implicit, cs)
+                .unwrap();
+            assert!(ok
+                .iter()
+                .all(|r| r.status == STATUS_OK && r.values.iter().all(|x| x.is_finite())));
         }
         for (codes, probes) in [
-            (unknown_law, vec![(Probe::FeedNormalForce, &normal), (Probe::FeedImplicitStep, &cases), (Probe::ConveyorStep, &cases)]),
-            (unknown_drive, vec![(Probe::BodyFoundationForce, &cases), (Probe::ConveyorAccelerations, &cases), (Probe::ConveyorStep, &cases)]),
+            (
+                unknown_law,
+                vec![
+                    (Probe::FeedNormalForce, &normal),
+                    (Probe::FeedImplicitStep, &cases),
+                    (Probe::ConveyorStep, &cases),
+                ],
+            ),
+            (
+                unknown_drive,
+                vec![
+                    (Probe::BodyFoundationForce, &cases),
+                    (Probe::ConveyorAccelerations, &cases),
+                    (Probe::ConveyorStep, &cases),
+                ],
+            ),
             (unknown_scheme, vec![(Probe::ConveyorStep, &cases)]),
         ] {
             let Some(e) = engine_with(codes) else { return };
             for (probe, cs) in probes {
                 let mut cs = cs.clone();
                 if probe == Probe::FeedImplicitStep {
-                    cs.iter_mut().for_each(|c| c.args = [surface_args(&mut rng, &c.state, 0.0), vec![DT, 1.0]].concat());
+                    cs.iter_mut().for_each(|c| {
+                        c.args = [surface_args(&mut rng, &c.state, 0.0), vec![DT, 1.0]].concat()
+                    });
                 }
-                let got = e.run_probe(probe, precision, Scheme::Implicit, &cs).unwrap();
+                let got = e
+                    .run_probe(probe, precision, Scheme::Implicit, &cs)
+                    .unwrap();
                 for r in &got {
-                    assert_eq!(r.status, STATUS_UNKNOWN_CODE, "{codes:?} {}: status", probe.entry());
+                    assert_eq!(
+                        r.status,
+                        STATUS_UNKNOWN_CODE,
+                        "{codes:?} {}: status",
+                        probe.entry()
+                    );
                     assert!(
                         r.values.iter().any(|x| x.is_nan()),
                         "{codes:?} {}: a plausible result {:?} from an unknown code",
@@ -650,7 +728,12 @@ fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
                 settle_window: 0.0,
             };
             let err = e
-                .run_protocol(&[cases[0].instance.clone()], &timing, precision, &mut |_, _| {})
+                .run_protocol(
+                    &[cases[0].instance.clone()],
+                    &timing,
+                    precision,
+                    &mut |_, _| {},
+                )
                 .expect_err("an unknown code must not give statistics");
             assert!(
                 matches!(&err, GpuError::Device(m) if m.contains("STATUS_UNKNOWN_CODE")),

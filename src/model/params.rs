@@ -46,7 +46,11 @@ pub enum DriveKind {
 
 impl DriveKind {
     /// Every drive (what tests that must cover each one iterate).
-    pub const ALL: [DriveKind; 3] = [DriveKind::Motor, DriveKind::Kinematic, DriveKind::Prescribed];
+    pub const ALL: [DriveKind; 3] = [
+        DriveKind::Motor,
+        DriveKind::Kinematic,
+        DriveKind::Prescribed,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {

@@ -127,7 +127,11 @@ pub fn header(columns: u32, layers: u32, averaging: bool) -> String {
     }
     // Abstract floats: they take the precision of `real` where they are used.
     writeln!(s, "const RATE_GUESS_TOLERANCE = {RATE_GUESS_TOLERANCE:e};").unwrap();
-    writeln!(s, "const IMPLICIT_SKIP_TOLERANCE = {IMPLICIT_SKIP_TOLERANCE:e};").unwrap();
+    writeln!(
+        s,
+        "const IMPLICIT_SKIP_TOLERANCE = {IMPLICIT_SKIP_TOLERANCE:e};"
+    )
+    .unwrap();
     writeln!(s, "const RUNAWAY_DISPLACEMENT = {RUNAWAY_DISPLACEMENT:?};").unwrap();
     writeln!(s, "const FEED_BOUND = {FEED_BOUND:?};").unwrap();
     writeln!(s, "const WITH_AVERAGING: bool = {averaging};").unwrap();
@@ -143,12 +147,20 @@ mod tests {
     #[test]
     fn codes_of_one_kind_are_distinct() {
         fn distinct(codes: &[u32]) -> bool {
-            codes.iter().enumerate().all(|(i, a)| codes[i + 1..].iter().all(|b| a != b))
+            codes
+                .iter()
+                .enumerate()
+                .all(|(i, a)| codes[i + 1..].iter().all(|b| a != b))
         }
         assert!(distinct(&ContactLaw::ALL.map(contact_law_code)));
         assert!(distinct(&DriveKind::ALL.map(drive_code)));
         assert!(distinct(&[SCHEME_IMPLICIT, SCHEME_EXPLICIT]));
-        assert!(distinct(&[STATUS_OK, STATUS_DIVERGED, STATUS_POISONED, STATUS_UNKNOWN_CODE]));
+        assert!(distinct(&[
+            STATUS_OK,
+            STATUS_DIVERGED,
+            STATUS_POISONED,
+            STATUS_UNKNOWN_CODE
+        ]));
         assert_eq!(FLAG_STATS & FLAG_CHECK, 0, "flags are bits");
     }
 
@@ -161,13 +173,15 @@ mod tests {
                 .and_then(|l| l.split([':', ' ']).next())
                 .expect("a const declaration");
             assert_eq!(
-                h.matches(&format!("const {name}:")).count() + h.matches(&format!("const {name} =")).count(),
+                h.matches(&format!("const {name}:")).count()
+                    + h.matches(&format!("const {name} =")).count(),
                 1,
                 "{name} declared once"
             );
             // The kernel (which the header is prepended to) must not define it again.
             assert!(
-                !KERNEL.contains(&format!("const {name}:")) && !KERNEL.contains(&format!("const {name} =")),
+                !KERNEL.contains(&format!("const {name}:"))
+                    && !KERNEL.contains(&format!("const {name} =")),
                 "shaders/conveyor.wgsl defines {name} itself; it has one Rust source in abi.rs"
             );
         }

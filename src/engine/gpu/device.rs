@@ -2,8 +2,8 @@
 //! device with its bind-group and pipeline layouts, the adapter in words, and the capture of
 //! validation errors and device loss into one-line [`GpuError`]s.
 
-use super::{CodeOverride, GpuEngine, GpuError};
 use super::dispatch::DEFAULT_TARGET_DISPATCH;
+use super::{CodeOverride, GpuEngine, GpuError};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 

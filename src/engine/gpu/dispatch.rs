@@ -183,7 +183,6 @@ impl GpuEngine {
         self.software_cap = on;
     }
 
-
     /// Largest number of instances one set of buffers may hold.
     fn max_chunk(
         &self,
@@ -200,7 +199,11 @@ impl GpuEngine {
             per_dimension: self.workgroups_per_dimension(),
             instances: self.chunk_limit as u64,
         };
-        max_chunk(&limits, state_bytes.max(stats_bytes).max(params_bytes), state_words)
+        max_chunk(
+            &limits,
+            state_bytes.max(stats_bytes).max(params_bytes),
+            state_words,
+        )
     }
 
     pub(super) fn workgroups_per_dimension(&self) -> u32 {
@@ -209,7 +212,6 @@ impl GpuEngine {
             .min(self.grid_limit)
             .max(1)
     }
-
 
     /// Upload the batch, integrate it in dispatches of bounded length, read back the results.
     pub(super) fn execute<V: Variant>(
@@ -480,11 +482,17 @@ mod tests {
             (0, 7),
         ] {
             let (x, y) = grid(n, dim);
-            assert!(x >= 1 && y >= 1 && x <= dim.max(1), "{n} on {dim}: ({x}, {y})");
+            assert!(
+                x >= 1 && y >= 1 && x <= dim.max(1),
+                "{n} on {dim}: ({x}, {y})"
+            );
             let groups = n.div_ceil(WORKGROUP_SIZE);
             assert!(x * y >= groups, "{n} on {dim}: ({x}, {y}) misses instances");
             // No row of workgroups is wasted: one row fewer would not cover them.
-            assert!(x * (y - 1) < groups.max(1), "{n} on {dim}: ({x}, {y}) has an empty row");
+            assert!(
+                x * (y - 1) < groups.max(1),
+                "{n} on {dim}: ({x}, {y}) has an empty row"
+            );
         }
         assert_eq!(grid(64 * 9 + 1, 3), (3, 4));
     }
@@ -547,10 +555,16 @@ mod tests {
         assert_eq!(next_steps(100, ms(4), ms(40), u32::MAX), 200);
         // Too slow: shrinks in proportion, never below one step.
         assert_eq!(next_steps(100, ms(80), ms(40), u32::MAX), 50);
-        assert_eq!(next_steps(100, Duration::from_secs(1000), ms(40), u32::MAX), 1);
+        assert_eq!(
+            next_steps(100, Duration::from_secs(1000), ms(40), u32::MAX),
+            1
+        );
         // Never above the cap, and an unmeasurably short dispatch does not divide by zero.
         assert_eq!(next_steps(100, ms(20), ms(40), 150), 150);
-        assert_eq!(next_steps(u32::MAX, Duration::ZERO, ms(40), u32::MAX), u32::MAX);
+        assert_eq!(
+            next_steps(u32::MAX, Duration::ZERO, ms(40), u32::MAX),
+            u32::MAX
+        );
         assert_eq!(first_steps(1, 2000), 2000);
         assert_eq!(first_steps(1 << 20, 2000), 1);
         assert_eq!(first_steps(1 << 10, 2000), 256);

@@ -9,8 +9,8 @@
 //! precisions with naga's WGSL front end and compares every member's offset and each struct's
 //! size with `offset_of!`/`size_of` here.
 
-use crate::engine::stats::{StatsAccumulator, N_BATCHES};
 use super::abi::{contact_law_code, drive_code};
+use crate::engine::stats::{StatsAccumulator, N_BATCHES};
 use crate::model::{Conveyor, Params};
 
 /// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ̇

@@ -38,11 +38,11 @@ pub use dispatch::{
 };
 pub use shader::{shader_source, shader_source_form, shader_source_with, KernelForm};
 
-use abi::{scheme_code, FLAG_CHECK, FLAG_STATS};
 use crate::engine::protocol::Timing;
 use crate::engine::stats::{Stats, SteadyTolerance};
 use crate::linear::warm_start::Start;
 use crate::model::{Params, Scheme, State};
+use abi::{scheme_code, FLAG_CHECK, FLAG_STATS};
 use readback::finish_all;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -144,7 +144,8 @@ pub struct GpuEngine {
     pipeline_layout: wgpu::PipelineLayout,
     pipelines: Mutex<HashMap<(Precision, u32, u32, KernelForm), Arc<wgpu::ComputePipeline>>>,
     /// The probes' pipelines per (precision, columns, layers, unrolled, probe).
-    probe_pipelines: Mutex<HashMap<(Precision, u32, u32, bool, probe::Probe), Arc<wgpu::ComputePipeline>>>,
+    probe_pipelines:
+        Mutex<HashMap<(Precision, u32, u32, bool, probe::Probe), Arc<wgpu::ComputePipeline>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
     lost: Arc<Mutex<Option<String>>>,
     /// Set by tests; None: no cap on hardware, SOFTWARE_MAX_STEPS_PER_DISPATCH on software.
@@ -289,7 +290,6 @@ impl GpuEngine {
         };
         Ok(state.unwrap_or_default())
     }
-
 }
 
 fn check_dt(dt: f64) -> Result<(), GpuError> {

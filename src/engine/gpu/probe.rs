@@ -238,7 +238,11 @@ impl GpuEngine {
                 })
         };
         let storage = wgpu::BufferUsages::STORAGE;
-        let params_buf = init("vibromap probe params", bytemuck::cast_slice(&params), storage);
+        let params_buf = init(
+            "vibromap probe params",
+            bytemuck::cast_slice(&params),
+            storage,
+        );
         let in_buf = init("vibromap probe in", bytemuck::cast_slice(&input), storage);
         let out_buf = init(
             "vibromap probe out",
@@ -317,7 +321,12 @@ impl GpuEngine {
         probe: Probe,
     ) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
         let key = (precision, columns, layers, self.unrolled(), probe);
-        if let Some(p) = self.probe_pipelines.lock().map_err(|_| poisoned())?.get(&key) {
+        if let Some(p) = self
+            .probe_pipelines
+            .lock()
+            .map_err(|_| poisoned())?
+            .get(&key)
+        {
             return Ok(p.clone());
         }
         let src = probe_source(precision, columns, layers, self.unrolled());
@@ -353,8 +362,11 @@ mod tests {
                 )
                 .validate(&module)
                 .unwrap_or_else(|e| panic!("{precision:?}: {}", e.emit_to_string(&src)));
-                let entries: Vec<&str> =
-                    module.entry_points.iter().map(|e| e.name.as_str()).collect();
+                let entries: Vec<&str> = module
+                    .entry_points
+                    .iter()
+                    .map(|e| e.name.as_str())
+                    .collect();
                 for probe in Probe::ALL {
                     assert!(entries.contains(&probe.entry()), "{}", probe.entry());
                 }

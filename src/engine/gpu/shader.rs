@@ -57,7 +57,15 @@ pub fn shader_source_form(
     layers: u32,
     form: KernelForm,
 ) -> String {
-    generate(precision, columns, layers, form, KERNEL_WGSL, "shader_source", "")
+    generate(
+        precision,
+        columns,
+        layers,
+        form,
+        KERNEL_WGSL,
+        "shader_source",
+        "",
+    )
 }
 
 /// `body` (the kernel, or the kernel and more entry points over its functions: the probes)
@@ -132,7 +140,10 @@ impl GpuEngine {
             &src,
             "main",
             Some(&self.pipeline_layout),
-            &format!("the {} kernel for {columns}x{layers} layers", precision.name()),
+            &format!(
+                "the {} kernel for {columns}x{layers} layers",
+                precision.name()
+            ),
         )?);
         self.pipelines
             .lock()
