@@ -135,7 +135,7 @@ struct GpuStats {
 @group(0) @binding(1) var<storage, read> params: array<GpuParams>;
 // Structure of arrays: element e (0..STATE_LEN: q, v, η, η̇, ξ̇, reaction, the order of the CPU's
 // `flatten` without ξ, which no output reads and the kernel therefore does not integrate;
-// gpu_layout::state_len) of instance i lives at e * run.n_instances + i, so neighbouring
+// layout::state_len) of instance i lives at e * run.n_instances + i, so neighbouring
 // invocations touch neighbouring words.
 @group(0) @binding(2) var<storage, read_write> state: array<real>;
 @group(0) @binding(3) var<storage, read_write> stats: array<GpuStats>;
@@ -486,7 +486,7 @@ fn column_solve() -> vec2<u32> {
         var changed = false;
         for (var j = 0u; j < N_LAYERS; j++) {
             // BoxQp::residual r = A x − b at row j, written out where it is used: as a function,
-// its row parameter would index qp_* with a run-time index (engine::wgsl_unroll).
+// its row parameter would index qp_* with a run-time index (engine::gpu::unroll).
             var r: real = qp_diag[j] * qp_x[j] - qp_rhs[j];
             if j > 0u {
                 r += qp_off[j - 1u] * qp_x[j - 1u];
@@ -542,7 +542,7 @@ fn projected_gauss_seidel(r_tol: real) {
         var largest: real = 0.0;
         for (var j = 0u; j < N_LAYERS; j++) {
             // BoxQp::residual r = A x − b at row j, written out where it is used: as a function,
-// its row parameter would index qp_* with a run-time index (engine::wgsl_unroll).
+// its row parameter would index qp_* with a run-time index (engine::gpu::unroll).
             var r: real = qp_diag[j] * qp_x[j] - qp_rhs[j];
             if j > 0u {
                 r += qp_off[j - 1u] * qp_x[j - 1u];
@@ -1011,7 +1011,7 @@ fn stats_push() {
     }
     // batch_of(i) = i * N_BATCHES / steps_total in integers.
     let b = (i * N_BATCHES) / run.window_steps;
-    // Predicated over every batch so that the indices are constants (engine::wgsl_unroll).
+    // Predicated over every batch so that the indices are constants (engine::gpu::unroll).
     for (var n = 0u; n < N_BATCHES; n++) {
         if n == b {
             let kb = kahan(st.batch_sum[n], st.batch_sum_c[n], feed_velocity);

@@ -9,7 +9,9 @@
 //! (docs/VALIDATION.md, "Probe twin tests catch…").
 //!
 //! Bounds: f64 agrees to 1e-12 of each output component's range over the cases (the twins do
-//! the same operations in the same order; what is left is sin/cos and contraction round-off).
+//! the same operations in the same order; what is left is sin/cos and contraction round-off:
+//! measured ≤ 3e-16, and 1.8e-13 for the prescribed step, whose trough velocity is a difference
+//! of two orbit points over dt).
 //! f32 runs on the inputs rounded to f32 and agrees to F32_BOUND (5e-4) of that range: a
 //! penetration of ~1e-6 m is the difference of positions of ~1e-3 m, which f32 holds to
 //! ~1e-10 m, so contact forces carry ~1e-4 (measured: 1.4e-4 for the paper law's 1.5e-6 m
@@ -149,6 +151,20 @@ fn random_state(rng: &mut Rng, p: &Params, omega: f64) -> State {
     }
     body.q[3] = rng.range(0.5, 5.5);
     body.v[3] = omega + rng.signed(5.0);
+    if p.motor.drive == DriveKind::Prescribed {
+        // On its orbit, as the drive keeps it (α, f1, f2 stay 0, φ̇ = ω_ss).
+        let vib = Vibration::new(p);
+        let theta = body.q[3];
+        body = BodyState::default();
+        body.q[3] = theta;
+        body.v[3] = omega;
+        let r = vib.displacement(theta);
+        let u = vib.velocity(theta, omega);
+        body.q[0] = r[0];
+        body.q[1] = r[1];
+        body.v[0] = u[0];
+        body.v[1] = u[1];
+    }
     let mut f = FeedState::at_rest(LT);
     let n = p.feed.layers as usize;
     for k in 0..p.feed.columns as usize {

@@ -165,7 +165,7 @@ pub(super) fn unflatten_soa(raw: &[f64], n: usize, i: usize, layers_total: usize
     let feed = FeedState {
         eta: (0..l).map(|j| at(12 + j)).collect(),
         eta_dot: (0..l).map(|j| at(12 + l + j)).collect(),
-        // The kernel does not integrate ξ (gpu_layout::state_len): NaN, so no one mistakes it
+        // The kernel does not integrate ξ (layout::state_len): NaN, so no one mistakes it
         // for a position.
         xi: vec![f64::NAN; l],
         xi_dot: (0..l).map(|j| at(12 + 2 * l + j)).collect(),
