@@ -13,6 +13,7 @@ pub mod lookup;
 pub mod merge;
 pub mod modes;
 pub mod params;
+pub mod plot;
 pub mod report;
 pub mod scenario;
 pub mod settle;
@@ -59,6 +60,9 @@ pub enum Command {
     /// Design metrics of a finished study (bands, reversal, resonance margin per design point),
     /// recomputed, e.g. with another band threshold.
     Designs(designs::Args),
+    /// Another figure of a finished study from its tables: any column against any other, a heat
+    /// map when both are axes, with --where to fix the rest.
+    Plot(plot::Args),
     /// Control law from a velocity map: ω_ss per feed mass and target velocity (Table 1, Fig. 11).
     Lookup(lookup::Args),
     /// Run a time-varying scenario (schedules or the feed-forward controller; Figs. 12–14).
@@ -101,6 +105,7 @@ pub fn main() -> i32 {
         Command::Params(a) => params::run(a),
         Command::Lookup(a) => lookup::run(a),
         Command::Designs(a) => designs::run(a),
+        Command::Plot(a) => plot::run(a),
         Command::Scenario(a) => scenario::run(a),
         Command::Settle(a) => settle::run(a),
         Command::ConveyingChart(a) => chart::run(a),

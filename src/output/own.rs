@@ -66,6 +66,11 @@ pub fn is_study_plot(name: &str) -> bool {
             || s.strip_prefix("velocity_map").is_some_and(axis_suffix)
             || s.strip_prefix("velocity_by_eccentricity_m")
                 .is_some_and(number)
+            || s.strip_prefix("design_").is_some_and(|rest| {
+                ["velocity_map_", "reversal_vs_", "bands_vs_"]
+                    .iter()
+                    .any(|p| rest.strip_prefix(p).is_some_and(|k| !k.is_empty()))
+            })
     })
 }
 

@@ -1,6 +1,7 @@
 //! Study files: parsing and validating a parameter study (TOML), resolving its defaults and
 //! expanding it into the grid of instances every backend runs.
 
+pub mod design_plots;
 pub mod design_space;
 pub mod designs;
 pub mod dir;
@@ -13,6 +14,7 @@ pub mod report;
 pub mod run;
 pub mod session;
 pub mod shard;
+pub mod slice;
 
 use crate::engine::cpu::{
     default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_SETTLE_WINDOW,

@@ -54,6 +54,10 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
             }
         }
     };
+    if !study.design.is_empty() {
+        super::design_plots::write(&plots, study, points, &mut record)?;
+        return Ok(files);
+    }
     if study.omega.len() < 2 {
         return Ok(files);
     }
@@ -118,6 +122,7 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
                     colorbar_label: "velocity (m/s)",
                     zero_contour: true,
                     markers: &markers,
+                    level_contours: &[],
                 }
                 .write(&plots.join(format!("velocity_map{suffix}")))?,
             );

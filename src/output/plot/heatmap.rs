@@ -26,6 +26,8 @@ pub struct HeatMap<'a> {
     pub values: &'a [Vec<f64>],
     pub colorbar_label: &'a str,
     pub zero_contour: bool,
+    /// Further level sets drawn as thin grey lines (e.g. ± a band threshold).
+    pub level_contours: &'a [f64],
     pub markers: &'a [VMarker],
 }
 
@@ -42,6 +44,7 @@ impl HeatMap<'_> {
             values,
             colorbar_label,
             zero_contour,
+            level_contours,
             markers,
         } = *self;
         if xs.is_empty() || ys.is_empty() {
@@ -71,6 +74,7 @@ impl HeatMap<'_> {
             values,
             colorbar_label,
             zero_contour,
+            level_contours,
             markers,
             vmax: if vmax > 0.0 { vmax } else { 1.0 },
         };
@@ -129,6 +133,7 @@ struct HeatSpec<'a> {
     values: &'a [Vec<f64>],
     colorbar_label: &'a str,
     zero_contour: bool,
+    level_contours: &'a [f64],
     markers: &'a [VMarker],
     /// Colour scale ±vmax.
     vmax: f64,
@@ -178,6 +183,21 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
             Rectangle::new([(xe[i], ye[j]), (xe[i + 1], ye[j + 1])], colour.filled())
         }))
         .map_err(plot_err)?;
+    for level in s.level_contours {
+        let shifted: Vec<Vec<f64>> = s
+            .values
+            .iter()
+            .map(|row| row.iter().map(|v| v - level).collect())
+            .collect();
+        let segments = zero_contour_segments(s.xs, s.ys, &shifted);
+        chart
+            .draw_series(
+                segments
+                    .into_iter()
+                    .map(|[a, b]| PathElement::new(vec![a, b], RGBColor(90, 90, 90).stroke_width(1))),
+            )
+            .map_err(plot_err)?;
+    }
     if s.zero_contour {
         let segments = zero_contour_segments(s.xs, s.ys, s.values);
         chart
@@ -262,6 +282,7 @@ mod tests {
             colorbar_label: "v (m/s)",
             zero_contour: true,
             markers: &[VMarker::new(12.0, "m")],
+            level_contours: &[],
         }
         .write(&dir.join("map"))
         .unwrap();
