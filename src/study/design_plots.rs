@@ -138,8 +138,17 @@ pub fn write(
             out
         };
         let mut reversal = series_of(&|x| x.reversal_omega, "map");
-        reversal.extend(series_of(&|x| x.frf_reversal_omega, "linear FRF"));
-        reversal.extend(series_of(&|x| Some(x.resonance_omega), "resonance"));
+        // The linear model has no feed: its reversal and resonance are the same for every mass.
+        let linear = |what: &dyn Fn(&MassMetrics) -> Option<f64>, name: &str| {
+            let mut all = series_of(what, name);
+            all.truncate(1);
+            for s in &mut all {
+                s.label = name.to_string();
+            }
+            all
+        };
+        reversal.extend(linear(&|x| x.frf_reversal_omega, "linear FRF"));
+        reversal.extend(linear(&|x| Some(x.resonance_omega), "resonance (linear)"));
         record(
             LinePlot {
                 title: &format!("Reversal frequency against {key} ({})", study.name),
