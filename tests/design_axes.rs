@@ -313,3 +313,57 @@ omega = [133.2, 138.0]
     velocities.dedup();
     assert_eq!(velocities.len(), 8);
 }
+
+#[test]
+fn design_studies_draw_design_figures_and_plot_draws_any_slice() {
+    let d = tempfile::tempdir().unwrap();
+    let d = d.path();
+    write_study(d, "design.toml", DESIGN);
+    ok(&run(&["study", "design.toml", "--out", "out"], d));
+    let plots = d.join("out/plots");
+    for f in [
+        "design_velocity_map_eliminators-k_f2_m20.svg",
+        "design_velocity_map_feed-friction_m20.svg",
+        "design_reversal_vs_eliminators-k_f2.svg",
+        "design_bands_vs_feed-friction.png",
+    ] {
+        assert!(plots.join(f).is_file(), "{f} missing");
+    }
+    // The operating-space figures would draw four machines as one curve.
+    assert!(!plots.join("velocity_vs_omega.svg").exists());
+
+    let o = run(
+        &["plot", "out", "--x", "omega", "--y", "eliminators.k_f2", "--where", "feed.friction=0.3"],
+        d,
+    );
+    ok(&o);
+    let heat = d.join("out/slices/eliminators-k_f2_vs_omega_ss_feed-friction0.3_velocity_mean.svg");
+    assert!(heat.is_file(), "{}", String::from_utf8_lossy(&o.stdout));
+    refused_in_one_line(
+        &run(&["plot", "out", "--x", "omega", "--y", "eliminators.k_f2"], d),
+        &["`--where`: `feed.friction` has 2 values", "--where feed.friction=0.3"],
+    );
+    ok(&run(
+        &["plot", "out", "--x", "omega", "--y", "velocity_mean", "--where", "feed.friction=0.5"],
+        d,
+    ));
+    let line = std::fs::read_to_string(
+        d.join("out/slices/velocity_mean_vs_omega_ss_feed-friction0.5.svg"),
+    )
+    .unwrap();
+    for label in ["eliminators.k_f2 = 300000", "eliminators.k_f2 = 330000"] {
+        assert!(line.contains(label), "series `{label}` missing from the line plot");
+    }
+    refused_in_one_line(
+        &run(&["plot", "out", "--x", "omega", "--y", "speed"], d),
+        &["`--y`: no column `speed`", "`velocity_mean`"],
+    );
+    refused_in_one_line(
+        &run(&["plot", "out", "--x", "omega", "--y", "velocity_mean", "--where", "feed_mass=30"], d),
+        &["`--where`: `feed_mass=30` matches no row", "`feed_mass` has 20"],
+    );
+    ok(&run(
+        &["plot", "out", "--table", "designs", "--x", "eliminators.k_f2", "--y", "right_band_width_max"],
+        d,
+    ));
+}
