@@ -123,9 +123,7 @@ fn no_lower_layer_imports_a_higher_one() {
 /// mentions clap at all, not even in a comment.
 #[test]
 fn only_the_command_line_mentions_clap() {
-    // Temporary: `engine::gpu::Precision` still derives `clap::ValueEnum` while the GPU engine is
-    // being split into `engine/gpu/`; its impl moves to `cli/value_enums.rs` after that.
-    const TEMPORARY: &[&str] = &["engine/gpu.rs", "engine/gpu/"];
+    const TEMPORARY: &[&str] = &[];
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut files = Vec::new();
     rust_files(&src, &mut files);

@@ -3,10 +3,8 @@
 //! names are the ones the files use (each enum's `name()`, its serde spelling); the help texts
 //! are the variants' doc comments in one line, as the derive printed them. A variant added to an
 //! enum fails to compile here until it is given a name and a help text.
-//!
-//! `engine::gpu::Precision` still derives its own (the GPU files are being split; it moves here
-//! afterwards).
 
+use crate::engine::gpu::Precision;
 use crate::linear::warm_start::Start;
 use crate::model::{ContactLaw, DriveKind, Scheme};
 use crate::study::Backend;
@@ -40,6 +38,16 @@ impl ValueEnum for Scheme {
                 "Classical Runge–Kutta 4 with explicit forces, four evaluations per step (comparison only)",
             ),
         })
+    }
+}
+
+impl ValueEnum for Precision {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[Precision::F32, Precision::F64]
+    }
+
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        Some(PossibleValue::new(self.name()))
     }
 }
 
