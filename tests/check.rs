@@ -3,7 +3,7 @@
 //! VIBROMAP_REQUIRE_GPU=1 (CI).
 
 mod common;
-use common::{vibromap, NO_GPU};
+use common::{gpu_available, vibromap, NO_GPU};
 
 const TINY: &str = r#"
 name = "tiny-check"
@@ -16,19 +16,6 @@ contact = "paper"
 omega = [133.2, 138.0]
 feed_mass = [10.0, 30.0]
 "#;
-
-fn gpu_available() -> bool {
-    match vibromap::engine::gpu::GpuEngine::new() {
-        Ok(_) => true,
-        Err(e) => {
-            if std::env::var("VIBROMAP_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {e}");
-            }
-            eprintln!("skipping: {e}");
-            false
-        }
-    }
-}
 
 #[test]
 fn a_tiny_study_matches_on_both_backends_at_both_precisions() {

@@ -5,7 +5,7 @@
 //! design-axis study (lavapipe in CI).
 
 mod common;
-use common::{forget_last_chunk, ok, refused_in_one_line, run, vibromap};
+use common::{forget_last_chunk, gpu_available, ok, refused_in_one_line, run, vibromap};
 use std::path::Path;
 use vibromap::study::Study;
 
@@ -261,19 +261,6 @@ fn lookup_refuses_a_map_of_several_designs() {
         &run(&["lookup", "out", "--targets", "0.1"], d.path()),
         &["4 design points", "one machine"],
     );
-}
-
-fn gpu_available() -> bool {
-    match vibromap::engine::gpu::GpuEngine::new() {
-        Ok(_) => true,
-        Err(e) => {
-            if std::env::var("VIBROMAP_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {e}");
-            }
-            eprintln!("skipping: {e}");
-            false
-        }
-    }
 }
 
 /// The GPU takes each instance's own parameters, so a design-axis study agrees with the CPU.

@@ -24,23 +24,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let csv = a.dir.join("results.csv");
-    if !csv.is_file() {
-        return Err(usage(format!(
-            "`DIR`: {} has no results.csv; give the output directory of a finished `vibromap study` or `vibromap merge`",
-            a.dir.display()
-        )));
-    }
-    super::lookup::verify_map(&csv, &a.dir, "no design table is computed from it")?;
-    let study = match crate::study::manifest::Manifest::load_study(&a.dir) {
-        Ok(Some(s)) => s,
-        Ok(None) => {
-            return Err(usage(format!(
-                "`DIR`: {} has no manifest.json, so the study behind its results is unknown",
-                a.dir.display()
-            )))
-        }
-        Err(e) => return Err(usage(e)),
-    };
+    let study = super::lookup::finished_study(&a.dir, "no design table is computed from it")?;
     if !designs::applies(&study) {
         return Err(usage(format!(
             "`DIR`: the study has {} value{} of ω_ss; the operating bands and the reversal need an `omega` axis of at least 3 values",

@@ -74,6 +74,27 @@ impl VelocityOracle for CpuOracle<'_> {
 /// `csv` is the results.csv of a study directory (its journal) or of a merge (merge.json), its
 /// size and SHA-256 must be the ones recorded, and the study must be finished. A results.csv with
 /// no such record beside it is taken as given (it may come from elsewhere, with `--study`).
+/// The study of a finished study or merge directory `dir`, once its results.csv is verified
+/// ([`verify_map`]); `purpose` says in the refusal what is not done with a damaged directory.
+pub(crate) fn finished_study(dir: &Path, purpose: &str) -> anyhow::Result<Study> {
+    let csv = dir.join("results.csv");
+    if !csv.is_file() {
+        return Err(usage(format!(
+            "`DIR`: {} has no results.csv; give the output directory of a finished `vibromap study` or `vibromap merge`",
+            dir.display()
+        )));
+    }
+    verify_map(&csv, dir, purpose)?;
+    match crate::study::manifest::Manifest::load_study(dir) {
+        Ok(Some(s)) => Ok(s),
+        Ok(None) => Err(usage(format!(
+            "`DIR`: {} has no manifest.json, so the study behind its results is unknown",
+            dir.display()
+        ))),
+        Err(e) => Err(usage(e)),
+    }
+}
+
 pub(crate) fn verify_map(csv: &Path, dir: &Path, purpose: &str) -> anyhow::Result<()> {
     use crate::study::journal::{Journal, MergeRecord};
     if csv.file_name().is_none_or(|n| n != "results.csv") {

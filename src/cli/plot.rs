@@ -34,24 +34,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let csv = a.dir.join("results.csv");
-    if !csv.is_file() {
-        return Err(usage(format!(
-            "`DIR`: {} has no results.csv; give the output directory of a finished `vibromap study` or `vibromap merge`",
-            a.dir.display()
-        )));
-    }
-    super::lookup::verify_map(&csv, &a.dir, "no figure is drawn from it")?;
-    let study = match crate::study::manifest::Manifest::load_study(&a.dir) {
-        Ok(Some(s)) => s,
-        Ok(None) => {
-            return Err(usage(format!(
-                "`DIR`: {} has no manifest.json, so the study behind its tables is unknown",
-                a.dir.display()
-            )))
-        }
-        Err(e) => return Err(usage(e)),
-    };
+    let study = super::lookup::finished_study(&a.dir, "no figure is drawn from it")?;
     let source = match a.table.as_str() {
         "designs" => Source::Designs,
         "designs-by-mass" => Source::DesignsByMass,

@@ -56,6 +56,21 @@ pub fn refused_in_one_line(o: &Output, must: &[&str]) -> String {
     stderr
 }
 
+/// Whether a GPU engine starts here; with VIBROMAP_REQUIRE_GPU=1 (CI) a missing one fails the
+/// test instead of skipping it.
+pub fn gpu_available() -> bool {
+    match vibromap::engine::gpu::GpuEngine::new() {
+        Ok(_) => true,
+        Err(e) => {
+            if std::env::var("VIBROMAP_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {e}");
+            }
+            eprintln!("skipping: {e}");
+            false
+        }
+    }
+}
+
 /// Environment that hides every Vulkan driver, so that no adapter can be found.
 pub const NO_GPU: [(&str, &str); 2] = [
     ("VK_ICD_FILENAMES", "/nonexistent.json"),
