@@ -130,7 +130,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 cpu: c,
                 gpu: g,
                 ok: verdict.is_ok(),
-                reason: verdict.err(),
+                reason: verdict.err().map(|e| e.to_string()),
             }
         })
         .collect();

@@ -166,7 +166,7 @@ fn compare_entries(
                 replica: a.replica,
                 reference_velocity: sa.velocity_mean,
                 candidate_velocity: sb.velocity_mean,
-                reason,
+                reason: reason.to_string(),
             }),
         }
     }

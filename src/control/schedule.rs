@@ -177,10 +177,19 @@ mod tests {
         let mut s = ramp();
         s.changes[1].at = 4.5;
         let e = s.validate("omega", "> 0", |v| v > 0.0, false).unwrap_err();
-        assert!(e.contains("omega.changes[1].at"), "{e}");
+        assert!(
+            matches!(&e, ScheduleError::Order { key, at, previous_end }
+                if key == "omega.changes[1]" && *at == 4.5 && *previous_end == 5.0),
+            "{e:?}"
+        );
+        assert!(e.to_string().starts_with("`omega.changes[1].at`: "), "{e}");
         let e = ramp()
             .validate("feed_mass", ">= 0", |v| v >= 0.0, true)
             .unwrap_err();
-        assert!(e.contains("feed_mass.changes[0].over"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("`feed_mass.changes[0].over`: feed_mass changes are steps only"),
+            "{e}"
+        );
     }
 }

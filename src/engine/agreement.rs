@@ -6,6 +6,19 @@ use super::gpu::Precision;
 use super::Stats;
 use serde::Serialize;
 
+/// How two runs of one instance disagree.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Mismatch {
+    /// One run diverged and the other did not; `side` names the one that did.
+    #[error("diverged on {side} only")]
+    DivergedOnOne { side: &'static str },
+    #[error("velocity differs by {difference:.2e} m/s > {allowed:.2e}")]
+    Velocity { difference: f64, allowed: f64 },
+    /// An amplitude (`amp_x`, `amp_y`, `elim2_amp`) differs by more than the relative tolerance.
+    #[error("{name} differs by {:.1} %", 100.0 * .relative)]
+    Amplitude { name: &'static str, relative: f64 },
+}
+
 /// Allowed difference between two backends' statistics of one instance. The trajectories of a
 /// bouncing feed separate after a few thousand steps, so the two runs are two samples of the same
 /// statistical steady state: their mean velocities differ by a few combined standard errors, plus
@@ -43,12 +56,11 @@ impl Tolerance {
     }
 
     /// Whether two runs of one instance agree; the reason when they do not.
-    pub fn compare(&self, cpu: &Stats, gpu: &Stats) -> Result<(), String> {
+    pub fn compare(&self, cpu: &Stats, gpu: &Stats) -> Result<(), Mismatch> {
         if cpu.diverged != gpu.diverged {
-            return Err(format!(
-                "diverged on {} only",
-                if cpu.diverged { "the CPU" } else { "the GPU" }
-            ));
+            return Err(Mismatch::DivergedOnOne {
+                side: if cpu.diverged { "the CPU" } else { "the GPU" },
+            });
         }
         if cpu.diverged {
             return Ok(());
@@ -56,7 +68,10 @@ impl Tolerance {
         let dv = (cpu.velocity_mean - gpu.velocity_mean).abs();
         let allowed = self.velocity_allowed(cpu, gpu);
         if !(dv <= allowed) {
-            return Err(format!("velocity differs by {dv:.2e} m/s > {allowed:.2e}"));
+            return Err(Mismatch::Velocity {
+                difference: dv,
+                allowed,
+            });
         }
         for (name, a, b) in [
             ("amp_x", cpu.amp_x, gpu.amp_x),
@@ -65,7 +80,10 @@ impl Tolerance {
         ] {
             let rel = (a - b).abs() / a.abs().max(b.abs()).max(1e-9);
             if !(rel <= self.amplitude_rel) {
-                return Err(format!("{name} differs by {:.1} %", 100.0 * rel));
+                return Err(Mismatch::Amplitude {
+                    name,
+                    relative: rel,
+                });
             }
         }
         Ok(())
@@ -97,9 +115,14 @@ mod tests {
         );
         // 0.180 vs 0.198 is the size of the gap between the two contact laws (docs/VALIDATION.md).
         let err = t.compare(&cpu, &stats(0.198, 2e-4, 1.2e-3)).unwrap_err();
-        assert!(err.contains("velocity differs"), "{err}");
+        assert!(matches!(err, Mismatch::Velocity { .. }), "{err}");
+        assert!(
+            err.to_string()
+                .starts_with("velocity differs by 1.80e-2 m/s > "),
+            "{err}"
+        );
         let err = t.compare(&cpu, &stats(0.180, 2e-4, 1.5e-3)).unwrap_err();
-        assert!(err.contains("amp_y"), "{err}");
+        assert_eq!(err.to_string(), "amp_y differs by 20.0 %");
         assert!(
             t.compare(&cpu, &stats(-0.180, 2e-4, 1.2e-3)).is_err(),
             "a flipped sign is caught"
@@ -110,10 +133,10 @@ mod tests {
     fn divergence_on_one_backend_only_fails_and_f32_allows_more() {
         let t = Tolerance::for_precision(Precision::F64);
         let cpu = stats(0.1, 1e-4, 1e-3);
-        assert!(t
-            .compare(&cpu, &Stats::diverged())
-            .unwrap_err()
-            .contains("GPU"));
+        assert_eq!(
+            t.compare(&cpu, &Stats::diverged()).unwrap_err().to_string(),
+            "diverged on the GPU only"
+        );
         assert!(t.compare(&Stats::diverged(), &Stats::diverged()).is_ok());
         let f32 = Tolerance::for_precision(Precision::F32);
         let gpu = stats(0.106, 1e-4, 1e-3);

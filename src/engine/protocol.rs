@@ -12,6 +12,46 @@ use crate::model::{ContactLaw, DriveKind, Params, Scheme, State};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
+/// Why a set of time settings is refused; each message names the key and a value that would do.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TimingError {
+    #[error("`dt`: must be a finite time step > 0 s, got {0}")]
+    Step(f64),
+    #[error("`t_settle`: must be >= 0 s, got {0}")]
+    Settle(f64),
+    #[error("`settle_window`: must be >= 0 s (0 settles for exactly t_settle), got {0}")]
+    SettleWindow(f64),
+    #[error("`t_average`: must be > 0 s, got {0}")]
+    Average(f64),
+    #[error("`dt`: {dt:e} s over t_settle = {t_settle} s and t_average = {t_average} s makes {steps:.3e} steps per instance, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per instance; use a larger `dt` (default {default_dt:e} s) or a shorter `t_settle`/`t_average`")]
+    TooManySteps {
+        dt: f64,
+        t_settle: f64,
+        t_average: f64,
+        steps: f64,
+        default_dt: f64,
+    },
+    #[error("`t_average`: the window must hold at least {min} steps for the batch-means error, got {steps} (t_average = {t_average} s, dt = {dt} s)")]
+    ShortAverage {
+        min: usize,
+        steps: u64,
+        t_average: f64,
+        dt: f64,
+    },
+    #[error("`scheme`: rk4 is not available with the prescribed drive (`motor.drive = \"prescribed\"`); use implicit (default) or explicit")]
+    Rk4Prescribed,
+    #[error("`dt`: {dt} s is beyond the stability limit {limit:.3e} s of the contact springs (explicit in both schemes) for contact stiffness k_s = {stiffness:e} N/m and layer mass m_n = {layer_mass} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {suggested:.1e} s (the accuracy default for the `{law}` law is {default_dt:e} s)")]
+    Unstable {
+        dt: f64,
+        limit: f64,
+        stiffness: f64,
+        layer_mass: f64,
+        suggested: f64,
+        law: &'static str,
+        default_dt: f64,
+    },
+}
+
 /// Default time step for each contact law and scheme, chosen from `vibromap converge`
 /// (docs/VALIDATION.md §4).
 pub fn default_dt(law: ContactLaw, scheme: Scheme) -> f64 {
@@ -84,55 +124,41 @@ impl Timing {
 
     /// Check the time settings against each other and against the contact springs' stability
     /// limit for these parameters; the message names the key and a value that would do.
-    pub fn validate(&self, params: &Params) -> Result<(), String> {
+    pub fn validate(&self, params: &Params) -> Result<(), TimingError> {
         if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(format!(
-                "`dt`: must be a finite time step > 0 s, got {}",
-                self.dt
-            ));
+            return Err(TimingError::Step(self.dt));
         }
         if !(self.t_settle.is_finite() && self.t_settle >= 0.0) {
-            return Err(format!("`t_settle`: must be >= 0 s, got {}", self.t_settle));
+            return Err(TimingError::Settle(self.t_settle));
         }
         if !(self.settle_window.is_finite() && self.settle_window >= 0.0) {
-            return Err(format!(
-                "`settle_window`: must be >= 0 s (0 settles for exactly t_settle), got {}",
-                self.settle_window
-            ));
+            return Err(TimingError::SettleWindow(self.settle_window));
         }
         if !(self.t_average.is_finite() && self.t_average > 0.0) {
-            return Err(format!(
-                "`t_average`: must be > 0 s, got {}",
-                self.t_average
-            ));
+            return Err(TimingError::Average(self.t_average));
         }
         // Before any count is rounded into a u64 (which saturates): a tiny step or a huge window
         // would otherwise run for ever.
         let steps = (self.t_settle + self.t_average) / self.dt;
         if steps > MAX_STEPS_PER_INSTANCE {
-            return Err(format!(
-                "`dt`: {:e} s over t_settle = {} s and t_average = {} s makes {:.3e} steps per instance, beyond the bound of {:e} steps per instance; use a larger `dt` (default {:e} s) or a shorter `t_settle`/`t_average`",
-                self.dt,
-                self.t_settle,
-                self.t_average,
+            return Err(TimingError::TooManySteps {
+                dt: self.dt,
+                t_settle: self.t_settle,
+                t_average: self.t_average,
                 steps,
-                MAX_STEPS_PER_INSTANCE,
-                default_dt(params.feed.contact, self.scheme)
-            ));
+                default_dt: default_dt(params.feed.contact, self.scheme),
+            });
         }
         if self.average_steps() < 2 * N_BATCHES as u64 {
-            return Err(format!(
-                "`t_average`: the window must hold at least {} steps for the batch-means error, got {} (t_average = {} s, dt = {} s)",
-                2 * N_BATCHES,
-                self.average_steps(),
-                self.t_average,
-                self.dt
-            ));
+            return Err(TimingError::ShortAverage {
+                min: 2 * N_BATCHES,
+                steps: self.average_steps(),
+                t_average: self.t_average,
+                dt: self.dt,
+            });
         }
         if params.motor.drive == DriveKind::Prescribed && self.scheme == Scheme::Rk4 {
-            return Err(
-                "`scheme`: rk4 is not available with the prescribed drive (`motor.drive = \"prescribed\"`); use implicit (default) or explicit".into(),
-            );
+            return Err(TimingError::Rk4Prescribed);
         }
         check_stability(self.dt, self.scheme, params)
     }
@@ -140,19 +166,18 @@ impl Timing {
 
 /// Check a time step against the contact springs' stability limit for these parameters (the
 /// feed's mass sets the layer mass); the message gives the limit and a step that would do.
-pub fn check_stability(dt: f64, scheme: Scheme, params: &Params) -> Result<(), String> {
+pub fn check_stability(dt: f64, scheme: Scheme, params: &Params) -> Result<(), TimingError> {
     let limit = params.stability_limit_dt();
     if dt > limit {
-        return Err(format!(
-            "`dt`: {} s is beyond the stability limit {:.3e} s of the contact springs (explicit in both schemes) for contact stiffness k_s = {:e} N/m and layer mass m_n = {} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {:.1e} s (the accuracy default for the `{}` law is {:e} s)",
+        return Err(TimingError::Unstable {
             dt,
             limit,
-            params.feed.stiffness,
-            params.layer_mass(),
-            round_down_1sig(limit * 0.5),
-            params.feed.contact.name(),
-            default_dt(params.feed.contact, scheme)
-        ));
+            stiffness: params.feed.stiffness,
+            layer_mass: params.layer_mass(),
+            suggested: round_down_1sig(limit * 0.5),
+            law: params.feed.contact.name(),
+            default_dt: default_dt(params.feed.contact, scheme),
+        });
     }
     Ok(())
 }

@@ -403,7 +403,7 @@ impl Study {
         if !lightest.feed.mass.is_finite() {
             lightest.feed.mass = 0.0;
         }
-        timing.validate(&lightest)?;
+        timing.validate(&lightest).map_err(|e| e.to_string())?;
         let precision = f.precision.unwrap_or(Precision::F32);
         Ok(Study {
             name,

@@ -5,7 +5,7 @@
 use crate::control::controller::{ControllerConfig, ControllerError};
 use crate::control::law::{ControlLaw, LawError};
 use crate::control::schedule::{Schedule, ScheduleError};
-use crate::engine::protocol::{check_stability, default_dt, MAX_STEPS_PER_INSTANCE};
+use crate::engine::protocol::{check_stability, default_dt, TimingError, MAX_STEPS_PER_INSTANCE};
 use crate::model::params::format_toml_error;
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 use serde::{Deserialize, Serialize};
@@ -134,7 +134,7 @@ pub enum ScenarioError {
     Law(LawError),
     /// The step is beyond the stability limit of the lightest feed mass the schedule reaches.
     #[error("{err}; the lightest feed mass of the schedule, {mass} kg, sets the limit")]
-    Stability { err: String, mass: f64 },
+    Stability { err: TimingError, mass: f64 },
     #[error("`zoom[{index}]`: must be [from, to] with from < to, got {zoom:?}")]
     Zoom { index: usize, zoom: [f64; 2] },
 }
