@@ -1,10 +1,13 @@
 //! Bad parameter files are rejected with the offending key named, through the library and the CLI.
 
 use std::process::Command;
+use vibromap::model::params::ParamsError;
 use vibromap::model::Params;
 
 fn rejects(toml: &str, must_mention: &[&str]) {
-    let err = Params::from_toml_str(toml).expect_err(&format!("accepted bad parameters:\n{toml}"));
+    let err = Params::from_toml_str(toml)
+        .expect_err(&format!("accepted bad parameters:\n{toml}"))
+        .to_string();
     for m in must_mention {
         assert!(
             err.contains(m),
@@ -46,6 +49,8 @@ fn non_physical_values_are_rejected_with_the_key_and_what_is_allowed() {
 #[test]
 fn malformed_toml_names_line_and_column() {
     let err = Params::from_toml_str("[feed]\nmass = = 3\n").unwrap_err();
+    assert!(matches!(err, ParamsError::Toml(_)), "{err:?}");
+    let err = err.to_string();
     assert!(err.contains("line 2") && err.contains("column"), "{err}");
 }
 

@@ -5,8 +5,7 @@
 //! degrees in files and radians in code.
 
 use serde::{Deserialize, Serialize};
-use std::fmt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Normal-force law between feed layers (and between the bottom layer and the trough).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -295,19 +294,33 @@ impl Default for Params {
 }
 
 /// A parameter that failed validation: the dotted key, its value and what is allowed.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{key}`: {message}")]
 pub struct ParamError {
     pub key: String,
     pub message: String,
 }
 
-impl fmt::Display for ParamError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "`{}`: {}", self.key, self.message)
-    }
+/// Why a parameter document or file, or the `[params]` table of a study or scenario, is refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    /// The TOML did not parse (the parser's message, with line and column).
+    #[error("{0}")]
+    Toml(String),
+    #[error(transparent)]
+    Invalid(#[from] ParamError),
+    /// A value of a study's or scenario's `[params]` table, its key as the file spells it.
+    #[error("`params.{}`: {}", .0.key, .0.message)]
+    InTable(ParamError),
+    #[error("cannot read parameter file {}: {err}", path.display())]
+    Read { path: PathBuf, err: std::io::Error },
+    /// A parameter file that does not load, and why.
+    #[error("{}: {err}", path.display())]
+    File {
+        path: PathBuf,
+        err: Box<ParamsError>,
+    },
 }
-
-impl std::error::Error for ParamError {}
 
 fn check(key: &str, value: f64, ok: bool, allowed: &str) -> Result<(), ParamError> {
     if !value.is_finite() {
@@ -339,17 +352,23 @@ fn finite(key: &str, v: f64) -> Result<(), ParamError> {
 
 impl Params {
     /// Parse a TOML document holding any subset of the parameters; unset keys keep their defaults.
-    pub fn from_toml_str(text: &str) -> Result<Self, String> {
-        let params: Params = toml::from_str(text).map_err(|e| format_toml_error(&e))?;
-        params.validate().map_err(|e| e.to_string())?;
+    pub fn from_toml_str(text: &str) -> Result<Self, ParamsError> {
+        let params: Params =
+            toml::from_str(text).map_err(|e| ParamsError::Toml(format_toml_error(&e)))?;
+        params.validate()?;
         Ok(params)
     }
 
     /// Read and parse a parameter file.
-    pub fn from_toml_file(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read parameter file {}: {e}", path.display()))?;
-        Self::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn from_toml_file(path: &Path) -> Result<Self, ParamsError> {
+        let text = std::fs::read_to_string(path).map_err(|err| ParamsError::Read {
+            path: path.to_path_buf(),
+            err,
+        })?;
+        Self::from_toml_str(&text).map_err(|err| ParamsError::File {
+            path: path.to_path_buf(),
+            err: Box::new(err),
+        })
     }
 
     /// The `[params]` table of a study or scenario file with the file's top-level `contact` and
@@ -359,15 +378,14 @@ impl Params {
         mut self,
         contact: Option<ContactLaw>,
         drive: Option<DriveKind>,
-    ) -> Result<Params, String> {
+    ) -> Result<Params, ParamsError> {
         if let Some(c) = contact {
             self.feed.contact = c;
         }
         if let Some(d) = drive {
             self.motor.drive = d;
         }
-        self.validate()
-            .map_err(|e| format!("`params.{}`: {}", e.key, e.message))?;
+        self.validate().map_err(ParamsError::InTable)?;
         Ok(self)
     }
 
@@ -560,18 +578,20 @@ mod tests {
     fn the_prescribed_drive_is_refused_without_or_with_a_bad_vibration() {
         let e = Params::from_toml_str("[motor]\ndrive = \"prescribed\"\n").unwrap_err();
         assert!(
-            e.contains("`vibration.amplitude`") && e.contains("needs"),
-            "{e}"
+            matches!(&e, ParamsError::Invalid(p) if p.key == "vibration.amplitude" && p.message.contains("needs")),
+            "{e:?}"
         );
         let e = Params::from_toml_str(
             "[motor]\ndrive = \"prescribed\"\n[vibration]\namplitude = -1e-3\n",
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("`vibration.amplitude`: must be >= 0"), "{e}");
         let e = Params::from_toml_str(
             "[motor]\ndrive = \"prescribed\"\n[vibration]\namplitude = 1e-3\nangle_deg = 200\n",
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(
             e.contains("`vibration.angle_deg`: must lie in [0, 180]"),
             "{e}"

@@ -341,7 +341,10 @@ impl Study {
         let name = f.name.clone().unwrap_or_else(|| name_hint.to_string());
         check_plain_name(&name)?;
         check_size(&f)?;
-        let params = f.params.resolve_file_table(f.contact, f.drive)?;
+        let params = f
+            .params
+            .resolve_file_table(f.contact, f.drive)
+            .map_err(|e| e.to_string())?;
         let axis = |a: &Option<Axis>,
                     key: &str,
                     default: f64,

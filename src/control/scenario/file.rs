@@ -6,7 +6,7 @@ use crate::control::controller::{ControllerConfig, ControllerError};
 use crate::control::law::{ControlLaw, LawError};
 use crate::control::schedule::{Schedule, ScheduleError};
 use crate::engine::protocol::{check_stability, default_dt, TimingError, MAX_STEPS_PER_INSTANCE};
-use crate::model::params::format_toml_error;
+use crate::model::params::{format_toml_error, ParamsError};
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -101,8 +101,8 @@ pub enum ScenarioError {
         path: PathBuf,
         err: Box<ScenarioError>,
     },
-    #[error("{0}")]
-    Params(String),
+    #[error(transparent)]
+    Params(#[from] ParamsError),
     #[error("`{key}`: must be > 0, got {value}")]
     NotPositive { key: &'static str, value: f64 },
     #[error("`warmup`: must be >= 0 s, got {0}")]
