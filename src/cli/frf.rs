@@ -190,5 +190,5 @@ fn write_csv(path: &Path, points: &[FrfPoint]) -> anyhow::Result<()> {
         w.write_record(row.iter().map(|v| v.to_string()))?;
     }
     let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
-    crate::output::fs::write_atomic(path, &bytes)
+    Ok(crate::output::fs::write_atomic(path, &bytes)?)
 }

@@ -5,13 +5,22 @@
 //! name first (figures, `simulate --series`). Also the crash-point test hooks ([`crash_point`]).
 //! Which temporary names are vibromap's is [`crate::output::own`]'s business.
 
-use anyhow::Context;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A file that could not be put in place. The I/O error is the source (not part of the message),
+/// so a caller can still find its errno in the error's chain (`study::dir::write_failure`).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {}", path.display())]
+pub struct WriteError {
+    pub path: PathBuf,
+    #[source]
+    pub err: std::io::Error,
+}
 
 /// Write `bytes` to `path` atomically: temporary file `.NAME.tmp` in the same directory, fsync,
 /// rename, fsync of the directory.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     let dir = parent(path);
     let tmp = dir.join(format!(
         ".{}.tmp",
@@ -27,12 +36,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         sync_dir(dir);
         Ok(())
     };
-    write()
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            anyhow::Error::new(e)
-        })
-        .with_context(|| format!("cannot write {}", path.display()))
+    write().map_err(|err| {
+        let _ = std::fs::remove_file(&tmp);
+        WriteError {
+            path: path.to_path_buf(),
+            err,
+        }
+    })
 }
 
 /// Put a complete temporary file `tmp` (written by the caller in `path`'s directory) in place

@@ -82,6 +82,7 @@ impl MergeRecord {
             &dir.join(MERGE_FILE),
             serde_json::to_string_pretty(self)?.as_bytes(),
         )
+        .map_err(Into::into)
     }
 
     /// Every file the record vouches for that is missing or fails its checksum.
@@ -422,6 +423,7 @@ impl Journal {
             &dir.join(JOURNAL_FILE),
             serde_json::to_string_pretty(self)?.as_bytes(),
         )
+        .map_err(Into::into)
     }
 
     pub fn chunk_count(&self) -> usize {
