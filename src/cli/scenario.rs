@@ -1,17 +1,12 @@
 //! `vibromap scenario`: run a time-varying scenario (open-loop schedules or the feed-forward
 //! controller) and write series.csv, summary.json and the plots of the paper's Figs. 12–14.
-//!
-//! `--out` is a scenario's own directory: one that holds a study's or merge's outputs is refused
-//! (the two would mix in `plots/`). A rerun into the same directory replaces the scenario's
-//! files and removes the plots of its own naming that it no longer draws (`forces_zoomN` beyond
-//! the zoom windows it has now).
+//! The arguments, the progress bar and the messages; the directory's policy and the files are
+//! `control::scenario`'s (`prepare_dir`, `write_outputs`).
 
 use super::usage;
-use crate::control::plots::scenario_plots;
-use crate::control::scenario::{run as run_scenario, summarise, Input, Scenario};
-use crate::output::own;
-use crate::output::results::{csv_bytes, write_atomic};
-use anyhow::Context;
+use crate::control::scenario::{
+    prepare_dir, run as run_scenario, summarise, write_outputs, Input, Scenario,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
@@ -44,23 +39,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             );
         }
     }
-    if let Some(f) = ["journal.json", "merge.json", "results.csv", "points.csv"]
-        .iter()
-        .find(|f| a.out.join(f).exists())
-    {
-        return Err(usage(format!(
-            "`--out`: {} holds the outputs of a study ({f}); give the scenario an output directory of its own",
-            a.out.display()
-        )));
-    }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", a.out.display())))?;
-    own::sweep_leftovers(&a.out).map_err(|e| {
-        usage(format!(
-            "`--out`: cannot remove leftover temporary files in {}: {e}",
-            a.out.display()
-        ))
-    })?;
+    prepare_dir(&a.out).map_err(usage)?;
     let total = sc.steps() + sc.warmup_steps();
     eprintln!(
         "scenario `{}`: {} s warm-up + {} s recorded, dt = {} s ({} steps)",
@@ -80,20 +59,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let result = run_scenario(&sc, &|n| bar.inc(n)).map_err(usage)?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
-    write_atomic(&a.out.join("series.csv"), &csv_bytes(&result.records)?)?;
     let summary = summarise(&sc, &result, wall);
-    write_atomic(
-        &a.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
-    let mut files = vec!["series.csv".to_string(), "summary.json".to_string()];
-    if result.records.len() >= 2 {
-        files.extend(
-            scenario_plots(&a.out, &sc, &result.records).context("writing the scenario plots")?,
-        );
-    }
-    own::remove_stale_plots(&a.out.join("plots"), &files, own::is_scenario_plot)
-        .context("removing the plots of an earlier run")?;
+    let files = write_outputs(&a.out, &sc, &result, &summary)?;
     if let Some(t) = result.diverged_at {
         eprintln!(
             "DIVERGED at t = {} s: the state became non-finite or ran away; try a smaller dt",
