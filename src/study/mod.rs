@@ -493,7 +493,10 @@ impl Study {
         let name = f.name.clone().unwrap_or_else(|| name_hint.to_string());
         check_plain_name(&name)?;
         check_size(&f)?;
-        let params = f.params.resolve_file_table(f.contact, f.drive)?;
+        let params = f
+            .params
+            .resolve_file_table(f.contact, f.drive)
+            .map_err(|e| e.to_string())?;
         let axis = |a: &Option<Axis>,
                     key: &str,
                     default: f64,
@@ -564,6 +567,7 @@ impl Study {
             let mut lightest = design.apply(&params, d);
             lightest.feed.mass = if lightest_mass.is_finite() { lightest_mass } else { 0.0 };
             timing.validate(&lightest).map_err(|e| {
+                let e = e.to_string();
                 if design.is_empty() {
                     e
                 } else {

@@ -25,7 +25,7 @@ pub fn keep_study_file(dir: &Path, file: Option<&Path>) -> anyhow::Result<()> {
         Some(p) => std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?,
         None => super::EMBEDDED_QUICK_STUDY.as_bytes().to_vec(),
     };
-    write_atomic(&dir.join(STUDY_COPY), &text)
+    Ok(write_atomic(&dir.join(STUDY_COPY), &text)?)
 }
 
 /// Write `dir/report.html` and add it to the files written and their sums (the hook of

@@ -5,8 +5,8 @@
 use crate::control::controller::{ControllerConfig, ControllerError};
 use crate::control::law::{ControlLaw, LawError};
 use crate::control::schedule::{Schedule, ScheduleError};
-use crate::engine::protocol::{check_stability, default_dt, MAX_STEPS_PER_INSTANCE};
-use crate::model::params::format_toml_error;
+use crate::engine::protocol::{check_stability, default_dt, TimingError, MAX_STEPS_PER_INSTANCE};
+use crate::model::params::{format_toml_error, ParamsError};
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -101,8 +101,8 @@ pub enum ScenarioError {
         path: PathBuf,
         err: Box<ScenarioError>,
     },
-    #[error("{0}")]
-    Params(String),
+    #[error(transparent)]
+    Params(#[from] ParamsError),
     #[error("`{key}`: must be > 0, got {value}")]
     NotPositive { key: &'static str, value: f64 },
     #[error("`warmup`: must be >= 0 s, got {0}")]
@@ -134,7 +134,7 @@ pub enum ScenarioError {
     Law(LawError),
     /// The step is beyond the stability limit of the lightest feed mass the schedule reaches.
     #[error("{err}; the lightest feed mass of the schedule, {mass} kg, sets the limit")]
-    Stability { err: String, mass: f64 },
+    Stability { err: TimingError, mass: f64 },
     #[error("`zoom[{index}]`: must be [from, to] with from < to, got {zoom:?}")]
     Zoom { index: usize, zoom: [f64; 2] },
 }
