@@ -146,7 +146,9 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
             "plots/velocity_vs_omega.png",
             "plots/velocity_vs_omega.svg",
             "points.csv",
+            "report.html",
             "results.csv",
+            "study.toml",
         ]
     );
 }

@@ -28,6 +28,20 @@ struct TableRow {
     omega_uncertainty: f64,
 }
 
+/// The columns of series.csv the interactive time series reads.
+#[derive(Debug, serde::Deserialize)]
+struct SeriesRow {
+    t: f64,
+    omega_cmd: f64,
+    feed_velocity_interval: f64,
+    feed_velocity_avg: f64,
+    mass_true: f64,
+}
+
+/// At most this many markers per curve of the interactive time series: each carries a title,
+/// and ten thousand of them would make the page slow to open for nothing a reader can hover.
+const SERIES_MARKERS: usize = 150;
+
 #[derive(Debug, serde::Deserialize)]
 struct SurfaceRow {
     feed_mass: f64,
@@ -472,6 +486,50 @@ pub fn render_scenario(dir: &Path) -> anyhow::Result<String> {
     page.preformatted("summary-json", &text);
 
     page.section("plots", "Time series");
+    let series: Vec<SeriesRow> = read_csv(&dir.join("series.csv"))?;
+    let every = series.len().div_ceil(SERIES_MARKERS).max(1);
+    let picked: Vec<&SeriesRow> = series.iter().step_by(every).collect();
+    let curve = |label: &str, value: fn(&SeriesRow) -> f64| Curve {
+        label: label.to_string(),
+        markers: picked
+            .iter()
+            .map(|r| Marker {
+                x: r.t,
+                y: value(r),
+                err: f64::NAN,
+                title: format!(
+                    "t = {} s: {label} {} m/s, ω_ss = {} rad/s, feed {} kg",
+                    number(r.t, 6),
+                    number(value(r), 4),
+                    number(r.omega_cmd, 6),
+                    number(r.mass_true, 4)
+                ),
+                status: None,
+            })
+            .collect(),
+        line: true,
+    };
+    let curves = [
+        curve("interval mean", |r| r.feed_velocity_interval),
+        curve("filtered", |r| r.feed_velocity_avg),
+    ];
+    if let Some(svg) = (LineFigure {
+        id: "feed-velocity",
+        title: "Feed velocity",
+        x_label: "t (s)",
+        y_label: "feed velocity (m/s)",
+        curves: &curves,
+        hlines: &[0.0],
+        vlines: &[],
+    })
+    .svg()
+    {
+        page.figure(
+            &svg,
+            &format!("One sample in {every} of series.csv; hover a marker for its values. The full-resolution figures follow."),
+            None,
+        );
+    }
     let embedded = page
         .svg_files(dir, "plots", |n| format!("{n}, as written"))
         .context("reading plots/")?;

@@ -18,7 +18,9 @@ use std::path::Path;
 pub const REPORT_FILE: &str = "report.html";
 
 /// The study file as given, kept verbatim beside a study's outputs for the report (the manifest
-/// holds the study resolved, not its text).
+/// holds the study resolved, not its text). Not among the files `--force` clears: `vibromap
+/// slurm` keeps the copy its shards run from under the same name in the directory the merge
+/// writes into, and a study rewrites its own copy on every run anyway.
 pub const STUDY_COPY: &str = "study.toml";
 
 /// `STEM.partial-PID.svg` / `.png`: a plot being drawn by process PID.
@@ -104,7 +106,6 @@ pub fn is_study_top_file(name: &str) -> bool {
             | "merge.json"
             | "results.partial.csv"
             | REPORT_FILE
-            | STUDY_COPY
     )
 }
 
@@ -139,7 +140,8 @@ fn remove_matching(dir: &Path, pred: impl Fn(&str) -> bool) -> std::io::Result<V
 pub fn sweep_leftovers(dir: &Path) -> std::io::Result<Vec<String>> {
     let mut out: Vec<String> = remove_matching(dir, |n| {
         is_atomic_tmp(n, |f| {
-            is_study_top_file(f) || matches!(f, "series.csv" | "summary.json" | REPORT_FILE)
+            is_study_top_file(f)
+                || matches!(f, "series.csv" | "summary.json" | REPORT_FILE | STUDY_COPY)
         })
     })?;
     for (sub, pred) in [
@@ -204,7 +206,7 @@ mod tests {
         assert!(!is_partial_plot("velocity_map.partial-12.txt"));
         assert!(is_atomic_tmp(".results.csv.tmp", is_study_top_file));
         assert!(is_atomic_tmp(".report.html.tmp", is_study_top_file));
-        assert!(is_study_top_file("report.html") && is_study_top_file("study.toml"));
+        assert!(is_study_top_file("report.html") && !is_study_top_file("study.toml"));
         assert!(!is_atomic_tmp(".my.tmp", is_study_top_file));
         assert!(is_atomic_tmp(".chunk-000005.csv.tmp", is_chunk_file));
         assert!(is_chunk_file("chunk-000123.csv") && !is_chunk_file("chunk-1.csv"));
