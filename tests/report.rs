@@ -18,6 +18,10 @@ fn text(e: ElementRef) -> String {
     e.text().collect::<String>()
 }
 
+fn page_of(dir: &Path) -> Html {
+    Html::parse_document(&std::fs::read_to_string(dir.join("report.html")).unwrap())
+}
+
 /// The value of the provenance row `key`.
 fn field(doc: &Html, key: &str) -> String {
     let s = sel(&format!("table.kv tr[data-key=\"{key}\"] td"));
@@ -293,6 +297,37 @@ fn vibromap_report_writes_the_same_page_again_and_refuses_a_tampered_directory()
         &["out/points.csv", "does not match", "--resume --repair"],
     );
     assert_eq!(std::fs::read(dir.join("report.html")).unwrap(), b"stale");
+    // Shards and their merge: each directory gets its page, the merge's sum is in merge.json,
+    // and `vibromap report` gives the merge's page again byte for byte.
+    for k in ["1/2", "2/2"] {
+        let out = format!("s{}", &k[..1]);
+        ok(&run(
+            &["study", "tiny.toml", "--out", &out, "--shard", k, "--quiet"],
+            tmp.path(),
+        ));
+        assert!(field(&page_of(&tmp.path().join(&out)), "shard").contains(k));
+    }
+    ok(&run(&["merge", "s1", "s2", "--out", "m"], tmp.path()));
+    let m = tmp.path().join("m");
+    let merged = std::fs::read(m.join("report.html")).unwrap();
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(m.join("merge.json")).unwrap()).unwrap();
+    assert!(record["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|o| o["file"] == "report.html" && o["bytes"].as_u64() == Some(merged.len() as u64)));
+    let doc = page_of(&m);
+    assert_eq!(
+        doc.select(&sel("#sessions tbody tr")).count(),
+        2,
+        "one session per shard"
+    );
+    assert_eq!(doc.select(&sel("a[href=\"./merge.json\"]")).count(), 1);
+    std::fs::remove_file(m.join("report.html")).unwrap();
+    ok(&run(&["report", "m"], tmp.path()));
+    assert_eq!(std::fs::read(m.join("report.html")).unwrap(), merged);
+
     // Not an output directory, or not a directory at all.
     std::fs::create_dir(tmp.path().join("empty")).unwrap();
     refused_in_one_line(

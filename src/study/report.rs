@@ -209,20 +209,25 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
 
     page.section("files", "Files");
     let mut files: Vec<(String, String)> = Vec::new();
-    let mut add = |f: &str, what: &str| {
-        if dir.join(f).exists() {
+    let mut add = |f: &str, what: &str, always: bool| {
+        if always || dir.join(f).exists() {
             files.push((f.to_string(), what.to_string()));
         }
     };
-    add("results.csv", "one row per instance (replica)");
-    add("points.csv", "one row per point, replicas combined");
-    add(MANIFEST_FILE, "how the rows came to be");
-    add("journal.json", "chunks and checksums");
-    add("merge.json", "the merge's shards and checksums");
-    add(STUDY_COPY, "the study file as given");
+    add("results.csv", "one row per instance (replica)", false);
+    add("points.csv", "one row per point, replicas combined", false);
+    add(MANIFEST_FILE, "how the rows came to be", false);
+    // By what the directory is, not by what is on disk yet: a merge writes merge.json after
+    // this page, and `vibromap report` must give the same page later.
+    if m.shards.is_empty() {
+        add("journal.json", "chunks and checksums", true);
+    } else {
+        add("merge.json", "the merge's shards and checksums", true);
+    }
+    add(STUDY_COPY, "the study file as given", false);
     for f in &embedded {
-        add(f, "figure (SVG)");
-        add(&f.replace(".svg", ".png"), "figure (PNG)");
+        add(f, "figure (SVG)", false);
+        add(&f.replace(".svg", ".png"), "figure (PNG)", false);
     }
     page.file_links(&files);
     Ok(page.finish())
