@@ -354,3 +354,30 @@ fn design_studies_draw_design_figures_and_plot_draws_any_slice() {
         d,
     ));
 }
+
+#[test]
+fn the_report_of_a_design_study_titles_every_point_with_its_design() {
+    let d = tempfile::tempdir().unwrap();
+    write_study(d.path(), "design.toml", DESIGN);
+    ok(&run(&["study", "design.toml", "--out", "out"], d.path()));
+    let page = std::fs::read_to_string(d.path().join("out/report.html")).unwrap();
+    let titles: Vec<&str> = page
+        .split("<title>")
+        .skip(1)
+        .map(|t| t.split("</title>").next().unwrap())
+        .filter(|t| t.contains("ω_ss = "))
+        .collect();
+    // Every one of the 4 designs × 3 ω points has a marker titled with its design values.
+    for k_f2 in ["300000", "330000"] {
+        for mu in ["0.3", "0.5"] {
+            for w in ["133.2", "136", "138"] {
+                let want = format!("eliminators.k_f2 = {k_f2}, feed.friction = {mu}, ω_ss = {w} rad/s");
+                assert!(
+                    titles.iter().any(|t| t.starts_with(&want)),
+                    "no title `{want}…` in {titles:?}"
+                );
+            }
+        }
+    }
+    assert!(page.contains("designs.csv"), "the page links designs.csv");
+}

@@ -451,7 +451,7 @@ mod tests {
     fn bad_design_axes_are_refused_with_the_reason() {
         let err = |axes, s, n| resolve(axes, s, n).unwrap_err();
         let e = err(vec![("eliminators.kf2", Axis::List(vec![1.0]))], Sampling::Grid, None);
-        assert!(e.contains("`axes.eliminators.kf2`: unknown axis") && e.contains("k_f1"), "{e}");
+        assert!(e.contains("`axes.eliminators.kf2`: unknown axis") && e.contains("did you mean `eliminators.k_f2`?"), "{e}");
         let e = err(vec![("feed.contact", Axis::List(vec![1.0]))], Sampling::Grid, None);
         assert!(e.contains("not a numeric parameter"), "{e}");
         let e = err(vec![("feed.layers", Axis::List(vec![2.0, 3.0]))], Sampling::Grid, None);

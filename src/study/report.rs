@@ -53,6 +53,17 @@ pub fn write(dir: &Path) -> anyhow::Result<OutputSum> {
 /// "ω_ss = 137.25 rad/s, m = 20 kg: v = −0.056 ± 0.001 m/s, 2 replicas, ok": what a point's
 /// tooltip and its row in the attention list say.
 pub fn point_title(p: &PointRow, with_e: bool) -> String {
+    point_title_in(p, with_e, &[])
+}
+
+/// [`point_title`] with the point's design values first ("eliminators.k_f2 = 300000, ω_ss = …")
+/// for a study with design axes (`keys`, in the order of `p.design`).
+pub fn point_title_in(p: &PointRow, with_e: bool, keys: &[String]) -> String {
+    let design: String = keys
+        .iter()
+        .zip(&p.design)
+        .map(|(k, v)| format!("{k} = {}, ", number(*v, 8)))
+        .collect();
     let e = if with_e {
         format!(", e = {} m", number(p.eccentricity, 6))
     } else {
@@ -68,7 +79,7 @@ pub fn point_title(p: &PointRow, with_e: bool) -> String {
         "no velocity".to_string()
     };
     format!(
-        "ω_ss = {} rad/s, m = {} kg{e}: {v}, {} replica{}, {}",
+        "{design}ω_ss = {} rad/s, m = {} kg{e}: {v}, {} replica{}, {}",
         number(p.omega_ss, 8),
         number(p.feed_mass, 6),
         p.replicas,
@@ -143,7 +154,10 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
             .map(|p| {
                 (
                     p.status.name().to_string(),
-                    vec![p.status.name().to_string(), point_title(p, with_e)],
+                    vec![
+                        p.status.name().to_string(),
+                        point_title_in(p, with_e, study.design_keys()),
+                    ],
                 )
             })
             .collect();
@@ -199,7 +213,7 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         "note",
         "Replicas combined (as points.csv); click a column to sort. Rows: yellow unsettled, red diverged.",
     );
-    let csv = crate::output::results::csv_bytes(&points)?;
+    let csv = crate::output::results::points_csv(study.design_keys(), &points)?;
     page.csv_table(
         "points-table",
         &String::from_utf8_lossy(&csv),
@@ -216,6 +230,12 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
     };
     add("results.csv", "one row per instance (replica)", false);
     add("points.csv", "one row per point, replicas combined", false);
+    add(
+        "designs.csv",
+        "design metrics per design point: bands, reversal, margin to the resonance",
+        false,
+    );
+    add("designs_by_mass.csv", "the design metrics per design point and feed mass", false);
     add(MANIFEST_FILE, "how the rows came to be", false);
     // By what the directory is, not by what is on disk yet: a merge writes merge.json after
     // this page, and `vibromap report` must give the same page later.
@@ -467,6 +487,9 @@ fn sessions_table(m: &Manifest, j: Option<&Journal>) -> String {
 /// The heat map of velocity over (ω, feed mass) and velocity against ω per feed mass, for each
 /// eccentricity, drawn so that every point carries its tooltip and its status mark.
 fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
+    if !study.design.is_empty() {
+        return design_figures(page, study, points);
+    }
     let with_e = study.eccentricity.len() > 1;
     let find = |w: f64, mass: f64, e: f64| {
         points
@@ -570,6 +593,71 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
                 None,
             );
             drawn = true;
+        }
+    }
+    if !drawn {
+        page.paragraph("No point to draw.");
+    }
+}
+
+/// The most design points the page draws as curves of one figure; the rest are in the table.
+const MAX_DESIGN_CURVES: usize = 12;
+
+/// A design study's map: per feed mass (and eccentricity) the velocity against ω with one curve
+/// per design point, each marker titled with its design values.
+fn design_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
+    let with_e = study.eccentricity.len() > 1;
+    let keys = study.design_keys();
+    let shown = study.design.len().min(MAX_DESIGN_CURVES);
+    let mut drawn = false;
+    for (k, &e) in study.eccentricity.iter().enumerate() {
+        for (j, &mass) in study.feed_mass.iter().enumerate() {
+            let curves: Vec<Curve> = (0..shown)
+                .map(|d| {
+                    let values = study.design.point(d);
+                    Curve {
+                        label: study.design.describe(d),
+                        markers: points
+                            .iter()
+                            .filter(|p| {
+                                p.feed_mass == mass && p.eccentricity == e && p.design == values
+                            })
+                            .map(|p| Marker {
+                                x: p.omega_ss,
+                                y: p.velocity_mean,
+                                err: p.velocity_stderr,
+                                title: point_title_in(p, with_e, keys),
+                                status: Some(p.status),
+                            })
+                            .collect(),
+                        line: true,
+                    }
+                })
+                .collect();
+            let e_part = if with_e { format!(", e = {e} m") } else { String::new() };
+            if let Some(svg) = (LineFigure {
+                id: &format!("design-velocity-{k}-{j}"),
+                title: &format!(
+                    "Transport velocity against ω_ss per design point, {} kg{e_part}",
+                    number(mass, 6)
+                ),
+                x_label: "ω_ss (rad/s)",
+                y_label: "transport velocity (m/s)",
+                curves: &curves,
+                hlines: &[0.0],
+                vlines: &[],
+            })
+            .svg()
+            {
+                let more = study.design.len() - shown;
+                let note = if more > 0 {
+                    format!("One curve per design point (the first {shown}; {more} more in the points table and designs.csv). Hover a marker for its point.")
+                } else {
+                    "One curve per design point. Hover a marker for its point.".to_string()
+                };
+                page.figure(&svg, &note, None);
+                drawn = true;
+            }
         }
     }
     if !drawn {
