@@ -70,89 +70,14 @@ impl VelocityOracle for CpuOracle<'_> {
     }
 }
 
-/// A control law drives a machine, so the map it is built from must be the one computed: when
-/// `csv` is the results.csv of a study directory (its journal) or of a merge (merge.json), its
-/// size and SHA-256 must be the ones recorded, and the study must be finished. A results.csv with
-/// no such record beside it is taken as given (it may come from elsewhere, with `--study`).
-/// The study of a finished study or merge directory `dir`, once its results.csv is verified
-/// ([`verify_map`]); `purpose` says in the refusal what is not done with a damaged directory.
-pub(crate) fn finished_study(dir: &Path, purpose: &str) -> anyhow::Result<Study> {
-    let csv = dir.join("results.csv");
-    if !csv.is_file() {
-        return Err(usage(format!(
-            "`DIR`: {} has no results.csv; give the output directory of a finished `vibromap study` or `vibromap merge`",
-            dir.display()
-        )));
-    }
-    verify_map(&csv, dir, purpose)?;
-    match crate::study::manifest::Manifest::load_study(dir) {
-        Ok(Some(s)) => Ok(s),
-        Ok(None) => Err(usage(format!(
-            "`DIR`: {} has no manifest.json, so the study behind its results is unknown",
-            dir.display()
-        ))),
-        Err(e) => Err(usage(e)),
-    }
+/// [`crate::study::verify::finished_map`] as a usage error (exit 2).
+pub(crate) fn verify_map(csv: &Path, dir: &Path, purpose: &str) -> anyhow::Result<()> {
+    crate::study::verify::finished_map(csv, dir, purpose).map_err(usage)
 }
 
-pub(crate) fn verify_map(csv: &Path, dir: &Path, purpose: &str) -> anyhow::Result<()> {
-    use crate::study::journal::{Journal, MergeRecord};
-    if csv.file_name().is_none_or(|n| n != "results.csv") {
-        return Ok(());
-    }
-    let shown = dir.display();
-    let named = |file: &str| {
-        if dir.as_os_str().is_empty() {
-            file.to_string()
-        } else {
-            format!("{shown}/{file}")
-        }
-    };
-    match Journal::load(dir) {
-        Err(e) => {
-            return Err(usage(format!(
-                "`INPUT`: {e}, so {} cannot be verified; repair the study with `vibromap study STUDY --out {shown} --resume --repair`",
-                named("results.csv")
-            )))
-        }
-        Ok(Some(j)) => {
-            let shard = j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default();
-            if j.results.is_none() {
-                return Err(usage(format!(
-                    "`INPUT`: {shown} holds an unfinished study ({} of {} instances done); finish it with `vibromap study STUDY --out {shown}{shard} --resume`",
-                    j.instances_done(),
-                    j.instances
-                )));
-            }
-            let damage = j.verify(dir);
-            if let Some(d) = damage.iter().find(|d| d.file == "results.csv" || d.file == "manifest.json").or(damage.first()) {
-                return Err(usage(format!(
-                    "`INPUT`: {} ({}) does not match the study's journal, so {purpose}; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
-                    named(&d.file),
-                    d.what
-                )));
-            }
-        }
-        Ok(None) => match MergeRecord::load(dir) {
-            Err(e) => {
-                return Err(usage(format!(
-                    "`INPUT`: {e}, so {} cannot be verified; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
-                    named("results.csv")
-                )))
-            }
-            Ok(Some(r)) => {
-                if let Some(d) = r.verify(dir).first() {
-                    return Err(usage(format!(
-                        "`INPUT`: {} ({}) does not match the merge record, so {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
-                        named(&d.file),
-                        d.what
-                    )));
-                }
-            }
-            Ok(None) => {}
-        },
-    }
-    Ok(())
+/// [`crate::study::verify::finished_study`] as a usage error (exit 2).
+pub(crate) fn finished_study(dir: &Path, purpose: &str) -> anyhow::Result<Study> {
+    crate::study::verify::finished_study(dir, purpose).map_err(usage)
 }
 
 fn study_from_manifest(path: &Path) -> anyhow::Result<Study> {

@@ -15,6 +15,7 @@ pub mod run;
 pub mod session;
 pub mod shard;
 pub mod slice;
+pub mod verify;
 
 use crate::engine::cpu::{
     default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_SETTLE_WINDOW,

@@ -1,0 +1,93 @@
+//! Whether a directory holds a finished, intact study or merge: its results.csv and outputs
+//! against the journal's (or merge.json's) sizes and SHA-256, and the study its manifest names.
+//! What `lookup`, `designs` and `plot` check before they read a map.
+
+use super::journal::{Journal, MergeRecord};
+use super::Study;
+use std::path::Path;
+
+/// The study of a finished study or merge directory `dir`, once its results.csv is verified
+/// ([`finished_map`]); `purpose` says in the refusal what is not done with a damaged directory.
+pub fn finished_study(dir: &Path, purpose: &str) -> Result<Study, String> {
+    let csv = dir.join("results.csv");
+    if !csv.is_file() {
+        return Err(format!(
+            "`DIR`: {} has no results.csv; give the output directory of a finished `vibromap study` or `vibromap merge`",
+            dir.display()
+        ));
+    }
+    finished_map(&csv, dir, purpose)?;
+    match crate::study::manifest::Manifest::load_study(dir) {
+        Ok(Some(s)) => Ok(s),
+        Ok(None) => Err(format!(
+            "`DIR`: {} has no manifest.json, so the study behind its results is unknown",
+            dir.display()
+        )),
+        Err(e) => Err(e),
+    }
+}
+
+/// A control law drives a machine (and a design table or figure informs one), so the map it is
+/// built from must be the one computed: when `csv` is the results.csv of a study directory (its
+/// journal) or of a merge (merge.json), its size and SHA-256 must be the ones recorded, and the
+/// study must be finished. A results.csv with no such record beside it is taken as given (it may
+/// come from elsewhere, with `lookup --study`).
+pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String> {
+    if csv.file_name().is_none_or(|n| n != "results.csv") {
+        return Ok(());
+    }
+    let shown = dir.display();
+    let named = |file: &str| {
+        if dir.as_os_str().is_empty() {
+            file.to_string()
+        } else {
+            format!("{shown}/{file}")
+        }
+    };
+    match Journal::load(dir) {
+        Err(e) => {
+            return Err(format!(
+                "`INPUT`: {e}, so {} cannot be verified; repair the study with `vibromap study STUDY --out {shown} --resume --repair`",
+                named("results.csv")
+            ))
+        }
+        Ok(Some(j)) => {
+            let shard = j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default();
+            if j.results.is_none() {
+                return Err(format!(
+                    "`INPUT`: {shown} holds an unfinished study ({} of {} instances done); finish it with `vibromap study STUDY --out {shown}{shard} --resume`",
+                    j.instances_done(),
+                    j.instances
+                ));
+            }
+            let damage = j.verify(dir);
+            if let Some(d) = damage.iter().find(|d| d.file == "results.csv" || d.file == "manifest.json").or(damage.first()) {
+                return Err(format!(
+                    "`INPUT`: {} ({}) does not match the study's journal, so {purpose}; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
+                    named(&d.file),
+                    d.what
+                ));
+            }
+        }
+        Ok(None) => match MergeRecord::load(dir) {
+            Err(e) => {
+                return Err(format!(
+                    "`INPUT`: {e}, so {} cannot be verified; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
+                    named("results.csv")
+                ))
+            }
+            Ok(Some(r)) => {
+                if let Some(d) = r.verify(dir).first() {
+                    return Err(format!(
+                        "`INPUT`: {} ({}) does not match the merge record, so {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
+                        named(&d.file),
+                        d.what
+                    ));
+                }
+            }
+            Ok(None) => {}
+        },
+    }
+    Ok(())
+}
+
