@@ -241,6 +241,16 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
         &run(&["study", "shape.toml", "--out", "o", "--dry-run"], d.path()),
         &["`axes.feed.layers`", "GPU batch", "backend = \"cpu\""],
     );
+    // A CPU study may vary it, but `check` cannot put two shapes in one GPU batch.
+    write_study(
+        d.path(),
+        "shape-cpu.toml",
+        "name = \"shape\"\nbackend = \"cpu\"\n[axes]\nomega = [133.2]\n\"feed.layers\" = [2.0, 4.0]\n",
+    );
+    refused_in_one_line(
+        &run(&["check", "shape-cpu.toml", "--sample", "2"], d.path()),
+        &["varies the feed's shape (feed.layers)", "one shape at a time"],
+    );
     write_study(
         d.path(),
         "sampled-list.toml",

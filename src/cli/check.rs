@@ -63,6 +63,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.sample == 0 {
         return Err(usage("`--sample`: must be at least 1"));
     }
+    if study.design.has_shape_axis() {
+        return Err(usage(format!(
+            "`FILE`: the study varies the feed's shape ({}), which a GPU batch cannot; check one shape at a time (a study with the shape in `[params.feed]`)",
+            study.design_keys().join(", ")
+        )));
+    }
     let gpu = GpuEngine::open(&AdapterChoice {
         name: a.adapter.clone(),
         allow_software: true,
