@@ -262,15 +262,61 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
     );
 }
 
+/// A control law is for one machine: a map of two designs gives two laws, each from its own
+/// rows. The synthetic map reverses at 133 rad/s for k_f2 = 3.0e5 and at 135 for 3.2e5, so the
+/// law for −0.02 m/s must sit 2 rad/s higher in the second.
 #[test]
-fn lookup_refuses_a_map_of_several_designs() {
+fn lookup_builds_one_law_per_design_point() {
+    use vibromap::engine::Stats;
     let d = tempfile::tempdir().unwrap();
-    write_study(d.path(), "design.toml", DESIGN);
-    ok(&run(&["study", "design.toml", "--out", "out"], d.path()));
-    refused_in_one_line(
-        &run(&["lookup", "out", "--targets", "0.1"], d.path()),
-        &["4 design points", "one machine"],
+    let study = Study::from_toml_str(
+        "replicas = 1\ncontact = \"spring-dashpot\"\n[axes]\nomega = { from = 130.0, to = 142.0, steps = 13 }\nfeed_mass = [10.0, 20.0]\n\"eliminators.k_f2\" = [300000.0, 320000.0]\n",
+        "two-designs",
+    )
+    .unwrap();
+    let rows: Vec<_> = study
+        .instances()
+        .iter()
+        .map(|i| {
+            let mut s = Stats::diverged();
+            s.diverged = false;
+            s.settled = true;
+            let reversal = 133.0 + 2.0 * i.design as f64;
+            s.velocity_mean = 0.05 * ((reversal - i.omega_ss) / 3.0).tanh();
+            s.velocity_stderr = 1e-3;
+            study.result_row(i, &s)
+        })
+        .collect();
+    let csv = vibromap::output::results::results_csv(study.design_keys(), &rows).unwrap();
+    std::fs::write(d.path().join("results.csv"), csv).unwrap();
+    std::fs::write(
+        d.path().join("manifest.json"),
+        serde_json::json!({ "study": study }).to_string(),
+    )
+    .unwrap();
+    let o = run(
+        &["lookup", ".", "--targets", "-0.02", "--refine", "0", "--quiet", "--out", "law"],
+        d.path(),
     );
+    ok(&o);
+    let index = std::fs::read_to_string(d.path().join("law/designs.csv")).unwrap();
+    assert_eq!(
+        index.lines().collect::<Vec<_>>(),
+        [
+            "design_point,eliminators.k_f2,law",
+            "0,300000,design-0/control-law.toml",
+            "1,320000,design-1/control-law.toml"
+        ]
+    );
+    let omega_of = |k: usize| -> f64 {
+        let table = std::fs::read_to_string(d.path().join(format!("law/design-{k}/table.csv"))).unwrap();
+        let mut lines = table.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = header.iter().position(|h| *h == "omega").unwrap();
+        lines.next().unwrap().split(',').nth(col).unwrap().parse().unwrap()
+    };
+    let (w0, w1) = (omega_of(0), omega_of(1));
+    assert!((w1 - w0 - 2.0).abs() < 0.05, "laws at {w0} and {w1} rad/s");
 }
 
 /// The GPU takes each instance's own parameters, so a design-axis study agrees with the CPU.

@@ -106,21 +106,30 @@ fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<Result
     read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
 }
 
-/// A control law maps (feed mass, target) to ω_ss for one machine. A study with several design
-/// points holds several machines, and which one the law is for would be a guess; a study with a
-/// single design point is that machine, with the design's values folded into its parameters.
-fn one_design(mut study: Study) -> anyhow::Result<Study> {
-    match study.design.points.len() {
-        0 => Ok(study),
-        1 => {
-            study.params = study.design.apply(&study.params, 0);
-            Ok(study)
-        }
-        n => Err(usage(format!(
-            "`INPUT`: the study has {n} design points ({}); a control law is for one machine: run `lookup` on a study with the chosen design's values in `[params]` and only the `omega` and `feed_mass` axes",
-            study.design.keys.join(", ")
-        ))),
+/// A control law maps (feed mass, target) to ω_ss for one machine, so a study with design axes
+/// gives one law per design point: the study narrowed to that design (its values folded into the
+/// parameters, the design axes gone) and the rows of that design.
+fn per_design(study: &Study, rows: &[ResultRow]) -> Vec<(usize, Study, Vec<ResultRow>)> {
+    if study.design.is_empty() {
+        return vec![(0, study.clone(), rows.to_vec())];
     }
+    (0..study.design.len())
+        .map(|d| {
+            let point = study.design.point(d);
+            let mut one = study.clone();
+            one.params = study.design.apply(&study.params, d);
+            one.design = Default::default();
+            let mine = rows
+                .iter()
+                .filter(|r| r.design == point)
+                .map(|r| ResultRow {
+                    design: Vec::new(),
+                    ..r.clone()
+                })
+                .collect();
+            (d, one, mine)
+        })
+        .collect()
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -191,7 +200,42 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let out = a.out.clone().unwrap_or_else(|| dir.join("lookup"));
         (study, rows, out)
     };
-    let study = one_design(study)?;
+    std::fs::create_dir_all(&out)
+        .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
+    let designs = per_design(&study, &rows);
+    if designs.len() == 1 && study.design.points.len() <= 1 {
+        let (_, study, rows) = designs.into_iter().next().expect("one design");
+        return law_for_one_machine(&a, &targets, study, rows, out);
+    }
+    // One law per design point, each in its own folder, and an index naming them.
+    let mut index = csv::Writer::from_writer(Vec::new());
+    let mut header = vec!["design_point".to_string()];
+    header.extend(study.design_keys().iter().cloned());
+    header.push("law".into());
+    index.write_record(&header)?;
+    for (d, one, mine) in designs {
+        let folder = format!("design-{d}");
+        eprintln!("lookup: design point {d} ({}) → {folder}/", study.design.describe(d));
+        law_for_one_machine(&a, &targets, one, mine, out.join(&folder))?;
+        let mut record = vec![d.to_string()];
+        record.extend(study.design.point(d).iter().map(|v| v.to_string()));
+        record.push(format!("{folder}/control-law.toml"));
+        index.write_record(&record)?;
+    }
+    let bytes = index.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+    write_atomic(&out.join("designs.csv"), &bytes)?;
+    println!("{}", out.join("designs.csv").display());
+    Ok(())
+}
+
+/// The law of one machine: the table, both fits, the plots and the page, into `out`.
+fn law_for_one_machine(
+    a: &Args,
+    targets: &[f64],
+    study: Study,
+    rows: Vec<ResultRow>,
+    out: PathBuf,
+) -> anyhow::Result<()> {
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
 
