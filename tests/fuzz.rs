@@ -218,7 +218,7 @@ fn check_study(text: &str) {
             let _ = s.instance(0);
             let _ = s.instance(s.len() - 1);
         }
-        Err(e) => assert!(!e.trim().is_empty(), "an empty error message"),
+        Err(e) => assert!(!e.to_string().trim().is_empty(), "an empty error message"),
     }
 }
 

@@ -53,8 +53,9 @@ fn study_refused(d: &Path, text: &str, extra: &[&str], must: &[&str]) -> String 
     e
 }
 
+/// The study's message, which is what these tests check.
 fn parse(text: &str) -> Result<Study, String> {
-    Study::from_toml_str(text, "t")
+    Study::from_toml_str(text, "t").map_err(|e| e.to_string())
 }
 
 #[test]

@@ -22,7 +22,9 @@ feed_mass = { from = 10.0, to = 30.0, steps = 3 }
 "#;
 
 fn study_err(text: &str) -> String {
-    Study::from_toml_str(text, "t").expect_err(&format!("accepted:\n{text}"))
+    Study::from_toml_str(text, "t")
+        .expect_err(&format!("accepted:\n{text}"))
+        .to_string()
 }
 
 #[test]

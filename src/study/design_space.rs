@@ -4,7 +4,7 @@
 //! Owen-scrambled Sobol' points; `latin-hypercube`: one point per stratum of every axis), both
 //! fixed by the seed so that shards and resumed runs see the same points.
 
-use super::Axis;
+use super::{Axis, StudyError};
 use crate::model::param_keys::{self, KeyKind, KeyLookup};
 use crate::model::Params;
 use serde::{Deserialize, Serialize};
@@ -98,13 +98,16 @@ impl DesignSpace {
         seed: Option<u64>,
         base: &Params,
         cpu_only: bool,
-    ) -> Result<DesignSpace, String> {
+    ) -> Result<DesignSpace, StudyError> {
         if axes.is_empty() {
             if sampling != Sampling::Grid || samples.is_some() || seed.is_some() {
-                return Err(format!(
-                    "`sampling`: `{}`{} samples design axes, but the study has none; add an axis such as `\"eliminators.k_f2\" = {{ from = 290000.0, to = 350000.0 }}` under [axes], or remove `sampling`, `samples` and `seed`",
-                    sampling.name(),
-                    if samples.is_some() || seed.is_some() { " with `samples`/`seed`" } else { "" }
+                return Err(StudyError::at(
+                    "sampling",
+                    format!(
+                        "`{}`{} samples design axes, but the study has none; add an axis such as `\"eliminators.k_f2\" = {{ from = 290000.0, to = 350000.0 }}` under [axes], or remove `sampling`, `samples` and `seed`",
+                        sampling.name(),
+                        if samples.is_some() || seed.is_some() { " with `samples`/`seed`" } else { "" }
+                    ),
                 ));
             }
             return Ok(DesignSpace::default());
@@ -115,20 +118,27 @@ impl DesignSpace {
         let points = match sampling {
             Sampling::Grid => {
                 if samples.is_some() || seed.is_some() {
-                    return Err("`samples`/`seed`: a grid takes every combination of its axes' values; set `sampling = \"sobol\"` or `\"latin-hypercube\"` to sample the design space, or remove `samples` and `seed`".into());
+                    return Err(StudyError::at(
+                        "samples`/`seed",
+                        "a grid takes every combination of its axes' values; set `sampling = \"sobol\"` or `\"latin-hypercube\"` to sample the design space, or remove `samples` and `seed`",
+                    ));
                 }
                 grid(&axes)
             }
             Sampling::Sobol | Sampling::LatinHypercube => {
                 let n = samples.ok_or_else(|| {
-                    format!(
-                        "`samples`: `sampling = \"{}\"` needs the number of design points, e.g. `samples = 64`",
-                        sampling.name()
+                    StudyError::at(
+                        "samples",
+                        format!(
+                            "`sampling = \"{}\"` needs the number of design points, e.g. `samples = 64`",
+                            sampling.name()
+                        ),
                     )
                 })?;
                 if n == 0 || n > MAX_SAMPLES {
-                    return Err(format!(
-                        "`samples`: must lie in 1..={MAX_SAMPLES}, got {n}"
+                    return Err(StudyError::at(
+                        "samples",
+                        format!("must lie in 1..={MAX_SAMPLES}, got {n}"),
                     ));
                 }
                 let seed = seed.unwrap_or(DEFAULT_SEED);
@@ -158,11 +168,14 @@ impl DesignSpace {
         };
         for d in 0..space.points.len() {
             if let Err(e) = space.apply(base, d).validate() {
-                return Err(format!(
-                    "`axes`: design point {d} ({}) is not a valid machine: `{}`: {}",
-                    space.describe(d),
-                    e.key,
-                    e.message
+                return Err(StudyError::at(
+                    "axes",
+                    format!(
+                        "design point {d} ({}) is not a valid machine: `{}`: {}",
+                        space.describe(d),
+                        e.key,
+                        e.message
+                    ),
                 ));
             }
         }
@@ -196,12 +209,13 @@ fn check_key(
     sampling: Sampling,
     base: &Params,
     cpu_only: bool,
-) -> Result<(), String> {
+) -> Result<(), StudyError> {
     let kind = match param_keys::lookup(key) {
         KeyLookup::Numeric(kind) => kind,
         KeyLookup::NotNumeric(why) => {
-            return Err(format!(
-                "`axes.{key}`: not a numeric parameter ({why})"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                format!("not a numeric parameter ({why})"),
             ))
         }
         KeyLookup::Unknown => {
@@ -211,20 +225,23 @@ fn check_key(
             } else {
                 format!("did you mean `{}`?", near.join("`, `"))
             };
-            return Err(format!(
-                "`axes.{key}`: unknown axis; an axis is `omega`, `feed_mass`, `eccentricity` or the dotted key of a numeric parameter; {hint}"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                format!("unknown axis; an axis is `omega`, `feed_mass`, `eccentricity` or the dotted key of a numeric parameter; {hint}"),
             ));
         }
     };
     if kind == KeyKind::Shape && !cpu_only {
-        return Err(format!(
-            "`axes.{key}`: the feed's shape (columns × layers) is fixed per GPU batch, so it may be an axis only of a CPU study; set `backend = \"cpu\"`, or run one study per shape"
+        return Err(StudyError::at(
+            format!("axes.{key}"),
+            "the feed's shape (columns × layers) is fixed per GPU batch, so it may be an axis only of a CPU study; set `backend = \"cpu\"`, or run one study per shape",
         ));
     }
     let values: Vec<f64> = match (sampling, axis) {
         (Sampling::Grid, Axis::Interval { from, to }) => {
-            return Err(format!(
-                "`axes.{key}`: a grid axis needs `steps` (e.g. {{ from = {from}, to = {to}, steps = 5 }}), or set `sampling = \"sobol\"` to sample the range"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                format!("a grid axis needs `steps` (e.g. {{ from = {from}, to = {to}, steps = 5 }}), or set `sampling = \"sobol\"` to sample the range"),
             ))
         }
         (Sampling::Grid, _) => {
@@ -232,20 +249,25 @@ fn check_key(
             axis.values()
         }
         (_, Axis::List(_)) => {
-            return Err(format!(
-                "`axes.{key}`: `sampling = \"{}\"` samples a range: write the axis as {{ from = …, to = … }}, not a list",
-                sampling.name()
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                format!(
+                    "`sampling = \"{}\"` samples a range: write the axis as {{ from = …, to = … }}, not a list",
+                    sampling.name()
+                ),
             ))
         }
         (_, Axis::Range { .. } | Axis::Interval { .. }) if kind == KeyKind::Shape => {
-            return Err(format!(
-                "`axes.{key}`: a shape axis takes whole numbers and cannot be sampled; give its values as a list in a grid study"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                "a shape axis takes whole numbers and cannot be sampled; give its values as a list in a grid study",
             ))
         }
         (_, Axis::Range { from, to, .. } | Axis::Interval { from, to }) => {
             if !(from.is_finite() && to.is_finite()) || from >= to {
-                return Err(format!(
-                    "`axes.{key}`: a sampled range needs finite `from` < `to`, got {from} and {to}"
+                return Err(StudyError::at(
+                    format!("axes.{key}"),
+                    format!("a sampled range needs finite `from` < `to`, got {from} and {to}"),
                 ));
             }
             vec![*from, *to]
@@ -253,19 +275,23 @@ fn check_key(
     };
     for v in values {
         if kind == KeyKind::Shape && !(v >= 1.0 && v.fract() == 0.0 && v <= u32::MAX as f64) {
-            return Err(format!(
-                "`axes.{key}`: every value must be a whole number >= 1, got {v}"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                format!("every value must be a whole number >= 1, got {v}"),
             ));
         }
         let mut p = base.clone();
         p.set_numeric(key, v).expect("a numeric key");
         if let Err(e) = p.validate() {
             if e.key == key {
-                return Err(format!("`axes.{key}`: {}", e.message));
+                return Err(StudyError::at(format!("axes.{key}"), e.message));
             }
-            return Err(format!(
-                "`axes.{key}`: the value {v} makes `{}` invalid: {}",
-                e.key, e.message
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                format!(
+                    "the value {v} makes `{}` invalid: {}",
+                    e.key, e.message
+                ),
             ));
         }
     }
@@ -365,7 +391,7 @@ mod tests {
         Axis::Interval { from, to }
     }
 
-    fn resolve(axes: Vec<(&str, Axis)>, s: Sampling, n: Option<u32>) -> Result<DesignSpace, String> {
+    fn resolve(axes: Vec<(&str, Axis)>, s: Sampling, n: Option<u32>) -> Result<DesignSpace, StudyError> {
         DesignSpace::resolve(
             axes.into_iter().map(|(k, a)| (k.to_string(), a)).collect(),
             s,
@@ -449,7 +475,7 @@ mod tests {
 
     #[test]
     fn bad_design_axes_are_refused_with_the_reason() {
-        let err = |axes, s, n| resolve(axes, s, n).unwrap_err();
+        let err = |axes, s, n| resolve(axes, s, n).unwrap_err().to_string();
         let e = err(vec![("eliminators.kf2", Axis::List(vec![1.0]))], Sampling::Grid, None);
         assert!(e.contains("`axes.eliminators.kf2`: unknown axis") && e.contains("did you mean `eliminators.k_f2`?"), "{e}");
         let e = err(vec![("feed.contact", Axis::List(vec![1.0]))], Sampling::Grid, None);
@@ -478,6 +504,6 @@ mod tests {
             )
         };
         assert_eq!(cpu(vec![2.0, 3.0]).unwrap().points.len(), 2);
-        assert!(cpu(vec![2.5]).unwrap_err().contains("whole number"));
+        assert!(cpu(vec![2.5]).unwrap_err().to_string().contains("whole number"));
     }
 }

@@ -24,11 +24,47 @@ use crate::engine::cpu::{
 use crate::engine::gpu::{GpuInstance, Precision};
 use crate::engine::Stats;
 use crate::linear::warm_start::Start;
-use crate::model::params::format_toml_error;
+use crate::engine::protocol::TimingError;
+use crate::model::params::{format_toml_error, ParamsError};
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 pub use design_space::{DesignSpace, Sampling};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Why a study file (or a study read back from a manifest or journal) is refused. Every message
+/// names the key to fix, as docs/BAD-INPUT.md quotes it.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error("cannot read study file {}: {err}", path.display())]
+    Read { path: PathBuf, err: std::io::Error },
+    /// Any other refusal of a file, prefixed with the file so that the user knows which one.
+    #[error("{}: {err}", path.display())]
+    File { path: PathBuf, err: Box<StudyError> },
+    /// Not TOML, a value of the wrong type or an unknown key, in `format_toml_error`'s words
+    /// (which hold the line and the suggestion; the `toml` error itself is not kept).
+    #[error("{0}")]
+    Toml(String),
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+    #[error(transparent)]
+    Timing(#[from] TimingError),
+    /// A time setting that fails for one design point only (a design axis stiffens the springs).
+    #[error("{err} (at design point {point}: {values})")]
+    TimingAt { err: TimingError, point: usize, values: String },
+    /// A value refused by the study's own checks: `key` is the dotted key (`axes.omega`).
+    #[error("`{key}`: {message}")]
+    Key { key: String, message: String },
+    /// `key` is already as shown (the grid's largest factor: `axes.omega`, `replicas` or the
+    /// design axes as a whole); `sizes` is "omega n × feed_mass n × …".
+    #[error("{key}: the study has {total} instances ({sizes}), beyond the limit of {MAX_INSTANCES} instances per study; use fewer values, or split it into several studies")]
+    TooLarge { key: String, total: u128, sizes: String },
+}
+
+impl StudyError {
+    pub(crate) fn at(key: impl Into<String>, message: impl Into<String>) -> StudyError {
+        StudyError::Key { key: key.into(), message: message.into() }
+    }
+}
 
 /// Which engine runs a study.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -94,32 +130,44 @@ impl Axis {
     }
 
     /// Check the axis; call only once its length is known to be within [`MAX_INSTANCES`].
-    fn validate(&self, key: &str, allowed: &str, ok: fn(f64) -> bool) -> Result<(), String> {
+    fn validate(&self, key: &str, allowed: &str, ok: fn(f64) -> bool) -> Result<(), StudyError> {
         if let Axis::Interval { .. } = self {
-            return Err(format!(
-                "`axes.{key}`: an axis range needs `from`, `to` and `steps`; missing `steps`"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                "an axis range needs `from`, `to` and `steps`; missing `steps`",
             ));
         }
         if let Axis::Range { from, to, steps } = self {
             if *steps == 0 {
-                return Err(format!("`axes.{key}.steps`: must be at least 1"));
+                return Err(StudyError::at(
+                    format!("axes.{key}.steps"),
+                    "must be at least 1",
+                ));
             }
             if !(from.is_finite() && to.is_finite()) {
-                return Err(format!("`axes.{key}`: `from` and `to` must be finite"));
+                return Err(StudyError::at(
+                    format!("axes.{key}"),
+                    "`from` and `to` must be finite",
+                ));
             }
             if *steps == 1 && from != to {
-                return Err(format!(
-                    "`axes.{key}`: steps = 1 gives the single value `from` = {from}, so `to` = {to} would be ignored; use steps >= 2 for a range, or to = from (or a list [{from}]) for one value"
+                return Err(StudyError::at(
+                    format!("axes.{key}"),
+                    format!("steps = 1 gives the single value `from` = {from}, so `to` = {to} would be ignored; use steps >= 2 for a range, or to = from (or a list [{from}]) for one value"),
                 ));
             }
         }
         let v = self.values();
         if v.is_empty() {
-            return Err(format!("`axes.{key}`: the axis is empty; give at least one value or leave the axis out to use the default"));
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                "the axis is empty; give at least one value or leave the axis out to use the default",
+            ));
         }
         if let Some(bad) = v.iter().find(|x| !x.is_finite() || !ok(**x)) {
-            return Err(format!(
-                "`axes.{key}`: every value must be {allowed}, got {bad}"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                format!("every value must be {allowed}, got {bad}"),
             ));
         }
         // Identical values would run identical instances (same φ0) that points.csv then counts
@@ -139,10 +187,13 @@ impl Axis {
                     }
                     Axis::List(_) | Axis::Interval { .. } => String::new(),
                 };
-                return Err(format!(
-                    "`axes.{key}`: the value {} appears {} times{how}; every value of an axis must be distinct (identical instances would be counted as replicas); remove the duplicates, and use `replicas` for repeated runs",
-                    if sorted[i] == 0.0 { 0.0 } else { sorted[i] },
-                    j - i
+                return Err(StudyError::at(
+                    format!("axes.{key}"),
+                    format!(
+                        "the value {} appears {} times{how}; every value of an axis must be distinct (identical instances would be counted as replicas); remove the duplicates, and use `replicas` for repeated runs",
+                        if sorted[i] == 0.0 { 0.0 } else { sorted[i] },
+                        j - i
+                    ),
                 ));
             }
             i = j;
@@ -254,22 +305,26 @@ pub struct Axes {
 }
 
 impl Axes {
-    fn put(&mut self, key: String, axis: Axis) -> Result<(), String> {
+    fn put(&mut self, key: String, axis: Axis) -> Result<(), StudyError> {
         let slot = match key.as_str() {
             "omega" => &mut self.omega,
             "feed_mass" | "feed.mass" => &mut self.feed_mass,
             "eccentricity" | "vibrator.eccentricity" => &mut self.eccentricity,
             _ => {
                 if self.design.iter().any(|(k, _)| *k == key) {
-                    return Err(format!("`axes.{key}`: the axis is given twice"));
+                    return Err(StudyError::at(
+                        format!("axes.{key}"),
+                        "the axis is given twice",
+                    ));
                 }
                 self.design.push((key, axis));
                 return Ok(());
             }
         };
         if slot.is_some() {
-            return Err(format!(
-                "`axes.{key}`: the axis is given twice (`feed.mass` is `feed_mass`, `vibrator.eccentricity` is `eccentricity`)"
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                "the axis is given twice (`feed.mass` is `feed_mass`, `vibrator.eccentricity` is `eccentricity`)",
             ));
         }
         *slot = Some(axis);
@@ -475,35 +530,38 @@ impl crate::output::results::ResultRow {
 }
 
 impl Study {
-    pub fn from_toml_str(text: &str, name_hint: &str) -> Result<Study, String> {
-        let file: StudyFile = toml::from_str(text).map_err(|e| format_toml_error(&e))?;
+    pub fn from_toml_str(text: &str, name_hint: &str) -> Result<Study, StudyError> {
+        let file: StudyFile =
+            toml::from_str(text).map_err(|e| StudyError::Toml(format_toml_error(&e)))?;
         Study::resolve(file, name_hint)
     }
 
-    pub fn from_file(path: &Path) -> Result<Study, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read study file {}: {e}", path.display()))?;
+    pub fn from_file(path: &Path) -> Result<Study, StudyError> {
+        let text = std::fs::read_to_string(path).map_err(|err| StudyError::Read {
+            path: path.to_path_buf(),
+            err,
+        })?;
         let hint = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "study".into());
-        Study::from_toml_str(&text, &hint).map_err(|e| format!("{}: {e}", path.display()))
+        Study::from_toml_str(&text, &hint).map_err(|err| StudyError::File {
+            path: path.to_path_buf(),
+            err: Box::new(err),
+        })
     }
 
-    pub fn resolve(f: StudyFile, name_hint: &str) -> Result<Study, String> {
+    pub fn resolve(f: StudyFile, name_hint: &str) -> Result<Study, StudyError> {
         let name = f.name.clone().unwrap_or_else(|| name_hint.to_string());
         check_plain_name(&name)?;
         check_size(&f)?;
-        let params = f
-            .params
-            .resolve_file_table(f.contact, f.drive)
-            .map_err(|e| e.to_string())?;
+        let params = f.params.resolve_file_table(f.contact, f.drive)?;
         let axis = |a: &Option<Axis>,
                     key: &str,
                     default: f64,
                     allowed: &str,
                     ok: fn(f64) -> bool|
-         -> Result<Vec<f64>, String> {
+         -> Result<Vec<f64>, StudyError> {
             match a {
                 Some(a) => {
                     a.validate(key, allowed, ok)?;
@@ -535,11 +593,11 @@ impl Study {
         )?;
         let replicas = f.replicas.unwrap_or(1);
         if replicas == 0 {
-            return Err("`replicas`: must be at least 1".into());
+            return Err(StudyError::at("replicas", "must be at least 1"));
         }
         let scheme = f.scheme.unwrap_or(Scheme::Implicit);
         if scheme == Scheme::Rk4 {
-            return Err("`scheme`: studies run `implicit` (the default) or `explicit`; `rk4` is for `simulate` and `converge` only".into());
+            return Err(StudyError::at("scheme", "studies run `implicit` (the default) or `explicit`; `rk4` is for `simulate` and `converge` only"));
         }
         let timing = Timing {
             dt: f.dt.unwrap_or(default_dt(params.feed.contact, scheme)),
@@ -567,19 +625,19 @@ impl Study {
         for d in 0..design.len() {
             let mut lightest = design.apply(&params, d);
             lightest.feed.mass = if lightest_mass.is_finite() { lightest_mass } else { 0.0 };
-            timing.validate(&lightest).map_err(|e| {
-                let e = e.to_string();
+            timing.validate(&lightest).map_err(|err| {
                 if design.is_empty() {
-                    e
+                    StudyError::Timing(err)
                 } else {
-                    format!("{e} (at design point {d}: {})", design.describe(d))
+                    StudyError::TimingAt { err, point: d, values: design.describe(d) }
                 }
             })?;
         }
         if let Some(t) = f.band_threshold {
             if !(t.is_finite() && t > 0.0) {
-                return Err(format!(
-                    "`band_threshold`: the |v| that counts as an operating band must be a finite speed > 0 m/s, got {t}"
+                return Err(StudyError::at(
+                    "band_threshold",
+                    format!("the |v| that counts as an operating band must be a finite speed > 0 m/s, got {t}"),
                 ));
             }
         }
@@ -604,7 +662,7 @@ impl Study {
     /// `journal.json`), which serde alone does not make: the study file this study is, written
     /// out with every value explicit, resolved again. `Err` names the key as a study file's
     /// error does.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), StudyError> {
         let list = |v: &[f64]| Some(Axis::List(v.to_vec()));
         let file = StudyFile {
             name: Some(self.name.clone()),
@@ -640,7 +698,7 @@ impl Study {
         };
         let again = Study::resolve(file, &self.name)?;
         if again.design.points != self.design.points {
-            return Err("`axes`: the design points are not the ones the design axes give (edited by hand?)".into());
+            return Err(StudyError::at("axes", "the design points are not the ones the design axes give (edited by hand?)"));
         }
         Ok(())
     }
@@ -736,7 +794,7 @@ impl Study {
 
 /// A study's name becomes part of file and folder names (`lookup-<name>`, Slurm job names), so it
 /// must be a plain file name: no path separators, not `.` or `..`, no control characters.
-pub fn check_plain_name(name: &str) -> Result<(), String> {
+pub fn check_plain_name(name: &str) -> Result<(), StudyError> {
     let bad = name.is_empty()
         || name == "."
         || name == ".."
@@ -745,15 +803,16 @@ pub fn check_plain_name(name: &str) -> Result<(), String> {
             .chars()
             .any(|c| c == '/' || c == '\\' || c.is_control());
     if bad {
-        return Err(format!(
-            "`name`: must be a plain file name (1 to 200 characters, no `/` or `\\`, no control characters, not `.` or `..`), because outputs are named after it; got {name:?}"
+        return Err(StudyError::at(
+            "name",
+            format!("must be a plain file name (1 to 200 characters, no `/` or `\\`, no control characters, not `.` or `..`), because outputs are named after it; got {name:?}"),
         ));
     }
     Ok(())
 }
 
 /// Refuse a grid beyond [`MAX_INSTANCES`] before any of it is built, naming the count.
-fn check_size(f: &StudyFile) -> Result<(), String> {
+fn check_size(f: &StudyFile) -> Result<(), StudyError> {
     let lens = [
         ("omega", f.axes.omega.as_ref().map_or(1, Axis::len)),
         ("feed_mass", f.axes.feed_mass.as_ref().map_or(1, Axis::len)),
@@ -779,10 +838,7 @@ fn check_size(f: &StudyFile) -> Result<(), String> {
             format!("`axes.{worst}`")
         };
         let parts: Vec<String> = lens.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        return Err(format!(
-            "{key}: the study has {total} instances ({}), beyond the limit of {MAX_INSTANCES} instances per study; use fewer values, or split it into several studies",
-            parts.join(" × ")
-        ));
+        return Err(StudyError::TooLarge { key, total, sizes: parts.join(" × ") });
     }
     Ok(())
 }
