@@ -2,7 +2,7 @@
 //! serialisation to and from CSV. Files are put in place by [`crate::output::fs`].
 
 use crate::engine::{Stats, Status};
-use anyhow::Context;
+use crate::output::table::TableError;
 use serde::Serialize;
 use std::path::Path;
 
@@ -169,12 +169,12 @@ pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
 }
 
 /// Serialise rows as CSV into memory.
-pub fn csv_bytes<T: Serialize>(rows: &[T]) -> anyhow::Result<Vec<u8>> {
+pub fn csv_bytes<T: Serialize>(rows: &[T]) -> Result<Vec<u8>, TableError> {
     let mut w = csv::Writer::from_writer(Vec::new());
     for r in rows {
         w.serialize(r)?;
     }
-    Ok(w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)
+    Ok(w.into_inner().map_err(|e| e.into_error())?)
 }
 
 /// A table row that carries a study's design values beside its fixed columns.
@@ -207,12 +207,12 @@ const DESIGN_COLUMNS_AFTER: &str = "eccentricity";
 
 /// results.csv (or a chunk's body): the fixed columns with one column per design key spliced in
 /// after `eccentricity`. Without design keys the bytes are exactly [`csv_bytes`]'s.
-pub fn results_csv(design_keys: &[String], rows: &[ResultRow]) -> anyhow::Result<Vec<u8>> {
+pub fn results_csv(design_keys: &[String], rows: &[ResultRow]) -> Result<Vec<u8>, TableError> {
     csv_with_design(design_keys, rows, DESIGN_COLUMNS_AFTER)
 }
 
 /// points.csv, with the design columns placed as in [`results_csv`].
-pub fn points_csv(design_keys: &[String], rows: &[PointRow]) -> anyhow::Result<Vec<u8>> {
+pub fn points_csv(design_keys: &[String], rows: &[PointRow]) -> Result<Vec<u8>, TableError> {
     csv_with_design(design_keys, rows, DESIGN_COLUMNS_AFTER)
 }
 
@@ -223,7 +223,7 @@ pub fn csv_with_design<T: Serialize + DesignValues>(
     keys: &[String],
     rows: &[T],
     after: &str,
-) -> anyhow::Result<Vec<u8>> {
+) -> Result<Vec<u8>, TableError> {
     let fixed = csv_bytes(rows)?;
     // No rows, no header (serde names the columns from a row): as without design columns.
     if keys.is_empty() || rows.is_empty() {
@@ -236,7 +236,7 @@ pub fn csv_with_design<T: Serialize + DesignValues>(
     let at = 1 + headers
         .iter()
         .position(|h| h == after)
-        .with_context(|| format!("the table has no `{after}` column"))?;
+        .ok_or_else(|| TableError::NoAnchor(after.to_string()))?;
     let splice = |fixed: &csv::StringRecord, design: &csv::StringRecord| {
         let mut out = csv::StringRecord::new();
         fixed.iter().take(at).for_each(|f| out.push_field(f));
@@ -247,26 +247,24 @@ pub fn csv_with_design<T: Serialize + DesignValues>(
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(&splice(&headers, &csv::StringRecord::from(keys.to_vec())))?;
     for (record, row) in reader.records().zip(rows) {
-        anyhow::ensure!(
-            row.design().len() == keys.len(),
-            "a row has {} design values for {} design columns",
-            row.design().len(),
-            keys.len()
-        );
+        if row.design().len() != keys.len() {
+            return Err(TableError::DesignCount { got: row.design().len(), want: keys.len() });
+        }
         let mut one = csv::WriterBuilder::new()
             .has_headers(false)
             .from_writer(Vec::new());
         one.serialize(row.design())?;
-        let bytes = one.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+        let bytes = one.into_inner().map_err(|e| e.into_error())?;
+        // One record was just written, so one is read back.
         let design = csv::ReaderBuilder::new()
             .has_headers(false)
             .from_reader(bytes.as_slice())
             .records()
             .next()
-            .context("a design record vanished")??;
+            .expect("the record just written")?;
         w.write_record(&splice(&record?, &design))?;
     }
-    Ok(w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)
+    Ok(w.into_inner().map_err(|e| e.into_error())?)
 }
 
 /// Rows of results.csv from any reader, with the names of its design columns (every column that
@@ -274,7 +272,7 @@ pub fn csv_with_design<T: Serialize + DesignValues>(
 pub fn parse_results<R: std::io::Read>(
     reader: csv::Reader<R>,
     what: &str,
-) -> anyhow::Result<(Vec<String>, Vec<ResultRow>)> {
+) -> Result<(Vec<String>, Vec<ResultRow>), TableError> {
     parse_with_design(reader, &RESULT_COLUMNS, what)
 }
 
@@ -282,7 +280,7 @@ pub fn parse_results<R: std::io::Read>(
 pub fn parse_points<R: std::io::Read>(
     reader: csv::Reader<R>,
     what: &str,
-) -> anyhow::Result<(Vec<String>, Vec<PointRow>)> {
+) -> Result<(Vec<String>, Vec<PointRow>), TableError> {
     parse_with_design(reader, &POINT_COLUMNS, what)
 }
 
@@ -311,10 +309,10 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
     mut reader: csv::Reader<R>,
     fixed: &[&str],
     what: &str,
-) -> anyhow::Result<(Vec<String>, Vec<T>)> {
+) -> Result<(Vec<String>, Vec<T>), TableError> {
     let headers = reader
         .headers()
-        .with_context(|| format!("{what}: the header is unreadable"))?
+        .map_err(|err| TableError::Header { what: what.to_string(), err })?
         .clone();
     let design_at: Vec<usize> = (0..headers.len())
         .filter(|&i| !fixed.contains(&&headers[i]))
@@ -326,15 +324,16 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
         .collect();
     let mut out = Vec::new();
     for (n, record) in reader.records().enumerate() {
-        let record = record.with_context(|| format!("{what}: row {} is malformed", n + 1))?;
+        let malformed = |err| TableError::Row { what: what.to_string(), row: n + 1, err };
+        let record = record.map_err(malformed)?;
         let mut design = Vec::with_capacity(design_at.len());
         for (&i, key) in design_at.iter().zip(&keys) {
             let text = record.get(i).unwrap_or("");
-            let value: f64 = text.parse().map_err(|_| {
-                anyhow::anyhow!(
-                    "{what}: row {} is malformed: the design column `{key}` holds {text:?}, not a number",
-                    n + 1
-                )
+            let value: f64 = text.parse().map_err(|_| TableError::DesignValue {
+                what: what.to_string(),
+                row: n + 1,
+                key: key.clone(),
+                text: text.to_string(),
             })?;
             design.push(value);
         }
@@ -344,7 +343,7 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
             .collect();
         let mut row: T = rest
             .deserialize(Some(&kept))
-            .with_context(|| format!("{what}: row {} is malformed", n + 1))?;
+            .map_err(malformed)?;
         row.set_design(design);
         out.push(row);
     }
@@ -352,13 +351,17 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
 }
 
 /// Read results.csv back (design values included; [`read_results_with_keys`] also names them).
-pub fn read_results(path: &Path) -> anyhow::Result<Vec<ResultRow>> {
+pub fn read_results(path: &Path) -> Result<Vec<ResultRow>, TableError> {
     Ok(read_results_with_keys(path)?.1)
 }
 
 /// Read results.csv back with the names of its design columns.
-pub fn read_results_with_keys(path: &Path) -> anyhow::Result<(Vec<String>, Vec<ResultRow>)> {
-    let r =
-        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+pub fn read_results_with_keys(
+    path: &Path,
+) -> Result<(Vec<String>, Vec<ResultRow>), TableError> {
+    let r = csv::Reader::from_path(path).map_err(|err| TableError::Open {
+        path: path.to_path_buf(),
+        err,
+    })?;
     parse_results(r, &path.display().to_string())
 }

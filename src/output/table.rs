@@ -3,8 +3,43 @@
 //! per combination of the remaining grouping columns. Knows nothing of studies: the caller says
 //! which columns are the table's axes.
 
-use anyhow::Context;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Why a CSV table cannot be read back, serialised or sliced. A reading error names the file (or
+/// what the caller calls the source) and the row, and prints the `csv` error after it: the words
+/// the user has read since these were `anyhow` contexts.
+#[derive(Debug, thiserror::Error)]
+pub enum TableError {
+    #[error("cannot read {}: {err}", path.display())]
+    Open { path: PathBuf, err: csv::Error },
+    #[error("{what}: the header is unreadable: {err}")]
+    Header { what: String, err: csv::Error },
+    /// `row` counts from 1, the header not included.
+    #[error("{what}: row {row} is malformed: {err}")]
+    Row { what: String, row: usize, err: csv::Error },
+    #[error("{what}: row {row} is malformed: the design column `{key}` holds {text:?}, not a number")]
+    DesignValue { what: String, row: usize, key: String, text: String },
+    /// `columns` lists the table's columns, each in backticks.
+    #[error("no column `{key}`; the table has {columns}")]
+    NoColumn { key: String, columns: String },
+    /// A condition no row meets; `values` are (up to 12 of) the column's values there.
+    #[error("`{key}={value}` matches no row{}; `{key}` has {values}", if *.with_others { " (with the other conditions)" } else { "" })]
+    NoMatch { key: String, value: f64, with_others: bool, values: String },
+    #[error("`{0}`: a condition is KEY=VALUE, e.g. feed_mass=20")]
+    NotACondition(String),
+    #[error("`{text}`: the value of `{key}` must be a number")]
+    ConditionValue { text: String, key: String },
+    /// Serialising rows (into memory, so in practice a row serde cannot write).
+    #[error(transparent)]
+    Csv(#[from] csv::Error),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// A design column spliced into a table that has no column to put it after.
+    #[error("the table has no `{0}` column")]
+    NoAnchor(String),
+    #[error("a row has {got} design values for {want} design columns")]
+    DesignCount { got: usize, want: usize },
+}
 
 /// A CSV table held as text, by column.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,16 +56,16 @@ pub struct Condition {
 }
 
 impl std::str::FromStr for Condition {
-    type Err = String;
+    type Err = TableError;
 
-    fn from_str(s: &str) -> Result<Condition, String> {
+    fn from_str(s: &str) -> Result<Condition, TableError> {
         let (key, value) = s
             .split_once('=')
-            .ok_or_else(|| format!("`{s}`: a condition is KEY=VALUE, e.g. feed_mass=20"))?;
-        let value: f64 = value
-            .trim()
-            .parse()
-            .map_err(|_| format!("`{s}`: the value of `{}` must be a number", key.trim()))?;
+            .ok_or_else(|| TableError::NotACondition(s.to_string()))?;
+        let value: f64 = value.trim().parse().map_err(|_| TableError::ConditionValue {
+            text: s.to_string(),
+            key: key.trim().to_string(),
+        })?;
         Ok(Condition {
             key: key.trim().to_string(),
             value,
@@ -47,34 +82,36 @@ fn same(a: f64, b: f64) -> bool {
 }
 
 impl Table {
-    pub fn read(path: &Path) -> anyhow::Result<Table> {
-        let mut r = csv::Reader::from_path(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
+    pub fn read(path: &Path) -> Result<Table, TableError> {
+        let mut r = csv::Reader::from_path(path).map_err(|err| TableError::Open {
+            path: path.to_path_buf(),
+            err,
+        })?;
+        let what = || path.display().to_string();
         let headers = r
             .headers()
-            .with_context(|| format!("{}: the header is unreadable", path.display()))?
+            .map_err(|err| TableError::Header { what: what(), err })?
             .iter()
             .map(str::to_string)
             .collect();
         let mut rows = Vec::new();
         for (i, rec) in r.records().enumerate() {
-            let rec = rec.with_context(|| format!("{}: row {} is malformed", path.display(), i + 1))?;
+            let rec = rec.map_err(|err| TableError::Row { what: what(), row: i + 1, err })?;
             rows.push(rec.iter().map(str::to_string).collect());
         }
         Ok(Table { headers, rows })
     }
 
     /// The index of column `key`, or an error listing the columns there are.
-    pub fn column(&self, key: &str) -> Result<usize, String> {
-        self.headers.iter().position(|h| h == key).ok_or_else(|| {
-            format!(
-                "no column `{key}`; the table has {}",
-                self.headers
-                    .iter()
-                    .map(|h| format!("`{h}`"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
+    pub fn column(&self, key: &str) -> Result<usize, TableError> {
+        self.headers.iter().position(|h| h == key).ok_or_else(|| TableError::NoColumn {
+            key: key.to_string(),
+            columns: self
+                .headers
+                .iter()
+                .map(|h| format!("`{h}`"))
+                .collect::<Vec<_>>()
+                .join(", "),
         })
     }
 
@@ -85,7 +122,7 @@ impl Table {
 
     /// The rows that meet every condition; an error names a condition no row meets, with the
     /// values its column has.
-    pub fn select(&self, conditions: &[Condition]) -> Result<Vec<usize>, String> {
+    pub fn select(&self, conditions: &[Condition]) -> Result<Vec<usize>, TableError> {
         let mut keep: Vec<usize> = (0..self.rows.len()).collect();
         for c in conditions {
             let col = self.column(&c.key)?;
@@ -97,15 +134,12 @@ impl Table {
             if next.is_empty() {
                 let values = self.distinct(&keep, col);
                 let shown: Vec<String> = values.iter().take(12).map(|v| v.to_string()).collect();
-                return Err(format!(
-                    "`{}={}` matches no row{}; `{}` has {}{}",
-                    c.key,
-                    c.value,
-                    if conditions.len() > 1 { " (with the other conditions)" } else { "" },
-                    c.key,
-                    shown.join(", "),
-                    if values.len() > 12 { ", …" } else { "" }
-                ));
+                return Err(TableError::NoMatch {
+                    key: c.key.clone(),
+                    value: c.value,
+                    with_others: conditions.len() > 1,
+                    values: shown.join(", ") + if values.len() > 12 { ", …" } else { "" },
+                });
             }
             keep = next;
         }
@@ -166,9 +200,9 @@ mod tests {
         assert_eq!(t.select(&[c]).unwrap(), vec![2, 3]);
         let near: Condition = "omega_ss=133.0000000001".parse().unwrap();
         assert_eq!(t.select(&[near]).unwrap(), vec![0, 2]);
-        let e = t.select(&["feed_mass=30".parse().unwrap()]).unwrap_err();
+        let e = t.select(&["feed_mass=30".parse().unwrap()]).unwrap_err().to_string();
         assert!(e.contains("`feed_mass` has 10, 20"), "{e}");
-        let e = t.select(&["mass=30".parse().unwrap()]).unwrap_err();
+        let e = t.select(&["mass=30".parse().unwrap()]).unwrap_err().to_string();
         assert!(e.contains("no column `mass`") && e.contains("`feed_mass`"), "{e}");
         assert!("feed_mass".parse::<Condition>().is_err());
         assert!("feed_mass=heavy".parse::<Condition>().is_err());
