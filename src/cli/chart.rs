@@ -392,4 +392,5 @@ fn plot_chart(
         ..Default::default()
     }
     .write(&out.join("plots").join(format!("conveying_chart_mu{mu}")))
+    .map_err(Into::into)
 }

@@ -159,7 +159,7 @@ pub fn draw(study: &Study, table: &Table, req: &Request, out: &Path) -> Result<[
             ..Default::default()
         }
         .write(&out.join(format!("{stem}_{}", file_part(&z))))
-        .map_err(|e| format!("{e:#}"))
+        .map_err(|e| e.with_causes())
     } else {
         // A line plot: one series per combination of the free axes other than x; a sampled
         // design's keys are not grouped (each point is its own design), they scatter.
@@ -221,6 +221,6 @@ pub fn draw(study: &Study, table: &Table, req: &Request, out: &Path) -> Result<[
             ..Default::default()
         }
         .write(&out.join(stem))
-        .map_err(|e| format!("{e:#}"))
+        .map_err(|e| e.with_causes())
     }
 }

@@ -2,7 +2,7 @@
 //! names published with [`crate::output::fs::publish`] (so a reader never sees half a figure and
 //! `own.rs` recognises a killed run's partials), and plotters' errors said in words.
 
-use anyhow::{anyhow, Context, Result};
+use super::{PlotError, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
@@ -15,15 +15,18 @@ use super::{FONT, SIZE};
 /// Register DejaVu Sans for the bitmap backend; the first call does it, later calls reuse the
 /// outcome. Text layout needs it for the SVG too (legend boxes, label offsets).
 fn ensure_font() -> Result<()> {
-    static REGISTERED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
-    REGISTERED
-        .get_or_init(|| {
-            register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
-                .and_then(|_| register_font(FONT, FontStyle::Bold, dejavu::sans::bold()))
-                .map_err(|_| "the embedded DejaVu Sans font could not be parsed".to_string())
-        })
-        .clone()
-        .map_err(|e| anyhow!(e))
+    // Whether it worked: the font error itself is not Clone, and its text is of no use.
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
+            .and_then(|_| register_font(FONT, FontStyle::Bold, dejavu::sans::bold()))
+            .is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(PlotError::Font)
+    }
 }
 
 /// `stem` + `suffix`, keeping any dots already in the stem's file name.
@@ -33,8 +36,8 @@ fn with_suffix(stem: &Path, suffix: &str) -> PathBuf {
     PathBuf::from(s)
 }
 
-pub(super) fn plot_err(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow!("drawing failed: {}", readable_plot_error(&e.to_string()))
+pub(super) fn plot_err(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw(readable_plot_error(&e.to_string()))
 }
 
 /// plotters' bitmap backend error displays as its Debug form (`ImageError(IoError(Os { code:
@@ -71,7 +74,10 @@ where
 {
     ensure_font()?;
     if let Some(dir) = stem.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|err| PlotError::CreateDir {
+            path: dir.to_path_buf(),
+            err,
+        })?;
     }
     let tag = format!(".partial-{}", std::process::id());
     let svg = with_suffix(stem, ".svg");
@@ -79,17 +85,21 @@ where
     let svg_tmp = with_suffix(stem, &format!("{tag}.svg"));
     let png_tmp = with_suffix(stem, &format!("{tag}.png"));
     let result = (|| -> Result<()> {
-        draw_svg(SVGBackend::new(&svg_tmp, SIZE).into_drawing_area())
-            .with_context(|| format!("writing {}", svg.display()))?;
+        let writing = |path: &Path| {
+            let path = path.to_path_buf();
+            move |err| PlotError::Writing { path, err: Box::new(err) }
+        };
+        let moving = |path: &Path| {
+            let path = path.to_path_buf();
+            move |err| PlotError::Publish { path, err }
+        };
+        draw_svg(SVGBackend::new(&svg_tmp, SIZE).into_drawing_area()).map_err(writing(&svg))?;
         crate::output::fs::crash_point();
-        draw_png(BitMapBackend::new(&png_tmp, SIZE).into_drawing_area())
-            .with_context(|| format!("writing {}", png.display()))?;
+        draw_png(BitMapBackend::new(&png_tmp, SIZE).into_drawing_area()).map_err(writing(&png))?;
         crate::output::fs::crash_point();
-        crate::output::fs::publish(&svg_tmp, &svg)
-            .with_context(|| format!("cannot move the figure into {}", svg.display()))?;
+        crate::output::fs::publish(&svg_tmp, &svg).map_err(moving(&svg))?;
         crate::output::fs::crash_point();
-        crate::output::fs::publish(&png_tmp, &png)
-            .with_context(|| format!("cannot move the figure into {}", png.display()))?;
+        crate::output::fs::publish(&png_tmp, &png).map_err(moving(&png))?;
         Ok(())
     })();
     if result.is_err() {

@@ -2,7 +2,7 @@
 //! grey, a colour bar, optionally the zero level set ([`crate::output::contour`]) and vertical
 //! markers.
 
-use anyhow::{bail, Result};
+use super::{PlotError, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -48,17 +48,22 @@ impl HeatMap<'_> {
             markers,
         } = *self;
         if xs.is_empty() || ys.is_empty() {
-            bail!("nothing to plot in `{title}`: the heat map has no cells");
+            return Err(PlotError::Nothing {
+                title: title.to_string(),
+                why: "the heat map has no cells".into(),
+            });
         }
         if xs.iter().chain(ys).any(|v| !v.is_finite()) {
-            bail!("heat map `{title}`: cell coordinates must be finite");
+            return Err(PlotError::BadHeatMap {
+                title: title.to_string(),
+                why: "cell coordinates must be finite".into(),
+            });
         }
         if values.len() != ys.len() || values.iter().any(|r| r.len() != xs.len()) {
-            bail!(
-                "heat map `{title}`: values must have {} rows of {} entries",
-                ys.len(),
-                xs.len()
-            );
+            return Err(PlotError::BadHeatMap {
+                title: title.to_string(),
+                why: format!("values must have {} rows of {} entries", ys.len(), xs.len()),
+            });
         }
         let vmax = values
             .iter()

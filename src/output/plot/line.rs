@@ -1,7 +1,7 @@
 //! Line plots: series with optional error bars, labelled vertical markers, horizontal reference
 //! lines, a linear or log10 y axis and a legend beside the plot.
 
-use anyhow::{bail, Result};
+use super::{PlotError, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -89,20 +89,22 @@ impl LinePlot<'_> {
                 .filter(usable)
         };
         if pts().next().is_none() {
-            bail!(
-                "nothing to plot in `{title}`: no series has a finite{} point",
-                if log_y { ", positive" } else { "" }
-            );
+            return Err(PlotError::Nothing {
+                title: title.to_string(),
+                why: format!(
+                    "no series has a finite{} point",
+                    if log_y { ", positive" } else { "" }
+                ),
+            });
         }
         if let Some(s) = series
             .iter()
             .find(|s| s.y_err.as_ref().is_some_and(|e| e.len() != s.points.len()))
         {
-            bail!(
-                "series `{}` has {} points but a different number of error bars",
-                s.label,
-                s.points.len()
-            );
+            return Err(PlotError::ErrorBars {
+                label: s.label.to_string(),
+                points: s.points.len(),
+            });
         }
         let (x0, x1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (x, _)| {
             (a.min(x), b.max(x))

@@ -14,8 +14,62 @@ pub mod ticks;
 pub use heatmap::{diverging_colour, HeatMap, MISSING};
 pub use line::{LinePlot, Series, SeriesStyle};
 
-use anyhow::Result;
 use emit::plot_err;
+use std::path::PathBuf;
+
+/// Why a figure was not written. Like `output::fs::WriteError`, the variants that add a file to
+/// a cause keep the cause as `#[source]`, out of their own message: an I/O error stays findable
+/// in the chain (`study::dir::write_failure` names a full disk), and `{:#}` prints
+/// "writing X: drawing failed: …" as the `anyhow` contexts these were did.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("the embedded DejaVu Sans font could not be parsed")]
+    Font,
+    /// plotters' error, in words (see `emit::readable_plot_error`).
+    #[error("drawing failed: {0}")]
+    Draw(String),
+    #[error("writing {}", path.display())]
+    Writing {
+        path: PathBuf,
+        #[source]
+        err: Box<PlotError>,
+    },
+    #[error("cannot create {}", path.display())]
+    CreateDir {
+        path: PathBuf,
+        #[source]
+        err: std::io::Error,
+    },
+    #[error("cannot move the figure into {}", path.display())]
+    Publish {
+        path: PathBuf,
+        #[source]
+        err: std::io::Error,
+    },
+    #[error("nothing to plot in `{title}`: {why}")]
+    Nothing { title: String, why: String },
+    /// A heat map whose cells do not make a grid (a caller's mistake, not the user's).
+    #[error("heat map `{title}`: {why}")]
+    BadHeatMap { title: String, why: String },
+    #[error("series `{label}` has {points} points but a different number of error bars")]
+    ErrorBars { label: String, points: usize },
+}
+
+impl PlotError {
+    /// The message with its causes, "writing X: drawing failed: …", for a caller that keeps
+    /// messages as text (what `{:#}` prints once the error is an `anyhow::Error`).
+    pub fn with_causes(&self) -> String {
+        let mut text = self.to_string();
+        let mut cause = std::error::Error::source(self);
+        while let Some(c) = cause {
+            text += &format!(": {c}");
+            cause = c.source();
+        }
+        text
+    }
+}
+
+type Result<T> = std::result::Result<T, PlotError>;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
