@@ -179,8 +179,7 @@ pub fn render_lookup(dir: &Path) -> anyhow::Result<String> {
         "± one standard error of ω, from the velocity's batch-means error and the local slope dv/dω.",
     );
     page.subheading("table.csv");
-    page.csv_table("table-csv", &read_text(dir, "table.csv")?, Some("status"))
-        .map_err(anyhow::Error::msg)?;
+    page.csv_table("table-csv", &read_text(dir, "table.csv")?, Some("status"))?;
 
     page.section("fits", "The law's fits");
     let fit_rows: Vec<(String, Vec<String>)> = law_file

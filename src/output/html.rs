@@ -244,20 +244,19 @@ impl Page {
         id: &str,
         csv_text: &str,
         class_column: Option<&str>,
-    ) -> Result<usize, String> {
+    ) -> Result<usize, csv::Error> {
         let mut r = csv::ReaderBuilder::new()
             .comment(Some(b'#'))
             .from_reader(csv_text.as_bytes());
         let headers: Vec<String> = r
-            .headers()
-            .map_err(|e| e.to_string())?
+            .headers()?
             .iter()
             .map(str::to_string)
             .collect();
         let class_at = class_column.and_then(|c| headers.iter().position(|h| h == c));
         let mut rows = Vec::new();
         for rec in r.records() {
-            let rec = rec.map_err(|e| e.to_string())?;
+            let rec = rec?;
             let class = class_at.and_then(|i| rec.get(i)).unwrap_or("").to_string();
             let cells = rec
                 .iter()

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 /// Why a CSV table cannot be read back, serialised or sliced. A reading error names the file (or
 /// what the caller calls the source) and the row, and prints the `csv` error after it: the words
-/// the user has read since these were `anyhow` contexts.
+/// the user has read since these were error contexts.
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
     #[error("cannot read {}: {err}", path.display())]

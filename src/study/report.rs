@@ -218,8 +218,7 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         "points-table",
         &String::from_utf8_lossy(&csv),
         Some("status"),
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
 
     page.section("files", "Files");
     let mut files: Vec<(String, String)> = Vec::new();

@@ -20,7 +20,7 @@ use std::path::PathBuf;
 /// Why a figure was not written. Like `output::fs::WriteError`, the variants that add a file to
 /// a cause keep the cause as `#[source]`, out of their own message: an I/O error stays findable
 /// in the chain (`study::dir::write_failure` names a full disk), and `{:#}` prints
-/// "writing X: drawing failed: …" as the `anyhow` contexts these were did.
+/// "writing X: drawing failed: …" as the error contexts these replaced did.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
     #[error("the embedded DejaVu Sans font could not be parsed")]
@@ -57,7 +57,7 @@ pub enum PlotError {
 
 impl PlotError {
     /// The message with its causes, "writing X: drawing failed: …", for a caller that keeps
-    /// messages as text (what `{:#}` prints once the error is an `anyhow::Error`).
+    /// messages as text (what `{:#}` prints of the error in a chain).
     pub fn with_causes(&self) -> String {
         let mut text = self.to_string();
         let mut cause = std::error::Error::source(self);
