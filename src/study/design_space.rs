@@ -118,6 +118,7 @@ impl DesignSpace {
         let points = match sampling {
             Sampling::Grid => {
                 if samples.is_some() || seed.is_some() {
+                    // Two keys in one: the message reads "`samples`/`seed`: …".
                     return Err(StudyError::at(
                         "samples`/`seed",
                         "a grid takes every combination of its axes' values; set `sampling = \"sobol\"` or `\"latin-hypercube\"` to sample the design space, or remove `samples` and `seed`",

@@ -13,6 +13,7 @@ use crate::engine::Status;
 use crate::linear::frf::frf;
 use crate::linear::modes::operating_resonance;
 use crate::output::results::{csv_with_design, DesignValues, PointRow};
+use crate::output::table::TableError;
 use serde::Serialize;
 
 /// |v| (m/s) from which a point belongs to an operating band, unless the study sets
@@ -361,7 +362,7 @@ pub fn tables(
     study: &Study,
     metrics: &[MassMetrics],
     threshold: f64,
-) -> anyhow::Result<(Vec<u8>, Vec<u8>)> {
+) -> Result<(Vec<u8>, Vec<u8>), TableError> {
     let width = |b: Option<Band>| b.map_or(0.0, |b| b.width());
     let by_mass: Vec<ByMassRow> = metrics
         .iter()
