@@ -45,16 +45,9 @@ impl BandRule {
     /// below it in the paper's design).
     pub fn for_params(p: &Params, guard: f64) -> BandRule {
         let report = modal_report(p);
-        let lower_tuned = report.tuned[0].min(report.tuned[1]);
-        let natural: Vec<f64> = report.full.iter().map(|m| m.omega).collect();
-        let resonance = natural
-            .iter()
-            .cloned()
-            .filter(|w| *w > lower_tuned)
-            .fold(f64::INFINITY, f64::min);
         BandRule {
-            resonance,
-            natural_frequencies: natural,
+            resonance: report.operating_resonance(),
+            natural_frequencies: report.full.iter().map(|m| m.omega).collect(),
             guard,
         }
     }

@@ -200,18 +200,23 @@ pub fn full_modes(m: &Mat5, k: &Mat5) -> Vec<Mode> {
     modes
 }
 
-/// The resonance the operating bands must stay below: the lowest full natural frequency above
-/// the lower tuned eliminator frequency (both of the paper's operating points lie just below it;
-/// ω4 ≈ 142 rad/s at the defaults). `f64::INFINITY` if there is none.
+/// [`ModalReport::operating_resonance`] of the machine described by `p`.
 pub fn operating_resonance(p: &Params) -> f64 {
-    let (m, k, _) = linear_matrices(p);
-    let tuned = tuned_frequencies(p);
-    let lower_tuned = tuned[0].min(tuned[1]);
-    full_modes(&m, &k)
-        .iter()
-        .map(|m| m.omega)
-        .filter(|w| *w > lower_tuned)
-        .fold(f64::INFINITY, f64::min)
+    modal_report(p).operating_resonance()
+}
+
+impl ModalReport {
+    /// The resonance the operating bands must stay below: the lowest full natural frequency
+    /// above the lower tuned eliminator frequency (both of the paper's operating points lie just
+    /// below it; ω4 ≈ 142 rad/s at the defaults). `f64::INFINITY` if there is none.
+    pub fn operating_resonance(&self) -> f64 {
+        let lower_tuned = self.tuned[0].min(self.tuned[1]);
+        self.full
+            .iter()
+            .map(|m| m.omega)
+            .filter(|w| *w > lower_tuned)
+            .fold(f64::INFINITY, f64::min)
+    }
 }
 
 /// Tuned, simplified and full natural frequencies of the machine described by `p`.
