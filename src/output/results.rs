@@ -183,23 +183,22 @@ pub trait DesignValues {
     fn set_design(&mut self, values: Vec<f64>);
 }
 
-impl DesignValues for ResultRow {
-    fn design(&self) -> &[f64] {
-        &self.design
-    }
-    fn set_design(&mut self, values: Vec<f64>) {
-        self.design = values;
-    }
+/// `DesignValues` for row types whose design values are a field `design: Vec<f64>`.
+macro_rules! design_values_field {
+    ($($row:ty),+) => {$(
+        impl $crate::output::results::DesignValues for $row {
+            fn design(&self) -> &[f64] {
+                &self.design
+            }
+            fn set_design(&mut self, values: Vec<f64>) {
+                self.design = values;
+            }
+        }
+    )+};
 }
+pub(crate) use design_values_field;
 
-impl DesignValues for PointRow {
-    fn design(&self) -> &[f64] {
-        &self.design
-    }
-    fn set_design(&mut self, values: Vec<f64>) {
-        self.design = values;
-    }
-}
+design_values_field!(ResultRow, PointRow);
 
 /// The design columns come right after the grid's own axes, so that a row reads as "where" then
 /// "what was measured".
@@ -244,25 +243,24 @@ pub fn csv_with_design<T: Serialize + DesignValues>(
         fixed.iter().skip(at).for_each(|f| out.push_field(f));
         out
     };
+    if let Some(row) = rows.iter().find(|r| r.design().len() != keys.len()) {
+        return Err(TableError::DesignCount { got: row.design().len(), want: keys.len() });
+    }
+    // All rows' design values as one headerless table, read back record by record.
+    let mut design = csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_writer(Vec::new());
+    for row in rows {
+        design.serialize(row.design())?;
+    }
+    let design = design.into_inner().map_err(|e| e.into_error())?;
+    let mut design = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .from_reader(design.as_slice());
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(&splice(&headers, &csv::StringRecord::from(keys.to_vec())))?;
-    for (record, row) in reader.records().zip(rows) {
-        if row.design().len() != keys.len() {
-            return Err(TableError::DesignCount { got: row.design().len(), want: keys.len() });
-        }
-        let mut one = csv::WriterBuilder::new()
-            .has_headers(false)
-            .from_writer(Vec::new());
-        one.serialize(row.design())?;
-        let bytes = one.into_inner().map_err(|e| e.into_error())?;
-        // One record was just written, so one is read back.
-        let design = csv::ReaderBuilder::new()
-            .has_headers(false)
-            .from_reader(bytes.as_slice())
-            .records()
-            .next()
-            .expect("the record just written")?;
-        w.write_record(&splice(&record?, &design))?;
+    for (record, values) in reader.records().zip(design.records()) {
+        w.write_record(&splice(&record?, &values?))?;
     }
     Ok(w.into_inner().map_err(|e| e.into_error())?)
 }

@@ -12,7 +12,7 @@ use super::Study;
 use crate::engine::Status;
 use crate::linear::frf::frf;
 use crate::linear::modes::operating_resonance;
-use crate::output::results::{csv_with_design, DesignValues, PointRow};
+use crate::output::results::{csv_with_design, design_values_field, PointRow};
 use crate::output::table::TableError;
 use serde::Serialize;
 
@@ -296,15 +296,6 @@ struct ByMassRow {
     design: Vec<f64>,
 }
 
-impl DesignValues for ByMassRow {
-    fn design(&self) -> &[f64] {
-        &self.design
-    }
-    fn set_design(&mut self, values: Vec<f64>) {
-        self.design = values;
-    }
-}
-
 /// A row of designs.csv: each metric's least and greatest value over the feed masses.
 #[derive(Debug, Serialize)]
 struct DesignRow {
@@ -339,14 +330,7 @@ struct DesignRow {
     design: Vec<f64>,
 }
 
-impl DesignValues for DesignRow {
-    fn design(&self) -> &[f64] {
-        &self.design
-    }
-    fn set_design(&mut self, values: Vec<f64>) {
-        self.design = values;
-    }
-}
+design_values_field!(ByMassRow, DesignRow);
 
 fn min_max(v: impl Iterator<Item = Option<f64>>) -> (Option<f64>, Option<f64>) {
     v.flatten().fold((None, None), |(lo, hi), x| {
