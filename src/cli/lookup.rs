@@ -200,10 +200,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let out = a.out.clone().unwrap_or_else(|| dir.join("lookup"));
         (study, rows, out)
     };
-    std::fs::create_dir_all(&out)
-        .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
+    // Each law creates its folder (a design's below `out`).
     let designs = per_design(&study, &rows);
-    if designs.len() == 1 && study.design.points.len() <= 1 {
+    if designs.len() == 1 {
         let (_, study, rows) = designs.into_iter().next().expect("one design");
         return law_for_one_machine(&a, &targets, study, rows, out);
     }

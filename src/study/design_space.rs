@@ -163,8 +163,9 @@ impl DesignSpace {
             keys,
             axes: axes.into_iter().map(|(_, a)| a).collect(),
             sampling,
-            samples: samples.filter(|_| sampling != Sampling::Grid),
-            seed: seed.filter(|_| sampling != Sampling::Grid),
+            // A grid with either was refused above.
+            samples,
+            seed,
             points,
         };
         for d in 0..space.points.len() {
