@@ -72,14 +72,25 @@ fn design_axes_set_their_parameters_and_become_columns() {
     let header: Vec<&str> = results.lines().next().unwrap().split(',').collect();
     assert_eq!(
         header[..6],
-        ["index", "omega_ss", "feed_mass", "eccentricity", "eliminators.k_f2", "feed.friction"]
+        [
+            "index",
+            "omega_ss",
+            "feed_mass",
+            "eccentricity",
+            "eliminators.k_f2",
+            "feed.friction"
+        ]
     );
     // Each row is the instance run with its own design (the CPU reference is deterministic).
     let rows = vibromap::output::results::read_results(&d.path().join("out/results.csv")).unwrap();
     for i in [0, 13, 23] {
         let inst = s.instance(i);
         assert_eq!(rows[i].design, s.design.point(inst.design));
-        assert_eq!(rows[i].velocity_mean, s.run_on_cpu(&inst).velocity_mean, "row {i}");
+        assert_eq!(
+            rows[i].velocity_mean,
+            s.run_on_cpu(&inst).velocity_mean,
+            "row {i}"
+        );
     }
     assert_ne!(
         rows[0].velocity_mean, rows[18].velocity_mean,
@@ -121,7 +132,10 @@ fn designs_recomputes_the_table_the_study_wrote_and_another_threshold_moves_the_
         "the same threshold gives the study's own table"
     );
     // A threshold above every |v| leaves no band anywhere.
-    let o = run(&["designs", "out", "--threshold", "100", "--out", "high"], d.path());
+    let o = run(
+        &["designs", "out", "--threshold", "100", "--out", "high"],
+        d.path(),
+    );
     ok(&o);
     let high = String::from_utf8(read(&d.path().join("high/designs_by_mass.csv"))).unwrap();
     let header: Vec<&str> = high.lines().next().unwrap().split(',').collect();
@@ -140,7 +154,11 @@ fn designs_recomputes_the_table_the_study_wrote_and_another_threshold_moves_the_
     std::fs::write(&csv, bytes).unwrap();
     refused_in_one_line(
         &run(&["designs", "out"], d.path()),
-        &["results.csv", "does not match", "no design table is computed"],
+        &[
+            "results.csv",
+            "does not match",
+            "no design table is computed",
+        ],
     );
 }
 
@@ -148,15 +166,19 @@ fn designs_recomputes_the_table_the_study_wrote_and_another_threshold_moves_the_
 fn a_sobol_design_is_fixed_by_its_seed_and_shards_merge_to_the_single_run() {
     let s = Study::from_toml_str(SOBOL, "sobol").unwrap();
     assert_eq!(s.design.points.len(), 8);
-    assert!(s.design.points.iter().all(|p| (2.9e5..3.5e5).contains(&p[0])
-        && (40.0..50.0).contains(&p[1])
-        && (6.0e4..9.0e4).contains(&p[2])));
+    assert!(s
+        .design
+        .points
+        .iter()
+        .all(|p| (2.9e5..3.5e5).contains(&p[0])
+            && (40.0..50.0).contains(&p[1])
+            && (6.0e4..9.0e4).contains(&p[2])));
     let again = Study::from_toml_str(SOBOL, "sobol").unwrap();
     assert_eq!(again.design.points, s.design.points);
     let other = Study::from_toml_str(&SOBOL.replace("seed = 42", "seed = 43"), "sobol").unwrap();
     assert_ne!(other.design.points, s.design.points);
-    let lhs = Study::from_toml_str(&SOBOL.replace("\"sobol\"", "\"latin-hypercube\""), "lhs")
-        .unwrap();
+    let lhs =
+        Study::from_toml_str(&SOBOL.replace("\"sobol\"", "\"latin-hypercube\""), "lhs").unwrap();
     assert_eq!(lhs.design.points.len(), 8);
     assert_ne!(lhs.design.points, s.design.points);
 
@@ -167,7 +189,16 @@ fn a_sobol_design_is_fixed_by_its_seed_and_shards_merge_to_the_single_run() {
     for k in 1..=2 {
         let (shard, out) = (format!("{k}/2"), format!("s{k}"));
         ok(&run(
-            &["study", "sobol.toml", "--out", &out, "--shard", &shard, "--chunk-size", "3"],
+            &[
+                "study",
+                "sobol.toml",
+                "--out",
+                &out,
+                "--shard",
+                &shard,
+                "--chunk-size",
+                "3",
+            ],
             d,
         ));
     }
@@ -181,7 +212,10 @@ fn a_sobol_design_is_fixed_by_its_seed_and_shards_merge_to_the_single_run() {
     // A run that lost its last chunk continues to the same bytes.
     forget_last_chunk(&d.join("single"));
     let before = read(&d.join("merged/results.csv"));
-    ok(&run(&["study", "sobol.toml", "--out", "single", "--resume"], d));
+    ok(&run(
+        &["study", "sobol.toml", "--out", "single", "--resume"],
+        d,
+    ));
     assert!(read(&d.join("single/results.csv")) == before);
     // The manifest's study reads back and validates, design points included.
     let m = vibromap::study::manifest::Manifest::load_study(&d.join("single"))
@@ -200,7 +234,10 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
         ),
         (
             "\"feed.contact\" = [1.0]",
-            &["`axes.feed.contact`: not a numeric parameter", "one study per law"],
+            &[
+                "`axes.feed.contact`: not a numeric parameter",
+                "one study per law",
+            ],
         ),
         (
             "\"eliminators.k_f2\" = [-1.0]",
@@ -208,7 +245,10 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
         ),
         (
             "\"feed.friction\" = { from = 0.3, to = 0.5 }",
-            &["`axes.feed.friction`: a grid axis needs `steps`", "sampling"],
+            &[
+                "`axes.feed.friction`: a grid axis needs `steps`",
+                "sampling",
+            ],
         ),
         (
             "\"feed.friction\" = [0.3, 0.3]",
@@ -224,12 +264,13 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
         ),
     ];
     for (i, (axis, must)) in cases.iter().enumerate() {
-        let text = format!(
-            "name = \"bad\"\nbackend = \"cpu\"\n[axes]\nomega = [133.2]\n{axis}\n"
-        );
+        let text = format!("name = \"bad\"\nbackend = \"cpu\"\n[axes]\nomega = [133.2]\n{axis}\n");
         let file = format!("bad{i}.toml");
         write_study(d.path(), &file, &text);
-        refused_in_one_line(&run(&["study", &file, "--out", "o", "--dry-run"], d.path()), must);
+        refused_in_one_line(
+            &run(&["study", &file, "--out", "o", "--dry-run"], d.path()),
+            must,
+        );
     }
     // The feed's shape varies on the CPU only.
     write_study(
@@ -238,7 +279,10 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
         "name = \"shape\"\n[axes]\nomega = [133.2]\n\"feed.layers\" = [2.0, 4.0]\n",
     );
     refused_in_one_line(
-        &run(&["study", "shape.toml", "--out", "o", "--dry-run"], d.path()),
+        &run(
+            &["study", "shape.toml", "--out", "o", "--dry-run"],
+            d.path(),
+        ),
         &["`axes.feed.layers`", "GPU batch", "backend = \"cpu\""],
     );
     // A CPU study may vary it, but `check` cannot put two shapes in one GPU batch.
@@ -249,7 +293,10 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
     );
     refused_in_one_line(
         &run(&["check", "shape-cpu.toml", "--sample", "2"], d.path()),
-        &["varies the feed's shape (feed.layers)", "one shape at a time"],
+        &[
+            "varies the feed's shape (feed.layers)",
+            "one shape at a time",
+        ],
     );
     write_study(
         d.path(),
@@ -257,8 +304,15 @@ fn bad_design_axes_are_refused_naming_the_key_and_the_fix() {
         "name = \"s\"\nbackend = \"cpu\"\nsampling = \"sobol\"\nsamples = 4\n[axes]\n\"feed.friction\" = [0.3, 0.5]\n",
     );
     refused_in_one_line(
-        &run(&["study", "sampled-list.toml", "--out", "o", "--dry-run"], d.path()),
-        &["`axes.feed.friction`", "samples a range", "{ from = …, to = … }"],
+        &run(
+            &["study", "sampled-list.toml", "--out", "o", "--dry-run"],
+            d.path(),
+        ),
+        &[
+            "`axes.feed.friction`",
+            "samples a range",
+            "{ from = …, to = … }",
+        ],
     );
 }
 
@@ -295,7 +349,17 @@ fn lookup_builds_one_law_per_design_point() {
     )
     .unwrap();
     let o = run(
-        &["lookup", ".", "--targets", "-0.02", "--refine", "0", "--quiet", "--out", "law"],
+        &[
+            "lookup",
+            ".",
+            "--targets",
+            "-0.02",
+            "--refine",
+            "0",
+            "--quiet",
+            "--out",
+            "law",
+        ],
         d.path(),
     );
     ok(&o);
@@ -309,11 +373,19 @@ fn lookup_builds_one_law_per_design_point() {
         ]
     );
     let omega_of = |k: usize| -> f64 {
-        let table = std::fs::read_to_string(d.path().join(format!("law/design-{k}/table.csv"))).unwrap();
+        let table =
+            std::fs::read_to_string(d.path().join(format!("law/design-{k}/table.csv"))).unwrap();
         let mut lines = table.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
         let col = header.iter().position(|h| *h == "omega").unwrap();
-        lines.next().unwrap().split(',').nth(col).unwrap().parse().unwrap()
+        lines
+            .next()
+            .unwrap()
+            .split(',')
+            .nth(col)
+            .unwrap()
+            .parse()
+            .unwrap()
     };
     let (w0, w1) = (omega_of(0), omega_of(1));
     assert!((w1 - w0 - 2.0).abs() < 0.05, "laws at {w0} and {w1} rad/s");
@@ -340,9 +412,17 @@ omega = [133.2, 138.0]
 "body.trough_height" = [0.05]
 "#;
     write_study(d.path(), "dc.toml", text);
-    let o = vibromap(&["check", "dc.toml", "--sample", "8", "--json"], d.path(), &[]);
+    let o = vibromap(
+        &["check", "dc.toml", "--sample", "8", "--json"],
+        d.path(),
+        &[],
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}\n{stdout}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 8, "all 4 designs × 2 ω");
@@ -376,18 +456,42 @@ fn design_studies_draw_design_figures_and_plot_draws_any_slice() {
     assert!(!plots.join("velocity_vs_omega.svg").exists());
 
     let o = run(
-        &["plot", "out", "--x", "omega", "--y", "eliminators.k_f2", "--where", "feed.friction=0.3"],
+        &[
+            "plot",
+            "out",
+            "--x",
+            "omega",
+            "--y",
+            "eliminators.k_f2",
+            "--where",
+            "feed.friction=0.3",
+        ],
         d,
     );
     ok(&o);
     let heat = d.join("out/slices/eliminators-k_f2_vs_omega_ss_feed-friction0.3_velocity_mean.svg");
     assert!(heat.is_file(), "{}", String::from_utf8_lossy(&o.stdout));
     refused_in_one_line(
-        &run(&["plot", "out", "--x", "omega", "--y", "eliminators.k_f2"], d),
-        &["`--where`: `feed.friction` has 2 values", "--where feed.friction=0.3"],
+        &run(
+            &["plot", "out", "--x", "omega", "--y", "eliminators.k_f2"],
+            d,
+        ),
+        &[
+            "`--where`: `feed.friction` has 2 values",
+            "--where feed.friction=0.3",
+        ],
     );
     ok(&run(
-        &["plot", "out", "--x", "omega", "--y", "velocity_mean", "--where", "feed.friction=0.5"],
+        &[
+            "plot",
+            "out",
+            "--x",
+            "omega",
+            "--y",
+            "velocity_mean",
+            "--where",
+            "feed.friction=0.5",
+        ],
         d,
     ));
     let line = std::fs::read_to_string(
@@ -395,18 +499,45 @@ fn design_studies_draw_design_figures_and_plot_draws_any_slice() {
     )
     .unwrap();
     for label in ["eliminators.k_f2 = 300000", "eliminators.k_f2 = 330000"] {
-        assert!(line.contains(label), "series `{label}` missing from the line plot");
+        assert!(
+            line.contains(label),
+            "series `{label}` missing from the line plot"
+        );
     }
     refused_in_one_line(
         &run(&["plot", "out", "--x", "omega", "--y", "speed"], d),
         &["`--y`: no column `speed`", "`velocity_mean`"],
     );
     refused_in_one_line(
-        &run(&["plot", "out", "--x", "omega", "--y", "velocity_mean", "--where", "feed_mass=30"], d),
-        &["`--where`: `feed_mass=30` matches no row", "`feed_mass` has 20"],
+        &run(
+            &[
+                "plot",
+                "out",
+                "--x",
+                "omega",
+                "--y",
+                "velocity_mean",
+                "--where",
+                "feed_mass=30",
+            ],
+            d,
+        ),
+        &[
+            "`--where`: `feed_mass=30` matches no row",
+            "`feed_mass` has 20",
+        ],
     );
     ok(&run(
-        &["plot", "out", "--table", "designs", "--x", "eliminators.k_f2", "--y", "right_band_width_max"],
+        &[
+            "plot",
+            "out",
+            "--table",
+            "designs",
+            "--x",
+            "eliminators.k_f2",
+            "--y",
+            "right_band_width_max",
+        ],
         d,
     ));
 }
@@ -427,7 +558,8 @@ fn the_report_of_a_design_study_titles_every_point_with_its_design() {
     for k_f2 in ["300000", "330000"] {
         for mu in ["0.3", "0.5"] {
             for w in ["133.2", "136", "138"] {
-                let want = format!("eliminators.k_f2 = {k_f2}, feed.friction = {mu}, ω_ss = {w} rad/s");
+                let want =
+                    format!("eliminators.k_f2 = {k_f2}, feed.friction = {mu}, ω_ss = {w} rad/s");
                 assert!(
                     titles.iter().any(|t| t.starts_with(&want)),
                     "no title `{want}…` in {titles:?}"

@@ -62,7 +62,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let design = study.design.describe(m.design_point);
         println!(
             "  {}e = {} m, m = {} kg: {} ({}) · {:.2} · {:.2} · {}",
-            if design.is_empty() { String::new() } else { format!("{design}, ") },
+            if design.is_empty() {
+                String::new()
+            } else {
+                format!("{design}, ")
+            },
             m.eccentricity,
             m.feed_mass,
             show(m.reversal_omega),

@@ -214,7 +214,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     index.write_record(&header)?;
     for (d, one, mine) in designs {
         let folder = format!("design-{d}");
-        eprintln!("lookup: design point {d} ({}) → {folder}/", study.design.describe(d));
+        eprintln!(
+            "lookup: design point {d} ({}) → {folder}/",
+            study.design.describe(d)
+        );
         law_for_one_machine(&a, &targets, one, mine, out.join(&folder))?;
         let mut record = vec![d.to_string()];
         record.extend(study.design.point(d).iter().map(|v| v.to_string()));

@@ -101,9 +101,14 @@ pub fn suggestions(key: &str) -> Vec<&'static str> {
     if !same_leaf.is_empty() {
         return same_leaf;
     }
-    let nearest = numeric().map(|k| edit_distance(k, key)).min().unwrap_or(usize::MAX);
+    let nearest = numeric()
+        .map(|k| edit_distance(k, key))
+        .min()
+        .unwrap_or(usize::MAX);
     if nearest <= 2 {
-        return numeric().filter(|k| edit_distance(k, key) == nearest).collect();
+        return numeric()
+            .filter(|k| edit_distance(k, key) == nearest)
+            .collect();
     }
     let table = key.split('.').next().unwrap_or("");
     numeric()
@@ -120,7 +125,9 @@ fn edit_distance(a: &str, b: &str) -> usize {
         row[0] = i + 1;
         for (j, cb) in b.iter().enumerate() {
             let above = row[j + 1];
-            row[j + 1] = (above + 1).min(row[j] + 1).min(diagonal + usize::from(ca != *cb));
+            row[j + 1] = (above + 1)
+                .min(row[j] + 1)
+                .min(diagonal + usize::from(ca != *cb));
             diagonal = above;
         }
     }

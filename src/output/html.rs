@@ -248,11 +248,7 @@ impl Page {
         let mut r = csv::ReaderBuilder::new()
             .comment(Some(b'#'))
             .from_reader(csv_text.as_bytes());
-        let headers: Vec<String> = r
-            .headers()?
-            .iter()
-            .map(str::to_string)
-            .collect();
+        let headers: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
         let class_at = class_column.and_then(|c| headers.iter().position(|h| h == c));
         let mut rows = Vec::new();
         for rec in r.records() {

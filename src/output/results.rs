@@ -130,12 +130,15 @@ pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
     let mut i = 0;
     while i < rows.len() {
         let mut j = i;
-        while j < rows.len() && key(&rows[j]) == key(&rows[i]) && rows[j].design == rows[i].design
-        {
+        while j < rows.len() && key(&rows[j]) == key(&rows[i]) && rows[j].design == rows[i].design {
             j += 1;
         }
         let stats: Vec<Stats> = rows[i..j].iter().map(|r| r.stats()).collect();
-        out.push((key(&rows[i]), rows[i].design.clone(), Stats::combine(&stats)));
+        out.push((
+            key(&rows[i]),
+            rows[i].design.clone(),
+            Stats::combine(&stats),
+        ));
         i = j;
     }
     out
@@ -244,7 +247,10 @@ pub fn csv_with_design<T: Serialize + DesignValues>(
         out
     };
     if let Some(row) = rows.iter().find(|r| r.design().len() != keys.len()) {
-        return Err(TableError::DesignCount { got: row.design().len(), want: keys.len() });
+        return Err(TableError::DesignCount {
+            got: row.design().len(),
+            want: keys.len(),
+        });
     }
     // All rows' design values as one headerless table, read back record by record.
     let mut design = csv::WriterBuilder::new()
@@ -310,7 +316,10 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
 ) -> Result<(Vec<String>, Vec<T>), TableError> {
     let headers = reader
         .headers()
-        .map_err(|err| TableError::Header { what: what.to_string(), err })?
+        .map_err(|err| TableError::Header {
+            what: what.to_string(),
+            err,
+        })?
         .clone();
     let design_at: Vec<usize> = (0..headers.len())
         .filter(|&i| !fixed.contains(&&headers[i]))
@@ -322,7 +331,11 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
         .collect();
     let mut out = Vec::new();
     for (n, record) in reader.records().enumerate() {
-        let malformed = |err| TableError::Row { what: what.to_string(), row: n + 1, err };
+        let malformed = |err| TableError::Row {
+            what: what.to_string(),
+            row: n + 1,
+            err,
+        };
         let record = record.map_err(malformed)?;
         let mut design = Vec::with_capacity(design_at.len());
         for (&i, key) in design_at.iter().zip(&keys) {
@@ -339,9 +352,7 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
             .filter(|i| !design_at.contains(i))
             .map(|i| &record[i])
             .collect();
-        let mut row: T = rest
-            .deserialize(Some(&kept))
-            .map_err(malformed)?;
+        let mut row: T = rest.deserialize(Some(&kept)).map_err(malformed)?;
         row.set_design(design);
         out.push(row);
     }
@@ -354,9 +365,7 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>, TableError> {
 }
 
 /// Read results.csv back with the names of its design columns.
-pub fn read_results_with_keys(
-    path: &Path,
-) -> Result<(Vec<String>, Vec<ResultRow>), TableError> {
+pub fn read_results_with_keys(path: &Path) -> Result<(Vec<String>, Vec<ResultRow>), TableError> {
     let r = csv::Reader::from_path(path).map_err(|err| TableError::Open {
         path: path.to_path_buf(),
         err,

@@ -16,15 +16,31 @@ pub enum TableError {
     Header { what: String, err: csv::Error },
     /// `row` counts from 1, the header not included.
     #[error("{what}: row {row} is malformed: {err}")]
-    Row { what: String, row: usize, err: csv::Error },
-    #[error("{what}: row {row} is malformed: the design column `{key}` holds {text:?}, not a number")]
-    DesignValue { what: String, row: usize, key: String, text: String },
+    Row {
+        what: String,
+        row: usize,
+        err: csv::Error,
+    },
+    #[error(
+        "{what}: row {row} is malformed: the design column `{key}` holds {text:?}, not a number"
+    )]
+    DesignValue {
+        what: String,
+        row: usize,
+        key: String,
+        text: String,
+    },
     /// `columns` lists the table's columns, each in backticks.
     #[error("no column `{key}`; the table has {columns}")]
     NoColumn { key: String, columns: String },
     /// A condition no row meets; `values` are (up to 12 of) the column's values there.
     #[error("`{key}={value}` matches no row{}; `{key}` has {values}", if *.with_others { " (with the other conditions)" } else { "" })]
-    NoMatch { key: String, value: f64, with_others: bool, values: String },
+    NoMatch {
+        key: String,
+        value: f64,
+        with_others: bool,
+        values: String,
+    },
     #[error("`{0}`: a condition is KEY=VALUE, e.g. feed_mass=20")]
     NotACondition(String),
     #[error("`{text}`: the value of `{key}` must be a number")]
@@ -62,10 +78,13 @@ impl std::str::FromStr for Condition {
         let (key, value) = s
             .split_once('=')
             .ok_or_else(|| TableError::NotACondition(s.to_string()))?;
-        let value: f64 = value.trim().parse().map_err(|_| TableError::ConditionValue {
-            text: s.to_string(),
-            key: key.trim().to_string(),
-        })?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| TableError::ConditionValue {
+                text: s.to_string(),
+                key: key.trim().to_string(),
+            })?;
         Ok(Condition {
             key: key.trim().to_string(),
             value,
@@ -96,7 +115,11 @@ impl Table {
             .collect();
         let mut rows = Vec::new();
         for (i, rec) in r.records().enumerate() {
-            let rec = rec.map_err(|err| TableError::Row { what: what(), row: i + 1, err })?;
+            let rec = rec.map_err(|err| TableError::Row {
+                what: what(),
+                row: i + 1,
+                err,
+            })?;
             rows.push(rec.iter().map(str::to_string).collect());
         }
         Ok(Table { headers, rows })
@@ -104,15 +127,18 @@ impl Table {
 
     /// The index of column `key`, or an error listing the columns there are.
     pub fn column(&self, key: &str) -> Result<usize, TableError> {
-        self.headers.iter().position(|h| h == key).ok_or_else(|| TableError::NoColumn {
-            key: key.to_string(),
-            columns: self
-                .headers
-                .iter()
-                .map(|h| format!("`{h}`"))
-                .collect::<Vec<_>>()
-                .join(", "),
-        })
+        self.headers
+            .iter()
+            .position(|h| h == key)
+            .ok_or_else(|| TableError::NoColumn {
+                key: key.to_string(),
+                columns: self
+                    .headers
+                    .iter()
+                    .map(|h| format!("`{h}`"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
     }
 
     /// Row `r`'s value in column `c` as a number (NaN for an empty or non-numeric cell).
@@ -164,7 +190,10 @@ impl Table {
         for &r in rows {
             let key: Vec<f64> = by.iter().map(|&c| self.number(r, c)).collect();
             match out.iter_mut().find(|(k, _)| {
-                k.len() == key.len() && k.iter().zip(&key).all(|(a, b)| same(*a, *b) || (a.is_nan() && b.is_nan()))
+                k.len() == key.len()
+                    && k.iter()
+                        .zip(&key)
+                        .all(|(a, b)| same(*a, *b) || (a.is_nan() && b.is_nan()))
             }) {
                 Some((_, g)) => g.push(r),
                 None => out.push((key, vec![r])),
@@ -200,10 +229,19 @@ mod tests {
         assert_eq!(t.select(&[c]).unwrap(), vec![2, 3]);
         let near: Condition = "omega_ss=133.0000000001".parse().unwrap();
         assert_eq!(t.select(&[near]).unwrap(), vec![0, 2]);
-        let e = t.select(&["feed_mass=30".parse().unwrap()]).unwrap_err().to_string();
+        let e = t
+            .select(&["feed_mass=30".parse().unwrap()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("`feed_mass` has 10, 20"), "{e}");
-        let e = t.select(&["mass=30".parse().unwrap()]).unwrap_err().to_string();
-        assert!(e.contains("no column `mass`") && e.contains("`feed_mass`"), "{e}");
+        let e = t
+            .select(&["mass=30".parse().unwrap()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("no column `mass`") && e.contains("`feed_mass`"),
+            "{e}"
+        );
         assert!("feed_mass".parse::<Condition>().is_err());
         assert!("feed_mass=heavy".parse::<Condition>().is_err());
     }

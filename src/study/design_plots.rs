@@ -85,7 +85,11 @@ pub fn write(
                     if !others.is_empty() {
                         title += &format!(" ({})", others.join(", "));
                     }
-                    let e_suffix = if multi_e { format!("_e{e}") } else { String::new() };
+                    let e_suffix = if multi_e {
+                        format!("_e{e}")
+                    } else {
+                        String::new()
+                    };
                     record(
                         HeatMap {
                             title: &title,

@@ -223,7 +223,8 @@ fn check_key(
         KeyLookup::Unknown => {
             let near = param_keys::suggestions(key);
             let hint = if near.is_empty() {
-                "the keys are those of docs/PARAMETERS.md, e.g. `eliminators.k_f2`, `feed.friction`".to_string()
+                "the keys are those of docs/PARAMETERS.md, e.g. `eliminators.k_f2`, `feed.friction`"
+                    .to_string()
             } else {
                 format!("did you mean `{}`?", near.join("`, `"))
             };
@@ -290,10 +291,7 @@ fn check_key(
             }
             return Err(StudyError::at(
                 format!("axes.{key}"),
-                format!(
-                    "the value {v} makes `{}` invalid: {}",
-                    e.key, e.message
-                ),
+                format!("the value {v} makes `{}` invalid: {}", e.key, e.message),
             ));
         }
     }
@@ -393,7 +391,11 @@ mod tests {
         Axis::Interval { from, to }
     }
 
-    fn resolve(axes: Vec<(&str, Axis)>, s: Sampling, n: Option<u32>) -> Result<DesignSpace, StudyError> {
+    fn resolve(
+        axes: Vec<(&str, Axis)>,
+        s: Sampling,
+        n: Option<u32>,
+    ) -> Result<DesignSpace, StudyError> {
         DesignSpace::resolve(
             axes.into_iter().map(|(k, a)| (k.to_string(), a)).collect(),
             s,
@@ -478,19 +480,51 @@ mod tests {
     #[test]
     fn bad_design_axes_are_refused_with_the_reason() {
         let err = |axes, s, n| resolve(axes, s, n).unwrap_err().to_string();
-        let e = err(vec![("eliminators.kf2", Axis::List(vec![1.0]))], Sampling::Grid, None);
-        assert!(e.contains("`axes.eliminators.kf2`: unknown axis") && e.contains("did you mean `eliminators.k_f2`?"), "{e}");
-        let e = err(vec![("feed.contact", Axis::List(vec![1.0]))], Sampling::Grid, None);
+        let e = err(
+            vec![("eliminators.kf2", Axis::List(vec![1.0]))],
+            Sampling::Grid,
+            None,
+        );
+        assert!(
+            e.contains("`axes.eliminators.kf2`: unknown axis")
+                && e.contains("did you mean `eliminators.k_f2`?"),
+            "{e}"
+        );
+        let e = err(
+            vec![("feed.contact", Axis::List(vec![1.0]))],
+            Sampling::Grid,
+            None,
+        );
         assert!(e.contains("not a numeric parameter"), "{e}");
-        let e = err(vec![("feed.layers", Axis::List(vec![2.0, 3.0]))], Sampling::Grid, None);
+        let e = err(
+            vec![("feed.layers", Axis::List(vec![2.0, 3.0]))],
+            Sampling::Grid,
+            None,
+        );
         assert!(e.contains("backend = \"cpu\""), "{e}");
-        let e = err(vec![("eliminators.k_f2", Axis::List(vec![-1.0]))], Sampling::Grid, None);
+        let e = err(
+            vec![("eliminators.k_f2", Axis::List(vec![-1.0]))],
+            Sampling::Grid,
+            None,
+        );
         assert!(e.contains("`axes.eliminators.k_f2`: must be > 0"), "{e}");
-        let e = err(vec![("feed.friction", Axis::List(vec![0.3]))], Sampling::Sobol, Some(4));
+        let e = err(
+            vec![("feed.friction", Axis::List(vec![0.3]))],
+            Sampling::Sobol,
+            Some(4),
+        );
         assert!(e.contains("not a list"), "{e}");
-        let e = err(vec![("feed.friction", range(0.3, 0.5))], Sampling::Sobol, None);
+        let e = err(
+            vec![("feed.friction", range(0.3, 0.5))],
+            Sampling::Sobol,
+            None,
+        );
         assert!(e.contains("`samples`"), "{e}");
-        let e = err(vec![("feed.friction", range(0.3, 0.5))], Sampling::Grid, None);
+        let e = err(
+            vec![("feed.friction", range(0.3, 0.5))],
+            Sampling::Grid,
+            None,
+        );
         assert!(e.contains("needs `steps`"), "{e}");
         let e = err(vec![], Sampling::Sobol, Some(4));
         assert!(e.contains("the study has none"), "{e}");
@@ -506,6 +540,9 @@ mod tests {
             )
         };
         assert_eq!(cpu(vec![2.0, 3.0]).unwrap().points.len(), 2);
-        assert!(cpu(vec![2.5]).unwrap_err().to_string().contains("whole number"));
+        assert!(cpu(vec![2.5])
+            .unwrap_err()
+            .to_string()
+            .contains("whole number"));
     }
 }

@@ -131,7 +131,8 @@ fn bands(curve: &[&PointRow], threshold: f64) -> (Option<Band>, Option<Band>) {
             };
             let better = best.is_none_or(|b| {
                 band.width() > b.width()
-                    || (band.width() == b.width() && sign * band.peak_velocity > sign * b.peak_velocity)
+                    || (band.width() == b.width()
+                        && sign * band.peak_velocity > sign * b.peak_velocity)
             });
             if better {
                 best = Some(band);
@@ -163,10 +164,7 @@ fn reversal(curve: &[&PointRow], right: Band, left: Band) -> Option<f64> {
         .filter(usable)
         .filter(|p| p.omega_ss < lo_end)
         .last();
-    let first_after = curve
-        .iter()
-        .filter(usable)
-        .find(|p| p.omega_ss > hi_start);
+    let first_after = curve.iter().filter(usable).find(|p| p.omega_ss > hi_start);
     let seq: Vec<&&PointRow> = last_before
         .into_iter()
         .chain(between)
@@ -188,12 +186,17 @@ fn reversal(curve: &[&PointRow], right: Band, left: Band) -> Option<f64> {
 /// 0°/180°; at the defaults the orbit turns through the horizontal near 136.6 rad/s).
 pub fn frf_direction_changes(p: &crate::model::Params, lo: f64, hi: f64) -> Vec<f64> {
     let n = 800;
-    let omegas: Vec<f64> = (0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect();
+    let omegas: Vec<f64> = (0..=n)
+        .map(|i| lo + (hi - lo) * i as f64 / n as f64)
+        .collect();
     let side = |deg: f64| (2.0 * deg.to_radians()).sin();
     frf(p, &omegas)
         .windows(2)
         .filter_map(|w| {
-            let (a, b) = (side(w[0].vibration_angle_deg), side(w[1].vibration_angle_deg));
+            let (a, b) = (
+                side(w[0].vibration_angle_deg),
+                side(w[1].vibration_angle_deg),
+            );
             (a * b < 0.0).then(|| w[0].omega + a / (a - b) * (w[1].omega - w[0].omega))
         })
         .collect()
@@ -215,7 +218,9 @@ pub fn metrics(study: &Study, points: &[PointRow], threshold: f64) -> Vec<MassMe
     let (lo, hi) = study
         .omega
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), w| (a.min(*w), b.max(*w)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), w| {
+            (a.min(*w), b.max(*w))
+        });
     groups
         .into_iter()
         .map(|(d, e, m, mut curve)| {
@@ -242,8 +247,14 @@ pub fn metrics(study: &Study, points: &[PointRow], threshold: f64) -> Vec<MassMe
                 eccentricity: e,
                 feed_mass: m,
                 points: curve.len(),
-                unsettled: curve.iter().filter(|p| p.status == Status::Unsettled).count(),
-                diverged: curve.iter().filter(|p| p.status == Status::Diverged).count(),
+                unsettled: curve
+                    .iter()
+                    .filter(|p| p.status == Status::Unsettled)
+                    .count(),
+                diverged: curve
+                    .iter()
+                    .filter(|p| p.status == Status::Diverged)
+                    .count(),
                 right,
                 left,
                 reversal_omega,
@@ -379,9 +390,10 @@ pub fn tables(
         .collect();
     let mut groups: Vec<Vec<&MassMetrics>> = Vec::new();
     for m in metrics {
-        match groups.iter_mut().find(|g| {
-            g[0].design_point == m.design_point && g[0].eccentricity == m.eccentricity
-        }) {
+        match groups
+            .iter_mut()
+            .find(|g| g[0].design_point == m.design_point && g[0].eccentricity == m.eccentricity)
+        {
             Some(g) => g.push(m),
             None => groups.push(vec![m]),
         }
@@ -497,7 +509,10 @@ mod tests {
         let curve: Vec<&PointRow> = pts.iter().collect();
         let (r, l) = bands(&curve, 0.1);
         let (r, l) = (r.unwrap(), l.unwrap());
-        assert!((r.from - 130.5).abs() < 1e-12 && (r.to - 134.5).abs() < 1e-12, "{r:?}");
+        assert!(
+            (r.from - 130.5).abs() < 1e-12 && (r.to - 134.5).abs() < 1e-12,
+            "{r:?}"
+        );
         assert_eq!(r.peak_velocity, 0.30);
         assert!((l.from - (136.0 + 1.0 / 3.0)).abs() < 1e-12, "{l:?}");
         assert!((l.to - 139.25).abs() < 1e-12, "{l:?}");

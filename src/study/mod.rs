@@ -22,9 +22,9 @@ use crate::engine::cpu::{
     DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE,
 };
 use crate::engine::gpu::{GpuInstance, Precision};
+use crate::engine::protocol::TimingError;
 use crate::engine::Stats;
 use crate::linear::warm_start::Start;
-use crate::engine::protocol::TimingError;
 use crate::model::params::{format_toml_error, ParamsError};
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
 pub use design_space::{DesignSpace, Sampling};
@@ -50,19 +50,30 @@ pub enum StudyError {
     Timing(#[from] TimingError),
     /// A time setting that fails for one design point only (a design axis stiffens the springs).
     #[error("{err} (at design point {point}: {values})")]
-    TimingAt { err: TimingError, point: usize, values: String },
+    TimingAt {
+        err: TimingError,
+        point: usize,
+        values: String,
+    },
     /// A value refused by the study's own checks: `key` is the dotted key (`axes.omega`).
     #[error("`{key}`: {message}")]
     Key { key: String, message: String },
     /// `key` is already as shown (the grid's largest factor: `axes.omega`, `replicas` or the
     /// design axes as a whole); `sizes` is "omega n × feed_mass n × …".
     #[error("{key}: the study has {total} instances ({sizes}), beyond the limit of {MAX_INSTANCES} instances per study; use fewer values, or split it into several studies")]
-    TooLarge { key: String, total: u128, sizes: String },
+    TooLarge {
+        key: String,
+        total: u128,
+        sizes: String,
+    },
 }
 
 impl StudyError {
     pub(crate) fn at(key: impl Into<String>, message: impl Into<String>) -> StudyError {
-        StudyError::Key { key: key.into(), message: message.into() }
+        StudyError::Key {
+            key: key.into(),
+            message: message.into(),
+        }
     }
 }
 
@@ -287,7 +298,14 @@ impl<'de> serde::de::Visitor<'de> for AxisVisitor {
 
 /// The tables of the parameter set: an axis key that starts with one may be written as a dotted
 /// TOML key (`eliminators.k_f2 = […]`, a nested table) or quoted (`"eliminators.k_f2" = […]`).
-const PARAM_TABLES: [&str; 6] = ["body", "vibrator", "eliminators", "motor", "vibration", "feed"];
+const PARAM_TABLES: [&str; 6] = [
+    "body",
+    "vibrator",
+    "eliminators",
+    "motor",
+    "vibration",
+    "feed",
+];
 
 /// The `[axes]` table: the operating axes by name, every other key a design axis (a numeric
 /// parameter by its dotted key, docs/PARAMETERS.md). `feed.mass` and `vibrator.eccentricity` are
@@ -390,9 +408,7 @@ impl<'de> serde::de::Visitor<'de> for AxesVisitor {
                 None => k.clone(),
             };
             if self.prefix.is_none() && PARAM_TABLES.contains(&k.as_str()) {
-                let inner = map.next_value_seed(AxesVisitor {
-                    prefix: Some(key),
-                })?;
+                let inner = map.next_value_seed(AxesVisitor { prefix: Some(key) })?;
                 for (k, a) in inner.into_pairs() {
                     axes.put(k, a).map_err(A::Error::custom)?;
                 }
@@ -624,12 +640,20 @@ impl Study {
             .fold(f64::INFINITY, f64::min);
         for d in 0..design.len() {
             let mut lightest = design.apply(&params, d);
-            lightest.feed.mass = if lightest_mass.is_finite() { lightest_mass } else { 0.0 };
+            lightest.feed.mass = if lightest_mass.is_finite() {
+                lightest_mass
+            } else {
+                0.0
+            };
             timing.validate(&lightest).map_err(|err| {
                 if design.is_empty() {
                     StudyError::Timing(err)
                 } else {
-                    StudyError::TimingAt { err, point: d, values: design.describe(d) }
+                    StudyError::TimingAt {
+                        err,
+                        point: d,
+                        values: design.describe(d),
+                    }
                 }
             })?;
         }
@@ -698,7 +722,10 @@ impl Study {
         };
         let again = Study::resolve(file, &self.name)?;
         if again.design.points != self.design.points {
-            return Err(StudyError::at("axes", "the design points are not the ones the design axes give (edited by hand?)"));
+            return Err(StudyError::at(
+                "axes",
+                "the design points are not the ones the design axes give (edited by hand?)",
+            ));
         }
         Ok(())
     }
@@ -838,7 +865,11 @@ fn check_size(f: &StudyFile) -> Result<(), StudyError> {
             format!("`axes.{worst}`")
         };
         let parts: Vec<String> = lens.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        return Err(StudyError::TooLarge { key, total, sizes: parts.join(" × ") });
+        return Err(StudyError::TooLarge {
+            key,
+            total,
+            sizes: parts.join(" × "),
+        });
     }
     Ok(())
 }

@@ -234,7 +234,11 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         "design metrics per design point: bands, reversal, margin to the resonance",
         false,
     );
-    add("designs_by_mass.csv", "the design metrics per design point and feed mass", false);
+    add(
+        "designs_by_mass.csv",
+        "the design metrics per design point and feed mass",
+        false,
+    );
     add(MANIFEST_FILE, "how the rows came to be", false);
     // By what the directory is, not by what is on disk yet: a merge writes merge.json after
     // this page, and `vibromap report` must give the same page later.
@@ -633,7 +637,11 @@ fn design_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
                     }
                 })
                 .collect();
-            let e_part = if with_e { format!(", e = {e} m") } else { String::new() };
+            let e_part = if with_e {
+                format!(", e = {e} m")
+            } else {
+                String::new()
+            };
             if let Some(svg) = (LineFigure {
                 id: &format!("design-velocity-{k}-{j}"),
                 title: &format!(

@@ -65,13 +65,24 @@ fn column_name(key: &str) -> String {
 
 fn file_part(s: &str) -> String {
     s.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' { c } else { '-' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '-'
+            }
+        })
         .collect()
 }
 
 /// Draw the figure into `out` (`<stem>.svg` and `.png`); returns the two paths. `Err` is a
 /// message for the user naming the flag to change.
-pub fn draw(study: &Study, table: &Table, req: &Request, out: &Path) -> Result<[PathBuf; 2], String> {
+pub fn draw(
+    study: &Study,
+    table: &Table,
+    req: &Request,
+    out: &Path,
+) -> Result<[PathBuf; 2], String> {
     let axes = req.source.axes(study);
     let x = column_name(&req.x);
     let y = column_name(&req.y);
@@ -81,7 +92,9 @@ pub fn draw(study: &Study, table: &Table, req: &Request, out: &Path) -> Result<[
     for c in &mut conditions {
         c.key = column_name(&c.key);
     }
-    let rows = table.select(&conditions).map_err(|e| format!("`--where`: {e}"))?;
+    let rows = table
+        .select(&conditions)
+        .map_err(|e| format!("`--where`: {e}"))?;
     let mut stem = format!("{}_vs_{}", file_part(&y), file_part(&x));
     for c in &conditions {
         stem += &format!("_{}{}", file_part(&c.key), c.value);
@@ -199,7 +212,10 @@ pub fn draw(study: &Study, table: &Table, req: &Request, out: &Path) -> Result<[
                     .join(", ");
                 let mut m = members.clone();
                 m.sort_by(|a, b| table.number(*a, cx).total_cmp(&table.number(*b, cx)));
-                let pts = m.iter().map(|&r| (table.number(r, cx), table.number(r, cy))).collect();
+                let pts = m
+                    .iter()
+                    .map(|&r| (table.number(r, cx), table.number(r, cy)))
+                    .collect();
                 let s = Series::new(label, pts, style);
                 match err_col {
                     Some(c) => s.with_errors(m.iter().map(|&r| table.number(r, c)).collect()),
@@ -207,7 +223,11 @@ pub fn draw(study: &Study, table: &Table, req: &Request, out: &Path) -> Result<[
                 }
             })
             .collect();
-        if series.iter().all(|s| s.points.iter().all(|(a, b)| !(a.is_finite() && b.is_finite()))) {
+        if series.iter().all(|s| {
+            s.points
+                .iter()
+                .all(|(a, b)| !(a.is_finite() && b.is_finite()))
+        }) {
             return Err(format!("`--y`: `{y}` holds no number in the rows selected"));
         }
         let zero = vec![(0.0, String::new())];

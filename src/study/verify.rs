@@ -90,4 +90,3 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String>
     }
     Ok(())
 }
-

@@ -87,7 +87,10 @@ where
     let result = (|| -> Result<()> {
         let writing = |path: &Path| {
             let path = path.to_path_buf();
-            move |err| PlotError::Writing { path, err: Box::new(err) }
+            move |err| PlotError::Writing {
+                path,
+                err: Box::new(err),
+            }
         };
         let moving = |path: &Path| {
             let path = path.to_path_buf();

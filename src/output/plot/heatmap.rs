@@ -197,9 +197,9 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
         let segments = zero_contour_segments(s.xs, s.ys, &shifted);
         chart
             .draw_series(
-                segments
-                    .into_iter()
-                    .map(|[a, b]| PathElement::new(vec![a, b], RGBColor(90, 90, 90).stroke_width(1))),
+                segments.into_iter().map(|[a, b]| {
+                    PathElement::new(vec![a, b], RGBColor(90, 90, 90).stroke_width(1))
+                }),
             )
             .map_err(plot_err)?;
     }
