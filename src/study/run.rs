@@ -236,6 +236,7 @@ pub fn spawn_worker(
                     ) {
                         Ok(s) => s,
                         Err(e) => {
+                            drop(engine);
                             let _ = tx.send(WorkerEvent::GpuFailed {
                                 chunk: job.chunk,
                                 error: format!("{e:#}"),
@@ -245,6 +246,10 @@ pub fn spawn_worker(
                     }
                 }
                 Err(e) => {
+                    // The caller exits as soon as it hears of the failure: the device must be
+                    // released first, or its teardown races the process's exit (a SIGSEGV in
+                    // the Vulkan driver, seen on lavapipe under load).
+                    drop(engine);
                     let _ = tx.send(WorkerEvent::GpuFailed {
                         chunk: job.chunk,
                         error: format!("{e:#}"),
