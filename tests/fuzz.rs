@@ -239,8 +239,8 @@ fn check_journal(dir: &Path, bytes: &[u8]) {
             // What every caller asks first must be cheap and in range.
             let _ = j.instances_done();
             let _ = j.all_chunks_done();
-            assert!(j.chunk_count() <= j.instances.max(1));
-            let _ = j.missing_chunks();
+            assert!(j.instances_done() <= j.instances);
+            let _ = j.missing_ranges();
             let _ = j.verify(dir);
         }
         Ok(None) => panic!("journal.json exists, so load must not say there is none"),
@@ -262,7 +262,7 @@ fn valid_journal_and_results() -> &'static (Vec<u8>, Vec<u8>) {
     S.get_or_init(|| {
         let study = Study::from_toml_str(&studies()[0], "seed").unwrap();
         let dir = tempfile::tempdir().unwrap();
-        let j = Journal::new(&study, None, study.len(), 4);
+        let mut j = Journal::new(&study, None, study.len(), Some(4));
         j.save(dir.path()).unwrap();
         let journal = std::fs::read(dir.path().join("journal.json")).unwrap();
         let rows: Vec<ResultRow> = study

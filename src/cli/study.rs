@@ -43,7 +43,8 @@ pub struct Args {
     /// Run only shard K of N (round-robin over the grid index); combine with `vibromap merge`.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<ShardSpec>,
-    /// Instances per chunk, the unit of saved progress (default: 8 per CPU thread, 16384 on a GPU).
+    /// Instances per chunk, the unit of saved progress (default: sized by work, about 20 s of
+    /// compute per chunk and at most about 2048 chunks per study).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub chunk_size: Option<u64>,
     /// No progress bar.
@@ -126,13 +127,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 /// 128 + its number after saying how to resume.
 pub fn execute(r: Request) -> anyhow::Result<()> {
     let resume_cmd = resume_command(&r);
-    let all = r.study.instances();
-    let mine = match r.shard {
-        Some(s) => s.select(&all),
-        None => all,
-    };
     let say = &mut |line: &str| eprintln!("{line}");
-    let dir = OutputDir::open(&r.out, r.mode, &r.study, r.shard, &mine, r.chunk_size, say)
+    let dir = OutputDir::open(&r.out, r.mode, &r.study, r.shard, r.chunk_size, say)
         .map_err(|e| usage(e.0))?;
     if let Some(j) = dir.finished() {
         eprintln!(
@@ -156,7 +152,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
     }
 
     let run =
-        Run::new(r.study.clone(), dir, r.shard, mine, r.chunk_size, say).map_err(|e| usage(e.0))?;
+        Run::new(r.study.clone(), dir, r.shard, r.chunk_size, say).map_err(|e| usage(e.0))?;
     crate::study::report::keep_study_file(&r.out, r.file.as_deref())?;
     let study = &r.study;
     let steps = study.timing.total_steps();

@@ -110,6 +110,7 @@ pub fn is_study_top_file(name: &str) -> bool {
             | "designs_by_mass.csv"
             | "manifest.json"
             | "journal.json"
+            | "journal.log"
             | "merge.json"
             | REPORT_FILE
     )

@@ -125,50 +125,72 @@ pub type CombinedPoint = ((f64, f64, f64), Vec<f64>, Stats);
 
 /// Group the rows of each operating point (consecutive replicas of the grid) and combine them.
 pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
-    let key = |r: &ResultRow| (r.omega_ss, r.feed_mass, r.eccentricity);
     let mut out = Vec::new();
     let mut i = 0;
     while i < rows.len() {
         let mut j = i;
-        while j < rows.len() && key(&rows[j]) == key(&rows[i]) && rows[j].design == rows[i].design {
+        while j < rows.len() && same_point(&rows[j], &rows[i]) {
             j += 1;
         }
-        let stats: Vec<Stats> = rows[i..j].iter().map(|r| r.stats()).collect();
-        out.push((
-            key(&rows[i]),
-            rows[i].design.clone(),
-            Stats::combine(&stats),
-        ));
+        out.push(combined_point(&rows[i..j]));
         i = j;
     }
     out
 }
 
+/// Whether two rows are replicas of one operating point.
+pub fn same_point(a: &ResultRow, b: &ResultRow) -> bool {
+    (a.omega_ss, a.feed_mass, a.eccentricity) == (b.omega_ss, b.feed_mass, b.eccentricity)
+        && a.design == b.design
+}
+
+/// The replicas `rows` of one operating point, combined.
+pub fn combined_point(rows: &[ResultRow]) -> CombinedPoint {
+    let r0 = &rows[0];
+    let stats: Vec<Stats> = rows.iter().map(|r| r.stats()).collect();
+    (
+        (r0.omega_ss, r0.feed_mass, r0.eccentricity),
+        r0.design.clone(),
+        Stats::combine(&stats),
+    )
+}
+
 /// The rows of points.csv: [`combined_points`] as table rows.
 pub fn combine_points(rows: &[ResultRow]) -> Vec<PointRow> {
-    combined_points(rows)
-        .into_iter()
-        .map(|(key, design, s)| PointRow {
-            design,
-            omega_ss: key.0,
-            feed_mass: key.1,
-            eccentricity: key.2,
-            replicas: s.replicas,
-            status: Status::of(&s),
-            velocity_mean: s.velocity_mean,
-            velocity_stderr: s.velocity_stderr,
-            velocity_replica_min: s.velocity_replica_min,
-            velocity_replica_max: s.velocity_replica_max,
-            phidot_mean: s.phidot_mean,
-            amp_x: s.amp_x,
-            amp_y: s.amp_y,
-            vibration_angle_deg: s.vibration_angle_deg,
-            elim1_amp: s.elim1_amp,
-            elim2_amp: s.elim2_amp,
-            throw_coefficient: s.throw_coefficient,
-            foundation_force_peak: s.foundation_force_peak,
-        })
-        .collect()
+    combined_points(rows).into_iter().map(point_row).collect()
+}
+
+/// One combined point as a row of points.csv.
+pub fn point_row((key, design, s): CombinedPoint) -> PointRow {
+    PointRow {
+        design,
+        omega_ss: key.0,
+        feed_mass: key.1,
+        eccentricity: key.2,
+        replicas: s.replicas,
+        status: Status::of(&s),
+        velocity_mean: s.velocity_mean,
+        velocity_stderr: s.velocity_stderr,
+        velocity_replica_min: s.velocity_replica_min,
+        velocity_replica_max: s.velocity_replica_max,
+        phidot_mean: s.phidot_mean,
+        amp_x: s.amp_x,
+        amp_y: s.amp_y,
+        vibration_angle_deg: s.vibration_angle_deg,
+        elim1_amp: s.elim1_amp,
+        elim2_amp: s.elim2_amp,
+        throw_coefficient: s.throw_coefficient,
+        foundation_force_peak: s.foundation_force_peak,
+    }
+}
+
+/// Bytes of a CSV table without its header line (the continuation of a table streamed in
+/// parts: every part is serialised alone, and a row's text does not depend on the others).
+pub fn without_header(csv: &[u8]) -> &[u8] {
+    match csv.iter().position(|&b| b == b'\n') {
+        Some(i) => &csv[i + 1..],
+        None => &[],
+    }
 }
 
 /// Serialise rows as CSV into memory.
@@ -310,10 +332,34 @@ pub const POINT_COLUMNS: [&str; 17] = [
 ];
 
 fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignValues>(
-    mut reader: csv::Reader<R>,
+    reader: csv::Reader<R>,
     fixed: &[&str],
     what: &str,
 ) -> Result<(Vec<String>, Vec<T>), TableError> {
+    let mut out = Vec::new();
+    let keys = each_with_design(reader, fixed, what, &mut |_, row: T| {
+        out.push(row);
+        Ok(())
+    })?;
+    Ok((keys, out))
+}
+
+/// Every row of results.csv from any reader, one at a time (a file of any size in bounded
+/// memory): `f(keys, row)` with the names of the design columns. Errors as [`parse_results`].
+pub fn each_result<R: std::io::Read>(
+    reader: csv::Reader<R>,
+    what: &str,
+    f: &mut dyn FnMut(&[String], ResultRow) -> Result<(), TableError>,
+) -> Result<Vec<String>, TableError> {
+    each_with_design(reader, &RESULT_COLUMNS, what, f)
+}
+
+fn each_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignValues>(
+    mut reader: csv::Reader<R>,
+    fixed: &[&str],
+    what: &str,
+    f: &mut dyn FnMut(&[String], T) -> Result<(), TableError>,
+) -> Result<Vec<String>, TableError> {
     let headers = reader
         .headers()
         .map_err(|err| TableError::Header {
@@ -329,7 +375,6 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
         .filter(|i| !design_at.contains(i))
         .map(|i| &headers[i])
         .collect();
-    let mut out = Vec::new();
     for (n, record) in reader.records().enumerate() {
         let malformed = |err| TableError::Row {
             what: what.to_string(),
@@ -354,9 +399,9 @@ fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignVa
             .collect();
         let mut row: T = rest.deserialize(Some(&kept)).map_err(malformed)?;
         row.set_design(design);
-        out.push(row);
+        f(&keys, row)?;
     }
-    Ok((keys, out))
+    Ok(keys)
 }
 
 /// Read results.csv back (design values included; [`read_results_with_keys`] also names them).

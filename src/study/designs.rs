@@ -206,6 +206,14 @@ pub fn frf_direction_changes(p: &crate::model::Params, lo: f64, hi: f64) -> Vec<
 pub fn metrics(study: &Study, points: &[PointRow], threshold: f64) -> Vec<MassMetrics> {
     let mut groups: Vec<(usize, f64, f64, Vec<&PointRow>)> = Vec::new();
     for p in points {
+        // Points come in grid order, so a point nearly always joins the last group: checked
+        // first, which keeps a map of any size linear.
+        if let Some(g) = groups.last_mut().filter(|(_, e, m, g)| {
+            *e == p.eccentricity && *m == p.feed_mass && g[0].design == p.design
+        }) {
+            g.3.push(p);
+            continue;
+        }
         let d = design_index(study, &p.design);
         match groups
             .iter_mut()

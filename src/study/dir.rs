@@ -6,10 +6,11 @@
 //! files and their naming are `study::journal`'s and `output::own`'s.
 
 use super::journal::{
-    fingerprint, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, LOCK_FILE, OUTPUT_FILES,
+    fingerprint, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, JOURNAL_LOG, LOCK_FILE,
+    OUTPUT_FILES,
 };
 use super::shard::ShardSpec;
-use super::{Instance, Study};
+use super::Study;
 use crate::output::own;
 use std::path::{Path, PathBuf};
 
@@ -64,7 +65,6 @@ impl OutputDir {
         mode: Mode,
         study: &Study,
         shard: Option<ShardSpec>,
-        mine: &[Instance],
         chunk_size: Option<usize>,
         note: &mut dyn FnMut(&str),
     ) -> Result<OutputDir, Refusal> {
@@ -79,7 +79,7 @@ impl OutputDir {
             shard,
             chunk_size,
         };
-        let journal = open_existing(&want, study, mine, note)?;
+        let journal = open_existing(&want, study, note)?;
         // The directory is ours now (locked, and approved above): a kill -9 may have left
         // temporary and partial files of our naming in it, which no later step would replace.
         own::sweep_leftovers(path).map_err(|e| {
@@ -109,7 +109,6 @@ impl OutputDir {
 fn open_existing(
     a: &Want,
     study: &Study,
-    mine: &[Instance],
     note: &mut dyn FnMut(&str),
 ) -> Result<Option<Journal>, Refusal> {
     let dir = a.dir;
@@ -125,7 +124,7 @@ fn open_existing(
     });
     let journal = match Journal::load(dir) {
         Ok(j) => j,
-        Err(e) if a.repair => return rebuild_journal(a, study, mine, &e, note).map(Some),
+        Err(e) if a.repair => return rebuild_journal(a, study, &e, note).map(Some),
         Err(e) => {
             return Err(refuse(format!(
                 "`--out`: {e}; rerun with --resume --repair to rebuild it from the chunk files that verify against the study, or use --force to start the study over in {shown}"
@@ -138,7 +137,6 @@ fn open_existing(
                 return rebuild_journal(
                     a,
                     study,
-                    mine,
                     &format!("{shown}/{JOURNAL_FILE} is missing"),
                     note,
                 )
@@ -150,7 +148,7 @@ fn open_existing(
         }
         if let Some(f) = OUTPUT_FILES
             .iter()
-            .chain(&[CHUNK_DIR])
+            .chain(&[CHUNK_DIR, JOURNAL_LOG])
             .find(|f| dir.join(f).exists() && !is_empty_dir(&dir.join(f)))
         {
             return Err(refuse(format!(
@@ -218,15 +216,18 @@ fn open_existing(
         if !a.repair {
             return Err(refuse(damage_message(dir, &j, &damage)));
         }
-        let lost: usize = damage
-            .iter()
-            .filter_map(|d| d.chunk)
-            .map(|c| j.chunk_range(c).len())
-            .sum();
+        let lost = j.instances_in(&damage);
         note(&format!("repairing: {} damaged file(s); computing {lost} instances again and writing results.csv and the other outputs again", damage.len()));
         j.drop_damaged(&damage);
+        // The header first (no results any more), then the log without the damaged chunks: a
+        // kill between the two finds the same damage again.
         j.save(dir)
+            .and_then(|_| j.rewrite_log(dir))
             .map_err(|e| refuse(format!("`--out`: cannot write into {shown}: {e:#}")))?;
+        for d in damage.iter().filter(|d| d.chunk.is_some()) {
+            // A damaged chunk's file is vibromap's own and no longer named by the log.
+            let _ = std::fs::remove_file(dir.join(&d.file));
+        }
     }
     Ok(Some(j))
 }
@@ -238,15 +239,13 @@ fn open_existing(
 fn rebuild_journal(
     a: &Want,
     study: &Study,
-    mine: &[Instance],
     why: &str,
     note: &mut dyn FnMut(&str),
 ) -> Result<Journal, Refusal> {
     let dir = a.dir;
-    let default_cs = a
-        .chunk_size
-        .unwrap_or_else(|| 8 * rayon::current_num_threads().max(1));
-    let r = recover(dir, study, a.shard, mine, default_cs);
+    let len = study.len();
+    let instances = a.shard.map_or(len, |s| s.count(len));
+    let r = recover(dir, study, a.shard, instances, a.chunk_size);
     if r.recovered == 0 && r.foreign {
         return Err(refuse(format!(
             "`--repair`: {why}, and none of the {} chunk files in {} belongs to this study ({}); rerun with that study's own file and --shard, or use --force to start over",
@@ -258,7 +257,7 @@ fn rebuild_journal(
                 .unwrap_or_default()
         )));
     }
-    let j = r.journal;
+    let mut j = r.journal;
     let done = j.instances_done();
     let mut msg = format!(
         "repairing: {why}; rebuilt it from {}/{CHUNK_DIR}: recovered {} of {} chunk files ({done} of {} instances)",
@@ -284,7 +283,8 @@ fn rebuild_journal(
         ));
     }
     note(&msg);
-    j.save(dir).map_err(|e| {
+    // The log first: a header without it would lose the recovered chunks again.
+    j.rewrite_log(dir).and_then(|_| j.save(dir)).map_err(|e| {
         refuse(format!(
             "`--out`: cannot write into {}: {e:#}",
             dir.display()
@@ -298,11 +298,7 @@ fn damage_message(dir: &Path, j: &Journal, damage: &[Damage]) -> String {
         .iter()
         .map(|d| format!("{} ({})", d.file, d.what))
         .collect();
-    let lost: usize = damage
-        .iter()
-        .filter_map(|d| d.chunk)
-        .map(|c| j.chunk_range(c).len())
-        .sum();
+    let lost = j.instances_in(damage);
     let fix = if lost > 0 {
         format!("rerun with --resume --repair to compute those {lost} instances again and keep the other {}", j.instances_done() - lost)
     } else if damage.len() == 1 {
@@ -338,7 +334,7 @@ pub(crate) fn lock_directory(dir: &Path) -> Result<std::fs::File, Refusal> {
 
 /// Create the journal and the chunk directory of a fresh study; failures here mean `--out`
 /// cannot be written.
-pub(crate) fn start_directory(dir: &Path, j: &Journal) -> Result<(), Refusal> {
+pub(crate) fn start_directory(dir: &Path, j: &mut Journal) -> Result<(), Refusal> {
     let cannot = |e: &dyn std::fmt::Display| {
         refuse(format!("`--out`: cannot write into {}: {e}", dir.display()))
     };

@@ -1,28 +1,39 @@
-//! The journal of a study's output directory: which study (and shard) the directory holds, which
-//! chunks of instances are finished, and a checksum of every file it vouches for, so that a run
-//! resumes after a crash and a damaged file is caught before it is trusted.
+//! The durable record of a study's output directory: which study (and shard) the directory
+//! holds, which ranges of instances are finished, and a checksum of every file it vouches for,
+//! so that a run resumes after a crash and a damaged file is caught before it is trusted. Its
+//! cost per commit does not grow with the study: the header is rewritten only when a session
+//! starts or ends, and a finished chunk costs one appended line.
 //!
 //! A directory holds:
-//! - `journal.json`: this record, rewritten atomically (temporary file, fsync, rename, fsync of
-//!   the directory) after every chunk. Rewriting it whole costs about 150 bytes per chunk so
-//!   far, which stays small at the default chunk sizes (a study has hundreds to a few thousand
-//!   chunks) and buys a file that is never half-written;
+//! - `journal.json`: the header ([`Journal`] without its chunks): format, study, fingerprint,
+//!   shard, instance count, how chunks are sized, the sessions, and once the run is complete the
+//!   sums of results.csv and the derived outputs. Rewritten atomically (temporary file, fsync,
+//!   rename, fsync of the directory) when a session starts, when the GPU falls back, when a
+//!   repair changes the record and when the outputs are written: a few times per invocation;
+//! - `journal.log`: one JSON line per finished chunk ([`ChunkEntry`]: its number, instance
+//!   range, file, size and SHA-256, session, compute time), appended and fsynced after the
+//!   chunk's file is in place. A line cut short by a kill (no newline) is ignored and dropped at
+//!   the next append, so its chunk is computed again; a damaged line elsewhere is damage, for
+//!   `--resume --repair`. A repair rewrites the log whole (compaction, atomic);
 //! - `chunks/chunk-NNNNNN.csv`: the rows of one finished chunk, written atomically *before* the
-//!   journal names it. A chunk file the journal does not name is left over from a kill between
-//!   the two writes and is simply computed again. Its first line is a header
-//!   (`#vibromap-chunk {json}`, [`ChunkHeader`]: program version, study fingerprint, shard,
-//!   instance range, the SHA-256 of its rows, session), so that a lost or damaged journal can be
-//!   rebuilt from the chunks that verify against the study ([`recover`]). CSV readers skip it as
-//!   a comment; chunk files of older versions (no header) are still read through their journal;
+//!   log names it. Its first line is a header (`#vibromap-chunk {json}`, [`ChunkHeader`]:
+//!   program version, study fingerprint, shard, instance range, the SHA-256 of its rows,
+//!   session), so that a lost or damaged journal can be rebuilt from the chunks that verify
+//!   against the study ([`recover`]). CSV readers skip it as a comment;
 //! - `.vibromap.lock`: locked while a run works on the directory, so two runs never interleave;
-//! - `results.csv`, `points.csv`, `manifest.json`, `plots/`: assembled from the chunks once all
-//!   are done (a shard writes only `results.csv` and `manifest.json`); the journal records the
-//!   checksum of each ([`Journal::results`], [`Journal::outputs`]) once they are all written, so
-//!   a damaged or deleted output is caught like a damaged chunk.
+//! - `results.csv`, `points.csv`, `manifest.json`, `plots/`…: assembled from the chunks once all
+//!   are done; the header records the checksum of each ([`Journal::results`],
+//!   [`Journal::outputs`]), so a damaged or deleted output is caught like a damaged chunk.
 //!
-//! `results.csv` is always assembled by reading the chunk files back, whether the run was
-//! interrupted or not, and the CPU engine is deterministic, so a resumed run, a merged set of
-//! shards and an uninterrupted run give byte-identical `results.csv`.
+//! Chunks are ranges of this directory's instance list (the study's, or a shard's, in grid
+//! order). Under `--chunk-size N` chunk `k` is instances `kN .. (k+1)N` (as in format 1);
+//! otherwise each chunk is sized by the work it holds (`study::chunking`) and numbered in the
+//! order it was started. `results.csv` is always assembled by reading the chunk files back in
+//! instance order, and an instance's result does not depend on its chunk, so a resumed run, a
+//! merged set of shards and an uninterrupted run give byte-identical `results.csv`.
+//!
+//! Format 1 (journal.json with every chunk inline, rewritten per chunk) is still read; the first
+//! write of a resumed format-1 directory turns it into format 2 (the log first, then the header).
 
 use super::run::EngineInfo;
 use super::shard::ShardSpec;
@@ -32,17 +43,24 @@ use crate::output::results::{parse_results, results_csv, write_atomic, ResultRow
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+use std::io::{Read, Write};
+use std::ops::Range;
 use std::path::Path;
 
 /// The first bytes of a chunk file's header line.
 pub const CHUNK_HEADER_PREFIX: &str = "#vibromap-chunk ";
 
 pub const JOURNAL_FILE: &str = "journal.json";
+/// The append-only log of finished chunks beside the header.
+pub const JOURNAL_LOG: &str = "journal.log";
 pub const CHUNK_DIR: &str = "chunks";
 /// Held (flock) by the run working on the directory; never part of the study's outputs.
 pub const LOCK_FILE: &str = ".vibromap.lock";
-/// Bumped whenever the journal's meaning changes; older journals are refused.
-pub const JOURNAL_FORMAT: u32 = 1;
+/// Bumped whenever the journal's meaning changes. Format 1 is read and converted; others are
+/// refused.
+pub const JOURNAL_FORMAT: u32 = 2;
+/// The format of `merge.json`.
+pub const MERGE_FORMAT: u32 = 1;
 /// Files a finished study writes besides the journal and chunks (cleared by `--force`).
 pub const OUTPUT_FILES: [&str; 7] = [
     "results.csv",
@@ -125,6 +143,69 @@ impl FileSum {
             sha256: hex(&Sha256::digest(bytes)),
         }
     }
+
+    /// The sum of everything `r` yields, read in blocks (a file of any size in bounded memory).
+    pub fn of_reader(mut r: impl Read) -> std::io::Result<FileSum> {
+        let mut h = Sha256::new();
+        let mut buf = vec![0u8; 1 << 20];
+        let mut bytes = 0u64;
+        loop {
+            let n = match r.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            };
+            h.update(&buf[..n]);
+            bytes += n as u64;
+        }
+        Ok(FileSum {
+            bytes,
+            sha256: hex(&h.finalize()),
+        })
+    }
+}
+
+/// A writer that sums what passes through it, for files streamed to disk (results.csv,
+/// points.csv) whose sum the journal records.
+pub struct SummingWriter<W: Write> {
+    inner: W,
+    hash: Sha256,
+    bytes: u64,
+}
+
+impl<W: Write> SummingWriter<W> {
+    pub fn new(inner: W) -> Self {
+        SummingWriter {
+            inner,
+            hash: Sha256::new(),
+            bytes: 0,
+        }
+    }
+
+    /// The sum of what was written, and the inner writer.
+    pub fn finish(self) -> (FileSum, W) {
+        (
+            FileSum {
+                bytes: self.bytes,
+                sha256: hex(&self.hash.finalize()),
+            },
+            self.inner,
+        )
+    }
+}
+
+impl<W: Write> Write for SummingWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hash.update(&buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
 }
 
 /// One invocation of `vibromap study` on this directory, and the engine it ran on. A GPU that
@@ -136,7 +217,7 @@ pub struct Session {
 }
 
 /// One finished chunk: instances `first .. first + count` of this directory's instance list.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ChunkEntry {
     pub chunk: usize,
     pub first: usize,
@@ -147,6 +228,12 @@ pub struct ChunkEntry {
     /// Index into [`Journal::sessions`].
     pub session: usize,
     pub wall_s: f64,
+}
+
+impl ChunkEntry {
+    pub fn range(&self) -> Range<usize> {
+        self.first..self.first + self.count
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -161,9 +248,12 @@ pub struct Journal {
     pub instances_in_study: usize,
     /// Instances this directory computes (all of them, or one shard's).
     pub instances: usize,
-    pub chunk_size: usize,
+    /// Instances per chunk when fixed (`--chunk-size`, or any format-1 journal); `None`: each
+    /// chunk sized by its work (`study::chunking`).
+    pub chunk_size: Option<usize>,
     pub sessions: Vec<Session>,
-    /// Sorted by `chunk`.
+    /// Sorted by `first`. In journal.log (format 2), inline in journal.json (format 1 only).
+    #[serde(default, skip_serializing)]
     pub chunks: Vec<ChunkEntry>,
     /// Set once `results.csv` is written: the run is complete.
     pub results: Option<FileSum>,
@@ -172,6 +262,17 @@ pub struct Journal {
     /// checked.
     #[serde(default)]
     pub outputs: Vec<OutputSum>,
+    /// Set when the header changed since it was last saved (a session was added): saved before
+    /// the next chunk that names the session is logged.
+    #[serde(skip)]
+    header_dirty: bool,
+    /// Read from a format-1 journal: the next save writes the log first.
+    #[serde(skip)]
+    legacy: bool,
+    /// Bytes of journal.log that hold complete lines; a longer log ends in a torn line that the
+    /// next append cuts off.
+    #[serde(skip)]
+    log_len: u64,
 }
 
 /// One output file (path relative to the directory) and its sum.
@@ -186,11 +287,11 @@ impl OutputSum {
     /// The sum of `dir/file` as it is on disk now.
     pub fn of_file(dir: &Path, file: &str) -> anyhow::Result<OutputSum> {
         let path = dir.join(file);
-        let bytes =
-            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let f = std::fs::File::open(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
         Ok(OutputSum {
             file: file.to_string(),
-            sum: FileSum::of(&bytes),
+            sum: FileSum::of_reader(f).with_context(|| format!("cannot read {}", path.display()))?,
         })
     }
 }
@@ -205,7 +306,8 @@ pub struct ChunkHeader {
     pub shard: Option<ShardSpec>,
     /// Instances of the directory (the study's, or its shard's).
     pub instances: usize,
-    pub chunk_size: usize,
+    /// The journal's fixed chunk size, `None` when chunks are sized by work.
+    pub chunk_size: Option<usize>,
     pub chunk: usize,
     pub first: usize,
     pub count: usize,
@@ -248,7 +350,7 @@ pub struct Recovery {
 pub struct Damage {
     pub file: String,
     pub what: String,
-    /// The chunk it belongs to (`None`: results.csv).
+    /// The chunk it belongs to (`None`: results.csv or another output).
     pub chunk: Option<usize>,
 }
 
@@ -274,12 +376,21 @@ pub fn chunk_file(chunk: usize) -> String {
     format!("{CHUNK_DIR}/chunk-{chunk:06}.csv")
 }
 
+/// The instances of a study a directory computes, by position: position `p` is grid index `p`,
+/// or for shard K/N the p-th index that shard owns.
+pub fn grid_index(shard: Option<ShardSpec>, position: usize) -> usize {
+    match shard {
+        Some(s) => s.index_of(position),
+        None => position,
+    }
+}
+
 impl Journal {
     pub fn new(
         study: &Study,
         shard: Option<ShardSpec>,
         instances: usize,
-        chunk_size: usize,
+        chunk_size: Option<usize>,
     ) -> Journal {
         Journal {
             format: JOURNAL_FORMAT,
@@ -290,11 +401,14 @@ impl Journal {
             shard,
             instances_in_study: study.len(),
             instances,
-            chunk_size: chunk_size.max(1),
+            chunk_size: chunk_size.map(|c| c.max(1)),
             sessions: Vec::new(),
             chunks: Vec::new(),
             results: None,
             outputs: Vec::new(),
+            header_dirty: true,
+            legacy: false,
+            log_len: 0,
         }
     }
 
@@ -307,32 +421,57 @@ impl Journal {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
         };
-        let j: Journal = serde_json::from_str(&text)
+        let mut j: Journal = serde_json::from_str(&text)
             .map_err(|e| format!("{} is damaged ({e})", path.display()))?;
-        if j.format != JOURNAL_FORMAT || j.program != "vibromap" {
+        if !(j.format == JOURNAL_FORMAT || j.format == 1) || j.program != "vibromap" {
             return Err(format!(
-                "{} has journal format {} of `{}`; this program reads format {JOURNAL_FORMAT}",
+                "{} has journal format {} of `{}`; this program reads formats 1 and {JOURNAL_FORMAT}",
                 path.display(),
                 j.format,
                 j.program
             ));
         }
+        if j.format == 1 {
+            // Format 1 kept its chunks inline and always had a fixed chunk size.
+            if j.chunk_size.is_none() {
+                return Err(format!(
+                    "{} (format 1) has no `chunk_size`: it was edited or damaged",
+                    path.display()
+                ));
+            }
+            j.legacy = true;
+        } else {
+            if !j.chunks.is_empty() {
+                return Err(format!(
+                    "{} lists `chunks` inline, which format {JOURNAL_FORMAT} keeps in {JOURNAL_LOG}: it was edited or damaged",
+                    path.display()
+                ));
+            }
+            let (chunks, complete) = read_log(dir)?;
+            j.chunks = chunks;
+            j.chunks.sort_by_key(|c| c.first);
+            j.log_len = complete;
+        }
+        j.header_dirty = false;
         j.study.validate().map_err(|e| {
             format!(
                 "{} holds a `study` that is not valid ({e}): it was edited or damaged",
                 path.display()
             )
         })?;
-        j.validate()
-            .map_err(|e| format!("{} {e}: it was edited or damaged", path.display()))?;
+        j.validate().map_err(|e| {
+            let file = if j.format == 1 { JOURNAL_FILE } else { JOURNAL_LOG };
+            format!("{}/{file} {e}: it was edited or damaged", dir.display())
+        })?;
         Ok(Some(j))
     }
 
-    /// The journal's coverage is consistent: its instance count is the study's (or its
-    /// shard's), and each chunk is listed at most once, in order, with the range, file and
-    /// session its number implies. `Err` completes "journal.json …".
+    /// The coverage is consistent: the instance count is the study's (or its shard's), chunk
+    /// numbers are unique, ranges do not overlap and lie inside the instance list (aligned to the
+    /// chunk size when it is fixed), files are named by their number, sessions exist. `Err`
+    /// completes "journal.log …" (or "journal.json …").
     pub fn validate(&self) -> Result<(), String> {
-        if self.chunk_size == 0 {
+        if self.chunk_size == Some(0) {
             return Err("has chunk size 0".into());
         }
         let len = self.study.len();
@@ -343,7 +482,7 @@ impl Journal {
             ));
         }
         let owned = match self.shard {
-            Some(s) if s.k >= 1 && s.k <= s.n => len / s.n + usize::from(s.k - 1 < len % s.n),
+            Some(s) if s.k >= 1 && s.k <= s.n => s.count(len),
             Some(s) => return Err(format!("names an impossible shard {}/{}", s.k, s.n)),
             None => len,
         };
@@ -373,41 +512,57 @@ impl Journal {
                 if self.results.is_some() { " and results.csv" } else { "" }
             ));
         }
-        let n = self.chunk_count();
-        let mut prev: Option<usize> = None;
+        let mut numbers: Vec<usize> = self.chunks.iter().map(|c| c.chunk).collect();
+        numbers.sort_unstable();
+        if let Some(w) = numbers.windows(2).find(|w| w[0] == w[1]) {
+            let c = self.chunks.iter().find(|c| c.chunk == w[0]).unwrap();
+            return Err(format!(
+                "lists chunk {} twice (instances {}..{})",
+                c.chunk,
+                c.first,
+                c.first + c.count
+            ));
+        }
+        let mut end = 0usize;
         for c in &self.chunks {
-            let range = self.chunk_range(c.chunk.min(n));
-            if prev == Some(c.chunk) {
+            if c.count == 0 || c.first.checked_add(c.count).is_none_or(|e| e > self.instances) {
                 return Err(format!(
-                    "lists chunk {} twice (instances {}..{})",
+                    "lists chunk {} with instances {}..{}, beyond the {} instances",
+                    c.chunk,
+                    c.first,
+                    c.first.saturating_add(c.count),
+                    self.instances
+                ));
+            }
+            if c.first < end {
+                return Err(format!(
+                    "lists chunk {} with instances {}..{}, which overlap an earlier chunk's",
                     c.chunk,
                     c.first,
                     c.first + c.count
                 ));
             }
-            if prev.is_some_and(|p| p > c.chunk) {
+            if let Some(cs) = self.chunk_size {
+                let want = c.chunk.saturating_mul(cs)
+                    ..(c.chunk.saturating_mul(cs).saturating_add(cs)).min(self.instances);
+                if c.range() != want || c.file != chunk_file(c.chunk) {
+                    return Err(format!(
+                        "lists chunk {} as {} with instances {}..{}, where it is {} with {}..{}",
+                        c.chunk,
+                        c.file,
+                        c.first,
+                        c.first + c.count,
+                        chunk_file(c.chunk),
+                        want.start,
+                        want.end
+                    ));
+                }
+            } else if c.file != chunk_file(c.chunk) {
                 return Err(format!(
-                    "lists chunk {} after chunk {}",
-                    c.chunk,
-                    prev.unwrap()
-                ));
-            }
-            if c.chunk >= n {
-                return Err(format!(
-                    "lists chunk {}, beyond the {n} chunks of its {} instances",
-                    c.chunk, self.instances
-                ));
-            }
-            if (c.first, c.count) != (range.start, range.len()) || c.file != chunk_file(c.chunk) {
-                return Err(format!(
-                    "lists chunk {} as {} with instances {}..{}, where it is {} with {}..{}",
+                    "lists chunk {} as {}, where it is {}",
                     c.chunk,
                     c.file,
-                    c.first,
-                    c.first + c.count,
-                    chunk_file(c.chunk),
-                    range.start,
-                    range.end
+                    chunk_file(c.chunk)
                 ));
             }
             if c.session >= self.sessions.len() {
@@ -418,7 +573,7 @@ impl Journal {
                     self.sessions.len()
                 ));
             }
-            prev = Some(c.chunk);
+            end = c.first + c.count;
         }
         if self.results.is_some() && !self.all_chunks_done() {
             return Err("records results.csv before every chunk is done".into());
@@ -426,16 +581,45 @@ impl Journal {
         Ok(())
     }
 
-    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
+    /// Write the header (journal.json). A journal read from format 1 first writes its chunks
+    /// into journal.log, so that no moment on disk has a format-2 header without its log.
+    pub fn save(&mut self, dir: &Path) -> anyhow::Result<()> {
+        if self.legacy {
+            self.rewrite_log(dir)?;
+            self.format = JOURNAL_FORMAT;
+        }
         write_atomic(
             &dir.join(JOURNAL_FILE),
             serde_json::to_string_pretty(self)?.as_bytes(),
-        )
-        .map_err(Into::into)
+        )?;
+        self.legacy = false;
+        self.header_dirty = false;
+        Ok(())
     }
 
-    pub fn chunk_count(&self) -> usize {
-        self.instances.div_ceil(self.chunk_size)
+    /// Replace journal.log by the chunks in memory (atomically): after a repair dropped some,
+    /// or when a format-1 journal is converted.
+    pub fn rewrite_log(&mut self, dir: &Path) -> anyhow::Result<()> {
+        let mut text = Vec::new();
+        for c in &self.chunks {
+            serde_json::to_writer(&mut text, c)?;
+            text.push(b'\n');
+        }
+        write_atomic(&dir.join(JOURNAL_LOG), &text)?;
+        self.log_len = text.len() as u64;
+        Ok(())
+    }
+
+    /// Record a new session (saved with the header before its first chunk is logged).
+    pub fn push_session(&mut self, s: Session) -> usize {
+        self.sessions.push(s);
+        self.header_dirty = true;
+        self.sessions.len() - 1
+    }
+
+    /// Instances per chunk when fixed.
+    pub fn fixed_chunk_size(&self) -> Option<usize> {
+        self.chunk_size
     }
 
     pub fn instances_done(&self) -> usize {
@@ -443,39 +627,84 @@ impl Journal {
     }
 
     pub fn all_chunks_done(&self) -> bool {
-        self.chunks.len() == self.chunk_count()
+        self.instances_done() == self.instances
     }
 
-    /// Chunks not yet finished, in order.
-    pub fn missing_chunks(&self) -> Vec<usize> {
-        let done: std::collections::HashSet<usize> = self.chunks.iter().map(|c| c.chunk).collect();
-        (0..self.chunk_count())
-            .filter(|c| !done.contains(c))
-            .collect()
+    /// The ranges of positions no finished chunk covers, in order.
+    pub fn missing_ranges(&self) -> Vec<Range<usize>> {
+        let mut out = Vec::new();
+        let mut at = 0;
+        for c in &self.chunks {
+            if c.first > at {
+                out.push(at..c.first);
+            }
+            at = at.max(c.first + c.count);
+        }
+        if at < self.instances {
+            out.push(at..self.instances);
+        }
+        out
     }
 
-    /// Positions (in this directory's instance list) covered by `chunk`.
-    pub fn chunk_range(&self, chunk: usize) -> std::ops::Range<usize> {
-        let first = chunk * self.chunk_size;
-        first..(first + self.chunk_size).min(self.instances)
+    /// The number the next chunk sized by work takes: after every chunk logged and every chunk
+    /// file present, so that no file of this directory is ever reused for other instances.
+    pub fn next_chunk_number(&self, dir: &Path) -> usize {
+        let logged = self.chunks.iter().map(|c| c.chunk + 1).max().unwrap_or(0);
+        let on_disk = chunk_numbers_on_disk(dir)
+            .into_iter()
+            .map(|n| n + 1)
+            .max()
+            .unwrap_or(0);
+        logged.max(on_disk)
     }
 
-    /// Write a finished chunk's rows, then name it in the journal. Only after both renames does
-    /// the chunk count as done.
+    /// The positions `chunk` covers: the entry's, or for a fixed size the range its number
+    /// implies.
+    pub fn chunk_positions(&self, chunk: usize) -> Range<usize> {
+        if let Some(c) = self.chunks.iter().find(|c| c.chunk == chunk) {
+            return c.range();
+        }
+        match self.chunk_size {
+            Some(cs) => {
+                let first = (chunk * cs).min(self.instances);
+                first..(first + cs).min(self.instances)
+            }
+            None => 0..0,
+        }
+    }
+
+    /// Write a finished chunk's rows (positions `first .. first + rows.len()`), then name it in
+    /// the log. Only after the file's rename and the log line's fsync does the chunk count as
+    /// done.
     pub fn record_chunk(
         &mut self,
         dir: &Path,
         chunk: usize,
+        first: usize,
         rows: &[ResultRow],
         session: usize,
         wall_s: f64,
     ) -> anyhow::Result<()> {
-        let range = self.chunk_range(chunk);
+        let range = first..first + rows.len();
         anyhow::ensure!(
-            rows.len() == range.len(),
-            "chunk {chunk} has {} rows, expected {}",
+            !rows.is_empty() && range.end <= self.instances,
+            "chunk {chunk} has {} rows at {first}, outside the {} instances",
             rows.len(),
-            range.len()
+            self.instances
+        );
+        if let Some(cs) = self.chunk_size {
+            anyhow::ensure!(
+                range == self.chunk_positions_fixed(chunk, cs),
+                "chunk {chunk} has {} rows at {first}, which is not chunk {chunk} of size {cs}",
+                rows.len()
+            );
+        }
+        let at = self.chunks.partition_point(|c| c.first < first);
+        anyhow::ensure!(
+            !self.chunks.iter().any(|c| c.chunk == chunk)
+                && self.chunks.get(at).is_none_or(|c| c.first >= range.end)
+                && (at == 0 || self.chunks[at - 1].first + self.chunks[at - 1].count <= first),
+            "chunk {chunk} is already in the journal"
         );
         let body = results_csv(self.study.design_keys(), rows)?;
         let header = ChunkHeader {
@@ -486,8 +715,8 @@ impl Journal {
             instances: self.instances,
             chunk_size: self.chunk_size,
             chunk,
-            first: range.start,
-            count: range.len(),
+            first,
+            count: rows.len(),
             rows: FileSum::of(&body),
             session: self
                 .sessions
@@ -501,30 +730,60 @@ impl Journal {
         bytes.extend_from_slice(&body);
         let file = chunk_file(chunk);
         write_atomic(&dir.join(&file), &bytes)?;
+        if self.header_dirty || self.legacy {
+            self.save(dir)?;
+        }
         let entry = ChunkEntry {
             chunk,
-            first: range.start,
-            count: range.len(),
+            first,
+            count: rows.len(),
             file,
             sum: FileSum::of(&bytes),
             session,
             wall_s,
         };
-        let at = self.chunks.partition_point(|c| c.chunk < chunk);
-        anyhow::ensure!(
-            self.chunks.get(at).is_none_or(|c| c.chunk != chunk),
-            "chunk {chunk} is already in the journal"
-        );
+        self.append_log(dir, &entry)?;
         self.chunks.insert(at, entry);
-        if let Err(e) = self.save(dir) {
-            // The journal on disk does not name the chunk, so neither may this one.
-            self.chunks.remove(at);
-            return Err(e);
-        }
         Ok(())
     }
 
-    /// Every file the journal vouches for that is missing or fails its checksum.
+    fn chunk_positions_fixed(&self, chunk: usize, cs: usize) -> Range<usize> {
+        let first = chunk.saturating_mul(cs).min(self.instances);
+        first..first.saturating_add(cs).min(self.instances)
+    }
+
+    /// Append one line to journal.log and fsync it; a torn line left by a kill is cut off first.
+    fn append_log(&mut self, dir: &Path, entry: &ChunkEntry) -> anyhow::Result<()> {
+        let path = dir.join(JOURNAL_LOG);
+        let mut line = serde_json::to_vec(entry)?;
+        line.push(b'\n');
+        let write = || -> std::io::Result<()> {
+            crate::output::fs::crash_point();
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)?;
+            let len = f.metadata()?.len();
+            if len != self.log_len {
+                f.set_len(self.log_len)?;
+            }
+            f.write_all(&line)?;
+            f.sync_data()?;
+            if len == 0 && self.log_len == 0 {
+                // A new file: its directory entry must be durable too.
+                std::fs::File::open(dir)?.sync_all()?;
+            }
+            Ok(())
+        };
+        write().map_err(|e| {
+            anyhow::Error::new(e).context(format!("cannot append to {}", path.display()))
+        })?;
+        self.log_len += line.len() as u64;
+        Ok(())
+    }
+
+    /// Every file the journal vouches for that is missing or fails its checksum (read in
+    /// blocks: any size in bounded memory).
     pub fn verify(&self, dir: &Path) -> Vec<Damage> {
         let mut out = Vec::new();
         for c in &self.chunks {
@@ -550,42 +809,133 @@ impl Journal {
     }
 
     /// Forget the damaged files so that their chunks are computed again and results.csv is
-    /// assembled again.
+    /// assembled again. The caller saves the header, then rewrites the log.
     pub fn drop_damaged(&mut self, damage: &[Damage]) {
         self.chunks
             .retain(|c| !damage.iter().any(|d| d.chunk == Some(c.chunk)));
         self.results = None;
         self.outputs.clear();
+        self.header_dirty = true;
     }
 
-    /// All finished rows, read back from the chunk files (each checked against its checksum), in
-    /// instance order.
-    pub fn read_rows(&self, dir: &Path) -> anyhow::Result<Vec<ResultRow>> {
-        let mut rows = Vec::with_capacity(self.instances);
+    /// Instances the damaged chunks in `damage` held.
+    pub fn instances_in(&self, damage: &[Damage]) -> usize {
+        damage
+            .iter()
+            .filter_map(|d| d.chunk)
+            .map(|c| self.chunk_positions(c).len())
+            .sum()
+    }
+
+    /// Every finished chunk's rows, read back from its file (checked against its checksum) one
+    /// chunk at a time, in instance order: `f(entry, rows)`.
+    pub fn for_each_chunk(
+        &self,
+        dir: &Path,
+        f: &mut dyn FnMut(&ChunkEntry, Vec<ResultRow>) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
         for c in &self.chunks {
-            let path = dir.join(&c.file);
-            let bytes =
-                std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-            anyhow::ensure!(
-                FileSum::of(&bytes) == c.sum,
-                "{} changed while the study ran (checksum mismatch)",
-                path.display()
-            );
-            let r = csv::ReaderBuilder::new()
-                .comment(Some(b'#'))
-                .from_reader(bytes.as_slice());
-            let (keys, chunk) = parse_results(r, &path.display().to_string())?;
-            anyhow::ensure!(
-                keys == self.study.design_keys(),
-                "{}: its design columns ({}) are not the study's ({})",
-                path.display(),
-                keys.join(", "),
-                self.study.design_keys().join(", ")
-            );
-            rows.extend(chunk);
+            let rows = self.read_chunk(dir, c)?;
+            f(c, rows)?;
         }
+        Ok(())
+    }
+
+    /// One chunk's rows, checked against its checksum and the study's design columns.
+    pub fn read_chunk(&self, dir: &Path, c: &ChunkEntry) -> anyhow::Result<Vec<ResultRow>> {
+        let path = dir.join(&c.file);
+        let bytes =
+            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        anyhow::ensure!(
+            FileSum::of(&bytes) == c.sum,
+            "{} changed while the study ran (checksum mismatch)",
+            path.display()
+        );
+        let r = csv::ReaderBuilder::new()
+            .comment(Some(b'#'))
+            .from_reader(bytes.as_slice());
+        let (keys, rows) = parse_results(r, &path.display().to_string())?;
+        anyhow::ensure!(
+            keys == self.study.design_keys(),
+            "{}: its design columns ({}) are not the study's ({})",
+            path.display(),
+            keys.join(", "),
+            self.study.design_keys().join(", ")
+        );
+        anyhow::ensure!(
+            rows.len() == c.count,
+            "{}: {} rows where the journal recorded {}",
+            path.display(),
+            rows.len(),
+            c.count
+        );
         Ok(rows)
     }
+
+    /// All finished rows in instance order (tests and small directories; a run streams them with
+    /// [`Journal::for_each_chunk`]).
+    pub fn read_rows(&self, dir: &Path) -> anyhow::Result<Vec<ResultRow>> {
+        let mut rows = Vec::new();
+        self.for_each_chunk(dir, &mut |_, r| {
+            rows.extend(r);
+            Ok(())
+        })?;
+        Ok(rows)
+    }
+
+    /// Compute time summed over the chunks.
+    pub fn wall_s(&self) -> f64 {
+        self.chunks.iter().map(|c| c.wall_s).sum()
+    }
+}
+
+/// journal.log's entries and the length of its complete lines. A last line without its newline
+/// is a kill during the append: ignored. Any other unreadable line is damage.
+fn read_log(dir: &Path) -> Result<(Vec<ChunkEntry>, u64), String> {
+    let path = dir.join(JOURNAL_LOG);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
+        Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+    };
+    let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let body = &bytes[..complete];
+    let body = body.strip_suffix(b"\n").unwrap_or(body);
+    let mut out = Vec::new();
+    if !body.is_empty() {
+        for (k, line) in body.split(|&b| b == b'\n').enumerate() {
+            let e: ChunkEntry = serde_json::from_slice(line).map_err(|e| {
+                format!(
+                    "{} line {} is damaged ({e})",
+                    path.display(),
+                    k + 1
+                )
+            })?;
+            out.push(e);
+        }
+    }
+    Ok((out, complete as u64))
+}
+
+/// The numbers of the chunk files in `dir/chunks/`.
+fn chunk_numbers_on_disk(dir: &Path) -> Vec<usize> {
+    chunk_file_names(dir)
+        .iter()
+        .filter_map(|n| n.strip_prefix("chunk-")?.strip_suffix(".csv")?.parse().ok())
+        .collect()
+}
+
+fn chunk_file_names(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir.join(CHUNK_DIR))
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter_map(|e| e.file_name().to_str().map(str::to_string))
+                .filter(|n| crate::output::own::is_chunk_file(n))
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    names
 }
 
 /// Each of `outputs` (paths relative to `dir`) that is missing or fails its sum.
@@ -603,37 +953,31 @@ pub fn verify_outputs(dir: &Path, outputs: &[OutputSum]) -> Vec<Damage> {
 }
 
 /// Rebuild the journal of `dir` from the chunk files in `dir/chunks/` that verify against
-/// `study` (run as `shard`, whose instances are `mine`): each file's header must name this
-/// program version, study and shard, its rows must match the header's checksum and be the
-/// study's instances of the range the header names. Chunk sizes other than the one most verified
-/// chunks share are rejected; with no verified chunk the journal gets `default_chunk_size`.
+/// `study` (run as `shard`, `instances` positions): each file's header must name this program
+/// version, study and shard, its rows must match the header's checksum and be the study's
+/// instances of the range the header names. Verified chunks whose ranges overlap an earlier one
+/// are rejected (the earlier start, then the longer, wins). The journal keeps the fixed chunk
+/// size the verified chunks share, or `chunk_size` (the one asked for) when none verified;
+/// otherwise chunks are sized by work.
 pub fn recover(
     dir: &Path,
     study: &Study,
     shard: Option<ShardSpec>,
-    mine: &[super::Instance],
-    default_chunk_size: usize,
+    instances: usize,
+    chunk_size: Option<usize>,
 ) -> Recovery {
     let fp = fingerprint(study);
-    let mut names: Vec<String> = std::fs::read_dir(dir.join(CHUNK_DIR))
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .filter_map(|e| e.file_name().to_str().map(str::to_string))
-                .filter(|n| crate::output::own::is_chunk_file(n))
-                .collect()
-        })
-        .unwrap_or_default();
-    names.sort();
+    let names = chunk_file_names(dir);
     let mut rejected = Vec::new();
     let mut foreign = false;
-    let mut good: Vec<(String, ChunkHeader, FileSum, Vec<ResultRow>)> = Vec::new();
+    let mut good: Vec<(String, ChunkHeader, FileSum)> = Vec::new();
     for n in &names {
         let file = format!("{CHUNK_DIR}/{n}");
         let number: Option<usize> = n
             .strip_prefix("chunk-")
             .and_then(|x| x.strip_suffix(".csv"))
             .and_then(|x| x.parse().ok());
-        let check = || -> Result<(ChunkHeader, FileSum, Vec<ResultRow>), (String, bool)> {
+        let check = || -> Result<(ChunkHeader, FileSum), (String, bool)> {
             let bytes =
                 std::fs::read(dir.join(&file)).map_err(|e| (format!("unreadable: {e}"), false))?;
             let (h, body) = split_chunk(&bytes).map_err(|e| (e, false))?;
@@ -680,17 +1024,24 @@ pub fn recover(
                     false,
                 ));
             }
-            let ok_range = h.instances == mine.len()
-                && h.chunk_size > 0
-                && h.first == h.chunk * h.chunk_size
-                && h.count == h.chunk_size.min(mine.len().saturating_sub(h.first))
-                && h.count > 0;
+            let aligned = match h.chunk_size {
+                Some(cs) => {
+                    cs > 0
+                        && h.first == h.chunk.saturating_mul(cs)
+                        && h.count == cs.min(instances.saturating_sub(h.first))
+                }
+                None => true,
+            };
+            let ok_range = h.instances == instances
+                && aligned
+                && h.count > 0
+                && h.first.checked_add(h.count).is_some_and(|e| e <= instances);
             if !ok_range {
                 return Err((
                     format!(
                         "its header's instance range {}..{} is not chunk {} of this run",
                         h.first,
-                        h.first + h.count,
+                        h.first.saturating_add(h.count),
                         h.chunk
                     ),
                     false,
@@ -701,10 +1052,10 @@ pub fn recover(
                 .from_reader(body);
             let (keys, rows) =
                 parse_results(r, "the chunk").map_err(|e| (format!("{e:#}"), false))?;
-            let expected = &mine[h.first..h.first + h.count];
             let same = keys == study.design_keys()
-                && rows.len() == expected.len()
-                && rows.iter().zip(expected).all(|(r, i)| {
+                && rows.len() == h.count
+                && rows.iter().enumerate().all(|(k, r)| {
+                    let i = study.instance(grid_index(shard, h.first + k));
                     (r.index, r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
                         == (i.index, i.omega_ss, i.feed_mass, i.eccentricity, i.replica)
                         && r.design == study.design.point(i.design)
@@ -715,37 +1066,40 @@ pub fn recover(
                     false,
                 ));
             }
-            Ok((h, FileSum::of(&bytes), rows))
+            Ok((h, FileSum::of(&bytes)))
         };
         match check() {
-            Ok((h, sum, rows)) => good.push((file, h, sum, rows)),
+            Ok((h, sum)) => good.push((file, h, sum)),
             Err((why, other)) => {
                 foreign |= other;
                 rejected.push((file, why));
             }
         }
     }
-    // The chunk size most verified chunks share (ties: the larger).
-    let mut sizes: Vec<usize> = good.iter().map(|g| g.1.chunk_size).collect();
-    sizes.sort();
-    let chunk_size = sizes
-        .chunk_by(|a, b| a == b)
-        .max_by_key(|g| (g.len(), g[0]))
-        .map(|g| g[0])
-        .unwrap_or(default_chunk_size.max(1));
-    let mut journal = Journal::new(study, shard, mine.len(), chunk_size);
+    // A fixed chunk size survives only when every verified chunk was written with it.
+    let sizes: Vec<Option<usize>> = good.iter().map(|g| g.1.chunk_size).collect();
+    let fixed = match sizes.first() {
+        Some(&first) if sizes.iter().all(|&s| s == first) => first,
+        Some(_) => None,
+        None => chunk_size,
+    };
+    let mut journal = Journal::new(study, shard, instances, fixed);
+    good.sort_by_key(|g| (g.1.first, std::cmp::Reverse(g.1.count)));
+    let mut end = 0usize;
     let mut recovered = 0;
-    for (file, h, sum, _) in good {
-        if h.chunk_size != chunk_size {
+    for (file, h, sum) in good {
+        if h.first < end {
             rejected.push((
                 file,
                 format!(
-                    "written with chunk size {} where the other chunks have {chunk_size}",
-                    h.chunk_size
+                    "its instances {}..{} overlap those of a chunk already recovered",
+                    h.first,
+                    h.first + h.count
                 ),
             ));
             continue;
         }
+        end = h.first + h.count;
         let session = match journal.sessions.iter().position(|s| *s == h.session) {
             Some(i) => i,
             None => {
@@ -764,7 +1118,6 @@ pub fn recover(
         });
         recovered += 1;
     }
-    journal.chunks.sort_by_key(|c| c.chunk);
     rejected.sort();
     Recovery {
         journal,
@@ -775,23 +1128,28 @@ pub fn recover(
     }
 }
 
+/// Whether `path` is missing or differs from `sum`, in words (read in blocks).
 fn check_file(path: &Path, sum: &FileSum) -> Option<String> {
-    match std::fs::read(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Some("missing".into()),
+    let len = match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Some("missing".into()),
+        Err(e) => return Some(format!("unreadable: {e}")),
+        Ok(m) => m.len(),
+    };
+    if len < sum.bytes {
+        return Some(format!(
+            "{len} bytes where the journal recorded {}: truncated",
+            sum.bytes
+        ));
+    }
+    if len != sum.bytes {
+        return Some(format!(
+            "{len} bytes where the journal recorded {}: edited",
+            sum.bytes
+        ));
+    }
+    match std::fs::File::open(path).and_then(FileSum::of_reader) {
         Err(e) => Some(format!("unreadable: {e}")),
-        Ok(b) if (b.len() as u64) < sum.bytes => Some(format!(
-            "{} bytes where the journal recorded {}: truncated",
-            b.len(),
-            sum.bytes
-        )),
-        Ok(b) if b.len() as u64 != sum.bytes => Some(format!(
-            "{} bytes where the journal recorded {}: edited",
-            b.len(),
-            sum.bytes
-        )),
-        Ok(b) if FileSum::of(&b) != *sum => {
-            Some("checksum differs from the journal's: edited or corrupted".into())
-        }
+        Ok(s) if s != *sum => Some("checksum differs from the journal's: edited or corrupted".into()),
         Ok(_) => None,
     }
 }
@@ -830,7 +1188,7 @@ mod tests {
     fn chunks_are_recorded_verified_and_damage_is_named() {
         let dir = tempfile::tempdir().unwrap();
         let s = study(&TINY.replace("[130.0, 135.0]", "[130.0, 131.0, 132.0, 133.0, 135.0]"));
-        let mut j = Journal::new(&s, None, 5, 2);
+        let mut j = Journal::new(&s, None, 5, Some(2));
         j.sessions.push(Session {
             started_unix_s: 0,
             engine: crate::study::run::EngineInfo {
@@ -841,17 +1199,17 @@ mod tests {
             },
         });
         std::fs::create_dir_all(dir.path().join(CHUNK_DIR)).unwrap();
-        assert_eq!((j.chunk_count(), j.chunk_range(2)), (3, 4..5));
+        assert_eq!(j.chunk_positions(2), 4..5);
         let rows: Vec<ResultRow> = s.instances()[..2]
             .iter()
             .map(|i| s.result_row(i, &crate::engine::Stats::diverged()))
             .collect();
-        j.record_chunk(dir.path(), 0, &rows, 0, 0.1).unwrap();
+        j.record_chunk(dir.path(), 0, 0, &rows, 0, 0.1).unwrap();
         assert!(
-            j.record_chunk(dir.path(), 0, &rows, 0, 0.1).is_err(),
+            j.record_chunk(dir.path(), 0, 0, &rows, 0, 0.1).is_err(),
             "a chunk is recorded once"
         );
-        assert_eq!(j.missing_chunks(), vec![1, 2]);
+        assert_eq!(j.missing_ranges(), vec![2..5]);
         let back = Journal::load(dir.path()).unwrap().unwrap();
         assert_eq!(back.read_rows(dir.path()).unwrap().len(), 2);
         assert_eq!(back.verify(dir.path()), vec![]);
@@ -864,7 +1222,7 @@ mod tests {
     #[test]
     fn a_journal_that_covers_an_instance_twice_or_beyond_the_study_is_refused() {
         let s = study(&TINY.replace("[130.0, 135.0]", "[130.0, 131.0, 132.0, 133.0, 135.0]"));
-        let mut j = Journal::new(&s, None, 5, 2);
+        let mut j = Journal::new(&s, None, 5, Some(2));
         j.sessions.push(Session {
             started_unix_s: 0,
             engine: crate::study::run::EngineInfo {
@@ -896,7 +1254,7 @@ mod tests {
         assert!(beyond
             .validate()
             .unwrap_err()
-            .contains("beyond the 3 chunks"));
+            .contains("beyond the 5 instances"));
         let mut shifted = j.clone();
         shifted.chunks[1] = entry(2, 3, 2);
         assert!(shifted.validate().unwrap_err().contains("where it is"));
@@ -909,5 +1267,94 @@ mod tests {
         let mut session = j.clone();
         session.chunks[0].session = 4;
         assert!(session.validate().unwrap_err().contains("session 4"));
+    }
+
+    fn cpu_session() -> Session {
+        Session {
+            started_unix_s: 0,
+            engine: crate::study::run::EngineInfo {
+                backend: "cpu".into(),
+                adapter: "test".into(),
+                precision: Precision::F64,
+                fallback_reason: None,
+            },
+        }
+    }
+
+    #[test]
+    fn the_log_grows_by_one_line_per_chunk_a_torn_tail_is_dropped_and_a_damaged_line_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = study(&TINY.replace("[130.0, 135.0]", "[130.0, 131.0, 132.0, 133.0, 135.0]"));
+        let mut j = Journal::new(&s, None, 5, None);
+        j.push_session(cpu_session());
+        std::fs::create_dir_all(dir.path().join(CHUNK_DIR)).unwrap();
+        let rows = |r: std::ops::Range<usize>| -> Vec<ResultRow> {
+            r.map(|i| s.result_row(&s.instance(i), &crate::engine::Stats::diverged()))
+                .collect()
+        };
+        // Chunks sized by work: any ranges, numbered in order, recorded out of order.
+        j.record_chunk(dir.path(), 0, 0, &rows(0..3), 0, 0.1).unwrap();
+        let header = std::fs::read(dir.path().join(JOURNAL_FILE)).unwrap();
+        j.record_chunk(dir.path(), 1, 4, &rows(4..5), 0, 0.1).unwrap();
+        assert_eq!(
+            std::fs::read(dir.path().join(JOURNAL_FILE)).unwrap(),
+            header,
+            "a chunk of a saved session does not rewrite the header"
+        );
+        assert!(
+            j.record_chunk(dir.path(), 2, 2, &rows(2..4), 0, 0.1).is_err(),
+            "an overlapping range is refused"
+        );
+        assert_eq!(j.missing_ranges(), vec![3..4]);
+        let log = std::fs::read_to_string(dir.path().join(JOURNAL_LOG)).unwrap();
+        assert_eq!(log.lines().count(), 2);
+        // A kill during the next append: half a line, ignored on load, cut off by the next one.
+        let mut torn = log.clone().into_bytes();
+        torn.extend_from_slice(b"{\"chunk\": 2, \"fir");
+        std::fs::write(dir.path().join(JOURNAL_LOG), &torn).unwrap();
+        let mut back = Journal::load(dir.path()).unwrap().unwrap();
+        assert_eq!((back.chunks.len(), back.instances_done()), (2, 4));
+        back.record_chunk(dir.path(), 2, 3, &rows(3..4), 0, 0.1).unwrap();
+        let back = Journal::load(dir.path()).unwrap().unwrap();
+        assert!(back.all_chunks_done());
+        assert_eq!(back.read_rows(dir.path()).unwrap(), rows(0..5));
+        assert_eq!(
+            std::fs::read_to_string(dir.path().join(JOURNAL_LOG)).unwrap().lines().count(),
+            3
+        );
+        // A damaged line that is not the last is damage, named with its line.
+        let text = std::fs::read_to_string(dir.path().join(JOURNAL_LOG)).unwrap();
+        std::fs::write(dir.path().join(JOURNAL_LOG), text.replacen("{", "{x", 1)).unwrap();
+        let err = Journal::load(dir.path()).unwrap_err();
+        assert!(err.contains("journal.log line 1 is damaged"), "{err}");
+    }
+
+    #[test]
+    fn a_format_1_journal_is_read_and_converted_on_its_first_save() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = study(&TINY.replace("[130.0, 135.0]", "[130.0, 131.0, 132.0, 133.0, 135.0]"));
+        let mut j = Journal::new(&s, None, 5, Some(2));
+        j.push_session(cpu_session());
+        std::fs::create_dir_all(dir.path().join(CHUNK_DIR)).unwrap();
+        let rows: Vec<ResultRow> = (0..2)
+            .map(|i| s.result_row(&s.instance(i), &crate::engine::Stats::diverged()))
+            .collect();
+        j.record_chunk(dir.path(), 0, 0, &rows, 0, 0.1).unwrap();
+        // Format 1: the chunks inline, no log.
+        let mut v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.path().join(JOURNAL_FILE)).unwrap())
+                .unwrap();
+        v["format"] = 1.into();
+        v["chunks"] = serde_json::to_value(&j.chunks).unwrap();
+        std::fs::write(dir.path().join(JOURNAL_FILE), v.to_string()).unwrap();
+        std::fs::remove_file(dir.path().join(JOURNAL_LOG)).unwrap();
+        let mut old = Journal::load(dir.path()).unwrap().unwrap();
+        assert_eq!((old.format, old.chunks.clone()), (1, j.chunks.clone()));
+        assert_eq!(old.verify(dir.path()), vec![]);
+        old.save(dir.path()).unwrap();
+        let new = Journal::load(dir.path()).unwrap().unwrap();
+        assert_eq!((new.format, new.chunks.clone()), (2, j.chunks.clone()));
+        let text = std::fs::read_to_string(dir.path().join(JOURNAL_FILE)).unwrap();
+        assert!(!text.contains("\"chunks\""), "format 2 keeps no chunks in journal.json");
     }
 }

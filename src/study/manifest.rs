@@ -7,11 +7,11 @@ use super::journal::{FileSum, OutputSum, Session};
 use super::run::EngineInfo;
 use super::shard::ShardSpec;
 use super::Study;
-use crate::engine::cpu::Timing;
 use crate::engine::gpu::AdapterInfo;
 use crate::output::fs::write_atomic;
 use crate::output::own;
-use crate::output::results::{combine_points, points_csv, results_csv, ResultRow};
+use super::assemble::{assemble, RowSource};
+use crate::output::results::ResultRow;
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -137,34 +137,25 @@ pub fn count_status(rows: &[ResultRow]) -> BTreeMap<String, usize> {
     m
 }
 
-/// Written outputs: the files (relative to the directory), results.csv's sum and the sums of the
-/// other files.
-pub type Written = (Vec<String>, FileSum, Vec<OutputSum>);
-
-/// Steps the rows' runs integrated: each settled for its `settle_time` (the detected steady
-/// state or the cap) and then averaged; a diverged row counts the whole protocol (it stopped
-/// earlier, at a step no row records).
-fn integrated_steps(rows: &[ResultRow], timing: &Timing) -> u64 {
-    rows.iter()
-        .map(|r| {
-            if r.settle_time.is_finite() && r.settle_time >= 0.0 {
-                (r.settle_time / timing.dt).round() as u64 + timing.average_steps()
-            } else {
-                timing.total_steps()
-            }
-        })
-        .sum()
+/// Written outputs: the files (relative to the directory), results.csv's sum, the sums of the
+/// other files, and the rows per status.
+pub struct Written {
+    pub files: Vec<String>,
+    pub results: FileSum,
+    pub outputs: Vec<OutputSum>,
+    pub status_counts: BTreeMap<String, usize>,
 }
 
-/// results.csv, then (for a whole study, not a shard) points.csv and plots, then manifest.json
-/// (last, so its presence means a complete run). Every file is written atomically; study plots
-/// of an earlier run that this one does not draw are removed. `stop()` is asked before each
-/// step: when it holds, the phase ends there with an error and every file on disk is complete.
-/// Returns the files written, results.csv's sum and the sums of the others.
+/// results.csv, then (for a whole study, not a shard) points.csv, the designs tables and plots,
+/// then manifest.json (last but the report, so its presence means a complete run), all from one
+/// pass over `rows` (`study::assemble`) in bounded memory. Every file is put in place atomically;
+/// study plots of an earlier run that this one does not draw are removed. `stop()` is asked
+/// before each step: when it holds, the phase ends there with an error and every file on disk
+/// is complete. Returns the files written, results.csv's sum and the sums of the others.
 pub fn write_outputs(
     dir: &Path,
     study: &Study,
-    rows: &[ResultRow],
+    rows: &mut RowSource,
     record: RunRecord,
     stop: &dyn Fn() -> bool,
 ) -> anyhow::Result<Written> {
@@ -172,22 +163,18 @@ pub fn write_outputs(
         anyhow::ensure!(!stop(), "interrupted while writing the outputs");
         Ok(())
     };
+    let whole = record.shard.is_none();
+    let done = assemble(dir, study, whole, rows, stop)?;
     let mut files = vec!["results.csv".to_string()];
     let mut sums = Vec::new();
-    check()?;
-    let results = results_csv(study.design_keys(), rows)?;
-    write_atomic(&dir.join("results.csv"), &results)?;
-    if record.shard.is_none() {
-        check()?;
+    if let Some(points) = &done.points {
         files.push("points.csv".into());
-        let points = points_csv(study.design_keys(), &combine_points(rows))?;
-        write_atomic(&dir.join("points.csv"), &points)?;
         sums.push(OutputSum {
             file: "points.csv".into(),
-            sum: FileSum::of(&points),
+            sum: points.clone(),
         });
         check()?;
-        for (file, bytes) in design_tables(study, rows)? {
+        for (file, bytes) in design_tables(study, &done.metrics)? {
             match bytes {
                 Some(bytes) => {
                     write_atomic(&dir.join(file), &bytes)?;
@@ -208,8 +195,8 @@ pub fn write_outputs(
             }
         }
         check()?;
-        let plots =
-            super::plots::write(dir, study, &combine_points(rows)).context("writing plots")?;
+        let plots = super::plots::write(dir, &done.view.study, &done.view.points)
+            .context("writing plots")?;
         own::remove_stale_plots(&dir.join("plots"), &plots, own::is_study_plot)
             .context("removing the plots of an earlier run")?;
         for p in &plots {
@@ -219,17 +206,16 @@ pub fn write_outputs(
     }
     check()?;
     files.push(MANIFEST_FILE.into());
-    let steps = integrated_steps(rows, &study.timing);
     let manifest = Manifest {
         program: "vibromap".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         study: study.clone(),
-        instances: rows.len(),
+        instances: done.rows,
         engine: record.engine,
         wall_time_s: record.wall_time_s,
-        instance_steps: steps,
-        instance_steps_per_s: steps as f64 / record.wall_time_s.max(1e-9),
-        status_counts: count_status(rows),
+        instance_steps: done.steps,
+        instance_steps_per_s: done.steps as f64 / record.wall_time_s.max(1e-9),
+        status_counts: done.status_counts.clone(),
         files: files.clone(),
         shard: record.shard,
         sessions: record.sessions,
@@ -243,21 +229,25 @@ pub fn write_outputs(
         sum: FileSum::of(manifest.as_bytes()),
     });
     super::report::write_into(dir, &mut files, &mut sums)?;
-    Ok((files, FileSum::of(&results), sums))
+    Ok(Written {
+        files,
+        results: done.results,
+        outputs: sums,
+        status_counts: done.status_counts,
+    })
 }
 
 /// designs.csv and designs_by_mass.csv (`None` where the map has no ω axis to find bands on).
 fn design_tables(
     study: &Study,
-    rows: &[ResultRow],
+    metrics: &[super::designs::MassMetrics],
 ) -> anyhow::Result<[(&'static str, Option<Vec<u8>>); 2]> {
     use super::designs;
     if !designs::applies(study) {
         return Ok([("designs.csv", None), ("designs_by_mass.csv", None)]);
     }
     let threshold = designs::threshold_of(study);
-    let metrics = designs::metrics(study, &combine_points(rows), threshold);
-    let (per_design, by_mass) = designs::tables(study, &metrics, threshold)?;
+    let (per_design, by_mass) = designs::tables(study, metrics, threshold)?;
     Ok([
         ("designs.csv", Some(per_design)),
         ("designs_by_mass.csv", Some(by_mass)),
@@ -312,7 +302,12 @@ mod tests {
             shards: Vec::new(),
             adapter: None,
         };
-        let (files, _, sums) = write_outputs(d.path(), &study, &rows, record, &|| false).unwrap();
+        let Written {
+            files,
+            outputs: sums,
+            ..
+        } = write_outputs(d.path(), &study, &mut |sink| sink(rows.clone()), record, &|| false)
+            .unwrap();
         assert_eq!(files, ["results.csv", "manifest.json", "report.html"]);
         let m = Manifest::load(d.path()).unwrap().expect("a manifest");
         assert_eq!(m.study, study);

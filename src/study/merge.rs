@@ -1,12 +1,15 @@
 //! Merging the shard directories of one study (`vibromap study --shard K/N`) into the outputs a
 //! single run would have written: the checks that the shards belong to one study and program
 //! version, are finished and intact (`load_shards`), that they cover the grid exactly once
-//! (`combine`), the policy for an occupied `--out` (this same merge intact: nothing to do;
+//! (`coverage`), the policy for an occupied `--out` (this same merge intact: nothing to do;
 //! `force`: vibromap's own files replaced), and the write (`write_outputs`, then `merge.json`
-//! with the files' sums). Every refusal is a [`Refusal`] whose message says what to do.
+//! with the files' sums). Every refusal is a [`Refusal`] whose message says what to do. The
+//! coverage is decided from the shards' specifications alone, and the rows are streamed from the
+//! shards' chunk files in grid order (`ShardRows`), so a merge of any size runs in bounded
+//! memory.
 
 use super::dir::Refusal;
-use super::journal::{Journal, MergeRecord, JOURNAL_FILE, JOURNAL_FORMAT, MERGE_FILE};
+use super::journal::{Journal, MergeRecord, JOURNAL_FILE, MERGE_FILE, MERGE_FORMAT};
 use super::manifest::{write_outputs, RunRecord, ShardRecord};
 use super::shard::ShardSpec;
 use crate::output::own;
@@ -51,16 +54,16 @@ fn refuse(msg: String) -> Refusal {
 /// Merge the shards in `dirs` into `out`; `force` replaces vibromap's own files there.
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<Merged, MergeError> {
     let shards = load_shards(dirs)?;
-    let rows = combine(&shards)?;
+    let instances = coverage(&shards)?;
     let study = &shards[0].journal.study;
-    if let Some(done) = prepare_out(out, &shards, rows.len(), force)? {
+    if let Some(done) = prepare_out(out, &shards, instances, force)? {
         return Ok(done);
     }
-    let files = write(out, &shards, &rows)?;
+    let files = write(out, &shards, instances)?;
     Ok(Merged::Written {
         shards: shards.len(),
         study: study.name.clone(),
-        instances: rows.len(),
+        instances,
         files,
     })
 }
@@ -132,62 +135,39 @@ pub fn load_shards(dirs: &[PathBuf]) -> Result<Vec<Shard>, Refusal> {
     Ok(shards)
 }
 
-/// The shards' rows in grid order, after checking that every grid index comes from exactly one
-/// directory and matches the study's instance.
-pub fn combine(shards: &[Shard]) -> Result<Vec<ResultRow>, MergeError> {
-    let expected = shards[0].journal.study.instances();
-    let mut owner: Vec<Option<usize>> = vec![None; expected.len()];
-    let mut rows: Vec<ResultRow> = Vec::with_capacity(expected.len());
-    for (s, shard) in shards.iter().enumerate() {
-        let (d, j) = (&shard.dir, &shard.journal);
-        for r in j.read_rows(d).map_err(MergeError::Read)? {
-            let Some(inst) = expected.get(r.index) else {
-                return Err(refuse(format!(
-                    "{}: row index {} is outside the study's {} instances",
-                    d.display(),
-                    r.index,
-                    expected.len()
-                ))
-                .into());
-            };
-            if (r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
-                != (
-                    inst.omega_ss,
-                    inst.feed_mass,
-                    inst.eccentricity,
-                    inst.replica,
-                )
-            {
-                return Err(refuse(format!(
-                    "{}: row {} does not match the study's instance {} (edited by hand?)",
-                    d.display(),
-                    r.index,
-                    r.index
-                ))
-                .into());
+/// Which shard owns each grid index, from the shards' specifications alone: every index of the
+/// study exactly once, or a refusal naming the overlap or the gap. Returns the instance count.
+pub fn coverage(shards: &[Shard]) -> Result<usize, MergeError> {
+    let len = shards[0].journal.study.len();
+    let owns = |s: &Shard, i: usize| s.journal.shard.is_none_or(|spec| spec.owns(i));
+    let mut gaps = 0usize;
+    let mut first_gaps: Vec<usize> = Vec::new();
+    for i in 0..len {
+        let mut owner: Option<usize> = None;
+        for (k, s) in shards.iter().enumerate() {
+            if !owns(s, i) {
+                continue;
             }
-            if let Some(o) = owner[r.index] {
+            if let Some(o) = owner {
                 return Err(refuse(format!(
-                    "{} and {} overlap: both hold instance {} (shards {} and {}); give each shard once",
+                    "{} and {} overlap: both hold instance {i} (shards {} and {}); give each shard once",
                     shards[o].dir.display(),
-                    d.display(),
-                    r.index,
+                    s.dir.display(),
                     describe(&shards[o].journal),
-                    describe(j)
+                    describe(&s.journal)
                 ))
                 .into());
             }
-            owner[r.index] = Some(s);
-            rows.push(r);
+            owner = Some(k);
+        }
+        if owner.is_none() {
+            gaps += 1;
+            if first_gaps.len() < 5 {
+                first_gaps.push(i);
+            }
         }
     }
-    let gaps: Vec<usize> = owner
-        .iter()
-        .enumerate()
-        .filter(|(_, o)| o.is_none())
-        .map(|(i, _)| i)
-        .collect();
-    if !gaps.is_empty() {
+    if gaps > 0 {
         let n = shards.iter().find_map(|s| s.journal.shard.map(|s| s.n));
         let missing_shards: Vec<String> = match n {
             Some(n) => (1..=n)
@@ -200,13 +180,11 @@ pub fn combine(shards: &[Shard]) -> Result<Vec<ResultRow>, MergeError> {
                 .collect(),
             None => vec![],
         };
-        let first: Vec<String> = gaps.iter().take(5).map(|i| i.to_string()).collect();
+        let first: Vec<String> = first_gaps.iter().map(|i| i.to_string()).collect();
         return Err(refuse(format!(
-            "the shards leave a gap: {} of {} instances are in no directory given (indices {}{}){}",
-            gaps.len(),
-            expected.len(),
+            "the shards leave a gap: {gaps} of {len} instances are in no directory given (indices {}{}){}",
             first.join(", "),
-            if gaps.len() > 5 { ", …" } else { "" },
+            if gaps > 5 { ", …" } else { "" },
             if missing_shards.is_empty() {
                 String::new()
             } else {
@@ -215,9 +193,58 @@ pub fn combine(shards: &[Shard]) -> Result<Vec<ResultRow>, MergeError> {
         ))
         .into());
     }
-    rows.sort_by_key(|r| r.index);
-    Ok(rows)
+    Ok(len)
 }
+
+/// The shards' rows in grid order, one chunk of each shard in memory at a time, each row checked
+/// against the study's instance of its index.
+struct ShardRows<'a> {
+    shards: &'a [Shard],
+    /// Per shard: its next chunk and the rows left of the current one (reversed, to pop).
+    cursors: Vec<(usize, Vec<ResultRow>)>,
+}
+
+impl<'a> ShardRows<'a> {
+    fn new(shards: &'a [Shard]) -> Self {
+        ShardRows {
+            shards,
+            cursors: shards.iter().map(|_| (0, Vec::new())).collect(),
+        }
+    }
+
+    /// The row of grid index `i`, from the shard that owns it.
+    fn row(&mut self, i: usize) -> anyhow::Result<ResultRow> {
+        let k = self
+            .shards
+            .iter()
+            .position(|s| s.journal.shard.is_none_or(|spec| spec.owns(i)))
+            .expect("coverage checked");
+        let shard = &self.shards[k];
+        let (next, rows) = &mut self.cursors[k];
+        if rows.is_empty() {
+            let c = shard.journal.chunks.get(*next).ok_or_else(|| {
+                anyhow::anyhow!("{}: its chunks end before instance {i}", shard.dir.display())
+            })?;
+            *rows = shard.journal.read_chunk(&shard.dir, c)?;
+            rows.reverse();
+            *next += 1;
+        }
+        let r = rows.pop().expect("a chunk has rows");
+        let inst = shard.journal.study.instance(i);
+        anyhow::ensure!(
+            r.index == i
+                && (r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
+                    == (inst.omega_ss, inst.feed_mass, inst.eccentricity, inst.replica),
+            "{}: row {} does not match the study's instance {i} (edited by hand?)",
+            shard.dir.display(),
+            r.index
+        );
+        Ok(r)
+    }
+}
+
+/// Rows per batch handed to the write phase.
+const MERGE_BATCH: usize = 4096;
 
 /// Make `out` ready for the merge: created, not a study's own directory, cleared under `force`
 /// or else free of outputs other than this same merge, and swept of a killed run's temporaries.
@@ -257,7 +284,7 @@ fn prepare_out(
 
 /// Write results.csv, points.csv, manifest.json and the plots, then merge.json; returns the
 /// files written, relative to `out`.
-fn write(out: &Path, shards: &[Shard], rows: &[ResultRow]) -> Result<Vec<String>, Refusal> {
+fn write(out: &Path, shards: &[Shard], instances: usize) -> Result<Vec<String>, Refusal> {
     let first = &shards[0];
     let study = &first.journal.study;
     let records: Vec<ShardRecord> = shards
@@ -266,7 +293,7 @@ fn write(out: &Path, shards: &[Shard], rows: &[ResultRow]) -> Result<Vec<String>
             dir: s.dir.display().to_string(),
             shard: s.journal.shard.unwrap_or(ShardSpec { k: 1, n: 1 }),
             instances: s.journal.instances,
-            wall_time_s: s.journal.chunks.iter().map(|c| c.wall_s).sum(),
+            wall_time_s: s.journal.wall_s(),
             sessions: s.journal.sessions.clone(),
         })
         .collect();
@@ -296,22 +323,35 @@ fn write(out: &Path, shards: &[Shard], rows: &[ResultRow]) -> Result<Vec<String>
             out.display()
         ))
     };
-    let (files, results, outputs) =
-        write_outputs(out, study, rows, record, &|| false).map_err(cannot)?;
+    let mut source = |sink: &mut dyn FnMut(Vec<ResultRow>) -> anyhow::Result<()>| {
+        let mut rows = ShardRows::new(shards);
+        let mut batch = Vec::with_capacity(MERGE_BATCH);
+        for i in 0..instances {
+            batch.push(rows.row(i)?);
+            if batch.len() == MERGE_BATCH {
+                sink(std::mem::take(&mut batch))?;
+            }
+        }
+        if !batch.is_empty() {
+            sink(batch)?;
+        }
+        Ok(())
+    };
+    let written = write_outputs(out, study, &mut source, record, &|| false).map_err(cannot)?;
     MergeRecord {
-        format: JOURNAL_FORMAT,
+        format: MERGE_FORMAT,
         program: "vibromap".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         fingerprint: first.journal.fingerprint.clone(),
         study: study.name.clone(),
-        instances: rows.len(),
+        instances,
         shards: shards.iter().map(|s| s.dir.display().to_string()).collect(),
-        results,
-        outputs,
+        results: written.results,
+        outputs: written.outputs,
     }
     .save(out)
     .map_err(cannot)?;
-    Ok(files)
+    Ok(written.files)
 }
 
 /// Whether `out` may take the merge: `Ok(false)` when it holds no outputs, `Ok(true)` ("nothing

@@ -1,6 +1,8 @@
 //! Study files: parsing and validating a parameter study (TOML), resolving its defaults and
 //! expanding it into the grid of instances every backend runs.
 
+pub mod assemble;
+pub mod chunking;
 pub mod design_plots;
 pub mod design_space;
 pub mod designs;

@@ -14,7 +14,8 @@ use crate::output::fs::write_atomic;
 use crate::output::html::{number, utc, Page};
 use crate::output::own::{REPORT_FILE, STUDY_COPY};
 use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker};
-use crate::output::results::{combine_points, read_results, PointRow};
+use super::assemble::View;
+use crate::output::results::PointRow;
 use anyhow::Context;
 use std::path::Path;
 
@@ -102,8 +103,8 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         .map_err(anyhow::Error::msg)?
         .with_context(|| format!("{} has no {MANIFEST_FILE}", dir.display()))?;
     let journal = Journal::load(dir).map_err(anyhow::Error::msg)?;
-    let rows = read_results(&dir.join("results.csv"))?;
-    let points = combine_points(&rows);
+    // Read one row at a time: the page draws a bounded view of a map of any size.
+    let view = View::of_results(&dir.join("results.csv"), &m.study)?;
     let study = &m.study;
     let what = match (&m.shard, m.shards.is_empty()) {
         (Some(s), _) => format!("shard {s} of study `{}`", study.name),
@@ -120,14 +121,7 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
     }
 
     page.section("summary", "Summary");
-    let worst = points
-        .iter()
-        .map(|p| p.status)
-        .fold(Status::Ok, |w, s| match (w, s) {
-            (Status::Diverged, _) | (_, Status::Diverged) => Status::Diverged,
-            (Status::Unsettled, _) | (_, Status::Unsettled) => Status::Unsettled,
-            _ => Status::Ok,
-        });
+    let worst = view.worst;
     let counts: Vec<String> = m
         .status_counts
         .iter()
@@ -139,11 +133,11 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
             "Finished: {} instances ({}), {} points with replicas combined.",
             m.instances,
             counts.join(", "),
-            points.len()
+            view.points_total
         ),
     );
     page.raw(&status_table(&m));
-    let attention: Vec<&PointRow> = points.iter().filter(|p| p.status != Status::Ok).collect();
+    let attention = &view.attention;
     page.subheading("Unsettled and diverged points");
     if attention.is_empty() {
         page.paragraph("None: every point settled and none diverged.");
@@ -167,6 +161,16 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
             &rows,
             false,
         );
+        if view.attention_total > attention.len() {
+            page.note(
+                "note",
+                &format!(
+                    "The first {} of {} such points; points.csv has them all (its `status` column).",
+                    attention.len(),
+                    view.attention_total
+                ),
+            );
+        }
     }
 
     page.section("provenance", "Provenance");
@@ -198,7 +202,10 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
     }
 
     page.section("figures", "Map (hover a point for its values)");
-    interactive_figures(&mut page, study, &points);
+    if let Some(note) = view.thinning_note() {
+        page.note("note", &note);
+    }
+    interactive_figures(&mut page, &view.study, &view.points);
 
     page.section("plots", "Plots");
     let embedded = page
@@ -213,7 +220,17 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         "note",
         "Replicas combined (as points.csv); click a column to sort. Rows: yellow unsettled, red diverged.",
     );
-    let csv = crate::output::results::points_csv(study.design_keys(), &points)?;
+    if view.points_total > view.table.len() {
+        page.note(
+            "note",
+            &format!(
+                "The first {} of {} points, in grid order; points.csv has them all.",
+                view.table.len(),
+                view.points_total
+            ),
+        );
+    }
+    let csv = crate::output::results::points_csv(study.design_keys(), &view.table)?;
     page.csv_table(
         "points-table",
         &String::from_utf8_lossy(&csv),
@@ -494,10 +511,21 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
         return design_figures(page, study, points);
     }
     let with_e = study.eccentricity.len() > 1;
+    // By the axis values' bits: a lookup per cell, not a scan of every point.
+    let by_key: std::collections::HashMap<(u64, u64, u64), &PointRow> = points
+        .iter()
+        .rev()
+        .map(|p| {
+            (
+                (p.omega_ss.to_bits(), p.feed_mass.to_bits(), p.eccentricity.to_bits()),
+                p,
+            )
+        })
+        .collect();
     let find = |w: f64, mass: f64, e: f64| {
-        points
-            .iter()
-            .find(|p| p.omega_ss == w && p.feed_mass == mass && p.eccentricity == e)
+        by_key
+            .get(&(w.to_bits(), mass.to_bits(), e.to_bits()))
+            .copied()
     };
     let lo = study.omega.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = study

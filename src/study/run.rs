@@ -2,6 +2,9 @@
 //! reporting progress and handing finished chunks to the caller as they complete, and what
 //! happens when the GPU fails part-way (stop, or continue on the CPU under `backend = "auto"`).
 
+use super::chunking::{Planner, Sizing};
+use super::journal::grid_index;
+use super::shard::ShardSpec;
 use super::{Backend, Instance, Study};
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::Stats;
@@ -82,12 +85,17 @@ pub fn choose_engine(
     }
 }
 
-/// Instances per chunk: the unit of progress reports and of partial results on disk.
-pub fn chunk_size(engine: &Engine) -> usize {
+/// The bounds on a chunk sized by work for `engine` (`study::chunking`).
+pub fn chunk_sizing(engine: &Engine) -> Sizing {
     match engine {
-        Engine::Cpu => 8 * rayon::current_num_threads().max(1),
-        Engine::Gpu(_) => 16_384,
+        Engine::Cpu => Sizing::cpu(rayon::current_num_threads()),
+        Engine::Gpu(_) => Sizing::gpu(),
     }
+}
+
+/// Instances the engine runs at once: the first chunk of a study, the dry run's sample.
+pub fn chunk_size(engine: &Engine) -> usize {
+    chunk_sizing(engine).first
 }
 
 /// Run `instances` of `study` chunk by chunk; `progress(steps_done)` is called as work completes
@@ -154,17 +162,20 @@ pub fn gpu_failure_hook() -> Option<usize> {
     })
 }
 
-/// One chunk of work for [`spawn_worker`]: chunk number and its instances.
-pub struct ChunkJob {
-    pub chunk: usize,
-    pub instances: Vec<Instance>,
+/// What [`spawn_worker`] computes: the chunks a [`Planner`] cuts from the journal's gaps, of
+/// this directory's positions (`shard` maps them to grid indices).
+pub struct WorkPlan {
+    pub planner: Planner,
+    pub shard: Option<ShardSpec>,
 }
 
 /// What the worker thread reports, in order.
 pub enum WorkerEvent {
-    /// A chunk finished; `wall_s` is its compute time.
+    /// A chunk finished: number, first position, instances and their statistics; `wall_s` is
+    /// its compute time.
     Done {
         chunk: usize,
+        first: usize,
         instances: Vec<Instance>,
         stats: Vec<Stats>,
         wall_s: f64,
@@ -180,17 +191,19 @@ pub enum WorkerEvent {
     GpuFailed { chunk: usize, error: String },
 }
 
-/// Compute `jobs` one chunk after another on a background thread, so the caller's thread stays
-/// free to write results and to react to signals (a signal must not wait for a chunk that takes
-/// minutes). Events arrive on the returned channel; it closes when the work is done. No new
-/// chunk starts once `stop` is non-zero, and the channel holds at most two finished chunks, so
-/// after a stop the caller has a bounded number of chunks left to save.
+/// Compute the planned chunks one after another on a background thread, so the caller's thread
+/// stays free to write results and to react to signals (a signal must not wait for a chunk that
+/// takes minutes). Each chunk's instances are enumerated from the grid when it starts, and its
+/// size is planned from the compute time of the one before (nothing of the study's size is
+/// built). Events arrive on the returned channel; it closes when the work is done. No new chunk
+/// starts once `stop` is non-zero, and the channel holds at most two finished chunks, so after a
+/// stop the caller has a bounded number of chunks left to save.
 pub fn spawn_worker(
     study: Study,
     engine: Engine,
     precision: Precision,
     cpu_fallback: bool,
-    jobs: Vec<ChunkJob>,
+    plan: WorkPlan,
     progress: std::sync::Arc<dyn Fn(u64) + Send + Sync>,
     stop: std::sync::Arc<std::sync::atomic::AtomicUsize>,
 ) -> std::sync::mpsc::Receiver<WorkerEvent> {
@@ -199,16 +212,22 @@ pub fn spawn_worker(
         let steps = study.timing.total_steps();
         let mut engine = engine;
         let mut gpu_chunks_done = 0usize;
-        for job in jobs {
+        let WorkPlan { mut planner, shard } = plan;
+        let mut last: Option<(usize, f64)> = None;
+        while let Some((chunk, range)) = planner.next(last) {
             if stop.load(std::sync::atomic::Ordering::SeqCst) != 0 {
                 return;
             }
+            let first = range.start;
+            let instances: Vec<Instance> = range
+                .map(|p| study.instance(grid_index(shard, p)))
+                .collect();
             let started = std::time::Instant::now();
             let result = match (&engine, gpu_failure_hook()) {
                 (Engine::Gpu(_), Some(n)) if gpu_chunks_done >= n => {
                     Err(anyhow::anyhow!("GPU run failed: GPU device error: device lost (injected by VIBROMAP_FAIL_GPU_AFTER_CHUNKS={n})"))
                 }
-                _ => run_chunk(&study, &engine, precision, &job.instances, &*progress, steps),
+                _ => run_chunk(&study, &engine, precision, &instances, &*progress, steps),
             };
             let stats = match result {
                 Ok(s) => s,
@@ -218,7 +237,7 @@ pub fn spawn_worker(
                     let info = engine.info(precision, Some(reason.clone()));
                     if tx
                         .send(WorkerEvent::FellBack {
-                            chunk: job.chunk,
+                            chunk,
                             reason,
                             engine: info,
                         })
@@ -226,19 +245,12 @@ pub fn spawn_worker(
                     {
                         return;
                     }
-                    match run_chunk(
-                        &study,
-                        &engine,
-                        precision,
-                        &job.instances,
-                        &*progress,
-                        steps,
-                    ) {
+                    match run_chunk(&study, &engine, precision, &instances, &*progress, steps) {
                         Ok(s) => s,
                         Err(e) => {
                             drop(engine);
                             let _ = tx.send(WorkerEvent::GpuFailed {
-                                chunk: job.chunk,
+                                chunk,
                                 error: format!("{e:#}"),
                             });
                             return;
@@ -251,7 +263,7 @@ pub fn spawn_worker(
                     // the Vulkan driver, seen on lavapipe under load).
                     drop(engine);
                     let _ = tx.send(WorkerEvent::GpuFailed {
-                        chunk: job.chunk,
+                        chunk,
                         error: format!("{e:#}"),
                     });
                     return;
@@ -261,10 +273,12 @@ pub fn spawn_worker(
                 gpu_chunks_done += 1;
             }
             let wall_s = started.elapsed().as_secs_f64();
+            last = Some((instances.len(), wall_s));
             if tx
                 .send(WorkerEvent::Done {
-                    chunk: job.chunk,
-                    instances: job.instances,
+                    chunk,
+                    first,
+                    instances,
                     stats,
                     wall_s,
                 })

@@ -8,12 +8,11 @@
 
 use super::dir::{ensure_chunk_dir, start_directory, OutputDir, Refusal};
 use super::journal::{Journal, Session};
-use super::manifest::{count_status, write_outputs, RunRecord};
-use super::run::{
-    choose_engine, chunk_size, spawn_worker, ChunkJob, Engine, EngineInfo, WorkerEvent,
-};
+use super::manifest::{write_outputs, RunRecord};
+use super::chunking::Planner;
+use super::run::{choose_engine, chunk_sizing, spawn_worker, Engine, EngineInfo, WorkPlan, WorkerEvent};
 use super::shard::ShardSpec;
-use super::{Backend, Instance, Study};
+use super::{Backend, Study};
 use crate::output::results::ResultRow;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -27,7 +26,6 @@ pub struct Run {
     pub info: EngineInfo,
     pub journal: Journal,
     dir: OutputDir,
-    mine: Vec<Instance>,
     engine: Engine,
     session: usize,
 }
@@ -93,13 +91,12 @@ pub enum RunError {
 
 impl Run {
     /// Choose the engine for the study's backend and precision, continue the directory's journal
-    /// (keeping its chunk size) or start a fresh one (with `chunk_size`, or the engine's default),
+    /// (keeping its chunking) or start a fresh one (chunks of `chunk_size`, or sized by work),
     /// and record this session. `note` gets a line when an asked chunk size is not used.
     pub fn new(
         study: Study,
         dir: OutputDir,
         shard: Option<ShardSpec>,
-        mine: Vec<Instance>,
         chunk: Option<usize>,
         note: &mut dyn FnMut(&str),
     ) -> Result<Run, Refusal> {
@@ -114,22 +111,26 @@ impl Run {
                         dir.path.display()
                     ))
                 })?;
-                if chunk.is_some_and(|c| c != j.chunk_size) {
+                if chunk.is_some() && chunk != j.chunk_size {
                     note(&format!(
-                        "note: keeping the journal's chunk size {} (a resumed study keeps its chunks)",
-                        j.chunk_size
+                        "note: keeping the journal's chunks ({}; a resumed study keeps its chunks)",
+                        match j.chunk_size {
+                            Some(c) => format!("{c} instances each"),
+                            None => "sized by work".to_string(),
+                        }
                     ));
                 }
                 j
             }
             None => {
-                let cs = chunk.unwrap_or_else(|| chunk_size(&engine));
-                let j = Journal::new(&study, shard, mine.len(), cs);
-                start_directory(&dir.path, &j)?;
+                let len = study.len();
+                let count = shard.map_or(len, |s| s.count(len));
+                let mut j = Journal::new(&study, shard, count, chunk);
+                start_directory(&dir.path, &mut j)?;
                 j
             }
         };
-        journal.sessions.push(Session {
+        journal.push_session(Session {
             started_unix_s: unix_now(),
             engine: info.clone(),
         });
@@ -140,7 +141,6 @@ impl Run {
             info,
             journal,
             dir,
-            mine,
             engine,
             session,
         })
@@ -153,11 +153,7 @@ impl Run {
 
     /// Instances still to compute.
     pub fn left(&self) -> usize {
-        self.journal
-            .missing_chunks()
-            .iter()
-            .map(|&c| self.journal.chunk_range(c).len())
-            .sum()
+        self.journal.missing_ranges().iter().map(|r| r.len()).sum()
     }
 
     /// Compute the missing chunks, then write the outputs. `signal` non-zero stops the run (the
@@ -175,7 +171,6 @@ impl Run {
             info,
             mut journal,
             dir,
-            mine,
             engine,
             mut session,
         } = self;
@@ -185,21 +180,24 @@ impl Run {
             Engine::Gpu(g) => Some(g.adapter_info()),
             Engine::Cpu => None,
         };
-        let missing = journal.missing_chunks();
+        let missing = journal.missing_ranges();
         if !missing.is_empty() {
-            let jobs: Vec<ChunkJob> = missing
-                .iter()
-                .map(|&c| ChunkJob {
-                    chunk: c,
-                    instances: mine[journal.chunk_range(c)].to_vec(),
-                })
-                .collect();
+            let plan = WorkPlan {
+                planner: Planner::new(
+                    journal.fixed_chunk_size(),
+                    chunk_sizing(&engine),
+                    journal.instances,
+                    missing,
+                    journal.next_chunk_number(&out),
+                ),
+                shard,
+            };
             let events = spawn_worker(
                 study.clone(),
                 engine,
                 study.precision,
                 study.backend == Backend::Auto,
-                jobs,
+                plan,
                 progress,
                 signal.clone(),
             );
@@ -210,6 +208,7 @@ impl Run {
                 match ev {
                     WorkerEvent::Done {
                         chunk,
+                        first,
                         instances,
                         stats,
                         wall_s,
@@ -220,7 +219,7 @@ impl Run {
                             .map(|(i, s)| study.result_row(i, s))
                             .collect();
                         journal
-                            .record_chunk(&out, chunk, &rows, session, wall_s)
+                            .record_chunk(&out, chunk, first, &rows, session, wall_s)
                             .map_err(|error| {
                                 let (done, total) = saved(journal);
                                 RunError::Write { error, done, total }
@@ -232,11 +231,10 @@ impl Run {
                         engine,
                     } => {
                         on_event(Event::FellBack { chunk, reason });
-                        journal.sessions.push(Session {
+                        session = journal.push_session(Session {
                             started_unix_s: unix_now(),
                             engine,
                         });
-                        session = journal.sessions.len() - 1;
                         Ok(())
                     }
                     WorkerEvent::GpuFailed { chunk, error } => {
@@ -285,8 +283,7 @@ impl Run {
             }
         }
 
-        let rows = journal.read_rows(&out).map_err(RunError::Other)?;
-        let wall: f64 = journal.chunks.iter().map(|c| c.wall_s).sum();
+        let wall = journal.wall_s();
         let record = RunRecord {
             engine: info,
             wall_time_s: wall,
@@ -299,7 +296,14 @@ impl Run {
         // atomically) and leaves the journal without `results`: a resume writes the outputs
         // again from the chunks.
         let stopped = || signal.load(Ordering::SeqCst) != 0;
-        let written = write_outputs(&out, &study, &rows, record, &stopped);
+        let written = {
+            let j = &journal;
+            let out = &out;
+            let mut rows = |sink: &mut dyn FnMut(Vec<ResultRow>) -> anyhow::Result<()>| {
+                j.for_each_chunk(out, &mut |_, rows| sink(rows))
+            };
+            write_outputs(out, &study, &mut rows, record, &stopped)
+        };
         let (done, total) = saved(&journal);
         let sig = signal.load(Ordering::SeqCst);
         if sig != 0 {
@@ -310,8 +314,12 @@ impl Run {
                 total,
             });
         }
-        let (files, results, outputs) =
-            written.map_err(|error| RunError::Write { error, done, total })?;
+        let super::manifest::Written {
+            files,
+            results,
+            outputs,
+            status_counts,
+        } = written.map_err(|error| RunError::Write { error, done, total })?;
         journal.results = Some(results);
         journal.outputs = outputs;
         journal
@@ -328,8 +336,8 @@ impl Run {
         }
         Ok(Outcome::Finished {
             files,
-            status_counts: count_status(&rows),
-            instances: rows.len(),
+            status_counts,
+            instances: journal.instances,
             wall_time_s: wall,
         })
     }

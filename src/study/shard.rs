@@ -31,6 +31,12 @@ impl ShardSpec {
         }
     }
 
+    /// The grid index of this shard's `position`-th instance (the inverse of counting owned
+    /// indices), so that a shard's instances are enumerated without listing the grid.
+    pub fn index_of(&self, position: usize) -> usize {
+        self.k - 1 + position * self.n
+    }
+
     /// This shard's instances, in grid order.
     pub fn select(&self, instances: &[Instance]) -> Vec<Instance> {
         instances
@@ -76,6 +82,9 @@ mod tests {
             for s in &specs {
                 for len in 0..30 {
                     assert_eq!(s.count(len), (0..len).filter(|&i| s.owns(i)).count());
+                    let owned: Vec<usize> = (0..len).filter(|&i| s.owns(i)).collect();
+                    let by_position: Vec<usize> = (0..s.count(len)).map(|p| s.index_of(p)).collect();
+                    assert_eq!(owned, by_position);
                 }
             }
         }

@@ -1,0 +1,414 @@
+//! The final write phase's one pass over a run's rows, in instance order, in bounded memory:
+//! results.csv and points.csv streamed to disk as the rows arrive (each summed on the way), the
+//! status counts and the steps integrated, the design metrics per design point × eccentricity ×
+//! feed mass (a group is complete when the next begins, since ω and the replica run innermost),
+//! and a bounded [`View`] of the map for the figures and the report. Nothing of the size of the
+//! study is held: a chunk's rows, one point's replicas, one ω curve, the view.
+
+use super::designs::{self, MassMetrics};
+use super::journal::{FileSum, SummingWriter};
+use super::Study;
+use crate::engine::cpu::Timing;
+use crate::engine::Status;
+use crate::output::fs::{crash_point, publish};
+use crate::output::results::{
+    combined_point, point_row, points_csv, results_csv, same_point, without_header, PointRow,
+    ResultRow,
+};
+use anyhow::Context;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The most values of each operating axis a figure or the report draws; a longer axis is
+/// thinned to every k-th value (the first kept), and the page says so.
+pub const VIEW_MAX_OMEGA: usize = 200;
+pub const VIEW_MAX_MASS: usize = 40;
+pub const VIEW_MAX_ECCENTRICITY: usize = 4;
+/// The report's points table and its list of unsettled and diverged points show at most this
+/// many rows (the rest are in points.csv).
+pub const TABLE_MAX_ROWS: usize = 1000;
+pub const ATTENTION_MAX_ROWS: usize = 200;
+
+/// A source of a run's rows in instance order, in batches (a chunk's rows, a shard merge's
+/// interleaving): it calls the sink with each batch.
+pub type RowSource<'a> =
+    dyn FnMut(&mut dyn FnMut(Vec<ResultRow>) -> anyhow::Result<()>) -> anyhow::Result<()> + 'a;
+
+/// What the figures and the report draw of a map of any size: the points on a thinned grid of
+/// the operating axes (every design point kept), the first points of the table, the first
+/// points that need attention, and the counts of all.
+pub struct View {
+    /// The study with its ω, feed mass and eccentricity axes thinned to the kept values.
+    pub study: Study,
+    /// The points on the thinned grid, in grid order.
+    pub points: Vec<PointRow>,
+    /// Keep every k-th value of ω, feed mass, eccentricity.
+    pub strides: [usize; 3],
+    /// The full axes' lengths.
+    pub full: [usize; 3],
+    /// Points in the map (replicas combined).
+    pub points_total: usize,
+    pub worst: Status,
+    /// The first [`TABLE_MAX_ROWS`] points.
+    pub table: Vec<PointRow>,
+    /// The first [`ATTENTION_MAX_ROWS`] points that are not `ok`, and how many there are.
+    pub attention: Vec<PointRow>,
+    pub attention_total: usize,
+}
+
+fn stride(len: usize, max: usize) -> usize {
+    len.div_ceil(max.max(1)).max(1)
+}
+
+fn thin(values: &[f64], stride: usize) -> Vec<f64> {
+    values.iter().step_by(stride).copied().collect()
+}
+
+impl View {
+    pub fn new(study: &Study) -> View {
+        let full = [
+            study.omega.len(),
+            study.feed_mass.len(),
+            study.eccentricity.len(),
+        ];
+        let strides = [
+            stride(full[0], VIEW_MAX_OMEGA),
+            stride(full[1], VIEW_MAX_MASS),
+            stride(full[2], VIEW_MAX_ECCENTRICITY),
+        ];
+        let mut thinned = study.clone();
+        thinned.omega = thin(&study.omega, strides[0]);
+        thinned.feed_mass = thin(&study.feed_mass, strides[1]);
+        thinned.eccentricity = thin(&study.eccentricity, strides[2]);
+        View {
+            study: thinned,
+            points: Vec::new(),
+            strides,
+            full,
+            points_total: 0,
+            worst: Status::Ok,
+            table: Vec::new(),
+            attention: Vec::new(),
+            attention_total: 0,
+        }
+    }
+
+    /// Whether any axis is thinned.
+    pub fn thinned(&self) -> bool {
+        self.strides.iter().any(|&s| s > 1)
+    }
+
+    /// Take the next point of the map, whose first replica is grid index `index` of `study`.
+    pub fn push(&mut self, study: &Study, index: usize, p: PointRow) {
+        self.points_total += 1;
+        self.worst = match (self.worst, p.status) {
+            (Status::Diverged, _) | (_, Status::Diverged) => Status::Diverged,
+            (Status::Unsettled, _) | (_, Status::Unsettled) => Status::Unsettled,
+            _ => Status::Ok,
+        };
+        if p.status != Status::Ok {
+            self.attention_total += 1;
+            if self.attention.len() < ATTENTION_MAX_ROWS {
+                self.attention.push(p.clone());
+            }
+        }
+        if self.table.len() < TABLE_MAX_ROWS {
+            self.table.push(p.clone());
+        }
+        let r = study.replicas.max(1) as usize;
+        let [nw, nm, ne] = self.full;
+        let w = (index / r) % nw;
+        let m = (index / r / nw) % nm;
+        let e = (index / r / nw / nm) % ne;
+        if w % self.strides[0] == 0 && m % self.strides[1] == 0 && e % self.strides[2] == 0 {
+            self.points.push(p);
+        }
+    }
+
+    /// The view of a finished directory's results.csv, read one row at a time.
+    pub fn of_results(path: &Path, study: &Study) -> anyhow::Result<View> {
+        let mut view = View::new(study);
+        let mut points = PointStream::default();
+        let r = csv::Reader::from_path(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        crate::output::results::each_result(r, &path.display().to_string(), &mut |_, row| {
+            if let Some((i, p)) = points.push(row) {
+                view.push(study, i, p);
+            }
+            Ok(())
+        })?;
+        if let Some((i, p)) = points.finish() {
+            view.push(study, i, p);
+        }
+        Ok(view)
+    }
+
+    /// A sentence saying what the figures leave out, when they do.
+    pub fn thinning_note(&self) -> Option<String> {
+        if !self.thinned() {
+            return None;
+        }
+        let names = ["ω", "feed mass", "eccentricity"];
+        let parts: Vec<String> = (0..3)
+            .filter(|&k| self.strides[k] > 1)
+            .map(|k| {
+                format!(
+                    "every {} {} value ({} of {})",
+                    ordinal(self.strides[k]),
+                    names[k],
+                    self.full[k].div_ceil(self.strides[k]),
+                    self.full[k]
+                )
+            })
+            .collect();
+        Some(format!(
+            "The figures draw {} so that they stay readable; every point is in points.csv and results.csv.",
+            parts.join(", ")
+        ))
+    }
+}
+
+fn ordinal(n: usize) -> String {
+    let suffix = match (n % 10, n % 100) {
+        (1, 11) | (2, 12) | (3, 13) => "th",
+        (1, _) => "st",
+        (2, _) => "nd",
+        (3, _) => "rd",
+        _ => "th",
+    };
+    format!("{n}{suffix}")
+}
+
+/// Rows in, combined points out: the replicas of one operating point are consecutive rows.
+#[derive(Default)]
+pub struct PointStream {
+    pending: Vec<ResultRow>,
+}
+
+impl PointStream {
+    /// Take a row; when it starts a new point, the point before it is complete: returned with
+    /// the grid index of its first replica.
+    pub fn push(&mut self, row: ResultRow) -> Option<(usize, PointRow)> {
+        let done = match self.pending.first() {
+            Some(r0) if !same_point(r0, &row) => self.finish(),
+            _ => None,
+        };
+        self.pending.push(row);
+        done
+    }
+
+    /// The last point, once the rows are done.
+    pub fn finish(&mut self) -> Option<(usize, PointRow)> {
+        if self.pending.is_empty() {
+            return None;
+        }
+        let index = self.pending[0].index;
+        let p = point_row(combined_point(&self.pending));
+        self.pending.clear();
+        Some((index, p))
+    }
+}
+
+/// A CSV table streamed to `.NAME.tmp` beside its final name, summed on the way, put in place
+/// by [`Self::publish`] (fsync, rename, fsync of the directory).
+struct StreamedTable {
+    tmp: PathBuf,
+    path: PathBuf,
+    out: std::io::BufWriter<SummingWriter<std::fs::File>>,
+    started: bool,
+}
+
+impl StreamedTable {
+    fn create(dir: &Path, name: &str) -> anyhow::Result<StreamedTable> {
+        crash_point();
+        let tmp = dir.join(format!(".{name}.tmp"));
+        let f = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot create {}", tmp.display()))?;
+        Ok(StreamedTable {
+            tmp,
+            path: dir.join(name),
+            out: std::io::BufWriter::with_capacity(1 << 20, SummingWriter::new(f)),
+            started: false,
+        })
+    }
+
+    /// Append a part serialised alone (its header line is dropped after the first part).
+    fn append(&mut self, csv: &[u8]) -> anyhow::Result<()> {
+        let bytes = if self.started { without_header(csv) } else { csv };
+        self.started |= !csv.is_empty();
+        self.out
+            .write_all(bytes)
+            .with_context(|| format!("cannot write {}", self.tmp.display()))
+    }
+
+    fn publish(self) -> anyhow::Result<FileSum> {
+        let (sum, _f) = self
+            .out
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .with_context(|| format!("cannot write {}", self.tmp.display()))?
+            .finish();
+        crash_point();
+        publish(&self.tmp, &self.path)
+            .with_context(|| format!("cannot write {}", self.path.display()))?;
+        Ok(sum)
+    }
+}
+
+/// What the pass produced.
+pub struct Assembled {
+    pub results: FileSum,
+    /// points.csv's sum (a whole study; a shard writes none).
+    pub points: Option<FileSum>,
+    pub rows: usize,
+    pub status_counts: BTreeMap<String, usize>,
+    /// Steps the rows' runs integrated.
+    pub steps: u64,
+    /// The design metrics (when [`designs::applies`]), in grid order.
+    pub metrics: Vec<MassMetrics>,
+    pub view: View,
+}
+
+/// Steps a row's run integrated: it settled for its `settle_time` (the detected steady state or
+/// the cap) and then averaged; a diverged row counts the whole protocol (it stopped earlier, at
+/// a step no row records).
+fn integrated_steps(r: &ResultRow, timing: &Timing) -> u64 {
+    if r.settle_time.is_finite() && r.settle_time >= 0.0 {
+        (r.settle_time / timing.dt).round() as u64 + timing.average_steps()
+    } else {
+        timing.total_steps()
+    }
+}
+
+/// Points serialised per this many, so that a part's CSV stays small.
+const POINTS_PER_PART: usize = 4096;
+
+/// One pass over `source`'s rows: results.csv, and for a whole study (`whole`) points.csv and
+/// the design metrics, all put in place only once every row has been read. `stop()` is asked
+/// between rows' batches and before each file is put in place.
+pub fn assemble(
+    dir: &Path,
+    study: &Study,
+    whole: bool,
+    source: &mut RowSource,
+    stop: &dyn Fn() -> bool,
+) -> anyhow::Result<Assembled> {
+    let check = || -> anyhow::Result<()> {
+        anyhow::ensure!(!stop(), "interrupted while writing the outputs");
+        Ok(())
+    };
+    check()?;
+    let keys = study.design_keys();
+    let mut results = StreamedTable::create(dir, "results.csv")?;
+    let mut points_file = if whole {
+        Some(StreamedTable::create(dir, "points.csv")?)
+    } else {
+        None
+    };
+    let with_metrics = whole && designs::applies(study);
+    let threshold = designs::threshold_of(study);
+    let mut status_counts = BTreeMap::new();
+    let mut steps = 0u64;
+    let mut rows = 0usize;
+    let mut next_index: Option<usize> = None;
+    let mut stream = PointStream::default();
+    let mut part: Vec<PointRow> = Vec::new();
+    let mut curve: Vec<PointRow> = Vec::new();
+    let mut metrics = Vec::new();
+    let mut view = View::new(study);
+    // A point is complete: into the view, the points table's next part and the current curve.
+    let take_point = |index: usize,
+                          p: PointRow,
+                          last: bool,
+                          part: &mut Vec<PointRow>,
+                          curve: &mut Vec<PointRow>,
+                          points_file: &mut Option<StreamedTable>,
+                          metrics: &mut Vec<MassMetrics>,
+                          view: &mut View|
+     -> anyhow::Result<()> {
+        if with_metrics {
+            let same_curve = curve.first().is_none_or(|c| {
+                (c.eccentricity, c.feed_mass) == (p.eccentricity, p.feed_mass)
+                    && c.design == p.design
+            });
+            if !same_curve {
+                metrics.extend(designs::metrics(study, curve, threshold));
+                curve.clear();
+            }
+            curve.push(p.clone());
+        }
+        view.push(study, index, p.clone());
+        if let Some(f) = points_file.as_mut() {
+            part.push(p);
+            if part.len() >= POINTS_PER_PART || last {
+                f.append(&points_csv(keys, part)?)?;
+                part.clear();
+            }
+        }
+        Ok(())
+    };
+    source(&mut |batch: Vec<ResultRow>| {
+        check()?;
+        results.append(&results_csv(keys, &batch)?)?;
+        for row in batch {
+            anyhow::ensure!(
+                next_index.is_none_or(|n| row.index >= n),
+                "rows out of grid order at index {}",
+                row.index
+            );
+            next_index = Some(row.index + 1);
+            rows += 1;
+            steps += integrated_steps(&row, &study.timing);
+            *status_counts
+                .entry(row.status.name().to_string())
+                .or_insert(0) += 1;
+            if let Some((i, p)) = stream.push(row) {
+                take_point(
+                    i,
+                    p,
+                    false,
+                    &mut part,
+                    &mut curve,
+                    &mut points_file,
+                    &mut metrics,
+                    &mut view,
+                )?;
+            }
+        }
+        Ok(())
+    })?;
+    if let Some((i, p)) = stream.finish() {
+        take_point(
+            i,
+            p,
+            true,
+            &mut part,
+            &mut curve,
+            &mut points_file,
+            &mut metrics,
+            &mut view,
+        )?;
+    }
+    if with_metrics && !curve.is_empty() {
+        metrics.extend(designs::metrics(study, &curve, threshold));
+    }
+    check()?;
+    let results = results.publish()?;
+    let points = match points_file {
+        Some(f) => {
+            check()?;
+            Some(f.publish()?)
+        }
+        None => None,
+    };
+    Ok(Assembled {
+        results,
+        points,
+        rows,
+        status_counts,
+        steps,
+        metrics,
+        view,
+    })
+}
