@@ -260,7 +260,13 @@ fn damaged_chunks_and_a_truncated_results_file_are_caught_before_resuming() {
 fn a_disk_that_fills_up_mid_run_stops_with_the_work_saved() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    // Enough one-instance chunks that journal.log, the one file that grows with the run, ends
+    // larger than every other file written before the outputs.
+    let many = TINY.replace(
+        "omega = [133.2, 138.0]",
+        "omega = { from = 130.0, to = 140.0, steps = 12 }",
+    );
+    std::fs::write(d.join("t.toml"), many).unwrap();
     ok(&vibromap(
         &[
             "study",
@@ -273,12 +279,17 @@ fn a_disk_that_fills_up_mid_run_stops_with_the_work_saved() {
         ],
         d,
     ));
-    let journal_len = std::fs::metadata(d.join("ref/journal.json")).unwrap().len();
-    // A file-size limit halfway through the journal's growth: the run writes a few chunks, then
-    // a write fails with EFBIG as it would with ENOSPC on a full disk (SIGXFSZ ignored, so the
-    // write returns the error instead of killing the process). ulimit -f counts 512-byte blocks
-    // in dash; the `-f` value is the same in bash's POSIX mode.
-    let blocks = (journal_len * 3 / 4 / 512).to_string();
+    let len = |f: &str| std::fs::metadata(d.join("ref").join(f)).unwrap().len();
+    let (log_len, header_len) = (len("journal.log"), len("journal.json"));
+    assert!(
+        log_len > header_len + 2048,
+        "log {log_len} B, header {header_len} B"
+    );
+    // A file-size limit past the header but halfway through the log's growth: the run writes a
+    // few chunks, then an append fails with EFBIG as it would with ENOSPC on a full disk (SIGXFSZ
+    // ignored, so the write returns the error instead of killing the process). ulimit -f counts
+    // 512-byte blocks in dash; the `-f` value is the same in bash's POSIX mode.
+    let blocks = ((header_len + 1024).max(log_len / 2) / 512).to_string();
     let bin = env!("CARGO_BIN_EXE_vibromap");
     let o = Command::new("sh")
         .args(["-c", &format!("trap '' XFSZ; ulimit -f {blocks}; exec \"{bin}\" study t.toml --out res --quiet --chunk-size 1")])
@@ -303,7 +314,7 @@ fn a_disk_that_fills_up_mid_run_stops_with_the_work_saved() {
     );
     assert_eq!(j.verify(&d.join("res")), vec![]);
     assert!(
-        e.contains(&format!("{} of 12 instances are saved", j.instances_done())),
+        e.contains(&format!("{} of 72 instances are saved", j.instances_done())),
         "{e}"
     );
     ok(&vibromap(

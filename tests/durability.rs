@@ -195,15 +195,16 @@ fn a_duplicated_chunk_entry_is_a_named_error_and_repair_rebuilds_the_journal() {
     let r = d.join("r");
     std::fs::remove_file(r.join("results.csv")).unwrap();
     edit_journal(&r, |v| {
-        let c = v["chunks"][0].clone();
-        v["chunks"].as_array_mut().unwrap().insert(1, c);
         v["results"] = serde_json::Value::Null;
     });
+    let log = String::from_utf8(read(&r.join("journal.log"))).unwrap();
+    let first = log.lines().next().unwrap().to_string();
+    std::fs::write(r.join("journal.log"), format!("{first}\n{log}")).unwrap();
     let err = Journal::load(&r).unwrap_err();
     assert!(err.contains("chunk 0 twice"), "{err}");
     refused(
         &study(d, "t.toml", "r", &["--resume"]),
-        &["journal.json", "lists chunk 0 twice", "--resume --repair"],
+        &["journal.log", "lists chunk 0 twice", "--resume --repair"],
     );
     let o = study(d, "t.toml", "r", &["--resume", "--repair"]);
     ok(&o);
@@ -291,6 +292,7 @@ fn chunk_files_without_a_header_are_still_read_and_refused_for_recovery() {
     }
     j.results = None;
     j.save(&r).unwrap();
+    j.rewrite_log(&r).unwrap();
     std::fs::remove_file(r.join("results.csv")).unwrap();
     ok(&study(d, "t.toml", "r", &["--resume"]));
     assert!(read(&r.join("results.csv")) == read(&d.join("ref/results.csv")));

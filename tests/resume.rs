@@ -518,3 +518,73 @@ fn sigint_stops_with_status_130() {
     );
     assert!(Journal::load(&dir.path().join("i")).unwrap().is_some());
 }
+
+/// The same crash consistency with chunks sized by work (no `--chunk-size`, the default): a
+/// study big enough for several chunks of different sizes, killed at seeded durable steps and
+/// resumed each time, ends with results.csv and points.csv byte-identical to an uninterrupted
+/// run's, a journal.log of whole lines and no stray file.
+#[test]
+fn kills_with_chunks_sized_by_work_resume_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let study = TINY.replace(
+        "omega = [133.2, 138.0]",
+        "omega = { from = 130.0, to = 140.0, steps = 30 }",
+    );
+    std::fs::write(d.join("t.toml"), study).unwrap();
+    ok(&vibromap(
+        &["study", "t.toml", "--out", "ref", "--quiet"],
+        d,
+        &[],
+    ));
+    let reference = d.join("ref");
+    let j = Journal::load(&reference).unwrap().unwrap();
+    assert!(
+        j.chunks.len() >= 2 && j.chunk_size.is_none(),
+        "chunks sized by work: {:?}",
+        j.chunks.iter().map(|c| c.count).collect::<Vec<_>>()
+    );
+    let args = ["study", "t.toml", "--out", "k", "--quiet", "--resume"];
+    let out = d.join("k");
+    let mut rng = Lcg(std::env::var("VIBROMAP_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(7));
+    let check_finished = |kills: usize| {
+        for f in ["results.csv", "points.csv"] {
+            assert!(
+                read(&out.join(f)) == read(&reference.join(f)),
+                "{f} differs from the uninterrupted run's after {kills} kills"
+            );
+        }
+        assert_eq!(strays(&out), Vec::<String>::new());
+        let log = std::fs::read_to_string(out.join("journal.log")).unwrap();
+        assert!(log.ends_with('\n') && log.lines().all(|l| l.starts_with('{') && l.ends_with('}')));
+    };
+    let (mut kills, mut finished_after_kills, mut killed) = (0, 0, false);
+    for _ in 0..80 {
+        if kills >= 12 && finished_after_kills >= 3 {
+            break;
+        }
+        let at = (1 + (rng.unit() * 30.0) as u64).to_string();
+        let o = vibromap(&args, d, &[("VIBROMAP_TEST_KILL_AT_WRITE", &at)]);
+        if o.status.success() {
+            check_finished(kills);
+            finished_after_kills += usize::from(killed);
+            killed = false;
+            std::fs::remove_dir_all(&out).unwrap();
+            continue;
+        }
+        kills += 1;
+        killed = true;
+        if let Some(j) = Journal::load(&out).expect("the journal is never half-written") {
+            assert_eq!(j.verify(&out), vec![], "after a kill at step {at}");
+        }
+    }
+    assert!(
+        kills >= 12 && finished_after_kills >= 3,
+        "{kills} kills, {finished_after_kills} interrupted runs finished"
+    );
+    ok(&vibromap(&args, d, &[]));
+    check_finished(kills);
+}

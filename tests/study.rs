@@ -142,6 +142,7 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
         [
             ".vibromap.lock",
             "journal.json",
+            "journal.log",
             "manifest.json",
             "plots/velocity_map.png",
             "plots/velocity_map.svg",

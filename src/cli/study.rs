@@ -103,7 +103,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Err(usage(format!("`--shard {}`: the study has only {} instances, so this shard has none; use at most {} shards", a.shard.unwrap(), study.len(), study.len())));
     }
     if a.dry_run {
-        return dry_run(&study, a.shard, count);
+        return dry_run(&study, a.shard, count, &a.out);
     }
     let mode = if a.force {
         Mode::Force
@@ -151,8 +151,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
             .context("installing signal handlers")?;
     }
 
-    let run =
-        Run::new(r.study.clone(), dir, r.shard, r.chunk_size, say).map_err(|e| usage(e.0))?;
+    let run = Run::new(r.study.clone(), dir, r.shard, r.chunk_size, say).map_err(|e| usage(e.0))?;
     crate::study::report::keep_study_file(&r.out, r.file.as_deref())?;
     let study = &r.study;
     let steps = study.timing.total_steps();
@@ -290,7 +289,12 @@ pub fn shell_word(s: &str) -> String {
 }
 
 /// `--dry-run`: print the size of the work and its estimated wall time (see `study::estimate`).
-fn dry_run(study: &Study, shard: Option<ShardSpec>, count: usize) -> anyhow::Result<()> {
+fn dry_run(
+    study: &Study,
+    shard: Option<ShardSpec>,
+    count: usize,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
     let e = estimate(study, shard, count, &mut |e| {
         println!(
             "study `{}`: {} instances × {} steps = {:.3e} instance-steps",
@@ -307,13 +311,49 @@ fn dry_run(study: &Study, shard: Option<ShardSpec>, count: usize) -> anyhow::Res
         EstimateError::Engine(m) => usage(m),
         EstimateError::Run(e) => e,
     })?;
+    let wall = e.seconds + e.bookkeeping_s;
     println!(
-        "measured {:.3e} instance-steps/s on {} instances × {} steps; estimated wall time {:.0} s ({:.1} h)",
+        "measured {:.3e} instance-steps/s on {} instances × {} steps; estimated wall time {:.0} s ({:.1} h): compute {:.0} s, bookkeeping {:.0} s ({:.1} %, {} chunks)",
         e.rate,
         e.sample,
         e.probe_steps,
+        wall,
+        wall / 3600.0,
         e.seconds,
-        e.seconds / 3600.0
+        e.bookkeeping_s,
+        100.0 * e.bookkeeping_s / wall.max(1e-9),
+        e.chunks
     );
+    let gb = |b: f64| b / 1e9;
+    match crate::study::estimate::free_bytes(out) {
+        Some(free) if e.output_bytes > free as f64 => {
+            return Err(usage(format!(
+                "`--out`: the study would write about {:.2} GB into {}, whose file system has {:.2} GB free; make room, write elsewhere, or split the study with --shard",
+                gb(e.output_bytes),
+                out.display(),
+                gb(free as f64)
+            )))
+        }
+        Some(free) => {
+            println!(
+                "output: about {:.2} GB in {} ({:.2} GB free there)",
+                gb(e.output_bytes),
+                out.display(),
+                gb(free as f64)
+            );
+            if e.output_bytes > 0.8 * free as f64 {
+                eprintln!(
+                    "warning: the outputs would fill {:.0} % of the free space in {}",
+                    100.0 * e.output_bytes / free as f64,
+                    out.display()
+                );
+            }
+        }
+        None => println!(
+            "output: about {:.2} GB (free space in {} unknown)",
+            gb(e.output_bytes),
+            out.display()
+        ),
+    }
     Ok(())
 }

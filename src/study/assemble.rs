@@ -23,8 +23,8 @@ use std::path::{Path, PathBuf};
 /// The most values of each operating axis a figure or the report draws; a longer axis is
 /// thinned to every k-th value (the first kept), and the page says so.
 pub const VIEW_MAX_OMEGA: usize = 200;
-pub const VIEW_MAX_MASS: usize = 40;
-pub const VIEW_MAX_ECCENTRICITY: usize = 4;
+pub const VIEW_MAX_MASS: usize = 25;
+pub const VIEW_MAX_ECCENTRICITY: usize = 3;
 /// The report's points table and its list of unsettled and diverged points show at most this
 /// many rows (the rest are in points.csv).
 pub const TABLE_MAX_ROWS: usize = 1000;
@@ -235,7 +235,11 @@ impl StreamedTable {
 
     /// Append a part serialised alone (its header line is dropped after the first part).
     fn append(&mut self, csv: &[u8]) -> anyhow::Result<()> {
-        let bytes = if self.started { without_header(csv) } else { csv };
+        let bytes = if self.started {
+            without_header(csv)
+        } else {
+            csv
+        };
         self.started |= !csv.is_empty();
         self.out
             .write_all(bytes)
@@ -319,13 +323,13 @@ pub fn assemble(
     let mut view = View::new(study);
     // A point is complete: into the view, the points table's next part and the current curve.
     let take_point = |index: usize,
-                          p: PointRow,
-                          last: bool,
-                          part: &mut Vec<PointRow>,
-                          curve: &mut Vec<PointRow>,
-                          points_file: &mut Option<StreamedTable>,
-                          metrics: &mut Vec<MassMetrics>,
-                          view: &mut View|
+                      p: PointRow,
+                      last: bool,
+                      part: &mut Vec<PointRow>,
+                      curve: &mut Vec<PointRow>,
+                      points_file: &mut Option<StreamedTable>,
+                      metrics: &mut Vec<MassMetrics>,
+                      view: &mut View|
      -> anyhow::Result<()> {
         if with_metrics {
             let same_curve = curve.first().is_none_or(|c| {

@@ -68,7 +68,11 @@ impl Sizing {
                 (rate * self.target_s).min(n as f64 * MAX_GROWTH)
             }
         };
-        let want = if want.is_finite() { want as usize } else { self.max };
+        let want = if want.is_finite() {
+            want as usize
+        } else {
+            self.max
+        };
         want.clamp(self.min.max(1), self.max.max(1)).max(floor)
     }
 }
@@ -163,20 +167,24 @@ mod tests {
     fn chunks_sized_by_work_take_about_the_target_time_and_stay_few() {
         // Cheap instances (10⁷ of 1 ms each on 16 threads' worth of rate): the count bound rules.
         let n = 10_000_000;
-        let chunks = plan_all(
-            Planner::new(None, Sizing::cpu(16), n, vec![0..n], 0),
-            1e-7,
-        );
+        let chunks = plan_all(Planner::new(None, Sizing::cpu(16), n, vec![0..n], 0), 1e-7);
         covers(&chunks, &[0..n]);
         assert!(chunks.len() <= MAX_CHUNKS + 2, "{} chunks", chunks.len());
         // Expensive instances (2 s each): about TARGET_CHUNK_S per chunk after the first.
         let n = 10_000;
         let chunks = plan_all(Planner::new(None, Sizing::cpu(2), n, vec![0..n], 0), 2.0);
         covers(&chunks, &[0..n]);
-        assert_eq!(chunks[0].1.len(), 16, "the first chunk is the engine's batch");
+        assert_eq!(
+            chunks[0].1.len(),
+            16,
+            "the first chunk is the engine's batch"
+        );
         for (_, r) in &chunks[1..chunks.len() - 1] {
             let s = r.len() as f64 * 2.0;
-            assert!((TARGET_CHUNK_S * 0.5..=TARGET_CHUNK_S * 1.5).contains(&s), "{s} s");
+            assert!(
+                (TARGET_CHUNK_S * 0.5..=TARGET_CHUNK_S * 1.5).contains(&s),
+                "{s} s"
+            );
         }
         // Numbers follow the order of planning.
         assert!(chunks.iter().enumerate().all(|(i, (k, _))| *k == i));
@@ -186,9 +194,13 @@ mod tests {
     fn a_chunk_grows_by_a_bounded_factor_and_respects_the_engine_bounds() {
         let s = Sizing::cpu(2);
         assert_eq!(s.next(1000, None), 16);
-        assert_eq!(s.next(10_000_000, Some((16, 1e-9))), 16 * 16);
+        assert_eq!(s.next(1000, Some((16, 1e-9))), 16 * 16);
         assert_eq!(s.next(10_000_000, Some((1 << 20, 1e-9))), 1 << 17);
-        assert_eq!(s.next(100, Some((16, 1e9))), 2, "never below the thread count");
+        assert_eq!(
+            s.next(100, Some((16, 1e9))),
+            2,
+            "never below the thread count"
+        );
         assert_eq!(
             s.next(100_000_000, Some((16, 1e9))),
             100_000_000usize.div_ceil(MAX_CHUNKS),
@@ -199,7 +211,10 @@ mod tests {
     #[test]
     fn fixed_chunks_are_aligned_and_fill_only_the_gaps() {
         let gaps = vec![2..4, 6..11];
-        let chunks = plan_all(Planner::new(Some(2), Sizing::cpu(2), 11, gaps.clone(), 0), 1.0);
+        let chunks = plan_all(
+            Planner::new(Some(2), Sizing::cpu(2), 11, gaps.clone(), 0),
+            1.0,
+        );
         assert_eq!(chunks, vec![(1, 2..4), (3, 6..8), (4, 8..10), (5, 10..11)]);
         covers(&chunks, &gaps);
         // Sized by work: gaps are filled from the next free number on.

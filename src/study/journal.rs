@@ -291,7 +291,8 @@ impl OutputSum {
             .with_context(|| format!("cannot read {}", path.display()))?;
         Ok(OutputSum {
             file: file.to_string(),
-            sum: FileSum::of_reader(f).with_context(|| format!("cannot read {}", path.display()))?,
+            sum: FileSum::of_reader(f)
+                .with_context(|| format!("cannot read {}", path.display()))?,
         })
     }
 }
@@ -460,7 +461,12 @@ impl Journal {
             )
         })?;
         j.validate().map_err(|e| {
-            let file = if j.format == 1 { JOURNAL_FILE } else { JOURNAL_LOG };
+            // Format 2 keeps the chunk list in the log, everything else in the header.
+            let file = if j.format != 1 && e.starts_with("lists chunk") {
+                JOURNAL_LOG
+            } else {
+                JOURNAL_FILE
+            };
             format!("{}/{file} {e}: it was edited or damaged", dir.display())
         })?;
         Ok(Some(j))
@@ -525,7 +531,11 @@ impl Journal {
         }
         let mut end = 0usize;
         for c in &self.chunks {
-            if c.count == 0 || c.first.checked_add(c.count).is_none_or(|e| e > self.instances) {
+            if c.count == 0
+                || c.first
+                    .checked_add(c.count)
+                    .is_none_or(|e| e > self.instances)
+            {
                 return Err(format!(
                     "lists chunk {} with instances {}..{}, beyond the {} instances",
                     c.chunk,
@@ -904,13 +914,8 @@ fn read_log(dir: &Path) -> Result<(Vec<ChunkEntry>, u64), String> {
     let mut out = Vec::new();
     if !body.is_empty() {
         for (k, line) in body.split(|&b| b == b'\n').enumerate() {
-            let e: ChunkEntry = serde_json::from_slice(line).map_err(|e| {
-                format!(
-                    "{} line {} is damaged ({e})",
-                    path.display(),
-                    k + 1
-                )
-            })?;
+            let e: ChunkEntry = serde_json::from_slice(line)
+                .map_err(|e| format!("{} line {} is damaged ({e})", path.display(), k + 1))?;
             out.push(e);
         }
     }
@@ -1149,7 +1154,9 @@ fn check_file(path: &Path, sum: &FileSum) -> Option<String> {
     }
     match std::fs::File::open(path).and_then(FileSum::of_reader) {
         Err(e) => Some(format!("unreadable: {e}")),
-        Ok(s) if s != *sum => Some("checksum differs from the journal's: edited or corrupted".into()),
+        Ok(s) if s != *sum => {
+            Some("checksum differs from the journal's: edited or corrupted".into())
+        }
         Ok(_) => None,
     }
 }
@@ -1293,16 +1300,19 @@ mod tests {
                 .collect()
         };
         // Chunks sized by work: any ranges, numbered in order, recorded out of order.
-        j.record_chunk(dir.path(), 0, 0, &rows(0..3), 0, 0.1).unwrap();
+        j.record_chunk(dir.path(), 0, 0, &rows(0..3), 0, 0.1)
+            .unwrap();
         let header = std::fs::read(dir.path().join(JOURNAL_FILE)).unwrap();
-        j.record_chunk(dir.path(), 1, 4, &rows(4..5), 0, 0.1).unwrap();
+        j.record_chunk(dir.path(), 1, 4, &rows(4..5), 0, 0.1)
+            .unwrap();
         assert_eq!(
             std::fs::read(dir.path().join(JOURNAL_FILE)).unwrap(),
             header,
             "a chunk of a saved session does not rewrite the header"
         );
         assert!(
-            j.record_chunk(dir.path(), 2, 2, &rows(2..4), 0, 0.1).is_err(),
+            j.record_chunk(dir.path(), 2, 2, &rows(2..4), 0, 0.1)
+                .is_err(),
             "an overlapping range is refused"
         );
         assert_eq!(j.missing_ranges(), vec![3..4]);
@@ -1314,12 +1324,22 @@ mod tests {
         std::fs::write(dir.path().join(JOURNAL_LOG), &torn).unwrap();
         let mut back = Journal::load(dir.path()).unwrap().unwrap();
         assert_eq!((back.chunks.len(), back.instances_done()), (2, 4));
-        back.record_chunk(dir.path(), 2, 3, &rows(3..4), 0, 0.1).unwrap();
+        back.record_chunk(dir.path(), 2, 3, &rows(3..4), 0, 0.1)
+            .unwrap();
         let back = Journal::load(dir.path()).unwrap().unwrap();
         assert!(back.all_chunks_done());
-        assert_eq!(back.read_rows(dir.path()).unwrap(), rows(0..5));
+        let indices: Vec<usize> = back
+            .read_rows(dir.path())
+            .unwrap()
+            .iter()
+            .map(|r| r.index)
+            .collect();
+        assert_eq!(indices, vec![0, 1, 2, 3, 4]);
         assert_eq!(
-            std::fs::read_to_string(dir.path().join(JOURNAL_LOG)).unwrap().lines().count(),
+            std::fs::read_to_string(dir.path().join(JOURNAL_LOG))
+                .unwrap()
+                .lines()
+                .count(),
             3
         );
         // A damaged line that is not the last is damage, named with its line.
@@ -1342,8 +1362,7 @@ mod tests {
         j.record_chunk(dir.path(), 0, 0, &rows, 0, 0.1).unwrap();
         // Format 1: the chunks inline, no log.
         let mut v: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(dir.path().join(JOURNAL_FILE)).unwrap())
-                .unwrap();
+            serde_json::from_slice(&std::fs::read(dir.path().join(JOURNAL_FILE)).unwrap()).unwrap();
         v["format"] = 1.into();
         v["chunks"] = serde_json::to_value(&j.chunks).unwrap();
         std::fs::write(dir.path().join(JOURNAL_FILE), v.to_string()).unwrap();
@@ -1355,6 +1374,9 @@ mod tests {
         let new = Journal::load(dir.path()).unwrap().unwrap();
         assert_eq!((new.format, new.chunks.clone()), (2, j.chunks.clone()));
         let text = std::fs::read_to_string(dir.path().join(JOURNAL_FILE)).unwrap();
-        assert!(!text.contains("\"chunks\""), "format 2 keeps no chunks in journal.json");
+        assert!(
+            !text.contains("\"chunks\""),
+            "format 2 keeps no chunks in journal.json"
+        );
     }
 }

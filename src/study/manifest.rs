@@ -3,6 +3,7 @@
 //! `merge`) and read back typed ([`Manifest::load`]) by every command that looks at a finished run
 //! (`compare`, `lookup`). The field order is the file's: changing it changes every manifest.
 
+use super::assemble::{assemble, RowSource};
 use super::journal::{FileSum, OutputSum, Session};
 use super::run::EngineInfo;
 use super::shard::ShardSpec;
@@ -10,7 +11,6 @@ use super::Study;
 use crate::engine::gpu::AdapterInfo;
 use crate::output::fs::write_atomic;
 use crate::output::own;
-use super::assemble::{assemble, RowSource};
 use crate::output::results::ResultRow;
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
@@ -306,8 +306,14 @@ mod tests {
             files,
             outputs: sums,
             ..
-        } = write_outputs(d.path(), &study, &mut |sink| sink(rows.clone()), record, &|| false)
-            .unwrap();
+        } = write_outputs(
+            d.path(),
+            &study,
+            &mut |sink| sink(rows.clone()),
+            record,
+            &|| false,
+        )
+        .unwrap();
         assert_eq!(files, ["results.csv", "manifest.json", "report.html"]);
         let m = Manifest::load(d.path()).unwrap().expect("a manifest");
         assert_eq!(m.study, study);

@@ -223,7 +223,10 @@ impl<'a> ShardRows<'a> {
         let (next, rows) = &mut self.cursors[k];
         if rows.is_empty() {
             let c = shard.journal.chunks.get(*next).ok_or_else(|| {
-                anyhow::anyhow!("{}: its chunks end before instance {i}", shard.dir.display())
+                anyhow::anyhow!(
+                    "{}: its chunks end before instance {i}",
+                    shard.dir.display()
+                )
             })?;
             *rows = shard.journal.read_chunk(&shard.dir, c)?;
             rows.reverse();
@@ -234,7 +237,12 @@ impl<'a> ShardRows<'a> {
         anyhow::ensure!(
             r.index == i
                 && (r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
-                    == (inst.omega_ss, inst.feed_mass, inst.eccentricity, inst.replica),
+                    == (
+                        inst.omega_ss,
+                        inst.feed_mass,
+                        inst.eccentricity,
+                        inst.replica
+                    ),
             "{}: row {} does not match the study's instance {i} (edited by hand?)",
             shard.dir.display(),
             r.index

@@ -6,6 +6,7 @@
 //! by `vibromap report`; it reads only files, so both give the same bytes for the same
 //! directory (nothing in it depends on when it was written).
 
+use super::assemble::View;
 use super::journal::{fingerprint, FileSum, Journal, OutputSum};
 use super::manifest::{Manifest, MANIFEST_FILE};
 use super::Study;
@@ -14,7 +15,6 @@ use crate::output::fs::write_atomic;
 use crate::output::html::{number, utc, Page};
 use crate::output::own::{REPORT_FILE, STUDY_COPY};
 use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker};
-use super::assemble::View;
 use crate::output::results::PointRow;
 use anyhow::Context;
 use std::path::Path;
@@ -517,7 +517,11 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
         .rev()
         .map(|p| {
             (
-                (p.omega_ss.to_bits(), p.feed_mass.to_bits(), p.eccentricity.to_bits()),
+                (
+                    p.omega_ss.to_bits(),
+                    p.feed_mass.to_bits(),
+                    p.eccentricity.to_bits(),
+                ),
                 p,
             )
         })

@@ -6,11 +6,13 @@
 //! write phase between two complete files. What is printed, and how a signal is caught, is the
 //! caller's (`cli::study`).
 
+use super::chunking::Planner;
 use super::dir::{ensure_chunk_dir, start_directory, OutputDir, Refusal};
 use super::journal::{Journal, Session};
 use super::manifest::{write_outputs, RunRecord};
-use super::chunking::Planner;
-use super::run::{choose_engine, chunk_sizing, spawn_worker, Engine, EngineInfo, WorkPlan, WorkerEvent};
+use super::run::{
+    choose_engine, chunk_sizing, spawn_worker, Engine, EngineInfo, WorkPlan, WorkerEvent,
+};
 use super::shard::ShardSpec;
 use super::{Backend, Study};
 use crate::output::results::ResultRow;

@@ -83,7 +83,8 @@ mod tests {
                 for len in 0..30 {
                     assert_eq!(s.count(len), (0..len).filter(|&i| s.owns(i)).count());
                     let owned: Vec<usize> = (0..len).filter(|&i| s.owns(i)).collect();
-                    let by_position: Vec<usize> = (0..s.count(len)).map(|p| s.index_of(p)).collect();
+                    let by_position: Vec<usize> =
+                        (0..s.count(len)).map(|p| s.index_of(p)).collect();
                     assert_eq!(owned, by_position);
                 }
             }

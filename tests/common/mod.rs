@@ -85,7 +85,9 @@ pub fn forget_last_chunk(out: &Path) {
         .unwrap();
     j.chunks.pop();
     j.results = None;
+    j.outputs.clear();
     j.save(out).unwrap();
+    j.rewrite_log(out).unwrap();
 }
 
 /// Poll `ready` every 10 ms until it holds; fail naming `what` after 30 s.
