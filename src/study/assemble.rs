@@ -22,12 +22,12 @@ use std::path::{Path, PathBuf};
 
 /// The most values of each operating axis a figure or the report draws; a longer axis is
 /// thinned to every k-th value (the first kept), and the page says so.
-pub const VIEW_MAX_OMEGA: usize = 200;
-pub const VIEW_MAX_MASS: usize = 25;
-pub const VIEW_MAX_ECCENTRICITY: usize = 3;
+pub const VIEW_MAX_OMEGA: usize = 120;
+pub const VIEW_MAX_MASS: usize = 12;
+pub const VIEW_MAX_ECCENTRICITY: usize = 4;
 /// The report's points table and its list of unsettled and diverged points show at most this
 /// many rows (the rest are in points.csv).
-pub const TABLE_MAX_ROWS: usize = 1000;
+pub const TABLE_MAX_ROWS: usize = 500;
 pub const ATTENTION_MAX_ROWS: usize = 200;
 
 /// A source of a run's rows in instance order, in batches (a chunk's rows, a shard merge's
