@@ -58,14 +58,16 @@ pub fn estimate(
     on_sized(&e);
     // A short run of as many instances as the engine runs at once, from the study's own grid.
     // The grid is enumerated lazily: only the sample is built.
-    let sample_len = chunk_size(&engine).min(count);
-    let sample: Vec<Instance> = study
-        .instances_iter()
-        .filter(|i| shard.is_none_or(|s| s.owns(i.index)))
-        .take(sample_len)
-        .collect();
+    let take = |n: usize| -> Vec<Instance> {
+        study
+            .instances_iter()
+            .filter(|i| shard.is_none_or(|s| s.owns(i.index)))
+            .take(n)
+            .collect()
+    };
+    let mut sample = take(chunk_size(&engine).min(count));
     // Time a short probe, then a run sized to about three seconds (capped at the real length).
-    let measure = |probe_steps: u64| -> anyhow::Result<f64> {
+    let measure = |probe_steps: u64, sample: &[Instance]| -> anyhow::Result<f64> {
         let mut probe = study.clone();
         probe.timing.t_settle = 0.0;
         probe.timing.t_average = probe_steps as f64 * study.timing.dt;
@@ -74,21 +76,31 @@ pub fn estimate(
             &probe,
             &engine,
             study.precision,
-            &sample,
+            sample,
             &|_| {},
             &mut |_, _| Ok(()),
         )?;
         Ok(started.elapsed().as_secs_f64().max(1e-9))
     };
     let first = 4_000u64.min(steps.max(64));
-    let t_first = measure(first).map_err(EstimateError::Run)?;
+    let t_first = measure(first, &sample).map_err(EstimateError::Run)?;
     let probe_steps =
         ((3.0 / t_first) * first as f64).clamp(first as f64, steps.max(first) as f64) as u64;
-    let t = if probe_steps > first {
-        measure(probe_steps).map_err(EstimateError::Run)?
+    let mut t = if probe_steps > first {
+        measure(probe_steps, &sample).map_err(EstimateError::Run)?
     } else {
         t_first
     };
+    // A protocol of few steps runs the whole sample in milliseconds, where the start of each
+    // instance (its warm start) and of the threads weigh: more instances, to about a second.
+    if probe_steps >= steps && t < 1.0 && sample.len() < count {
+        let n = ((sample.len() as f64 / t.max(1e-3)) as usize)
+            .clamp(sample.len(), 1 << 16)
+            .min(count);
+        sample = take(n);
+        t = measure(probe_steps, &sample).map_err(EstimateError::Run)?;
+    }
+    let sample_len = sample.len();
     e.rate = (probe_steps * sample_len as u64) as f64 / t;
     e.sample = sample_len;
     e.probe_steps = probe_steps;
