@@ -279,6 +279,18 @@ impl Page {
         sub: &str,
         caption: impl Fn(&str) -> String,
     ) -> std::io::Result<Vec<String>> {
+        Ok(self.svg_files_within(dir, sub, caption, usize::MAX)?.0)
+    }
+
+    /// [`Page::svg_files`] inlining figures, in name order, only while their text stays within
+    /// `budget` bytes: returns the inlined files and those left to a link (the caller says so).
+    pub fn svg_files_within(
+        &mut self,
+        dir: &std::path::Path,
+        sub: &str,
+        caption: impl Fn(&str) -> String,
+        budget: usize,
+    ) -> std::io::Result<(Vec<String>, Vec<String>)> {
         let mut names: Vec<String> = match std::fs::read_dir(dir.join(sub)) {
             Ok(rd) => rd
                 .filter_map(|e| e.ok())
@@ -290,14 +302,20 @@ impl Page {
             Err(e) => return Err(e),
         };
         names.sort();
-        let mut out = Vec::new();
+        let (mut out, mut linked, mut used) = (Vec::new(), Vec::new(), 0usize);
         for n in names {
             let rel = format!("{sub}/{n}");
+            let len = std::fs::metadata(dir.join(&rel))?.len() as usize;
+            if used.saturating_add(len) > budget {
+                linked.push(rel);
+                continue;
+            }
+            used += len;
             let text = std::fs::read_to_string(dir.join(&rel))?;
             self.figure(&inline_svg(&text), &caption(&n), Some(&rel));
             out.push(rel);
         }
-        Ok(out)
+        Ok((out, linked))
     }
 
     /// The document: head with the inline style, the contents, the body, the sorting script.

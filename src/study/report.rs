@@ -97,6 +97,10 @@ fn class_of(s: Status) -> &'static str {
     }
 }
 
+/// The most bytes of plots/ SVG the page inlines (in name order); the rest are linked. With the
+/// bounded view's interactive figures and tables this keeps the page under 10 MB at any size.
+const PLOTS_BUDGET: usize = 4_000_000;
+
 /// The page of `dir`; errors name the file that is missing or unreadable.
 pub fn render(dir: &Path) -> anyhow::Result<String> {
     let m = Manifest::load(dir)
@@ -208,11 +212,20 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
     interactive_figures(&mut page, &view.study, &view.points);
 
     page.section("plots", "Plots");
-    let embedded = page
-        .svg_files(dir, "plots", |n| format!("{n}, as written"))
+    let (embedded, linked) = page
+        .svg_files_within(dir, "plots", |n| format!("{n}, as written"), PLOTS_BUDGET)
         .context("reading plots/")?;
-    if embedded.is_empty() {
+    if embedded.is_empty() && linked.is_empty() {
         page.paragraph("This run wrote no plots (a shard, or a single ω).");
+    }
+    if !linked.is_empty() {
+        page.note(
+            "note",
+            &format!(
+                "{} more figures are not inlined, to keep this page under 10 MB; they are linked under Files.",
+                linked.len()
+            ),
+        );
     }
 
     page.section("points", "Points");
@@ -265,7 +278,7 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         add("merge.json", "the merge's shards and checksums", true);
     }
     add(STUDY_COPY, "the study file as given", false);
-    for f in &embedded {
+    for f in embedded.iter().chain(&linked) {
         add(f, "figure (SVG)", false);
         add(&f.replace(".svg", ".png"), "figure (PNG)", false);
     }
