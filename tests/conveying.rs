@@ -377,3 +377,31 @@ fn the_shipped_conveying_chart_file_is_valid() {
     assert_eq!(chart.gammas()[0], 0.2);
     assert_eq!(*chart.gammas().last().unwrap(), 3.3);
 }
+
+/// Issue 20 item 11: a point count that overflows (2⁶² Γ steps × 4 angles wrapped to 0 and
+/// passed the limit, then panicked with exit 101) is refused up front with exit 2.
+#[test]
+fn a_chart_whose_point_count_overflows_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let chart = dir.path().join("chart.toml");
+    std::fs::write(
+        &chart,
+        "name = \"huge\"\nomega = 133.2\ngamma = { from = 0.6, to = 2.0, steps = 4611686018427387904 }\n\
+         beta_deg = [20.0, 30.0, 40.0, 50.0]\nfriction = [0.4]\nfeeds = [[1, 1]]\nt_settle = 1.0\nt_average = 1.0\n",
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .arg("conveying-chart")
+        .arg(&chart)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("more points than can be counted") && stderr.contains("limit is 100000"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("out").exists());
+}

@@ -177,6 +177,23 @@ fn a_sobol_design_is_fixed_by_its_seed_and_shards_merge_to_the_single_run() {
     assert_eq!(again.design.points, s.design.points);
     let other = Study::from_toml_str(&SOBOL.replace("seed = 42", "seed = 43"), "sobol").unwrap();
     assert_ne!(other.design.points, s.design.points);
+    // Issue 20 item 7: a seed past 32 bits would fold onto a smaller one's samples (4294967338
+    // onto 42's): refused, naming the range; the Latin hypercube takes all 64 bits.
+    let e = Study::from_toml_str(&SOBOL.replace("seed = 42", "seed = 4294967338"), "sobol")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("`seed`") && e.contains("0..=4294967295") && e.contains("4294967338"),
+        "{e}"
+    );
+    let wide = SOBOL
+        .replace("\"sobol\"", "\"latin-hypercube\"")
+        .replace("seed = 42", "seed = 4294967338");
+    let narrow = SOBOL.replace("\"sobol\"", "\"latin-hypercube\"");
+    assert_ne!(
+        Study::from_toml_str(&wide, "lhs").unwrap().design.points,
+        Study::from_toml_str(&narrow, "lhs").unwrap().design.points
+    );
     let lhs =
         Study::from_toml_str(&SOBOL.replace("\"sobol\"", "\"latin-hypercube\""), "lhs").unwrap();
     assert_eq!(lhs.design.points.len(), 8);

@@ -178,6 +178,134 @@ fn lookup_refuses_a_results_file_its_journal_does_not_vouch_for() {
     assert!(!d.join("law/control-law.toml").exists());
 }
 
+/// Issue 20 item 4: deleting the record must not turn the integrity checks off. A study
+/// directory without journal.json (its chunks still there) and a merge directory without
+/// merge.json (a merge killed before its record) are refused by `lookup`, `designs` and `plot`
+/// with the command that restores the record; a results.csv standing alone is still taken as
+/// given.
+#[test]
+fn a_directory_whose_record_was_deleted_is_not_trusted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&study(d, "t.toml", "r", &[]));
+    std::fs::remove_file(d.join("r/journal.json")).unwrap();
+    for args in [
+        vec!["lookup", "r", "--targets", "0.1", "--out", "law"],
+        vec!["designs", "r", "--out", "des"],
+        vec![
+            "plot",
+            "r",
+            "--x",
+            "omega_ss",
+            "--y",
+            "velocity_mean",
+            "--out",
+            "p",
+        ],
+    ] {
+        refused(
+            &vibromap(&args, d, &[]),
+            &["no journal.json", "cannot be verified", "--resume --repair"],
+        );
+    }
+    // What `lookup` says once the map is trusted (the tiny map has no root for the target:
+    // that refusal is about the map's contents, not its record).
+    let trusted = |o: std::process::Output| {
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            e.contains("lookup: 3 feed masses") && !e.contains("cannot be verified"),
+            "{e}"
+        );
+    };
+    // The repair named restores the record, and the map is usable again.
+    ok(&study(d, "t.toml", "r", &["--resume", "--repair"]));
+    trusted(vibromap(
+        &["lookup", "r", "--targets", "0.1", "--out", "law"],
+        d,
+        &[],
+    ));
+    // A merge without its merge.json.
+    ok(&study(d, "t.toml", "s1", &["--shard", "1/2"]));
+    ok(&study(d, "t.toml", "s2", &["--shard", "2/2"]));
+    ok(&vibromap(&["merge", "s1", "s2", "--out", "m"], d, &[]));
+    std::fs::remove_file(d.join("m/merge.json")).unwrap();
+    refused(
+        &vibromap(
+            &["lookup", "m", "--targets", "0.1", "--out", "law2"],
+            d,
+            &[],
+        ),
+        &["neither journal.json nor merge.json", "vibromap merge"],
+    );
+    // Issue 20 item 3: refining a map with another machine is refused, by the map's
+    // fingerprint where it has a manifest, by its rows where it stands alone.
+    std::fs::write(
+        d.join("other.toml"),
+        format!("{TINY}\n[params.feed]\nfriction = 0.1\n"),
+    )
+    .unwrap();
+    refused(
+        &vibromap(
+            &[
+                "lookup",
+                "r",
+                "--study",
+                "other.toml",
+                "--targets",
+                "0.1",
+                "--out",
+                "law4",
+            ],
+            d,
+            &[],
+        ),
+        &[
+            "`--study`: other.toml is not the study the map was made with",
+            "fingerprint",
+        ],
+    );
+    std::fs::write(
+        d.join("grid.toml"),
+        TINY.replace("omega = [133.2, 138.0]", "omega = [133.2, 139.0]"),
+    )
+    .unwrap();
+    // A results.csv on its own (another tool's, or copied out) is taken as given.
+    std::fs::create_dir_all(d.join("alone")).unwrap();
+    std::fs::copy(d.join("r/results.csv"), d.join("alone/results.csv")).unwrap();
+    trusted(vibromap(
+        &[
+            "lookup",
+            "alone/results.csv",
+            "--study",
+            "t.toml",
+            "--targets",
+            "0.1",
+            "--out",
+            "law3",
+        ],
+        d,
+        &[],
+    ));
+    refused(
+        &vibromap(
+            &[
+                "lookup",
+                "alone/results.csv",
+                "--study",
+                "grid.toml",
+                "--targets",
+                "0.1",
+                "--out",
+                "law5",
+            ],
+            d,
+            &[],
+        ),
+        &["`--study`: row 2", "is not instance 2 of study `tiny`"],
+    );
+}
+
 fn edit_journal(out: &Path, f: impl FnOnce(&mut serde_json::Value)) {
     let p = out.join("journal.json");
     let mut v: serde_json::Value = serde_json::from_slice(&read(&p)).unwrap();

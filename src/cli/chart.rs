@@ -139,11 +139,30 @@ impl Chart {
                 return Err(format!("`restitution`: must be in [0, 1], got {r}"));
             }
         }
-        let points = g.steps * self.beta_deg.len() * self.friction.len() * (self.feeds.len() + 1);
-        if points > MAX_POINTS {
-            return Err(format!(
-                "the chart has {points} points, more than the limit of {MAX_POINTS}; use fewer gamma steps, angles or friction values"
-            ));
+        // Checked: `steps = 2^62` times four angles wrapped to 0 and passed the limit.
+        let points = [
+            self.beta_deg.len(),
+            self.friction.len(),
+            self.feeds.len() + 1,
+        ]
+        .iter()
+        .try_fold(g.steps, |acc, &n| acc.checked_mul(n));
+        match points {
+            Some(p) if p <= MAX_POINTS => {}
+            Some(p) => {
+                return Err(format!(
+                    "the chart has {p} points, more than the limit of {MAX_POINTS}; use fewer gamma steps, angles or friction values"
+                ))
+            }
+            None => {
+                return Err(format!(
+                    "the chart has {} gamma steps × {} angles × {} friction values × {} feeds, more points than can be counted (the limit is {MAX_POINTS}); use fewer gamma steps, angles or friction values",
+                    g.steps,
+                    self.beta_deg.len(),
+                    self.friction.len(),
+                    self.feeds.len() + 1
+                ))
+            }
         }
         Ok(())
     }

@@ -184,7 +184,26 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         verify_map(&csv, &dir, "no control law is built from it")?;
         let study = match &a.study {
-            Some(p) => Study::from_file(p).map_err(usage)?,
+            Some(p) => {
+                let given = Study::from_file(p).map_err(usage)?;
+                // The refinement reruns the machine: it must be the map's own machine.
+                let m = dir.join("manifest.json");
+                if m.is_file() {
+                    let own = study_from_manifest(&m)?;
+                    let (fp_given, fp_own) = (
+                        crate::study::journal::fingerprint(&given),
+                        crate::study::journal::fingerprint(&own),
+                    );
+                    if fp_given != fp_own {
+                        return Err(usage(format!(
+                            "`--study`: {} is not the study the map was made with (its fingerprint is {fp_given}, the map's `{}` is {fp_own}), so the refinement would run another machine; leave out --study to use the map's own study, or pass the study file the map was computed from",
+                            p.display(),
+                            own.name
+                        )));
+                    }
+                }
+                given
+            }
             None => {
                 let m = dir.join("manifest.json");
                 if !m.is_file() {
@@ -197,6 +216,26 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             }
         };
         let rows = read_results(&csv).map_err(|e| usage(format!("{e:#}")))?;
+        // A results.csv with no manifest cannot be fingerprinted: its rows must at least be the
+        // study's instances.
+        if let Some(r) = rows.iter().find(|r| {
+            r.index >= study.len() || {
+                let i = study.instance(r.index);
+                (r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
+                    != (i.omega_ss, i.feed_mass, i.eccentricity, i.replica)
+            }
+        }) {
+            return Err(usage(format!(
+                "`{}`: row {} of {} (ω_ss = {}, feed mass = {}) is not instance {} of study `{}`, so the map was not made with this study; pass the study file the map was computed from",
+                if a.study.is_some() { "--study" } else { "INPUT" },
+                r.index,
+                csv.display(),
+                r.omega_ss,
+                r.feed_mass,
+                r.index,
+                study.name
+            )));
+        }
         let out = a.out.clone().unwrap_or_else(|| dir.join("lookup"));
         (study, rows, out)
     };

@@ -43,7 +43,7 @@ pub enum TableError {
     },
     #[error("`{0}`: a condition is KEY=VALUE, e.g. feed_mass=20")]
     NotACondition(String),
-    #[error("`{text}`: the value of `{key}` must be a number")]
+    #[error("`{text}`: the value of `{key}` must be a finite number")]
     ConditionValue { text: String, key: String },
     /// Serialising rows (into memory, so in practice a row serde cannot write).
     #[error(transparent)]
@@ -78,10 +78,14 @@ impl std::str::FromStr for Condition {
         let (key, value) = s
             .split_once('=')
             .ok_or_else(|| TableError::NotACondition(s.to_string()))?;
+        // No row holds an infinite or NaN axis value, and `inf` would pass the closeness test
+        // of every finite one: refused like text.
         let value: f64 = value
             .trim()
             .parse()
-            .map_err(|_| TableError::ConditionValue {
+            .ok()
+            .filter(|v: &f64| v.is_finite())
+            .ok_or_else(|| TableError::ConditionValue {
                 text: s.to_string(),
                 key: key.trim().to_string(),
             })?;
@@ -97,7 +101,7 @@ impl std::str::FromStr for Condition {
 const SAME_VALUE: f64 = 1e-9;
 
 fn same(a: f64, b: f64) -> bool {
-    a == b || (a - b).abs() <= SAME_VALUE * a.abs().max(b.abs())
+    a == b || (a.is_finite() && b.is_finite() && (a - b).abs() <= SAME_VALUE * a.abs().max(b.abs()))
 }
 
 impl Table {
@@ -244,6 +248,13 @@ mod tests {
         );
         assert!("feed_mass".parse::<Condition>().is_err());
         assert!("feed_mass=heavy".parse::<Condition>().is_err());
+        // Issue 20 item 5: `inf` passed the closeness test of every finite value and matched
+        // every row; no row holds a non-finite axis value, so it is refused like text.
+        for bad in ["feed_mass=inf", "feed_mass=-inf", "feed_mass=NaN"] {
+            let e = bad.parse::<Condition>().unwrap_err().to_string();
+            assert!(e.contains("must be a finite number"), "{bad}: {e}");
+        }
+        assert!(!same(20.0, f64::INFINITY) && !same(f64::INFINITY, 20.0));
     }
 
     #[test]

@@ -150,6 +150,17 @@ impl DesignSpace {
                         Axis::List(_) => unreachable!("refused by check_key"),
                     })
                     .collect();
+                if sampling == Sampling::Sobol && seed > u64::from(u32::MAX) {
+                    // The scrambling takes 32 bits: a folded larger seed would repeat the
+                    // samples of a smaller one (4294967296 gave seed 1's).
+                    return Err(StudyError::at(
+                        "seed",
+                        format!(
+                            "Sobol' sampling takes a seed in 0..={}, got {seed}; use a smaller seed (the Latin hypercube takes any 64-bit seed)",
+                            u32::MAX
+                        ),
+                    ));
+                }
                 if sampling == Sampling::Sobol {
                     sobol(&boxes, n, seed)
                 } else {
@@ -320,8 +331,8 @@ fn grid(axes: &[(String, Axis)]) -> Vec<Vec<f64>> {
 /// Owen-scrambled Sobol' points (Burley's hash-based scrambling): point i's coordinate j depends
 /// on (i, j, seed) only, so the sample is reproducible anywhere.
 fn sobol(boxes: &[(f64, f64)], n: u32, seed: u64) -> Vec<Vec<f64>> {
-    // The scrambling takes a 32-bit seed; fold the 64-bit one so that every bit counts.
-    let seed32 = (seed ^ (seed >> 32)) as u32;
+    // The scrambling takes a 32-bit seed; larger ones are refused by `resolve`.
+    let seed32 = seed as u32;
     (0..n)
         .map(|i| {
             boxes

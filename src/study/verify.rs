@@ -85,7 +85,36 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String>
                     ));
                 }
             }
-            Ok(None) => {}
+            Ok(None) => {
+                // No record, but vibromap's own files beside results.csv: the record was
+                // deleted (or a merge was killed before writing it), and an edited table would
+                // pass unseen. Only a results.csv that stands alone is taken as given.
+                let has_chunks = std::fs::read_dir(dir.join(super::journal::CHUNK_DIR))
+                    .is_ok_and(|rd| {
+                        rd.filter_map(|e| e.ok()).any(|e| {
+                            e.file_name()
+                                .to_str()
+                                .is_some_and(crate::output::own::is_chunk_file)
+                        })
+                    });
+                if has_chunks || dir.join(super::journal::JOURNAL_LOG).exists() {
+                    return Err(format!(
+                        "`INPUT`: {shown} holds a study's chunk files but no journal.json, so {} cannot be verified and {purpose}; rebuild the journal from the chunks with `vibromap study STUDY --out {shown} --resume --repair`",
+                        named("results.csv")
+                    ));
+                }
+                // A manifest vibromap wrote (not one written by hand, holding only `study`).
+                let written_by_vibromap = std::fs::read(dir.join(super::manifest::MANIFEST_FILE))
+                    .ok()
+                    .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+                    .is_some_and(|v| v.get("program").is_some_and(|p| p == "vibromap"));
+                if written_by_vibromap {
+                    return Err(format!(
+                        "`INPUT`: {shown} holds a manifest.json but neither journal.json nor merge.json (a merge stopped before its record, or a record deleted), so {} cannot be verified and {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`, or run the study again",
+                        named("results.csv")
+                    ));
+                }
+            }
         },
     }
     Ok(())
