@@ -40,7 +40,10 @@ fn identical_runs_agree_and_a_perturbed_row_is_caught() {
         "the CPU reference is deterministic"
     );
 
-    // Move one row's velocity by 0.05 m/s: far beyond the tolerance.
+    // Move one row's velocity by 0.05 m/s: far beyond the tolerance. Inside b, the edit is
+    // caught by b's journal before anything is compared; a copy standing alone is compared.
+    std::fs::create_dir_all(d.join("loose")).unwrap();
+    std::fs::copy(d.join("b/results.csv"), d.join("loose/results.csv")).unwrap();
     let csv = std::fs::read_to_string(d.join("b/results.csv")).unwrap();
     let mut lines: Vec<String> = csv.lines().map(String::from).collect();
     let header: Vec<&str> = lines[0].split(',').collect();
@@ -50,16 +53,75 @@ fn identical_runs_agree_and_a_perturbed_row_is_caught() {
     fields[col] = format!("{}", v0 + 0.05);
     lines[3] = fields.join(",");
     std::fs::write(d.join("b/results.csv"), lines.join("\n") + "\n").unwrap();
+    std::fs::write(d.join("loose/results.csv"), lines.join("\n") + "\n").unwrap();
+    let o = common::vibromap(&["compare", "a", "b"], d, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("b/results.csv") && stderr.contains("does not match the study's journal"),
+        "{stderr}"
+    );
 
-    let o = common::vibromap(&["compare", "a", "b/results.csv"], d, &[]);
+    let o = common::vibromap(&["compare", "a", "loose/results.csv"], d, &[]);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(1), "{stdout}");
     assert!(
         stdout.contains("7 of 8 rows agree") && stdout.contains("index 2"),
         "{stdout}"
     );
-    let o = common::vibromap(&["compare", "a", "b", "--min-fraction", "0.85"], d, &[]);
+    let o = common::vibromap(&["compare", "a", "loose", "--min-fraction", "0.85"], d, &[]);
     assert!(o.status.success(), "7/8 = 0.875 ≥ 0.85");
+}
+
+/// Issue 20 item 2: one replica edited to 5 m/s inflated its point's standard error, and so its
+/// own tolerance, until `--points` passed it at 100 %. The tolerance is now the other run's.
+#[test]
+fn an_outlier_cannot_widen_its_own_tolerance() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_study(d, TINY, "a");
+    std::fs::create_dir_all(d.join("loose")).unwrap();
+    let csv = std::fs::read_to_string(d.join("a/results.csv")).unwrap();
+    let mut lines: Vec<String> = csv.lines().map(String::from).collect();
+    let col = lines[0]
+        .split(',')
+        .position(|h| h == "velocity_mean")
+        .unwrap();
+    let mut fields: Vec<String> = lines[1].split(',').map(String::from).collect();
+    fields[col] = "5.0".into();
+    lines[1] = fields.join(",");
+    std::fs::write(d.join("loose/results.csv"), lines.join("\n") + "\n").unwrap();
+    let o = common::vibromap(&["compare", "a", "loose", "--points"], d, &[]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("3 of 4 points agree"), "{stdout}");
+}
+
+/// Issue 20 item 2: the same grid with another friction is another study, not "16.67 % agree";
+/// header-only tables are nothing to compare, not "0 of 0 rows agree (100.00 %)".
+#[test]
+fn other_studies_on_one_grid_and_empty_tables_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_study(d, TINY, "a");
+    run_study(d, &format!("{TINY}\n[params.feed]\nfriction = 0.1\n"), "b");
+    let o = common::vibromap(&["compare", "a", "b"], d, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("are not the same study"), "{stderr}");
+    for t in ["e1", "e2"] {
+        std::fs::create_dir_all(d.join(t)).unwrap();
+        let header = std::fs::read_to_string(d.join("a/results.csv")).unwrap();
+        std::fs::write(
+            d.join(t).join("results.csv"),
+            header.lines().next().unwrap().to_string() + "\n",
+        )
+        .unwrap();
+    }
+    let o = common::vibromap(&["compare", "e1", "e2"], d, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("nothing to compare"), "{stderr}");
 }
 
 #[test]

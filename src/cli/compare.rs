@@ -156,7 +156,7 @@ fn compare_entries(
             max_amp = max_amp
                 .max((sa.amp_y - sb.amp_y).abs() / sa.amp_y.abs().max(sb.amp_y.abs()).max(1e-12));
         }
-        match tol.compare(sa, sb) {
+        match tol.compare_outlier_proof(sa, sb) {
             Ok(()) => agreeing += 1,
             Err(reason) => disagreements.push(Disagreement {
                 index: a.index,
@@ -195,8 +195,44 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.min_fraction
         )));
     }
+    // Both maps verified against their records first: an edited table is not compared.
+    for p in [&a.reference, &a.candidate] {
+        let csv = results_path(p);
+        let dir = csv.parent().map(Path::to_path_buf).unwrap_or_default();
+        crate::study::verify::finished_map(&csv, &dir, "it is not compared").map_err(usage)?;
+    }
+    // Two runs of one study only: by the fingerprints of the studies their manifests record.
+    let study_of = |p: &Path| {
+        let csv = results_path(p);
+        let dir = csv.parent().map(Path::to_path_buf).unwrap_or_default();
+        Manifest::load(&dir).ok().flatten().map(|m| m.study)
+    };
+    if let (Some(sa), Some(sb)) = (study_of(&a.reference), study_of(&a.candidate)) {
+        let (fa, fb) = (
+            crate::study::journal::fingerprint(&sa),
+            crate::study::journal::fingerprint(&sb),
+        );
+        if fa != fb {
+            return Err(usage(format!(
+                "{} (study `{}`, fingerprint {fa}) and {} (study `{}`, fingerprint {fb}) are not the same study: their parameters or grids differ, so their rows are not two runs of the same instances; compare runs of one study file",
+                a.reference.display(),
+                sa.name,
+                a.candidate.display(),
+                sb.name
+            )));
+        }
+    }
     let read = |p: &Path| read_results(&results_path(p)).map_err(|e| usage(format!("{e:#}")));
     let (ra, rb) = (read(&a.reference)?, read(&a.candidate)?);
+    if ra.is_empty() || rb.is_empty() {
+        return Err(usage(format!(
+            "nothing to compare: {} has {} rows and {} has {}; give the results of finished runs",
+            a.reference.display(),
+            ra.len(),
+            a.candidate.display(),
+            rb.len()
+        )));
+    }
     let entries = if a.points { points } else { instances };
     let unit = if a.points { "points" } else { "rows" };
     let precision = a.tolerance.unwrap_or_else(|| {

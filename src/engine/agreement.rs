@@ -55,8 +55,28 @@ impl Tolerance {
             + self.velocity_rel * 0.5 * (a.velocity_mean.abs() + b.velocity_mean.abs())
     }
 
+    /// The allowed velocity difference that neither run can widen by itself: the sigmas and the
+    /// relative floor taken from the run with the smaller standard error and speed, so that an
+    /// outlier (a replica edited to 5 m/s inflates its point's spread and speed) is measured
+    /// against the other run's spread, not its own. `compare` uses it; `check` keeps the
+    /// combined form (both of its runs are computed fresh).
+    pub fn velocity_allowed_by_the_other(&self, a: &Stats, b: &Stats) -> f64 {
+        self.sigmas * std::f64::consts::SQRT_2 * a.velocity_stderr.min(b.velocity_stderr)
+            + self.velocity_abs
+            + self.velocity_rel * a.velocity_mean.abs().min(b.velocity_mean.abs())
+    }
+
     /// Whether two runs of one instance agree; the reason when they do not.
     pub fn compare(&self, cpu: &Stats, gpu: &Stats) -> Result<(), Mismatch> {
+        self.compare_within(cpu, gpu, self.velocity_allowed(cpu, gpu))
+    }
+
+    /// [`Tolerance::compare`] with [`Tolerance::velocity_allowed_by_the_other`].
+    pub fn compare_outlier_proof(&self, a: &Stats, b: &Stats) -> Result<(), Mismatch> {
+        self.compare_within(a, b, self.velocity_allowed_by_the_other(a, b))
+    }
+
+    fn compare_within(&self, cpu: &Stats, gpu: &Stats, allowed: f64) -> Result<(), Mismatch> {
         if cpu.diverged != gpu.diverged {
             return Err(Mismatch::DivergedOnOne {
                 side: if cpu.diverged { "the CPU" } else { "the GPU" },
@@ -66,7 +86,6 @@ impl Tolerance {
             return Ok(());
         }
         let dv = (cpu.velocity_mean - gpu.velocity_mean).abs();
-        let allowed = self.velocity_allowed(cpu, gpu);
         if !(dv <= allowed) {
             return Err(Mismatch::Velocity {
                 difference: dv,
