@@ -421,3 +421,44 @@ fn a_directory_in_use_by_a_running_study_is_refused_and_freed_by_a_kill() {
         d,
     ));
 }
+
+/// Issue 20 item 10: `settle`'s times are checked before anything is allocated or run
+/// (`--max-settle inf` exited 101, `--reference-settle 1e12` aborted on a 32 TB allocation,
+/// `--tolerance -1`/NaN were accepted, `--block 100` ran 100-s blocks).
+#[test]
+fn settle_refuses_times_it_cannot_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("t.toml"),
+        TINY.replace("t_average = 0.02", "t_average = 1.0"),
+    )
+    .unwrap();
+    for (flag, value, must) in [
+        (
+            "--max-settle",
+            "inf",
+            "`--max-settle`: must be a finite number > 0, got inf",
+        ),
+        ("--reference-settle", "1e12", "beyond the bound of"),
+        (
+            "--tolerance",
+            "-1",
+            "`--tolerance`: must be a finite number > 0, got -1",
+        ),
+        (
+            "--tolerance",
+            "NaN",
+            "`--tolerance`: must be a finite number > 0, got NaN",
+        ),
+        (
+            "--block",
+            "100",
+            "`--block`: 100 s is longer than the study's t_average",
+        ),
+        ("--every", "0", "`--every`: must be at least 1"),
+    ] {
+        let o = vibromap(&["settle", "t.toml", flag, value], d);
+        refused(&o, &[must]);
+    }
+}

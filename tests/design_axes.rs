@@ -146,6 +146,12 @@ fn designs_recomputes_the_table_the_study_wrote_and_another_threshold_moves_the_
         assert_eq!(f[col("left_band_width")], "0.0", "{line}");
         assert_eq!(f[col("reversal_omega")], "", "{line}");
     }
+    // A negative threshold is refused by its own check, not by the parser as an unknown
+    // "-0" argument (issue 20 item 13).
+    refused_in_one_line(
+        &run(&["designs", "out", "--threshold", "-0.1"], d.path()),
+        &["--threshold", "-0.1"],
+    );
     // A tampered results.csv is refused before anything is computed.
     let csv = d.path().join("out/results.csv");
     let mut bytes = read(&csv);
@@ -585,4 +591,32 @@ fn the_report_of_a_design_study_titles_every_point_with_its_design() {
         }
     }
     assert!(page.contains("designs.csv"), "the page links designs.csv");
+}
+
+/// Issue 20 item 8: a shape axis is a CPU-only axis; `--backend auto` (or `gpu`) on the command
+/// line computed the whole study, then failed in the write phase, and `--resume` failed forever.
+/// The override is checked like the study file, before anything is computed.
+#[test]
+fn a_backend_override_that_a_shape_axis_forbids_is_refused_before_computing() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(
+        d.path().join("shape.toml"),
+        "name = \"shape\"\nbackend = \"cpu\"\ndt = 1e-5\nt_settle = 0.002\nt_average = 0.002\nsettle_window = 0.0\n[axes]\nomega = [133.2]\n\"feed.layers\" = [2, 4]\n",
+    )
+    .unwrap();
+    for backend in ["auto", "gpu"] {
+        let o = run(
+            &["study", "shape.toml", "--out", "o", "--backend", backend],
+            d.path(),
+        );
+        refused_in_one_line(
+            &o,
+            &[
+                "feed.layers",
+                &format!("--backend {backend}"),
+                "--backend cpu",
+            ],
+        );
+        assert!(!d.path().join("o").exists(), "nothing computed or written");
+    }
 }

@@ -15,7 +15,7 @@ pub struct Args {
     pub dir: PathBuf,
     /// |v| (m/s) from which a point belongs to an operating band [default: the study's
     /// `band_threshold`, else 0.1].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub threshold: Option<f64>,
     /// Folder for designs.csv and designs_by_mass.csv [default: DIR/designs].
     #[arg(long)]

@@ -22,16 +22,16 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub every: usize,
     /// Settling time of the cold-start reference (s).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, allow_hyphen_values = true)]
     pub reference_settle: f64,
     /// Latest settling time examined for the warm start (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_hyphen_values = true)]
     pub max_settle: f64,
     /// Block length of the recorded velocity (s): the resolution of the table.
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, allow_hyphen_values = true)]
     pub block: f64,
     /// Tolerance on the velocity against the reference (m/s).
-    #[arg(long, default_value_t = 0.003)]
+    #[arg(long, default_value_t = 0.003, allow_hyphen_values = true)]
     pub tolerance: f64,
     /// Write the table as CSV here as well.
     #[arg(long)]
@@ -97,13 +97,50 @@ fn needed(blocks: &[f64], window: usize, last: usize, reference: f64, tol: f64) 
     (0..=last).find(|&s| ok[s..].iter().all(|&b| b))
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
-    let study = Study::from_file(&a.study).map_err(usage)?;
-    if a.every == 0 || !(a.block > 0.0) || !(a.max_settle > 0.0) || !(a.reference_settle > 0.0) {
-        return Err(usage(
-            "`--every`, `--block`, `--max-settle` and `--reference-settle` must be > 0",
+/// The arguments against the study, before anything is allocated or run: every time finite and
+/// positive, a block no longer than the averaging window it resolves, and runs within the
+/// protocol's step bound (`--max-settle inf` overflowed a capacity, `--reference-settle 1e12`
+/// asked for terabytes).
+fn check_args(a: &Args, study: &Study) -> Result<(), String> {
+    use crate::engine::cpu::MAX_STEPS_PER_INSTANCE;
+    if a.every == 0 {
+        return Err("`--every`: must be at least 1 (every k-th ω), got 0".into());
+    }
+    for (name, v) in [
+        ("--block", a.block),
+        ("--max-settle", a.max_settle),
+        ("--reference-settle", a.reference_settle),
+        ("--tolerance", a.tolerance),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(format!("`{name}`: must be a finite number > 0, got {v}"));
+        }
+    }
+    let t_average = study.timing.t_average;
+    if a.block > t_average {
+        return Err(format!(
+            "`--block`: {} s is longer than the study's t_average = {t_average} s, the window it resolves; use a block of at most {t_average} s (default 0.25 s)",
+            a.block
         ));
     }
+    let dt = study.timing.dt;
+    for (name, settle) in [
+        ("--reference-settle", a.reference_settle),
+        ("--max-settle", a.max_settle),
+    ] {
+        let steps = (settle + t_average) / dt;
+        if steps > MAX_STEPS_PER_INSTANCE {
+            return Err(format!(
+                "`{name}`: {settle} s + t_average = {t_average} s at dt = {dt} s is {steps:.3e} steps, beyond the bound of {MAX_STEPS_PER_INSTANCE} steps per run; use a shorter time"
+            ));
+        }
+    }
+    Ok(())
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let study = Study::from_file(&a.study).map_err(usage)?;
+    check_args(&a, &study).map_err(usage)?;
     let dt = study.timing.dt;
     let block_steps = ((a.block / dt).round() as u64).max(1);
     let block = block_steps as f64 * dt;

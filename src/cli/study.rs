@@ -98,6 +98,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(p) = a.precision {
         study.precision = p;
     }
+    if a.backend.is_some() || a.precision.is_some() {
+        // The overrides must give a study the file could have said: a shape axis under
+        // `--backend auto` or `gpu` computed everything and then failed in the write phase.
+        study.validate().map_err(|e| {
+            usage(format!(
+                "{e} (with the command line's{}{}); run it with --backend cpu, or fix the study file",
+                a.backend
+                    .map(|b| format!(" --backend {}", serde_json::to_string(&b).unwrap_or_default().trim_matches('"')))
+                    .unwrap_or_default(),
+                a.precision.map(|p| format!(" --precision {}", p.name())).unwrap_or_default()
+            ))
+        })?;
+    }
     let count = a.shard.map_or(study.len(), |s| s.count(study.len()));
     if count == 0 {
         return Err(usage(format!("`--shard {}`: the study has only {} instances, so this shard has none; use at most {} shards", a.shard.unwrap(), study.len(), study.len())));
