@@ -1,11 +1,18 @@
 //! The CPU reference integrator: runs one instance through the measuring protocol of MODEL.md §6
-//! (settle, then average) in f64 with a fixed step, and runs replicas and batches on all cores.
+//! (settle, then average) in f64 with a fixed step, and runs replicas and batches on all cores
+//! (batches in lane groups, several instances per instruction stream: [`run_batch`]).
 
 use super::stats::{Sample, SettleDetector, Stats, StatsAccumulator};
 use crate::linear::warm_start::initial_state;
 use crate::model::body::{F1, F2, PHI, X, Y};
 use crate::model::{Conveyor, DriveInput, Params, State};
 use rayon::prelude::*;
+use std::sync::atomic::AtomicUsize;
+use std::sync::Mutex;
+
+pub use super::lanes::CpuJob;
+use super::lanes::{work, GroupKey, Queue};
+use crate::model::lane::{Lane, F64x4};
 
 // The protocol's definitions moved to `engine::protocol`; re-exported so that every
 // `engine::cpu::…` path keeps working.
@@ -82,4 +89,81 @@ pub fn run_replicas(params: &Params, spec: &RunSpec, replicas: u32) -> (Stats, V
         .map(|r| run_instance(params, spec, replica_phase(r, replicas), None))
         .collect();
     (Stats::combine(&runs), runs)
+}
+
+/// Instances per lane group of [`run_batch`] on this CPU: 4 (f64x4), on every x86-64 and other
+/// CPU alike (where the build does not target AVX, an f64x4 is two SSE2/NEON registers: the
+/// four lanes still break the step's serial dependency chains).
+pub fn default_lanes() -> usize {
+    F64x4::LANES
+}
+
+/// Run `jobs` on all cores (rayon's pool) and return their statistics in input order, each
+/// bit-identical to `run_instance(&job.params, &job.spec, job.phi0, None)` (`tests/cpu_lanes.rs`).
+///
+/// Jobs of the implicit scheme (the default) run in lane groups of [`default_lanes`] instances
+/// stepped side by side through the model's one generic step; a lane whose instance finishes
+/// (averaging done after its detected steady state, or diverged) takes the next job from the
+/// queue at once. Jobs that cannot share a group with others (another scheme, the prescribed
+/// drive) run one per task through `run_instance`; groups are formed of jobs with the same time
+/// step, drive, contact law, feed shape (see `engine::lanes::GroupKey`).
+///
+/// `progress`, if given, is called once per finished instance with its protocol's step count
+/// `spec.timing.total_steps()` (what the study's progress bar counts per instance), from any
+/// worker thread.
+pub fn run_batch(jobs: &[CpuJob], progress: Option<&(dyn Fn(u64) + Sync)>) -> Vec<Stats> {
+    run_batch_lanes(jobs, default_lanes(), progress)
+}
+
+/// [`run_batch`] with a lane width: 1 (the scalar reference, one instance per task) or 4.
+pub fn run_batch_lanes(
+    jobs: &[CpuJob],
+    lanes: usize,
+    progress: Option<&(dyn Fn(u64) + Sync)>,
+) -> Vec<Stats> {
+    assert!(lanes == 1 || lanes == 4, "lane width 1 or 4, not {lanes}");
+    let results = Mutex::new(vec![None; jobs.len()]);
+    let mut scalar = Vec::new();
+    let mut groups: Vec<(GroupKey, Vec<usize>)> = Vec::new();
+    for (j, job) in jobs.iter().enumerate() {
+        match (lanes > 1).then(|| GroupKey::of(job)).flatten() {
+            None => scalar.push(j),
+            Some(key) => match groups.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, v)) => v.push(j),
+                None => groups.push((key, vec![j])),
+            },
+        }
+    }
+    scalar.par_iter().for_each(|&j| {
+        let job = &jobs[j];
+        let s = run_instance(&job.params, &job.spec, job.phi0, None);
+        if let Some(p) = progress {
+            p(job.spec.timing.total_steps());
+        }
+        results.lock().unwrap()[j] = Some(s);
+    });
+    for (_, order) in &groups {
+        let threads = rayon::current_num_threads().max(1);
+        // Spread a short queue over the threads before filling any group.
+        let fill = order.len().div_ceil(threads).clamp(1, lanes);
+        let workers = order.len().div_ceil(fill).min(threads);
+        let queue = Queue {
+            jobs,
+            order,
+            cursor: AtomicUsize::new(0),
+            results: &results,
+            progress,
+        };
+        rayon::scope(|sc| {
+            for _ in 0..workers {
+                sc.spawn(|_| work::<F64x4>(&queue, fill, true));
+            }
+        });
+    }
+    results
+        .into_inner()
+        .unwrap()
+        .into_iter()
+        .map(|s| s.expect("every job ran"))
+        .collect()
 }

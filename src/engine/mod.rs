@@ -2,6 +2,7 @@
 
 pub mod agreement;
 pub mod cpu;
+pub mod lanes;
 pub mod gpu;
 pub mod protocol;
 pub mod stats;

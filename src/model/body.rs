@@ -6,6 +6,7 @@
 //! Generalised coordinates q = (x, y, α, φ, f1, f2); see MODEL.md §1–2.
 
 use super::eliminators::EliminatorConsts;
+use super::lane::Lane;
 use super::params::Params;
 
 pub const X: usize = 0;
@@ -15,32 +16,33 @@ pub const PHI: usize = 3;
 pub const F1: usize = 4;
 pub const F2: usize = 5;
 
-/// Position and velocity of the six generalised coordinates.
+/// Position and velocity of the six generalised coordinates (of one instance, or of a lane
+/// group's instances side by side: `model::lane`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct BodyState {
-    pub q: [f64; 6],
-    pub v: [f64; 6],
+pub struct BodyState<L = f64> {
+    pub q: [L; 6],
+    pub v: [L; 6],
 }
 
-/// Constants of the body equations derived once from [`Params`].
+/// Constants of the body equations derived once from [`Params`] (per lane in a lane group).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BodyConsts {
+pub struct BodyConsts<L = f64> {
     /// A = m_r + m_w + m1 + m2.
-    pub total_mass: f64,
+    pub total_mass: L,
     /// m_w e.
-    pub unbalance: f64,
+    pub unbalance: L,
     /// I_w = m_w e² + J_w.
-    pub rotor_inertia: f64,
-    pub body_inertia: f64,
-    pub k_x: f64,
-    pub k_y: f64,
-    pub b_x: f64,
-    pub b_y: f64,
-    pub l1: f64,
-    pub l2: f64,
-    pub hitch: f64,
-    pub trough_height: f64,
-    pub elim: EliminatorConsts,
+    pub rotor_inertia: L,
+    pub body_inertia: L,
+    pub k_x: L,
+    pub k_y: L,
+    pub b_x: L,
+    pub b_y: L,
+    pub l1: L,
+    pub l2: L,
+    pub hitch: L,
+    pub trough_height: L,
+    pub elim: EliminatorConsts<L>,
     /// `motor.drive = "prescribed"`: the trough's motion is given, there is no suspension, and
     /// the foundation force is reported as 0.
     pub prescribed: bool,
@@ -95,14 +97,57 @@ impl BodyConsts {
         m
     }
 
+}
+
+impl<L: Lane> BodyConsts<L> {
+    /// Lane `i` of `self` becomes `c` (a lane group's consts are gathered lane by lane).
+    pub fn set_lane(&mut self, i: usize, c: &BodyConsts) {
+        self.total_mass.set_lane(i, c.total_mass);
+        self.unbalance.set_lane(i, c.unbalance);
+        self.rotor_inertia.set_lane(i, c.rotor_inertia);
+        self.body_inertia.set_lane(i, c.body_inertia);
+        self.k_x.set_lane(i, c.k_x);
+        self.k_y.set_lane(i, c.k_y);
+        self.b_x.set_lane(i, c.b_x);
+        self.b_y.set_lane(i, c.b_y);
+        self.l1.set_lane(i, c.l1);
+        self.l2.set_lane(i, c.l2);
+        self.hitch.set_lane(i, c.hitch);
+        self.trough_height.set_lane(i, c.trough_height);
+        self.elim.set_lane(i, &c.elim);
+        self.prescribed = c.prescribed;
+    }
+
+    /// Every lane `c`.
+    pub fn splat(c: &BodyConsts) -> Self {
+        let s = L::splat;
+        Self {
+            total_mass: s(c.total_mass),
+            unbalance: s(c.unbalance),
+            rotor_inertia: s(c.rotor_inertia),
+            body_inertia: s(c.body_inertia),
+            k_x: s(c.k_x),
+            k_y: s(c.k_y),
+            b_x: s(c.b_x),
+            b_y: s(c.b_y),
+            l1: s(c.l1),
+            l2: s(c.l2),
+            hitch: s(c.hitch),
+            trough_height: s(c.trough_height),
+            elim: EliminatorConsts::splat(&c.elim),
+            prescribed: c.prescribed,
+        }
+    }
+
     /// Generalised forces of the suspension springs and dampers on (x, y, α): rows 1–3 of (6)
     /// without the unbalance and feed terms.
     #[inline]
-    pub fn suspension_forces(&self, s: &BodyState) -> [f64; 3] {
+    pub fn suspension_forces(&self, s: &BodyState<L>) -> [L; 3] {
         let [x, y, a, ..] = s.q;
         let [vx, vy, va, ..] = s.v;
         let h = self.hitch;
-        let fx = 2.0 * self.k_x * (x + h * a) + 2.0 * self.b_x * (vx + h * va);
+        let two = L::splat(2.0);
+        let fx = two * self.k_x * (x + h * a) + two * self.b_x * (vx + h * va);
         let f_left = self.k_y * (y + self.l1 * a) + self.b_y * (vy + self.l1 * va);
         let f_right = self.k_y * (y - self.l2 * a) + self.b_y * (vy - self.l2 * va);
         [
@@ -115,9 +160,9 @@ impl BodyConsts {
     /// Force the suspension transmits to the foundation (N, horizontal and vertical), relative
     /// to the static load of the empty machine; 0 under the prescribed drive (no suspension).
     #[inline]
-    pub fn foundation_force(&self, s: &BodyState) -> [f64; 2] {
+    pub fn foundation_force(&self, s: &BodyState<L>) -> [L; 2] {
         if self.prescribed {
-            return [0.0; 2];
+            return [L::splat(0.0); 2];
         }
         let f = self.suspension_forces(s);
         [-f[0], -f[1]]
@@ -125,7 +170,7 @@ impl BodyConsts {
 
     /// Centrifugal terms of the unbalance in rows 1–2 of (6).
     #[inline]
-    pub fn unbalance_forces(&self, phi_sin: f64, phi_cos: f64, phidot: f64) -> [f64; 2] {
+    pub fn unbalance_forces(&self, phi_sin: L, phi_cos: L, phidot: L) -> [L; 2] {
         let c = self.unbalance * phidot * phidot;
         [-c * phi_cos, c * phi_sin]
     }
@@ -136,11 +181,11 @@ impl BodyConsts {
     #[inline]
     pub fn solve(
         &self,
-        phi_sin: f64,
-        phi_cos: f64,
-        gen_force: &[f64; 6],
-        drive: Drive,
-    ) -> [f64; 6] {
+        phi_sin: L,
+        phi_cos: L,
+        gen_force: &[L; 6],
+        drive: Drive<L>,
+    ) -> [L; 6] {
         let el = &self.elim;
         let me = self.unbalance;
         let (mut a11, mut a12, mut a22) = (
@@ -183,6 +228,9 @@ impl BodyConsts {
         ]
     }
 
+}
+
+impl BodyConsts {
     /// Kinetic energy ½ q̇ᵀ M q̇ plus the potential energy of the suspension and eliminator springs.
     pub fn energy(&self, s: &BodyState) -> f64 {
         let m = self.mass_matrix(s.q[PHI]);
@@ -204,9 +252,9 @@ impl BodyConsts {
 
 /// What row 4 of the body equations is given: the motor torque, or (kinematic drive) φ̈ itself.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Drive {
-    Torque(f64),
-    Prescribed(f64),
+pub enum Drive<L = f64> {
+    Torque(L),
+    Prescribed(L),
 }
 
 #[cfg(test)]

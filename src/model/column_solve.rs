@@ -15,6 +15,8 @@
 //! Gauss–Seidel to a tolerance finishes the rare problem that reaches the limit. The same algorithm
 //! is written in WGSL as `column_solve` in shaders/conveyor.wgsl.
 
+use super::lane::Lane;
+
 /// Where an unknown sits in the active-set guess.
 pub const FREE: u8 = 0;
 pub const AT_LO: u8 = 1;
@@ -53,6 +55,13 @@ impl SolveCounts {
         self.fallbacks += report.fallback as u64;
     }
 
+    /// Count a lane group's solve: one solve per lane.
+    pub fn record_lanes(&mut self, report: LaneSolveReport) {
+        self.solves += report.lanes as u64;
+        self.passes += report.passes as u64;
+        self.fallbacks += report.fallbacks as u64;
+    }
+
     /// The totals of both.
     pub fn merge(self, other: SolveCounts) -> SolveCounts {
         SolveCounts {
@@ -63,17 +72,18 @@ impl SolveCounts {
     }
 }
 
-/// One box-constrained tridiagonal QP of size n = `diag.len()`. `off[j]` couples j and j + 1
-/// (length n − 1, or n with the last entry ignored).
-pub struct BoxQp<'a> {
-    pub diag: &'a [f64],
-    pub off: &'a [f64],
-    pub rhs: &'a [f64],
-    pub lo: &'a [f64],
-    pub hi: &'a [f64],
+/// One box-constrained tridiagonal QP of size n = `diag.len()` (per lane in a lane group: every
+/// lane its own problem of the same size). `off[j]` couples j and j + 1 (length n − 1, or n
+/// with the last entry ignored).
+pub struct BoxQp<'a, L = f64> {
+    pub diag: &'a [L],
+    pub off: &'a [L],
+    pub rhs: &'a [L],
+    pub lo: &'a [L],
+    pub hi: &'a [L],
 }
 
-impl BoxQp<'_> {
+impl<L: Lane> BoxQp<'_, L> {
     pub fn len(&self) -> usize {
         self.diag.len()
     }
@@ -83,8 +93,8 @@ impl BoxQp<'_> {
     }
 
     /// Residual r = A x − b at row j (the gradient of the objective).
-    #[inline]
-    pub fn residual(&self, x: &[f64], j: usize) -> f64 {
+    #[inline(always)]
+    pub fn residual(&self, x: &[L], j: usize) -> L {
         let n = self.len();
         let mut r = self.diag[j] * x[j] - self.rhs[j];
         if j > 0 {
@@ -99,19 +109,17 @@ impl BoxQp<'_> {
     /// Scale of the problem's numbers, for the tolerances, in one pass: the largest finite
     /// bound or right side over the smallest diagonal (≥ 1 for the column matrices), and that
     /// times the largest diagonal for the residuals.
-    fn scale(&self) -> (f64, f64) {
-        let mut bound: f64 = 0.0;
-        let mut rhs: f64 = 0.0;
-        let mut d_min = f64::INFINITY;
-        let mut d_max: f64 = 0.0;
+    #[inline(always)]
+    fn scale(&self) -> (L, L) {
+        let zero = L::splat(0.0);
+        let mut bound = zero;
+        let mut rhs = zero;
+        let mut d_min = L::splat(f64::INFINITY);
+        let mut d_max = zero;
         for j in 0..self.len() {
             let (lo, hi) = (self.lo[j].abs(), self.hi[j].abs());
-            if lo.is_finite() {
-                bound = bound.max(lo);
-            }
-            if hi.is_finite() {
-                bound = bound.max(hi);
-            }
+            bound = L::select(lo.is_finite(), bound.max(lo), bound);
+            bound = L::select(hi.is_finite(), bound.max(hi), bound);
             rhs = rhs.max(self.rhs[j].abs());
             d_min = d_min.min(self.diag[j]);
             d_max = d_max.max(self.diag[j]);
@@ -123,95 +131,147 @@ impl BoxQp<'_> {
 
 /// Solve `qp` into `x`. `set` holds the initial active-set guess (FREE / AT_LO / AT_HI per
 /// unknown) and returns the final one; `work` needs 2n entries. Unknowns with lo == hi are fixed.
+/// (The scalar form of [`solve_lanes`], which the model uses.)
 pub fn solve(qp: &BoxQp, x: &mut [f64], set: &mut [u8], work: &mut [f64]) -> SolveReport {
     let n = qp.len();
-    let mut report = SolveReport::default();
+    let mut at_lo: Vec<bool> = set.iter().map(|&c| c == AT_LO).collect();
+    let mut at_hi: Vec<bool> = set.iter().map(|&c| c == AT_HI).collect();
+    let rep = solve_lanes(qp, x, &mut at_lo[..n], &mut at_hi[..n], work);
+    for j in 0..n {
+        set[j] = if at_lo[j] {
+            AT_LO
+        } else if at_hi[j] {
+            AT_HI
+        } else {
+            FREE
+        };
+    }
+    SolveReport {
+        passes: rep.passes,
+        fallback: rep.fallbacks > 0,
+    }
+}
+
+/// What one lane group's solve took, summed over its lanes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LaneSolveReport {
+    /// Lanes solved.
+    pub lanes: u32,
+    /// Active-set passes over the lanes (a lane's passes end where its active set settles).
+    pub passes: u32,
+    /// Lanes that reached the pass limit and were finished by projected Gauss–Seidel.
+    pub fallbacks: u32,
+}
+
+/// [`solve`] for every lane of a lane group at once: the active set as two masks per unknown
+/// (`at_lo`, `at_hi`; neither = free). The passes run, masked, until every lane's active set
+/// has settled; a lane whose set has settled repeats its last pass exactly (same set, same
+/// Thomas solve), so each lane's result is bit for bit the scalar solve's of its problem.
+#[inline(always)]
+pub fn solve_lanes<L: Lane>(
+    qp: &BoxQp<L>,
+    x: &mut [L],
+    at_lo: &mut [L::Mask],
+    at_hi: &mut [L::Mask],
+    work: &mut [L],
+) -> LaneSolveReport {
+    let n = qp.len();
+    let mut report = LaneSolveReport {
+        lanes: L::LANES as u32,
+        ..Default::default()
+    };
     if n == 0 {
         return report;
     }
     // Every slice cut to n once, so that the loops below index without bounds checks.
     let (lo, hi) = (&qp.lo[..n], &qp.hi[..n]);
-    let (x, set) = (&mut x[..n], &mut set[..n]);
+    let (x, at_lo, at_hi) = (&mut x[..n], &mut at_lo[..n], &mut at_hi[..n]);
     // Every unknown fixed (a column in flight, or friction without normal force): no solve.
-    if lo.iter().zip(hi).all(|(l, h)| l == h) {
+    let mut all_fixed = L::mask(true);
+    for j in 0..n {
+        all_fixed = L::and(all_fixed, lo[j].leq(hi[j]));
+    }
+    if L::all(all_fixed) {
         x.copy_from_slice(lo);
         return report;
     }
     let (x_scale, r_scale) = qp.scale();
     // Relative tolerances: the KKT signs are decided beyond round-off of the solve.
-    let x_tol = 64.0 * f64::EPSILON * x_scale;
-    let r_tol = 64.0 * f64::EPSILON * r_scale;
+    let eps = L::splat(64.0 * f64::EPSILON);
+    let x_tol = eps * x_scale;
+    let r_tol = eps * r_scale;
     for j in 0..n {
-        if lo[j] == hi[j] {
-            set[j] = AT_LO;
-        }
+        let fixed = lo[j].leq(hi[j]);
+        at_lo[j] = L::or(at_lo[j], fixed);
+        at_hi[j] = L::and(at_hi[j], L::not(fixed));
     }
     let (c_prime, d_prime) = work[..2 * n].split_at_mut(n);
+    let mut active = L::not(all_fixed);
     for _ in 0..max_passes(n) {
-        report.passes += 1;
-        thomas_on_free_set(qp, set, x, c_prime, d_prime);
-        let mut changed = false;
+        report.passes += L::count(active);
+        thomas_on_free_set(qp, at_lo, at_hi, x, c_prime, d_prime);
+        let mut changed = L::mask(false);
         for j in 0..n {
-            let fixed = lo[j] == hi[j];
-            match set[j] {
-                FREE => {
-                    if x[j] < lo[j] - x_tol {
-                        set[j] = AT_LO;
-                        changed = true;
-                    } else if x[j] > hi[j] + x_tol {
-                        set[j] = AT_HI;
-                        changed = true;
-                    }
-                }
-                AT_LO if !fixed => {
-                    if qp.residual(x, j) < -r_tol {
-                        set[j] = FREE;
-                        changed = true;
-                    }
-                }
-                AT_HI => {
-                    if qp.residual(x, j) > r_tol {
-                        set[j] = FREE;
-                        changed = true;
-                    }
-                }
-                _ => {}
-            }
+            let fixed = lo[j].leq(hi[j]);
+            let (l, h) = (at_lo[j], at_hi[j]);
+            let free = L::not(L::or(l, h));
+            let r = qp.residual(x, j);
+            let to_lo = L::and(free, x[j].llt(lo[j] - x_tol));
+            let to_hi = L::and(L::and(free, L::not(to_lo)), x[j].lgt(hi[j] + x_tol));
+            let lo_free = L::and(L::and(l, L::not(fixed)), r.llt(-r_tol));
+            let hi_free = L::and(h, r.lgt(r_tol));
+            at_lo[j] = L::or(L::and(l, L::not(lo_free)), to_lo);
+            at_hi[j] = L::or(L::and(h, L::not(hi_free)), to_hi);
+            changed = L::or(changed, L::or(L::or(to_lo, to_hi), L::or(lo_free, hi_free)));
         }
-        if !changed {
-            clamp(qp, x);
-            return report;
+        active = L::and(changed, L::not(all_fixed));
+        if !L::any(active) {
+            break;
         }
     }
-    report.fallback = true;
-    projected_gauss_seidel(qp, x, r_tol);
+    // `active` now holds the lanes that reached the pass limit.
+    if L::any(active) {
+        report.fallbacks = L::count(active);
+        projected_gauss_seidel(qp, x, r_tol, active);
+    }
+    for j in 0..n {
+        let clamped = x[j].max(lo[j]).min(hi[j]);
+        x[j] = L::select(all_fixed, lo[j], L::select(active, x[j], clamped));
+    }
     report
 }
 
 /// Thomas' algorithm for A x = b with the rows of bound unknowns replaced by x_j = bound.
-fn thomas_on_free_set(
-    qp: &BoxQp,
-    set: &[u8],
-    x: &mut [f64],
-    c_prime: &mut [f64],
-    d_prime: &mut [f64],
+#[inline(always)]
+fn thomas_on_free_set<L: Lane>(
+    qp: &BoxQp<L>,
+    at_lo: &[L::Mask],
+    at_hi: &[L::Mask],
+    x: &mut [L],
+    c_prime: &mut [L],
+    d_prime: &mut [L],
 ) {
     let n = qp.len();
     let (diag, rhs, lo, hi) = (&qp.diag[..n], &qp.rhs[..n], &qp.lo[..n], &qp.hi[..n]);
-    let (set, x, c_prime, d_prime) = (&set[..n], &mut x[..n], &mut c_prime[..n], &mut d_prime[..n]);
+    let (at_lo, at_hi) = (&at_lo[..n], &at_hi[..n]);
+    let (x, c_prime, d_prime) = (&mut x[..n], &mut c_prime[..n], &mut d_prime[..n]);
     let off = &qp.off[..n - 1];
-    let (mut cp_prev, mut dp_prev) = (0.0, 0.0);
+    let (zero, one) = (L::splat(0.0), L::splat(1.0));
+    let (mut cp_prev, mut dp_prev) = (zero, zero);
     for j in 0..n {
-        let (a, b, c, d) = match set[j] {
-            FREE => (
-                if j > 0 { off[j - 1] } else { 0.0 },
-                diag[j],
-                if j + 1 < n { off[j] } else { 0.0 },
-                rhs[j],
-            ),
-            AT_LO => (0.0, 1.0, 0.0, lo[j]),
-            _ => (0.0, 1.0, 0.0, hi[j]),
+        let free = L::not(L::or(at_lo[j], at_hi[j]));
+        let a = if j > 0 {
+            L::select(free, off[j - 1], zero)
+        } else {
+            zero
         };
+        let b = L::select(free, diag[j], one);
+        let c = if j + 1 < n {
+            L::select(free, off[j], zero)
+        } else {
+            zero
+        };
+        let d = L::select(free, rhs[j], L::select(at_lo[j], lo[j], hi[j]));
         let denom = b - a * cp_prev;
         cp_prev = c / denom;
         dp_prev = (d - a * dp_prev) / denom;
@@ -224,25 +284,20 @@ fn thomas_on_free_set(
     }
 }
 
-fn clamp(qp: &BoxQp, x: &mut [f64]) {
-    let n = qp.len();
-    for ((x, lo), hi) in x[..n].iter_mut().zip(&qp.lo[..n]).zip(&qp.hi[..n]) {
-        *x = x.max(*lo).min(*hi);
-    }
-}
-
-/// Projected Gauss–Seidel from the current x until no unknown moves by more than the tolerance.
-fn projected_gauss_seidel(qp: &BoxQp, x: &mut [f64], r_tol: f64) {
+/// Projected Gauss–Seidel from the current x until no unknown moves by more than the tolerance,
+/// in the lanes of `on` only.
+fn projected_gauss_seidel<L: Lane>(qp: &BoxQp<L>, x: &mut [L], r_tol: L, mut on: L::Mask) {
     let n = qp.len();
     for _ in 0..FALLBACK_SWEEPS {
-        let mut largest: f64 = 0.0;
+        let mut largest = L::splat(0.0);
         for j in 0..n {
             let r = qp.residual(x, j);
             let new = (x[j] - r / qp.diag[j]).max(qp.lo[j]).min(qp.hi[j]);
             largest = largest.max((new - x[j]).abs() * qp.diag[j]);
-            x[j] = new;
+            x[j] = L::select(on, new, x[j]);
         }
-        if largest <= r_tol {
+        on = L::and(on, L::not(largest.lle(r_tol)));
+        if !L::any(on) {
             break;
         }
     }

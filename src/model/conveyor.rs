@@ -7,16 +7,17 @@
 
 use super::body::{BodyConsts, BodyState, Drive, ALPHA, F1, F2, PHI, X, Y};
 use super::feed::{ColumnWork, FeedConsts, FeedState, TroughSurface};
+use super::lane::Lane;
 use super::motor::MotorConsts;
 use super::params::{DriveKind, Params};
 use super::vibration::Vibration;
 use std::f64::consts::TAU;
 
-/// Full state of one conveyor instance.
+/// Full state of one conveyor instance (or of a lane group's instances side by side).
 #[derive(Debug, Clone, PartialEq)]
-pub struct State {
-    pub body: BodyState,
-    pub feed: FeedState,
+pub struct State<L = f64> {
+    pub body: BodyState<L>,
+    pub feed: FeedState<L>,
 }
 
 impl State {
@@ -76,9 +77,19 @@ impl Scheme {
 
 /// The control input over one step: ω_ss at the start and the end of the step.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriveInput {
-    pub omega_ss: f64,
-    pub omega_ss_next: f64,
+pub struct DriveInput<L = f64> {
+    pub omega_ss: L,
+    pub omega_ss_next: L,
+}
+
+impl<L: Lane> DriveInput<L> {
+    /// The same input in every lane.
+    pub fn splat(input: DriveInput) -> Self {
+        Self {
+            omega_ss: L::splat(input.omega_ss),
+            omega_ss_next: L::splat(input.omega_ss_next),
+        }
+    }
 }
 
 impl DriveInput {
@@ -92,19 +103,21 @@ impl DriveInput {
 
 /// Accelerations of every coordinate (scratch space reused between steps).
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct Accelerations {
-    pub body: [f64; 6],
-    pub eta: Vec<f64>,
-    pub xi: Vec<f64>,
+pub struct Accelerations<L: Lane = f64> {
+    pub body: [L; 6],
+    pub eta: Vec<L>,
+    pub xi: Vec<L>,
     /// Scratch and counters of the implicit column solve.
-    pub column: ColumnWork,
+    pub column: ColumnWork<L>,
 }
 
+/// One conveyor's constants, or a lane group's (every instance's in its lane; the drive, the
+/// feed's law and shape and the skip tolerance shared).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Conveyor {
-    pub body: BodyConsts,
-    pub motor: MotorConsts,
-    pub feed: FeedConsts,
+pub struct Conveyor<L = f64> {
+    pub body: BodyConsts<L>,
+    pub motor: MotorConsts<L>,
+    pub feed: FeedConsts<L>,
     pub drive: DriveKind,
     /// The trough's motion under `DriveKind::Prescribed` (unused by the other drives).
     pub vibration: Vibration,
@@ -126,9 +139,6 @@ impl Conveyor {
         }
     }
 
-    pub fn has_feed(&self) -> bool {
-        self.feed.layer_mass > 0.0
-    }
 
     /// The protocol's initial state: body at rest at equilibrium, vibrator at φ0 turning at ω_ss,
     /// every layer at rest touching and unloaded. Under the prescribed drive the trough is on
@@ -150,15 +160,6 @@ impl Conveyor {
         State { body, feed }
     }
 
-    pub fn scratch(&self) -> Accelerations {
-        let n = self.feed.layers_total();
-        Accelerations {
-            body: [0.0; 6],
-            eta: vec![0.0; n],
-            xi: vec![0.0; n],
-            column: ColumnWork::new(self.feed.columns, self.feed.layers),
-        }
-    }
 
     /// Evaluate every acceleration at state `s`. `phi_ddot` is used by the kinematic drive only.
     #[inline]
@@ -183,20 +184,6 @@ impl Conveyor {
         out.body = self.body.solve(phi_sin, phi_cos, &gen_force, drive);
     }
 
-    /// The semi-implicit Euler update of the body shared by every first-order scheme: velocities
-    /// with the accelerations, positions with the new velocities.
-    #[inline]
-    fn advance_body(&self, b: &mut BodyState, acc: &[f64; 6], dt: f64, input: DriveInput) {
-        for i in 0..6 {
-            b.v[i] += acc[i] * dt;
-            b.q[i] += b.v[i] * dt;
-        }
-        if self.drive == DriveKind::Kinematic {
-            // Exact in exact arithmetic already; this keeps round-off from accumulating in φ̇.
-            b.v[PHI] = input.omega_ss_next;
-        }
-    }
-
     /// Advance `s` by one step of length `dt`.
     pub fn step(
         &self,
@@ -212,8 +199,8 @@ impl Conveyor {
             return;
         }
         match scheme {
-            Scheme::Implicit => self.step_implicit(s, scratch, dt, input, false),
-            Scheme::ImplicitCoupled => self.step_implicit(s, scratch, dt, input, true),
+            Scheme::Implicit => self.step_implicit(s, scratch, dt, input),
+            Scheme::ImplicitCoupled => self.step_implicit_coupled(s, scratch, dt, input),
             Scheme::Explicit => self.step_symplectic_euler(s, scratch, dt, input),
             Scheme::Rk4 => self.step_rk4(s, dt, input),
         }
@@ -236,50 +223,13 @@ impl Conveyor {
         }
     }
 
-    /// The body's generalised forces without the feed, and what row 4 is given.
-    #[inline]
-    fn body_forces_without_feed(
-        &self,
-        s: &State,
-        omega_ss: f64,
-        phi_ddot: f64,
-        phi_sin: f64,
-        phi_cos: f64,
-    ) -> ([f64; 6], Drive) {
-        let b = &s.body;
-        let susp = self.body.suspension_forces(b);
-        let unb = self.body.unbalance_forces(phi_sin, phi_cos, b.v[PHI]);
-        let elim = self
-            .body
-            .elim
-            .forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
-        let drive = match self.drive {
-            DriveKind::Motor => Drive::Torque(self.motor.torque(omega_ss, b.v[PHI])),
-            // The prescribed trough never reaches the body equations (`step_prescribed`);
-            // here it is a kinematic rotor.
-            DriveKind::Kinematic | DriveKind::Prescribed => Drive::Prescribed(phi_ddot),
-        };
-        (
-            [
-                susp[0] + unb[0],
-                susp[1] + unb[1],
-                susp[2],
-                0.0,
-                elim[0],
-                elim[1],
-            ],
-            drive,
-        )
-    }
-
-    /// Scheme::Implicit (`coupled = false`) and Scheme::ImplicitCoupled.
-    fn step_implicit(
+    /// Scheme::ImplicitCoupled.
+    fn step_implicit_coupled(
         &self,
         s: &mut State,
         acc: &mut Accelerations,
         dt: f64,
         input: DriveInput,
-        coupled: bool,
     ) {
         let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
         let (phi_sin, phi_cos) = s.body.q[PHI].sin_cos();
@@ -300,73 +250,37 @@ impl Conveyor {
                 valpha: b.v[ALPHA] + a[ALPHA] * dt,
                 vx: b.v[X] + a[X] * dt,
             };
-            if coupled {
-                // Trial passes predict the trough with the latest reaction and change nothing,
-                // to the fixed point; the last pass commits.
-                let mut guess = s.feed.reaction;
-                for _ in 0..COUPLING_ITERATIONS {
-                    let trial = self.feed.implicit_step(
-                        &mut s.feed,
-                        trough_at(&body_acc(guess)),
-                        dt,
-                        &mut acc.column,
-                        false,
-                    );
-                    let change = (0..3)
-                        .map(|i| (trial[i] - guess[i]).abs())
-                        .fold(0.0, f64::max);
-                    let size = trial.iter().map(|r| r.abs()).fold(1.0, f64::max);
-                    guess = trial;
-                    if change <= 1e-12 * size {
-                        break;
-                    }
-                }
-                reaction = self.feed.implicit_step(
+            // Trial passes predict the trough with the latest reaction and change nothing,
+            // to the fixed point; the last pass commits.
+            let mut guess = s.feed.reaction;
+            for _ in 0..COUPLING_ITERATIONS {
+                let trial = self.feed.implicit_step(
                     &mut s.feed,
                     trough_at(&body_acc(guess)),
                     dt,
                     &mut acc.column,
-                    true,
+                    false,
                 );
-            } else {
-                // The trial pass predicts the trough with the previous step's reaction. If its
-                // own reaction moves that prediction by at most `skip_tolerance` under every
-                // column, its forces are committed as they are (a column solve at a trough
-                // velocity within the tolerance of the corrected one); otherwise a second pass
-                // solves at the corrected prediction and commits (docs/MODEL-NOTES.md).
-                let predicted = trough_at(&body_acc(s.feed.reaction));
-                let trial =
-                    self.feed
-                        .implicit_step(&mut s.feed, predicted, dt, &mut acc.column, false);
-                let corrected = trough_at(&body_acc(trial));
-                if self.surface_velocity_change(&predicted, &corrected) <= self.skip_tolerance {
-                    self.feed.commit_trial(&mut s.feed, dt, &acc.column);
-                    reaction = trial;
-                    acc.column.trials_committed += 1;
-                } else {
-                    reaction =
-                        self.feed
-                            .implicit_step(&mut s.feed, corrected, dt, &mut acc.column, true);
+                let change = (0..3)
+                    .map(|i| (trial[i] - guess[i]).abs())
+                    .fold(0.0, f64::max);
+                let size = trial.iter().map(|r| r.abs()).fold(1.0, f64::max);
+                guess = trial;
+                if change <= 1e-12 * size {
+                    break;
                 }
             }
+            reaction = self.feed.implicit_step(
+                &mut s.feed,
+                trough_at(&body_acc(guess)),
+                dt,
+                &mut acc.column,
+                true,
+            );
             s.feed.reaction = reaction;
         }
         acc.body = body_acc(reaction);
         self.advance_body(&mut s.body, &acc.body, dt, input);
-    }
-
-    /// The largest change of the trough surface's velocity under any column between two
-    /// predictions: |Δv_y + s_k Δα̇| over the column arms s_k, and |Δv_x − h Δα̇|.
-    #[inline]
-    fn surface_velocity_change(&self, a: &TroughSurface, b: &TroughSurface) -> f64 {
-        let (dvy, dva, dvx) = (b.vy - a.vy, b.valpha - a.valpha, b.vx - a.vx);
-        let normal = self
-            .feed
-            .arms
-            .iter()
-            .map(|&arm| (dvy + arm * dva).abs())
-            .fold(0.0, f64::max);
-        normal.max((dvx - self.feed.trough_height * dva).abs())
     }
 
     /// One step under the prescribed trough vibration (docs/MODEL-NOTES.md): the phase advances
@@ -450,16 +364,190 @@ impl Conveyor {
         unflatten(&y1, s);
     }
 
-    /// Mean horizontal velocity ξ̇ over all layers (the instantaneous transport velocity).
-    #[inline]
-    pub fn feed_mean_velocity(&self, s: &State) -> f64 {
-        mean(&s.feed.xi_dot)
-    }
-
     /// Mean horizontal displacement ξ over all layers.
     pub fn feed_mean_displacement(&self, s: &State) -> f64 {
         mean(&s.feed.xi)
     }
+}
+
+impl<L: Lane> Conveyor<L> {
+    /// A lane group's constants with every lane `c`'s.
+    pub fn splat(c: &Conveyor) -> Self {
+        Self {
+            body: BodyConsts::splat(&c.body),
+            motor: MotorConsts::splat(&c.motor),
+            feed: FeedConsts::splat(&c.feed),
+            drive: c.drive,
+            vibration: c.vibration,
+            skip_tolerance: c.skip_tolerance,
+        }
+    }
+
+    /// Lane `i` becomes `c`'s instance; `c` must share the group's drive, feed law and shape and
+    /// skip tolerance.
+    pub fn set_lane(&mut self, i: usize, c: &Conveyor) {
+        assert!(
+            c.drive == self.drive && c.skip_tolerance == self.skip_tolerance,
+            "a lane group's instances share the drive and the skip tolerance"
+        );
+        self.body.set_lane(i, &c.body);
+        self.motor.set_lane(i, &c.motor);
+        self.feed.set_lane(i, &c.feed);
+    }
+
+    /// Whether the conveyor carries feed (every lane of a group alike).
+    pub fn has_feed(&self) -> bool {
+        L::all(self.feed.layer_mass.lgt(L::splat(0.0)))
+    }
+
+    pub fn scratch(&self) -> Accelerations<L> {
+        let n = self.feed.layers_total();
+        Accelerations {
+            body: [L::splat(0.0); 6],
+            eta: vec![L::splat(0.0); n],
+            xi: vec![L::splat(0.0); n],
+            column: ColumnWork::new(self.feed.columns, self.feed.layers),
+        }
+    }
+
+    /// The semi-implicit Euler update of the body shared by every first-order scheme: velocities
+    /// with the accelerations, positions with the new velocities.
+    #[inline]
+    fn advance_body(&self, b: &mut BodyState<L>, acc: &[L; 6], dt: L, input: DriveInput<L>) {
+        for i in 0..6 {
+            b.v[i] += acc[i] * dt;
+            b.q[i] += b.v[i] * dt;
+        }
+        if self.drive == DriveKind::Kinematic {
+            // Exact in exact arithmetic already; this keeps round-off from accumulating in φ̇.
+            b.v[PHI] = input.omega_ss_next;
+        }
+    }
+
+    /// The body's generalised forces without the feed, and what row 4 is given.
+    #[inline]
+    fn body_forces_without_feed(
+        &self,
+        s: &State<L>,
+        omega_ss: L,
+        phi_ddot: L,
+        phi_sin: L,
+        phi_cos: L,
+    ) -> ([L; 6], Drive<L>) {
+        let b = &s.body;
+        let susp = self.body.suspension_forces(b);
+        let unb = self.body.unbalance_forces(phi_sin, phi_cos, b.v[PHI]);
+        let elim = self
+            .body
+            .elim
+            .forces([b.q[F1], b.q[F2]], [b.v[F1], b.v[F2]]);
+        let drive = match self.drive {
+            DriveKind::Motor => Drive::Torque(self.motor.torque(omega_ss, b.v[PHI])),
+            // The prescribed trough never reaches the body equations (`step_prescribed`);
+            // here it is a kinematic rotor.
+            DriveKind::Kinematic | DriveKind::Prescribed => Drive::Prescribed(phi_ddot),
+        };
+        (
+            [
+                susp[0] + unb[0],
+                susp[1] + unb[1],
+                susp[2],
+                L::splat(0.0),
+                elim[0],
+                elim[1],
+            ],
+            drive,
+        )
+    }
+
+    /// Scheme::Implicit, for one instance or a lane group (each lane exactly its instance's
+    /// scalar step: where some lanes need the second pass and others not, the second pass runs
+    /// for the group and each lane commits what its own step would have).
+    #[inline(always)]
+    pub fn step_implicit(
+        &self,
+        s: &mut State<L>,
+        acc: &mut Accelerations<L>,
+        dt: L,
+        input: DriveInput<L>,
+    ) {
+        let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
+        let (phi_sin, phi_cos) = s.body.q[PHI].sin_cos();
+        let (base, drive) =
+            self.body_forces_without_feed(s, input.omega_ss, phi_ddot, phi_sin, phi_cos);
+        let body_acc = |reaction: [L; 3]| {
+            let mut g = base;
+            add_reaction(&mut g, reaction);
+            self.body.solve(phi_sin, phi_cos, &g, drive)
+        };
+        let mut reaction = [L::splat(0.0); 3];
+        if self.has_feed() {
+            let b = s.body;
+            let trough_at = |a: &[L; 6]| TroughSurface {
+                y: b.q[Y],
+                alpha: b.q[ALPHA],
+                vy: b.v[Y] + a[Y] * dt,
+                valpha: b.v[ALPHA] + a[ALPHA] * dt,
+                vx: b.v[X] + a[X] * dt,
+            };
+            // The trial pass predicts the trough with the previous step's reaction. If its
+            // own reaction moves that prediction by at most `skip_tolerance` under every
+            // column, its forces are committed as they are (a column solve at a trough
+            // velocity within the tolerance of the corrected one); otherwise a second pass
+            // solves at the corrected prediction and commits (docs/MODEL-NOTES.md).
+            let predicted = trough_at(&body_acc(s.feed.reaction));
+            let trial = self
+                .feed
+                .implicit_step(&mut s.feed, predicted, dt, &mut acc.column, false);
+            let corrected = trough_at(&body_acc(trial));
+            let commit = self
+                .surface_velocity_change(&predicted, &corrected)
+                .lle(L::splat(self.skip_tolerance));
+            if L::all(commit) {
+                self.feed.commit_trial(&mut s.feed, dt, &acc.column);
+                reaction = trial;
+                acc.column.trials_committed += L::LANES as u64;
+            } else if !L::any(commit) {
+                reaction = self
+                    .feed
+                    .implicit_step(&mut s.feed, corrected, dt, &mut acc.column, true);
+            } else {
+                acc.column.trials_committed += L::count(commit) as u64;
+                reaction = self.feed.second_pass_where(
+                    L::not(commit),
+                    &mut s.feed,
+                    corrected,
+                    trial,
+                    dt,
+                    &mut acc.column,
+                );
+            }
+            s.feed.reaction = reaction;
+        }
+        acc.body = body_acc(reaction);
+        self.advance_body(&mut s.body, &acc.body, dt, input);
+    }
+
+    /// The largest change of the trough surface's velocity under any column between two
+    /// predictions: |Δv_y + s_k Δα̇| over the column arms s_k, and |Δv_x − h Δα̇|.
+    #[inline]
+    fn surface_velocity_change(&self, a: &TroughSurface<L>, b: &TroughSurface<L>) -> L {
+        let (dvy, dva, dvx) = (b.vy - a.vy, b.valpha - a.valpha, b.vx - a.vx);
+        let normal = self
+            .feed
+            .arms
+            .iter()
+            .map(|&arm| (dvy + arm * dva).abs())
+            .fold(L::splat(0.0), |acc, x| acc.max(x));
+        normal.max((dvx - self.feed.trough_height * dva).abs())
+    }
+
+    /// Mean horizontal velocity ξ̇ over all layers (the instantaneous transport velocity).
+    #[inline]
+    pub fn feed_mean_velocity(&self, s: &State<L>) -> L {
+        lane_mean(&s.feed.xi_dot)
+    }
+
 }
 
 /// The semi-implicit Euler update of every layer with the explicit feed accelerations.
@@ -475,7 +563,7 @@ fn advance_feed_explicit(f: &mut FeedState, acc: &Accelerations, dt: f64) {
 
 /// Add the feed's reaction on (x, y, α) to the body's generalised forces.
 #[inline]
-fn add_reaction(gen_force: &mut [f64; 6], reaction: [f64; 3]) {
+fn add_reaction<L: Lane>(gen_force: &mut [L; 6], reaction: [L; 3]) {
     gen_force[X] += reaction[0];
     gen_force[Y] += reaction[1];
     gen_force[ALPHA] += reaction[2];
@@ -493,6 +581,19 @@ pub const IMPLICIT_PASSES: usize = 2;
 /// Scheme::Implicit commits its trial pass instead of solving again (docs/MODEL-NOTES.md).
 pub const IMPLICIT_SKIP_TOLERANCE: f64 = 1e-6;
 
+/// The mean of `v` (0 if empty), summed in order from −0 as `Iterator::sum` does.
+#[inline(always)]
+fn lane_mean<L: Lane>(v: &[L]) -> L {
+    if v.is_empty() {
+        return L::splat(0.0);
+    }
+    let mut sum = L::splat(-0.0);
+    for &x in v {
+        sum += x;
+    }
+    sum / L::splat(v.len() as f64)
+}
+
 fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         0.0
@@ -503,12 +604,13 @@ fn mean(v: &[f64]) -> f64 {
 
 /// Keep φ in [0, 2π) so that its sine and cosine lose no precision over long runs.
 #[inline]
-pub fn wrap_angle(phi: &mut f64) {
-    if *phi >= TAU {
-        *phi -= TAU;
-    } else if *phi < 0.0 {
-        *phi += TAU;
-    }
+pub fn wrap_angle<L: Lane>(phi: &mut L) {
+    let (p, tau) = (*phi, L::splat(TAU));
+    *phi = L::select(
+        p.lge(tau),
+        p - tau,
+        L::select(p.llt(L::splat(0.0)), p + tau, p),
+    );
 }
 
 fn unflatten(y: &[f64], s: &mut State) {

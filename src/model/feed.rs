@@ -4,52 +4,105 @@
 //! Layer (j, k) with j = 1 … n_l counted from the bottom is stored at index k·n_l + j − 1.
 //! Layer j = 0 of a column is the trough surface under it.
 
-use super::column_solve::{self, BoxQp, SolveCounts, AT_HI, AT_LO, FREE};
+use super::column_solve::{self, BoxQp, SolveCounts};
+use super::lane::Lane;
 use super::params::{ContactLaw, Params};
 
 /// State of every layer: vertical position η and velocity η̇ (absolute, datum = trough surface
 /// at rest), horizontal position ξ and velocity ξ̇.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct FeedState {
-    pub eta: Vec<f64>,
-    pub eta_dot: Vec<f64>,
-    pub xi: Vec<f64>,
-    pub xi_dot: Vec<f64>,
+pub struct FeedState<L = f64> {
+    pub eta: Vec<L>,
+    pub eta_dot: Vec<L>,
+    pub xi: Vec<L>,
+    pub xi_dot: Vec<L>,
     /// The feed's reaction on the trough over the last implicit step, as generalised forces on
     /// (x, y, α): the implicit step predicts the trough's end-of-step velocity with it.
-    pub reaction: [f64; 3],
+    pub reaction: [L; 3],
 }
 
-impl FeedState {
+impl<L: Lane> FeedState<L> {
     /// Every layer at rest with η = 0: touching, unloaded (MODEL.md §6).
     pub fn at_rest(layers_total: usize) -> Self {
-        let z = vec![0.0; layers_total];
+        let z = vec![L::splat(0.0); layers_total];
         Self {
             eta: z.clone(),
             eta_dot: z.clone(),
             xi: z.clone(),
             xi_dot: z,
-            reaction: [0.0; 3],
+            reaction: [L::splat(0.0); 3],
         }
     }
 }
 
+/// The feed's constants (per lane in a lane group; the law and the shape are the group's).
 #[derive(Debug, Clone, PartialEq)]
-pub struct FeedConsts {
+pub struct FeedConsts<L = f64> {
     pub law: ContactLaw,
     pub columns: usize,
     pub layers: usize,
-    pub layer_mass: f64,
-    pub stiffness: f64,
-    pub exponent: f64,
-    pub restitution_sq: f64,
+    pub layer_mass: L,
+    pub stiffness: L,
+    pub exponent: L,
+    pub restitution_sq: L,
     /// Dashpot coefficient c = 2ζ√(k_s m_n) of the spring-dashpot law.
-    pub damping: f64,
-    pub friction: f64,
-    pub gravity: f64,
+    pub damping: L,
+    pub friction: L,
+    pub gravity: L,
     /// Lever arms s_k.
-    pub arms: Vec<f64>,
-    pub trough_height: f64,
+    pub arms: Vec<L>,
+    pub trough_height: L,
+}
+
+impl<L: Lane> FeedConsts<L> {
+    /// Every lane `c`.
+    pub fn splat(c: &FeedConsts) -> Self {
+        let s = L::splat;
+        Self {
+            law: c.law,
+            columns: c.columns,
+            layers: c.layers,
+            layer_mass: s(c.layer_mass),
+            stiffness: s(c.stiffness),
+            exponent: s(c.exponent),
+            restitution_sq: s(c.restitution_sq),
+            damping: s(c.damping),
+            friction: s(c.friction),
+            gravity: s(c.gravity),
+            arms: c.arms.iter().map(|&a| s(a)).collect(),
+            trough_height: s(c.trough_height),
+        }
+    }
+
+    /// Lane `i` becomes `c`, whose law and shape must be the group's.
+    pub fn set_lane(&mut self, i: usize, c: &FeedConsts) {
+        assert!(
+            c.law == self.law && c.columns == self.columns && c.layers == self.layers,
+            "a lane group's instances share the contact law and the feed's shape"
+        );
+        self.layer_mass.set_lane(i, c.layer_mass);
+        self.stiffness.set_lane(i, c.stiffness);
+        self.exponent.set_lane(i, c.exponent);
+        self.restitution_sq.set_lane(i, c.restitution_sq);
+        self.damping.set_lane(i, c.damping);
+        self.friction.set_lane(i, c.friction);
+        self.gravity.set_lane(i, c.gravity);
+        for (a, &b) in self.arms.iter_mut().zip(&c.arms) {
+            a.set_lane(i, b);
+        }
+        self.trough_height.set_lane(i, c.trough_height);
+    }
+
+    pub fn layers_total(&self) -> usize {
+        self.columns * self.layers
+    }
+
+    /// Whether the implicit step treats the dashpot implicitly (the spring-dashpot law with a
+    /// damping coefficient): a property every lane of a group shares.
+    #[inline]
+    pub fn implicit_dashpot(&self) -> bool {
+        self.law == ContactLaw::SpringDashpot && L::all(self.damping.lgt(L::splat(0.0)))
+    }
 }
 
 /// Damping ratio that gives restitution R for a linear spring-dashpot contact.
@@ -83,10 +136,6 @@ impl FeedConsts {
     pub fn set_total_mass(&mut self, total: f64, restitution: f64) {
         self.layer_mass = total / (self.columns * self.layers) as f64;
         self.damping = 2.0 * damping_ratio(restitution) * (self.stiffness * self.layer_mass).sqrt();
-    }
-
-    pub fn layers_total(&self) -> usize {
-        self.columns * self.layers
     }
 
     /// Normal force for penetration δ > 0 and penetration rate δ̇, Eq. (8) or the spring-dashpot law.
@@ -183,30 +232,35 @@ impl FeedConsts {
     }
 }
 
-/// Scratch space of the implicit feed step, sized for one column.
+/// Scratch space of the implicit feed step, sized for one column (of every lane).
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct ColumnWork {
+pub struct ColumnWork<L: Lane = f64> {
     /// Diagonal of the column matrix L (1, 2, 2, …): the tangential problem's, and the normal
     /// problem's unless an implicit dashpot shifts it.
-    chain_diag: Vec<f64>,
+    chain_diag: Vec<L>,
     /// L + m_n/(c dt) I, the normal problem's diagonal under the implicit dashpot.
-    dashpot_diag: Vec<f64>,
+    dashpot_diag: Vec<L>,
     /// Off-diagonal of L (all −1).
-    off: Vec<f64>,
-    rhs: Vec<f64>,
-    lo: Vec<f64>,
-    hi: Vec<f64>,
-    normal: Vec<f64>,
-    tangential: Vec<f64>,
-    set: Vec<u8>,
-    work: Vec<f64>,
-    /// Totals since creation.
+    off: Vec<L>,
+    rhs: Vec<L>,
+    lo: Vec<L>,
+    hi: Vec<L>,
+    normal: Vec<L>,
+    tangential: Vec<L>,
+    /// The active set: unknowns at their lower bound, at their upper bound (neither: free).
+    at_lo: Vec<L::Mask>,
+    at_hi: Vec<L::Mask>,
+    work: Vec<L>,
+    /// Totals since creation (over every lane).
     pub counts: SolveCounts,
-    /// Steps of Scheme::Implicit whose trial pass was committed (one pass instead of two).
+    /// Steps of Scheme::Implicit whose trial pass was committed (one pass instead of two), over
+    /// every lane.
     pub trials_committed: u64,
     /// Every column's interface forces of the last trial pass (normal then tangential, column
     /// by column), for [`FeedConsts::commit_trial`].
-    trial_forces: Vec<f64>,
+    trial_forces: Vec<L>,
+    /// The trial's forces kept while a second pass runs for some lanes of a group only.
+    kept_forces: Vec<L>,
 }
 
 /// Which of a column's two problems a solve is for.
@@ -216,31 +270,35 @@ enum ColumnProblem {
     Tangential,
 }
 
-impl ColumnWork {
+impl<L: Lane> ColumnWork<L> {
     /// Scratch for a feed of `columns` × `layers`.
     pub fn new(columns: usize, layers: usize) -> Self {
-        let z = vec![0.0; layers];
-        let chain_diag: Vec<f64> = (0..layers)
-            .map(|j| if j == 0 { 1.0 } else { 2.0 })
+        let z = vec![L::splat(0.0); layers];
+        let chain_diag: Vec<L> = (0..layers)
+            .map(|j| L::splat(if j == 0 { 1.0 } else { 2.0 }))
             .collect();
         Self {
             dashpot_diag: chain_diag.clone(),
             chain_diag,
-            off: vec![-1.0; layers.saturating_sub(1).max(1)],
+            off: vec![L::splat(-1.0); layers.saturating_sub(1).max(1)],
             rhs: z.clone(),
             lo: z.clone(),
             hi: z.clone(),
             normal: z.clone(),
             tangential: z,
-            set: vec![0; layers],
-            work: vec![0.0; 2 * layers],
+            at_lo: vec![L::mask(false); layers],
+            at_hi: vec![L::mask(false); layers],
+            work: vec![L::splat(0.0); 2 * layers],
             counts: SolveCounts::default(),
             trials_committed: 0,
-            trial_forces: vec![0.0; 2 * columns * layers],
+            trial_forces: vec![L::splat(0.0); 2 * columns * layers],
+            kept_forces: vec![L::splat(0.0); 2 * columns * layers],
         }
     }
 
-    /// Solve the problem set up in rhs / lo / hi / set into `normal` or `tangential`, and count it.
+    /// Solve the problem set up in rhs / lo / hi / at_lo / at_hi into `normal` or
+    /// `tangential`, and count it.
+    #[inline(always)]
     fn solve(&mut self, problem: ColumnProblem) {
         let diag = match problem {
             ColumnProblem::Normal { dashpot: true } => &self.dashpot_diag,
@@ -250,7 +308,7 @@ impl ColumnWork {
             ColumnProblem::Normal { .. } => &mut self.normal,
             ColumnProblem::Tangential => &mut self.tangential,
         };
-        let rep = column_solve::solve(
+        let rep = column_solve::solve_lanes(
             &BoxQp {
                 diag,
                 off: &self.off,
@@ -259,37 +317,46 @@ impl ColumnWork {
                 hi: &self.hi,
             },
             x,
-            &mut self.set,
+            &mut self.at_lo,
+            &mut self.at_hi,
             &mut self.work,
         );
-        self.counts.record(rep);
+        self.counts.record_lanes(rep);
     }
 }
 
 /// Start-of-step rates closer to zero than this (m/s) guess the resting / sticking branch.
 pub const RATE_GUESS_TOLERANCE: f64 = 1e-9;
 
-/// The active-set guess for an unknown from its start-of-step rate: `positive` where the rate is
-/// clearly positive, `negative` where clearly negative, free (resting, sticking) in between.
-#[inline]
-fn guess_from_rate(rate: f64, positive: u8, negative: u8) -> u8 {
-    if rate > RATE_GUESS_TOLERANCE {
-        positive
-    } else if rate < -RATE_GUESS_TOLERANCE {
-        negative
-    } else {
-        FREE
-    }
+/// The active-set guess for an unknown from its start-of-step rate, as the masks (clearly
+/// positive, clearly negative); neither (resting, sticking) guesses free.
+#[inline(always)]
+fn guess_from_rate<L: Lane>(rate: L) -> (L::Mask, L::Mask) {
+    (
+        rate.lgt(L::splat(RATE_GUESS_TOLERANCE)),
+        rate.llt(L::splat(-RATE_GUESS_TOLERANCE)),
+    )
 }
 
-impl FeedConsts {
+impl<L: Lane> FeedConsts<L> {
     /// Elastic force k_s δ^p of a penetration δ > 0.
-    #[inline]
-    pub fn elastic_force(&self, delta: f64) -> f64 {
-        if self.exponent == 1.0 {
+    #[inline(always)]
+    pub fn elastic_force(&self, delta: L) -> L {
+        if L::all(self.exponent.leq(L::splat(1.0))) {
             self.stiffness * delta
         } else {
-            self.stiffness * delta.powf(self.exponent)
+            L::from_fn(|i| {
+                let (k, e, d) = (
+                    self.stiffness.lane(i),
+                    self.exponent.lane(i),
+                    delta.lane(i),
+                );
+                if e == 1.0 {
+                    k * d
+                } else {
+                    k * d.powf(e)
+                }
+            })
         }
     }
 
@@ -299,32 +366,35 @@ impl FeedConsts {
     /// taken at the start of the step. `trough` holds the trough's start-of-step position and its
     /// predicted end-of-step velocity. Returns the reaction on the trough as generalised forces
     /// on (x, y, α), as [`FeedConsts::forces`] does. With `commit` false the state is left as
-    /// it was (a trial pass of the body–feed coupling).
+    /// it was (a trial pass of the body–feed coupling). Every lane of a group is stepped.
+    #[inline(always)]
     pub fn implicit_step(
         &self,
-        s: &mut FeedState,
-        trough: TroughSurface,
-        dt: f64,
-        w: &mut ColumnWork,
+        s: &mut FeedState<L>,
+        trough: TroughSurface<L>,
+        dt: L,
+        w: &mut ColumnWork<L>,
         commit: bool,
-    ) -> [f64; 3] {
+    ) -> [L; 3] {
         let n = self.layers;
         let m = self.layer_mass;
         let m_over_dt = m / dt;
+        let zero = L::splat(0.0);
         let surface_xi_dot = trough.vx - self.trough_height * trough.valpha;
-        let mut reaction = [0.0; 3];
+        let mut reaction = [zero; 3];
         // The implicit dashpot adds m/(c dt) to the diagonal (see docs/MODEL-NOTES.md).
-        let dashpot = self.law == ContactLaw::SpringDashpot && self.damping > 0.0;
+        let dashpot = self.implicit_dashpot();
         let kappa = if dashpot {
             m / (self.damping * dt)
         } else {
-            0.0
+            zero
         };
         if dashpot {
             for j in 0..n {
                 w.dashpot_diag[j] = w.chain_diag[j] + kappa;
             }
         }
+        let g_dt = self.gravity * dt;
         for (k, &arm) in self.arms.iter().enumerate() {
             let column = k * n..(k + 1) * n;
             let surface_eta = trough.y + arm * trough.alpha;
@@ -334,61 +404,55 @@ impl FeedConsts {
                 // The column's slices, cut once so that the loop indexes without bounds checks.
                 let eta = &s.eta[column.clone()];
                 let eta_dot = &s.eta_dot[column.clone()];
-                let (rhs, lo, hi, set) = (
+                let (rhs, lo, hi, at_lo, at_hi) = (
                     &mut w.rhs[..n],
                     &mut w.lo[..n],
                     &mut w.hi[..n],
-                    &mut w.set[..n],
+                    &mut w.at_lo[..n],
+                    &mut w.at_hi[..n],
                 );
                 for j in 0..n {
                     let (below_eta, below_rate_now, below_free) = if j == 0 {
                         (surface_eta, surface_eta_dot, surface_eta_dot)
                     } else {
-                        (
-                            eta[j - 1],
-                            eta_dot[j - 1],
-                            eta_dot[j - 1] - self.gravity * dt,
-                        )
+                        (eta[j - 1], eta_dot[j - 1], eta_dot[j - 1] - g_dt)
                     };
                     let delta = below_eta - eta[j];
-                    let c = below_free - (eta_dot[j] - self.gravity * dt);
+                    let c = below_free - (eta_dot[j] - g_dt);
                     let rate_now = below_rate_now - eta_dot[j];
-                    let elastic = if delta > 0.0 {
-                        self.elastic_force(delta)
-                    } else {
-                        0.0
-                    };
+                    let touching = delta.lgt(zero);
+                    let elastic = L::select(touching, self.elastic_force(delta), zero);
                     rhs[j] = c * m_over_dt;
-                    if delta <= 0.0 {
-                        lo[j] = 0.0;
-                        hi[j] = 0.0;
-                    } else if dashpot {
-                        lo[j] = 0.0;
-                        hi[j] = f64::INFINITY;
-                        rhs[j] = kappa * elastic + c * m_over_dt;
-                    } else if self.law == ContactLaw::SpringDashpot {
-                        lo[j] = elastic;
-                        hi[j] = elastic;
+                    let (positive, negative) = guess_from_rate(rate_now);
+                    if dashpot {
+                        lo[j] = zero;
+                        hi[j] = L::select(touching, L::splat(f64::INFINITY), zero);
+                        rhs[j] = L::select(touching, kappa * elastic + c * m_over_dt, rhs[j]);
+                        // Touching: free; apart: the guess from the rate.
+                        at_hi[j] = L::and(L::not(touching), positive);
+                        at_lo[j] = L::and(L::not(touching), negative);
                     } else {
-                        lo[j] = self.restitution_sq * elastic;
+                        if self.law == ContactLaw::SpringDashpot {
+                            lo[j] = elastic;
+                        } else {
+                            lo[j] = L::select(touching, self.restitution_sq * elastic, zero);
+                        }
                         hi[j] = elastic;
+                        at_hi[j] = positive;
+                        at_lo[j] = negative;
                     }
-                    set[j] = if dashpot && delta > 0.0 {
-                        FREE
-                    } else {
-                        guess_from_rate(rate_now, AT_HI, AT_LO)
-                    };
                 }
             }
             w.solve(ColumnProblem::Normal { dashpot });
             // Tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
             {
                 let xi_dot = &s.xi_dot[column.clone()];
-                let (rhs, lo, hi, set, normal) = (
+                let (rhs, lo, hi, at_lo, at_hi, normal) = (
                     &mut w.rhs[..n],
                     &mut w.lo[..n],
                     &mut w.hi[..n],
-                    &mut w.set[..n],
+                    &mut w.at_lo[..n],
+                    &mut w.at_hi[..n],
                     &w.normal[..n],
                 );
                 for j in 0..n {
@@ -402,7 +466,7 @@ impl FeedConsts {
                     lo[j] = -bound;
                     hi[j] = bound;
                     rhs[j] = -slip_free * m_over_dt;
-                    set[j] = guess_from_rate(slip_free, AT_LO, AT_HI);
+                    (at_lo[j], at_hi[j]) = guess_from_rate(slip_free);
                 }
             }
             w.solve(ColumnProblem::Tangential);
@@ -424,7 +488,8 @@ impl FeedConsts {
     /// Commit the forces of the last trial pass ([`FeedConsts::implicit_step`] with `commit`
     /// false): the state becomes exactly what a committing pass at that pass's trough would have
     /// made of it.
-    pub fn commit_trial(&self, s: &mut FeedState, dt: f64, w: &ColumnWork) {
+    #[inline(always)]
+    pub fn commit_trial(&self, s: &mut FeedState<L>, dt: L, w: &ColumnWork<L>) {
         let n = self.layers;
         for k in 0..self.arms.len() {
             let stored = &w.trial_forces[2 * k * n..2 * (k + 1) * n];
@@ -432,18 +497,44 @@ impl FeedConsts {
         }
     }
 
+    /// A lane group's step where the lanes of `second` need the second pass and the others
+    /// commit their trial: keeps the trial's forces, runs the second pass at `corrected` as a
+    /// trial, and commits for each lane the forces its scalar step would have committed (the
+    /// trial's, or the second pass's). Returns each lane's reaction (the trial's `trial` or the
+    /// second pass's).
+    #[inline(always)]
+    pub fn second_pass_where(
+        &self,
+        second: L::Mask,
+        s: &mut FeedState<L>,
+        corrected: TroughSurface<L>,
+        trial: [L; 3],
+        dt: L,
+        w: &mut ColumnWork<L>,
+    ) -> [L; 3] {
+        std::mem::swap(&mut w.kept_forces, &mut w.trial_forces);
+        let again = self.implicit_step(s, corrected, dt, w, false);
+        for (f, &kept) in w.trial_forces.iter_mut().zip(&w.kept_forces) {
+            *f = L::select(second, *f, kept);
+        }
+        self.commit_trial(s, dt, w);
+        std::array::from_fn(|i| L::select(second, again[i], trial[i]))
+    }
+
     /// New velocities of column k from its interface forces, positions from the new velocities.
-    #[inline]
+    #[inline(always)]
     fn apply_column_forces(
         &self,
-        s: &mut FeedState,
+        s: &mut FeedState<L>,
         k: usize,
-        normal: &[f64],
-        tangential: &[f64],
-        dt: f64,
+        normal: &[L],
+        tangential: &[L],
+        dt: L,
     ) {
         let n = self.layers;
         let dt_over_m = dt / self.layer_mass;
+        let minus_g_dt = dt * (-self.gravity);
+        let zero = L::splat(0.0);
         let column = k * n..(k + 1) * n;
         let eta = &mut s.eta[column.clone()];
         let eta_dot = &mut s.eta_dot[column.clone()];
@@ -454,9 +545,9 @@ impl FeedConsts {
             let (f_above, t_above) = if j + 1 < n {
                 (normal[j + 1], tangential[j + 1])
             } else {
-                (0.0, 0.0)
+                (zero, zero)
             };
-            eta_dot[j] += dt * (-self.gravity) + dt_over_m * (normal[j] - f_above);
+            eta_dot[j] += minus_g_dt + dt_over_m * (normal[j] - f_above);
             xi_dot[j] += dt_over_m * (tangential[j] - t_above);
             eta[j] += eta_dot[j] * dt;
             xi[j] += xi_dot[j] * dt;
@@ -466,12 +557,12 @@ impl FeedConsts {
 
 /// Motion of the trough surface that the bottom layers rest on.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TroughSurface {
-    pub y: f64,
-    pub vy: f64,
-    pub alpha: f64,
-    pub valpha: f64,
-    pub vx: f64,
+pub struct TroughSurface<L = f64> {
+    pub y: L,
+    pub vy: L,
+    pub alpha: L,
+    pub valpha: L,
+    pub vx: L,
 }
 
 /// sgn with sgn(0) = 0, as in (8) and (9).

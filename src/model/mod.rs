@@ -5,6 +5,7 @@ pub mod column_solve;
 pub mod conveyor;
 pub mod eliminators;
 pub mod feed;
+pub mod lane;
 pub mod motor;
 pub mod param_keys;
 pub mod params;

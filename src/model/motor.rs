@@ -1,12 +1,13 @@
 //! The induction motor driving the vibrator: Kloss's static torque characteristic (11), with the
 //! break-over frequency tied to the synchronous one by the break-over slip (MODEL.md §4).
 
+use super::lane::Lane;
 use super::params::Params;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MotorConsts {
-    pub breakover_torque: f64,
-    pub breakover_slip: f64,
+pub struct MotorConsts<L = f64> {
+    pub breakover_torque: L,
+    pub breakover_slip: L,
 }
 
 impl MotorConsts {
@@ -16,18 +17,36 @@ impl MotorConsts {
             breakover_slip: p.motor.breakover_slip,
         }
     }
+}
+
+impl<L: Lane> MotorConsts<L> {
+    /// Lane `i` becomes `m`.
+    pub fn set_lane(&mut self, i: usize, m: &MotorConsts) {
+        self.breakover_torque.set_lane(i, m.breakover_torque);
+        self.breakover_slip.set_lane(i, m.breakover_slip);
+    }
+
+    /// Every lane `m`.
+    pub fn splat(m: &MotorConsts) -> Self {
+        Self {
+            breakover_torque: L::splat(m.breakover_torque),
+            breakover_slip: L::splat(m.breakover_slip),
+        }
+    }
 
     /// M_el = 2 M_max (ω_ss − φ̇)(ω_ss − ω_max) / ((ω_ss − ω_max)² + (ω_ss − φ̇)²), with
-    /// ω_max = (1 − s_b) ω_ss.
+    /// ω_max = (1 − s_b) ω_ss (0 where the denominator is 0).
     #[inline]
-    pub fn torque(&self, omega_ss: f64, phidot: f64) -> f64 {
+    pub fn torque(&self, omega_ss: L, phidot: L) -> L {
         let slip = omega_ss - phidot;
         let breakover = self.breakover_slip * omega_ss;
         let denom = breakover * breakover + slip * slip;
-        if denom == 0.0 {
-            return 0.0;
-        }
-        2.0 * self.breakover_torque * slip * breakover / denom
+        let zero = L::splat(0.0);
+        L::select(
+            denom.leq(zero),
+            zero,
+            L::splat(2.0) * self.breakover_torque * slip * breakover / denom,
+        )
     }
 }
 

@@ -1,0 +1,433 @@
+//! The CPU engine at SIMD width: lane groups of instances stepped side by side through the
+//! model's one generic implicit step (`model::lane`), each lane running the protocol of
+//! [`super::cpu::run_instance`] with its own steady-state detection, statistics and divergence
+//! test, and a finished lane refilled from the queue at once (so that a settled instance does not
+//! idle its lane while the others average).
+//!
+//! Each lane computes exactly what the scalar reference computes for its instance (the same
+//! operations in the same order, lane by lane), so the results are bit-identical to
+//! `run_instance`'s; `tests/cpu_lanes.rs` checks it.
+
+use super::protocol::{has_diverged, RunSpec, CHECK_EVERY};
+use super::stats::{Sample, SettleDetector, Stats, StatsAccumulator};
+use crate::linear::warm_start::initial_state;
+use crate::model::body::{BodyState, F1, F2, PHI, X, Y};
+use crate::model::conveyor::wrap_angle;
+use crate::model::feed::FeedState;
+use crate::model::lane::Lane;
+use crate::model::{Conveyor, DriveInput, Params, State};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// One instance of a batch: its parameters, operating point and protocol, and initial phase.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CpuJob {
+    pub params: Params,
+    pub spec: RunSpec,
+    pub phi0: f64,
+}
+
+/// The protocol's bookkeeping of one lane's instance (what `run_instance` keeps in locals).
+struct LaneRun {
+    job: usize,
+    step: u64,
+    settle_end: u64,
+    n_total: u64,
+    window: u64,
+    acc: StatsAccumulator,
+    detector: SettleDetector,
+    gravity: f64,
+    spec: RunSpec,
+}
+
+/// One lane's instance, ready to run: its constants, initial state, input and bookkeeping.
+struct Loaded {
+    conveyor: Conveyor,
+    state: State,
+    run: LaneRun,
+}
+
+fn load(jobs: &[CpuJob], j: usize) -> Loaded {
+    let job = &jobs[j];
+    let spec = job.spec;
+    let conveyor = Conveyor::new(&job.params);
+    let state = initial_state(&job.params, spec.timing.start, spec.omega_ss, job.phi0);
+    let window = spec.timing.settle_window_steps();
+    Loaded {
+        conveyor,
+        state,
+        run: LaneRun {
+            job: j,
+            step: 0,
+            settle_end: spec.timing.settle_steps(),
+            n_total: spec.timing.total_steps(),
+            window,
+            acc: StatsAccumulator::new(spec.timing.average_steps()),
+            detector: SettleDetector::new(window, spec.steady_tol),
+            gravity: job.params.gravity,
+            spec,
+        },
+    }
+}
+
+/// The protocol's end of a run (as `run_instance`'s).
+fn finish(run: LaneRun, diverged: bool) -> Stats {
+    if diverged {
+        return Stats::diverged();
+    }
+    let mut stats = run.acc.finish(run.gravity, run.spec.settle_tol);
+    stats.settle_time = run.settle_end as f64 * run.spec.timing.dt;
+    stats
+}
+
+/// Lane `i` of a lane group's state as one instance's.
+pub fn lane_state<L: Lane>(s: &State<L>, i: usize) -> State {
+    let v = |x: &[L]| x.iter().map(|x| x.lane(i)).collect::<Vec<f64>>();
+    State {
+        body: BodyState {
+            q: std::array::from_fn(|k| s.body.q[k].lane(i)),
+            v: std::array::from_fn(|k| s.body.v[k].lane(i)),
+        },
+        feed: FeedState {
+            eta: v(&s.feed.eta),
+            eta_dot: v(&s.feed.eta_dot),
+            xi: v(&s.feed.xi),
+            xi_dot: v(&s.feed.xi_dot),
+            reaction: std::array::from_fn(|k| s.feed.reaction[k].lane(i)),
+        },
+    }
+}
+
+/// Lane `i` of a lane group's state becomes `t`.
+pub fn set_lane_state<L: Lane>(s: &mut State<L>, i: usize, t: &State) {
+    for k in 0..6 {
+        s.body.q[k].set_lane(i, t.body.q[k]);
+        s.body.v[k].set_lane(i, t.body.v[k]);
+    }
+    let set = |x: &mut [L], y: &[f64]| {
+        for (a, &b) in x.iter_mut().zip(y) {
+            a.set_lane(i, b);
+        }
+    };
+    set(&mut s.feed.eta, &t.feed.eta);
+    set(&mut s.feed.eta_dot, &t.feed.eta_dot);
+    set(&mut s.feed.xi, &t.feed.xi);
+    set(&mut s.feed.xi_dot, &t.feed.xi_dot);
+    for k in 0..3 {
+        s.feed.reaction[k].set_lane(i, t.feed.reaction[k]);
+    }
+}
+
+/// Every lane `t`.
+pub fn splat_state<L: Lane>(t: &State) -> State<L> {
+    let v = |x: &[f64]| x.iter().map(|&x| L::splat(x)).collect::<Vec<L>>();
+    State {
+        body: BodyState {
+            q: t.body.q.map(L::splat),
+            v: t.body.v.map(L::splat),
+        },
+        feed: FeedState {
+            eta: v(&t.feed.eta),
+            eta_dot: v(&t.feed.eta_dot),
+            xi: v(&t.feed.xi),
+            xi_dot: v(&t.feed.xi_dot),
+            reaction: t.feed.reaction.map(L::splat),
+        },
+    }
+}
+
+/// The jobs a lane group may hold together: the same step and everything the generic step
+/// branches on for the whole group (drive, contact law, feed shape, feed present, implicit
+/// dashpot, skip tolerance). Jobs with another scheme or the prescribed drive have no key: the
+/// scalar reference runs them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupKey {
+    dt: u64,
+    drive: crate::model::DriveKind,
+    law: crate::model::ContactLaw,
+    columns: usize,
+    layers: usize,
+    has_feed: bool,
+    dashpot: bool,
+    skip_tolerance: u64,
+}
+
+impl GroupKey {
+    pub fn of(job: &CpuJob) -> Option<GroupKey> {
+        use crate::model::{DriveKind, Scheme};
+        if job.spec.timing.scheme != Scheme::Implicit || job.params.motor.drive == DriveKind::Prescribed
+        {
+            return None;
+        }
+        let c = Conveyor::new(&job.params);
+        Some(GroupKey {
+            dt: job.spec.timing.dt.to_bits(),
+            drive: c.drive,
+            law: c.feed.law,
+            columns: c.feed.columns,
+            layers: c.feed.layers,
+            has_feed: c.has_feed(),
+            dashpot: c.feed.implicit_dashpot(),
+            skip_tolerance: c.skip_tolerance.to_bits(),
+        })
+    }
+}
+
+/// What a worker shares with the others: the jobs of one group, the queue's cursor, the results
+/// and the progress callback.
+pub(crate) struct Queue<'a> {
+    pub jobs: &'a [CpuJob],
+    pub order: &'a [usize],
+    pub cursor: AtomicUsize,
+    pub results: &'a Mutex<Vec<Option<Stats>>>,
+    pub progress: Option<&'a (dyn Fn(u64) + Sync)>,
+}
+
+impl Queue<'_> {
+    fn next(&self) -> Option<usize> {
+        let k = self.cursor.fetch_add(1, Ordering::Relaxed);
+        self.order.get(k).copied()
+    }
+
+    fn is_empty(&self) -> bool {
+        self.cursor.load(Ordering::Relaxed) >= self.order.len()
+    }
+
+    fn done(&self, run: LaneRun, diverged: bool) {
+        let steps = run.spec.timing.total_steps();
+        let job = run.job;
+        let stats = finish(run, diverged);
+        self.results.lock().unwrap()[job] = Some(stats);
+        if let Some(p) = self.progress {
+            p(steps);
+        }
+    }
+}
+
+/// One worker: a lane group of `L::LANES` lanes (at most `fill` filled at the start) pulling jobs
+/// from `queue` until it is empty and every lane has finished. Once the queue is empty and only
+/// one lane is left, that lane goes on at scalar width (`switch_to_scalar`).
+pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) {
+    let mut runs: Vec<Option<LaneRun>> = (0..L::LANES).map(|_| None).collect();
+    let mut first: Option<(Conveyor<L>, State<L>, DriveInput<L>)> = None;
+    for i in 0..fill.clamp(1, L::LANES) {
+        let Some(j) = queue.next() else { break };
+        let l = load(queue.jobs, j);
+        let (c, s, input) = first.get_or_insert_with(|| {
+            (
+                Conveyor::splat(&l.conveyor),
+                splat_state(&l.state),
+                DriveInput::splat(DriveInput::constant(l.run.spec.omega_ss)),
+            )
+        });
+        c.set_lane(i, &l.conveyor);
+        set_lane_state(s, i, &l.state);
+        input.omega_ss.set_lane(i, l.run.spec.omega_ss);
+        input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
+        runs[i] = Some(l.run);
+    }
+    let Some((mut conveyor, mut state, mut input)) = first else {
+        return;
+    };
+    // Lanes without an instance repeat a running lane's (any finite work will do; a copy
+    // costs no extra solver passes).
+    let copy_into_idle = |runs: &[Option<LaneRun>],
+                          conveyor: &mut Conveyor<L>,
+                          state: &mut State<L>,
+                          input: &mut DriveInput<L>| {
+        let Some(src) = runs.iter().position(|r| r.is_some()) else {
+            return;
+        };
+        let (c, s) = (lane_conveyor(conveyor, src), lane_state(state, src));
+        for i in 0..L::LANES {
+            if runs[i].is_none() {
+                conveyor.set_lane(i, &c);
+                set_lane_state(state, i, &s);
+                input.omega_ss.set_lane(i, input.omega_ss.lane(src));
+                input.omega_ss_next.set_lane(i, input.omega_ss_next.lane(src));
+            }
+        }
+    };
+    copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
+    let dt_scalar = runs.iter().flatten().next().unwrap().spec.timing.dt;
+    let dt = L::splat(dt_scalar);
+    let mut scratch = conveyor.scratch();
+    // Instances with no step at all finish at once (as run_instance's empty loop).
+    for slot in runs.iter_mut() {
+        if slot.as_ref().is_some_and(|r| r.n_total == 0) {
+            let run = slot.take().unwrap();
+            queue.done(run, false);
+        }
+    }
+    loop {
+        let active = runs.iter().filter(|r| r.is_some()).count();
+        if active == 0 {
+            // Refill a group that finished everything at once (n_total = 0 instances).
+            if queue.is_empty() {
+                return;
+            }
+            return work::<L>(queue, fill, switch_to_scalar);
+        }
+        if switch_to_scalar && L::LANES > 1 && active == 1 && queue.is_empty() {
+            let i = runs.iter().position(|r| r.is_some()).unwrap();
+            let run = runs[i].take().unwrap();
+            let c = lane_conveyor(&conveyor, i);
+            let s = lane_state(&state, i);
+            let input = DriveInput::constant(input.omega_ss.lane(i));
+            return continue_scalar(queue, c, s, input, run);
+        }
+        conveyor.step_implicit(&mut state, &mut scratch, dt, input);
+        wrap_angle(&mut state.body.q[PHI]);
+        let feed_velocity = conveyor.feed_mean_velocity(&state);
+        let foundation = conveyor.body.foundation_force(&state.body);
+        let mut refilled = false;
+        for i in 0..L::LANES {
+            let Some(run) = runs[i].as_mut() else {
+                continue;
+            };
+            run.step += 1;
+            let step = run.step;
+            let b = &state.body;
+            let sample = Sample {
+                feed_velocity: feed_velocity.lane(i),
+                x: b.q[X].lane(i),
+                y: b.q[Y].lane(i),
+                f1: b.q[F1].lane(i),
+                f2: b.q[F2].lane(i),
+                phidot: b.v[PHI].lane(i),
+                foundation: [foundation[0].lane(i), foundation[1].lane(i)],
+            };
+            if step > run.settle_end {
+                run.acc.push(&sample);
+            } else if run.window > 0 && run.detector.push(&sample) && step < run.settle_end {
+                run.settle_end = step;
+                run.n_total = step + run.spec.timing.average_steps();
+            }
+            let check = step % CHECK_EVERY == 0 || step == run.n_total;
+            let outcome = if check {
+                let diverged = has_diverged(&lane_state(&state, i));
+                if diverged {
+                    Some(true)
+                } else if step == run.n_total {
+                    Some(false)
+                } else {
+                    None
+                }
+            } else {
+                None
+            };
+            if let Some(diverged) = outcome {
+                let run = runs[i].take().unwrap();
+                queue.done(run, diverged);
+                // Refill the lane from the queue.
+                while let Some(j) = queue.next() {
+                    let l = load(queue.jobs, j);
+                    if l.run.n_total == 0 {
+                        queue.done(l.run, false);
+                        continue;
+                    }
+                    conveyor.set_lane(i, &l.conveyor);
+                    set_lane_state(&mut state, i, &l.state);
+                    input.omega_ss.set_lane(i, l.run.spec.omega_ss);
+                    input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
+                    runs[i] = Some(l.run);
+                    break;
+                }
+                refilled = true;
+            }
+        }
+        if refilled {
+            copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
+        }
+    }
+}
+
+/// The rest of one lane's instance at scalar width (the tail of a worker's queue).
+fn continue_scalar(queue: &Queue, c: Conveyor, s: State, input: DriveInput, run: LaneRun) {
+    let mut runs = vec![Some(run)];
+    let conveyor = c;
+    let mut state = s;
+    let dt = runs[0].as_ref().unwrap().spec.timing.dt;
+    let mut scratch = conveyor.scratch();
+    loop {
+        conveyor.step_implicit(&mut state, &mut scratch, dt, input);
+        wrap_angle(&mut state.body.q[PHI]);
+        let run = runs[0].as_mut().unwrap();
+        run.step += 1;
+        let step = run.step;
+        let sample = super::cpu::sample(&conveyor, &state);
+        if step > run.settle_end {
+            run.acc.push(&sample);
+        } else if run.window > 0 && run.detector.push(&sample) && step < run.settle_end {
+            run.settle_end = step;
+            run.n_total = step + run.spec.timing.average_steps();
+        }
+        if (step % CHECK_EVERY == 0 || step == run.n_total) && has_diverged(&state) {
+            queue.done(runs[0].take().unwrap(), true);
+            return;
+        }
+        if step == run.n_total {
+            queue.done(runs[0].take().unwrap(), false);
+            return;
+        }
+    }
+}
+
+/// Lane `i` of a lane group's constants as one instance's.
+fn lane_conveyor<L: Lane>(c: &Conveyor<L>, i: usize) -> Conveyor {
+    use crate::model::body::BodyConsts;
+    use crate::model::eliminators::EliminatorConsts;
+    use crate::model::feed::FeedConsts;
+    use crate::model::motor::MotorConsts;
+    let (b, e, f) = (&c.body, &c.body.elim, &c.feed);
+    Conveyor {
+        body: BodyConsts {
+            total_mass: b.total_mass.lane(i),
+            unbalance: b.unbalance.lane(i),
+            rotor_inertia: b.rotor_inertia.lane(i),
+            body_inertia: b.body_inertia.lane(i),
+            k_x: b.k_x.lane(i),
+            k_y: b.k_y.lane(i),
+            b_x: b.b_x.lane(i),
+            b_y: b.b_y.lane(i),
+            l1: b.l1.lane(i),
+            l2: b.l2.lane(i),
+            hitch: b.hitch.lane(i),
+            trough_height: b.trough_height.lane(i),
+            elim: EliminatorConsts {
+                m1: e.m1.lane(i),
+                m2: e.m2.lane(i),
+                k_f1: e.k_f1.lane(i),
+                k_f2: e.k_f2.lane(i),
+                b_f1: e.b_f1.lane(i),
+                b_f2: e.b_f2.lane(i),
+                c1: e.c1.lane(i),
+                s1: e.s1.lane(i),
+                c2: e.c2.lane(i),
+                s2: e.s2.lane(i),
+            },
+            prescribed: b.prescribed,
+        },
+        motor: MotorConsts {
+            breakover_torque: c.motor.breakover_torque.lane(i),
+            breakover_slip: c.motor.breakover_slip.lane(i),
+        },
+        feed: FeedConsts {
+            law: f.law,
+            columns: f.columns,
+            layers: f.layers,
+            layer_mass: f.layer_mass.lane(i),
+            stiffness: f.stiffness.lane(i),
+            exponent: f.exponent.lane(i),
+            restitution_sq: f.restitution_sq.lane(i),
+            damping: f.damping.lane(i),
+            friction: f.friction.lane(i),
+            gravity: f.gravity.lane(i),
+            arms: f.arms.iter().map(|a| a.lane(i)).collect(),
+            trough_height: f.trough_height.lane(i),
+        },
+        drive: c.drive,
+        vibration: c.vibration,
+        skip_tolerance: c.skip_tolerance,
+    }
+}

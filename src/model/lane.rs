@@ -1,0 +1,337 @@
+//! The number type the model's implicit step is written in: one f64 (the scalar reference), or
+//! several instances' f64s side by side ([`F64x4`], four instances per instruction stream).
+//!
+//! Every operation of [`Lane`] acts on each lane alone and exactly as the scalar operation of
+//! the same name acts on an f64 (IEEE add, subtract, multiply, divide, square root; no fused
+//! multiply–add; sine, cosine and powers lane by lane through the scalar `libm` calls). So a
+//! lane of a step written generically over `L: Lane` computes bit for bit what the `f64`
+//! instance of the same step computes for that lane's instance: there is one source for the
+//! physics, and the lanes equal the reference exactly (`tests/cpu_lanes.rs`).
+//!
+//! Branches that depend on a lane's values are written as masks and [`Lane::select`]; branches
+//! on what every lane of a group shares (the contact law, the drive, the feed's shape) stay
+//! ordinary `if`s. For `f64` a mask is a `bool` and `select` an `if`, so the scalar reference
+//! reads and runs as before.
+
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
+
+/// One or several f64 lanes; see the module documentation.
+pub trait Lane:
+    Copy
+    + Default
+    + Debug
+    + PartialEq
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+{
+    /// One boolean per lane.
+    type Mask: Copy + Debug + Default + PartialEq + Send + Sync + 'static;
+    /// How many instances side by side.
+    const LANES: usize;
+
+    fn splat(v: f64) -> Self;
+    /// Lane i is `f(i)`.
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self;
+    fn lane(self, i: usize) -> f64;
+    fn set_lane(&mut self, i: usize, v: f64);
+
+    fn lgt(self, o: Self) -> Self::Mask;
+    fn llt(self, o: Self) -> Self::Mask;
+    fn lle(self, o: Self) -> Self::Mask;
+    fn lge(self, o: Self) -> Self::Mask;
+    fn leq(self, o: Self) -> Self::Mask;
+    /// `m ? a : b`, lane by lane.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+
+    fn mask(b: bool) -> Self::Mask;
+    fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    fn or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    fn not(a: Self::Mask) -> Self::Mask;
+    fn any(m: Self::Mask) -> bool;
+    fn all(m: Self::Mask) -> bool;
+    /// How many lanes are set.
+    fn count(m: Self::Mask) -> u32;
+    fn mask_lane(m: Self::Mask, i: usize) -> bool;
+
+    /// `if self > o { self } else { o }` (written so, for the scalar and the lanes alike).
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        Self::select(self.lgt(o), self, o)
+    }
+    /// `if self < o { self } else { o }`.
+    #[inline(always)]
+    fn min(self, o: Self) -> Self {
+        Self::select(self.llt(o), self, o)
+    }
+    fn abs(self) -> Self;
+    /// Finite (neither infinite nor NaN), as `f64::is_finite`.
+    fn is_finite(self) -> Self::Mask;
+    fn sqrt(self) -> Self;
+    /// `f64::sin_cos` of every lane.
+    fn sin_cos(self) -> (Self, Self);
+    /// `f64::powf` of every lane.
+    fn powf(self, e: Self) -> Self;
+}
+
+impl Lane for f64 {
+    type Mask = bool;
+    const LANES: usize = 1;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        f(0)
+    }
+    #[inline(always)]
+    fn lane(self, _: usize) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, _: usize, v: f64) {
+        *self = v;
+    }
+    #[inline(always)]
+    fn lgt(self, o: Self) -> bool {
+        self > o
+    }
+    #[inline(always)]
+    fn llt(self, o: Self) -> bool {
+        self < o
+    }
+    #[inline(always)]
+    fn lle(self, o: Self) -> bool {
+        self <= o
+    }
+    #[inline(always)]
+    fn lge(self, o: Self) -> bool {
+        self >= o
+    }
+    #[inline(always)]
+    fn leq(self, o: Self) -> bool {
+        self == o
+    }
+    #[inline(always)]
+    fn select(m: bool, a: Self, b: Self) -> Self {
+        if m {
+            a
+        } else {
+            b
+        }
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> bool {
+        b
+    }
+    #[inline(always)]
+    fn and(a: bool, b: bool) -> bool {
+        a & b
+    }
+    #[inline(always)]
+    fn or(a: bool, b: bool) -> bool {
+        a | b
+    }
+    #[inline(always)]
+    fn not(a: bool) -> bool {
+        !a
+    }
+    #[inline(always)]
+    fn any(m: bool) -> bool {
+        m
+    }
+    #[inline(always)]
+    fn all(m: bool) -> bool {
+        m
+    }
+    #[inline(always)]
+    fn count(m: bool) -> u32 {
+        m as u32
+    }
+    #[inline(always)]
+    fn mask_lane(m: bool, _: usize) -> bool {
+        m
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        f64::sin_cos(self)
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        f64::powf(self, e)
+    }
+}
+
+/// Four f64 lanes (`wide::f64x4`: one AVX register where the build targets AVX, two SSE2
+/// registers otherwise). A mask is an f64x4 with every bit of a set lane set.
+pub type F64x4 = wide::f64x4;
+
+#[inline(always)]
+fn ones() -> F64x4 {
+    F64x4::splat(f64::from_bits(u64::MAX))
+}
+
+impl Lane for F64x4 {
+    type Mask = F64x4;
+    const LANES: usize = 4;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        F64x4::splat(v)
+    }
+    #[inline(always)]
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        F64x4::from(std::array::from_fn::<f64, 4, _>(f))
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.as_array_ref()[i]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, i: usize, v: f64) {
+        self.as_array_mut()[i] = v;
+    }
+    #[inline(always)]
+    fn lgt(self, o: Self) -> Self {
+        wide::CmpGt::cmp_gt(self, o)
+    }
+    #[inline(always)]
+    fn llt(self, o: Self) -> Self {
+        wide::CmpLt::cmp_lt(self, o)
+    }
+    #[inline(always)]
+    fn lle(self, o: Self) -> Self {
+        wide::CmpLe::cmp_le(self, o)
+    }
+    #[inline(always)]
+    fn lge(self, o: Self) -> Self {
+        wide::CmpGe::cmp_ge(self, o)
+    }
+    #[inline(always)]
+    fn leq(self, o: Self) -> Self {
+        wide::CmpEq::cmp_eq(self, o)
+    }
+    #[inline(always)]
+    fn select(m: Self, a: Self, b: Self) -> Self {
+        m.blend(a, b)
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> Self {
+        if b {
+            ones()
+        } else {
+            F64x4::splat(0.0)
+        }
+    }
+    #[inline(always)]
+    fn and(a: Self, b: Self) -> Self {
+        a & b
+    }
+    #[inline(always)]
+    fn or(a: Self, b: Self) -> Self {
+        a | b
+    }
+    #[inline(always)]
+    fn not(a: Self) -> Self {
+        a ^ ones()
+    }
+    #[inline(always)]
+    fn any(m: Self) -> bool {
+        m.any()
+    }
+    #[inline(always)]
+    fn all(m: Self) -> bool {
+        m.all()
+    }
+    #[inline(always)]
+    fn count(m: Self) -> u32 {
+        m.move_mask().count_ones()
+    }
+    #[inline(always)]
+    fn mask_lane(m: Self, i: usize) -> bool {
+        m.move_mask() & (1 << i) != 0
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        F64x4::abs(self)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> Self {
+        // |x| < ∞ is false for ±∞ and NaN, true otherwise.
+        wide::CmpLt::cmp_lt(F64x4::abs(self), F64x4::splat(f64::INFINITY))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        F64x4::sqrt(self)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let a = self.to_array();
+        let sc: [(f64, f64); 4] = std::array::from_fn(|i| a[i].sin_cos());
+        (
+            F64x4::from(std::array::from_fn::<f64, 4, _>(|i| sc[i].0)),
+            F64x4::from(std::array::from_fn::<f64, 4, _>(|i| sc[i].1)),
+        )
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        let (a, e) = (self.to_array(), e.to_array());
+        F64x4::from(std::array::from_fn::<f64, 4, _>(|i| a[i].powf(e[i])))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_lane_operation_is_the_scalar_one() {
+        let xs = [0.0, -0.0, 1.5, -2.25, f64::INFINITY, f64::NAN, 1e-300, 3.0];
+        for &a in &xs {
+            for &b in &xs {
+                let (va, vb) = (F64x4::from([a, b, 1.0, -1.0]), F64x4::from([b, a, -1.0, 1.0]));
+                let m = va.lgt(vb);
+                assert_eq!(<F64x4 as Lane>::mask_lane(m, 0), a > b);
+                assert_eq!(<F64x4 as Lane>::mask_lane(va.lle(vb), 1), b <= a);
+                let mx = Lane::max(va, vb);
+                assert_eq!(mx.lane(0).to_bits(), Lane::max(a, b).to_bits());
+                let mn = Lane::min(va, vb);
+                assert_eq!(mn.lane(1).to_bits(), Lane::min(b, a).to_bits());
+                assert_eq!(
+                    <F64x4 as Lane>::mask_lane(Lane::is_finite(va), 0),
+                    a.is_finite()
+                );
+            }
+        }
+        let v = F64x4::from([0.1, 2.0, 3.0, -7.0]);
+        let (s, c) = Lane::sin_cos(v);
+        assert_eq!(s.lane(3), (-7.0f64).sin());
+        assert_eq!(c.lane(2), 3.0f64.cos());
+        assert_eq!(
+            <F64x4 as Lane>::count(<F64x4 as Lane>::not(v.lgt(F64x4::splat(1.0)))),
+            2
+        );
+    }
+}

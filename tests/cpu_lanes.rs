@@ -1,0 +1,234 @@
+//! The CPU engine at SIMD width against the scalar reference: a lane group's step equals each
+//! lane's scalar step bit for bit, also where the lanes take different branches in one group
+//! (feed in flight, sliding, at an impact); and `run_batch` (lane groups, finished lanes refilled
+//! from the queue) returns exactly `run_instance`'s statistics for every job, in input order.
+
+use vibromap::engine::cpu::{run_batch, run_batch_lanes, run_instance, CpuJob, RunSpec, Timing};
+use vibromap::engine::lanes::{lane_state, set_lane_state, splat_state};
+use vibromap::engine::stats::Stats;
+use vibromap::linear::warm_start::Start;
+use vibromap::model::body::{ALPHA, PHI, X, Y};
+use vibromap::model::conveyor::wrap_angle;
+use vibromap::model::lane::{Lane, F64x4};
+use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
+
+const DT: f64 = 3.2e-5;
+
+fn params(law: ContactLaw, mass: f64) -> Params {
+    let mut p = Params::default();
+    p.feed.contact = law;
+    p.feed.mass = mass;
+    p
+}
+
+/// Every number of a state, as bits.
+fn bits(s: &State) -> Vec<u64> {
+    s.flatten().iter().map(|v| v.to_bits()).collect()
+}
+
+/// What the feed of a state is doing under the trough: every bottom layer apart from it (in
+/// flight), or some bottom layer touching and moving relative to it (sliding).
+fn in_flight(c: &Conveyor, s: &State) -> bool {
+    let n = c.feed.layers;
+    (0..c.feed.columns).all(|k| {
+        let surface = s.body.q[Y] + c.feed.arms[k] * s.body.q[ALPHA];
+        (0..n).all(|j| {
+            let below = if j == 0 { surface } else { s.feed.eta[k * n + j - 1] };
+            below - s.feed.eta[k * n + j] <= 0.0
+        })
+    })
+}
+
+fn sliding(c: &Conveyor, s: &State) -> bool {
+    let n = c.feed.layers;
+    (0..c.feed.columns).any(|k| {
+        let surface = s.body.q[Y] + c.feed.arms[k] * s.body.q[ALPHA];
+        let touching = surface - s.feed.eta[k * n] > 0.0;
+        let slip = s.feed.xi_dot[k * n] - (s.body.v[X] - c.feed.trough_height * s.body.v[ALPHA]);
+        touching && slip.abs() > 1e-3
+    })
+}
+
+/// A state of `c`'s instance from the warm start at which the next step is of the kind `want`
+/// says: "flight", "sliding" or "impact" (the step needs its second pass).
+fn find(c: &Conveyor, p: &Params, omega: f64, want: &str) -> State {
+    let mut s = vibromap::linear::warm_start::initial_state(p, Start::Warm, omega, 0.4);
+    let mut w = c.scratch();
+    let input = DriveInput::constant(omega);
+    for step in 0..200_000 {
+        let before = s.clone();
+        let committed = w.column.trials_committed;
+        c.step(Scheme::Implicit, &mut s, &mut w, DT, input);
+        if step < 3000 {
+            continue;
+        }
+        let hit = match want {
+            "flight" => in_flight(c, &before),
+            "sliding" => sliding(c, &before) && w.column.trials_committed > committed,
+            _ => w.column.trials_committed == committed,
+        };
+        if hit {
+            return before;
+        }
+    }
+    panic!("no {want} state found");
+}
+
+#[test]
+fn a_lane_group_in_flight_sliding_and_at_an_impact_steps_bit_for_bit_as_its_lanes_alone() {
+    for law in [ContactLaw::Paper, ContactLaw::SpringDashpot] {
+        let lanes: Vec<(Params, f64, &str)> = vec![
+            (params(law, 20.0), 133.2, "flight"),
+            (params(law, 20.0), 133.2, "sliding"),
+            (params(law, 30.0), 136.0, "impact"),
+            (params(law, 10.0), 138.0, "sliding"),
+        ];
+        let conveyors: Vec<Conveyor> = lanes.iter().map(|(p, ..)| Conveyor::new(p)).collect();
+        let mut scalar: Vec<State> = lanes
+            .iter()
+            .zip(&conveyors)
+            .map(|((p, omega, want), c)| find(c, p, *omega, want))
+            .collect();
+        let mut group = Conveyor::<F64x4>::splat(&conveyors[0]);
+        let mut state: State<F64x4> = splat_state(&scalar[0]);
+        let mut input = DriveInput::<F64x4>::splat(DriveInput::constant(0.0));
+        for (i, ((_, omega, _), c)) in lanes.iter().zip(&conveyors).enumerate() {
+            group.set_lane(i, c);
+            set_lane_state(&mut state, i, &scalar[i]);
+            input.omega_ss.set_lane(i, *omega);
+            input.omega_ss_next.set_lane(i, *omega);
+        }
+        let mut scratch = group.scratch();
+        let mut scalar_scratch: Vec<_> = conveyors.iter().map(|c| c.scratch()).collect();
+        let dt = F64x4::splat(DT);
+        let mut mixed = 0;
+        for step in 0..4000 {
+            let before: Vec<u64> = scalar_scratch
+                .iter()
+                .map(|w| w.column.trials_committed)
+                .collect();
+            group.step_implicit(&mut state, &mut scratch, dt, input);
+            wrap_angle(&mut state.body.q[PHI]);
+            for i in 0..4 {
+                conveyors[i].step(
+                    Scheme::Implicit,
+                    &mut scalar[i],
+                    &mut scalar_scratch[i],
+                    DT,
+                    DriveInput::constant(lanes[i].1),
+                );
+                assert_eq!(
+                    bits(&lane_state(&state, i)),
+                    bits(&scalar[i]),
+                    "{law:?}: lane {i} differs from its scalar step after {} steps",
+                    step + 1
+                );
+            }
+            let second: usize = scalar_scratch
+                .iter()
+                .zip(&before)
+                .filter(|(w, b)| w.column.trials_committed == **b)
+                .count();
+            if second > 0 && second < 4 {
+                mixed += 1;
+            }
+        }
+        assert!(
+            mixed > 10,
+            "{law:?}: only {mixed} steps had lanes with and without the second pass"
+        );
+        let solves: u64 = scalar_scratch.iter().map(|w| w.column.counts.solves).sum();
+        let passes: u64 = scalar_scratch.iter().map(|w| w.column.counts.passes).sum();
+        // Where only some lanes need the second pass, the group solves it for all of them (and
+        // keeps it only where needed): more solves than the lanes alone, never fewer.
+        assert!(scratch.column.counts.solves >= solves);
+        assert!(scratch.column.counts.passes >= passes);
+        eprintln!(
+            "{law:?}: group {} solves / {} passes, lanes alone {solves} / {passes}",
+            scratch.column.counts.solves, scratch.column.counts.passes
+        );
+    }
+}
+
+fn timing(scheme: Scheme, start: Start, settle: f64, average: f64, window: f64) -> Timing {
+    Timing {
+        dt: if scheme == Scheme::Explicit { 1.25e-6 } else { DT },
+        t_settle: settle,
+        t_average: average,
+        scheme,
+        start,
+        settle_window: window,
+    }
+}
+
+fn same(a: &Stats, b: &Stats) -> bool {
+    let (a, b) = (serde_json::to_string(a).unwrap(), serde_json::to_string(b).unwrap());
+    a == b
+}
+
+#[test]
+fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
+    let mut jobs = Vec::new();
+    // A grid as a study orders it, with settling times that differ (detection on, short
+    // windows), so lanes finish at different steps and are refilled.
+    for (k, law) in [ContactLaw::Paper, ContactLaw::SpringDashpot].into_iter().enumerate() {
+        for mass in [10.0, 30.0] {
+            for omega in [129.0, 133.2, 136.0, 138.0, 141.0] {
+                for r in 0..2 {
+                    let mut p = params(law, mass);
+                    if r == 1 {
+                        p.vibrator.eccentricity *= 1.1;
+                    }
+                    let t = timing(Scheme::Implicit, Start::Warm, 2.0, 0.1, 0.15 + 0.1 * k as f64);
+                    jobs.push(CpuJob {
+                        params: p,
+                        spec: RunSpec::new(omega, t),
+                        phi0: std::f64::consts::PI * r as f64,
+                    });
+                }
+            }
+        }
+    }
+    // Others a lane group cannot hold, and one of another shape: run by the scalar path, or
+    // in their own group, still in input order.
+    let mut p = params(ContactLaw::Paper, 20.0);
+    p.motor.drive = DriveKind::Kinematic;
+    jobs.insert(3, CpuJob { params: p, spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Rest, 0.2, 0.1, 0.0)), phi0: 0.0 });
+    let p = params(ContactLaw::Paper, 20.0);
+    jobs.insert(7, CpuJob { params: p, spec: RunSpec::new(133.2, timing(Scheme::Explicit, Start::Warm, 0.01, 0.01, 0.0)), phi0: 0.0 });
+    let mut p = params(ContactLaw::Paper, 20.0);
+    p.feed.layers = 2;
+    p.feed.exponent = 1.5;
+    jobs.insert(11, CpuJob { params: p, spec: RunSpec::new(136.0, timing(Scheme::Implicit, Start::Warm, 0.2, 0.1, 0.05)), phi0: 1.0 });
+    // No steps at all.
+    let p = params(ContactLaw::Paper, 20.0);
+    jobs.push(CpuJob { params: p, spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Warm, 0.0, 0.0, 0.0)), phi0: 0.0 });
+
+    let counted = std::sync::atomic::AtomicU64::new(0);
+    let progress = |n: u64| {
+        counted.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    };
+    let lanes = run_batch(&jobs, Some(&progress));
+    let scalar = run_batch_lanes(&jobs, 1, None);
+    assert_eq!(lanes.len(), jobs.len());
+    let settle: Vec<f64> = lanes.iter().map(|s| s.settle_time).collect();
+    for (j, job) in jobs.iter().enumerate() {
+        let reference = run_instance(&job.params, &job.spec, job.phi0, None);
+        assert!(same(&scalar[j], &reference), "job {j}: the scalar batch");
+        assert!(
+            same(&lanes[j], &reference),
+            "job {j}: lanes {:?}\n vs reference {:?}",
+            lanes[j],
+            reference
+        );
+    }
+    let want: u64 = jobs.iter().map(|j| j.spec.timing.total_steps()).sum();
+    assert_eq!(counted.into_inner(), want);
+    // The lanes did finish at different times (the refill was exercised).
+    let distinct = settle
+        .iter()
+        .map(|s| s.to_bits())
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    assert!(distinct > 5, "settling times {settle:?}");
+}
