@@ -12,10 +12,9 @@
 //! adapter, its driver and its device type, so a run cut short keeps what it measured.
 
 use super::usage;
-use crate::engine::cpu::{default_dt, run_instance, RunSpec, Timing};
+use crate::engine::cpu::{default_dt, default_lanes, run_batch_lanes, CpuJob, RunSpec, Timing};
 use crate::engine::gpu::{AdapterChoice, GpuEngine, GpuInstance, Precision};
 use crate::model::{Params, Scheme};
-use rayon::prelude::*;
 use serde::Serialize;
 use std::io::Write;
 use std::time::Instant;
@@ -53,6 +52,10 @@ pub struct Args {
     /// Accept a software adapter (llvmpipe/lavapipe) as the GPU.
     #[arg(long)]
     pub allow_software: bool,
+    /// CPU lane width: 4 (lane groups, `engine::cpu::run_batch`, the default) or 1 (the scalar
+    /// reference, one instance per task).
+    #[arg(long)]
+    pub cpu_lanes: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -136,15 +139,22 @@ struct Timed {
     wall: f64,
 }
 
-fn cpu_measure(scheme: Scheme, phase: Phase, batch: usize, steps: u64) -> Timed {
+fn cpu_measure(scheme: Scheme, phase: Phase, batch: usize, steps: u64, lanes: usize) -> Timed {
     let p = Params::default();
     let t = timing(scheme, phase, steps);
     let total = t.total_steps();
     let spec = RunSpec::new(OMEGA, t);
+    let jobs: Vec<CpuJob> = (0..batch)
+        .map(|i| CpuJob {
+            params: p.clone(),
+            spec,
+            phi0: i as f64 * 0.1,
+        })
+        .collect();
     let started = Instant::now();
-    let v: Vec<f64> = (0..batch)
-        .into_par_iter()
-        .map(|i| run_instance(&p, &spec, i as f64 * 0.1, None).velocity_mean)
+    let v: Vec<f64> = run_batch_lanes(&jobs, lanes, None)
+        .into_iter()
+        .map(|s| s.velocity_mean)
         .collect();
     std::hint::black_box(v);
     let wall = started.elapsed().as_secs_f64();
@@ -342,11 +352,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     if a.backend != Some(BenchBackend::Gpu) {
         let threads = rayon::current_num_threads();
+        let lanes = a.cpu_lanes.unwrap_or_else(default_lanes);
+        if lanes != 1 && lanes != 4 {
+            return Err(usage(format!("`--cpu-lanes`: 1 or 4, got {lanes}")));
+        }
         for &scheme in &schemes {
             for &phase in &phases {
                 let mut b = 1;
                 while b <= 16 * threads {
-                    let t = calibrated(a.seconds, b, |s| Ok(cpu_measure(scheme, phase, b, s)))?;
+                    let t = calibrated(a.seconds, b, |s| Ok(cpu_measure(scheme, phase, b, s, lanes)))?;
                     sink.say(Measurement {
                         backend: "cpu".into(),
                         precision: "f64".into(),
@@ -358,7 +372,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                         instance_steps_per_s: (b as u64 * t.steps) as f64 / t.seconds,
                         wall_s: t.wall,
                         wall_instance_steps_per_s: (b as u64 * t.total) as f64 / t.wall,
-                        adapter: format!("{threads} CPU threads (rayon)"),
+                        adapter: format!("{threads} CPU threads (rayon), {lanes} lanes"),
                         driver: "vibromap CPU reference".into(),
                         device_type: "cpu".into(),
                     })?;
