@@ -156,7 +156,7 @@ pub fn run_batch_lanes(
         };
         rayon::scope(|sc| {
             for _ in 0..workers {
-                sc.spawn(|_| work::<F64x4>(&queue, fill, true));
+                sc.spawn(|_| work_f64x4(&queue, fill));
             }
         });
     }
@@ -166,4 +166,27 @@ pub fn run_batch_lanes(
         .into_iter()
         .map(|s| s.expect("every job ran"))
         .collect()
+}
+
+/// One lane-group worker of f64x4 lanes, compiled a second time for AVX2 and chosen by the CPU
+/// at run time: `wide` picks its instructions when the crate is compiled (SSE2 for the default
+/// x86-64 target), and the AVX2 copy lets the compiler use the wider VEX forms where it can.
+/// Both copies compute the same IEEE operations (no contraction into FMA), so the result is the
+/// same bit for bit.
+fn work_f64x4(queue: &Queue, fill: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::env::var_os("VIBROMAP_NO_AVX2").is_none()
+        {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { work_f64x4_avx2(queue, fill) };
+        }
+    }
+    work::<F64x4>(queue, fill, true)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn work_f64x4_avx2(queue: &Queue, fill: usize) {
+    work::<F64x4>(queue, fill, true)
 }

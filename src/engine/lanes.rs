@@ -189,6 +189,20 @@ impl Queue<'_> {
         self.order.get(k).copied()
     }
 
+    /// The next job with at least one step, loaded; jobs without steps finish on the way (as
+    /// `run_instance`'s empty loop).
+    fn next_loaded(&self) -> Option<Loaded> {
+        while let Some(j) = self.next() {
+            let l = load(self.jobs, j);
+            if l.run.n_total == 0 {
+                self.done(l.run, false);
+            } else {
+                return Some(l);
+            }
+        }
+        None
+    }
+
     fn is_empty(&self) -> bool {
         self.cursor.load(Ordering::Relaxed) >= self.order.len()
     }
@@ -207,12 +221,12 @@ impl Queue<'_> {
 /// One worker: a lane group of `L::LANES` lanes (at most `fill` filled at the start) pulling jobs
 /// from `queue` until it is empty and every lane has finished. Once the queue is empty and only
 /// one lane is left, that lane goes on at scalar width (`switch_to_scalar`).
+#[inline(always)]
 pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) {
     let mut runs: Vec<Option<LaneRun>> = (0..L::LANES).map(|_| None).collect();
     let mut first: Option<(Conveyor<L>, State<L>, DriveInput<L>)> = None;
     for i in 0..fill.clamp(1, L::LANES) {
-        let Some(j) = queue.next() else { break };
-        let l = load(queue.jobs, j);
+        let Some(l) = queue.next_loaded() else { break };
         let (c, s, input) = first.get_or_insert_with(|| {
             (
                 Conveyor::splat(&l.conveyor),
@@ -252,21 +266,10 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
     let dt_scalar = runs.iter().flatten().next().unwrap().spec.timing.dt;
     let dt = L::splat(dt_scalar);
     let mut scratch = conveyor.scratch();
-    // Instances with no step at all finish at once (as run_instance's empty loop).
-    for slot in runs.iter_mut() {
-        if slot.as_ref().is_some_and(|r| r.n_total == 0) {
-            let run = slot.take().unwrap();
-            queue.done(run, false);
-        }
-    }
     loop {
         let active = runs.iter().filter(|r| r.is_some()).count();
         if active == 0 {
-            // Refill a group that finished everything at once (n_total = 0 instances).
-            if queue.is_empty() {
-                return;
-            }
-            return work::<L>(queue, fill, switch_to_scalar);
+            return;
         }
         if switch_to_scalar && L::LANES > 1 && active == 1 && queue.is_empty() {
             let i = runs.iter().position(|r| r.is_some()).unwrap();
@@ -320,18 +323,12 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
                 let run = runs[i].take().unwrap();
                 queue.done(run, diverged);
                 // Refill the lane from the queue.
-                while let Some(j) = queue.next() {
-                    let l = load(queue.jobs, j);
-                    if l.run.n_total == 0 {
-                        queue.done(l.run, false);
-                        continue;
-                    }
+                if let Some(l) = queue.next_loaded() {
                     conveyor.set_lane(i, &l.conveyor);
                     set_lane_state(&mut state, i, &l.state);
                     input.omega_ss.set_lane(i, l.run.spec.omega_ss);
                     input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
                     runs[i] = Some(l.run);
-                    break;
                 }
                 refilled = true;
             }

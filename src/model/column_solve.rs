@@ -214,12 +214,20 @@ pub fn solve_lanes<L: Lane>(
         for j in 0..n {
             let fixed = lo[j].leq(hi[j]);
             let (l, h) = (at_lo[j], at_hi[j]);
-            let free = L::not(L::or(l, h));
-            let r = qp.residual(x, j);
+            let bound = L::or(l, h);
+            let free = L::not(bound);
             let to_lo = L::and(free, x[j].llt(lo[j] - x_tol));
             let to_hi = L::and(L::and(free, L::not(to_lo)), x[j].lgt(hi[j] + x_tol));
-            let lo_free = L::and(L::and(l, L::not(fixed)), r.llt(-r_tol));
-            let hi_free = L::and(h, r.lgt(r_tol));
+            // The multiplier of a bound unknown (the residual), where any lane has one.
+            let (lo_free, hi_free) = if L::any(bound) {
+                let r = qp.residual(x, j);
+                (
+                    L::and(L::and(l, L::not(fixed)), r.llt(-r_tol)),
+                    L::and(h, r.lgt(r_tol)),
+                )
+            } else {
+                (L::mask(false), L::mask(false))
+            };
             at_lo[j] = L::or(L::and(l, L::not(lo_free)), to_lo);
             at_hi[j] = L::or(L::and(h, L::not(hi_free)), to_hi);
             changed = L::or(changed, L::or(L::or(to_lo, to_hi), L::or(lo_free, hi_free)));
