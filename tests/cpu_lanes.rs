@@ -9,7 +9,7 @@ use vibromap::engine::stats::Stats;
 use vibromap::linear::warm_start::Start;
 use vibromap::model::body::{ALPHA, PHI, X, Y};
 use vibromap::model::conveyor::wrap_angle;
-use vibromap::model::lane::{Lane, F64x4};
+use vibromap::model::lane::{F64x4a, Lane, F64x4};
 use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
 
 const DT: f64 = 3.2e-5;
@@ -76,6 +76,15 @@ fn find(c: &Conveyor, p: &Params, omega: f64, want: &str) -> State {
 
 #[test]
 fn a_lane_group_in_flight_sliding_and_at_an_impact_steps_bit_for_bit_as_its_lanes_alone() {
+    mixed_group::<F64x4>();
+}
+
+#[test]
+fn the_array_lanes_of_the_avx2_copy_step_bit_for_bit_as_well() {
+    mixed_group::<F64x4a>();
+}
+
+fn mixed_group<L: Lane>() {
     for law in [ContactLaw::Paper, ContactLaw::SpringDashpot] {
         let lanes: Vec<(Params, f64, &str)> = vec![
             (params(law, 20.0), 133.2, "flight"),
@@ -89,9 +98,9 @@ fn a_lane_group_in_flight_sliding_and_at_an_impact_steps_bit_for_bit_as_its_lane
             .zip(&conveyors)
             .map(|((p, omega, want), c)| find(c, p, *omega, want))
             .collect();
-        let mut group = Conveyor::<F64x4>::splat(&conveyors[0]);
-        let mut state: State<F64x4> = splat_state(&scalar[0]);
-        let mut input = DriveInput::<F64x4>::splat(DriveInput::constant(0.0));
+        let mut group = Conveyor::<L>::splat(&conveyors[0]);
+        let mut state: State<L> = splat_state(&scalar[0]);
+        let mut input = DriveInput::<L>::splat(DriveInput::constant(0.0));
         for (i, ((_, omega, _), c)) in lanes.iter().zip(&conveyors).enumerate() {
             group.set_lane(i, c);
             set_lane_state(&mut state, i, &scalar[i]);
@@ -100,7 +109,7 @@ fn a_lane_group_in_flight_sliding_and_at_an_impact_steps_bit_for_bit_as_its_lane
         }
         let mut scratch = group.scratch();
         let mut scalar_scratch: Vec<_> = conveyors.iter().map(|c| c.scratch()).collect();
-        let dt = F64x4::splat(DT);
+        let dt = L::splat(DT);
         let mut mixed = 0;
         for step in 0..4000 {
             let before: Vec<u64> = scalar_scratch

@@ -12,7 +12,7 @@ use std::sync::Mutex;
 
 pub use super::lanes::CpuJob;
 use super::lanes::{work, GroupKey, Queue};
-use crate::model::lane::{Lane, F64x4};
+use crate::model::lane::{F64x4a, Lane, F64x4};
 
 // The protocol's definitions moved to `engine::protocol`; re-exported so that every
 // `engine::cpu::…` path keeps working.
@@ -168,11 +168,13 @@ pub fn run_batch_lanes(
         .collect()
 }
 
-/// One lane-group worker of f64x4 lanes, compiled a second time for AVX2 and chosen by the CPU
-/// at run time: `wide` picks its instructions when the crate is compiled (SSE2 for the default
-/// x86-64 target), and the AVX2 copy lets the compiler use the wider VEX forms where it can.
-/// Both copies compute the same IEEE operations (no contraction into FMA), so the result is the
-/// same bit for bit.
+/// One lane-group worker of four f64 lanes, the instructions chosen by the CPU at run time:
+/// `wide`'s f64x4 picks its instructions when the crate is compiled (two SSE2 registers for the
+/// default x86-64 target), so where the CPU has AVX2 the worker runs a second copy, compiled for
+/// AVX2, of the same generic step over [`F64x4a`] (four f64 in an array, every operation lane by
+/// lane: the compiler's vectoriser makes one 256-bit instruction of each). Both compute the same
+/// IEEE operations lane by lane (no contraction into FMA), so the results are the same bit for
+/// bit. `VIBROMAP_NO_AVX2` set in the environment keeps the portable copy (for measuring).
 fn work_f64x4(queue: &Queue, fill: usize) {
     #[cfg(target_arch = "x86_64")]
     {
@@ -188,5 +190,5 @@ fn work_f64x4(queue: &Queue, fill: usize) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn work_f64x4_avx2(queue: &Queue, fill: usize) {
-    work::<F64x4>(queue, fill, true)
+    work::<F64x4a>(queue, fill, true)
 }

@@ -16,6 +16,7 @@
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
+
 /// One or several f64 lanes; see the module documentation.
 pub trait Lane:
     Copy
@@ -299,6 +300,168 @@ impl Lane for F64x4 {
     fn powf(self, e: Self) -> Self {
         let (a, e) = (self.to_array(), e.to_array());
         F64x4::from(std::array::from_fn::<f64, 4, _>(|i| a[i].powf(e[i])))
+    }
+}
+
+/// Four f64 lanes as a plain aligned array, every operation written lane by lane: what the
+/// compiler vectorises to the CPU's widest registers where the code is compiled for them (the
+/// AVX2 copy of the lane engine, `engine::cpu`), since `wide` chooses its instructions when the
+/// crate is compiled. The same IEEE operations as [`F64x4`], lane by lane.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct F64x4a(pub [f64; 4]);
+
+/// A mask of [`F64x4a`]: every bit of a set lane set.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct M64x4(pub [u64; 4]);
+
+macro_rules! lanewise_op {
+    ($tr:ident, $f:ident, $op:tt, $tra:ident, $fa:ident) => {
+        impl std::ops::$tr for F64x4a {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                let (a, b) = (self.0, o.0);
+                F64x4a([a[0] $op b[0], a[1] $op b[1], a[2] $op b[2], a[3] $op b[3]])
+            }
+        }
+        impl std::ops::$tra for F64x4a {
+            #[inline(always)]
+            fn $fa(&mut self, o: Self) {
+                *self = std::ops::$tr::$f(*self, o);
+            }
+        }
+    };
+}
+lanewise_op!(Add, add, +, AddAssign, add_assign);
+lanewise_op!(Sub, sub, -, SubAssign, sub_assign);
+lanewise_op!(Mul, mul, *, MulAssign, mul_assign);
+lanewise_op!(Div, div, /, DivAssign, div_assign);
+
+impl std::ops::Neg for F64x4a {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        let a = self.0;
+        F64x4a([-a[0], -a[1], -a[2], -a[3]])
+    }
+}
+
+#[inline(always)]
+fn cmp4(a: [f64; 4], b: [f64; 4], f: impl Fn(f64, f64) -> bool) -> M64x4 {
+    let m = |x: bool| if x { u64::MAX } else { 0 };
+    M64x4([m(f(a[0], b[0])), m(f(a[1], b[1])), m(f(a[2], b[2])), m(f(a[3], b[3]))])
+}
+
+#[inline(always)]
+fn bits4(m: M64x4, n: M64x4, f: impl Fn(u64, u64) -> u64) -> M64x4 {
+    let (a, b) = (m.0, n.0);
+    M64x4([f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2]), f(a[3], b[3])])
+}
+
+impl Lane for F64x4a {
+    type Mask = M64x4;
+    const LANES: usize = 4;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        F64x4a([v; 4])
+    }
+    #[inline(always)]
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        F64x4a(std::array::from_fn(f))
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.0[i]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, i: usize, v: f64) {
+        self.0[i] = v;
+    }
+    #[inline(always)]
+    fn lgt(self, o: Self) -> M64x4 {
+        cmp4(self.0, o.0, |a, b| a > b)
+    }
+    #[inline(always)]
+    fn llt(self, o: Self) -> M64x4 {
+        cmp4(self.0, o.0, |a, b| a < b)
+    }
+    #[inline(always)]
+    fn lle(self, o: Self) -> M64x4 {
+        cmp4(self.0, o.0, |a, b| a <= b)
+    }
+    #[inline(always)]
+    fn lge(self, o: Self) -> M64x4 {
+        cmp4(self.0, o.0, |a, b| a >= b)
+    }
+    #[inline(always)]
+    fn leq(self, o: Self) -> M64x4 {
+        cmp4(self.0, o.0, |a, b| a == b)
+    }
+    #[inline(always)]
+    fn select(m: M64x4, a: Self, b: Self) -> Self {
+        let s = |i: usize| f64::from_bits((m.0[i] & a.0[i].to_bits()) | (!m.0[i] & b.0[i].to_bits()));
+        F64x4a([s(0), s(1), s(2), s(3)])
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> M64x4 {
+        M64x4([if b { u64::MAX } else { 0 }; 4])
+    }
+    #[inline(always)]
+    fn and(a: M64x4, b: M64x4) -> M64x4 {
+        bits4(a, b, |x, y| x & y)
+    }
+    #[inline(always)]
+    fn or(a: M64x4, b: M64x4) -> M64x4 {
+        bits4(a, b, |x, y| x | y)
+    }
+    #[inline(always)]
+    fn not(a: M64x4) -> M64x4 {
+        bits4(a, a, |x, _| !x)
+    }
+    #[inline(always)]
+    fn any(m: M64x4) -> bool {
+        (m.0[0] | m.0[1] | m.0[2] | m.0[3]) != 0
+    }
+    #[inline(always)]
+    fn all(m: M64x4) -> bool {
+        (m.0[0] & m.0[1] & m.0[2] & m.0[3]) == u64::MAX
+    }
+    #[inline(always)]
+    fn count(m: M64x4) -> u32 {
+        m.0.iter().map(|&x| (x & 1) as u32).sum()
+    }
+    #[inline(always)]
+    fn mask_lane(m: M64x4, i: usize) -> bool {
+        m.0[i] != 0
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        let a = self.0;
+        F64x4a([a[0].abs(), a[1].abs(), a[2].abs(), a[3].abs()])
+    }
+    #[inline(always)]
+    fn is_finite(self) -> M64x4 {
+        Lane::llt(Lane::abs(self), Self::splat(f64::INFINITY))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let a = self.0;
+        F64x4a([a[0].sqrt(), a[1].sqrt(), a[2].sqrt(), a[3].sqrt()])
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let sc: [(f64, f64); 4] = std::array::from_fn(|i| self.0[i].sin_cos());
+        (
+            F64x4a(std::array::from_fn(|i| sc[i].0)),
+            F64x4a(std::array::from_fn(|i| sc[i].1)),
+        )
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        F64x4a(std::array::from_fn(|i| self.0[i].powf(e.0[i])))
     }
 }
 
