@@ -241,3 +241,73 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
         .len();
     assert!(distinct > 5, "settling times {settle:?}");
 }
+
+#[test]
+fn the_portable_copy_returns_the_same_statistics_too() {
+    // Where the CPU has AVX2, run_batch runs its AVX2 copy; VIBROMAP_NO_AVX2 selects the
+    // portable one (wide's f64x4). Either gives run_instance's statistics, so another test seeing
+    // the variable meanwhile is unaffected.
+    std::env::set_var("VIBROMAP_NO_AVX2", "1");
+    let jobs: Vec<CpuJob> = [129.0, 133.2, 136.0, 138.0, 141.0, 134.0]
+        .iter()
+        .enumerate()
+        .map(|(i, &omega)| CpuJob {
+            params: params(ContactLaw::Paper, 10.0 + 5.0 * i as f64),
+            spec: RunSpec::new(omega, timing(Scheme::Implicit, Start::Warm, 1.0, 0.1, 0.15)),
+            phi0: 0.3 * i as f64,
+        })
+        .collect();
+    let lanes = run_batch(&jobs, None);
+    std::env::remove_var("VIBROMAP_NO_AVX2");
+    for (j, job) in jobs.iter().enumerate() {
+        let reference = run_instance(&job.params, &job.spec, job.phi0, None);
+        assert!(same(&lanes[j], &reference), "job {j}");
+    }
+}
+
+/// The cost of `studies/paper-fig9.toml`'s map on this machine, scalar against lanes, through
+/// the batch entry point the study calls (not part of the suite: minutes).
+/// `cargo test --release --test cpu_lanes -- --ignored --nocapture fig9`
+#[test]
+#[ignore]
+fn fig9_map_scalar_against_lanes() {
+    for file in ["studies/quick.toml", "studies/paper-fig9.toml"] {
+        study_scalar_against_lanes(file);
+    }
+}
+
+fn study_scalar_against_lanes(file: &str) {
+    use vibromap::study::Study;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+    let study = Study::from_file(&path).unwrap();
+    let jobs: Vec<CpuJob> = study
+        .instances()
+        .iter()
+        .map(|inst| CpuJob {
+            params: study.params_for(inst),
+            spec: RunSpec::new(inst.omega_ss, study.timing),
+            phi0: inst.phi0,
+        })
+        .collect();
+    let mut results = Vec::new();
+    for lanes in [1, 4, 1, 4] {
+        let t = std::time::Instant::now();
+        let stats = run_batch_lanes(&jobs, lanes, None);
+        let wall = t.elapsed().as_secs_f64();
+        let steps: f64 = stats
+            .iter()
+            .map(|s| s.settle_time / study.timing.dt + study.timing.average_steps() as f64)
+            .sum();
+        eprintln!(
+            "{file}: {} instances, {lanes} lanes, {} threads: {wall:.1} s, {:.3} s per map point, {:.3e} instance-steps/s",
+            jobs.len(),
+            rayon::current_num_threads(),
+            wall / jobs.len() as f64,
+            steps / wall
+        );
+        results.push(stats);
+    }
+    for (a, b) in results[0].iter().zip(&results[1]) {
+        assert!(same(a, b), "{file}: lanes differ from the scalar reference");
+    }
+}
