@@ -6,11 +6,11 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
 use vibromap::engine::cpu::sample;
-use vibromap::engine::stats::StatsAccumulator;
 use vibromap::engine::lanes::{set_lane_state, splat_state};
+use vibromap::engine::stats::StatsAccumulator;
 use vibromap::model::body::PHI;
 use vibromap::model::conveyor::{wrap_angle, Accelerations};
-use vibromap::model::lane::{F64x4a, Lane, F64x4};
+use vibromap::model::lane::{F64x4, F64x4a, Lane};
 use vibromap::model::{ContactLaw, Conveyor, DriveInput, Params, Scheme, State};
 
 /// Steps per measured iteration: long enough that the timer's overhead is negligible.
@@ -137,7 +137,13 @@ fn bench_lanes(cr: &mut Criterion) {
     for _ in 1..4 {
         let mut s = states.last().unwrap().clone();
         for _ in 0..1000 {
-            c.step(Scheme::Implicit, &mut s, &mut scratch, dt, DriveInput::constant(133.2));
+            c.step(
+                Scheme::Implicit,
+                &mut s,
+                &mut scratch,
+                dt,
+                DriveInput::constant(133.2),
+            );
         }
         states.push(s);
     }
@@ -164,7 +170,12 @@ fn bench_lanes(cr: &mut Criterion) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         #[target_feature(enable = "avx2")]
-        unsafe fn steps(c: &Conveyor<F64x4a>, s: &mut State<F64x4a>, w: &mut Accelerations<F64x4a>, dt: f64) {
+        unsafe fn steps(
+            c: &Conveyor<F64x4a>,
+            s: &mut State<F64x4a>,
+            w: &mut Accelerations<F64x4a>,
+            dt: f64,
+        ) {
             let input = DriveInput::splat(DriveInput::constant(133.2));
             for _ in 0..STEPS {
                 c.step_implicit(s, w, F64x4a::splat(dt), input);

@@ -9,7 +9,7 @@ use vibromap::engine::stats::Stats;
 use vibromap::linear::warm_start::Start;
 use vibromap::model::body::{ALPHA, PHI, X, Y};
 use vibromap::model::conveyor::wrap_angle;
-use vibromap::model::lane::{F64x4a, Lane, F64x4};
+use vibromap::model::lane::{F64x4, F64x4a, Lane};
 use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
 
 const DT: f64 = 3.2e-5;
@@ -33,7 +33,11 @@ fn in_flight(c: &Conveyor, s: &State) -> bool {
     (0..c.feed.columns).all(|k| {
         let surface = s.body.q[Y] + c.feed.arms[k] * s.body.q[ALPHA];
         (0..n).all(|j| {
-            let below = if j == 0 { surface } else { s.feed.eta[k * n + j - 1] };
+            let below = if j == 0 {
+                surface
+            } else {
+                s.feed.eta[k * n + j - 1]
+            };
             below - s.feed.eta[k * n + j] <= 0.0
         })
     })
@@ -161,7 +165,11 @@ fn mixed_group<L: Lane>() {
 
 fn timing(scheme: Scheme, start: Start, settle: f64, average: f64, window: f64) -> Timing {
     Timing {
-        dt: if scheme == Scheme::Explicit { 1.25e-6 } else { DT },
+        dt: if scheme == Scheme::Explicit {
+            1.25e-6
+        } else {
+            DT
+        },
         t_settle: settle,
         t_average: average,
         scheme,
@@ -171,7 +179,10 @@ fn timing(scheme: Scheme, start: Start, settle: f64, average: f64, window: f64) 
 }
 
 fn same(a: &Stats, b: &Stats) -> bool {
-    let (a, b) = (serde_json::to_string(a).unwrap(), serde_json::to_string(b).unwrap());
+    let (a, b) = (
+        serde_json::to_string(a).unwrap(),
+        serde_json::to_string(b).unwrap(),
+    );
     a == b
 }
 
@@ -180,7 +191,10 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
     let mut jobs = Vec::new();
     // A grid as a study orders it, with settling times that differ (detection on, short
     // windows), so lanes finish at different steps and are refilled.
-    for (k, law) in [ContactLaw::Paper, ContactLaw::SpringDashpot].into_iter().enumerate() {
+    for (k, law) in [ContactLaw::Paper, ContactLaw::SpringDashpot]
+        .into_iter()
+        .enumerate()
+    {
         for mass in [10.0, 30.0] {
             for omega in [129.0, 133.2, 136.0, 138.0, 141.0] {
                 for r in 0..2 {
@@ -188,7 +202,13 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
                     if r == 1 {
                         p.vibrator.eccentricity *= 1.1;
                     }
-                    let t = timing(Scheme::Implicit, Start::Warm, 2.0, 0.1, 0.15 + 0.1 * k as f64);
+                    let t = timing(
+                        Scheme::Implicit,
+                        Start::Warm,
+                        2.0,
+                        0.1,
+                        0.15 + 0.1 * k as f64,
+                    );
                     jobs.push(CpuJob {
                         params: p,
                         spec: RunSpec::new(omega, t),
@@ -202,16 +222,44 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
     // in their own group, still in input order.
     let mut p = params(ContactLaw::Paper, 20.0);
     p.motor.drive = DriveKind::Kinematic;
-    jobs.insert(3, CpuJob { params: p, spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Rest, 0.2, 0.1, 0.0)), phi0: 0.0 });
+    jobs.insert(
+        3,
+        CpuJob {
+            params: p,
+            spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Rest, 0.2, 0.1, 0.0)),
+            phi0: 0.0,
+        },
+    );
     let p = params(ContactLaw::Paper, 20.0);
-    jobs.insert(7, CpuJob { params: p, spec: RunSpec::new(133.2, timing(Scheme::Explicit, Start::Warm, 0.01, 0.01, 0.0)), phi0: 0.0 });
+    jobs.insert(
+        7,
+        CpuJob {
+            params: p,
+            spec: RunSpec::new(
+                133.2,
+                timing(Scheme::Explicit, Start::Warm, 0.01, 0.01, 0.0),
+            ),
+            phi0: 0.0,
+        },
+    );
     let mut p = params(ContactLaw::Paper, 20.0);
     p.feed.layers = 2;
     p.feed.exponent = 1.5;
-    jobs.insert(11, CpuJob { params: p, spec: RunSpec::new(136.0, timing(Scheme::Implicit, Start::Warm, 0.2, 0.1, 0.05)), phi0: 1.0 });
+    jobs.insert(
+        11,
+        CpuJob {
+            params: p,
+            spec: RunSpec::new(136.0, timing(Scheme::Implicit, Start::Warm, 0.2, 0.1, 0.05)),
+            phi0: 1.0,
+        },
+    );
     // No steps at all.
     let p = params(ContactLaw::Paper, 20.0);
-    jobs.push(CpuJob { params: p, spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Warm, 0.0, 0.0, 0.0)), phi0: 0.0 });
+    jobs.push(CpuJob {
+        params: p,
+        spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Warm, 0.0, 0.0, 0.0)),
+        phi0: 0.0,
+    });
 
     let counted = std::sync::atomic::AtomicU64::new(0);
     let progress = |n: u64| {
@@ -310,4 +358,37 @@ fn study_scalar_against_lanes(file: &str) {
     for (a, b) in results[0].iter().zip(&results[1]) {
         assert!(same(a, b), "{file}: lanes differ from the scalar reference");
     }
+}
+
+/// fig9 through run_batch chunk by chunk, as `study::run` hands the CPU its chunks
+/// (`VIBROMAP_CHUNK` instances each, default 16 = 8 × 2 threads): what the chunk size costs the
+/// lanes in idle tails. `VIBROMAP_CHUNK=16 cargo test --release --test cpu_lanes -- --ignored
+/// --nocapture chunked`
+#[test]
+#[ignore]
+fn fig9_in_chunks() {
+    use vibromap::study::Study;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/paper-fig9.toml");
+    let study = Study::from_file(&path).unwrap();
+    let jobs: Vec<CpuJob> = study
+        .instances()
+        .iter()
+        .map(|inst| CpuJob {
+            params: study.params_for(inst),
+            spec: RunSpec::new(inst.omega_ss, study.timing),
+            phi0: inst.phi0,
+        })
+        .collect();
+    let chunk: usize = std::env::var("VIBROMAP_CHUNK")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(16);
+    let t = std::time::Instant::now();
+    let n: usize = jobs.chunks(chunk).map(|c| run_batch(c, None).len()).sum();
+    let wall = t.elapsed().as_secs_f64();
+    eprintln!(
+        "fig9 in chunks of {chunk}: {n} instances, 4 lanes, {} threads: {wall:.1} s, {:.3} s per map point",
+        rayon::current_num_threads(),
+        wall / n as f64
+    );
 }

@@ -360,7 +360,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             for &phase in &phases {
                 let mut b = 1;
                 while b <= 16 * threads {
-                    let t = calibrated(a.seconds, b, |s| Ok(cpu_measure(scheme, phase, b, s, lanes)))?;
+                    let t = calibrated(a.seconds, b, |s| {
+                        Ok(cpu_measure(scheme, phase, b, s, lanes))
+                    })?;
                     sink.say(Measurement {
                         backend: "cpu".into(),
                         precision: "f64".into(),

@@ -12,7 +12,7 @@ use std::sync::Mutex;
 
 pub use super::lanes::CpuJob;
 use super::lanes::{work, GroupKey, Queue};
-use crate::model::lane::{F64x4a, Lane, F64x4};
+use crate::model::lane::{F64x4, F64x4a, Lane};
 
 // The protocol's definitions moved to `engine::protocol`; re-exported so that every
 // `engine::cpu::…` path keeps working.
@@ -178,8 +178,7 @@ pub fn run_batch_lanes(
 fn work_f64x4(queue: &Queue, fill: usize) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx2") && std::env::var_os("VIBROMAP_NO_AVX2").is_none()
-        {
+        if std::is_x86_feature_detected!("avx2") && std::env::var_os("VIBROMAP_NO_AVX2").is_none() {
             // SAFETY: the CPU has AVX2 (checked just above).
             return unsafe { work_f64x4_avx2(queue, fill) };
         }

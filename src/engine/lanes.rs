@@ -155,7 +155,8 @@ pub struct GroupKey {
 impl GroupKey {
     pub fn of(job: &CpuJob) -> Option<GroupKey> {
         use crate::model::{DriveKind, Scheme};
-        if job.spec.timing.scheme != Scheme::Implicit || job.params.motor.drive == DriveKind::Prescribed
+        if job.spec.timing.scheme != Scheme::Implicit
+            || job.params.motor.drive == DriveKind::Prescribed
         {
             return None;
         }
@@ -258,7 +259,9 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
                 conveyor.set_lane(i, &c);
                 set_lane_state(state, i, &s);
                 input.omega_ss.set_lane(i, input.omega_ss.lane(src));
-                input.omega_ss_next.set_lane(i, input.omega_ss_next.lane(src));
+                input
+                    .omega_ss_next
+                    .set_lane(i, input.omega_ss_next.lane(src));
             }
         }
     };

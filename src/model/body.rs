@@ -96,7 +96,6 @@ impl BodyConsts {
         }
         m
     }
-
 }
 
 impl<L: Lane> BodyConsts<L> {
@@ -179,13 +178,7 @@ impl<L: Lane> BodyConsts<L> {
     /// Rows 3–6 give α̈, φ̈, f̈1, f̈2 in terms of ẍ, ÿ; substituted into rows 1–2 they leave a
     /// 2×2 system (a Schur complement) for ẍ, ÿ.
     #[inline]
-    pub fn solve(
-        &self,
-        phi_sin: L,
-        phi_cos: L,
-        gen_force: &[L; 6],
-        drive: Drive<L>,
-    ) -> [L; 6] {
+    pub fn solve(&self, phi_sin: L, phi_cos: L, gen_force: &[L; 6], drive: Drive<L>) -> [L; 6] {
         let el = &self.elim;
         let me = self.unbalance;
         let (mut a11, mut a12, mut a22) = (
@@ -227,7 +220,6 @@ impl<L: Lane> BodyConsts<L> {
             gen_force[F2] / el.m2 - (el.c2 * xdd + el.s2 * ydd),
         ]
     }
-
 }
 
 impl BodyConsts {

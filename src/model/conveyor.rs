@@ -139,7 +139,6 @@ impl Conveyor {
         }
     }
 
-
     /// The protocol's initial state: body at rest at equilibrium, vibrator at φ0 turning at ω_ss,
     /// every layer at rest touching and unloaded. Under the prescribed drive the trough is on
     /// its orbit at phase φ0 instead, and the layers are at rest touching it, unloaded.
@@ -159,7 +158,6 @@ impl Conveyor {
         }
         State { body, feed }
     }
-
 
     /// Evaluate every acceleration at state `s`. `phi_ddot` is used by the kinematic drive only.
     #[inline]
@@ -508,9 +506,9 @@ impl<L: Lane> Conveyor<L> {
                 reaction = trial;
                 acc.column.trials_committed += L::LANES as u64;
             } else if !L::any(commit) {
-                reaction = self
-                    .feed
-                    .implicit_step(&mut s.feed, corrected, dt, &mut acc.column, true);
+                reaction =
+                    self.feed
+                        .implicit_step(&mut s.feed, corrected, dt, &mut acc.column, true);
             } else {
                 acc.column.trials_committed += L::count(commit) as u64;
                 reaction = self.feed.second_pass_where(
@@ -547,7 +545,6 @@ impl<L: Lane> Conveyor<L> {
     pub fn feed_mean_velocity(&self, s: &State<L>) -> L {
         lane_mean(&s.feed.xi_dot)
     }
-
 }
 
 /// The semi-implicit Euler update of every layer with the explicit feed accelerations.

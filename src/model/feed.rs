@@ -346,11 +346,7 @@ impl<L: Lane> FeedConsts<L> {
             self.stiffness * delta
         } else {
             L::from_fn(|i| {
-                let (k, e, d) = (
-                    self.stiffness.lane(i),
-                    self.exponent.lane(i),
-                    delta.lane(i),
-                );
+                let (k, e, d) = (self.stiffness.lane(i), self.exponent.lane(i), delta.lane(i));
                 if e == 1.0 {
                     k * d
                 } else {

@@ -16,7 +16,6 @@
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
-
 /// One or several f64 lanes; see the module documentation.
 pub trait Lane:
     Copy
@@ -351,7 +350,12 @@ impl std::ops::Neg for F64x4a {
 #[inline(always)]
 fn cmp4(a: [f64; 4], b: [f64; 4], f: impl Fn(f64, f64) -> bool) -> M64x4 {
     let m = |x: bool| if x { u64::MAX } else { 0 };
-    M64x4([m(f(a[0], b[0])), m(f(a[1], b[1])), m(f(a[2], b[2])), m(f(a[3], b[3]))])
+    M64x4([
+        m(f(a[0], b[0])),
+        m(f(a[1], b[1])),
+        m(f(a[2], b[2])),
+        m(f(a[3], b[3])),
+    ])
 }
 
 #[inline(always)]
@@ -402,7 +406,8 @@ impl Lane for F64x4a {
     }
     #[inline(always)]
     fn select(m: M64x4, a: Self, b: Self) -> Self {
-        let s = |i: usize| f64::from_bits((m.0[i] & a.0[i].to_bits()) | (!m.0[i] & b.0[i].to_bits()));
+        let s =
+            |i: usize| f64::from_bits((m.0[i] & a.0[i].to_bits()) | (!m.0[i] & b.0[i].to_bits()));
         F64x4a([s(0), s(1), s(2), s(3)])
     }
     #[inline(always)]
@@ -474,7 +479,10 @@ mod tests {
         let xs = [0.0, -0.0, 1.5, -2.25, f64::INFINITY, f64::NAN, 1e-300, 3.0];
         for &a in &xs {
             for &b in &xs {
-                let (va, vb) = (F64x4::from([a, b, 1.0, -1.0]), F64x4::from([b, a, -1.0, 1.0]));
+                let (va, vb) = (
+                    F64x4::from([a, b, 1.0, -1.0]),
+                    F64x4::from([b, a, -1.0, 1.0]),
+                );
                 let m = va.lgt(vb);
                 assert_eq!(<F64x4 as Lane>::mask_lane(m, 0), a > b);
                 assert_eq!(<F64x4 as Lane>::mask_lane(va.lle(vb), 1), b <= a);
