@@ -343,16 +343,19 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
 }
 
 /// The rest of one lane's instance at scalar width (the tail of a worker's queue).
-fn continue_scalar(queue: &Queue, c: Conveyor, s: State, input: DriveInput, run: LaneRun) {
-    let mut runs = vec![Some(run)];
-    let conveyor = c;
+fn continue_scalar(
+    queue: &Queue,
+    conveyor: Conveyor,
+    s: State,
+    input: DriveInput,
+    mut run: LaneRun,
+) {
     let mut state = s;
-    let dt = runs[0].as_ref().unwrap().spec.timing.dt;
+    let dt = run.spec.timing.dt;
     let mut scratch = conveyor.scratch();
     loop {
         conveyor.step_implicit(&mut state, &mut scratch, dt, input);
         wrap_angle(&mut state.body.q[PHI]);
-        let run = runs[0].as_mut().unwrap();
         run.step += 1;
         let step = run.step;
         let sample = super::cpu::sample(&conveyor, &state);
@@ -363,12 +366,10 @@ fn continue_scalar(queue: &Queue, c: Conveyor, s: State, input: DriveInput, run:
             run.n_total = step + run.spec.timing.average_steps();
         }
         if (step % CHECK_EVERY == 0 || step == run.n_total) && has_diverged(&state) {
-            queue.done(runs[0].take().unwrap(), true);
-            return;
+            return queue.done(run, true);
         }
         if step == run.n_total {
-            queue.done(runs[0].take().unwrap(), false);
-            return;
+            return queue.done(run, false);
         }
     }
 }
