@@ -7,8 +7,8 @@ use super::journal::grid_index;
 use super::shard::ShardSpec;
 use super::{Backend, Instance, Study};
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
+use crate::engine::cpu::{CpuJob, RunSpec};
 use crate::engine::Stats;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The engine a study actually runs on.
@@ -108,9 +108,8 @@ pub fn run_instances(
     progress: &(dyn Fn(u64) + Sync),
     on_chunk: &mut dyn FnMut(&[Instance], &[Stats]) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
-    let steps = study.timing.total_steps();
     for chunk in instances.chunks(chunk_size(engine)) {
-        let stats = run_chunk(study, engine, precision, chunk, progress, steps)?;
+        let stats = run_chunk(study, engine, precision, chunk, progress)?;
         on_chunk(chunk, &stats)?;
     }
     Ok(())
@@ -122,17 +121,21 @@ fn run_chunk(
     precision: Precision,
     chunk: &[Instance],
     progress: &(dyn Fn(u64) + Sync),
-    steps: u64,
 ) -> anyhow::Result<Vec<Stats>> {
     match engine {
-        Engine::Cpu => Ok(chunk
-            .par_iter()
-            .map(|inst| {
-                let s = study.run_on_cpu(inst);
-                progress(steps);
-                s
-            })
-            .collect()),
+        Engine::Cpu => {
+            // Lane groups of the CPU engine (`engine::cpu::run_batch`): bit-identical to
+            // `Study::run_on_cpu` per instance, in input order.
+            let jobs: Vec<CpuJob> = chunk
+                .iter()
+                .map(|inst| CpuJob {
+                    params: study.params_for(inst),
+                    spec: RunSpec::new(inst.omega_ss, study.timing),
+                    phi0: inst.phi0,
+                })
+                .collect();
+            Ok(crate::engine::cpu::run_batch(&jobs, Some(progress)))
+        }
         Engine::Gpu(g) => {
             let gi: Vec<GpuInstance> = chunk.iter().map(|inst| study.gpu_instance(inst)).collect();
             let mut reported = 0u64;
@@ -209,7 +212,6 @@ pub fn spawn_worker(
 ) -> std::sync::mpsc::Receiver<WorkerEvent> {
     let (tx, rx) = std::sync::mpsc::sync_channel(2);
     std::thread::spawn(move || {
-        let steps = study.timing.total_steps();
         let mut engine = engine;
         let mut gpu_chunks_done = 0usize;
         let WorkPlan { mut planner, shard } = plan;
@@ -227,7 +229,7 @@ pub fn spawn_worker(
                 (Engine::Gpu(_), Some(n)) if gpu_chunks_done >= n => {
                     Err(anyhow::anyhow!("GPU run failed: GPU device error: device lost (injected by VIBROMAP_FAIL_GPU_AFTER_CHUNKS={n})"))
                 }
-                _ => run_chunk(&study, &engine, precision, &instances, &*progress, steps),
+                _ => run_chunk(&study, &engine, precision, &instances, &*progress),
             };
             let stats = match result {
                 Ok(s) => s,
@@ -245,7 +247,7 @@ pub fn spawn_worker(
                     {
                         return;
                     }
-                    match run_chunk(&study, &engine, precision, &instances, &*progress, steps) {
+                    match run_chunk(&study, &engine, precision, &instances, &*progress) {
                         Ok(s) => s,
                         Err(e) => {
                             drop(engine);
