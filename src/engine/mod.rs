@@ -2,8 +2,8 @@
 
 pub mod agreement;
 pub mod cpu;
-pub mod lanes;
 pub mod gpu;
+pub mod lanes;
 pub mod protocol;
 pub mod stats;
 pub mod status;

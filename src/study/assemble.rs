@@ -288,6 +288,52 @@ fn integrated_steps(r: &ResultRow, timing: &Timing) -> u64 {
 /// Points serialised per this many, so that a part's CSV stays small.
 const POINTS_PER_PART: usize = 4096;
 
+/// Where a completed point goes: the view, points.csv's next part, the current ω curve of the
+/// design metrics.
+struct PointSink<'a> {
+    study: &'a Study,
+    with_metrics: bool,
+    threshold: f64,
+    file: Option<StreamedTable>,
+    part: Vec<PointRow>,
+    curve: Vec<PointRow>,
+    metrics: Vec<MassMetrics>,
+    view: View,
+}
+
+impl PointSink<'_> {
+    /// Take the next point (its first replica is grid index `index`); `last`: no point follows.
+    fn take(&mut self, index: usize, p: PointRow, last: bool) -> anyhow::Result<()> {
+        if self.with_metrics {
+            let same_curve = self.curve.first().is_none_or(|c| {
+                (c.eccentricity, c.feed_mass) == (p.eccentricity, p.feed_mass)
+                    && c.design == p.design
+            });
+            if !same_curve {
+                self.finish_curve();
+            }
+            self.curve.push(p.clone());
+        }
+        self.view.push(self.study, index, p.clone());
+        if let Some(f) = self.file.as_mut() {
+            self.part.push(p);
+            if self.part.len() >= POINTS_PER_PART || last {
+                f.append(&points_csv(self.study.design_keys(), &self.part)?)?;
+                self.part.clear();
+            }
+        }
+        Ok(())
+    }
+
+    fn finish_curve(&mut self) {
+        if self.with_metrics && !self.curve.is_empty() {
+            self.metrics
+                .extend(designs::metrics(self.study, &self.curve, self.threshold));
+            self.curve.clear();
+        }
+    }
+}
+
 /// One pass over `source`'s rows: results.csv, and for a whole study (`whole`) points.csv and
 /// the design metrics, all put in place only once every row has been read. `stop()` is asked
 /// between rows' batches and before each file is put in place.
@@ -305,53 +351,25 @@ pub fn assemble(
     check()?;
     let keys = study.design_keys();
     let mut results = StreamedTable::create(dir, "results.csv")?;
-    let mut points_file = if whole {
-        Some(StreamedTable::create(dir, "points.csv")?)
-    } else {
-        None
+    let mut sink = PointSink {
+        study,
+        with_metrics: whole && designs::applies(study),
+        threshold: designs::threshold_of(study),
+        file: if whole {
+            Some(StreamedTable::create(dir, "points.csv")?)
+        } else {
+            None
+        },
+        part: Vec::new(),
+        curve: Vec::new(),
+        metrics: Vec::new(),
+        view: View::new(study),
     };
-    let with_metrics = whole && designs::applies(study);
-    let threshold = designs::threshold_of(study);
     let mut status_counts = BTreeMap::new();
     let mut steps = 0u64;
     let mut rows = 0usize;
     let mut next_index: Option<usize> = None;
     let mut stream = PointStream::default();
-    let mut part: Vec<PointRow> = Vec::new();
-    let mut curve: Vec<PointRow> = Vec::new();
-    let mut metrics = Vec::new();
-    let mut view = View::new(study);
-    // A point is complete: into the view, the points table's next part and the current curve.
-    let take_point = |index: usize,
-                      p: PointRow,
-                      last: bool,
-                      part: &mut Vec<PointRow>,
-                      curve: &mut Vec<PointRow>,
-                      points_file: &mut Option<StreamedTable>,
-                      metrics: &mut Vec<MassMetrics>,
-                      view: &mut View|
-     -> anyhow::Result<()> {
-        if with_metrics {
-            let same_curve = curve.first().is_none_or(|c| {
-                (c.eccentricity, c.feed_mass) == (p.eccentricity, p.feed_mass)
-                    && c.design == p.design
-            });
-            if !same_curve {
-                metrics.extend(designs::metrics(study, curve, threshold));
-                curve.clear();
-            }
-            curve.push(p.clone());
-        }
-        view.push(study, index, p.clone());
-        if let Some(f) = points_file.as_mut() {
-            part.push(p);
-            if part.len() >= POINTS_PER_PART || last {
-                f.append(&points_csv(keys, part)?)?;
-                part.clear();
-            }
-        }
-        Ok(())
-    };
     source(&mut |batch: Vec<ResultRow>| {
         check()?;
         results.append(&results_csv(keys, &batch)?)?;
@@ -368,38 +386,18 @@ pub fn assemble(
                 .entry(row.status.name().to_string())
                 .or_insert(0) += 1;
             if let Some((i, p)) = stream.push(row) {
-                take_point(
-                    i,
-                    p,
-                    false,
-                    &mut part,
-                    &mut curve,
-                    &mut points_file,
-                    &mut metrics,
-                    &mut view,
-                )?;
+                sink.take(i, p, false)?;
             }
         }
         Ok(())
     })?;
     if let Some((i, p)) = stream.finish() {
-        take_point(
-            i,
-            p,
-            true,
-            &mut part,
-            &mut curve,
-            &mut points_file,
-            &mut metrics,
-            &mut view,
-        )?;
+        sink.take(i, p, true)?;
     }
-    if with_metrics && !curve.is_empty() {
-        metrics.extend(designs::metrics(study, &curve, threshold));
-    }
+    sink.finish_curve();
     check()?;
     let results = results.publish()?;
-    let points = match points_file {
+    let points = match sink.file {
         Some(f) => {
             check()?;
             Some(f.publish()?)
@@ -412,7 +410,7 @@ pub fn assemble(
         rows,
         status_counts,
         steps,
-        metrics,
-        view,
+        metrics: sink.metrics,
+        view: sink.view,
     })
 }

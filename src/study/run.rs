@@ -6,8 +6,8 @@ use super::chunking::{Planner, Sizing};
 use super::journal::grid_index;
 use super::shard::ShardSpec;
 use super::{Backend, Instance, Study};
-use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::cpu::{CpuJob, RunSpec};
+use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::Stats;
 use serde::{Deserialize, Serialize};
 
