@@ -620,3 +620,33 @@ fn a_backend_override_that_a_shape_axis_forbids_is_refused_before_computing() {
         assert!(!d.path().join("o").exists(), "nothing computed or written");
     }
 }
+
+/// Issue 20 item 6: an axis the drive ignores gave "designs" with identical results; refused,
+/// naming the setting that would use it.
+#[test]
+fn design_axes_that_the_drive_ignores_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let base = "name = \"idle\"\nbackend = \"cpu\"\n";
+    for (params, axis, must) in [
+        ("", "\"vibration.amplitude\" = [0.001, 0.002]", "used only by `motor.drive = \"prescribed\"`"),
+        ("", "\"vibration.phase_deg\" = [0.0, 90.0]", "this study's drive is \"motor\""),
+        ("[params.motor]\ndrive = \"kinematic\"\n", "\"motor.breakover_slip\" = [0.1, 0.2]", "drops the motor equation"),
+        ("[params.motor]\ndrive = \"prescribed\"\n[params.vibration]\namplitude = 0.002\nangle_deg = 30.0\n", "\"eliminators.k_f2\" = [300000.0, 320000.0]", "the machine (body, vibrator, eliminators, motor) drops out"),
+    ] {
+        std::fs::write(
+            d.path().join("idle.toml"),
+            format!("{base}{params}[axes]\nomega = [133.2]\n{axis}\n"),
+        )
+        .unwrap();
+        let o = run(&["study", "idle.toml", "--out", "o", "--dry-run"], d.path());
+        refused_in_one_line(&o, &[must]);
+    }
+    // The same axis under the drive that uses it is accepted.
+    std::fs::write(
+        d.path().join("used.toml"),
+        format!("{base}[params.motor]\ndrive = \"prescribed\"\n[params.vibration]\namplitude = 0.002\nangle_deg = 30.0\n[axes]\nomega = [133.2]\n\"vibration.amplitude\" = [0.001, 0.002]\n"),
+    )
+    .unwrap();
+    let s = vibromap::study::Study::from_file(&d.path().join("used.toml"));
+    assert!(s.is_ok(), "{:?}", s.err());
+}

@@ -6,6 +6,7 @@
 
 use super::{Axis, StudyError};
 use crate::model::param_keys::{self, KeyKind, KeyLookup};
+use crate::model::DriveKind;
 use crate::model::Params;
 use serde::{Deserialize, Serialize};
 
@@ -216,6 +217,25 @@ impl DesignSpace {
 /// One design axis: its key must name a numeric parameter, its form must suit the sampling and
 /// every value (for a sampled range: both ends; the allowed sets are intervals) must pass the
 /// parameter's validation.
+/// Why a design axis on `key` would change nothing under `drive`, if it would: every design
+/// point would then be the same machine, computed again.
+fn ignored_by_the_drive(key: &str, drive: DriveKind) -> Option<String> {
+    let group = key.split('.').next().unwrap_or("");
+    let name = drive.name();
+    match (drive, group) {
+        (DriveKind::Motor | DriveKind::Kinematic, "vibration") => Some(format!(
+            "the `[vibration]` table is used only by `motor.drive = \"prescribed\"`, and this study's drive is \"{name}\", so every design point would be the same machine; set `drive = \"prescribed\"` under [params.motor], or vary a parameter the {name} drive uses"
+        )),
+        (DriveKind::Kinematic, "motor") => Some(format!(
+            "the {name} drive prescribes φ̇ and drops the motor equation, so the motor's characteristic changes nothing; use `motor.drive = \"motor\"` to vary it"
+        )),
+        (DriveKind::Prescribed, "body" | "vibrator" | "eliminators" | "motor") => Some(format!(
+            "under `motor.drive = \"prescribed\"` the trough follows the `[vibration]` table and the machine (body, vibrator, eliminators, motor) drops out, so every design point would be the same; vary a `vibration.*` or `feed.*` parameter, or use the motor drive"
+        )),
+        _ => None,
+    }
+}
+
 fn check_key(
     key: &str,
     axis: &Axis,
@@ -245,6 +265,9 @@ fn check_key(
             ));
         }
     };
+    if let Some(why) = ignored_by_the_drive(key, base.motor.drive) {
+        return Err(StudyError::at(format!("axes.{key}"), why));
+    }
     if kind == KeyKind::Shape && !cpu_only {
         return Err(StudyError::at(
             format!("axes.{key}"),
