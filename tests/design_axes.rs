@@ -347,7 +347,7 @@ fn lookup_builds_one_law_per_design_point() {
     use vibromap::engine::Stats;
     let d = tempfile::tempdir().unwrap();
     let study = Study::from_toml_str(
-        "replicas = 1\ncontact = \"spring-dashpot\"\n[axes]\nomega = { from = 130.0, to = 142.0, steps = 13 }\nfeed_mass = [10.0, 20.0]\n\"eliminators.k_f2\" = [300000.0, 320000.0]\n",
+        "replicas = 1\ncontact = \"spring-dashpot\"\n[axes]\nomega = { from = 130.0, to = 142.0, steps = 13 }\nfeed_mass = [10.0, 20.0]\n\"eliminators.k_f2\" = [300000.0, 320000.0, 340000.0]\n",
         "two-designs",
     )
     .unwrap();
@@ -359,7 +359,12 @@ fn lookup_builds_one_law_per_design_point() {
             s.diverged = false;
             s.settled = true;
             let reversal = 133.0 + 2.0 * i.design as f64;
-            s.velocity_mean = 0.05 * ((reversal - i.omega_ss) / 3.0).tanh();
+            // The third design never moves left: no root for a negative target.
+            s.velocity_mean = if i.design == 2 {
+                0.05
+            } else {
+                0.05 * ((reversal - i.omega_ss) / 3.0).tanh()
+            };
             s.velocity_stderr = 1e-3;
             study.result_row(i, &s)
         })
@@ -385,15 +390,28 @@ fn lookup_builds_one_law_per_design_point() {
         ],
         d.path(),
     );
+    // Issue 20 item 12: the design without a root no longer stops the others; it is named.
     ok(&o);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("design point 2 has no control law")
+            && stderr.contains("2 design points have a law; 1 have none (design points 2)"),
+        "{stderr}"
+    );
     let index = std::fs::read_to_string(d.path().join("law/designs.csv")).unwrap();
+    let lines: Vec<&str> = index.lines().collect();
     assert_eq!(
-        index.lines().collect::<Vec<_>>(),
+        lines[..3],
         [
-            "design_point,eliminators.k_f2,law",
-            "0,300000,design-0/control-law.toml",
-            "1,320000,design-1/control-law.toml"
+            "design_point,eliminators.k_f2,law,no_law_because",
+            "0,300000,design-0/control-law.toml,",
+            "1,320000,design-1/control-law.toml,"
         ]
+    );
+    assert!(
+        lines[3].starts_with("2,340000,,") && lines[3].len() > 12,
+        "{}",
+        lines[3]
     );
     let omega_of = |k: usize| -> f64 {
         let table =

@@ -250,22 +250,56 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut header = vec!["design_point".to_string()];
     header.extend(study.design_keys().iter().cloned());
     header.push("law".into());
+    header.push("no_law_because".into());
     index.write_record(&header)?;
+    // A design without a law (no root for a target, too few masses in its band) is reported in
+    // the index and on stderr, and the other designs still get theirs.
+    let (mut made, mut failed) = (0usize, Vec::new());
     for (d, one, mine) in designs {
         let folder = format!("design-{d}");
         eprintln!(
             "lookup: design point {d} ({}) → {folder}/",
             study.design.describe(d)
         );
-        law_for_one_machine(&a, &targets, one, mine, out.join(&folder))?;
         let mut record = vec![d.to_string()];
         record.extend(study.design.point(d).iter().map(|v| v.to_string()));
-        record.push(format!("{folder}/control-law.toml"));
+        match law_for_one_machine(&a, &targets, one, mine, out.join(&folder)) {
+            Ok(()) => {
+                made += 1;
+                record.push(format!("{folder}/control-law.toml"));
+                record.push(String::new());
+            }
+            Err(e) => {
+                let why = format!("{e:#}").replace("error: ", "");
+                eprintln!("warning: design point {d} has no control law: {why}");
+                record.push(String::new());
+                record.push(why);
+                failed.push(d);
+            }
+        }
         index.write_record(&record)?;
     }
     let bytes = index.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
     write_atomic(&out.join("designs.csv"), &bytes)?;
     println!("{}", out.join("designs.csv").display());
+    if made == 0 {
+        return Err(usage(format!(
+            "no design point has a control law (see the `no_law_because` column of {})",
+            out.join("designs.csv").display()
+        )));
+    }
+    if !failed.is_empty() {
+        eprintln!(
+            "lookup: {made} design points have a law; {} have none (design points {}): see {}",
+            failed.len(),
+            failed
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            out.join("designs.csv").display()
+        );
+    }
     Ok(())
 }
 
