@@ -318,6 +318,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     chart
         .validate()
         .map_err(|e| usage(format!("{}: {e}", a.chart.display())))?;
+    crate::output::own::claim(&a.out, crate::output::own::OutputKind::Chart).map_err(usage)?;
     let csv_path = a.out.join("conveying_chart.csv");
     if csv_path.exists() && !a.force {
         return Err(usage(format!(

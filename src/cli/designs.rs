@@ -50,6 +50,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let metrics = designs::metrics(&study, &points, threshold);
     let (per_design, by_mass) = designs::tables(&study, &metrics, threshold)?;
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("designs"));
+    crate::output::own::claim(&out, crate::output::own::OutputKind::Designs).map_err(usage)?;
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
     write_atomic(&out.join("designs.csv"), &per_design)?;

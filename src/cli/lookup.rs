@@ -240,6 +240,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         (study, rows, out)
     };
     // Each law creates its folder (a design's below `out`).
+    crate::output::own::claim(&out, crate::output::own::OutputKind::Lookup).map_err(usage)?;
     let designs = per_design(&study, &rows);
     if designs.len() == 1 {
         let (_, study, rows) = designs.into_iter().next().expect("one design");
@@ -311,6 +312,7 @@ fn law_for_one_machine(
     rows: Vec<ResultRow>,
     out: PathBuf,
 ) -> anyhow::Result<()> {
+    crate::output::own::claim(&out, crate::output::own::OutputKind::Lookup).map_err(usage)?;
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
 

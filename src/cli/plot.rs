@@ -50,6 +50,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let table = Table::read(&path).map_err(|e| usage(format!("{e:#}")))?;
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("slices"));
+    crate::output::own::claim(&out, crate::output::own::OutputKind::Slices).map_err(usage)?;
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
     let req = Request {

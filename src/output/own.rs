@@ -254,3 +254,114 @@ mod tests {
         assert!(!p.join("plots").exists());
     }
 }
+
+/// The kinds of output directory vibromap writes, each known by a file only it writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutputKind {
+    Study,
+    Merge,
+    Lookup,
+    Scenario,
+    Chart,
+    /// `vibromap designs --out`: tables only, no file of its own to be known by.
+    Designs,
+    /// `vibromap plot --out`: figures only.
+    Slices,
+}
+
+impl OutputKind {
+    pub const ALL: [OutputKind; 7] = [
+        OutputKind::Study,
+        OutputKind::Merge,
+        OutputKind::Lookup,
+        OutputKind::Scenario,
+        OutputKind::Chart,
+        OutputKind::Designs,
+        OutputKind::Slices,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputKind::Study => "study",
+            OutputKind::Merge => "merge",
+            OutputKind::Lookup => "control law",
+            OutputKind::Scenario => "scenario",
+            OutputKind::Chart => "conveying chart",
+            OutputKind::Designs => "designs table",
+            OutputKind::Slices => "plot",
+        }
+    }
+
+    /// The files whose presence says a directory holds this kind's outputs.
+    pub fn markers(self) -> &'static [&'static str] {
+        match self {
+            OutputKind::Study => &["journal.json", "journal.log"],
+            OutputKind::Merge => &["merge.json"],
+            OutputKind::Lookup => &["control-law.toml"],
+            OutputKind::Scenario => &["summary.json"],
+            OutputKind::Chart => &["conveying_chart.csv"],
+            OutputKind::Designs | OutputKind::Slices => &[],
+        }
+    }
+}
+
+/// The one rule of an `--out` for the commands that write beside nothing else of vibromap's: a
+/// directory that holds another kind's outputs (its marker file, or a study's results.csv) is
+/// refused, since one command's files would replace or stand beside another's (a chart's
+/// manifest.json over a study's, a designs table over the one a journal vouches for); the root
+/// of the file system is never an output directory. `Err` is the message, with the fix.
+pub fn claim(out: &Path, kind: OutputKind) -> Result<(), String> {
+    let shown = out.display();
+    let resolved = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
+    if resolved.parent().is_none() {
+        return Err(format!(
+            "`--out`: {shown} is the root of the file system; give the {} a directory of its own",
+            kind.name()
+        ));
+    }
+    for other in OutputKind::ALL.into_iter().filter(|&k| k != kind) {
+        if let Some(m) = other.markers().iter().find(|m| out.join(m).exists()) {
+            return Err(format!(
+                "`--out`: {shown} holds the outputs of a {} ({m}); give the {} a directory of its own, e.g. {}",
+                other.name(),
+                kind.name(),
+                out.join(kind.name().replace(' ', "-")).display()
+            ));
+        }
+    }
+    if !matches!(kind, OutputKind::Study | OutputKind::Merge) && out.join("results.csv").exists() {
+        return Err(format!(
+            "`--out`: {shown} holds a study's results.csv; give the {} a directory of its own, e.g. {}",
+            kind.name(),
+            out.join(kind.name().replace(' ', "-")).display()
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod claim_tests {
+    use super::*;
+
+    #[test]
+    fn an_out_of_another_kind_or_the_root_is_refused_and_an_own_one_accepted() {
+        let d = tempfile::tempdir().unwrap();
+        assert_eq!(claim(d.path(), OutputKind::Chart), Ok(()), "empty");
+        std::fs::write(d.path().join("conveying_chart.csv"), "x").unwrap();
+        assert_eq!(claim(d.path(), OutputKind::Chart), Ok(()), "its own kind");
+        let e = claim(d.path(), OutputKind::Scenario).unwrap_err();
+        assert!(
+            e.contains("holds the outputs of a conveying chart (conveying_chart.csv)"),
+            "{e}"
+        );
+        std::fs::write(d.path().join("journal.json"), "{}").unwrap();
+        let e = claim(d.path(), OutputKind::Chart).unwrap_err();
+        assert!(e.contains("of a study (journal.json)"), "{e}");
+        let e = claim(Path::new("/"), OutputKind::Lookup).unwrap_err();
+        assert!(e.contains("the root of the file system"), "{e}");
+        let r = tempfile::tempdir().unwrap();
+        std::fs::write(r.path().join("results.csv"), "index\n").unwrap();
+        let e = claim(r.path(), OutputKind::Designs).unwrap_err();
+        assert!(e.contains("holds a study's results.csv"), "{e}");
+    }
+}

@@ -68,6 +68,7 @@ impl OutputDir {
         chunk_size: Option<usize>,
         note: &mut dyn FnMut(&str),
     ) -> Result<OutputDir, Refusal> {
+        own::claim(path, own::OutputKind::Study).map_err(Refusal)?;
         std::fs::create_dir_all(path)
             .map_err(|e| refuse(format!("`--out`: cannot create {}: {e}", path.display())))?;
         let lock = lock_directory(path)?;

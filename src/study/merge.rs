@@ -263,6 +263,13 @@ fn prepare_out(
     instances: usize,
     force: bool,
 ) -> Result<Option<Merged>, Refusal> {
+    if out.join(JOURNAL_FILE).exists() {
+        return Err(refuse(format!(
+            "`--out`: {} holds a study's journal; merge into a directory of its own",
+            out.display()
+        )));
+    }
+    own::claim(out, own::OutputKind::Merge).map_err(refuse)?;
     std::fs::create_dir_all(out)
         .map_err(|e| refuse(format!("`--out`: cannot create {}: {e}", out.display())))?;
     if out.join(JOURNAL_FILE).exists() {

@@ -21,6 +21,9 @@ pub enum OutDirError {
     StudyOutputs { dir: PathBuf, file: &'static str },
     #[error("`--out`: cannot create {}: {err}", dir.display())]
     Create { dir: PathBuf, err: std::io::Error },
+    /// Another kind of vibromap output, or the root (`output::own::claim`'s message).
+    #[error("{0}")]
+    Other(String),
     #[error("`--out`: cannot remove leftover temporary files in {}: {err}", dir.display())]
     Sweep { dir: PathBuf, err: std::io::Error },
 }
@@ -36,6 +39,7 @@ pub fn prepare_dir(out: &Path) -> Result<(), OutDirError> {
             file: f,
         });
     }
+    own::claim(out, own::OutputKind::Scenario).map_err(OutDirError::Other)?;
     std::fs::create_dir_all(out).map_err(|err| OutDirError::Create {
         dir: out.to_path_buf(),
         err,
