@@ -98,3 +98,48 @@ fn simulate_prints_a_readable_summary() {
         "{text}"
     );
 }
+
+/// Issue 20 item 1: `simulate --series FILE` replaced any file, even the study file itself; it
+/// now replaces only a series it wrote, and refuses anything else before computing.
+#[test]
+fn simulate_series_replaces_only_its_own_series() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |target: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_vibromap"))
+            .args([
+                "simulate",
+                "--omega",
+                "133.2",
+                "--feed-mass",
+                "20",
+                "--t-settle",
+                "0.01",
+                "--t-average",
+                "0.01",
+                "--dt",
+                "1e-5",
+                "--series",
+            ])
+            .arg(target)
+            .output()
+            .unwrap()
+    };
+    let study = dir.path().join("study.toml");
+    std::fs::write(&study, "name = \"mine\"\n").unwrap();
+    let o = run(&study);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("exists and is not a time series written by `vibromap simulate`"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&study).unwrap(),
+        "name = \"mine\"\n"
+    );
+    // Its own series is replaced by a rerun.
+    let series = dir.path().join("s.csv");
+    assert!(run(&series).status.success());
+    let o = run(&series);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -339,6 +339,27 @@ pub fn check_series_target(path: &std::path::Path) -> anyhow::Result<PathBuf> {
     let name = path
         .file_name()
         .ok_or_else(|| usage(format!("`--series`: {} is not a file name", path.display())))?;
+    // Only a time series this command wrote is replaced: any other file (the study file itself,
+    // a results table, a user's notes) is refused.
+    if path.exists() {
+        let first_line = std::fs::File::open(path)
+            .ok()
+            .and_then(|f| {
+                use std::io::{BufRead, Read};
+                let mut line = String::new();
+                std::io::BufReader::new(f.take(4096))
+                    .read_line(&mut line)
+                    .ok()?;
+                Some(line.trim_end().to_string())
+            })
+            .unwrap_or_default();
+        if first_line != SERIES_HEADER.join(",") {
+            return Err(usage(format!(
+                "`--series`: {} exists and is not a time series written by `vibromap simulate` (its first line is not the series header), so it is not replaced; give another file name, or move the file away",
+                path.display()
+            )));
+        }
+    }
     let tmp = parent.join(format!(
         ".{}.partial-{}",
         name.to_string_lossy(),
