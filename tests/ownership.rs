@@ -72,3 +72,50 @@ fn commands_refuse_an_out_that_holds_another_kind_of_output() {
         refused_in_one_line(&run(&args, d), &["the root of the file system"]);
     }
 }
+
+/// `study --force` with another study removes what was derived from the old results (the
+/// default `designs/` tables and `slices/` figures), and nothing else of the user's.
+#[test]
+fn force_removes_what_was_derived_from_the_old_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let three = TINY.replace("omega = [133.2, 138.0]", "omega = [133.2, 135.0, 138.0]");
+    std::fs::write(d.join("t.toml"), &three).unwrap();
+    std::fs::write(d.join("u.toml"), three.replace("135.0", "136.0")).unwrap();
+    ok(&run(&["study", "t.toml", "--out", "s", "--quiet"], d));
+    ok(&run(&["designs", "s"], d));
+    ok(&run(
+        &["plot", "s", "--x", "omega_ss", "--y", "velocity_mean"],
+        d,
+    ));
+    assert!(d.join("s/designs/designs.csv").exists());
+    let slices = || -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(d.join("s/slices"))
+            .map(|rd| {
+                rd.map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    };
+    assert!(
+        slices().iter().any(|n| n.contains("_vs_")),
+        "{:?}",
+        slices()
+    );
+    std::fs::write(d.join("s/slices/notes.txt"), "mine").unwrap();
+    ok(&run(
+        &["study", "u.toml", "--out", "s", "--quiet", "--force"],
+        d,
+    ));
+    assert!(
+        !d.join("s/designs").exists(),
+        "the old designs tables are gone"
+    );
+    assert_eq!(
+        slices(),
+        vec!["notes.txt".to_string()],
+        "only the user's file stays"
+    );
+}

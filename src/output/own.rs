@@ -100,6 +100,16 @@ pub fn is_chunk_file(name: &str) -> bool {
         .is_some_and(|n| n.len() >= 6 && n.bytes().all(|b| b.is_ascii_digit()))
 }
 
+/// The tables `vibromap designs DIR` writes into `DIR/designs`.
+pub fn is_designs_table(name: &str) -> bool {
+    matches!(name, "designs.csv" | "designs_by_mass.csv")
+}
+
+/// A figure `vibromap plot DIR` writes into `DIR/slices` (`Y_vs_X….svg` / `.png`).
+pub fn is_slice_figure(name: &str) -> bool {
+    (name.ends_with(".svg") || name.ends_with(".png")) && name.contains("_vs_")
+}
+
 /// Top-level files of a study or merge directory.
 pub fn is_study_top_file(name: &str) -> bool {
     matches!(
@@ -187,9 +197,14 @@ pub fn remove_stale_plots(
 pub fn clear_study_outputs(dir: &Path) -> std::io::Result<()> {
     sweep_leftovers(dir)?;
     remove_matching(dir, is_study_top_file)?;
+    // Also what was derived from the old results: `designs DIR` and `plot DIR` write into
+    // DIR/designs and DIR/slices by default, and their tables and figures must not stand
+    // beside another study's results.
     for (sub, pred) in [
         ("chunks", is_chunk_file as fn(&str) -> bool),
         ("plots", is_study_plot),
+        ("designs", is_designs_table),
+        ("slices", is_slice_figure),
     ] {
         let d = dir.join(sub);
         remove_matching(&d, pred)?;
