@@ -405,3 +405,41 @@ fn a_chart_whose_point_count_overflows_is_refused() {
     );
     assert!(!dir.path().join("out").exists());
 }
+
+/// Issue 20 item 9: a β or μ (or a feed) given twice in a chart file ran its series twice; it
+/// is refused, naming the key.
+#[test]
+fn a_chart_with_a_value_given_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let chart = dir.path().join("chart.toml");
+    for (line, must) in [
+        (
+            "beta_deg = [30.0, 30.0]\nfriction = [0.4]\nfeeds = [[1, 1]]",
+            "`beta_deg`: 30 is given twice",
+        ),
+        (
+            "beta_deg = [30.0]\nfriction = [0.4, 0.2, 0.4]\nfeeds = [[1, 1]]",
+            "`friction`: 0.4 is given twice",
+        ),
+        (
+            "beta_deg = [30.0]\nfriction = [0.4]\nfeeds = [[1, 1], [1, 1]]",
+            "`feeds`: [1, 1] is given twice",
+        ),
+    ] {
+        std::fs::write(
+            &chart,
+            format!("name = \"twice\"\nomega = 133.2\ngamma = {{ from = 0.6, to = 2.0, steps = 3 }}\n{line}\nt_settle = 1.0\nt_average = 1.0\n"),
+        )
+        .unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_vibromap"))
+            .arg("conveying-chart")
+            .arg(&chart)
+            .arg("--out")
+            .arg(dir.path().join("out"))
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains(must), "{stderr}");
+    }
+}

@@ -382,3 +382,30 @@ fn scenarios_beyond_the_step_and_record_bounds_are_refused() {
         "{e}"
     );
 }
+
+/// Issue 20 item 9: a top-level `contact`/`drive` silently beat `[params]`; where the two
+/// disagree (and the table's value is not the default) the study is refused.
+#[test]
+fn a_shorthand_that_disagrees_with_its_params_key_is_refused() {
+    for (text, must) in [
+        (
+            "contact = \"paper\"\n[params.feed]\ncontact = \"spring-dashpot\"\n",
+            "`contact` = \"paper\" and `params.feed.contact` = \"spring-dashpot\" disagree",
+        ),
+        (
+            "drive = \"motor\"\n[params.motor]\ndrive = \"kinematic\"\n",
+            "`drive` = \"motor\" and `params.motor.drive` = \"kinematic\" disagree",
+        ),
+    ] {
+        let e = vibromap::study::Study::from_toml_str(text, "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(must), "{e}");
+    }
+    // Agreeing, or the shorthand alone, is fine.
+    assert!(vibromap::study::Study::from_toml_str(
+        "contact = \"spring-dashpot\"\n[params.feed]\ncontact = \"spring-dashpot\"\n",
+        "t"
+    )
+    .is_ok());
+}

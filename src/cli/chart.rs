@@ -134,6 +134,29 @@ impl Chart {
                 self.t_settle, self.t_average
             ));
         }
+        // A value twice computes its series twice and draws two identical curves.
+        for (key, values) in [("beta_deg", &self.beta_deg), ("friction", &self.friction)] {
+            if let Some(v) = values
+                .iter()
+                .enumerate()
+                .find_map(|(i, v)| values[..i].contains(v).then_some(v))
+            {
+                return Err(format!(
+                    "`{key}`: {v} is given twice, got {values:?}; give each value once"
+                ));
+            }
+        }
+        if let Some(f) = self
+            .feeds
+            .iter()
+            .enumerate()
+            .find_map(|(i, f)| self.feeds[..i].contains(f).then_some(f))
+        {
+            return Err(format!(
+                "`feeds`: [{}, {}] is given twice; give each feed once",
+                f[0], f[1]
+            ));
+        }
         if let Some(r) = self.restitution {
             if !(r.is_finite() && (0.0..=1.0).contains(&r)) {
                 return Err(format!("`restitution`: must be in [0, 1], got {r}"));

@@ -322,6 +322,14 @@ pub enum ParamsError {
     /// A value of a study's or scenario's `[params]` table, its key as the file spells it.
     #[error("`params.{}`: {}", .0.key, .0.message)]
     InTable(ParamError),
+    /// A top-level shorthand (`contact`, `drive`) and its `[params]` key set different values.
+    #[error("`{shorthand}` = \"{given}\" and `params.{key}` = \"{table}\" disagree; give it once (the shorthand or the table)")]
+    Conflict {
+        shorthand: &'static str,
+        key: &'static str,
+        given: &'static str,
+        table: &'static str,
+    },
     #[error("cannot read parameter file {}: {err}", path.display())]
     Read { path: PathBuf, err: std::io::Error },
     /// A parameter file that does not load, and why.
@@ -389,10 +397,29 @@ impl Params {
         contact: Option<ContactLaw>,
         drive: Option<DriveKind>,
     ) -> Result<Params, ParamsError> {
+        // The table's value is known only when it differs from the default; then a shorthand
+        // that says otherwise no longer beats it silently.
+        let defaults = Params::default();
         if let Some(c) = contact {
+            if self.feed.contact != defaults.feed.contact && self.feed.contact != c {
+                return Err(ParamsError::Conflict {
+                    shorthand: "contact",
+                    key: "feed.contact",
+                    given: c.name(),
+                    table: self.feed.contact.name(),
+                });
+            }
             self.feed.contact = c;
         }
         if let Some(d) = drive {
+            if self.motor.drive != defaults.motor.drive && self.motor.drive != d {
+                return Err(ParamsError::Conflict {
+                    shorthand: "drive",
+                    key: "motor.drive",
+                    given: d.name(),
+                    table: self.motor.drive.name(),
+                });
+            }
             self.motor.drive = d;
         }
         self.validate().map_err(ParamsError::InTable)?;
