@@ -441,3 +441,36 @@ fn lookup_and_scenario_directories_get_their_reports() {
         5
     )));
 }
+
+/// Issue 20 item 13: `report` on a study still running (journal, no manifest yet) said "no
+/// finished run" as if the directory were not a study's; it now names the study and how to
+/// finish it.
+#[test]
+fn report_on_an_unfinished_study_says_how_to_finish_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&run(
+        &[
+            "study",
+            "t.toml",
+            "--out",
+            "r",
+            "--quiet",
+            "--chunk-size",
+            "4",
+        ],
+        d,
+    ));
+    common::forget_last_chunk(&d.join("r"));
+    for f in ["manifest.json", "report.html", "results.csv", "points.csv"] {
+        let _ = std::fs::remove_file(d.join("r").join(f));
+    }
+    refused_in_one_line(
+        &run(&["report", "r"], d),
+        &[
+            "r holds an unfinished study (`tiny`, 8 of 12 instances done)",
+            "vibromap study STUDY --out r --resume",
+        ],
+    );
+}

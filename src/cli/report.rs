@@ -41,6 +41,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 "`DIR`: {e:#}; run `vibromap scenario` again to write it afresh"
             ))
         })?;
+    } else if let Ok(Some(j)) = crate::study::journal::Journal::load(dir) {
+        // A study still running (or stopped): its page comes with its outputs.
+        return Err(usage(format!(
+            "`DIR`: {} holds an unfinished study (`{}`, {} of {} instances done), whose report.html is written with its outputs; finish it with `vibromap study STUDY --out {}{} --resume`",
+            dir.display(),
+            j.study.name,
+            j.instances_done(),
+            j.instances,
+            dir.display(),
+            j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default()
+        )));
     } else {
         return Err(usage(format!(
             "`DIR`: {} holds no finished run: a study or merge has {MANIFEST_FILE}, a lookup {}, a scenario {}; give the `--out` folder of one of those",
