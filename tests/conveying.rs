@@ -390,13 +390,7 @@ fn a_chart_whose_point_count_overflows_is_refused() {
          beta_deg = [20.0, 30.0, 40.0, 50.0]\nfriction = [0.4]\nfeeds = [[1, 1]]\nt_settle = 1.0\nt_average = 1.0\n",
     )
     .unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_vibromap"))
-        .arg("conveying-chart")
-        .arg(&chart)
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .output()
-        .unwrap();
+    let o = chart_into(&chart, &dir.path().join("out"));
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(
@@ -431,15 +425,20 @@ fn a_chart_with_a_value_given_twice_is_refused() {
             format!("name = \"twice\"\nomega = 133.2\ngamma = {{ from = 0.6, to = 2.0, steps = 3 }}\n{line}\nt_settle = 1.0\nt_average = 1.0\n"),
         )
         .unwrap();
-        let o = Command::new(env!("CARGO_BIN_EXE_vibromap"))
-            .arg("conveying-chart")
-            .arg(&chart)
-            .arg("--out")
-            .arg(dir.path().join("out"))
-            .output()
-            .unwrap();
+        let o = chart_into(&chart, &dir.path().join("out"));
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{stderr}");
         assert!(stderr.contains(must), "{stderr}");
     }
+}
+
+/// `vibromap conveying-chart CHART --out OUT`.
+fn chart_into(chart: &std::path::Path, out: &std::path::Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_vibromap"))
+        .arg("conveying-chart")
+        .arg(chart)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
 }

@@ -31,7 +31,6 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let merged = merge(&a.dirs, &a.out, a.force).map_err(|e| match e {
         MergeError::Refused(r) => usage(r.0),
-        MergeError::Read(e) => e,
     })?;
     match merged {
         Merged::NothingToDo { study, instances } => eprintln!(

@@ -6,8 +6,8 @@
 //! files and their naming are `study::journal`'s and `output::own`'s.
 
 use super::journal::{
-    fingerprint, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, JOURNAL_LOG, LOCK_FILE,
-    OUTPUT_FILES,
+    fingerprint, has_chunk_files, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, JOURNAL_LOG,
+    LOCK_FILE, OUTPUT_FILES,
 };
 use super::shard::ShardSpec;
 use super::Study;
@@ -119,10 +119,7 @@ fn open_existing(
             .map_err(|e| refuse(format!("`--force`: cannot clear {shown}: {e}")))?;
         return Ok(None);
     }
-    let has_chunks = std::fs::read_dir(dir.join(CHUNK_DIR)).is_ok_and(|rd| {
-        rd.filter_map(|e| e.ok())
-            .any(|e| e.file_name().to_str().is_some_and(own::is_chunk_file))
-    });
+    let has_chunks = has_chunk_files(dir);
     let journal = match Journal::load(dir) {
         Ok(j) => j,
         Err(e) if a.repair => return rebuild_journal(a, study, &e, note).map(Some),

@@ -627,11 +627,6 @@ impl Journal {
         self.sessions.len() - 1
     }
 
-    /// Instances per chunk when fixed.
-    pub fn fixed_chunk_size(&self) -> Option<usize> {
-        self.chunk_size
-    }
-
     pub fn instances_done(&self) -> usize {
         self.chunks.iter().map(|c| c.count).sum()
     }
@@ -675,10 +670,7 @@ impl Journal {
             return c.range();
         }
         match self.chunk_size {
-            Some(cs) => {
-                let first = (chunk * cs).min(self.instances);
-                first..(first + cs).min(self.instances)
-            }
+            Some(cs) => self.chunk_positions_fixed(chunk, cs),
             None => 0..0,
         }
     }
@@ -920,6 +912,11 @@ fn read_log(dir: &Path) -> Result<(Vec<ChunkEntry>, u64), String> {
         }
     }
     Ok((out, complete as u64))
+}
+
+/// Whether `dir/chunks/` holds any chunk file.
+pub fn has_chunk_files(dir: &Path) -> bool {
+    !chunk_file_names(dir).is_empty()
 }
 
 /// The numbers of the chunk files in `dir/chunks/`.
@@ -1196,15 +1193,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let s = study(&TINY.replace("[130.0, 135.0]", "[130.0, 131.0, 132.0, 133.0, 135.0]"));
         let mut j = Journal::new(&s, None, 5, Some(2));
-        j.sessions.push(Session {
-            started_unix_s: 0,
-            engine: crate::study::run::EngineInfo {
-                backend: "cpu".into(),
-                adapter: "test".into(),
-                precision: Precision::F64,
-                fallback_reason: None,
-            },
-        });
+        j.sessions.push(cpu_session());
         std::fs::create_dir_all(dir.path().join(CHUNK_DIR)).unwrap();
         assert_eq!(j.chunk_positions(2), 4..5);
         let rows: Vec<ResultRow> = s.instances()[..2]
@@ -1230,15 +1219,7 @@ mod tests {
     fn a_journal_that_covers_an_instance_twice_or_beyond_the_study_is_refused() {
         let s = study(&TINY.replace("[130.0, 135.0]", "[130.0, 131.0, 132.0, 133.0, 135.0]"));
         let mut j = Journal::new(&s, None, 5, Some(2));
-        j.sessions.push(Session {
-            started_unix_s: 0,
-            engine: crate::study::run::EngineInfo {
-                backend: "cpu".into(),
-                adapter: "test".into(),
-                precision: Precision::F64,
-                fallback_reason: None,
-            },
-        });
+        j.sessions.push(cpu_session());
         let entry = |chunk: usize, first: usize, count: usize| ChunkEntry {
             chunk,
             first,

@@ -11,7 +11,7 @@ use super::Study;
 use crate::engine::gpu::AdapterInfo;
 use crate::output::fs::write_atomic;
 use crate::output::own;
-use crate::output::results::ResultRow;
+
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -126,15 +126,6 @@ impl Manifest {
         })?;
         Ok(Some(m))
     }
-}
-
-/// Rows per status name.
-pub fn count_status(rows: &[ResultRow]) -> BTreeMap<String, usize> {
-    let mut m = BTreeMap::new();
-    for r in rows {
-        *m.entry(r.status.name().to_string()).or_insert(0) += 1;
-    }
-    m
 }
 
 /// Written outputs: the files (relative to the directory), results.csv's sum, the sums of the
@@ -259,6 +250,7 @@ mod tests {
     use super::*;
     use crate::engine::gpu::Precision;
     use crate::engine::Stats;
+    use crate::output::results::ResultRow;
 
     /// What `write_outputs` writes is read back typed, and writing the value read gives the same
     /// bytes: the schema has one definition for both directions.

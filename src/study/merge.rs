@@ -28,9 +28,6 @@ pub enum MergeError {
     /// Something the user can fix (exit status 2 in the CLI).
     #[error(transparent)]
     Refused(#[from] Refusal),
-    /// A shard's chunk file could not be read although its journal verified.
-    #[error(transparent)]
-    Read(anyhow::Error),
 }
 
 /// What a merge did.

@@ -786,12 +786,17 @@ impl Study {
 
     /// One instance through the protocol on the CPU reference.
     pub fn run_on_cpu(&self, inst: &Instance) -> Stats {
-        run_instance(
-            &self.params_for(inst),
-            &RunSpec::new(inst.omega_ss, self.timing),
-            inst.phi0,
-            None,
-        )
+        let job = self.cpu_job(inst);
+        run_instance(&job.params, &job.spec, job.phi0, None)
+    }
+
+    /// One instance as the CPU engine's batch takes it (`engine::cpu::run_batch`).
+    pub fn cpu_job(&self, inst: &Instance) -> crate::engine::cpu::CpuJob {
+        crate::engine::cpu::CpuJob {
+            params: self.params_for(inst),
+            spec: RunSpec::new(inst.omega_ss, self.timing),
+            phi0: inst.phi0,
+        }
     }
 
     /// One instance as the GPU engine takes it.

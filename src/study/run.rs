@@ -6,7 +6,7 @@ use super::chunking::{Planner, Sizing};
 use super::journal::grid_index;
 use super::shard::ShardSpec;
 use super::{Backend, Instance, Study};
-use crate::engine::cpu::{CpuJob, RunSpec};
+use crate::engine::cpu::CpuJob;
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::Stats;
 use serde::{Deserialize, Serialize};
@@ -126,14 +126,7 @@ fn run_chunk(
         Engine::Cpu => {
             // Lane groups of the CPU engine (`engine::cpu::run_batch`): bit-identical to
             // `Study::run_on_cpu` per instance, in input order.
-            let jobs: Vec<CpuJob> = chunk
-                .iter()
-                .map(|inst| CpuJob {
-                    params: study.params_for(inst),
-                    spec: RunSpec::new(inst.omega_ss, study.timing),
-                    phi0: inst.phi0,
-                })
-                .collect();
+            let jobs: Vec<CpuJob> = chunk.iter().map(|inst| study.cpu_job(inst)).collect();
             Ok(crate::engine::cpu::run_batch(&jobs, Some(progress)))
         }
         Engine::Gpu(g) => {

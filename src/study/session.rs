@@ -186,7 +186,7 @@ impl Run {
         if !missing.is_empty() {
             let plan = WorkPlan {
                 planner: Planner::new(
-                    journal.fixed_chunk_size(),
+                    journal.chunk_size,
                     chunk_sizing(&engine),
                     journal.instances,
                     missing,

@@ -4,7 +4,6 @@
 //! replica innermost and ω next, so every shard gets an even mix of frequencies, masses and
 //! replicas: the shards cost the same to within one instance, with no cost model to keep right.
 
-use super::Instance;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -35,15 +34,6 @@ impl ShardSpec {
     /// indices), so that a shard's instances are enumerated without listing the grid.
     pub fn index_of(&self, position: usize) -> usize {
         self.k - 1 + position * self.n
-    }
-
-    /// This shard's instances, in grid order.
-    pub fn select(&self, instances: &[Instance]) -> Vec<Instance> {
-        instances
-            .iter()
-            .filter(|i| self.owns(i.index))
-            .copied()
-            .collect()
     }
 }
 

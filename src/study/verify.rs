@@ -89,14 +89,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String>
                 // No record, but vibromap's own files beside results.csv: the record was
                 // deleted (or a merge was killed before writing it), and an edited table would
                 // pass unseen. Only a results.csv that stands alone is taken as given.
-                let has_chunks = std::fs::read_dir(dir.join(super::journal::CHUNK_DIR))
-                    .is_ok_and(|rd| {
-                        rd.filter_map(|e| e.ok()).any(|e| {
-                            e.file_name()
-                                .to_str()
-                                .is_some_and(crate::output::own::is_chunk_file)
-                        })
-                    });
+                let has_chunks = super::journal::has_chunk_files(dir);
                 if has_chunks || dir.join(super::journal::JOURNAL_LOG).exists() {
                     return Err(format!(
                         "`INPUT`: {shown} holds a study's chunk files but no journal.json, so {} cannot be verified and {purpose}; rebuild the journal from the chunks with `vibromap study STUDY --out {shown} --resume --repair`",
