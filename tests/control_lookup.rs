@@ -313,10 +313,11 @@ fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
         "name = \"tiny\"\nreplicas = 1\ncontact = \"spring-dashpot\"\nt_settle = 0.05\nt_average = 0.05\n[params.feed]\ncolumns = 2\nlayers = 2\n[axes]\nomega = { from = 133.0, to = 138.0, steps = 3 }\nfeed_mass = [10.0, 20.0]\n",
     )
     .unwrap();
-    let run = |input: &std::path::Path, out: &str| {
+    let run_with = |input: &std::path::Path, out: &str, extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_vibromap"))
+            .arg("lookup")
+            .args(extra)
             .args([
-                "lookup",
                 "--targets",
                 "0.05,-0.05",
                 "--refine",
@@ -329,6 +330,7 @@ fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
             .output()
             .unwrap()
     };
+    let run = |input: &std::path::Path, out: &str| run_with(input, out, &[]);
     let first = run(&study, "a");
     for f in [
         "map/results.csv",
@@ -355,9 +357,17 @@ fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
         std::fs::read_to_string(dir.path().join("a/table.csv")).unwrap(),
         std::fs::read_to_string(dir.path().join("b/table.csv")).unwrap()
     );
-    // Run again on the study file: the finished map is reused, not recomputed.
+    // Run again on the study file: its law is replaced only under --force (issue 20 item 1),
+    // and the finished map is reused, not recomputed.
     let map_before = std::fs::read(dir.path().join("a/map/results.csv")).unwrap();
-    let third = run(&study, "a");
+    let again = run(&study, "a");
+    assert_eq!(again.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("already holds a control law"),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let third = run_with(&study, "a", &["--force"]);
     assert_eq!(
         first.status.code(),
         third.status.code(),

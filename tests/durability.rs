@@ -183,6 +183,30 @@ fn lookup_refuses_a_results_file_its_journal_does_not_vouch_for() {
 /// merge.json (a merge killed before its record) are refused by `lookup`, `designs` and `plot`
 /// with the command that restores the record; a results.csv standing alone is still taken as
 /// given.
+/// A deleted (or edited) report.html made `lookup` distrust the map and name `--resume
+/// --repair` as the fix; the page is not part of the map (issue 20 item 13).
+#[test]
+fn a_deleted_report_does_not_block_the_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&study(d, "t.toml", "r", &[]));
+    std::fs::remove_file(d.join("r/report.html")).unwrap();
+    let o = vibromap(&["lookup", "r", "--targets", "0.1", "--out", "law"], d, &[]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    // The tiny map has no root for the target: that refusal is about the map's contents.
+    assert!(
+        e.contains("lookup: 3 feed masses") && !e.contains("does not match"),
+        "{e}"
+    );
+    // The damage that matters is still found.
+    std::fs::write(d.join("r/points.csv"), "edited").unwrap();
+    refused(
+        &vibromap(&["lookup", "r", "--targets", "0.1", "--out", "law"], d, &[]),
+        &["r/points.csv", "does not match the study's journal"],
+    );
+}
+
 #[test]
 fn a_directory_whose_record_was_deleted_is_not_trusted() {
     let dir = tempfile::tempdir().unwrap();
@@ -518,8 +542,13 @@ fn a_scenario_rerun_removes_its_stale_plots_and_stays_out_of_study_directories()
         &[],
     ));
     assert!(d.join("s/plots/forces_zoom2.svg").exists());
+    // Another scenario over it: refused, then under --force the old one's files all go first.
+    refused(
+        &vibromap(&["scenario", "sc1.toml", "--out", "s", "--quiet"], d, &[]),
+        &["s already holds a scenario", "--force"],
+    );
     ok(&vibromap(
-        &["scenario", "sc1.toml", "--out", "s", "--quiet"],
+        &["scenario", "sc1.toml", "--out", "s", "--quiet", "--force"],
         d,
         &[],
     ));

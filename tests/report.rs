@@ -440,6 +440,20 @@ fn lookup_and_scenario_directories_get_their_reports() {
         summary["velocity_last_window"].as_f64().unwrap(),
         5
     )));
+    // A summary.json emptied to `{}` was reported as "The run finished without diverging."
+    std::fs::write(dir.join("summary.json"), "{}").unwrap();
+    refused_in_one_line(
+        &run(&["report", "sc"], tmp.path()),
+        &[
+            "summary.json is not a scenario summary: it has no `name`",
+            "--out sc --force",
+        ],
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("report.html")).unwrap(),
+        raw,
+        "kept"
+    );
 }
 
 /// Issue 20 item 13: `report` on a study still running (journal, no manifest yet) said "no

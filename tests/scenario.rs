@@ -101,6 +101,43 @@ fn a_feed_mass_step_happens_at_its_time_and_keeps_the_motion() {
     assert_eq!(s.events.iter().filter(|e| e.kind == "feed-mass").count(), 1);
 }
 
+/// A change after the end of the run, and `--law` on an open-loop scenario, were silently
+/// ignored (issue 20 item 9).
+#[test]
+fn a_change_after_the_end_and_a_law_without_controller_are_refused() {
+    let base = Path::new(".");
+    let e = Scenario::from_toml_str(
+        &SHORT.replace("{ at = 0.04, to = 135.0 }", "{ at = 0.05, to = 135.0 }"),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains(
+            "`omega.changes[1].at`: 0.05 s is not before the end of the run (duration = 0.05 s)"
+        ),
+        "{e}"
+    );
+    let e = Scenario::from_toml_str(
+        &format!("{SHORT}\n[feed_mass]\ninitial = 10.0\nchanges = [{{ at = 0.2, to = 20.0 }}]\n"),
+        "x",
+        base,
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("`feed_mass.changes[0].at`"), "{e}");
+    let e = Scenario::from_toml_str(SHORT, "x", base, Some(Path::new("law.toml")))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("`--law`") && e.contains("has no [controller]"),
+        "{e}"
+    );
+}
+
 #[test]
 fn bad_scenarios_name_the_key() {
     let base = Path::new(".");

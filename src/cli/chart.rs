@@ -19,6 +19,18 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The chart's figures in `plots/`.
+static PLOTS: crate::output::own::Owned = crate::output::own::Owned {
+    files: |n| crate::output::own::is_figure(n, |s| s.starts_with("conveying_chart_mu")),
+    dirs: crate::output::own::no_dirs,
+};
+
+/// What `vibromap conveying-chart` writes into its directory.
+pub static OUTPUTS: crate::output::own::Owned = crate::output::own::Owned {
+    files: |n| matches!(n, "conveying_chart.csv" | "manifest.json"),
+    dirs: |d| (d == "plots").then_some(&PLOTS),
+};
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Chart file (TOML): name, omega, gamma = { from, to, steps }, beta_deg, friction, feeds,
@@ -341,20 +353,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     chart
         .validate()
         .map_err(|e| usage(format!("{}: {e}", a.chart.display())))?;
-    crate::output::own::claim(&a.out, crate::output::own::OutputKind::Chart).map_err(usage)?;
     let csv_path = a.out.join("conveying_chart.csv");
-    if csv_path.exists() && !a.force {
-        return Err(usage(format!(
-            "`--out`: {} already holds a conveying chart; use --force to replace it",
+    // The chart's csv is written first and its manifest last: a csv without a manifest is a
+    // chart killed while writing, which the same command simply replaces.
+    let unfinished = csv_path.is_file() && !a.out.join("manifest.json").exists();
+    if unfinished {
+        eprintln!(
+            "conveying chart: {} holds an unfinished chart (no manifest.json); replacing it",
             a.out.display()
-        )));
+        );
     }
-    if a.out.exists() && !a.out.is_dir() {
-        return Err(usage(format!(
-            "`--out`: {} is not a directory",
-            a.out.display()
-        )));
-    }
+    crate::output::own::prepare(
+        &a.out,
+        crate::output::own::OutputKind::Chart,
+        &OUTPUTS,
+        a.force || unfinished,
+    )
+    .map_err(usage)?;
     std::fs::create_dir_all(a.out.join("plots"))
         .with_context(|| format!("creating {}", a.out.display()))?;
     let started = Instant::now();

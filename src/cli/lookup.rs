@@ -45,6 +45,10 @@ pub struct Args {
     /// Use this eccentricity of a map that has several (m).
     #[arg(long)]
     pub eccentricity: Option<f64>,
+    /// Replace a control law already in the output folder (the lookup's own files only; a
+    /// study file's map in `map/` is kept and reused).
+    #[arg(long)]
+    pub force: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -106,6 +110,17 @@ fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<Result
     read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
 }
 
+/// The ownership rule of `output::own` for a lookup's folder.
+fn prepare_out(out: &Path, force: bool) -> anyhow::Result<()> {
+    crate::output::own::prepare(
+        out,
+        crate::output::own::OutputKind::Lookup,
+        &crate::control::lookup::OUTPUTS,
+        force,
+    )
+    .map_err(usage)
+}
+
 /// A control law maps (feed mass, target) to ω_ss for one machine, so a study with design axes
 /// gives one law per design point: the study narrowed to that design (its values folded into the
 /// parameters, the design axes gone) and the rows of that design.
@@ -158,8 +173,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from(format!("lookup-{}", study.name)));
-        std::fs::create_dir_all(&out)
-            .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
+        prepare_out(&out, a.force)?;
         let rows = run_study(&a.input, &out, a.quiet)?;
         (study, rows, out)
     } else {
@@ -239,8 +253,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let out = a.out.clone().unwrap_or_else(|| dir.join("lookup"));
         (study, rows, out)
     };
+    if !is_study {
+        prepare_out(&out, a.force)?;
+    }
     // Each law creates its folder (a design's below `out`).
-    crate::output::own::claim(&out, crate::output::own::OutputKind::Lookup).map_err(usage)?;
     let designs = per_design(&study, &rows);
     if designs.len() == 1 {
         let (_, study, rows) = designs.into_iter().next().expect("one design");

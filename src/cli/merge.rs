@@ -29,7 +29,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let merged = merge(&a.dirs, &a.out, a.force).map_err(|e| match e {
+    let merged = merge(&a.dirs, &a.out, a.force, super::STUDY_DERIVED).map_err(|e| match e {
         MergeError::Refused(r) => usage(r.0),
     })?;
     match merged {

@@ -22,6 +22,12 @@ pub mod slurm;
 pub mod study;
 mod value_enums;
 
+/// What commands above the study derive from a study or merge directory by default into its
+/// sub-directories, cleared with it by `study --force` and `merge --force` (`designs/` and
+/// `slices/` are the study layer's own and `study::files` declares them).
+pub(crate) const STUDY_DERIVED: crate::study::dir::Derived =
+    &[("lookup", &crate::control::lookup::OUTPUTS)];
+
 #[derive(Parser, Debug)]
 #[command(
     name = "vibromap",

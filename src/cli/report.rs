@@ -32,13 +32,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     } else if has(&LOOKUP_FILES) {
         write_lookup(dir).map_err(|e| {
             usage(format!(
-                "`DIR`: {e:#}; run `vibromap lookup` again to write it afresh"
+                "`DIR`: {e:#}; run `vibromap lookup MAP --targets … --out {} --force` to write it afresh",
+                dir.display()
             ))
         })?;
     } else if has(&SCENARIO_FILES) {
         write_scenario(dir).map_err(|e| {
             usage(format!(
-                "`DIR`: {e:#}; run `vibromap scenario` again to write it afresh"
+                "`DIR`: {e:#}; run `vibromap scenario FILE --out {} --force` to write it afresh",
+                dir.display()
             ))
         })?;
     } else if let Ok(Some(j)) = crate::study::journal::Journal::load(dir) {

@@ -20,6 +20,9 @@ pub struct Args {
     /// Control law to use instead of the one the scenario's `controller.law` names.
     #[arg(long)]
     pub law: Option<PathBuf>,
+    /// Replace the scenario's files already in `--out` (and nothing else there).
+    #[arg(long)]
+    pub force: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -39,7 +42,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             );
         }
     }
-    prepare_dir(&a.out).map_err(usage)?;
+    prepare_dir(&a.out, a.force).map_err(usage)?;
     let total = sc.steps() + sc.warmup_steps();
     eprintln!(
         "scenario `{}`: {} s warm-up + {} s recorded, dt = {} s ({} steps)",

@@ -141,8 +141,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 pub fn execute(r: Request) -> anyhow::Result<()> {
     let resume_cmd = resume_command(&r);
     let say = &mut |line: &str| eprintln!("{line}");
-    let dir = OutputDir::open(&r.out, r.mode, &r.study, r.shard, r.chunk_size, say)
-        .map_err(|e| usage(e.0))?;
+    crate::study::report::check_study_copy(&r.out, r.file.as_deref()).map_err(usage)?;
+    let dir = OutputDir::open(
+        &r.out,
+        r.mode,
+        &r.study,
+        r.shard,
+        r.chunk_size,
+        super::STUDY_DERIVED,
+        say,
+    )
+    .map_err(|e| usage(e.0))?;
     if let Some(j) = dir.finished() {
         eprintln!(
             "nothing to do: {} holds the finished study `{}` ({} instances); --force computes it again",

@@ -13,7 +13,42 @@ use super::law::{ControlLawFile, Direction, LawCurve, LAW_FORMAT};
 use super::regression::LinearFit;
 use crate::linear::modes::modal_report;
 use crate::model::Params;
+use crate::output::own::{is_figure, no_dirs, Owned, REPORT_FILE};
 use serde::Serialize;
+
+/// The law's figures in `plots/` (`law_DIRECTION_TARGET`, `surface_DIRECTION`).
+pub static PLOTS: Owned = Owned {
+    files: |n| is_figure(n, |s| s.starts_with("law_") || s.starts_with("surface_")),
+    dirs: no_dirs,
+};
+
+/// What `vibromap lookup` writes into its directory: the table, the law, the surfaces, the
+/// index of a design study's laws, the page, the figures, and each design's law in
+/// `design-N/`. Not `map/` (the study a lookup of a study file runs first): that is a study
+/// directory under the study's own rule, reused when the same lookup runs again.
+pub static OUTPUTS: Owned = Owned {
+    files: |n| {
+        matches!(
+            n,
+            "table.csv"
+                | "control-law.toml"
+                | "surface_right.csv"
+                | "surface_left.csv"
+                | "designs.csv"
+                | REPORT_FILE
+        )
+    },
+    dirs: |d| match d {
+        "plots" => Some(&PLOTS),
+        d if d
+            .strip_prefix("design-")
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())) =>
+        {
+            Some(&OUTPUTS)
+        }
+        _ => None,
+    },
+};
 
 /// Something that can measure the transport velocity at (mass, ω): returns (mean, standard error).
 pub trait VelocityOracle: Sync {

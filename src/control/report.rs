@@ -377,6 +377,25 @@ pub fn render_scenario(dir: &Path) -> anyhow::Result<String> {
             dir.join("summary.json").display()
         )
     })?;
+    // Every key a scenario's summary has (a value may be null: NaN is written as null), so that
+    // an edited or foreign summary.json is not reported as a run that went well.
+    if let Some(k) = [
+        "name",
+        "mode",
+        "duration",
+        "dt",
+        "steps",
+        "diverged_at",
+        "events",
+    ]
+    .into_iter()
+    .find(|k| s.get(k).is_none())
+    {
+        anyhow::bail!(
+            "{} is not a scenario summary: it has no `{k}` (edited, or written by another program)",
+            dir.join("summary.json").display()
+        );
+    }
     let field = |k: &str| s.get(k).unwrap_or(&serde_json::Value::Null);
     let name = field("name").as_str().unwrap_or("scenario");
     let mut page = Page::new(&format!("vibromap report: scenario `{name}`"));

@@ -1,27 +1,25 @@
-//! Which files in an output directory vibromap itself writes, so that `--force`, a rerun and the
-//! sweep of leftovers touch those and nothing else: a user's notes in `plots/` or `chunks/`
-//! stay where they are.
+//! The one ownership rule of every output directory: which files in it are vibromap's, so that
+//! `--force`, a rerun and the sweep of a killed run's leftovers touch those and nothing else (a
+//! user's notes in `plots/` or `chunks/` stay where they are), and which kinds of output may
+//! share a directory (none: [`claim`]).
 //!
+//! Each writer declares the files it writes as an [`Owned`] next to the code that writes them
+//! (`study::files`, `study::designs`, `study::slice`, `control::lookup`, `control::scenario`,
+//! the conveying chart); this module knows only the kinds' marker files ([`OutputKind`]) and
+//! the two namings every writer shares:
 //! - atomic writes ([`crate::output::results::write_atomic`]) go through `.NAME.tmp` beside the
 //!   target;
-//! - plots go through `STEM.partial-PID.svg|png` ([`crate::output::plot`]);
-//! - each command has its own set of final names ([`is_study_plot`], [`is_scenario_plot`], …).
+//! - plots go through `STEM.partial-PID.svg|png` ([`crate::output::plot`]).
 //!
 //! A temporary or partial file of these namings outlives its process only when the process was
 //! killed (SIGKILL, power loss) between writing it and renaming it; the next run that works on
-//! the directory removes it ([`sweep_leftovers`]).
+//! the directory removes it ([`Owned::sweep`]).
 
 use std::path::Path;
 
 /// The page `study`, `merge`, `lookup`, `scenario` and `vibromap report` write into an output
-/// directory (one of its outputs: `--force` clears it, a rerun replaces it).
+/// directory (one of each writer's files).
 pub const REPORT_FILE: &str = "report.html";
-
-/// The study file as given, kept verbatim beside a study's outputs for the report (the manifest
-/// holds the study resolved, not its text). Not among the files `--force` clears: `vibromap
-/// slurm` keeps the copy its shards run from under the same name in the directory the merge
-/// writes into, and a study rewrites its own copy on every run anyway.
-pub const STUDY_COPY: &str = "study.toml";
 
 /// `STEM.partial-PID.svg` / `.png`: a plot being drawn by process PID.
 pub fn is_partial_plot(name: &str) -> bool {
@@ -47,226 +45,295 @@ pub fn is_atomic_tmp(name: &str, own: impl Fn(&str) -> bool) -> bool {
 }
 
 /// A rendered figure (`.svg` or `.png`) whose stem satisfies `stem_ok`.
-fn is_figure(name: &str, stem_ok: impl Fn(&str) -> bool) -> bool {
+pub fn is_figure(name: &str, stem_ok: impl Fn(&str) -> bool) -> bool {
     name.strip_suffix(".svg")
         .or_else(|| name.strip_suffix(".png"))
         .is_some_and(stem_ok)
 }
 
-/// The plots `vibromap study` and `vibromap merge` write into `plots/`
-/// ([`crate::study::plots::write`]).
-pub fn is_study_plot(name: &str) -> bool {
-    let number = |n: &str| {
-        !n.is_empty()
-            && n.bytes().any(|b| b.is_ascii_digit())
-            && n.bytes()
-                .all(|b| b.is_ascii_digit() || b"+-.eE".contains(&b))
-    };
-    let axis_suffix = |rest: &str| rest.is_empty() || rest.strip_prefix("_e").is_some_and(number);
-    is_figure(name, |s| {
-        s.strip_prefix("velocity_vs_omega").is_some_and(axis_suffix)
-            || s.strip_prefix("velocity_map").is_some_and(axis_suffix)
-            || s.strip_prefix("velocity_by_eccentricity_m")
-                .is_some_and(number)
-            || s.strip_prefix("design_").is_some_and(|rest| {
-                ["velocity_map_", "reversal_vs_", "bands_vs_"]
-                    .iter()
-                    .any(|p| rest.strip_prefix(p).is_some_and(|k| !k.is_empty()))
-            })
-    })
+/// What one writer owns in its output directory: the names it writes at the top, and what it
+/// owns in each sub-directory it writes into. Each writer declares its own `Owned` next to the
+/// code that writes those files (`study::files`, `control::scenario`, `control::lookup`, …);
+/// this module owns the rule that uses them: a `--force` or a rerun removes exactly the files
+/// their writer declares, with the temporaries and partial plots of those names, and nothing of
+/// a user's.
+pub struct Owned {
+    /// The top-level file names this writer writes.
+    pub files: fn(&str) -> bool,
+    /// The sub-directories it writes into, and what it owns there.
+    pub dirs: fn(&str) -> Option<&'static Owned>,
 }
 
-/// The plots `vibromap scenario` writes into `plots/` ([`crate::control::plots::scenario_plots`]).
-pub fn is_scenario_plot(name: &str) -> bool {
-    is_figure(name, |s| {
-        matches!(
-            s,
-            "feed_velocity"
-                | "omega"
-                | "feed_displacement"
-                | "feed_mass"
-                | "trough_velocity"
-                | "forces"
-        ) || s
-            .strip_prefix("forces_zoom")
-            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
-    })
+/// An `Owned::dirs` for a writer that has no sub-directory.
+pub fn no_dirs(_: &str) -> Option<&'static Owned> {
+    None
 }
 
-/// `chunk-NNNNNN.csv` ([`crate::study::journal::chunk_file`]).
-pub fn is_chunk_file(name: &str) -> bool {
-    name.strip_prefix("chunk-")
-        .and_then(|n| n.strip_suffix(".csv"))
-        .is_some_and(|n| n.len() >= 6 && n.bytes().all(|b| b.is_ascii_digit()))
+/// `STEM.partial-PID.EXT` → `STEM.EXT`: the final name of a plot being drawn.
+fn partial_target(name: &str) -> Option<String> {
+    if !is_partial_plot(name) {
+        return None;
+    }
+    let (stem, ext) = name.rsplit_once('.')?;
+    let (base, _) = stem.rsplit_once(".partial-")?;
+    Some(format!("{base}.{ext}"))
 }
 
-/// The tables `vibromap designs DIR` writes into `DIR/designs`.
-pub fn is_designs_table(name: &str) -> bool {
-    matches!(name, "designs.csv" | "designs_by_mass.csv")
+/// Why a directory could not be cleared: the file (or directory) that would not go.
+#[derive(Debug)]
+pub struct ClearError {
+    pub path: std::path::PathBuf,
+    pub err: std::io::Error,
 }
 
-/// A figure `vibromap plot DIR` writes into `DIR/slices` (`Y_vs_X….svg` / `.png`).
-pub fn is_slice_figure(name: &str) -> bool {
-    (name.ends_with(".svg") || name.ends_with(".png")) && name.contains("_vs_")
+impl std::fmt::Display for ClearError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cannot remove {}: {}", self.path.display(), self.err)
+    }
 }
 
-/// Top-level files of a study or merge directory.
-pub fn is_study_top_file(name: &str) -> bool {
-    matches!(
-        name,
-        "results.csv"
-            | "points.csv"
-            | "designs.csv"
-            | "designs_by_mass.csv"
-            | "manifest.json"
-            | "journal.json"
-            | "journal.log"
-            | "merge.json"
-            | REPORT_FILE
-    )
-}
+impl std::error::Error for ClearError {}
 
-fn file_names(dir: &Path) -> Vec<String> {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    rd.filter_map(|e| e.ok())
-        .filter(|e| e.file_type().is_ok_and(|t| t.is_file() || t.is_symlink()))
-        .filter_map(|e| e.file_name().to_str().map(str::to_string))
-        .collect()
-}
+impl Owned {
+    /// A file this writer wrote under this name, or the leftover of one (an atomic write's
+    /// `.NAME.tmp`, a plot's `STEM.partial-PID.EXT`).
+    pub fn claims(&self, name: &str) -> bool {
+        (self.files)(name) || self.is_leftover(name)
+    }
 
-fn remove_matching(dir: &Path, pred: impl Fn(&str) -> bool) -> std::io::Result<Vec<String>> {
-    let mut removed = Vec::new();
-    for n in file_names(dir) {
-        if pred(&n) {
-            match std::fs::remove_file(dir.join(&n)) {
-                Ok(()) => removed.push(n),
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => return Err(e),
+    fn is_leftover(&self, name: &str) -> bool {
+        is_atomic_tmp(name, self.files) || partial_target(name).is_some_and(|n| (self.files)(&n))
+    }
+
+    /// Every path under `dir` that `pick` selects among this writer's names, depth first
+    /// (files before the directories that hold them); `dirs` gets the sub-directories walked.
+    fn collect(
+        &self,
+        dir: &Path,
+        pick: &dyn Fn(&Owned, &str, &Path) -> bool,
+        files: &mut Vec<std::path::PathBuf>,
+        dirs: &mut Vec<std::path::PathBuf>,
+    ) {
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            return;
+        };
+        let mut entries: Vec<_> = rd.filter_map(|e| e.ok()).collect();
+        entries.sort_by_key(|e| e.file_name());
+        for e in entries {
+            let Some(name) = e.file_name().to_str().map(str::to_string) else {
+                continue;
+            };
+            let Ok(t) = e.file_type() else { continue };
+            if t.is_dir() {
+                if let Some(sub) = (self.dirs)(&name) {
+                    sub.collect(&e.path(), pick, files, dirs);
+                    dirs.push(e.path());
+                }
+            } else if pick(self, &name, &e.path()) {
+                files.push(e.path());
             }
         }
     }
-    Ok(removed)
-}
 
-/// Remove the leftovers of a killed vibromap in `dir` (a study, merge, scenario or lookup
-/// directory): `.NAME.tmp` of its own files in `dir` and `chunks/`, and `plots/*.partial-PID.*`.
-/// Call it only while holding the directory (its lock, or as the one command writing there).
-/// Returns the paths removed, relative to `dir`.
-pub fn sweep_leftovers(dir: &Path) -> std::io::Result<Vec<String>> {
-    let mut out: Vec<String> = remove_matching(dir, |n| {
-        is_atomic_tmp(n, |f| {
-            is_study_top_file(f)
-                || matches!(f, "series.csv" | "summary.json" | REPORT_FILE | STUDY_COPY)
-        })
-    })?;
-    for (sub, pred) in [
-        (
-            "chunks",
-            Box::new(|n: &str| is_atomic_tmp(n, is_chunk_file)) as Box<dyn Fn(&str) -> bool>,
-        ),
-        ("plots", Box::new(is_partial_plot)),
-    ] {
-        out.extend(
-            remove_matching(&dir.join(sub), pred)?
-                .into_iter()
-                .map(|n| format!("{sub}/{n}")),
-        );
-    }
-    Ok(out)
-}
-
-/// Remove the files in `plots` that `own` claims and that this run did not write (`written`,
-/// relative to `plots`' parent as `plots/NAME`): a figure an earlier run drew for axes this run
-/// does not have must not stand beside the new results.
-pub fn remove_stale_plots(
-    plots: &Path,
-    written: &[String],
-    own: impl Fn(&str) -> bool,
-) -> std::io::Result<()> {
-    remove_matching(plots, |n| {
-        own(n) && !written.iter().any(|w| w == &format!("plots/{n}"))
-    })?;
-    Ok(())
-}
-
-/// Remove what a study (or merge) writes into `dir`, and nothing else: the top-level files, the
-/// chunk files, the study plots and every leftover of these namings; `chunks/` and `plots/` go
-/// only once nothing else is left in them.
-pub fn clear_study_outputs(dir: &Path) -> std::io::Result<()> {
-    sweep_leftovers(dir)?;
-    remove_matching(dir, is_study_top_file)?;
-    // Also what was derived from the old results: `designs DIR` and `plot DIR` write into
-    // DIR/designs and DIR/slices by default, and their tables and figures must not stand
-    // beside another study's results.
-    for (sub, pred) in [
-        ("chunks", is_chunk_file as fn(&str) -> bool),
-        ("plots", is_study_plot),
-        ("designs", is_designs_table),
-        ("slices", is_slice_figure),
-    ] {
-        let d = dir.join(sub);
-        remove_matching(&d, pred)?;
-        if std::fs::read_dir(&d).is_ok_and(|mut r| r.next().is_none()) {
-            std::fs::remove_dir(&d)?;
+    /// Remove what `pick` selects, refusing before removing anything when a directory that
+    /// holds one of the files is read-only (so that nothing is left half-cleared), and remove
+    /// each walked sub-directory that is left empty. Returns the files removed.
+    fn remove(
+        &self,
+        dir: &Path,
+        pick: &dyn Fn(&Owned, &str, &Path) -> bool,
+    ) -> Result<Vec<std::path::PathBuf>, ClearError> {
+        let (mut files, mut dirs) = (Vec::new(), Vec::new());
+        self.collect(dir, pick, &mut files, &mut dirs);
+        for f in &files {
+            let parent = f.parent().unwrap_or(dir);
+            if std::fs::metadata(parent).is_ok_and(|m| m.permissions().readonly()) {
+                return Err(ClearError {
+                    path: f.clone(),
+                    err: std::io::Error::new(
+                        std::io::ErrorKind::PermissionDenied,
+                        format!("{} is read-only", parent.display()),
+                    ),
+                });
+            }
         }
+        for f in &files {
+            match std::fs::remove_file(f) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(err) => {
+                    return Err(ClearError {
+                        path: f.clone(),
+                        err,
+                    })
+                }
+            }
+        }
+        for d in dirs {
+            if std::fs::read_dir(&d).is_ok_and(|mut r| r.next().is_none()) {
+                std::fs::remove_dir(&d).map_err(|err| ClearError { path: d, err })?;
+            }
+        }
+        Ok(files)
     }
-    Ok(())
+
+    /// Remove every file this writer owns in `dir` (its sub-directories included), and nothing
+    /// else: the `--force` of its command.
+    pub fn clear(&self, dir: &Path) -> Result<Vec<std::path::PathBuf>, ClearError> {
+        self.remove(dir, &|o, n, _| o.claims(n))
+    }
+
+    /// Remove the leftovers of a killed run in `dir`: the temporaries and partial plots of this
+    /// writer's names. Call it only while holding the directory (its lock, or as the one command
+    /// writing there). Returns the paths removed.
+    pub fn sweep(&self, dir: &Path) -> Result<Vec<std::path::PathBuf>, ClearError> {
+        self.remove(dir, &|o, n, _| o.is_leftover(n))
+    }
+
+    /// The first of this writer's files already in `dir` (sub-directories included), if any.
+    pub fn first_present(&self, dir: &Path) -> Option<std::path::PathBuf> {
+        let (mut files, mut dirs) = (Vec::new(), Vec::new());
+        self.collect(dir, &|o, n, _| (o.files)(n), &mut files, &mut dirs);
+        files.into_iter().next()
+    }
+
+    /// Remove the files of this writer in `dir` that this run did not write (`written`, paths
+    /// relative to `dir`): a figure an earlier run drew for axes or targets this run does not
+    /// have must not stand beside the new results.
+    pub fn remove_stale(
+        &self,
+        dir: &Path,
+        written: &[String],
+    ) -> Result<Vec<std::path::PathBuf>, ClearError> {
+        let written: std::collections::HashSet<std::path::PathBuf> =
+            written.iter().map(|w| dir.join(w)).collect();
+        self.remove(dir, &|o, n, p| (o.files)(n) && !written.contains(p))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn is_table(n: &str) -> bool {
+        matches!(n, "a.csv" | "report.html")
+    }
+    fn is_plot(n: &str) -> bool {
+        is_figure(n, |s| s.starts_with("fig_"))
+    }
+    static PLOTS: Owned = Owned {
+        files: is_plot,
+        dirs: no_dirs,
+    };
+    static NESTED: Owned = Owned {
+        files: is_table,
+        dirs: |d| match d {
+            "plots" => Some(&PLOTS),
+            d if d.starts_with("part-") => Some(&NESTED),
+            _ => None,
+        },
+    };
+
     #[test]
-    fn own_names_are_recognised_and_others_are_not() {
+    fn leftover_names_are_recognised_and_others_are_not() {
         assert!(is_partial_plot("velocity_map.partial-4242.svg"));
         assert!(is_partial_plot("a.b.partial-1.png"));
         assert!(!is_partial_plot("my.partial-notes.svg"));
         assert!(!is_partial_plot(".partial-12.svg"));
         assert!(!is_partial_plot("velocity_map.partial-12.txt"));
-        assert!(is_atomic_tmp(".results.csv.tmp", is_study_top_file));
-        assert!(is_atomic_tmp(".report.html.tmp", is_study_top_file));
-        assert!(is_study_top_file("report.html") && !is_study_top_file("study.toml"));
-        assert!(!is_atomic_tmp(".my.tmp", is_study_top_file));
-        assert!(is_atomic_tmp(".chunk-000005.csv.tmp", is_chunk_file));
-        assert!(is_chunk_file("chunk-000123.csv") && !is_chunk_file("chunk-1.csv"));
-        assert!(is_study_plot("velocity_map_e0.086.svg") && !is_study_plot("notes.txt"));
-        assert!(is_study_plot("velocity_by_eccentricity_m20.png"));
-        assert!(!is_study_plot("velocity_map.partial-12.svg"));
-        assert!(!is_study_plot("velocity_map_notes.svg"));
-        assert!(is_scenario_plot("forces_zoom12.png") && !is_scenario_plot("forces_zoom.png"));
-        assert!(!is_scenario_plot("velocity_map.svg"));
+        assert!(is_atomic_tmp(".a.csv.tmp", is_table));
+        assert!(!is_atomic_tmp(".my.tmp", is_table));
+        assert!(PLOTS.claims("fig_1.partial-9.svg") && !PLOTS.claims("mine.partial-9.svg"));
+        assert!(NESTED.claims(".report.html.tmp") && !NESTED.claims("notes.txt"));
+    }
+
+    fn tree(p: &Path, files: &[&str]) {
+        for f in files {
+            std::fs::create_dir_all(p.join(f).parent().unwrap()).unwrap();
+            std::fs::write(p.join(f), "x").unwrap();
+        }
+    }
+
+    fn left(p: &Path) -> Vec<String> {
+        let mut out = Vec::new();
+        fn walk(root: &Path, d: &Path, out: &mut Vec<String>) {
+            for e in std::fs::read_dir(d).unwrap() {
+                let e = e.unwrap();
+                if e.file_type().unwrap().is_dir() {
+                    walk(root, &e.path(), out);
+                } else {
+                    out.push(e.path().strip_prefix(root).unwrap().display().to_string());
+                }
+            }
+        }
+        walk(p, p, &mut out);
+        out.sort();
+        out
     }
 
     #[test]
-    fn clearing_keeps_a_users_files() {
+    fn clearing_removes_the_writers_files_at_every_depth_and_keeps_a_users() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path();
-        for f in ["chunks", "plots"] {
-            std::fs::create_dir_all(p.join(f)).unwrap();
-        }
-        for f in [
-            "results.csv",
-            "journal.json",
-            "notes.txt",
-            "chunks/chunk-000000.csv",
-            "chunks/README",
-            "plots/velocity_map.svg",
-            "plots/velocity_map.partial-9.png",
-        ] {
-            std::fs::write(p.join(f), "x").unwrap();
-        }
-        clear_study_outputs(p).unwrap();
-        let left = |sub: &str| {
-            let mut v = file_names(&p.join(sub));
-            v.sort();
-            v
-        };
-        assert_eq!(left(""), vec!["notes.txt"]);
-        assert_eq!(left("chunks"), vec!["README"]);
-        assert!(!p.join("plots").exists());
+        tree(
+            p,
+            &[
+                "a.csv",
+                "notes.txt",
+                ".report.html.tmp",
+                "plots/fig_1.svg",
+                "plots/fig_2.partial-7.png",
+                "plots/mine.svg",
+                "part-3/a.csv",
+                "part-3/plots/fig_9.png",
+                "other/a.csv",
+            ],
+        );
+        let removed = NESTED.clear(p).unwrap();
+        assert_eq!(removed.len(), 6, "{removed:?}");
+        assert_eq!(left(p), ["notes.txt", "other/a.csv", "plots/mine.svg"]);
+        assert!(!p.join("part-3").exists(), "an emptied sub-directory goes");
+    }
+
+    #[test]
+    fn sweeping_removes_only_leftovers_and_stale_removal_keeps_what_was_written() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path();
+        tree(
+            p,
+            &[
+                "a.csv",
+                ".a.csv.tmp",
+                "plots/fig_1.svg",
+                "plots/fig_1.partial-3.svg",
+                "plots/fig_2.svg",
+            ],
+        );
+        NESTED.sweep(p).unwrap();
+        assert_eq!(left(p), ["a.csv", "plots/fig_1.svg", "plots/fig_2.svg"]);
+        NESTED
+            .remove_stale(p, &["a.csv".into(), "plots/fig_2.svg".into()])
+            .unwrap();
+        assert_eq!(left(p), ["a.csv", "plots/fig_2.svg"]);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_read_only_directory_is_named_and_nothing_is_removed() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path();
+        tree(p, &["a.csv", "plots/fig_1.svg"]);
+        std::fs::set_permissions(p.join("plots"), std::fs::Permissions::from_mode(0o555)).unwrap();
+        let e = NESTED.clear(p).unwrap_err();
+        std::fs::set_permissions(p.join("plots"), std::fs::Permissions::from_mode(0o755)).unwrap();
+        assert!(e.to_string().contains("fig_1.svg"), "{e}");
+        assert!(e.to_string().contains("read-only"), "{e}");
+        assert_eq!(
+            left(p),
+            ["a.csv", "plots/fig_1.svg"],
+            "nothing half-cleared"
+        );
     }
 }
 
@@ -351,6 +418,52 @@ pub fn claim(out: &Path, kind: OutputKind) -> Result<(), String> {
             out.join(kind.name().replace(' ', "-")).display()
         ));
     }
+    Ok(())
+}
+
+/// The names in `paths` (relative to a directory) that lie in its sub-directory `sub`,
+/// relative to `sub`.
+pub fn under(sub: &str, paths: &[String]) -> Vec<String> {
+    paths
+        .iter()
+        .filter_map(|p| p.strip_prefix(sub)?.strip_prefix('/'))
+        .map(str::to_string)
+        .collect()
+}
+
+/// Make `out` ready for a `kind` writer that owns `owned` there, by the one rule: the directory
+/// is empty (or missing: created), or it holds this kind's outputs and `force` replaces exactly
+/// those files, or it is refused with the fix. A file of the writer's names without the kind's
+/// marker (a user's `series.csv`, a run killed before its marker) is the writer's to replace only
+/// under `force` as well. Leftovers of a killed run are swept. `Err` is the message.
+pub fn prepare(out: &Path, kind: OutputKind, owned: &Owned, force: bool) -> Result<(), String> {
+    claim(out, kind)?;
+    let shown = out.display();
+    if out.exists() && !out.is_dir() {
+        return Err(format!("`--out`: {shown} is not a directory"));
+    }
+    if force {
+        owned.clear(out).map_err(|e| {
+            format!(
+                "`--force`: cannot clear {shown}: {e}; make it writable, or choose another --out"
+            )
+        })?;
+    } else if let Some(m) = kind.markers().iter().find(|m| out.join(m).exists()) {
+        return Err(format!(
+            "`--out`: {shown} already holds a {} ({m}); use --force to replace its files, or choose another --out",
+            kind.name()
+        ));
+    } else if let Some(f) = owned.first_present(out) {
+        return Err(format!(
+            "`--out`: {} is in the way: the {} would overwrite it, and nothing says vibromap wrote it; use --force to replace it, or choose another --out",
+            f.display(),
+            kind.name()
+        ));
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("`--out`: cannot create {shown}: {e}"))?;
+    owned
+        .sweep(out)
+        .map_err(|e| format!("`--out`: cannot remove leftover temporary files in {shown}: {e}"))?;
     Ok(())
 }
 

@@ -9,6 +9,13 @@
 //! value over the feed masses (the spread a robust design keeps small).
 
 use super::Study;
+use crate::output::own::{no_dirs, Owned};
+
+/// The tables `vibromap designs DIR` writes (into `DIR/designs` by default).
+pub static OUTPUTS: Owned = Owned {
+    files: |n| matches!(n, "designs.csv" | "designs_by_mass.csv"),
+    dirs: no_dirs,
+};
 use crate::engine::Status;
 use crate::linear::frf::frf;
 use crate::linear::modes::operating_resonance;

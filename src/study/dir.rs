@@ -5,6 +5,7 @@
 //! refusal is a [`Refusal`]: one message the user can act on (the CLI exits with status 2). The
 //! files and their naming are `study::journal`'s and `output::own`'s.
 
+use super::files::OUTPUTS;
 use super::journal::{
     fingerprint, has_chunk_files, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, JOURNAL_LOG,
     LOCK_FILE, OUTPUT_FILES,
@@ -43,6 +44,25 @@ struct Want<'a> {
     repair: bool,
     shard: Option<ShardSpec>,
     chunk_size: Option<usize>,
+    derived: Derived<'a>,
+}
+
+/// The sub-directories where commands of higher layers write what they derive from a study by
+/// default (`lookup DIR` into `DIR/lookup`), with what each owns there: `--force` clears them
+/// with the study, since an old control law must not stand beside new results.
+pub type Derived<'a> = &'a [(&'a str, &'static own::Owned)];
+
+/// Clear `dir`'s study outputs and what was derived from them; the error names the file.
+pub fn clear_with_derived(dir: &Path, derived: Derived) -> Result<(), own::ClearError> {
+    for (sub, owned) in derived {
+        owned.clear(&dir.join(sub))?;
+        let d = dir.join(sub);
+        if std::fs::read_dir(&d).is_ok_and(|mut r| r.next().is_none()) {
+            std::fs::remove_dir(&d).map_err(|err| own::ClearError { path: d, err })?;
+        }
+    }
+    OUTPUTS.clear(dir)?;
+    Ok(())
 }
 
 /// An output directory held for one run: locked for the life of this value, approved for the
@@ -58,14 +78,15 @@ impl OutputDir {
     /// Create `path` if needed, lock it, decide under `mode` what it may be used for (clearing
     /// it under `Force`, rebuilding or repairing under `Resume { repair: true }`), then sweep the
     /// temporaries a killed run left. `chunk_size` is the one asked for (used for a rebuilt
-    /// journal). `note` gets the lines that say what a repair did. Nothing is modified unless the
-    /// run may go ahead.
+    /// journal). `derived`: what `--force` clears besides the study's own files. `note` gets the
+    /// lines that say what a repair did. Nothing is modified unless the run may go ahead.
     pub fn open(
         path: &Path,
         mode: Mode,
         study: &Study,
         shard: Option<ShardSpec>,
         chunk_size: Option<usize>,
+        derived: Derived,
         note: &mut dyn FnMut(&str),
     ) -> Result<OutputDir, Refusal> {
         own::claim(path, own::OutputKind::Study).map_err(Refusal)?;
@@ -79,11 +100,12 @@ impl OutputDir {
             repair: mode == (Mode::Resume { repair: true }),
             shard,
             chunk_size,
+            derived,
         };
         let journal = open_existing(&want, study, note)?;
         // The directory is ours now (locked, and approved above): a kill -9 may have left
         // temporary and partial files of our naming in it, which no later step would replace.
-        own::sweep_leftovers(path).map_err(|e| {
+        OUTPUTS.sweep(path).map_err(|e| {
             refuse(format!(
                 "`--out`: cannot remove leftover temporary files in {}: {e}",
                 path.display()
@@ -115,8 +137,11 @@ fn open_existing(
     let dir = a.dir;
     let shown = dir.display();
     if a.force {
-        own::clear_study_outputs(dir)
-            .map_err(|e| refuse(format!("`--force`: cannot clear {shown}: {e}")))?;
+        clear_with_derived(dir, a.derived).map_err(|e| {
+            refuse(format!(
+                "`--force`: cannot clear {shown}: {e}; make it writable, or choose another --out"
+            ))
+        })?;
         return Ok(None);
     }
     let has_chunks = has_chunk_files(dir);

@@ -932,7 +932,7 @@ fn chunk_file_names(dir: &Path) -> Vec<String> {
         .map(|rd| {
             rd.filter_map(|e| e.ok())
                 .filter_map(|e| e.file_name().to_str().map(str::to_string))
-                .filter(|n| crate::output::own::is_chunk_file(n))
+                .filter(|n| super::files::is_chunk_file(n))
                 .collect()
         })
         .unwrap_or_default();

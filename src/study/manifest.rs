@@ -188,7 +188,8 @@ pub fn write_outputs(
         check()?;
         let plots = super::plots::write(dir, &done.view.study, &done.view.points)
             .context("writing plots")?;
-        own::remove_stale_plots(&dir.join("plots"), &plots, own::is_study_plot)
+        super::files::PLOTS
+            .remove_stale(&dir.join("plots"), &own::under("plots", &plots))
             .context("removing the plots of an earlier run")?;
         for p in &plots {
             sums.push(OutputSum::of_file(dir, p)?);

@@ -49,11 +49,16 @@ fn refuse(msg: String) -> Refusal {
 }
 
 /// Merge the shards in `dirs` into `out`; `force` replaces vibromap's own files there.
-pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<Merged, MergeError> {
+pub fn merge(
+    dirs: &[PathBuf],
+    out: &Path,
+    force: bool,
+    derived: super::dir::Derived,
+) -> Result<Merged, MergeError> {
     let shards = load_shards(dirs)?;
     let instances = coverage(&shards)?;
     let study = &shards[0].journal.study;
-    if let Some(done) = prepare_out(out, &shards, instances, force)? {
+    if let Some(done) = prepare_out(out, &shards, instances, force, derived)? {
         return Ok(done);
     }
     let files = write(out, &shards, instances)?;
@@ -97,7 +102,7 @@ pub fn load_shards(dirs: &[PathBuf]) -> Result<Vec<Shard>, Refusal> {
         }
         if let Some(d0) = j.verify(d).first() {
             return Err(refuse(format!(
-                "{shown} ({name}): {}/{} is {}; repair it with `vibromap study STUDY --out {shown}{} --resume --repair`",
+                "{shown} ({name}): {}/{} does not match its journal ({}); repair it with `vibromap study STUDY --out {shown}{} --resume --repair`",
                 shown,
                 d0.file,
                 d0.what,
@@ -259,6 +264,7 @@ fn prepare_out(
     shards: &[Shard],
     instances: usize,
     force: bool,
+    derived: super::dir::Derived,
 ) -> Result<Option<Merged>, Refusal> {
     if out.join(JOURNAL_FILE).exists() {
         return Err(refuse(format!(
@@ -277,15 +283,19 @@ fn prepare_out(
     }
     let j = &shards[0].journal;
     if force {
-        own::clear_study_outputs(out)
-            .map_err(|e| refuse(format!("`--force`: cannot clear {}: {e}", out.display())))?;
+        super::dir::clear_with_derived(out, derived).map_err(|e| {
+            refuse(format!(
+                "`--force`: cannot clear {}: {e}; make it writable, or choose another --out",
+                out.display()
+            ))
+        })?;
     } else if occupied(out, &j.fingerprint, &j.study.name)? {
         return Ok(Some(Merged::NothingToDo {
             study: j.study.name.clone(),
             instances,
         }));
     }
-    own::sweep_leftovers(out).map_err(|e| {
+    super::files::OUTPUTS.sweep(out).map_err(|e| {
         refuse(format!(
             "`--out`: cannot remove leftover temporary files in {}: {e}",
             out.display()
@@ -405,7 +415,7 @@ fn occupied(out: &Path, fingerprint: &str, name: &str) -> Result<bool, Refusal> 
         let mut plots: Vec<String> = rd
             .filter_map(|e| e.ok())
             .filter_map(|e| e.file_name().to_str().map(str::to_string))
-            .filter(|n| own::is_study_plot(n))
+            .filter(|n| super::files::is_study_plot(n))
             .map(|n| format!("plots/{n}"))
             .collect();
         plots.sort();

@@ -8,6 +8,7 @@ pub mod design_space;
 pub mod designs;
 pub mod dir;
 pub mod estimate;
+pub mod files;
 pub mod journal;
 pub mod manifest;
 pub mod merge;
@@ -839,7 +840,7 @@ pub fn check_plain_name(name: &str) -> Result<(), StudyError> {
     if bad {
         return Err(StudyError::at(
             "name",
-            format!("must be a plain file name (1 to 200 characters, no `/` or `\\`, no control characters, not `.` or `..`), because outputs are named after it; got {name:?}"),
+            format!("must be a plain file name (1 to 200 bytes in UTF-8, no `/` or `\\`, no control characters, not `.` or `..`), because outputs are named after it; got {name:?}"),
         ));
     }
     Ok(())

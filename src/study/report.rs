@@ -7,26 +7,50 @@
 //! directory (nothing in it depends on when it was written).
 
 use super::assemble::View;
+use super::files::STUDY_COPY;
 use super::journal::{fingerprint, FileSum, Journal, OutputSum};
 use super::manifest::{Manifest, MANIFEST_FILE};
 use super::Study;
 use crate::engine::Status;
 use crate::output::fs::write_atomic;
 use crate::output::html::{number, utc, Page};
-use crate::output::own::{REPORT_FILE, STUDY_COPY};
+use crate::output::own::REPORT_FILE;
 use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker};
 use crate::output::results::PointRow;
 use anyhow::Context;
 use std::path::Path;
 
+fn study_text(file: Option<&Path>) -> anyhow::Result<Vec<u8>> {
+    Ok(match file {
+        Some(p) => std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?,
+        None => super::EMBEDDED_QUICK_STUDY.as_bytes().to_vec(),
+    })
+}
+
 /// Keep the study file's text (the embedded quick study when there is none) as `study.toml`
 /// in `dir`, for the report to show verbatim.
 pub fn keep_study_file(dir: &Path, file: Option<&Path>) -> anyhow::Result<()> {
-    let text = match file {
-        Some(p) => std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?,
-        None => super::EMBEDDED_QUICK_STUDY.as_bytes().to_vec(),
+    Ok(write_atomic(&dir.join(STUDY_COPY), &study_text(file)?)?)
+}
+
+/// Refuse to run a study into `dir` when its `study.toml` is a user's file that
+/// [`keep_study_file`] would overwrite: one that differs from the study's text in a directory
+/// without a study's record (a directory with a journal holds vibromap's own copy).
+pub fn check_study_copy(dir: &Path, file: Option<&Path>) -> Result<(), String> {
+    let copy = dir.join(STUDY_COPY);
+    let Ok(there) = std::fs::read(&copy) else {
+        return Ok(());
     };
-    Ok(write_atomic(&dir.join(STUDY_COPY), &text)?)
+    let ours = [super::journal::JOURNAL_FILE, super::journal::JOURNAL_LOG]
+        .iter()
+        .any(|f| dir.join(f).exists());
+    if ours || study_text(file).is_ok_and(|t| t == there) {
+        return Ok(());
+    }
+    Err(format!(
+        "`--out`: {} is not a copy vibromap made (no study record beside it) and the study would overwrite it with its own text; move it away, or choose another --out",
+        copy.display()
+    ))
 }
 
 /// Write `dir/report.html` and add it to the files written and their sums (the hook of

@@ -11,6 +11,13 @@ use crate::output::plot::{HeatMap, LinePlot, Series, SeriesStyle};
 use crate::output::table::{Condition, Table};
 use std::path::{Path, PathBuf};
 
+/// The figures `vibromap plot DIR` writes (`Y_vs_X….svg` / `.png`, into `DIR/slices` by
+/// default).
+pub static OUTPUTS: crate::output::own::Owned = crate::output::own::Owned {
+    files: |n| (n.ends_with(".svg") || n.ends_with(".png")) && n.contains("_vs_"),
+    dirs: crate::output::own::no_dirs,
+};
+
 /// Which table of the study directory a figure reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Source {

@@ -60,7 +60,13 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String>
                     j.instances
                 ));
             }
-            let damage = j.verify(dir);
+            // The page is not part of the map: a deleted or edited report.html is `vibromap
+            // report`'s to write again, not a reason to distrust results.csv.
+            let damage: Vec<_> = j
+                .verify(dir)
+                .into_iter()
+                .filter(|d| d.file != crate::output::own::REPORT_FILE)
+                .collect();
             if let Some(d) = damage.iter().find(|d| d.file == "results.csv" || d.file == "manifest.json").or(damage.first()) {
                 return Err(format!(
                     "`INPUT`: {} ({}) does not match the study's journal, so {purpose}; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
@@ -77,7 +83,11 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String>
                 ))
             }
             Ok(Some(r)) => {
-                if let Some(d) = r.verify(dir).first() {
+                if let Some(d) = r
+                    .verify(dir)
+                    .iter()
+                    .find(|d| d.file != crate::output::own::REPORT_FILE)
+                {
                     return Err(format!(
                         "`INPUT`: {} ({}) does not match the merge record, so {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
                         named(&d.file),

@@ -137,6 +137,23 @@ pub enum ScenarioError {
     Stability { err: TimingError, mass: f64 },
     #[error("`zoom[{index}]`: must be [from, to] with from < to, got {zoom:?}")]
     Zoom { index: usize, zoom: [f64; 2] },
+    /// A change that starts when the recorded run is over would never be applied.
+    #[error("`{key}.at`: {at} s is not before the end of the run (duration = {duration} s), so the change would never happen; move it inside the run or lengthen `duration`")]
+    AfterEnd { key: String, at: f64, duration: f64 },
+    #[error("`--law`: the scenario runs the open-loop `omega` schedule and has no [controller], so a control law would not be used; drop --law, or give the scenario a [controller] table in place of `omega`")]
+    LawWithoutController,
+}
+
+/// Refuse a change of `schedule` (key `key`) that starts at or after `duration`.
+fn within_run(key: &str, schedule: &Schedule, duration: f64) -> Result<(), ScenarioError> {
+    match schedule.changes.iter().position(|c| c.at >= duration) {
+        Some(i) => Err(ScenarioError::AfterEnd {
+            key: format!("{key}.changes[{i}]"),
+            at: schedule.changes[i].at,
+            duration,
+        }),
+        None => Ok(()),
+    }
 }
 
 fn positive(key: &'static str, v: f64) -> Result<(), ScenarioError> {
@@ -231,14 +248,20 @@ impl Scenario {
             .feed_mass
             .unwrap_or_else(|| Schedule::constant(params.feed.mass));
         feed_mass.validate("feed_mass", "a mass >= 0 kg", |m| m >= 0.0, true)?;
+        within_run("feed_mass", &feed_mass, f.duration)?;
         if let Some(t) = &f.target_velocity {
             t.validate("target_velocity", "a finite velocity", |_| true, false)?;
+            within_run("target_velocity", t, f.duration)?;
         }
         let input = match (f.omega, f.controller) {
             (Some(_), Some(_)) => return Err(ScenarioError::BothInputs),
             (None, None) => return Err(ScenarioError::NoInput),
+            (Some(_), None) if law_override.is_some() => {
+                return Err(ScenarioError::LawWithoutController)
+            }
             (Some(s), None) => {
                 s.validate("omega", "a frequency > 0 rad/s", |w| w > 0.0, false)?;
+                within_run("omega", &s, f.duration)?;
                 Input::OpenLoop(s)
             }
             (None, Some(mut config)) => {

@@ -1,8 +1,9 @@
-//! A scenario's output directory: `prepare_dir` refuses one that holds a study's or merge's
-//! outputs (the two would mix in `plots/`), creates it and sweeps a killed run's temporaries;
-//! `write_outputs` writes series.csv, summary.json and the figures of Figs. 12–14, and removes
-//! the plots of its own naming that this run no longer draws (`forces_zoomN` beyond its zoom
-//! windows), so a rerun into the same directory replaces the scenario's files.
+//! A scenario's output directory: `prepare_dir` applies the ownership rule of `output::own`
+//! (another kind's outputs are refused, a finished scenario is replaced only under `--force`),
+//! creates it and sweeps a killed run's temporaries;
+//! `write_outputs` writes series.csv, summary.json and the figures of Figs. 12–14 into a
+//! directory that `prepare_dir` left without any file of a scenario's (so an earlier run's
+//! `forces_zoomN` beyond this run's zoom windows cannot stay).
 
 use super::file::Scenario;
 use super::run::ScenarioRun;
@@ -14,22 +15,46 @@ use crate::output::results::csv_bytes;
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
+/// The figures of Figs. 12–14 in `plots/` ([`crate::control::plots::scenario_plots`]).
+pub static PLOTS: own::Owned = own::Owned {
+    files: |n| {
+        own::is_figure(n, |s| {
+            matches!(
+                s,
+                "feed_velocity"
+                    | "omega"
+                    | "feed_displacement"
+                    | "feed_mass"
+                    | "trough_velocity"
+                    | "forces"
+            ) || s
+                .strip_prefix("forces_zoom")
+                .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+        })
+    },
+    dirs: own::no_dirs,
+};
+
+/// What `vibromap scenario` writes into its directory.
+pub static OUTPUTS: own::Owned = own::Owned {
+    files: |n| matches!(n, "series.csv" | "summary.json" | own::REPORT_FILE),
+    dirs: |d| (d == "plots").then_some(&PLOTS),
+};
+
 /// Why `--out` cannot take a scenario (exit status 2 in the CLI).
 #[derive(Debug, thiserror::Error)]
 pub enum OutDirError {
     #[error("`--out`: {} holds the outputs of a study ({file}); give the scenario an output directory of its own", dir.display())]
     StudyOutputs { dir: PathBuf, file: &'static str },
-    #[error("`--out`: cannot create {}: {err}", dir.display())]
-    Create { dir: PathBuf, err: std::io::Error },
-    /// Another kind of vibromap output, or the root (`output::own::claim`'s message).
+    /// Another kind of vibromap output, the root, a finished scenario without `--force`, a file
+    /// in the way, or a directory that cannot be created or cleared (`output::own::prepare`).
     #[error("{0}")]
     Other(String),
-    #[error("`--out`: cannot remove leftover temporary files in {}: {err}", dir.display())]
-    Sweep { dir: PathBuf, err: std::io::Error },
 }
 
-/// Make `out` ready for a scenario run (see the module comment).
-pub fn prepare_dir(out: &Path) -> Result<(), OutDirError> {
+/// Make `out` ready for a scenario run (see the module comment); `force` replaces a scenario's
+/// files there.
+pub fn prepare_dir(out: &Path, force: bool) -> Result<(), OutDirError> {
     if let Some(f) = ["journal.json", "merge.json", "results.csv", "points.csv"]
         .into_iter()
         .find(|f| out.join(f).exists())
@@ -39,16 +64,7 @@ pub fn prepare_dir(out: &Path) -> Result<(), OutDirError> {
             file: f,
         });
     }
-    own::claim(out, own::OutputKind::Scenario).map_err(OutDirError::Other)?;
-    std::fs::create_dir_all(out).map_err(|err| OutDirError::Create {
-        dir: out.to_path_buf(),
-        err,
-    })?;
-    own::sweep_leftovers(out).map_err(|err| OutDirError::Sweep {
-        dir: out.to_path_buf(),
-        err,
-    })?;
-    Ok(())
+    own::prepare(out, own::OutputKind::Scenario, &OUTPUTS, force).map_err(OutDirError::Other)
 }
 
 /// Write the run's files into `out`; returns their paths relative to `out`, in writing order.
@@ -67,7 +83,5 @@ pub fn write_outputs(
     if run.records.len() >= 2 {
         files.extend(scenario_plots(out, sc, &run.records).context("writing the scenario plots")?);
     }
-    own::remove_stale_plots(&out.join("plots"), &files, own::is_scenario_plot)
-        .context("removing the plots of an earlier run")?;
     Ok(files)
 }
