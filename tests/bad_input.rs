@@ -462,3 +462,124 @@ fn settle_refuses_times_it_cannot_use() {
         refused(&o, &[must]);
     }
 }
+
+/// Issue 20 item 13: messages that were wrong or missing, each through the CLI.
+#[test]
+fn the_second_list_of_messages_names_the_real_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("t.toml"), TINY).unwrap();
+    ok(&vibromap(&["study", "t.toml", "--out", "s", "--quiet"], d));
+    // A text column drew an all-grey map with a −1…1 colour bar.
+    refused(
+        &vibromap(
+            &[
+                "plot",
+                "s",
+                "--x",
+                "omega_ss",
+                "--y",
+                "feed_mass",
+                "--z",
+                "status",
+            ],
+            d,
+        ),
+        &[
+            "`--z`: `status` is a text column",
+            "choose a numeric column",
+        ],
+    );
+    // A light eliminator blamed the contact springs for its own limit.
+    std::fs::write(
+        d.join("m2.toml"),
+        TINY.replace(
+            "feed_mass = [10.0, 20.0, 30.0]",
+            "\"eliminators.m2\" = [1e-6]",
+        ),
+    )
+    .unwrap();
+    let e = refused(
+        &vibromap(&["study", "m2.toml", "--out", "m2", "--dry-run"], d),
+        &["set by eliminator 2", "a heavier `eliminators.m2`"],
+    );
+    assert!(!e.contains("contact springs"), "{e}");
+    // 1e300 printed as 301 digits.
+    std::fs::write(
+        d.join("big.toml"),
+        TINY.replace("t_settle = 0.02", "t_settle = 1e300"),
+    )
+    .unwrap();
+    let e = refused(
+        &vibromap(&["study", "big.toml", "--out", "b", "--dry-run"], d),
+        &["t_settle = 1e300 s"],
+    );
+    assert!(!e.contains("00000000000000000000"), "{e}");
+    // A study file given to compare talked of a "design column".
+    refused(
+        &vibromap(&["compare", "t.toml", "s"], d),
+        &["t.toml is not a results table"],
+    );
+    // A dangling symbolic link as --out said "File exists".
+    #[cfg(unix)]
+    {
+        std::os::unix::fs::symlink(d.join("nowhere"), d.join("dangling")).unwrap();
+        refused(
+            &vibromap(&["study", "t.toml", "--out", "dangling", "--quiet"], d),
+            &["is a symbolic link to", "which does not exist"],
+        );
+    }
+    // A chart's gamma as a list gave serde's internal message with no line.
+    std::fs::write(
+        d.join("chart.toml"),
+        "name = \"tiny\"\nomega = 133.2\ngamma = [0.6, 2.0]\nbeta_deg = [30.0]\nfriction = [0.4]\nfeeds = [[1, 1]]\nt_settle = 0.02\nt_average = 0.02\n",
+    )
+    .unwrap();
+    let o = vibromap(&["conveying-chart", "chart.toml", "--out", "c"], d);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("line 3")
+            && e.contains("a range table such as gamma = {")
+            && !e.contains("GammaRange"),
+        "{e}"
+    );
+    // `report` on a chart suggested `study --force`.
+    std::fs::write(
+        d.join("chart.toml"),
+        "name = \"tiny\"\nomega = 133.2\ngamma = { from = 0.6, to = 2.0, steps = 2 }\nbeta_deg = [30.0]\nfriction = [0.4]\nfeeds = [[1, 1]]\nt_settle = 0.02\nt_average = 0.02\n",
+    )
+    .unwrap();
+    ok(&vibromap(
+        &["conveying-chart", "chart.toml", "--out", "c"],
+        d,
+    ));
+    let e = refused(
+        &vibromap(&["report", "c"], d),
+        &["holds a conveying chart, which has no report page"],
+    );
+    assert!(!e.contains("study"), "{e}");
+    // A merge killed before its record was refused on rerun as "not from a merge".
+    ok(&vibromap(
+        &[
+            "study", "t.toml", "--out", "s1", "--shard", "1/2", "--quiet",
+        ],
+        d,
+    ));
+    ok(&vibromap(
+        &[
+            "study", "t.toml", "--out", "s2", "--shard", "2/2", "--quiet",
+        ],
+        d,
+    ));
+    ok(&vibromap(&["merge", "s1", "s2", "--out", "m"], d));
+    let results = std::fs::read(d.join("m/results.csv")).unwrap();
+    std::fs::remove_file(d.join("m/merge.json")).unwrap();
+    let o = vibromap(&["merge", "s1", "s2", "--out", "m"], d);
+    ok(&o);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("holds an unfinished merge of study `tiny`")
+    );
+    assert!(d.join("m/merge.json").exists());
+    assert_eq!(std::fs::read(d.join("m/results.csv")).unwrap(), results);
+}

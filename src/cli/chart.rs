@@ -65,7 +65,10 @@ pub struct Chart {
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
+#[serde(
+    deny_unknown_fields,
+    expecting = "a range table such as gamma = { from = 0.5, to = 4.0, steps = 36 }"
+)]
 pub struct GammaRange {
     pub from: f64,
     pub to: f64,
@@ -348,8 +351,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.chart.display()
         ))
     })?;
-    let chart: Chart = toml::from_str(&text)
-        .map_err(|e| usage(format!("{}: {}", a.chart.display(), e.message())))?;
+    let chart: Chart = toml::from_str(&text).map_err(|e| {
+        usage(format!(
+            "{}: {}",
+            a.chart.display(),
+            crate::model::params::format_toml_error(&e)
+        ))
+    })?;
     chart
         .validate()
         .map_err(|e| usage(format!("{}: {e}", a.chart.display())))?;

@@ -222,7 +222,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             )));
         }
     }
-    let read = |p: &Path| read_results(&results_path(p)).map_err(|e| usage(format!("{e:#}")));
+    let read = |p: &Path| {
+        let csv = results_path(p);
+        // A study file or another table given by mistake is named as such, not parsed as rows
+        // of a results table with odd "design columns".
+        let mut first = String::new();
+        if let Ok(f) = std::fs::File::open(&csv) {
+            use std::io::BufRead;
+            let _ = std::io::BufReader::new(f).read_line(&mut first);
+        }
+        if csv.is_file() && !first.starts_with("index,omega_ss,") {
+            return Err(usage(format!(
+                "{} is not a results table (its first line is not results.csv's header `index,omega_ss,…`); give the directory of a finished study or merge, or its results.csv",
+                csv.display()
+            )));
+        }
+        read_results(&csv).map_err(|e| usage(format!("{e:#}")))
+    };
     let (ra, rb) = (read(&a.reference)?, read(&a.candidate)?);
     if ra.is_empty() || rb.is_empty() {
         return Err(usage(format!(

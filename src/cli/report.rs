@@ -24,6 +24,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         )));
     }
     let has = |files: &[&str]| files.iter().all(|f| dir.join(f).is_file());
+    if dir.join("conveying_chart.csv").is_file() {
+        return Err(usage(format!(
+            "`DIR`: {} holds a conveying chart, which has no report page: its results are conveying_chart.csv and the figures in plots/",
+            dir.display()
+        )));
+    }
     if dir.join(MANIFEST_FILE).is_file() {
         regenerate(dir).map_err(|e| match e {
             Regenerate::Refused(m) => usage(m),

@@ -15,15 +15,15 @@ use std::f64::consts::TAU;
 /// Why a set of time settings is refused; each message names the key and a value that would do.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TimingError {
-    #[error("`dt`: must be a finite time step > 0 s, got {0}")]
+    #[error("`dt`: must be a finite time step > 0 s, got {}", crate::model::shown(.0))]
     Step(f64),
-    #[error("`t_settle`: must be >= 0 s, got {0}")]
+    #[error("`t_settle`: must be >= 0 s, got {}", crate::model::shown(.0))]
     Settle(f64),
-    #[error("`settle_window`: must be >= 0 s (0 settles for exactly t_settle), got {0}")]
+    #[error("`settle_window`: must be >= 0 s (0 settles for exactly t_settle), got {}", crate::model::shown(.0))]
     SettleWindow(f64),
-    #[error("`t_average`: must be > 0 s, got {0}")]
+    #[error("`t_average`: must be > 0 s, got {}", crate::model::shown(.0))]
     Average(f64),
-    #[error("`dt`: {dt:e} s over t_settle = {t_settle} s and t_average = {t_average} s makes {steps:.3e} steps per instance, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per instance; use a larger `dt` (default {default_dt:e} s) or a shorter `t_settle`/`t_average`")]
+    #[error("`dt`: {dt:e} s over t_settle = {} s and t_average = {} s makes {steps:.3e} steps per instance, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per instance; use a larger `dt` (default {default_dt:e} s) or a shorter `t_settle`/`t_average`", crate::model::shown(.t_settle), crate::model::shown(.t_average))]
     TooManySteps {
         dt: f64,
         t_settle: f64,
@@ -49,6 +49,17 @@ pub enum TimingError {
         suggested: f64,
         law: &'static str,
         default_dt: f64,
+    },
+    /// The body's stiffest mode, not the contact springs, sets the limit (a light or stiff
+    /// eliminator, stiff suspension springs).
+    #[error("`dt`: {dt} s is beyond the stability limit {limit:.3e} s set by {what} (its natural frequency bound ω_max = {omega:.3e} rad/s, limit 2/ω_max); use dt <= {suggested:.1e} s, or {fix}")]
+    UnstableBody {
+        dt: f64,
+        limit: f64,
+        what: String,
+        omega: f64,
+        suggested: f64,
+        fix: &'static str,
     },
 }
 
@@ -168,7 +179,47 @@ impl Timing {
 /// feed's mass sets the layer mass); the message gives the limit and a step that would do.
 pub fn check_stability(dt: f64, scheme: Scheme, params: &Params) -> Result<(), TimingError> {
     let limit = params.stability_limit_dt();
+    let (mode, omega) = params.stiffest_mode();
+    let e = &params.eliminators;
+    let body = |what: String, fix| TimingError::UnstableBody {
+        dt,
+        limit,
+        what,
+        omega,
+        suggested: round_down_1sig(limit * 0.5),
+        fix,
+    };
     if dt > limit {
+        match mode {
+            crate::model::params::StiffestMode::Eliminator(1) => {
+                return Err(body(
+                    format!(
+                        "eliminator 1 (k_f1 = {:e} N/m on m1 = {:e} kg)",
+                        e.k_f1, e.m1
+                    ),
+                    "a heavier `eliminators.m1` or a softer `eliminators.k_f1`",
+                ))
+            }
+            crate::model::params::StiffestMode::Eliminator(_) => {
+                return Err(body(
+                    format!(
+                        "eliminator 2 (k_f2 = {:e} N/m on m2 = {:e} kg)",
+                        e.k_f2, e.m2
+                    ),
+                    "a heavier `eliminators.m2` or a softer `eliminators.k_f2`",
+                ))
+            }
+            crate::model::params::StiffestMode::Suspension => {
+                return Err(body(
+                    format!(
+                        "the suspension (k_x = {:e}, k_y = {:e} N/m on a {:e} kg trough)",
+                        params.body.k_x, params.body.k_y, params.body.mass
+                    ),
+                    "softer `body.k_x`/`body.k_y` or a heavier `body.mass`",
+                ))
+            }
+            crate::model::params::StiffestMode::Contact => {}
+        }
         return Err(TimingError::Unstable {
             dt,
             limit,

@@ -14,4 +14,15 @@ mod test_rng;
 pub mod vibration;
 
 pub use conveyor::{Conveyor, DriveInput, Scheme, State};
+
+/// A number as a message shows it: plainly where that is short (`15`, `0.02`), in exponent form
+/// where plain digits would run long (`1e300` printed 301 digits, `1e-12` as `0.000000000001`).
+pub fn shown(v: impl std::borrow::Borrow<f64>) -> String {
+    let v = *v.borrow();
+    if v == 0.0 || !v.is_finite() || (1e-4..1e6).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
 pub use params::{ContactLaw, DriveKind, Params, VibrationParams};

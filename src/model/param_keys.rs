@@ -117,7 +117,7 @@ pub fn suggestions(key: &str) -> Vec<&'static str> {
 }
 
 /// Levenshtein distance (insertions, deletions, substitutions), for typos in keys.
-fn edit_distance(a: &str, b: &str) -> usize {
+pub fn edit_distance(a: &str, b: &str) -> usize {
     let b: Vec<char> = b.chars().collect();
     let mut row: Vec<usize> = (0..=b.len()).collect();
     for (i, ca) in a.chars().enumerate() {

@@ -543,24 +543,46 @@ impl Params {
     /// of n layers on a rigid trough has highest eigenfrequency below 2 √(k_s/m_n), and symplectic
     /// Euler is stable for ω dt < 2. Zero feed mass gives the body's own limit.
     pub fn stability_limit_dt(&self) -> f64 {
-        let mut omega_max = self.body_omega_bound();
-        let m_n = self.layer_mass();
-        if m_n > 0.0 {
-            omega_max = omega_max.max(2.0 * (self.feed.stiffness / m_n).sqrt());
-        }
-        2.0 / omega_max
+        2.0 / self.stiffest_mode().1
     }
 
-    /// A generous upper bound on the body's natural frequencies (rad/s).
-    fn body_omega_bound(&self) -> f64 {
+    /// What sets [`Params::stability_limit_dt`], and its ω_max bound (rad/s): the feed's contact
+    /// springs, or the body's stiffest mode (an eliminator or the suspension), so that a refusal
+    /// names the parameter to change.
+    pub fn stiffest_mode(&self) -> (StiffestMode, f64) {
         let e = &self.eliminators;
         let k_body = 2.0 * (self.body.k_x + self.body.k_y);
         let w1 = (e.k_f1 / e.m1).sqrt();
         let w2 = (e.k_f2 / e.m2).sqrt();
         // An eliminator on a body is stiffened by at most the factor (1 + m_e/m_body) in ω².
-        let ratio = 1.0 + (e.m1 + e.m2) / self.body.mass;
-        (w1.max(w2) * ratio.sqrt()).max((k_body / self.body.mass).sqrt()) * 1.5
+        let ratio = (1.0 + (e.m1 + e.m2) / self.body.mass).sqrt();
+        let suspension = (k_body / self.body.mass).sqrt();
+        let (mut mode, mut omega) = if w1.max(w2) * ratio >= suspension {
+            let which = if w2 > w1 { 2 } else { 1 };
+            (StiffestMode::Eliminator(which), w1.max(w2) * ratio * 1.5)
+        } else {
+            (StiffestMode::Suspension, suspension * 1.5)
+        };
+        let m_n = self.layer_mass();
+        if m_n > 0.0 {
+            let contact = 2.0 * (self.feed.stiffness / m_n).sqrt();
+            if contact >= omega {
+                (mode, omega) = (StiffestMode::Contact, contact);
+            }
+        }
+        (mode, omega)
     }
+}
+
+/// The mode that bounds the explicit part of the step ([`Params::stiffest_mode`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StiffestMode {
+    /// The feed's contact springs: ω = 2√(k_s/m_n).
+    Contact,
+    /// Eliminator 1 or 2: √(k_f/m) stiffened by the body.
+    Eliminator(u8),
+    /// The suspension springs on the trough.
+    Suspension,
 }
 
 /// Largest prescribed vibration amplitude (m): beyond it the trough would cross the divergence
@@ -573,12 +595,66 @@ pub const MAX_LAYERS: usize = 64;
 /// Render a TOML parse error; the toml crate's Display names the line and column and quotes the
 /// offending line, and for an unknown key lists the keys that are allowed there.
 pub fn format_toml_error(e: &toml::de::Error) -> String {
-    e.to_string().trim_end().to_string()
+    let text = e.to_string().trim_end().to_string();
+    match unknown_field_hint(e.message()) {
+        Some(hint) => format!("{text}; {hint}"),
+        None => text,
+    }
+}
+
+/// A "did you mean" for serde's "unknown field `X`, expected one of `a`, `b`, …": the allowed
+/// name within two edits of X or sharing its start (`elim` → `eliminators`), or for a quoted
+/// dotted key (`"elim.k_f2"`, one key to TOML) the parameter it resembles.
+fn unknown_field_hint(message: &str) -> Option<String> {
+    let rest = message.strip_prefix("unknown field `")?;
+    let (field, rest) = rest.split_once('`')?;
+    let expected: Vec<&str> = rest
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .filter(|s| !s.is_empty())
+        .collect();
+    if field.contains('.') {
+        let near = super::param_keys::suggestions(field);
+        let shown = near
+            .first()
+            .map(|k| format!("; did you mean `{k}`?"))
+            .unwrap_or_default();
+        return Some(format!(
+            "a quoted dotted key is one key to TOML: write the parameter as a table (`[eliminators]` then `k_f2 = …`) or unquoted (`eliminators.k_f2 = …`){shown}"
+        ));
+    }
+    let best = expected
+        .iter()
+        .map(|k| (super::param_keys::edit_distance(k, field), *k))
+        .filter(|(d, k)| {
+            *d <= 2 || (field.len() >= 3 && (k.starts_with(field) || field.starts_with(*k)))
+        })
+        .min()?;
+    Some(format!("did you mean `{}`?", best.1))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn unknown_keys_get_the_name_they_resemble() {
+        let e = |t: &str| format_toml_error(&toml::from_str::<Params>(t).unwrap_err());
+        assert!(
+            e("[elim]\nk_f2 = 1\n").ends_with("did you mean `eliminators`?"),
+            "{}",
+            e("[elim]\nk_f2 = 1\n")
+        );
+        assert!(e("[eliminators]\nk_f22 = 1\n").ends_with("did you mean `k_f2`?"));
+        let dotted = e("\"elim.k_f2\" = 1\n");
+        assert!(
+            dotted.contains("a quoted dotted key is one key")
+                && dotted.contains("`eliminators.k_f2`"),
+            "{dotted}"
+        );
+        assert!(!e("[zzzzzz]\n").contains("did you mean"));
+    }
 
     #[test]
     fn defaults_are_valid_and_match_the_nomenclature() {

@@ -394,6 +394,14 @@ impl OutputKind {
 /// of the file system is never an output directory. `Err` is the message, with the fix.
 pub fn claim(out: &Path, kind: OutputKind) -> Result<(), String> {
     let shown = out.display();
+    if out.symlink_metadata().is_ok() && !out.exists() {
+        let target = std::fs::read_link(out)
+            .map(|t| t.display().to_string())
+            .unwrap_or_else(|_| "?".into());
+        return Err(format!(
+            "`--out`: {shown} is a symbolic link to {target}, which does not exist; create the directory it points to, or give another --out"
+        ));
+    }
     let resolved = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
     if resolved.parent().is_none() {
         return Err(format!(

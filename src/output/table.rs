@@ -145,6 +145,25 @@ impl Table {
             })
     }
 
+    /// The distinct texts of column `c` when none of its non-empty cells is a number (a text
+    /// column such as `status`), else `None`.
+    pub fn text_values(&self, c: usize) -> Option<Vec<String>> {
+        let mut seen: Vec<String> = Vec::new();
+        for row in &self.rows {
+            let cell = row[c].trim();
+            if cell.is_empty() {
+                continue;
+            }
+            if cell.parse::<f64>().is_ok() {
+                return None;
+            }
+            if !seen.iter().any(|s| s == cell) {
+                seen.push(cell.to_string());
+            }
+        }
+        (!seen.is_empty()).then_some(seen)
+    }
+
     /// Row `r`'s value in column `c` as a number (NaN for an empty or non-numeric cell).
     pub fn number(&self, r: usize, c: usize) -> f64 {
         self.rows[r][c].parse().unwrap_or(f64::NAN)

@@ -424,8 +424,18 @@ fn occupied(out: &Path, fingerprint: &str, name: &str) -> Result<bool, Refusal> 
     if found.is_empty() {
         return Ok(false);
     }
+    // A merge killed before its record leaves its manifest: the same study's is this merge's
+    // own unfinished output, which the merge writes again from the shards.
+    if let Ok(Some(s)) = super::manifest::Manifest::load_study(out) {
+        if super::journal::fingerprint(&s) == fingerprint {
+            eprintln!(
+                "merge: {shown} holds an unfinished merge of study `{name}` (no {MERGE_FILE}: killed while writing?); writing it again"
+            );
+            return Ok(false);
+        }
+    }
     Err(refuse(format!(
-        "`--out`: {shown} already holds {} (not from a `vibromap merge` of this study: no {MERGE_FILE} vouches for it); use --force to replace it, or choose another --out",
+        "`--out`: {shown} already holds {} but no {MERGE_FILE} (a merge killed before its manifest, or files from elsewhere), so nothing says they are this merge's; use --force to replace them, or choose another --out",
         found.join(", ")
     )))
 }

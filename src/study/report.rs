@@ -816,7 +816,7 @@ pub fn regenerate(dir: &Path) -> Result<OutputSum, Regenerate> {
                 Ok(sum)
             }
             Ok(None) => Err(refused(format!(
-                "`DIR`: {shown} holds a {MANIFEST_FILE} but neither {JOURNAL_FILE} nor {MERGE_FILE}, so its files cannot be verified; run the study again with `vibromap study STUDY --out {shown} --force`"
+                "`DIR`: {shown} holds a {MANIFEST_FILE} but neither {JOURNAL_FILE} nor {MERGE_FILE}, so its files cannot be verified; if it is a merge (killed before its record), merge the shards again with `vibromap merge SHARDS… --out {shown}`, else run the study again with `vibromap study STUDY --out {shown} --force`"
             ))),
         },
     }

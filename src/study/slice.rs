@@ -93,8 +93,19 @@ pub fn draw(
     let axes = req.source.axes(study);
     let x = column_name(&req.x);
     let y = column_name(&req.y);
-    let cx = table.column(&x).map_err(|e| format!("`--x`: {e}"))?;
-    let cy = table.column(&y).map_err(|e| format!("`--y`: {e}"))?;
+    // A text column (`status`) has no number to place or colour by: it drew an all-grey map.
+    let numeric = |flag: &str, key: &str| -> Result<usize, String> {
+        let c = table.column(key).map_err(|e| format!("`{flag}`: {e}"))?;
+        match table.text_values(c) {
+            Some(texts) => Err(format!(
+                "`{flag}`: `{key}` is a text column ({}), not a number to draw; choose a numeric column, e.g. velocity_mean",
+                texts.iter().take(4).cloned().collect::<Vec<_>>().join(", ")
+            )),
+            None => Ok(c),
+        }
+    };
+    let cx = numeric("--x", &x)?;
+    let cy = numeric("--y", &y)?;
     let mut conditions = req.conditions.clone();
     for c in &mut conditions {
         c.key = column_name(&c.key);
@@ -120,7 +131,7 @@ pub fn draw(
                 ))
             }
         };
-        let cz = table.column(&z).map_err(|e| format!("`--z`: {e}"))?;
+        let cz = numeric("--z", &z)?;
         for a in axes.iter().filter(|a| **a != x && **a != y && !fixed(a)) {
             let c = table.column(a).expect("an axis of the table");
             let values = table.distinct(&rows, c);

@@ -109,14 +109,14 @@ pub enum ScenarioError {
     Warmup(f64),
     #[error("`record_every`: must be at least one step (dt = {dt} s), got {record_every}")]
     RecordBelowStep { dt: f64, record_every: f64 },
-    #[error("`dt`: {dt:e} s over warmup = {warmup} s and duration = {duration} s makes {steps:.3e} steps, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per run; use a larger `dt` or a shorter `duration`/`warmup`")]
+    #[error("`dt`: {dt:e} s over warmup = {} s and duration = {} s makes {steps:.3e} steps, beyond the bound of {MAX_STEPS_PER_INSTANCE:e} steps per run; use a larger `dt` or a shorter `duration`/`warmup`", crate::model::shown(.warmup), crate::model::shown(.duration))]
     TooManySteps {
         dt: f64,
         warmup: f64,
         duration: f64,
         steps: f64,
     },
-    #[error("`record_every`: {record_every} s over duration = {duration} s makes {records:.3e} records, beyond the limit of {MAX_RECORDS} records held for the series and plots; record less often or shorten `duration`")]
+    #[error("`record_every`: {record_every} s over duration = {} s makes {records:.3e} records, beyond the limit of {MAX_RECORDS} records held for the series and plots; record less often or shorten `duration`", crate::model::shown(.duration))]
     TooManyRecords {
         record_every: f64,
         duration: f64,
