@@ -167,6 +167,15 @@ fn an_unfinished_shard_is_not_merged() {
         d,
     ));
     assert!(read(&d.join("m/results.csv")) == read(&d.join("single/results.csv")));
+    // A damaged shard file is named in a sentence (it read "results.csv is checksum differs").
+    let mut bytes = read(&d.join("s1/results.csv"));
+    let last = bytes.len() - 2;
+    bytes[last] = if bytes[last] == b'1' { b'2' } else { b'1' };
+    std::fs::write(d.join("s1/results.csv"), bytes).unwrap();
+    refused(
+        &vibromap(&["merge", "s1", "s2", "--out", "m3"], d),
+        &["s1/results.csv does not match its journal (checksum differs"],
+    );
 }
 
 /// Edit `dir/journal.json` as JSON.
