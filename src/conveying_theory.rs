@@ -249,7 +249,7 @@ pub fn run(tr: &Trough, periods: usize, average: usize) -> Outcome {
                 nx = Phase::Flight;
             }
         }
-        if nx == Phase::Stick && u == 0.0 || prev != Phase::Flight && nx == Phase::Stick {
+        if nx == Phase::Stick && (u == 0.0 || prev != Phase::Flight) {
             // At zero relative velocity: stick if friction can hold, else slide the way the
             // trough's acceleration pulls.
             let n = tr.normal(t);

@@ -35,7 +35,7 @@ fn points() -> Vec<(String, f64, f64, String)> {
         for omega in [133.2, 138.0] {
             for mass in [10.0, 20.0] {
                 v.push((
-                    format!("{contact}"),
+                    contact.to_string(),
                     omega,
                     mass,
                     format!("contact = \"{contact}\"\n"),

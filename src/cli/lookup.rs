@@ -421,10 +421,10 @@ fn law_for_one_machine(
         })
         .collect();
     write_atomic(&out.join("table.csv"), &csv_bytes(&table)?)?;
-    print_table(&table, &targets);
+    print_table(&table, targets);
     let law_file = match build_law(
         &table,
-        &targets,
+        targets,
         &format!("{} ({})", study.name, a.input.display()),
         e,
         params.feed.contact.name(),

@@ -184,7 +184,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let bar = progress_bar(timing.total_steps() * a.replicas as u64);
     let done = std::sync::atomic::AtomicU64::new(0);
     let tick = |step: u64| {
-        if step % PROGRESS_EVERY == 0 {
+        if step.is_multiple_of(PROGRESS_EVERY) {
             let n = done.fetch_add(PROGRESS_EVERY, std::sync::atomic::Ordering::Relaxed);
             bar.set_position(n + PROGRESS_EVERY);
         }
@@ -199,7 +199,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             let mut err: Option<csv::Error> = None;
             let every = a.series_every;
             let mut observe = |step: u64, t: f64, c: &Conveyor, s: &State| {
-                if step % every == 0 && err.is_none() {
+                if step.is_multiple_of(every) && err.is_none() {
                     if let Err(e) = w.serialize(series_row(t, c, s)) {
                         err = Some(e);
                     }

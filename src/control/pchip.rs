@@ -18,7 +18,7 @@ pub enum PchipError {
     NotIncreasing(f64, f64),
 }
 
-/// A PCHIP interpolant through (x[i], y[i]) with strictly increasing x.
+/// A PCHIP interpolant through (`x[i]`, `y[i]`) with strictly increasing x.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Pchip {
     x: Vec<f64>,

@@ -178,8 +178,8 @@ pub fn full_modes(m: &Mat5, k: &Mat5) -> Vec<Mode> {
     let l_inv = l
         .try_inverse()
         .expect("Cholesky factor of a positive definite matrix is invertible");
-    let a = &l_inv * k * l_inv.transpose();
-    let a = (&a + a.transpose()) * 0.5;
+    let a = l_inv * k * l_inv.transpose();
+    let a = (a + a.transpose()) * 0.5;
     let eig = a.symmetric_eigen();
     let mut modes: Vec<Mode> = (0..N)
         .map(|i| {

@@ -1,7 +1,7 @@
 //! The zero level set of a sampled field by marching squares: the reversal line of a velocity
 //! map. Knows nothing of figures; the heat map draws its segments and a report can too.
 
-/// Segments of the zero level set of values[iy][ix] sampled at (xs[ix], ys[iy]), by marching
+/// Segments of the zero level set of `values[iy][ix]` sampled at (`xs[ix]`, `ys[iy]`), by marching
 /// squares with linear interpolation along cell edges. A cell with a NaN corner contributes
 /// nothing; v ≥ 0 counts as the positive side; saddle cells are resolved by the cell's mean.
 pub fn zero_contour_segments(xs: &[f64], ys: &[f64], values: &[Vec<f64>]) -> Vec<[(f64, f64); 2]> {

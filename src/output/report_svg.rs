@@ -28,7 +28,7 @@ pub struct Cell {
     pub status: Option<Status>,
 }
 
-/// A heat map of `cells[iy][ix]` at centres (xs[ix], ys[iy]) on the diverging colour map
+/// A heat map of `cells[iy][ix]` at centres (`xs[ix]`, `ys[iy]`) on the diverging colour map
 /// centred on 0, each cell with its tooltip; unsettled cells carry a ring, diverged ones a cross.
 pub struct HeatFigure<'a> {
     pub id: &'a str,

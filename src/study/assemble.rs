@@ -121,7 +121,10 @@ impl View {
         let w = (index / r) % nw;
         let m = (index / r / nw) % nm;
         let e = (index / r / nw / nm) % ne;
-        if w % self.strides[0] == 0 && m % self.strides[1] == 0 && e % self.strides[2] == 0 {
+        if w.is_multiple_of(self.strides[0])
+            && m.is_multiple_of(self.strides[1])
+            && e.is_multiple_of(self.strides[2])
+        {
             self.points.push(p);
         }
     }

@@ -229,9 +229,7 @@ fn ignored_by_the_drive(key: &str, drive: DriveKind) -> Option<String> {
         (DriveKind::Kinematic, "motor") => Some(format!(
             "the {name} drive prescribes φ̇ and drops the motor equation, so the motor's characteristic changes nothing; use `motor.drive = \"motor\"` to vary it"
         )),
-        (DriveKind::Prescribed, "body" | "vibrator" | "eliminators" | "motor") => Some(format!(
-            "under `motor.drive = \"prescribed\"` the trough follows the `[vibration]` table and the machine (body, vibrator, eliminators, motor) drops out, so every design point would be the same; vary a `vibration.*` or `feed.*` parameter, or use the motor drive"
-        )),
+        (DriveKind::Prescribed, "body" | "vibrator" | "eliminators" | "motor") => Some("under `motor.drive = \"prescribed\"` the trough follows the `[vibration]` table and the machine (body, vibrator, eliminators, motor) drops out, so every design point would be the same; vary a `vibration.*` or `feed.*` parameter, or use the motor drive".to_string()),
         _ => None,
     }
 }

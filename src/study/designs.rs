@@ -166,11 +166,7 @@ fn reversal(curve: &[&PointRow], right: Band, left: Band) -> Option<f64> {
         .filter(usable)
         .collect();
     // Include the band points next to the gap so that a crossing right at an edge is found.
-    let last_before = curve
-        .iter()
-        .filter(usable)
-        .filter(|p| p.omega_ss < lo_end)
-        .last();
+    let last_before = curve.iter().filter(usable).rfind(|p| p.omega_ss < lo_end);
     let first_after = curve.iter().filter(usable).find(|p| p.omega_ss > hi_start);
     let seq: Vec<&&PointRow> = last_before
         .into_iter()

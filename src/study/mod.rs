@@ -93,7 +93,7 @@ pub enum Backend {
 
 /// One axis of the grid: an explicit list, or `{ from, to, steps }` evenly spaced (ends included);
 /// a sampled design axis (`sampling = "sobol"` …) is the range `{ from, to }` alone. Read by
-/// [`AxisVisitor`]: unknown keys in the range form are refused (with a suggestion for the likely
+/// `AxisVisitor`: unknown keys in the range form are refused (with a suggestion for the likely
 /// typos), and the message names the axis.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]

@@ -12,7 +12,7 @@ use super::ticks::tick_formatter;
 use super::{draw_markers, nondegenerate, text, VMarker, SIZE};
 use crate::output::contour::zero_contour_segments;
 
-/// A heat map of values[iy][ix] at cell centres (xs[ix], ys[iy]) with a diverging colour map
+/// A heat map of `values[iy][ix]` at cell centres (`xs[ix]`, `ys[iy]`) with a diverging colour map
 /// centred on 0 (symmetric, ± the largest |value|), NaN cells grey, a colour bar, optionally the
 /// zero level set as a black line, and vertical `markers`. [`HeatMap::write`] draws it.
 #[derive(Debug, Clone, Copy, Default)]

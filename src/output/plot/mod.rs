@@ -1,6 +1,6 @@
 //! Reusable figures written with plotters, each as `STEM.svg` and `STEM.png`: [`LinePlot`]
-//! ([`line`]) and [`HeatMap`] ([`heatmap`]), their tick labels ([`ticks`]) and the atomic
-//! two-format write with the embedded font ([`emit`]). This file holds what both figure kinds
+//! ([`line`](mod@line)) and [`HeatMap`] ([`heatmap`]), their tick labels ([`ticks`]) and the atomic
+//! two-format write with the embedded font (`emit`). This file holds what both figure kinds
 //! draw alike: size, palette, text style, vertical markers.
 //!
 //! Text in the PNG is rasterised with DejaVu Sans, embedded in the binary, so figures look the
