@@ -13,7 +13,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
 use vibromap::control::scenario::Scenario;
 use vibromap::engine::Stats;
-use vibromap::output::results::{csv_bytes, read_results, ResultRow};
+use vibromap::engine::Status;
+use vibromap::output::results::{csv_bytes, parse_results, read_results, results_csv, ResultRow};
 use vibromap::study::journal::Journal;
 use vibromap::study::{Study, MAX_INSTANCES};
 
@@ -400,5 +401,103 @@ proptest! {
     ) {
         let dir = tempfile::tempdir().unwrap();
         check_results(dir.path(), &mutate_bytes(&valid_journal_and_results().1, &edits));
+    }
+
+    /// A study read back from the journal and the manifest it was recorded in resolves to the
+    /// same study: the same fingerprint, the same serialised form, the same instances.
+    #[test]
+    fn a_study_read_back_from_its_journal_and_manifest_is_the_same_study(
+        which in any::<usize>(),
+        muts in proptest::collection::vec(mutation(), 0..3),
+        picks in proptest::collection::vec(any::<u64>(), 3),
+    ) {
+        let s = studies();
+        let Ok(study) = Study::from_toml_str(&apply(&s[which % s.len()], &muts), "fuzz") else {
+            return Ok(());
+        };
+        let dir = tempfile::tempdir().unwrap();
+        Journal::new(&study, None, study.len(), Some(4)).save(dir.path()).unwrap();
+        let from_journal = Journal::load(dir.path()).unwrap().unwrap().study;
+        let manifest = serde_json::json!({ "study": &study }).to_string();
+        let from_manifest: Study =
+            serde_json::from_value(serde_json::from_str::<serde_json::Value>(&manifest).unwrap()["study"].clone())
+                .unwrap();
+        for back in [&from_journal, &from_manifest] {
+            prop_assert_eq!(
+                vibromap::study::journal::fingerprint(back),
+                vibromap::study::journal::fingerprint(&study)
+            );
+            prop_assert_eq!(serde_json::to_value(back).unwrap(), serde_json::to_value(&study).unwrap());
+            prop_assert_eq!(back.len(), study.len());
+            for p in &picks {
+                let i = (*p % study.len() as u64) as usize;
+                prop_assert_eq!(back.instance(i), study.instance(i));
+            }
+        }
+    }
+
+    /// A results table written and read back is the table written: every value to the bit
+    /// (NaN as NaN), the design columns included.
+    #[test]
+    fn a_results_table_written_and_read_is_equal(
+        rows in proptest::collection::vec(
+            (any::<u32>(), proptest::collection::vec(any::<f64>(), 17), 0usize..3, any::<bool>(), proptest::collection::vec(any::<f64>(), 2)),
+            1..20,
+        ),
+        design in 0usize..3,
+    ) {
+        let keys: Vec<String> = ["eliminators.k_f2", "feed.friction"][..design.min(2)]
+            .iter()
+            .map(|k| k.to_string())
+            .collect();
+        let table: Vec<ResultRow> = rows
+            .iter()
+            .enumerate()
+            .map(|(i, (replica, v, status, settled, d))| ResultRow {
+                index: i,
+                omega_ss: v[0],
+                feed_mass: v[1],
+                eccentricity: v[2],
+                replica: *replica,
+                phi0: v[3],
+                status: Status::ALL[*status],
+                velocity_mean: v[4],
+                velocity_stderr: v[5],
+                velocity_first_half: v[6],
+                velocity_second_half: v[7],
+                phidot_mean: v[8],
+                amp_x: v[9],
+                amp_y: v[10],
+                vibration_angle_deg: v[11],
+                elim1_amp: v[12],
+                elim2_amp: v[13],
+                throw_coefficient: v[14],
+                foundation_force_peak: v[15],
+                settled: *settled,
+                settle_time: v[16],
+                design: d[..keys.len()].to_vec(),
+            })
+            .collect();
+        let bytes = results_csv(&keys, &table).unwrap();
+        let (back_keys, back) = parse_results(csv::Reader::from_reader(bytes.as_slice()), "fuzz").unwrap();
+        prop_assert_eq!(&back_keys, &keys);
+        prop_assert_eq!(back.len(), table.len());
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        for (a, b) in table.iter().zip(&back) {
+            let va = serde_json::to_value(a).unwrap();
+            prop_assert_eq!(a.index, b.index);
+            prop_assert_eq!(a.replica, b.replica);
+            prop_assert_eq!(a.status, b.status);
+            prop_assert_eq!(a.settled, b.settled);
+            let fa = [a.omega_ss, a.feed_mass, a.eccentricity, a.phi0, a.velocity_mean, a.velocity_stderr, a.velocity_first_half, a.velocity_second_half, a.phidot_mean, a.amp_x, a.amp_y, a.vibration_angle_deg, a.elim1_amp, a.elim2_amp, a.throw_coefficient, a.foundation_force_peak, a.settle_time];
+            let fb = [b.omega_ss, b.feed_mass, b.eccentricity, b.phi0, b.velocity_mean, b.velocity_stderr, b.velocity_first_half, b.velocity_second_half, b.phidot_mean, b.amp_x, b.amp_y, b.vibration_angle_deg, b.elim1_amp, b.elim2_amp, b.throw_coefficient, b.foundation_force_peak, b.settle_time];
+            for (k, (x, y)) in fa.iter().zip(&fb).enumerate() {
+                prop_assert!(same(*x, *y), "column {} of {}: wrote {:e}, read {:e}", k, va, x, y);
+            }
+            prop_assert_eq!(a.design.len(), b.design.len());
+            for (x, y) in a.design.iter().zip(&b.design) {
+                prop_assert!(same(*x, *y), "design value: wrote {:e}, read {:e}", x, y);
+            }
+        }
     }
 }
