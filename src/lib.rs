@@ -6,5 +6,6 @@ pub mod conveying_theory;
 pub mod engine;
 pub mod linear;
 pub mod model;
+pub mod optimize;
 pub mod output;
 pub mod study;

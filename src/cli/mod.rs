@@ -12,6 +12,7 @@ pub mod frf;
 pub mod lookup;
 pub mod merge;
 pub mod modes;
+pub mod optimize;
 pub mod params;
 pub mod plot;
 pub mod report;
@@ -73,6 +74,10 @@ pub enum Command {
     Lookup(lookup::Args),
     /// Run a time-varying scenario (schedules or the feed-forward controller; Figs. 12–14).
     Scenario(scenario::Args),
+    /// Search the machine design (any numeric parameters, within bounds) that maximises or
+    /// minimises an objective of the design metrics under constraints: CMA-ES, one study per
+    /// generation, resumable.
+    Optimize(optimize::Args),
     /// Measure the settling time a study's points need, cold and warm start, against a long
     /// cold-start reference, and what the default protocol settles for.
     Settle(settle::Args),
@@ -113,6 +118,7 @@ pub fn main() -> i32 {
         Command::Designs(a) => designs::run(a),
         Command::Plot(a) => plot::run(a),
         Command::Scenario(a) => scenario::run(a),
+        Command::Optimize(a) => optimize::run(a),
         Command::Settle(a) => settle::run(a),
         Command::ConveyingChart(a) => chart::run(a),
         Command::Report(a) => report::run(a),

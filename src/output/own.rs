@@ -349,10 +349,11 @@ pub enum OutputKind {
     Designs,
     /// `vibromap plot --out`: figures only.
     Slices,
+    Optimize,
 }
 
 impl OutputKind {
-    pub const ALL: [OutputKind; 7] = [
+    pub const ALL: [OutputKind; 8] = [
         OutputKind::Study,
         OutputKind::Merge,
         OutputKind::Lookup,
@@ -360,6 +361,7 @@ impl OutputKind {
         OutputKind::Chart,
         OutputKind::Designs,
         OutputKind::Slices,
+        OutputKind::Optimize,
     ];
 
     pub fn name(self) -> &'static str {
@@ -371,6 +373,7 @@ impl OutputKind {
             OutputKind::Chart => "conveying chart",
             OutputKind::Designs => "designs table",
             OutputKind::Slices => "plot",
+            OutputKind::Optimize => "optimisation",
         }
     }
 
@@ -382,6 +385,7 @@ impl OutputKind {
             OutputKind::Lookup => &["control-law.toml"],
             OutputKind::Scenario => &["summary.json"],
             OutputKind::Chart => &["conveying_chart.csv"],
+            OutputKind::Optimize => &["optimize.toml"],
             OutputKind::Designs | OutputKind::Slices => &[],
         }
     }

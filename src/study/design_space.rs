@@ -21,6 +21,9 @@ pub enum Sampling {
     Sobol,
     /// `samples` points, one in each of `samples` equal strata of every axis.
     LatinHypercube,
+    /// The points as listed: every axis is a list of the same length, and design point i takes
+    /// the i-th value of each (what `vibromap optimize` writes for a generation's candidates).
+    Points,
 }
 
 impl Sampling {
@@ -29,6 +32,7 @@ impl Sampling {
             Sampling::Grid => "grid",
             Sampling::Sobol => "sobol",
             Sampling::LatinHypercube => "latin-hypercube",
+            Sampling::Points => "points",
         }
     }
 }
@@ -85,6 +89,7 @@ impl DesignSpace {
     pub fn count(axes: &[(String, Axis)], sampling: Sampling, samples: Option<u32>) -> u128 {
         match sampling {
             Sampling::Grid => axes.iter().map(|(_, a)| a.len() as u128).product(),
+            Sampling::Points => axes.first().map_or(0, |(_, a)| a.len() as u128),
             _ => samples.unwrap_or(0) as u128,
         }
     }
@@ -126,6 +131,28 @@ impl DesignSpace {
                     ));
                 }
                 grid(&axes)
+            }
+            Sampling::Points => {
+                if samples.is_some() || seed.is_some() {
+                    return Err(StudyError::at(
+                        "samples`/`seed",
+                        "`sampling = \"points\"` takes the points as listed; remove `samples` and `seed`",
+                    ));
+                }
+                let n = axes[0].1.len();
+                if let Some((k, a)) = axes.iter().find(|(_, a)| a.len() != n) {
+                    return Err(StudyError::at(
+                        format!("axes.{k}"),
+                        format!(
+                            "`sampling = \"points\"` pairs the i-th values of every axis, so each needs the same count; `{}` has {n}, this one {}",
+                            axes[0].0,
+                            a.len()
+                        ),
+                    ));
+                }
+                (0..n)
+                    .map(|i| axes.iter().map(|(_, a)| a.values()[i as usize]).collect())
+                    .collect()
             }
             Sampling::Sobol | Sampling::LatinHypercube => {
                 let n = samples.ok_or_else(|| {
@@ -279,9 +306,15 @@ fn check_key(
                 format!("a grid axis needs `steps` (e.g. {{ from = {from}, to = {to}, steps = 5 }}), or set `sampling = \"sobol\"` to sample the range"),
             ))
         }
-        (Sampling::Grid, _) => {
+        (Sampling::Grid, _) | (Sampling::Points, Axis::List(_)) => {
             axis.validate(key, "a finite number", |_| true)?;
             axis.values()
+        }
+        (Sampling::Points, _) => {
+            return Err(StudyError::at(
+                format!("axes.{key}"),
+                "`sampling = \"points\"` takes each axis as a list of values, the i-th of each forming design point i",
+            ))
         }
         (_, Axis::List(_)) => {
             return Err(StudyError::at(

@@ -8,7 +8,7 @@
 use std::path::Path;
 use std::process::Command;
 
-mod common;
+use crate::common;
 use common::{ok, run as vibromap};
 use std::time::{Duration, Instant};
 

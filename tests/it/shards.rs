@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-mod common;
+use crate::common;
 use common::{forget_last_chunk, ok, refused, run as vibromap};
 
 const TINY: &str = r#"

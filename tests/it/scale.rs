@@ -4,7 +4,7 @@
 //! run accounts for the bookkeeping and the disk. The long runs (10⁴–10⁷ instances) are in
 //! `benches/scale/` and BENCHMARKS.md.
 
-mod common;
+use crate::common;
 use common::{ok, run};
 use vibromap::study::journal::Journal;
 

@@ -12,7 +12,7 @@ const LAYERS: &[&[&str]] = &[
     &["engine"],
     &["output"],
     &["study"],
-    &["control", "conveying_theory"],
+    &["control", "conveying_theory", "optimize"],
     &["cli"],
 ];
 

@@ -2,7 +2,7 @@
 //! followed at the rate limit onto the law, noise held by the dead zone, and setpoints the law
 //! lacks refused when it is built.
 
-mod control_common;
+use crate::control_common;
 
 use approx::{abs_diff_eq, assert_abs_diff_eq};
 use control_common::synthetic_law;

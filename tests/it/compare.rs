@@ -1,7 +1,7 @@
 //! `vibromap compare`: two runs of one study agree row by row; a perturbed row is found and
 //! counted against `--min-fraction`; runs of different studies are refused.
 
-mod common;
+use crate::common;
 use std::path::Path;
 
 const TINY: &str = r#"

@@ -5,7 +5,7 @@
 //!
 //! When the physics or a default changes on purpose, re-bless the table and say why in the commit:
 //!
-//!     VIBROMAP_BLESS=1 cargo test --release --test golden
+//!     VIBROMAP_BLESS=1 cargo test --release --test it golden::
 //!
 //! then review `git diff tests/golden/short_protocol.csv`.
 

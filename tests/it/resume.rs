@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::process::Stdio;
 
-mod common;
+use crate::common;
 use common::TINY;
 use common::{command as cmd, ok, send_signal, vibromap, wait_for};
 use std::time::Instant;

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-mod common;
+use crate::common;
 use common::TINY;
 use common::{ok, refused_in_one_line as refused, run as vibromap};
 use vibromap::study::Study;

@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::process::Stdio;
 
-mod common;
+use crate::common;
 use common::TINY;
 use common::{command as cmd, forget_last_chunk, ok, refused, send_signal, vibromap, wait_for};
 use vibromap::study::journal::Journal;

@@ -3,7 +3,7 @@
 //! `<title>` with its values and its status mark, the page names no external URL; `vibromap
 //! report DIR` gives the same bytes again and refuses a tampered directory. TINY studies only.
 
-mod common;
+use crate::common;
 use common::{ok, refused_in_one_line, run, TINY};
 use scraper::{ElementRef, Html, Selector};
 use std::path::Path;

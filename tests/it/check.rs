@@ -2,7 +2,7 @@
 //! an adapter the command refuses with a clear message. GPU parts skip without an adapter unless
 //! VIBROMAP_REQUIRE_GPU=1 (CI).
 
-mod common;
+use crate::common;
 use common::{gpu_available, vibromap, NO_GPU};
 
 const TINY: &str = r#"

@@ -1,7 +1,7 @@
 //! The control law file: interpolation between speeds, masses held at the table's ends, other
 //! speeds refused, both fit methods, the TOML round trip and unknown keys refused.
 
-mod control_common;
+use crate::control_common;
 
 use approx::assert_abs_diff_eq;
 use control_common::synthetic_law;

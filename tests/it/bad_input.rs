@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-mod common;
+use crate::common;
 use common::TINY;
 use common::{forget_last_chunk, ok, refused_in_one_line as refused, run as vibromap, wait_for};
 

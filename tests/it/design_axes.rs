@@ -4,7 +4,7 @@
 //! refusals of bad axes, `lookup` on a study of several designs, and the CPU/GPU check on a
 //! design-axis study (lavapipe in CI).
 
-mod common;
+use crate::common;
 use common::{forget_last_chunk, gpu_available, ok, refused_in_one_line, run, vibromap};
 use std::path::Path;
 use vibromap::study::Study;

@@ -2,7 +2,7 @@
 //! another kind of vibromap output is refused with the fix, before anything is written, and
 //! nothing there is replaced; the root of the file system is never an output directory.
 
-mod common;
+use crate::common;
 use common::{ok, refused_in_one_line, run, TINY};
 
 #[test]

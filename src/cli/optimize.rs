@@ -1,0 +1,284 @@
+//! `vibromap optimize FILE --out DIR [--resume | --force]`: search the machine design that
+//! maximises (or minimises) an objective of the design metrics under constraints, by CMA-ES,
+//! one generation per engine batch.
+//!
+//! Each generation is a study of its own, `DIR/gen-NNNN/` (its `study.toml` lists the
+//! candidates as design points): it runs through `vibromap study --resume`, so it has the study
+//! record's journal, chunks, checksums and kill safety, and a killed optimisation resumes inside
+//! the generation it was in. The search state is not stored: it is replayed from the seed and the
+//! finished generations' points.csv, so a resumed run reaches the same designs as an
+//! uninterrupted one. `history.csv` (every candidate, its values, metrics and verdict) is written
+//! again after each generation; `best.toml` (the best feasible design as a `--config` parameter
+//! file) and `best/` (that design's own study over the operating set) at the end.
+
+use super::study::{execute, Request};
+use super::usage;
+use crate::optimize::{rank, Metrics, Optimize, Score, METRICS};
+use crate::output::fs::write_atomic;
+use crate::output::own::{self, OutputKind, Owned};
+use crate::output::results::{combine_points, read_results};
+use crate::study::{designs, files, Study};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Optimisation file (TOML), e.g. studies/optimize/bands.toml.
+    pub file: PathBuf,
+    /// Output folder: optimize.toml (the file as given), gen-NNNN/ (one study per generation),
+    /// history.csv, best.toml, best/.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue the optimisation in --out (after an interruption).
+    #[arg(long, conflicts_with = "force")]
+    pub resume: bool,
+    /// Replace an optimisation already in --out (its files only).
+    #[arg(long)]
+    pub force: bool,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The optimisation's copy of its file: its marker, and what a resume is checked against.
+pub const COPY: &str = "optimize.toml";
+
+fn is_generation_dir(d: &str) -> bool {
+    d.strip_prefix("gen-")
+        .is_some_and(|n| n.len() >= 4 && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// A study directory the optimisation made (a generation, or `best/`): the study's files and
+/// the study file it was run from.
+static STUDY_DIR: Owned = Owned {
+    files: |n| files::is_top_file(n) || n == files::STUDY_COPY,
+    dirs: |d| (files::OUTPUTS.dirs)(d),
+};
+
+/// What `vibromap optimize` writes into its directory.
+pub static OUTPUTS: Owned = Owned {
+    files: |n| matches!(n, COPY | "history.csv" | "best.toml"),
+    dirs: |d| (is_generation_dir(d) || d == "best").then_some(&STUDY_DIR),
+};
+
+/// One row of history.csv.
+struct Row {
+    generation: u32,
+    candidate: usize,
+    values: Vec<f64>,
+    score: Score,
+    metrics: Metrics,
+}
+
+fn history_csv(opt: &Optimize, rows: &[Row]) -> anyhow::Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut header = vec!["generation".to_string(), "candidate".to_string()];
+    header.extend(opt.variables.iter().map(|(k, _)| k.clone()));
+    header.extend(
+        [
+            "feasible",
+            "objective",
+            "violation",
+            "points",
+            "unsettled",
+            "diverged",
+        ]
+        .map(String::from),
+    );
+    header.extend(METRICS.iter().map(|(k, _)| k.to_string()));
+    w.write_record(&header)?;
+    for r in rows {
+        let mut rec = vec![r.generation.to_string(), r.candidate.to_string()];
+        rec.extend(r.values.iter().map(|v| v.to_string()));
+        rec.push(r.score.feasible.to_string());
+        rec.push(r.score.objective.to_string());
+        rec.push(r.score.violation.to_string());
+        rec.push(r.metrics.points.to_string());
+        rec.push(r.metrics.unsettled.to_string());
+        rec.push(r.metrics.diverged.to_string());
+        rec.extend(METRICS.iter().map(|(k, _)| r.metrics.values[k].to_string()));
+        w.write_record(&rec)?;
+    }
+    w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// The ownership rule for the optimisation's folder, and the check that a resume continues the
+/// same optimisation. Returns whether the folder already holds this optimisation, finished.
+fn prepare(a: &Args, text: &str) -> anyhow::Result<bool> {
+    own::claim(&a.out, OutputKind::Optimize).map_err(usage)?;
+    let shown = a.out.display();
+    let copy = a.out.join(COPY);
+    match std::fs::read_to_string(&copy) {
+        Ok(old) if !a.force => {
+            if old != text {
+                return Err(usage(format!(
+                    "`--out`: {shown} holds another optimisation (its {COPY} differs from {}); use --force to replace its files, or choose another --out",
+                    a.file.display()
+                )));
+            }
+            let finished = a.out.join("best.toml").is_file();
+            if !a.resume && !finished {
+                return Err(usage(format!(
+                    "`--out`: {shown} holds this optimisation, unfinished; use --resume to continue it or --force to start over"
+                )));
+            }
+            return Ok(finished && !a.resume);
+        }
+        _ => {}
+    }
+    own::prepare(&a.out, OutputKind::Optimize, &OUTPUTS, a.force).map_err(usage)?;
+    write_atomic(&copy, text.as_bytes())?;
+    Ok(false)
+}
+
+/// Run (or continue) the generation's study in `dir` and judge its candidates.
+fn generation(
+    opt: &Optimize,
+    g: u32,
+    designs: &[Vec<f64>],
+    dir: &Path,
+    quiet: bool,
+) -> anyhow::Result<Vec<(Score, Metrics)>> {
+    let name = format!("{}-gen-{g:04}", opt.name);
+    let text = opt.generation_study(&name, designs);
+    std::fs::create_dir_all(dir)
+        .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", dir.display())))?;
+    let file = dir.join(files::STUDY_COPY);
+    if std::fs::read_to_string(&file).ok().as_deref() != Some(text.as_str()) {
+        write_atomic(&file, text.as_bytes())?;
+    }
+    let study = Study::from_toml_str(&text, &name)
+        .map_err(|e| anyhow::anyhow!("internal: generation {g}'s study does not resolve: {e}"))?;
+    execute(Request::resume(&file, study.clone(), dir, quiet))?;
+    // Always from the files, so that a resumed run judges exactly what a fresh one did.
+    let rows = read_results(&dir.join("results.csv")).map_err(|e| usage(format!("{e:#}")))?;
+    let points = combine_points(&rows);
+    let metrics = designs::metrics(&study, &points, designs::threshold_of(&study));
+    Ok((0..designs.len())
+        .map(|d| {
+            let mine: Vec<_> = metrics.iter().filter(|m| m.design_point == d).collect();
+            let m = Metrics::of(&mine, opt.objective.reversal_target);
+            (opt.score(&m), m)
+        })
+        .collect())
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.file)
+        .map_err(|e| usage(format!("cannot read {}: {e}", a.file.display())))?;
+    let hint = a
+        .file
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("optimize")
+        .to_string();
+    let opt = Optimize::from_toml_str(&text, &hint)
+        .map_err(|e| usage(format!("{}: {e}", a.file.display())))?;
+    let finished = prepare(&a, &text)?;
+    if finished {
+        eprintln!(
+            "nothing to do: {} holds the finished optimisation `{}`; --force runs it again",
+            a.out.display(),
+            opt.name
+        );
+        return Ok(());
+    }
+    let (generations, lambda) = (opt.algorithm.generations, opt.population());
+    eprintln!(
+        "optimisation `{}`: CMA-ES over {} variables, {generations} generations × {lambda} designs × {} operating instances each",
+        opt.name,
+        opt.variables.len(),
+        opt.base.len()
+    );
+    let mut es = opt.search();
+    let mut history: Vec<Row> = Vec::new();
+    for g in 0..generations {
+        let cands = es.ask();
+        let designs: Vec<Vec<f64>> = cands.iter().map(|c| opt.values(&c.x)).collect();
+        let judged = generation(
+            &opt,
+            g,
+            &designs,
+            &a.out.join(format!("gen-{g:04}")),
+            a.quiet,
+        )?;
+        let scores: Vec<Score> = judged.iter().map(|(s, _)| *s).collect();
+        let repairs: Vec<f64> = cands.iter().map(|c| c.repair).collect();
+        let order = rank(&scores, &repairs);
+        es.tell(&order.iter().map(|&i| &cands[i]).collect::<Vec<_>>());
+        for (i, (score, metrics)) in judged.into_iter().enumerate() {
+            history.push(Row {
+                generation: g,
+                candidate: i,
+                values: designs[i].clone(),
+                score,
+                metrics,
+            });
+        }
+        write_atomic(&a.out.join("history.csv"), &history_csv(&opt, &history)?)?;
+        let feasible = scores.iter().filter(|s| s.feasible).count();
+        let best = best_row(&history);
+        eprintln!(
+            "generation {}/{generations}: {feasible} of {lambda} feasible; best so far: {}",
+            g + 1,
+            best.map_or("none feasible".to_string(), |r| format!(
+                "objective {:.6} at {}",
+                r.score.objective,
+                describe(&opt, &r.values)
+            ))
+        );
+    }
+    let Some(best) = best_row(&history) else {
+        return Err(anyhow::anyhow!(
+            "no feasible design in {} evaluations (see the violation column of {}); widen the bounds, relax the constraints, or run more generations",
+            history.len(),
+            a.out.join("history.csv").display()
+        ));
+    };
+    let name = format!("{}-best", opt.name);
+    let best_text = opt.best_study(&name, &best.values);
+    let best_study = Study::from_toml_str(&best_text, &name)
+        .map_err(|e| anyhow::anyhow!("internal: the best design's study does not resolve: {e}"))?;
+    let params = super::params::to_commented_toml(&best_study.params)?;
+    let header = format!(
+        "# The best feasible design of optimisation `{}` (generation {}, candidate {}; objective {}), as a\n# parameter file for `vibromap study --config` or `vibromap simulate --config`.\n",
+        opt.name, best.generation, best.candidate, best.score.objective
+    );
+    let dir = a.out.join("best");
+    std::fs::create_dir_all(&dir)?;
+    let file = dir.join(files::STUDY_COPY);
+    write_atomic(&file, best_text.as_bytes())?;
+    execute(Request::resume(&file, best_study, &dir, a.quiet))?;
+    write_atomic(
+        &a.out.join("best.toml"),
+        format!("{header}{params}").as_bytes(),
+    )?;
+    println!("{}", a.out.join("history.csv").display());
+    println!("{}", a.out.join("best.toml").display());
+    println!("{}", dir.join("results.csv").display());
+    eprintln!(
+        "best: {} (objective {})",
+        describe(&opt, &best.values),
+        best.score.objective
+    );
+    Ok(())
+}
+
+/// The best feasible row: the largest objective, the earliest on a tie.
+fn best_row(history: &[Row]) -> Option<&Row> {
+    history
+        .iter()
+        .filter(|r| r.score.feasible)
+        .fold(None, |best: Option<&Row>, r| match best {
+            Some(b) if b.score.objective >= r.score.objective => Some(b),
+            _ => Some(r),
+        })
+}
+
+fn describe(opt: &Optimize, values: &[f64]) -> String {
+    opt.variables
+        .iter()
+        .zip(values)
+        .map(|((k, _), v)| format!("{k} = {v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}

@@ -1,0 +1,37 @@
+//! The integration tests, in one binary (issue 24: one link of the library and its dependencies
+//! instead of one per file). Each module is one former `tests/NAME.rs`; run one with
+//! `cargo test --release --test it NAME::`. The GPU tests, the CPU-lane equality tests and the
+//! fuzzer (whose bounded allocator would apply to everything here) stay binaries of their own.
+
+#[path = "../common/mod.rs"]
+mod common;
+#[path = "../control_common/mod.rs"]
+mod control_common;
+
+mod bad_input;
+mod check;
+mod compare;
+mod control_controller;
+mod control_fits;
+mod control_law;
+mod control_lookup;
+mod conveying;
+mod design_axes;
+mod durability;
+mod frf;
+mod golden;
+mod input_limits;
+mod layers;
+mod modes;
+mod optimize;
+mod ownership;
+mod params;
+mod physics;
+mod report;
+mod resume;
+mod scale;
+mod scenario;
+mod shards;
+mod simulate;
+mod slurm;
+mod study;

@@ -1,0 +1,153 @@
+//! `vibromap optimize` (issue 23): a small CMA-ES search through the CLI — its outputs, its
+//! refusals, and a SIGKILL mid-run resumed to the same history and best design as an
+//! uninterrupted run with the same seed.
+
+use crate::common::{command, ok, refused_in_one_line, run, wait_for};
+use std::process::Stdio;
+
+const FILE: &str = r#"
+name = "tiny-opt"
+[variables]
+"eliminators.k_f2" = { from = 2.9e5, to = 3.5e5 }
+[operating]
+replicas = 1
+dt = 1e-5
+t_settle = 0.02
+t_average = 0.02
+contact = "spring-dashpot"
+backend = "cpu"
+# The short runs move the feed slowly: a band is where |v| exceeds 2 mm/s.
+band_threshold = 0.002
+[operating.params.feed]
+columns = 2
+layers = 2
+[operating.axes]
+omega = { from = 130.0, to = 140.0, steps = 5 }
+feed_mass = [10.0]
+[objective]
+maximize = "left_peak_velocity_min"
+[constraints]
+amp_max = { max = 0.05 }
+# Runs this short do not settle; a real optimisation keeps the default (max = 0).
+unsettled_share = { max = 1.0 }
+[algorithm]
+population = 4
+generations = 3
+seed = 7
+"#;
+
+fn read(p: &std::path::Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn an_optimisation_writes_its_history_and_best_design_and_resumes_a_kill_to_the_same_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("o.toml"), FILE).unwrap();
+    ok(&run(&["optimize", "o.toml", "--out", "a", "--quiet"], d));
+    let history = read(&d.join("a/history.csv"));
+    let lines: Vec<&str> = history.lines().collect();
+    assert_eq!(
+        lines.len(),
+        1 + 3 * 4,
+        "a header and 3 generations × 4 candidates"
+    );
+    assert!(lines[0].starts_with("generation,candidate,eliminators.k_f2,feasible,objective"));
+    // Every candidate within the bounds; each generation its own study directory.
+    for l in &lines[1..] {
+        let k: f64 = l.split(',').nth(2).unwrap().parse().unwrap();
+        assert!((2.9e5..=3.5e5).contains(&k), "{l}");
+    }
+    for g in 0..3 {
+        assert!(d.join(format!("a/gen-{g:04}/journal.json")).is_file());
+    }
+    // best.toml is a parameter file the other commands take, holding the best row's value.
+    let best = read(&d.join("a/best.toml"));
+    let o = run(&["params", "--config", "a/best.toml"], d);
+    ok(&o);
+    let best_row = lines[1..]
+        .iter()
+        .filter(|l| l.split(',').nth(3) == Some("true"))
+        .max_by(|x, y| {
+            let f = |l: &str| l.split(',').nth(4).unwrap().parse::<f64>().unwrap();
+            f(x).total_cmp(&f(y))
+        })
+        .expect("a feasible design");
+    let k_best = best_row.split(',').nth(2).unwrap();
+    assert!(
+        best.contains(&format!("k_f2 = {k_best}")),
+        "{k_best} not in\n{best}"
+    );
+    assert!(d.join("a/best/results.csv").is_file());
+
+    // Refusals: run again without --resume is "nothing to do"; another file into it is refused.
+    let again = run(&["optimize", "o.toml", "--out", "a", "--quiet"], d);
+    ok(&again);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("nothing to do"));
+    std::fs::write(d.join("o2.toml"), FILE.replace("seed = 7", "seed = 8")).unwrap();
+    refused_in_one_line(
+        &run(&["optimize", "o2.toml", "--out", "a", "--quiet"], d),
+        &["holds another optimisation", "--force"],
+    );
+
+    // A SIGKILL inside the second generation, then --resume: the same history and best design.
+    let child = command(
+        &["optimize", "o.toml", "--out", "b", "--quiet"],
+        d,
+        &[("VIBROMAP_TEST_WRITE_DELAY_MS", "100")],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let mut child = child;
+    wait_for("generation 1 started", || {
+        d.join("b/gen-0001/journal.json").exists()
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!d.join("b/best.toml").exists(), "killed before the end");
+    refused_in_one_line(
+        &run(&["optimize", "o.toml", "--out", "b", "--quiet"], d),
+        &["holds this optimisation, unfinished", "--resume"],
+    );
+    ok(&run(
+        &["optimize", "o.toml", "--out", "b", "--quiet", "--resume"],
+        d,
+    ));
+    assert_eq!(read(&d.join("b/history.csv")), history);
+    assert_eq!(read(&d.join("b/best.toml")), best);
+}
+
+#[test]
+fn bad_optimisation_files_are_refused_with_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for (from, to, must) in [
+        ("left_peak_velocity_min", "peak", "unknown metric `peak`"),
+        (
+            "from = 2.9e5, to = 3.5e5",
+            "from = 3.5e5, to = 2.9e5",
+            "`variables.eliminators.k_f2`",
+        ),
+        (
+            "\"eliminators.k_f2\"",
+            "\"eliminators.k_ff2\"",
+            "variables.eliminators.k_ff2",
+        ),
+        (
+            "generations = 3",
+            "generations = 0",
+            "`algorithm.generations`",
+        ),
+        ("omega = {", "# omega = {", "`operating.axes.omega`"),
+    ] {
+        std::fs::write(d.join("bad.toml"), FILE.replace(from, to)).unwrap();
+        refused_in_one_line(
+            &run(&["optimize", "bad.toml", "--out", "x", "--quiet"], d),
+            &["bad.toml: ", must],
+        );
+        assert!(!d.join("x").exists(), "nothing written for {must}");
+    }
+}
