@@ -170,6 +170,12 @@ var<private> qp_c_prime: array<real, N_LAYERS>;
 var<private> qp_d_prime: array<real, N_LAYERS>;
 var<private> col_normal: array<real, N_LAYERS>;
 var<private> col_tangential: array<real, N_LAYERS>;
+// The interface forces of the last trial pass (feed.rs ColumnWork::trial_forces), layer (j, k) at
+// k·n_l + j: committed as they are when the step needs no second pass (feed_commit_trial), so
+// that, as on the CPU, the second body–feed pass runs only where IMPLICIT_SKIP_TOLERANCE says so.
+// Two words per layer is the least a deferred commit can keep (forces or new velocities).
+var<private> trial_normal: array<real, LAYERS_TOTAL>;
+var<private> trial_tangential: array<real, LAYERS_TOTAL>;
 
 /// The `default:` arm of every switch on a host-written code: marks the instance
 /// STATUS_UNKNOWN_CODE (the host refuses the batch; the step loop stops) and returns a NaN, so
@@ -704,7 +710,8 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
                 qp_diag[j] += kappa;
             }
         }
-        // New velocities from the interface forces, positions from the new velocities.
+        // New velocities from the interface forces, positions from the new velocities
+        // (feed_commit_trial does the same operations on the kept forces); a trial keeps them.
         if commit {
             for (var j = 0u; j < N_LAYERS; j++) {
                 let i = base + j;
@@ -718,12 +725,38 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
                 xi_dot[i] += dt_over_m * (col_tangential[j] - t_above);
                 eta[i] += eta_dot[i] * dt;
             }
+        } else {
+            for (var j = 0u; j < N_LAYERS; j++) {
+                trial_normal[base + j] = col_normal[j];
+                trial_tangential[base + j] = col_tangential[j];
+            }
         }
         r[0] -= col_tangential[0];
         r[1] -= col_normal[0];
         r[2] += p.trough_height * col_tangential[0] - arm * col_normal[0];
     }
     return r;
+}
+
+/// FeedConsts::commit_trial: the state becomes what a committing pass at the last trial's
+/// trough makes of it (the committing branch of feed_implicit_step, on the kept forces).
+fn feed_commit_trial(dt: real) {
+    let dt_over_m = dt / p.layer_mass;
+    for (var k = 0u; k < N_COLUMNS; k++) {
+        let base = k * N_LAYERS;
+        for (var j = 0u; j < N_LAYERS; j++) {
+            let i = base + j;
+            var f_above: real = 0.0;
+            var t_above: real = 0.0;
+            if j + 1u < N_LAYERS {
+                f_above = trial_normal[i + 1u];
+                t_above = trial_tangential[i + 1u];
+            }
+            eta_dot[i] += dt * (-p.gravity) + dt_over_m * (trial_normal[i] - f_above);
+            xi_dot[i] += dt_over_m * (trial_tangential[i] - t_above);
+            eta[i] += eta_dot[i] * dt;
+        }
+    }
 }
 
 // ---------------------------------------------------- conveyor (src/model/conveyor.rs)
@@ -853,10 +886,11 @@ fn surface_velocity_change(a: TroughSurface, b: TroughSurface) -> real {
 }
 
 /// Conveyor::step_implicit with coupled = false (Scheme::Implicit) and a constant ω_ss: the
-/// trial pass predicts the trough with the previous step's reaction and changes nothing; the
-/// committing pass solves at the trough predicted with the trial's reaction, or at the trial's
-/// own trough when that prediction moved by at most IMPLICIT_SKIP_TOLERANCE (the CPU then
-/// commits the trial's forces, which is the same computation).
+/// trial pass predicts the trough with the previous step's reaction and keeps its forces; when
+/// its own reaction moves that prediction by at most IMPLICIT_SKIP_TOLERANCE under every column
+/// (about 98 % of steps) they are committed as they are, otherwise a second pass solves at the
+/// corrected prediction and commits. A warp takes the second pass only where one of its lanes
+/// needs it; neighbouring instances differ in ω (innermost axis), so they mostly agree.
 fn conveyor_step_implicit(dt: real) {
     let sc = real_sin_cos(q[PHI]);
     let phi_sin = sc.x;
@@ -874,16 +908,15 @@ fn conveyor_step_implicit(dt: real) {
     }
     var rf = array<real, 3>(0.0, 0.0, 0.0);
     if p.has_feed != 0u {
-        // The trial pass with the previous step's reaction; when its own reaction moves the
-        // trough prediction by at most IMPLICIT_SKIP_TOLERANCE under every column the CPU commits
-        // the trial's forces, which is what a committing pass at the trial's trough computes.
         let predicted = trough_at(implicit_body_acc(base, reaction, phi_sin, phi_cos, torque), dt);
         let trial = feed_implicit_step(predicted, dt, false);
-        var commit_at = trough_at(implicit_body_acc(base, trial, phi_sin, phi_cos, torque), dt);
-        if surface_velocity_change(predicted, commit_at) <= IMPLICIT_SKIP_TOLERANCE {
-            commit_at = predicted;
+        let corrected = trough_at(implicit_body_acc(base, trial, phi_sin, phi_cos, torque), dt);
+        if surface_velocity_change(predicted, corrected) <= IMPLICIT_SKIP_TOLERANCE {
+            feed_commit_trial(dt);
+            rf = trial;
+        } else {
+            rf = feed_implicit_step(corrected, dt, true);
         }
-        rf = feed_implicit_step(commit_at, dt, true);
         reaction = rf;
     }
     acc_body = implicit_body_acc(base, rf, phi_sin, phi_cos, torque);

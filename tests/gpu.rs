@@ -892,6 +892,49 @@ fn steady_state_detection_on_the_gpu_is_the_cpus() {
     assert_statistically_equal("f32 with feed, detected", g, c, 0.02, 5e-5);
 }
 
+/// Issue 21 item 5: reading one dispatch's `unfinished` counter waits for that submission, not
+/// the latest, so the dispatch queued behind it is still running when the read returns (before,
+/// `wait_indefinitely()` emptied the queue at every read: the overlap of two in flight was lost
+/// whenever steady-state detection was on).
+#[test]
+fn with_detection_the_next_dispatch_stays_in_flight_while_one_is_read() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    e.set_max_steps_per_dispatch(100);
+    let timing = Timing {
+        dt: DEFAULT_DT_IMPLICIT,
+        t_settle: 0.2,
+        t_average: 0.05,
+        scheme: Scheme::Implicit,
+        start: vibromap::linear::warm_start::Start::Warm,
+        settle_window: 0.1,
+    };
+    let batch: Vec<GpuInstance> = (0..64)
+        .map(|i| {
+            instance(
+                120.0 + i as f64,
+                20.0,
+                ContactLaw::Paper,
+                DriveKind::Motor,
+                0.0,
+            )
+        })
+        .collect();
+    let (before, _) = e.reads_overlapped_for_tests();
+    e.run_protocol(&batch, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap();
+    let (reads, overlapped) = e.reads_overlapped_for_tests();
+    let reads = reads - before;
+    eprintln!("{overlapped} of {reads} read-backs found the next dispatch still in flight");
+    // ~80 dispatches of 100 steps, each read while its successor runs; the last one and the
+    // final statistics find the queue empty.
+    assert!(reads >= 40, "only {reads} read-backs");
+    assert!(
+        overlapped * 4 >= reads * 3,
+        "only {overlapped} of {reads} read-backs left a dispatch in flight"
+    );
+}
+
 /// The unrolled kernel (what hardware adapters run, engine::wgsl_unroll) on this adapter, with
 /// dispatches short enough for llvmpipe's loop limit: f64 equals the CPU to round-off over the
 /// short horizon for both schemes, as the loop form does.

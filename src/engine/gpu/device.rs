@@ -256,6 +256,7 @@ impl GpuEngine {
             grid_limit: u32::MAX,
             software_cap: true,
             unrolled: !software,
+            reads: Mutex::new((0, 0)),
             code_override: CodeOverride::default(),
         })
     }

@@ -335,13 +335,13 @@ impl GpuEngine {
             let Some(f) = in_flight.pop_front() else {
                 break;
             };
-            self.wait(f.index)?;
+            self.wait(f.index.clone())?;
             // With the queue kept busy, the time since the previous dispatch completed is this
             // one's own duration.
             let now = Instant::now();
             let elapsed = now - last_done;
             last_done = now;
-            if detect && self.map_read::<u32>(&staging[f.slot])?.first() == Some(&0) {
+            if detect && self.map_read::<u32>(&staging[f.slot], f.index)?.first() == Some(&0) {
                 // Every instance is done; what is still in flight returns at once.
                 for rest in in_flight.drain(..) {
                     self.wait(rest.index)?;

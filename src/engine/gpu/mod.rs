@@ -156,6 +156,8 @@ pub struct GpuEngine {
     unrolled: bool,
     /// Codes written over the ones the instances' parameters give (tests only).
     code_override: CodeOverride,
+    /// Read-backs so far, and those that found a later submission still in flight.
+    reads: Mutex<(u64, u64)>,
 }
 
 impl std::fmt::Debug for GpuEngine {
@@ -172,6 +174,14 @@ impl GpuEngine {
     #[doc(hidden)]
     pub fn set_code_override_for_tests(&mut self, codes: CodeOverride) {
         self.code_override = codes;
+    }
+
+    /// (read-backs, read-backs that found later work still queued) since the engine opened:
+    /// with two dispatches in flight, reading one's `unfinished` counter must leave the next
+    /// one running (issue 21 item 5).
+    #[doc(hidden)]
+    pub fn reads_overlapped_for_tests(&self) -> (u64, u64) {
+        *self.reads.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The kernel's code for `scheme` (or the override).

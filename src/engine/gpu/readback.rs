@@ -89,21 +89,37 @@ impl GpuEngine {
             });
         encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
         let index = self.queue.submit([encoder.finish()]);
-        self.wait(index)?;
-        self.map_read(&staging)
+        self.map_read(&staging, index)
     }
 
-    /// Map a MAP_READ buffer whose writes have been submitted, read it and unmap it.
-    pub(super) fn map_read<T: Pod>(&self, staging: &wgpu::Buffer) -> Result<Vec<T>, GpuError> {
+    /// Map a MAP_READ buffer written by submission `index`, read it and unmap it. Waits for
+    /// that submission only: `PollType::wait_indefinitely()` waits for the latest one, which in
+    /// the dispatch loop is the dispatch queued behind this one, and so emptied the queue at
+    /// every read (issue 21 item 5). Counts the reads that found later work still queued
+    /// ([`GpuEngine::reads_overlapped_for_tests`]).
+    pub(super) fn map_read<T: Pod>(
+        &self,
+        staging: &wgpu::Buffer,
+        index: wgpu::SubmissionIndex,
+    ) -> Result<Vec<T>, GpuError> {
         let (tx, rx) = mpsc::channel();
         staging.map_async(wgpu::MapMode::Read, .., move |r| {
             let _ = tx.send(r);
         });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
+        let status = self
+            .device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(index),
+                timeout: None,
+            })
             .map_err(|e| {
                 GpuError::Device(one_line(&format!("waiting for the read-back failed: {e}")))
             })?;
+        {
+            let mut reads = self.reads.lock().unwrap_or_else(|e| e.into_inner());
+            reads.0 += 1;
+            reads.1 += u64::from(!status.is_queue_empty());
+        }
         self.check_device()?;
         match rx.recv_timeout(Duration::from_secs(60)) {
             Ok(Ok(())) => {}

@@ -276,6 +276,195 @@ mod spirv {
         }
     }
 
+    const OP_TYPE_BOOL: u32 = 20;
+    const OP_TYPE_INT: u32 = 21;
+    const OP_TYPE_FLOAT: u32 = 22;
+    const OP_TYPE_VECTOR: u32 = 23;
+    const OP_TYPE_ARRAY: u32 = 28;
+    const OP_TYPE_STRUCT: u32 = 30;
+    const OP_TYPE_POINTER: u32 = 32;
+    const OP_FUNCTION: u32 = 54;
+    const OP_FUNCTION_CALL: u32 = 57;
+    const OP_ENTRY_POINT: u32 = 15;
+
+    /// Per entry point: the 32-bit words of named per-invocation storage it can hold at once,
+    /// an upper bound on the loop-carried words (the unrolled kernel indexes all of them with
+    /// constants, so on NVIDIA they are registers, issue 21 item 3): every Private variable
+    /// (module scope: the instance's state, parameters, statistics, the column solve's arrays)
+    /// plus the largest sum of Function variables along any call path from the entry point.
+    /// SSA temporaries are not counted (they are bounded by the expression depth, not by the
+    /// model), nor does the count know that a phase leaves some storage dead.
+    pub(crate) fn resident_words(words: &[u32]) -> HashMap<String, u64> {
+        let mut names: HashMap<u32, String> = HashMap::new();
+        let mut size: HashMap<u32, u64> = HashMap::new(); // type → 32-bit words
+        let mut pointee: HashMap<u32, u32> = HashMap::new(); // pointer type → pointee type
+        let mut constant_value: HashMap<u32, u64> = HashMap::new();
+        let mut entry_points: Vec<(u32, String)> = Vec::new();
+        let mut private: u64 = 0;
+        let mut locals: HashMap<u32, u64> = HashMap::new(); // function → its Function words
+        let mut calls: HashMap<u32, Vec<u32>> = HashMap::new();
+        let mut current: Option<u32> = None;
+        let mut at = 5;
+        while at < words.len() {
+            let count = (words[at] >> 16) as usize;
+            let op = words[at] & 0xffff;
+            let w = &words[at..at + count];
+            match op {
+                OP_NAME => {
+                    let bytes: Vec<u8> = w[2..].iter().flat_map(|x| x.to_le_bytes()).collect();
+                    let name = String::from_utf8_lossy(&bytes)
+                        .trim_end_matches('\0')
+                        .to_string();
+                    names.insert(w[1], name);
+                }
+                OP_ENTRY_POINT => {
+                    let bytes: Vec<u8> = w[3..].iter().flat_map(|x| x.to_le_bytes()).collect();
+                    let name = String::from_utf8_lossy(&bytes);
+                    let name = name.split('\0').next().unwrap_or("").to_string();
+                    entry_points.push((w[2], name));
+                }
+                OP_TYPE_BOOL => {
+                    size.insert(w[1], 1);
+                }
+                OP_TYPE_INT | OP_TYPE_FLOAT => {
+                    size.insert(w[1], (w[2] as u64).div_ceil(32));
+                }
+                OP_TYPE_VECTOR => {
+                    size.insert(w[1], size.get(&w[2]).copied().unwrap_or(0) * w[3] as u64);
+                }
+                OP_TYPE_ARRAY => {
+                    let n = constant_value.get(&w[3]).copied().unwrap_or(0);
+                    size.insert(w[1], size.get(&w[2]).copied().unwrap_or(0) * n);
+                }
+                OP_TYPE_STRUCT => {
+                    size.insert(
+                        w[1],
+                        w[2..]
+                            .iter()
+                            .map(|m| size.get(m).copied().unwrap_or(0))
+                            .sum(),
+                    );
+                }
+                OP_TYPE_POINTER => {
+                    pointee.insert(w[1], w[3]);
+                }
+                OP_CONSTANT => {
+                    constant_value.insert(w[2], w[3] as u64);
+                }
+                OP_VARIABLE if w[3] == STORAGE_PRIVATE || w[3] == STORAGE_FUNCTION => {
+                    let words = pointee
+                        .get(&w[1])
+                        .and_then(|t| size.get(t))
+                        .copied()
+                        .unwrap_or(0);
+                    match (w[3], current) {
+                        (STORAGE_PRIVATE, _) => private += words,
+                        (_, Some(f)) => *locals.entry(f).or_default() += words,
+                        _ => {}
+                    }
+                }
+                OP_FUNCTION => {
+                    current = Some(w[2]);
+                    locals.entry(w[2]).or_default();
+                }
+                OP_FUNCTION_CALL => {
+                    if let Some(f) = current {
+                        calls.entry(f).or_default().push(w[3]);
+                    }
+                }
+                _ => {}
+            }
+            at += count.max(1);
+        }
+        // WGSL forbids recursion, so the call graph is a DAG.
+        fn deepest(
+            f: u32,
+            locals: &HashMap<u32, u64>,
+            calls: &HashMap<u32, Vec<u32>>,
+            memo: &mut HashMap<u32, u64>,
+        ) -> u64 {
+            if let Some(&d) = memo.get(&f) {
+                return d;
+            }
+            let below = calls
+                .get(&f)
+                .map(|c| {
+                    c.iter()
+                        .map(|&g| deepest(g, locals, calls, memo))
+                        .max()
+                        .unwrap_or(0)
+                })
+                .unwrap_or(0);
+            let d = locals.get(&f).copied().unwrap_or(0) + below;
+            memo.insert(f, d);
+            d
+        }
+        let mut memo = HashMap::new();
+        entry_points
+            .into_iter()
+            .map(|(f, name)| (name, private + deepest(f, &locals, &calls, &mut memo)))
+            .collect()
+    }
+
+    /// Named per-invocation storage of the engine's kernel (entry point `main`), in 32-bit
+    /// words, per variant: (precision, columns, layers, with averaging) and the bound it must
+    /// not exceed. Issue 21, f32 5 × 4: 531 words before the round, 566 after it (+40 for the
+    /// trial forces that the one-pass commit keeps, 2 · layers words; −5 for the commit trough
+    /// the old kernel held). The bounds are the kernel's numbers now: any growth fails here and
+    /// has to be argued for in docs/GPU.md. The settle pipeline counts the same as the full
+    /// kernel: naga keeps the `if WITH_AVERAGING` branch, which a driver removes.
+    const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, u64); 6] = [
+        (Precision::F32, 5, 4, true, 566),
+        (Precision::F32, 5, 4, false, 566),
+        (Precision::F64, 5, 4, true, 1050),
+        (Precision::F64, 5, 4, false, 1050),
+        (Precision::F32, 1, 1, true, 214),
+        (Precision::F32, 3, 2, true, 312),
+    ];
+
+    #[test]
+    fn the_kernel_holds_no_more_words_per_invocation_than_recorded() {
+        let mut report = Vec::new();
+        let mut grew = Vec::new();
+        for (precision, columns, layers, averaging, bound) in RESIDENT_BOUNDS {
+            let src = crate::engine::gpu::shader_source_form(
+                precision,
+                columns,
+                layers,
+                crate::engine::gpu::KernelForm {
+                    unrolled: true,
+                    averaging,
+                },
+            );
+            let words = resident_words(&spirv_of(&src));
+            let main = words["main"];
+            report.push(format!(
+                "{} {columns}x{layers} averaging={averaging}: {main} words",
+                precision.name()
+            ));
+            if main > bound {
+                grew.push(format!(
+                    "{} {columns}x{layers} averaging={averaging}: {main} > {bound}",
+                    precision.name()
+                ));
+            }
+        }
+        eprintln!("{}", report.join("\n"));
+        assert!(
+            grew.is_empty(),
+            "the kernel's per-invocation storage grew: {grew:?}"
+        );
+    }
+
+    #[test]
+    fn the_word_count_sees_private_arrays_and_the_deepest_call_path() {
+        let words = spirv_of(
+            "var<private> a: array<f32, 4>;\nvar<private> d: f64;\nfn g() -> f32 { var t: array<f32, 3>; t[0] = a[1]; return t[0]; }\nfn h() -> f32 { var u: vec2<f32>; u.x = a[0]; return u.x; }\n@compute @workgroup_size(1) fn main() { var s: u32 = 0u; a[0] = g() + h() + f32(s); d = 1.0; }",
+        );
+        // 4 + 2 private, main's 1, and the deeper callee's 3.
+        assert_eq!(resident_words(&words)["main"], 4 + 2 + 1 + 3);
+    }
+
     #[test]
     fn the_check_catches_a_run_time_index() {
         // Without unrolling, the loops index the feed state with their counters.
