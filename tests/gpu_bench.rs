@@ -63,7 +63,8 @@ fn bench_writes_one_json_line_per_measurement_naming_the_adapter() {
                 .unwrap_or_else(|e| panic!("not one JSON object per line ({e}): {l}"))
         })
         .collect();
-    // Batches 1, 4 and the --max-batch 6 itself, for each phase.
+    // The pipelines' first use (phase `compile`), then batches 1, 4 and the --max-batch 6
+    // itself, for each phase.
     let got: Vec<(String, u64)> = lines
         .iter()
         .map(|m| {
@@ -73,12 +74,17 @@ fn bench_writes_one_json_line_per_measurement_naming_the_adapter() {
             )
         })
         .collect();
-    let want: Vec<(String, u64)> = ["settle", "average"]
-        .iter()
-        .flat_map(|p| [1u64, 4, 6].map(|b| (p.to_string(), b)))
+    let want: Vec<(String, u64)> = std::iter::once(("compile".to_string(), 1))
+        .chain(
+            ["settle", "average"]
+                .iter()
+                .flat_map(|p| [1u64, 4, 6].map(|b| (p.to_string(), b))),
+        )
         .collect();
     assert_eq!(got, want);
+    let kernel = if e.unrolled() { "unrolled" } else { "rolled" };
     for m in &lines {
+        assert_eq!(m["kernel"], kernel, "{m}");
         assert_eq!(m["adapter"], info.name.as_str(), "{m}");
         assert_eq!(m["driver"], info.driver.as_str(), "{m}");
         assert_eq!(m["device_type"], info.device_type.as_str(), "{m}");
@@ -87,6 +93,63 @@ fn bench_writes_one_json_line_per_measurement_naming_the_adapter() {
         assert!(rate > 0.0 && rate.is_finite() && wall_rate > 0.0, "{m}");
         assert!(m["steps"].as_u64().unwrap() >= 16, "{m}");
     }
+}
+
+/// Issue 21: `--batches` replaces the ×4 ladder (every batch measured, in the order given) and
+/// `--kernel` switches the kernel's form away from the adapter's default, named in each line.
+#[test]
+fn bench_measures_the_batches_given_with_the_kernel_asked_for() {
+    let Some(e) = engine() else { return };
+    let other = if e.unrolled() { "rolled" } else { "unrolled" };
+    let out = bench(&[
+        "--backend",
+        "gpu",
+        "--seconds",
+        "0.02",
+        "--batches",
+        "3,2",
+        "--scheme",
+        "explicit",
+        "--phase",
+        "settle",
+        "--precision",
+        "f32",
+        "--kernel",
+        other,
+        "--json",
+        "--allow-software",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let got: Vec<(&str, u64, &str)> = lines
+        .iter()
+        .map(|m| {
+            (
+                m["phase"].as_str().unwrap(),
+                m["batch"].as_u64().unwrap(),
+                m["kernel"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        got,
+        vec![
+            ("compile", 1, other),
+            ("settle", 3, other),
+            ("settle", 2, other)
+        ]
+    );
+    let refused = bench(&["--backend", "gpu", "--batches", "0", "--allow-software"]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("`--batches`"));
 }
 
 #[test]

@@ -56,6 +56,29 @@ pub struct Args {
     /// reference, one instance per task).
     #[arg(long)]
     pub cpu_lanes: Option<usize>,
+    /// The GPU batches to measure, e.g. `4096,34000,68000,1000000` (instead of the ×4 ladder of
+    /// `--max-batch`; every one is measured). 34 000 and 68 000 are one and two waves of an H100
+    /// at 8 warps per SM: a ladder through them shows the occupancy.
+    #[arg(long, value_delimiter = ',')]
+    pub batches: Vec<usize>,
+    /// The GPU kernel's counted loops: unrolled (the default on hardware adapters) or rolled
+    /// (the default on software ones).
+    #[arg(long, value_enum)]
+    pub kernel: Option<KernelLoops>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelLoops {
+    Rolled,
+    Unrolled,
+}
+
+fn kernel_name(unrolled: bool) -> &'static str {
+    if unrolled {
+        "unrolled"
+    } else {
+        "rolled"
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -103,6 +126,8 @@ pub struct Measurement {
     pub adapter: String,
     pub driver: String,
     pub device_type: String,
+    /// The GPU kernel's loops (`rolled` or `unrolled`; empty for the CPU).
+    pub kernel: String,
 }
 
 const OMEGA: f64 = 133.2;
@@ -300,6 +325,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.seconds
         )));
     }
+    if let Some(&b) = a.batches.iter().find(|&&b| b == 0 || b > MAX_BATCH) {
+        return Err(usage(format!(
+            "`--batches`: each must be at least 1 and at most {MAX_BATCH} instances, got {b}"
+        )));
+    }
     if a.max_batch == 0 || a.max_batch > MAX_BATCH {
         return Err(usage(format!(
             "`--max-batch`: must be at least 1 and at most {MAX_BATCH} instances, got {}",
@@ -334,7 +364,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             allow_software: a.allow_software,
         };
         match GpuEngine::open(&choice) {
-            Ok(g) => Some(g),
+            Ok(mut g) => {
+                if let Some(k) = a.kernel {
+                    g.set_unrolled_kernel(k == KernelLoops::Unrolled);
+                    // llvmpipe's loop limit cuts the unrolled explicit step loop between 1000
+                    // and 2000 steps per dispatch (docs/GPU.md).
+                    if g.is_software() && g.unrolled() {
+                        g.set_max_steps_per_dispatch(500);
+                    }
+                }
+                Some(g)
+            }
             Err(e) if a.backend == Some(BenchBackend::Gpu) || a.adapter.is_some() => {
                 return Err(usage(format!("no GPU to benchmark: {e}")))
             }
@@ -377,6 +417,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                         adapter: format!("{threads} CPU threads (rayon), {lanes} lanes"),
                         driver: "vibromap CPU reference".into(),
                         device_type: "cpu".into(),
+                        kernel: String::new(),
                     })?;
                     b *= 2;
                 }
@@ -396,13 +437,38 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             None if g.supports_f64() => vec![Precision::F32, Precision::F64],
             None => vec![Precision::F32],
         };
+        let kernel = kernel_name(g.unrolled());
+        let ladder = if a.batches.is_empty() {
+            gpu_batches(a.max_batch)
+        } else {
+            a.batches.clone()
+        };
+        let all_batches = a.all_batches || !a.batches.is_empty();
         for &precision in &precisions {
             for &scheme in &schemes {
-                // Compile the pipeline outside the measurement.
-                gpu_measure(g, scheme, Phase::Average, precision, 1, 64)?;
+                // Compile the pipelines outside the measurement; the first use (both pipelines
+                // compiled, then 64 steps of one instance) is reported as phase `compile`: cold
+                // or warm depending on the driver's shader cache.
+                let t = gpu_measure(g, scheme, Phase::Average, precision, 1, 64)?;
+                sink.say(Measurement {
+                    backend: "gpu".into(),
+                    precision: precision.name().into(),
+                    scheme: scheme.name().into(),
+                    phase: "compile".into(),
+                    batch: 1,
+                    steps: t.total,
+                    seconds: t.wall,
+                    instance_steps_per_s: t.total as f64 / t.wall,
+                    wall_s: t.wall,
+                    wall_instance_steps_per_s: t.total as f64 / t.wall,
+                    adapter: info.name.clone(),
+                    driver: info.driver.clone(),
+                    device_type: info.device_type.clone(),
+                    kernel: kernel.into(),
+                })?;
                 for &phase in &phases {
                     let mut best = 0.0f64;
-                    for b in gpu_batches(a.max_batch) {
+                    for &b in &ladder {
                         let r = calibrated(a.seconds, b, |s| {
                             gpu_measure(g, scheme, phase, precision, b, s)
                         });
@@ -433,9 +499,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                             adapter: info.name.clone(),
                             driver: info.driver.clone(),
                             device_type: info.device_type.clone(),
+                            kernel: kernel.into(),
                         })?;
                         // Past saturation a 4× larger batch gains little: stop at < 10 %.
-                        if !a.all_batches && b >= 4096 && rate < 1.1 * best {
+                        if !all_batches && b >= 4096 && rate < 1.1 * best {
                             break;
                         }
                         best = best.max(rate);
@@ -450,11 +517,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("|---|---|---|---|---|---|---|---|");
         for m in out {
             println!(
-                "| {} | {} | {} | {} | {} | {:.3e} | {:.3e} | {} ({}, {}) |",
+                "| {} | {} | {} | {}{} | {} | {:.3e} | {:.3e} | {} ({}, {}) |",
                 m.backend,
                 m.precision,
                 m.scheme,
                 m.phase,
+                if m.kernel.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", m.kernel)
+                },
                 m.batch,
                 m.instance_steps_per_s,
                 m.wall_instance_steps_per_s,

@@ -107,15 +107,23 @@ pub(super) fn with_kernel(extra: &str) -> String {
 }
 
 impl GpuEngine {
-    /// Use the unrolled kernel (the hardware adapters' one) on any adapter, or the loop form
-    /// (tests run the unrolled kernel on lavapipe this way, with short dispatches).
-    #[doc(hidden)]
-    pub fn set_unrolled_kernel_for_tests(&mut self, on: bool) {
+    /// Use the unrolled kernel (the hardware adapters' default) or the rolled loop form (the
+    /// software adapters' default) on this adapter (issue 21 item 4: `bench --kernel` and the
+    /// device check measure both; which one a real card favours is unmeasured). On a software
+    /// adapter the unrolled kernel needs dispatches of at most ~1000 explicit steps
+    /// (llvmpipe's loop limit, docs/GPU.md); a cut is reported as an error, never a result.
+    pub fn set_unrolled_kernel(&mut self, on: bool) {
         self.unrolled = on;
     }
 
+    /// Tests' name for [`GpuEngine::set_unrolled_kernel`].
+    #[doc(hidden)]
+    pub fn set_unrolled_kernel_for_tests(&mut self, on: bool) {
+        self.set_unrolled_kernel(on);
+    }
+
     /// Whether this engine compiles the unrolled kernel.
-    pub(super) fn unrolled(&self) -> bool {
+    pub fn unrolled(&self) -> bool {
         self.unrolled
     }
 
