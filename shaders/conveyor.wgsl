@@ -1123,6 +1123,44 @@ fn settle_push() -> bool {
 
 // ------------------------------------------------------------------------- entry point
 
+/// The part of GpuStats the settle pipeline (WITH_AVERAGING = false) reads or writes: status,
+/// counters, the settle detector. Only this part is loaded and stored there, so the averaging
+/// sums (59 of its 77 words in f32, N_BATCHES = 16) are neither loaded nor kept live across its
+/// step loop (issue 21 item 3); the full pipeline copies the whole struct.
+fn load_settle_stats(idx: u32) {
+    st.count = stats[idx].count;
+    st.status = stats[idx].status;
+    st.diverged_step = stats[idx].diverged_step;
+    st.solves = stats[idx].solves;
+    st.passes = stats[idx].passes;
+    st.fallbacks = stats[idx].fallbacks;
+    st.loop_cut = stats[idx].loop_cut;
+    st.settle_count = stats[idx].settle_count;
+    st.settle_windows = stats[idx].settle_windows;
+    st.settle_end = stats[idx].settle_end;
+    st.settle_velocity_sum = stats[idx].settle_velocity_sum;
+    st.settle_min = stats[idx].settle_min;
+    st.settle_max = stats[idx].settle_max;
+    st.settle_previous = stats[idx].settle_previous;
+}
+
+fn store_settle_stats(idx: u32) {
+    stats[idx].count = st.count;
+    stats[idx].status = st.status;
+    stats[idx].diverged_step = st.diverged_step;
+    stats[idx].solves = st.solves;
+    stats[idx].passes = st.passes;
+    stats[idx].fallbacks = st.fallbacks;
+    stats[idx].loop_cut = st.loop_cut;
+    stats[idx].settle_count = st.settle_count;
+    stats[idx].settle_windows = st.settle_windows;
+    stats[idx].settle_end = st.settle_end;
+    stats[idx].settle_velocity_sum = st.settle_velocity_sum;
+    stats[idx].settle_min = st.settle_min;
+    stats[idx].settle_max = st.settle_max;
+    stats[idx].settle_previous = st.settle_previous;
+}
+
 fn load_state(idx: u32) {
     let n = run.n_instances;
     for (var e = 0u; e < 6u; e++) {
@@ -1163,7 +1201,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if idx >= run.n_instances {
         return;
     }
-    st = stats[idx];
+    if WITH_AVERAGING {
+        st = stats[idx];
+    } else {
+        load_settle_stats(idx);
+    }
     let collect = (run.flags & FLAG_STATS) != 0u;
     // Diverged, or (with statistics) the averaging window is full: nothing left to do.
     if st.status != STATUS_OK || (collect && st.count >= run.window_steps) {
@@ -1218,5 +1260,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         atomicAdd(&unfinished, 1u);
     }
     store_state(idx);
-    stats[idx] = st;
+    if WITH_AVERAGING {
+        stats[idx] = st;
+    } else {
+        store_settle_stats(idx);
+    }
 }
