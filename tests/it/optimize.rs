@@ -151,3 +151,18 @@ fn bad_optimisation_files_are_refused_with_the_key() {
         assert!(!d.join("x").exists(), "nothing written for {must}");
     }
 }
+
+#[test]
+fn the_shipped_optimisation_files_are_valid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/optimize");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let text = read(&p);
+        let o = vibromap::optimize::Optimize::from_toml_str(&text, "shipped")
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert!(o.population() >= 4 && !o.variables.is_empty());
+        n += 1;
+    }
+    assert!(n >= 1);
+}
