@@ -271,9 +271,10 @@ fn bad_prescribed_vibrations_are_refused_with_the_key_named() {
 
 /// The bridge of docs/VALIDATION.md §7: the point-mass theory on the machine's own trough orbit
 /// at 133.2 rad/s, 20 kg (a = 2.179 mm along 33.47°, b = 0.229 mm normal to it, turning as
-/// ψ = +90°; fitted from `vibromap simulate --series`). Prints; run with --ignored.
+/// ψ = +90°; fitted from `vibromap simulate --series`) conveys at the table's 0.167 m/s (ellipse)
+/// and 0.208 m/s (its major axis only). It only printed them; now it holds them to the table's
+/// three digits.
 #[test]
-#[ignore]
 fn bridge_point_mass_on_the_machines_orbit() {
     let (a, b, beta) = (
         2.178788142288828e-3,
@@ -281,7 +282,7 @@ fn bridge_point_mass_on_the_machines_orbit() {
         33.47418466869109f64,
     );
     let (sb, cb) = beta.to_radians().sin_cos();
-    for (name, normal) in [("ellipse", b), ("line", 0.0)] {
+    for (name, normal, table) in [("ellipse", b, 0.167), ("line", 0.0, 0.208)] {
         let tr = conveying_theory::Trough {
             coefficients: [a * cb, -normal * sb, a * sb, normal * cb],
             omega: OMEGA,
@@ -289,7 +290,11 @@ fn bridge_point_mass_on_the_machines_orbit() {
             gravity: G,
         };
         let o = run(&tr, 80, 20);
-        println!("{name}: point-mass v = {:.4} m/s ({o:?})", o.velocity);
+        assert!(
+            (o.velocity - table).abs() < 0.0006,
+            "{name}: point-mass v = {:.4} m/s, VALIDATION §7 says {table} ({o:?})",
+            o.velocity
+        );
     }
 }
 
