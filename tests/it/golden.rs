@@ -67,8 +67,23 @@ fn points() -> Vec<(String, f64, f64, String)> {
         20.0,
         "[params.body]\ntrough_height = 0.1\nhitch_height = -0.05\nsupport_right = 0.4\n[params.eliminators]\nbeta1_deg = 40.0\n".into(),
     ));
+    // Steady-state detection pinned: short windows under a 2 s cap, so that these rows settle
+    // when their detector says so, at different times (the rows above all run to the 0.5 s
+    // cap, which left the detector unchecked).
+    for (omega, mass) in [(133.2, 20.0), (138.0, 10.0), (136.0, 30.0)] {
+        v.push((
+            "detect".into(),
+            omega,
+            mass,
+            format!("settle_window = {DETECT_WINDOW}\n"),
+        ));
+    }
     v
 }
+
+/// The detection window of the `detect` rows (s) and their cap on settling.
+const DETECT_WINDOW: f64 = 0.05;
+const DETECT_CAP: f64 = 2.0;
 
 fn run(omega: f64, mass: f64, extra: &str) -> Vec<f64> {
     // Top-level keys must come before any table.
@@ -76,8 +91,13 @@ fn run(omega: f64, mass: f64, extra: &str) -> Vec<f64> {
         Some(i) => extra.split_at(i),
         None => (extra, ""),
     };
+    let cap = if top.contains("settle_window") {
+        DETECT_CAP
+    } else {
+        0.5
+    };
     let text = format!(
-        "t_settle = 0.5\nt_average = 0.5\n{top}\n[axes]\nomega = [{omega}]\nfeed_mass = [{mass}]\n{tables}"
+        "t_settle = {cap}\nt_average = 0.5\n{top}\n[axes]\nomega = [{omega}]\nfeed_mass = [{mass}]\n{tables}"
     );
     let study = Study::from_toml_str(&text, "golden").unwrap_or_else(|e| panic!("{e}\n{text}"));
     let inst = study.instances()[0];
@@ -110,6 +130,19 @@ fn the_cpu_reference_reproduces_its_golden_table() {
             .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
+    // The detect rows settle before their cap, and not all at one time: otherwise they pin
+    // nothing.
+    let settle: Vec<f64> = pts
+        .iter()
+        .zip(&got)
+        .filter(|((l, ..), _)| l == "detect")
+        .map(|(_, row)| row[8])
+        .collect();
+    assert!(settle.iter().all(|t| *t < DETECT_CAP), "{settle:?}");
+    assert!(
+        settle.windows(2).any(|w| w[0] != w[1]),
+        "the detect rows all settle at {settle:?}"
+    );
     let path = table_path();
     if std::env::var("VIBROMAP_BLESS").as_deref() == Ok("1") {
         let mut w = csv::Writer::from_path(&path).unwrap();
