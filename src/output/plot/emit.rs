@@ -44,6 +44,11 @@ pub(super) fn plot_err(e: impl std::fmt::Display) -> PlotError {
 /// 28, kind: StorageFull, message: "No space left on device" }))`); say what the I/O error says
 /// instead, with the kind, and leave any other message as it is.
 fn readable_plot_error(text: &str) -> String {
+    // The SVG backend wraps an I/O error twice ("backend error: Drawing backend error: File too
+    // large (os error 27)"): say only the I/O error.
+    if let Some((_, io)) = text.rsplit_once("Drawing backend error: ") {
+        return format!("cannot write the file: {io}");
+    }
     let quoted = |key: &str| {
         let start = text.find(key)? + key.len();
         let end = text[start..].find('"')?;
@@ -127,5 +132,12 @@ mod tests {
             "write zero (StorageFull)"
         );
         assert_eq!(super::readable_plot_error("font missing"), "font missing");
+        // The SVG backend's double wrapping (a full disk said "Drawing backend error").
+        assert_eq!(
+            super::readable_plot_error(
+                "backend error: Drawing backend error: File too large (os error 27)"
+            ),
+            "cannot write the file: File too large (os error 27)"
+        );
     }
 }
