@@ -152,10 +152,19 @@ fn mixed_group<L: Lane>() {
         );
         let solves: u64 = scalar_scratch.iter().map(|w| w.column.counts.solves).sum();
         let passes: u64 = scalar_scratch.iter().map(|w| w.column.counts.passes).sum();
-        // Where only some lanes need the second pass, the group solves it for all of them (and
-        // keeps it only where needed): more solves than the lanes alone, never fewer.
-        assert!(scratch.column.counts.solves >= solves);
-        assert!(scratch.column.counts.passes >= passes);
+        let fallbacks: u64 = scalar_scratch
+            .iter()
+            .map(|w| w.column.counts.fallbacks)
+            .sum();
+        // The group solves exactly its lanes' problems (a lane's second pass only where that
+        // lane needs it, columns in flight in a lane not at all, the others packed four to a
+        // solve) and each problem takes the passes it takes alone: the totals are the lanes'.
+        assert_eq!(scratch.column.counts.solves, solves, "{law:?}: solves");
+        assert_eq!(scratch.column.counts.passes, passes, "{law:?}: passes");
+        assert_eq!(
+            scratch.column.counts.fallbacks, fallbacks,
+            "{law:?}: fallbacks"
+        );
         eprintln!(
             "{law:?}: group {} solves / {} passes, lanes alone {solves} / {passes}",
             scratch.column.counts.solves, scratch.column.counts.passes
@@ -324,13 +333,31 @@ fn fig9_map_scalar_against_lanes() {
     }
 }
 
+/// Every `VIBROMAP_SAMPLE`-th instance of fig9 (default 5), scalar against lanes back to back
+/// twice, asserting bit-identity: the quick form of `fig9_map_scalar_against_lanes`.
+/// `VIBROMAP_SAMPLE=5 cargo test --release --test cpu_lanes -- --ignored --nocapture sample`
+#[test]
+#[ignore]
+fn fig9_sample_scalar_against_lanes() {
+    let every: usize = std::env::var("VIBROMAP_SAMPLE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5);
+    study_sample_scalar_against_lanes("studies/paper-fig9.toml", every);
+}
+
 fn study_scalar_against_lanes(file: &str) {
+    study_sample_scalar_against_lanes(file, 1)
+}
+
+fn study_sample_scalar_against_lanes(file: &str, every: usize) {
     use vibromap::study::Study;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
     let study = Study::from_file(&path).unwrap();
     let jobs: Vec<CpuJob> = study
         .instances()
         .iter()
+        .step_by(every.max(1))
         .map(|inst| CpuJob {
             params: study.params_for(inst),
             spec: RunSpec::new(inst.omega_ss, study.timing),
@@ -338,26 +365,56 @@ fn study_scalar_against_lanes(file: &str) {
         })
         .collect();
     let mut results = Vec::new();
-    for lanes in [1, 4, 1, 4] {
+    // `VIBROMAP_WIDTHS` (default "1,4,1,4"): the lane widths to run, in order (e.g. "4" alone
+    // under a profiler).
+    let widths: Vec<usize> = std::env::var("VIBROMAP_WIDTHS")
+        .unwrap_or_else(|_| "1,4,1,4".into())
+        .split(',')
+        .map(|w| {
+            w.trim()
+                .parse()
+                .expect("VIBROMAP_WIDTHS: 1 or 4, comma-separated")
+        })
+        .collect();
+    for &lanes in &widths {
         let t = std::time::Instant::now();
+        let cpu0 = process_cpu_seconds();
         let stats = run_batch_lanes(&jobs, lanes, None);
         let wall = t.elapsed().as_secs_f64();
+        let cpu = process_cpu_seconds() - cpu0;
         let steps: f64 = stats
             .iter()
             .map(|s| s.settle_time / study.timing.dt + study.timing.average_steps() as f64)
             .sum();
         eprintln!(
-            "{file}: {} instances, {lanes} lanes, {} threads: {wall:.1} s, {:.3} s per map point, {:.3e} instance-steps/s",
+            "{file}: {} instances, {lanes} lanes, {} threads: {wall:.1} s, {:.3} s per map point, {:.3e} instance-steps/s; CPU time {cpu:.1} s, {:.3} CPU s per map point",
             jobs.len(),
             rayon::current_num_threads(),
             wall / jobs.len() as f64,
-            steps / wall
+            steps / wall,
+            cpu / jobs.len() as f64,
         );
         results.push(stats);
     }
-    for (a, b) in results[0].iter().zip(&results[1]) {
-        assert!(same(a, b), "{file}: lanes differ from the scalar reference");
+    for r in &results[1..] {
+        for (a, b) in results[0].iter().zip(r) {
+            assert!(same(a, b), "{file}: lanes differ from the scalar reference");
+        }
     }
+}
+
+/// User + system CPU time of this process so far (s), from /proc/self/stat (Linux; 0 elsewhere):
+/// on a machine shared with other work, a run's CPU time varies less than its wall time.
+fn process_cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // The fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')').map_or(0, |i| i + 2)..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    // utime and stime are fields 14 and 15 of stat(5), 12 and 13 after the state field's start.
+    (ticks(11) + ticks(12)) / 100.0
 }
 
 /// fig9 through run_batch chunk by chunk, as `study::run` hands the CPU its chunks
