@@ -449,3 +449,61 @@ fn fig9_in_chunks() {
         wall / n as f64
     );
 }
+
+/// What `benches/peer/peer.py` (an independent numba implementation of the implicit scheme)
+/// needs: the default conveyor's constants, the warm-start state at 133.2 rad/s and the state
+/// the reference reaches from it after 1000 steps (the peer checks that it agrees), as JSON in
+/// `VIBROMAP_PEER_JSON`. Run by `benches/peer/run.sh`.
+#[test]
+#[ignore]
+fn peer_constants() {
+    let Some(out) = std::env::var_os("VIBROMAP_PEER_JSON") else {
+        eprintln!("VIBROMAP_PEER_JSON unset: nothing written");
+        return;
+    };
+    let omega = 133.2;
+    let p = Params::default();
+    let c = Conveyor::new(&p);
+    let s0 = vibromap::linear::warm_start::initial_state(&p, Start::Warm, omega, 0.0);
+    let mut s = s0.clone();
+    let mut w = c.scratch();
+    let input = DriveInput::constant(omega);
+    for _ in 0..1000 {
+        c.step(Scheme::Implicit, &mut s, &mut w, DT, input);
+    }
+    assert_eq!(c.feed.law, ContactLaw::Paper);
+    assert_eq!(c.drive, DriveKind::Motor);
+    let (b, e, f) = (&c.body, &c.body.elim, &c.feed);
+    let state = |s: &State| {
+        serde_json::json!({
+            "q": s.body.q, "v": s.body.v, "eta": s.feed.eta, "eta_dot": s.feed.eta_dot,
+            "xi": s.feed.xi, "xi_dot": s.feed.xi_dot, "reaction": s.feed.reaction,
+        })
+    };
+    let j = serde_json::json!({
+        "dt": DT, "omega": omega, "skip_tolerance": c.skip_tolerance,
+        "body": {
+            "total_mass": b.total_mass, "unbalance": b.unbalance,
+            "rotor_inertia": b.rotor_inertia, "body_inertia": b.body_inertia,
+            "k_x": b.k_x, "k_y": b.k_y, "b_x": b.b_x, "b_y": b.b_y, "l1": b.l1, "l2": b.l2,
+            "hitch": b.hitch,
+        },
+        "elim": {
+            "m1": e.m1, "m2": e.m2, "k_f1": e.k_f1, "k_f2": e.k_f2, "b_f1": e.b_f1,
+            "b_f2": e.b_f2, "c1": e.c1, "s1": e.s1, "c2": e.c2, "s2": e.s2,
+        },
+        "motor": {
+            "breakover_torque": c.motor.breakover_torque,
+            "breakover_slip": c.motor.breakover_slip,
+        },
+        "feed": {
+            "columns": f.columns, "layers": f.layers, "layer_mass": f.layer_mass,
+            "stiffness": f.stiffness, "restitution_sq": f.restitution_sq,
+            "friction": f.friction, "gravity": f.gravity, "arms": f.arms,
+            "trough_height": f.trough_height,
+        },
+        "initial": state(&s0),
+        "after_1000": state(&s),
+    });
+    std::fs::write(out, serde_json::to_string_pretty(&j).unwrap()).unwrap();
+}
