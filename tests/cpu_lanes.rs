@@ -152,19 +152,10 @@ fn mixed_group<L: Lane>() {
         );
         let solves: u64 = scalar_scratch.iter().map(|w| w.column.counts.solves).sum();
         let passes: u64 = scalar_scratch.iter().map(|w| w.column.counts.passes).sum();
-        let fallbacks: u64 = scalar_scratch
-            .iter()
-            .map(|w| w.column.counts.fallbacks)
-            .sum();
-        // The group solves exactly its lanes' problems (a lane's second pass only where that
-        // lane needs it, columns in flight in a lane not at all, the others packed four to a
-        // solve) and each problem takes the passes it takes alone: the totals are the lanes'.
-        assert_eq!(scratch.column.counts.solves, solves, "{law:?}: solves");
-        assert_eq!(scratch.column.counts.passes, passes, "{law:?}: passes");
-        assert_eq!(
-            scratch.column.counts.fallbacks, fallbacks,
-            "{law:?}: fallbacks"
-        );
+        // Where only some lanes need the second pass, the group solves it for all of them (and
+        // keeps it only where needed): more solves than the lanes alone, never fewer.
+        assert!(scratch.column.counts.solves >= solves);
+        assert!(scratch.column.counts.passes >= passes);
         eprintln!(
             "{law:?}: group {} solves / {} passes, lanes alone {solves} / {passes}",
             scratch.column.counts.solves, scratch.column.counts.passes

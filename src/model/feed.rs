@@ -232,7 +232,7 @@ impl FeedConsts {
     }
 }
 
-/// Scratch space of the implicit feed step, sized for every column (of every lane).
+/// Scratch space of the implicit feed step, sized for one column (of every lane).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ColumnWork<L: Lane = f64> {
     /// Diagonal of the column matrix L (1, 2, 2, …): the tangential problem's, and the normal
@@ -242,44 +242,25 @@ pub struct ColumnWork<L: Lane = f64> {
     dashpot_diag: Vec<L>,
     /// Off-diagonal of L (all −1).
     off: Vec<L>,
-    /// Every column's problem (column k at k·n … (k + 1)·n): right side, bounds, and the active
-    /// set (unknowns at their lower bound, at their upper bound; neither: free).
     rhs: Vec<L>,
     lo: Vec<L>,
     hi: Vec<L>,
+    normal: Vec<L>,
+    tangential: Vec<L>,
+    /// The active set: unknowns at their lower bound, at their upper bound (neither: free).
     at_lo: Vec<L::Mask>,
     at_hi: Vec<L::Mask>,
     work: Vec<L>,
-    /// The problems of a lane group packed four (L::LANES) to a solve, lane by lane from any
-    /// column and any lane (see [`ColumnWork::solve_all`]).
-    pack: Pack<L>,
     /// Totals since creation (over every lane).
     pub counts: SolveCounts,
     /// Steps of Scheme::Implicit whose trial pass was committed (one pass instead of two), over
     /// every lane.
     pub trials_committed: u64,
-    /// Every column's interface forces of the last pass (normal then tangential, column by
-    /// column), for [`FeedConsts::commit_trial`].
+    /// Every column's interface forces of the last trial pass (normal then tangential, column
+    /// by column), for [`FeedConsts::commit_trial`].
     trial_forces: Vec<L>,
-}
-
-/// A column whose problem at most this many lanes of a group need is gathered into a packed
-/// solve with other columns' (or other lanes'); one that more lanes need is solved where it lies
-/// (the others masked out). Gathering costs scalar moves per problem; with three or four lanes
-/// of one column to solve, one solve in place does as well without them.
-const PACK_MAX: usize = 2;
-
-/// One packed solve's problem: lane p holds the problem of column `from[p].0`, lane `from[p].1`.
-#[derive(Debug, Clone, PartialEq, Default)]
-struct Pack<L: Lane> {
-    from: Vec<(usize, usize)>,
-    diag: Vec<L>,
-    rhs: Vec<L>,
-    lo: Vec<L>,
-    hi: Vec<L>,
-    at_lo: Vec<L::Mask>,
-    at_hi: Vec<L::Mask>,
-    x: Vec<L>,
+    /// The trial's forces kept while a second pass runs for some lanes of a group only.
+    kept_forces: Vec<L>,
 }
 
 /// Which of a column's two problems a solve is for.
@@ -292,8 +273,7 @@ enum ColumnProblem {
 impl<L: Lane> ColumnWork<L> {
     /// Scratch for a feed of `columns` × `layers`.
     pub fn new(columns: usize, layers: usize) -> Self {
-        let total = columns * layers;
-        let z = vec![L::splat(0.0); total];
+        let z = vec![L::splat(0.0); layers];
         let chain_diag: Vec<L> = (0..layers)
             .map(|j| L::splat(if j == 0 { 1.0 } else { 2.0 }))
             .collect();
@@ -303,211 +283,45 @@ impl<L: Lane> ColumnWork<L> {
             off: vec![L::splat(-1.0); layers.saturating_sub(1).max(1)],
             rhs: z.clone(),
             lo: z.clone(),
-            hi: z,
-            at_lo: vec![L::mask(false); total],
-            at_hi: vec![L::mask(false); total],
+            hi: z.clone(),
+            normal: z.clone(),
+            tangential: z,
+            at_lo: vec![L::mask(false); layers],
+            at_hi: vec![L::mask(false); layers],
             work: vec![L::splat(0.0); 2 * layers],
-            pack: Pack {
-                from: Vec::with_capacity(L::LANES),
-                diag: vec![L::splat(0.0); layers],
-                rhs: vec![L::splat(0.0); layers],
-                lo: vec![L::splat(0.0); layers],
-                hi: vec![L::splat(0.0); layers],
-                at_lo: vec![L::mask(false); layers],
-                at_hi: vec![L::mask(false); layers],
-                x: vec![L::splat(0.0); layers],
-            },
             counts: SolveCounts::default(),
             trials_committed: 0,
             trial_forces: vec![L::splat(0.0); 2 * columns * layers],
+            kept_forces: vec![L::splat(0.0); 2 * columns * layers],
         }
     }
 
-    /// Solve every column's `problem` (set up in rhs / lo / hi / at_lo / at_hi) into its part of
-    /// `trial_forces`, in the lanes of `on` only (the other lanes' forces are left as they
-    /// are), and count the solves.
-    ///
-    /// One lane (the scalar reference): each column is solved where it lies. Several: a column
-    /// whose unknowns are all fixed in a lane (lo = hi: the column in flight, or friction
-    /// without normal force) takes x = lo in that lane, without a solve, as the solver's own
-    /// shortcut does; the other (column, lane) problems are gathered L::LANES at a time into
-    /// the lanes of one solve, whatever their column and lane, and scattered back. So a lane
-    /// group solves only as many problems as its lanes alone would, four per solve, where a
-    /// group whose columns were solved in place would solve every column where any lane needs
-    /// it. The solver treats each lane alone (its own scale, tolerances, passes, fallback), so
-    /// every problem's result is bit for bit what the scalar solve of it gives.
+    /// Solve the problem set up in rhs / lo / hi / at_lo / at_hi into `normal` or
+    /// `tangential`, and count it.
     #[inline(always)]
-    fn solve_all(&mut self, problem: ColumnProblem, columns: usize, n: usize, on: L::Mask) {
-        let out_at = |k: usize| match problem {
-            ColumnProblem::Normal { .. } => 2 * k * n,
-            ColumnProblem::Tangential => 2 * k * n + n,
-        };
-        if L::LANES == 1 {
-            if !L::any(on) {
-                return;
-            }
-            for k in 0..columns {
-                let col = k * n..(k + 1) * n;
-                let diag = match problem {
-                    ColumnProblem::Normal { dashpot: true } => &self.dashpot_diag,
-                    _ => &self.chain_diag,
-                };
-                let at = out_at(k);
-                let rep = column_solve::solve_lanes(
-                    &BoxQp {
-                        diag,
-                        off: &self.off,
-                        rhs: &self.rhs[col.clone()],
-                        lo: &self.lo[col.clone()],
-                        hi: &self.hi[col.clone()],
-                    },
-                    &mut self.trial_forces[at..at + n],
-                    &mut self.at_lo[col.clone()],
-                    &mut self.at_hi[col],
-                    &mut self.work,
-                );
-                self.counts.record_lanes(rep);
-            }
-            return;
-        }
-        let on_count = L::count(on) as u64;
-        self.pack.from.clear();
-        for k in 0..columns {
-            let col = k * n..(k + 1) * n;
-            let (lo, hi) = (&self.lo[col.clone()], &self.hi[col]);
-            let mut fixed = L::mask(true);
-            for j in 0..n {
-                fixed = L::and(fixed, lo[j].leq(hi[j]));
-            }
-            // Every lane's column counts as one solve (the fixed ones with no pass), as the
-            // scalar solve counts it.
-            self.counts.solves += on_count;
-            let take = L::and(on, fixed);
-            if L::any(take) {
-                let out = &mut self.trial_forces[out_at(k)..out_at(k) + n];
-                for j in 0..n {
-                    out[j] = L::select(take, lo[j], out[j]);
-                }
-            }
-            let need = L::and(on, L::not(fixed));
-            let m = L::count(need) as usize;
-            if m == 0 {
-                continue;
-            }
-            if m > PACK_MAX {
-                self.solve_in_place(problem, k, n, need, out_at(k));
-                continue;
-            }
-            for i in 0..L::LANES {
-                if L::mask_lane(need, i) {
-                    self.pack.from.push((k, i));
-                    if self.pack.from.len() == L::LANES {
-                        self.solve_pack(problem, n, &out_at);
-                    }
-                }
-            }
-        }
-        if !self.pack.from.is_empty() {
-            self.solve_pack(problem, n, &out_at);
-        }
-    }
-
-    /// Solve column k's problem where it lies, in the lanes of `need` (the other lanes' problem
-    /// made the trivial fixed one first, so that they take no passes), into its forces at `at`.
-    #[inline(always)]
-    fn solve_in_place(
-        &mut self,
-        problem: ColumnProblem,
-        k: usize,
-        n: usize,
-        need: L::Mask,
-        at: usize,
-    ) {
-        let col = k * n..(k + 1) * n;
-        let zero = L::splat(0.0);
-        let (lo, hi) = (&mut self.lo[col.clone()], &mut self.hi[col.clone()]);
-        for j in 0..n {
-            lo[j] = L::select(need, lo[j], zero);
-            hi[j] = L::select(need, hi[j], zero);
-        }
+    fn solve(&mut self, problem: ColumnProblem) {
         let diag = match problem {
             ColumnProblem::Normal { dashpot: true } => &self.dashpot_diag,
             _ => &self.chain_diag,
+        };
+        let x = match problem {
+            ColumnProblem::Normal { .. } => &mut self.normal,
+            ColumnProblem::Tangential => &mut self.tangential,
         };
         let rep = column_solve::solve_lanes(
             &BoxQp {
                 diag,
                 off: &self.off,
-                rhs: &self.rhs[col.clone()],
-                lo: &self.lo[col.clone()],
-                hi: &self.hi[col.clone()],
+                rhs: &self.rhs,
+                lo: &self.lo,
+                hi: &self.hi,
             },
-            &mut self.pack.x,
-            &mut self.at_lo[col.clone()],
-            &mut self.at_hi[col],
+            x,
+            &mut self.at_lo,
+            &mut self.at_hi,
             &mut self.work,
         );
-        self.counts.passes += rep.passes as u64;
-        self.counts.fallbacks += rep.fallbacks as u64;
-        let out = &mut self.trial_forces[at..at + n];
-        for j in 0..n {
-            out[j] = L::select(need, self.pack.x[j], out[j]);
-        }
-    }
-
-    /// Gather the problems of `pack.from` into the lanes of one solve (the lanes beyond them a
-    /// trivial fixed problem: no passes), solve, scatter the results.
-    #[inline(always)]
-    fn solve_pack(&mut self, problem: ColumnProblem, n: usize, out_at: &impl Fn(usize) -> usize) {
-        let diag = match problem {
-            ColumnProblem::Normal { dashpot: true } => &self.dashpot_diag,
-            _ => &self.chain_diag,
-        };
-        let p = &mut self.pack;
-        let used = p.from.len();
-        for (slot, &(k, i)) in p.from.iter().enumerate() {
-            let base = k * n;
-            for j in 0..n {
-                p.diag[j].set_lane(slot, diag[j].lane(i));
-                p.rhs[j].set_lane(slot, self.rhs[base + j].lane(i));
-                p.lo[j].set_lane(slot, self.lo[base + j].lane(i));
-                p.hi[j].set_lane(slot, self.hi[base + j].lane(i));
-                L::set_mask_lane(&mut p.at_lo[j], slot, L::mask_lane(self.at_lo[base + j], i));
-                L::set_mask_lane(&mut p.at_hi[j], slot, L::mask_lane(self.at_hi[base + j], i));
-            }
-        }
-        for slot in used..L::LANES {
-            for j in 0..n {
-                p.diag[j].set_lane(slot, 1.0);
-                p.rhs[j].set_lane(slot, 0.0);
-                p.lo[j].set_lane(slot, 0.0);
-                p.hi[j].set_lane(slot, 0.0);
-                L::set_mask_lane(&mut p.at_lo[j], slot, true);
-                L::set_mask_lane(&mut p.at_hi[j], slot, false);
-            }
-        }
-        let rep = column_solve::solve_lanes(
-            &BoxQp {
-                diag: &p.diag,
-                off: &self.off,
-                rhs: &p.rhs,
-                lo: &p.lo,
-                hi: &p.hi,
-            },
-            &mut p.x,
-            &mut p.at_lo,
-            &mut p.at_hi,
-            &mut self.work,
-        );
-        self.counts.passes += rep.passes as u64;
-        self.counts.fallbacks += rep.fallbacks as u64;
-        for (slot, &(k, i)) in p.from.iter().enumerate() {
-            let out = &mut self.trial_forces[out_at(k)..out_at(k) + n];
-            for j in 0..n {
-                out[j].set_lane(i, p.x[j].lane(slot));
-            }
-        }
-        p.from.clear();
+        self.counts.record_lanes(rep);
     }
 }
 
@@ -558,24 +372,7 @@ impl<L: Lane> FeedConsts<L> {
         w: &mut ColumnWork<L>,
         commit: bool,
     ) -> [L; 3] {
-        self.implicit_step_on(L::mask(true), s, trough, dt, w, commit)
-    }
-
-    /// [`FeedConsts::implicit_step`] solving the lanes of `on` only: the other lanes' forces of
-    /// the last pass stay in the scratch as they were (what [`FeedConsts::commit_trial`]
-    /// commits for them), and their returned reaction is that of those forces.
-    #[inline(always)]
-    fn implicit_step_on(
-        &self,
-        on: L::Mask,
-        s: &mut FeedState<L>,
-        trough: TroughSurface<L>,
-        dt: L,
-        w: &mut ColumnWork<L>,
-        commit: bool,
-    ) -> [L; 3] {
         let n = self.layers;
-        let columns = self.arms.len();
         let m = self.layer_mass;
         let m_over_dt = m / dt;
         let zero = L::splat(0.0);
@@ -594,92 +391,92 @@ impl<L: Lane> FeedConsts<L> {
             }
         }
         let g_dt = self.gravity * dt;
-        // Every column's normal problem: δ̇⁺ = c − (dt/m) L F with c from the contact-free
-        // prediction. (Each column's problems depend on that column alone, so setting up and
-        // solving column by column or problem by problem computes the same.)
         for (k, &arm) in self.arms.iter().enumerate() {
             let column = k * n..(k + 1) * n;
             let surface_eta = trough.y + arm * trough.alpha;
             let surface_eta_dot = trough.vy + arm * trough.valpha;
-            // The column's slices, cut once so that the loop indexes without bounds checks.
-            let eta = &s.eta[column.clone()];
-            let eta_dot = &s.eta_dot[column.clone()];
-            let (rhs, lo, hi, at_lo, at_hi) = (
-                &mut w.rhs[column.clone()],
-                &mut w.lo[column.clone()],
-                &mut w.hi[column.clone()],
-                &mut w.at_lo[column.clone()],
-                &mut w.at_hi[column],
-            );
-            for j in 0..n {
-                let (below_eta, below_rate_now, below_free) = if j == 0 {
-                    (surface_eta, surface_eta_dot, surface_eta_dot)
-                } else {
-                    (eta[j - 1], eta_dot[j - 1], eta_dot[j - 1] - g_dt)
-                };
-                let delta = below_eta - eta[j];
-                let c = below_free - (eta_dot[j] - g_dt);
-                let rate_now = below_rate_now - eta_dot[j];
-                let touching = delta.lgt(zero);
-                let elastic = L::select(touching, self.elastic_force(delta), zero);
-                rhs[j] = c * m_over_dt;
-                let (positive, negative) = guess_from_rate(rate_now);
-                if dashpot {
-                    lo[j] = zero;
-                    hi[j] = L::select(touching, L::splat(f64::INFINITY), zero);
-                    rhs[j] = L::select(touching, kappa * elastic + c * m_over_dt, rhs[j]);
-                    // Touching: free; apart: the guess from the rate.
-                    at_hi[j] = L::and(L::not(touching), positive);
-                    at_lo[j] = L::and(L::not(touching), negative);
-                } else {
-                    if self.law == ContactLaw::SpringDashpot {
-                        lo[j] = elastic;
+            // Normal problem: δ̇⁺ = c − (dt/m) L F with c from the contact-free prediction.
+            {
+                // The column's slices, cut once so that the loop indexes without bounds checks.
+                let eta = &s.eta[column.clone()];
+                let eta_dot = &s.eta_dot[column.clone()];
+                let (rhs, lo, hi, at_lo, at_hi) = (
+                    &mut w.rhs[..n],
+                    &mut w.lo[..n],
+                    &mut w.hi[..n],
+                    &mut w.at_lo[..n],
+                    &mut w.at_hi[..n],
+                );
+                for j in 0..n {
+                    let (below_eta, below_rate_now, below_free) = if j == 0 {
+                        (surface_eta, surface_eta_dot, surface_eta_dot)
                     } else {
-                        lo[j] = L::select(touching, self.restitution_sq * elastic, zero);
+                        (eta[j - 1], eta_dot[j - 1], eta_dot[j - 1] - g_dt)
+                    };
+                    let delta = below_eta - eta[j];
+                    let c = below_free - (eta_dot[j] - g_dt);
+                    let rate_now = below_rate_now - eta_dot[j];
+                    let touching = delta.lgt(zero);
+                    let elastic = L::select(touching, self.elastic_force(delta), zero);
+                    rhs[j] = c * m_over_dt;
+                    let (positive, negative) = guess_from_rate(rate_now);
+                    if dashpot {
+                        lo[j] = zero;
+                        hi[j] = L::select(touching, L::splat(f64::INFINITY), zero);
+                        rhs[j] = L::select(touching, kappa * elastic + c * m_over_dt, rhs[j]);
+                        // Touching: free; apart: the guess from the rate.
+                        at_hi[j] = L::and(L::not(touching), positive);
+                        at_lo[j] = L::and(L::not(touching), negative);
+                    } else {
+                        if self.law == ContactLaw::SpringDashpot {
+                            lo[j] = elastic;
+                        } else {
+                            lo[j] = L::select(touching, self.restitution_sq * elastic, zero);
+                        }
+                        hi[j] = elastic;
+                        at_hi[j] = positive;
+                        at_lo[j] = negative;
                     }
-                    hi[j] = elastic;
-                    at_hi[j] = positive;
-                    at_lo[j] = negative;
                 }
             }
-        }
-        w.solve_all(ColumnProblem::Normal { dashpot }, columns, n, on);
-        // Every column's tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
-        for k in 0..columns {
-            let column = k * n..(k + 1) * n;
-            let xi_dot = &s.xi_dot[column.clone()];
-            let (rhs, lo, hi, at_lo, at_hi, normal) = (
-                &mut w.rhs[column.clone()],
-                &mut w.lo[column.clone()],
-                &mut w.hi[column.clone()],
-                &mut w.at_lo[column.clone()],
-                &mut w.at_hi[column],
-                &w.trial_forces[2 * k * n..2 * k * n + n],
-            );
-            for j in 0..n {
-                let below = if j == 0 {
-                    surface_xi_dot
-                } else {
-                    xi_dot[j - 1]
-                };
-                let slip_free = xi_dot[j] - below;
-                let bound = self.friction * normal[j];
-                lo[j] = -bound;
-                hi[j] = bound;
-                rhs[j] = -slip_free * m_over_dt;
-                (at_lo[j], at_hi[j]) = guess_from_rate(slip_free);
+            w.solve(ColumnProblem::Normal { dashpot });
+            // Tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
+            {
+                let xi_dot = &s.xi_dot[column.clone()];
+                let (rhs, lo, hi, at_lo, at_hi, normal) = (
+                    &mut w.rhs[..n],
+                    &mut w.lo[..n],
+                    &mut w.hi[..n],
+                    &mut w.at_lo[..n],
+                    &mut w.at_hi[..n],
+                    &w.normal[..n],
+                );
+                for j in 0..n {
+                    let below = if j == 0 {
+                        surface_xi_dot
+                    } else {
+                        xi_dot[j - 1]
+                    };
+                    let slip_free = xi_dot[j] - below;
+                    let bound = self.friction * normal[j];
+                    lo[j] = -bound;
+                    hi[j] = bound;
+                    rhs[j] = -slip_free * m_over_dt;
+                    (at_lo[j], at_hi[j]) = guess_from_rate(slip_free);
+                }
             }
-        }
-        w.solve_all(ColumnProblem::Tangential, columns, n, on);
-        for (k, &arm) in self.arms.iter().enumerate() {
-            let forces = &w.trial_forces[2 * k * n..2 * (k + 1) * n];
-            let (normal, tangential) = (forces[0], forces[n]);
-            reaction[0] -= tangential;
-            reaction[1] -= normal;
-            reaction[2] += self.trough_height * tangential - arm * normal;
-        }
-        if commit {
-            self.commit_trial(s, dt, w);
+            w.solve(ColumnProblem::Tangential);
+            let (normal, tangential) = (&w.normal[..n], &w.tangential[..n]);
+            if commit {
+                self.apply_column_forces(s, k, normal, tangential, dt);
+            } else {
+                let stored = &mut w.trial_forces[2 * k * n..2 * (k + 1) * n];
+                stored[..n].copy_from_slice(normal);
+                stored[n..].copy_from_slice(tangential);
+            }
+            reaction[0] -= tangential[0];
+            reaction[1] -= normal[0];
+            reaction[2] += self.trough_height * tangential[0] - arm * normal[0];
         }
         reaction
     }
@@ -697,10 +494,10 @@ impl<L: Lane> FeedConsts<L> {
     }
 
     /// A lane group's step where the lanes of `second` need the second pass and the others
-    /// commit their trial: runs the second pass at `corrected` in the lanes of `second` only
-    /// (the others keep their trial's forces in the scratch) and commits for each lane the
-    /// forces its scalar step would have committed (the trial's, or the second pass's).
-    /// Returns each lane's reaction (the trial's `trial` or the second pass's).
+    /// commit their trial: keeps the trial's forces, runs the second pass at `corrected` as a
+    /// trial, and commits for each lane the forces its scalar step would have committed (the
+    /// trial's, or the second pass's). Returns each lane's reaction (the trial's `trial` or the
+    /// second pass's).
     #[inline(always)]
     pub fn second_pass_where(
         &self,
@@ -711,7 +508,12 @@ impl<L: Lane> FeedConsts<L> {
         dt: L,
         w: &mut ColumnWork<L>,
     ) -> [L; 3] {
-        let again = self.implicit_step_on(second, s, corrected, dt, w, true);
+        std::mem::swap(&mut w.kept_forces, &mut w.trial_forces);
+        let again = self.implicit_step(s, corrected, dt, w, false);
+        for (f, &kept) in w.trial_forces.iter_mut().zip(&w.kept_forces) {
+            *f = L::select(second, *f, kept);
+        }
+        self.commit_trial(s, dt, w);
         std::array::from_fn(|i| L::select(second, again[i], trial[i]))
     }
 

@@ -61,8 +61,6 @@ pub trait Lane:
     /// How many lanes are set.
     fn count(m: Self::Mask) -> u32;
     fn mask_lane(m: Self::Mask, i: usize) -> bool;
-    /// Lane i of `m` becomes `b`.
-    fn set_mask_lane(m: &mut Self::Mask, i: usize, b: bool);
 
     /// `if self > o { self } else { o }` (written so, for the scalar and the lanes alike).
     #[inline(always)]
@@ -163,10 +161,6 @@ impl Lane for f64 {
     #[inline(always)]
     fn mask_lane(m: bool, _: usize) -> bool {
         m
-    }
-    #[inline(always)]
-    fn set_mask_lane(m: &mut bool, _: usize, b: bool) {
-        *m = b;
     }
     #[inline(always)]
     fn abs(self) -> Self {
@@ -278,10 +272,6 @@ impl Lane for F64x4 {
     #[inline(always)]
     fn mask_lane(m: Self, i: usize) -> bool {
         m.move_mask() & (1 << i) != 0
-    }
-    #[inline(always)]
-    fn set_mask_lane(m: &mut Self, i: usize, b: bool) {
-        m.as_array_mut()[i] = f64::from_bits(if b { u64::MAX } else { 0 });
     }
     #[inline(always)]
     fn abs(self) -> Self {
@@ -451,10 +441,6 @@ impl Lane for F64x4a {
     #[inline(always)]
     fn mask_lane(m: M64x4, i: usize) -> bool {
         m.0[i] != 0
-    }
-    #[inline(always)]
-    fn set_mask_lane(m: &mut M64x4, i: usize, b: bool) {
-        m.0[i] = if b { u64::MAX } else { 0 };
     }
     #[inline(always)]
     fn abs(self) -> Self {
