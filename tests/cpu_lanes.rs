@@ -324,13 +324,31 @@ fn fig9_map_scalar_against_lanes() {
     }
 }
 
+/// Every `VIBROMAP_SAMPLE`-th instance of fig9 (default 5), scalar against lanes back to back
+/// twice, asserting bit-identity: the quick form of `fig9_map_scalar_against_lanes`.
+/// `VIBROMAP_SAMPLE=5 cargo test --release --test cpu_lanes -- --ignored --nocapture sample`
+#[test]
+#[ignore]
+fn fig9_sample_scalar_against_lanes() {
+    let every: usize = std::env::var("VIBROMAP_SAMPLE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5);
+    study_sample_scalar_against_lanes("studies/paper-fig9.toml", every);
+}
+
 fn study_scalar_against_lanes(file: &str) {
+    study_sample_scalar_against_lanes(file, 1)
+}
+
+fn study_sample_scalar_against_lanes(file: &str, every: usize) {
     use vibromap::study::Study;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
     let study = Study::from_file(&path).unwrap();
     let jobs: Vec<CpuJob> = study
         .instances()
         .iter()
+        .step_by(every.max(1))
         .map(|inst| CpuJob {
             params: study.params_for(inst),
             spec: RunSpec::new(inst.omega_ss, study.timing),
@@ -338,26 +356,56 @@ fn study_scalar_against_lanes(file: &str) {
         })
         .collect();
     let mut results = Vec::new();
-    for lanes in [1, 4, 1, 4] {
+    // `VIBROMAP_WIDTHS` (default "1,4,1,4"): the lane widths to run, in order (e.g. "4" alone
+    // under a profiler).
+    let widths: Vec<usize> = std::env::var("VIBROMAP_WIDTHS")
+        .unwrap_or_else(|_| "1,4,1,4".into())
+        .split(',')
+        .map(|w| {
+            w.trim()
+                .parse()
+                .expect("VIBROMAP_WIDTHS: 1 or 4, comma-separated")
+        })
+        .collect();
+    for &lanes in &widths {
         let t = std::time::Instant::now();
+        let cpu0 = process_cpu_seconds();
         let stats = run_batch_lanes(&jobs, lanes, None);
         let wall = t.elapsed().as_secs_f64();
+        let cpu = process_cpu_seconds() - cpu0;
         let steps: f64 = stats
             .iter()
             .map(|s| s.settle_time / study.timing.dt + study.timing.average_steps() as f64)
             .sum();
         eprintln!(
-            "{file}: {} instances, {lanes} lanes, {} threads: {wall:.1} s, {:.3} s per map point, {:.3e} instance-steps/s",
+            "{file}: {} instances, {lanes} lanes, {} threads: {wall:.1} s, {:.3} s per map point, {:.3e} instance-steps/s; CPU time {cpu:.1} s, {:.3} CPU s per map point",
             jobs.len(),
             rayon::current_num_threads(),
             wall / jobs.len() as f64,
-            steps / wall
+            steps / wall,
+            cpu / jobs.len() as f64,
         );
         results.push(stats);
     }
-    for (a, b) in results[0].iter().zip(&results[1]) {
-        assert!(same(a, b), "{file}: lanes differ from the scalar reference");
+    for r in &results[1..] {
+        for (a, b) in results[0].iter().zip(r) {
+            assert!(same(a, b), "{file}: lanes differ from the scalar reference");
+        }
     }
+}
+
+/// User + system CPU time of this process so far (s), from /proc/self/stat (Linux; 0 elsewhere):
+/// on a machine shared with other work, a run's CPU time varies less than its wall time.
+fn process_cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // The fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')').map_or(0, |i| i + 2)..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    // utime and stime are fields 14 and 15 of stat(5), 12 and 13 after the state field's start.
+    (ticks(11) + ticks(12)) / 100.0
 }
 
 /// fig9 through run_batch chunk by chunk, as `study::run` hands the CPU its chunks
@@ -391,4 +439,62 @@ fn fig9_in_chunks() {
         rayon::current_num_threads(),
         wall / n as f64
     );
+}
+
+/// What `benches/peer/peer.py` (an independent numba implementation of the implicit scheme)
+/// needs: the default conveyor's constants, the warm-start state at 133.2 rad/s and the state
+/// the reference reaches from it after 1000 steps (the peer checks that it agrees), as JSON in
+/// `VIBROMAP_PEER_JSON`. Run by `benches/peer/run.sh`.
+#[test]
+#[ignore]
+fn peer_constants() {
+    let Some(out) = std::env::var_os("VIBROMAP_PEER_JSON") else {
+        eprintln!("VIBROMAP_PEER_JSON unset: nothing written");
+        return;
+    };
+    let omega = 133.2;
+    let p = Params::default();
+    let c = Conveyor::new(&p);
+    let s0 = vibromap::linear::warm_start::initial_state(&p, Start::Warm, omega, 0.0);
+    let mut s = s0.clone();
+    let mut w = c.scratch();
+    let input = DriveInput::constant(omega);
+    for _ in 0..1000 {
+        c.step(Scheme::Implicit, &mut s, &mut w, DT, input);
+    }
+    assert_eq!(c.feed.law, ContactLaw::Paper);
+    assert_eq!(c.drive, DriveKind::Motor);
+    let (b, e, f) = (&c.body, &c.body.elim, &c.feed);
+    let state = |s: &State| {
+        serde_json::json!({
+            "q": s.body.q, "v": s.body.v, "eta": s.feed.eta, "eta_dot": s.feed.eta_dot,
+            "xi": s.feed.xi, "xi_dot": s.feed.xi_dot, "reaction": s.feed.reaction,
+        })
+    };
+    let j = serde_json::json!({
+        "dt": DT, "omega": omega, "skip_tolerance": c.skip_tolerance,
+        "body": {
+            "total_mass": b.total_mass, "unbalance": b.unbalance,
+            "rotor_inertia": b.rotor_inertia, "body_inertia": b.body_inertia,
+            "k_x": b.k_x, "k_y": b.k_y, "b_x": b.b_x, "b_y": b.b_y, "l1": b.l1, "l2": b.l2,
+            "hitch": b.hitch,
+        },
+        "elim": {
+            "m1": e.m1, "m2": e.m2, "k_f1": e.k_f1, "k_f2": e.k_f2, "b_f1": e.b_f1,
+            "b_f2": e.b_f2, "c1": e.c1, "s1": e.s1, "c2": e.c2, "s2": e.s2,
+        },
+        "motor": {
+            "breakover_torque": c.motor.breakover_torque,
+            "breakover_slip": c.motor.breakover_slip,
+        },
+        "feed": {
+            "columns": f.columns, "layers": f.layers, "layer_mass": f.layer_mass,
+            "stiffness": f.stiffness, "restitution_sq": f.restitution_sq,
+            "friction": f.friction, "gravity": f.gravity, "arms": f.arms,
+            "trough_height": f.trough_height,
+        },
+        "initial": state(&s0),
+        "after_1000": state(&s),
+    });
+    std::fs::write(out, serde_json::to_string_pretty(&j).unwrap()).unwrap();
 }
