@@ -56,6 +56,9 @@ pub fn run_instance(
     // Averaging starts after `settle_end` steps: the cap, or the end of the first steady window.
     let mut settle_end = n_settle;
     let mut n_total = spec.timing.total_steps();
+    // The range is the cap; a detected steady state moves `n_total` earlier and the `break`
+    // below ends the loop there.
+    #[allow(clippy::mut_range_bound)]
     for step in 1..=n_total {
         conveyor.step(spec.timing.scheme, &mut state, &mut scratch, dt, input);
         if step > settle_end {

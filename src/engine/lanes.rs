@@ -365,7 +365,7 @@ fn continue_scalar(
             run.settle_end = step;
             run.n_total = step + run.spec.timing.average_steps();
         }
-        if (step % CHECK_EVERY == 0 || step == run.n_total) && has_diverged(&state) {
+        if (step.is_multiple_of(CHECK_EVERY) || step == run.n_total) && has_diverged(&state) {
             return queue.done(run, true);
         }
         if step == run.n_total {
