@@ -179,58 +179,55 @@ impl Timing {
 /// feed's mass sets the layer mass); the message gives the limit and a step that would do.
 pub fn check_stability(dt: f64, scheme: Scheme, params: &Params) -> Result<(), TimingError> {
     let limit = params.stability_limit_dt();
+    if dt <= limit {
+        return Ok(());
+    }
+    use crate::model::params::StiffestMode;
     let (mode, omega) = params.stiffest_mode();
     let e = &params.eliminators;
-    let body = |what: String, fix| TimingError::UnstableBody {
-        dt,
-        limit,
-        what,
-        omega,
-        suggested: round_down_1sig(limit * 0.5),
-        fix,
+    let body = match mode {
+        StiffestMode::Eliminator(1) => Some((
+            format!(
+                "eliminator 1 (k_f1 = {:e} N/m on m1 = {:e} kg)",
+                e.k_f1, e.m1
+            ),
+            "a heavier `eliminators.m1` or a softer `eliminators.k_f1`",
+        )),
+        StiffestMode::Eliminator(_) => Some((
+            format!(
+                "eliminator 2 (k_f2 = {:e} N/m on m2 = {:e} kg)",
+                e.k_f2, e.m2
+            ),
+            "a heavier `eliminators.m2` or a softer `eliminators.k_f2`",
+        )),
+        StiffestMode::Suspension => Some((
+            format!(
+                "the suspension (k_x = {:e}, k_y = {:e} N/m on a {:e} kg trough)",
+                params.body.k_x, params.body.k_y, params.body.mass
+            ),
+            "softer `body.k_x`/`body.k_y` or a heavier `body.mass`",
+        )),
+        StiffestMode::Contact => None,
     };
-    if dt > limit {
-        match mode {
-            crate::model::params::StiffestMode::Eliminator(1) => {
-                return Err(body(
-                    format!(
-                        "eliminator 1 (k_f1 = {:e} N/m on m1 = {:e} kg)",
-                        e.k_f1, e.m1
-                    ),
-                    "a heavier `eliminators.m1` or a softer `eliminators.k_f1`",
-                ))
-            }
-            crate::model::params::StiffestMode::Eliminator(_) => {
-                return Err(body(
-                    format!(
-                        "eliminator 2 (k_f2 = {:e} N/m on m2 = {:e} kg)",
-                        e.k_f2, e.m2
-                    ),
-                    "a heavier `eliminators.m2` or a softer `eliminators.k_f2`",
-                ))
-            }
-            crate::model::params::StiffestMode::Suspension => {
-                return Err(body(
-                    format!(
-                        "the suspension (k_x = {:e}, k_y = {:e} N/m on a {:e} kg trough)",
-                        params.body.k_x, params.body.k_y, params.body.mass
-                    ),
-                    "softer `body.k_x`/`body.k_y` or a heavier `body.mass`",
-                ))
-            }
-            crate::model::params::StiffestMode::Contact => {}
-        }
-        return Err(TimingError::Unstable {
+    if let Some((what, fix)) = body {
+        return Err(TimingError::UnstableBody {
             dt,
             limit,
-            stiffness: params.feed.stiffness,
-            layer_mass: params.layer_mass(),
+            what,
+            omega,
             suggested: round_down_1sig(limit * 0.5),
-            law: params.feed.contact.name(),
-            default_dt: default_dt(params.feed.contact, scheme),
+            fix,
         });
     }
-    Ok(())
+    Err(TimingError::Unstable {
+        dt,
+        limit,
+        stiffness: params.feed.stiffness,
+        layer_mass: params.layer_mass(),
+        suggested: round_down_1sig(limit * 0.5),
+        law: params.feed.contact.name(),
+        default_dt: default_dt(params.feed.contact, scheme),
+    })
 }
 
 fn round_down_1sig(v: f64) -> f64 {

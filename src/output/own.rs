@@ -473,9 +473,12 @@ pub fn prepare(out: &Path, kind: OutputKind, owned: &Owned, force: bool) -> Resu
         ));
     }
     std::fs::create_dir_all(out).map_err(|e| format!("`--out`: cannot create {shown}: {e}"))?;
-    owned
-        .sweep(out)
-        .map_err(|e| format!("`--out`: cannot remove leftover temporary files in {shown}: {e}"))?;
+    // Under --force, `clear` took the leftovers with the rest.
+    if !force {
+        owned.sweep(out).map_err(|e| {
+            format!("`--out`: cannot remove leftover temporary files in {shown}: {e}")
+        })?;
+    }
     Ok(())
 }
 

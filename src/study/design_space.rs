@@ -150,8 +150,9 @@ impl DesignSpace {
                         ),
                     ));
                 }
-                (0..n)
-                    .map(|i| axes.iter().map(|(_, a)| a.values()[i as usize]).collect())
+                let columns: Vec<Vec<f64>> = axes.iter().map(|(_, a)| a.values()).collect();
+                (0..n as usize)
+                    .map(|i| columns.iter().map(|c| c[i]).collect())
                     .collect()
             }
             Sampling::Sobol | Sampling::LatinHypercube => {

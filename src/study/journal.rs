@@ -355,6 +355,15 @@ pub struct Damage {
     pub chunk: Option<usize>,
 }
 
+/// `damage` without report.html's: the page is written again by `vibromap report` from the
+/// files it shows, so a deleted or edited page is no reason to distrust them.
+pub fn damage_but_the_page(damage: Vec<Damage>) -> Vec<Damage> {
+    damage
+        .into_iter()
+        .filter(|d| d.file != crate::output::own::REPORT_FILE)
+        .collect()
+}
+
 /// Hash of the resolved study and the program version. The backend and GPU precision are left
 /// out: they decide where the numbers are computed, not which numbers are asked for, so a study
 /// started on a GPU may be finished on the CPU (each session's engine is journalled).

@@ -759,7 +759,11 @@ pub fn regenerate(dir: &Path) -> Result<OutputSum, Regenerate> {
     let refused = |m: String| Regenerate::Refused(m);
     let _lock = super::dir::lock_directory(dir)
         .map_err(|r| refused(r.0.replacen("`--out`", "`DIR`", 1)))?;
-    let first_damage = |damage: Vec<Damage>| damage.into_iter().find(|d| d.file != REPORT_FILE);
+    let first_damage = |damage: Vec<Damage>| {
+        super::journal::damage_but_the_page(damage)
+            .into_iter()
+            .next()
+    };
     let record = |outputs: &mut Vec<OutputSum>, sum: &OutputSum| -> bool {
         match outputs.iter_mut().find(|o| o.file == REPORT_FILE) {
             Some(o) if o == sum => false,

@@ -60,13 +60,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String>
                     j.instances
                 ));
             }
-            // The page is not part of the map: a deleted or edited report.html is `vibromap
-            // report`'s to write again, not a reason to distrust results.csv.
-            let damage: Vec<_> = j
-                .verify(dir)
-                .into_iter()
-                .filter(|d| d.file != crate::output::own::REPORT_FILE)
-                .collect();
+            let damage = super::journal::damage_but_the_page(j.verify(dir));
             if let Some(d) = damage.iter().find(|d| d.file == "results.csv" || d.file == "manifest.json").or(damage.first()) {
                 return Err(format!(
                     "`INPUT`: {} ({}) does not match the study's journal, so {purpose}; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
@@ -83,11 +77,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), String>
                 ))
             }
             Ok(Some(r)) => {
-                if let Some(d) = r
-                    .verify(dir)
-                    .iter()
-                    .find(|d| d.file != crate::output::own::REPORT_FILE)
-                {
+                if let Some(d) = super::journal::damage_but_the_page(r.verify(dir)).first() {
                     return Err(format!(
                         "`INPUT`: {} ({}) does not match the merge record, so {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
                         named(&d.file),
