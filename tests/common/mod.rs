@@ -125,3 +125,6 @@ backend = "cpu"
 omega = [133.2, 138.0]
 feed_mass = [10.0, 20.0, 30.0]
 "#;
+
+#[path = "machine.rs"]
+pub mod machine;

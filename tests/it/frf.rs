@@ -1,25 +1,12 @@
 //! Frequency response of the linear body: against an independent real solve, its peaks against
 //! the natural frequencies, the Frahm eliminator's notch, and the `frf` command's files.
 
+use crate::common::machine::asymmetric;
 use nalgebra::{Complex, DMatrix, DVector};
 use vibromap::linear::frf::frf;
 use vibromap::linear::modes::{full_modes, linear_matrices, N};
 use vibromap::model::body::BodyConsts;
 use vibromap::model::Params;
-
-/// Every coupling on (see tests/modes.rs): α is excited and no two modes coincide.
-fn asymmetric() -> Params {
-    let mut p = Params::default();
-    p.body.hitch_height = 0.12;
-    p.body.support_left = 0.45;
-    p.body.support_right = 0.6;
-    p.body.k_y = 90_000.0;
-    p.eliminators.beta1_deg = 30.0;
-    p.eliminators.beta2_deg = 140.0;
-    p.eliminators.m2 = 15.0;
-    p.validate().unwrap();
-    p
-}
 
 /// q(t) = a cos ωt + b sin ωt solves M q̈ + C q̇ + K q = F_c cos ωt + F_s sin ωt iff
 /// [K − ω²M, ωC; −ωC, K − ω²M] [a; b] = [F_c; F_s]. The force comes from the nonlinear model's
@@ -190,8 +177,9 @@ fn with_light_damping_amplitude_peaks_sit_at_the_natural_frequencies_within_the_
 fn with_the_nomenclature_damping_peaks_stay_within_a_bandwidth_of_a_mode() {
     // The off-resonant modes add a background that shifts a 1 %-damped peak by a fraction of its
     // half-power bandwidth vᵀCv. Observed: by default up to 0.18 of it (x at 167.71 against
-    // ω5 = 167.04, bandwidth 3.8 rad/s); in the asymmetric machine up to 0.67 (y at 47.92 against
-    // the rotation mode at 47.08, bandwidth 1.26, a mode that barely moves y). The two default
+    // ω5 = 167.04, bandwidth 3.8 rad/s); in the asymmetric machine (tests/common/machine.rs) up to
+    // 0.73 (y at 48.32 against the rotation mode at 47.08, bandwidth 1.70, a mode that barely
+    // moves y). The two default
     // suspension modes (0.027 rad/s apart, bandwidth 0.62) merge into one peak.
     let dw = 0.01;
     for (name, p) in [("default", Params::default()), ("asymmetric", asymmetric())] {

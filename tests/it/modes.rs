@@ -2,6 +2,7 @@
 //! eigen-solution against its defining equations, the linear matrices against the nonlinear
 //! model's forces, and the `modes --json` command.
 
+use crate::common::machine::asymmetric;
 use approx::{abs_diff_eq, assert_abs_diff_eq};
 use nalgebra::{DMatrix, DVector};
 use vibromap::linear::modes::{
@@ -9,23 +10,6 @@ use vibromap::linear::modes::{
 };
 use vibromap::model::body::{BodyConsts, BodyState, ALPHA, F1, F2, X, Y};
 use vibromap::model::Params;
-
-/// A machine with every coupling switched on: hitch above the mass centre, unequal supports,
-/// anisotropic suspension, non-perpendicular eliminators.
-fn asymmetric() -> Params {
-    let mut p = Params::default();
-    p.body.hitch_height = 0.12;
-    p.body.trough_height = 0.2;
-    p.body.support_left = 0.45;
-    p.body.support_right = 0.6;
-    p.body.k_y = 90_000.0;
-    p.body.b_y = 70.0;
-    p.eliminators.beta1_deg = 30.0;
-    p.eliminators.beta2_deg = 140.0;
-    p.eliminators.m2 = 15.0;
-    p.validate().unwrap();
-    p
-}
 
 #[test]
 fn simplified_formulas_reproduce_the_papers_numbers() {
