@@ -15,7 +15,7 @@ use vibromap::control::scenario::Scenario;
 use vibromap::engine::Stats;
 use vibromap::engine::Status;
 use vibromap::output::results::{csv_bytes, parse_results, read_results, results_csv, ResultRow};
-use vibromap::study::journal::Journal;
+use vibromap::study::record::journal::Journal;
 use vibromap::study::{Study, MAX_INSTANCES};
 
 /// Cases per property when `PROPTEST_CASES` is not set: 8 properties × 1000 = 8000 in CI (a few
@@ -245,7 +245,7 @@ fn check_journal(dir: &Path, bytes: &[u8]) {
             let _ = j.verify(dir);
         }
         Ok(None) => panic!("journal.json exists, so load must not say there is none"),
-        Err(e) => assert!(!e.trim().is_empty()),
+        Err(e) => assert!(!e.0.trim().is_empty()),
     }
 }
 
@@ -424,8 +424,8 @@ proptest! {
                 .unwrap();
         for back in [&from_journal, &from_manifest] {
             prop_assert_eq!(
-                vibromap::study::journal::fingerprint(back),
-                vibromap::study::journal::fingerprint(&study)
+                vibromap::study::record::journal::fingerprint(back),
+                vibromap::study::record::journal::fingerprint(&study)
             );
             prop_assert_eq!(serde_json::to_value(back).unwrap(), serde_json::to_value(&study).unwrap());
             prop_assert_eq!(back.len(), study.len());

@@ -300,7 +300,7 @@ fn compute(
                 start: Start::Warm,
                 settle_window: 0.0,
             };
-            timing.validate(&p).map_err(usage)?;
+            timing.validate(&p)?;
             let s = run_instance(&p, &RunSpec::new(chart.omega, timing), 0.0, None);
             let status = if s.diverged { "diverged" } else { "ok" };
             (s.velocity_mean, s.velocity_stderr, status)
@@ -376,8 +376,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         crate::output::own::OutputKind::Chart,
         &OUTPUTS,
         a.force || unfinished,
-    )
-    .map_err(usage)?;
+    )?;
     std::fs::create_dir_all(a.out.join("plots"))
         .with_context(|| format!("creating {}", a.out.display()))?;
     let started = Instant::now();

@@ -6,7 +6,7 @@ use super::usage;
 use crate::engine::agreement::Tolerance;
 use crate::engine::gpu::{AdapterChoice, GpuEngine, GpuInstance, Precision, SolverCounts};
 use crate::engine::Stats;
-use crate::study::run::status;
+use crate::study::compute::run::status;
 use crate::study::{Instance, Study};
 use rayon::prelude::*;
 use serde::Serialize;

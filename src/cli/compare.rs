@@ -7,7 +7,7 @@ use crate::engine::agreement::Tolerance;
 use crate::engine::gpu::Precision;
 use crate::engine::Stats;
 use crate::output::results::{combined_points, read_results, ResultRow};
-use crate::study::manifest::Manifest;
+use crate::study::record::manifest::Manifest;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -199,7 +199,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for p in [&a.reference, &a.candidate] {
         let csv = results_path(p);
         let dir = csv.parent().map(Path::to_path_buf).unwrap_or_default();
-        crate::study::verify::finished_map(&csv, &dir, "it is not compared").map_err(usage)?;
+        crate::study::record::verify::finished_map(&csv, &dir, "it is not compared")?;
     }
     // Two runs of one study only: by the fingerprints of the studies their manifests record.
     let study_of = |p: &Path| {
@@ -209,8 +209,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     if let (Some(sa), Some(sb)) = (study_of(&a.reference), study_of(&a.candidate)) {
         let (fa, fb) = (
-            crate::study::journal::fingerprint(&sa),
-            crate::study::journal::fingerprint(&sb),
+            crate::study::record::journal::fingerprint(&sa),
+            crate::study::record::journal::fingerprint(&sb),
         );
         if fa != fb {
             return Err(usage(format!(

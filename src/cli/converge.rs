@@ -97,7 +97,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             start: a.point.start,
             settle_window: a.point.settle_window,
         };
-        timing.validate(&params).map_err(usage)?;
+        timing.validate(&params)?;
         let spec = RunSpec::new(a.point.omega, timing);
         let t0 = std::time::Instant::now();
         let (s, _): (Stats, _) = run_replicas(&params, &spec, a.replicas);

@@ -4,7 +4,7 @@
 
 use super::usage;
 use crate::output::results::{read_results_with_keys, write_atomic};
-use crate::study::designs;
+use crate::study::figures::designs;
 use clap::Parser;
 use std::path::PathBuf;
 
@@ -50,7 +50,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let metrics = designs::metrics(&study, &points, threshold);
     let (per_design, by_mass) = designs::tables(&study, &metrics, threshold)?;
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("designs"));
-    crate::output::own::claim(&out, crate::output::own::OutputKind::Designs).map_err(usage)?;
+    crate::output::own::claim(&out, crate::output::own::OutputKind::Designs)?;
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
     write_atomic(&out.join("designs.csv"), &per_design)?;

@@ -74,19 +74,21 @@ impl VelocityOracle for CpuOracle<'_> {
     }
 }
 
-/// [`crate::study::verify::finished_map`] as a usage error (exit 2).
+/// [`crate::study::record::verify::finished_map`] as a usage error (exit 2).
 pub(crate) fn verify_map(csv: &Path, dir: &Path, purpose: &str) -> anyhow::Result<()> {
-    crate::study::verify::finished_map(csv, dir, purpose).map_err(usage)
+    Ok(crate::study::record::verify::finished_map(
+        csv, dir, purpose,
+    )?)
 }
 
-/// [`crate::study::verify::finished_study`] as a usage error (exit 2).
+/// [`crate::study::record::verify::finished_study`] as a usage error (exit 2).
 pub(crate) fn finished_study(dir: &Path, purpose: &str) -> anyhow::Result<Study> {
-    crate::study::verify::finished_study(dir, purpose).map_err(usage)
+    Ok(crate::study::record::verify::finished_study(dir, purpose)?)
 }
 
 fn study_from_manifest(path: &Path) -> anyhow::Result<Study> {
     let dir = path.parent().unwrap_or(Path::new("."));
-    match crate::study::manifest::Manifest::load_study(dir) {
+    match crate::study::record::manifest::Manifest::load_study(dir) {
         Ok(Some(s)) => Ok(s),
         Ok(None) => Err(usage(format!(
             "cannot read {}: no such file",
@@ -105,7 +107,7 @@ fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<Result
         "lookup: the velocity map goes to {} (run the same command again to continue it after an interruption)",
         map.display()
     );
-    let study = Study::from_file(input).map_err(usage)?;
+    let study = Study::from_file(input)?;
     super::study::execute(super::study::Request::resume(input, study, &map, quiet))?;
     read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
 }
@@ -117,8 +119,8 @@ fn prepare_out(out: &Path, force: bool) -> anyhow::Result<()> {
         crate::output::own::OutputKind::Lookup,
         &crate::control::lookup::OUTPUTS,
         force,
-    )
-    .map_err(usage)
+    )?;
+    Ok(())
 }
 
 /// A control law maps (feed mass, target) to ω_ss for one machine, so a study with design axes
@@ -168,7 +170,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     targets.dedup();
     let is_study = a.input.is_file() && a.input.extension().is_some_and(|e| e == "toml");
     let (study, rows, out) = if is_study {
-        let study = Study::from_file(&a.input).map_err(usage)?;
+        let study = Study::from_file(&a.input)?;
         let out = a
             .out
             .clone()
@@ -199,14 +201,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         verify_map(&csv, &dir, "no control law is built from it")?;
         let study = match &a.study {
             Some(p) => {
-                let given = Study::from_file(p).map_err(usage)?;
+                let given = Study::from_file(p)?;
                 // The refinement reruns the machine: it must be the map's own machine.
                 let m = dir.join("manifest.json");
                 if m.is_file() {
                     let own = study_from_manifest(&m)?;
                     let (fp_given, fp_own) = (
-                        crate::study::journal::fingerprint(&given),
-                        crate::study::journal::fingerprint(&own),
+                        crate::study::record::journal::fingerprint(&given),
+                        crate::study::record::journal::fingerprint(&own),
                     );
                     if fp_given != fp_own {
                         return Err(usage(format!(
@@ -328,7 +330,7 @@ fn law_for_one_machine(
     rows: Vec<ResultRow>,
     out: PathBuf,
 ) -> anyhow::Result<()> {
-    crate::output::own::claim(&out, crate::output::own::OutputKind::Lookup).map_err(usage)?;
+    crate::output::own::claim(&out, crate::output::own::OutputKind::Lookup)?;
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
 

@@ -10,8 +10,7 @@
 //! The checks, the policy and the writing are `study::merge`'s; this holds the arguments, the
 //! messages and the exit status (2 for every refusal).
 
-use super::usage;
-use crate::study::merge::{merge, MergeError, Merged};
+use crate::study::merge::{merge, Merged};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -29,9 +28,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let merged = merge(&a.dirs, &a.out, a.force, super::STUDY_DERIVED).map_err(|e| match e {
-        MergeError::Refused(r) => usage(r.0),
-    })?;
+    let merged = merge(&a.dirs, &a.out, a.force, super::STUDY_DERIVED)?;
     match merged {
         Merged::NothingToDo { study, instances } => eprintln!(
             "nothing to do: {} holds the merge of study `{study}` ({instances} instances), intact; --force merges again",

@@ -127,13 +127,44 @@ pub fn main() -> i32 {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("error: {e:#}");
-            if e.downcast_ref::<UsageError>().is_some() {
-                2
-            } else {
-                1
-            }
+            exit_code(&e)
         }
     }
+}
+
+/// The exit status of a failed command, decided here once from the error's type: 2 for input
+/// the user can fix (the command line's own checks, a refusal of any layer, a study, parameter,
+/// timing, scenario, control-law or optimisation file that does not read or validate), the
+/// status a study error asks for, and 1 for everything else. The first cause in the chain that
+/// has a class decides, so context added on the way up does not change it.
+pub fn exit_code(e: &anyhow::Error) -> i32 {
+    use crate::control::{law::LawError, scenario::OutDirError, scenario::ScenarioError};
+    for cause in e.chain() {
+        if let Some(s) = cause.downcast_ref::<crate::study::Error>() {
+            return s.exit_code();
+        }
+        if let Some(r) = cause.downcast_ref::<crate::study::error::RunError>() {
+            return r.exit_code();
+        }
+        if let Some(r) = cause.downcast_ref::<crate::study::error::EstimateError>() {
+            return r.exit_code();
+        }
+        if cause.is::<UsageError>()
+            || cause.is::<crate::study::Refusal>()
+            || cause.is::<crate::output::own::Refused>()
+            || cause.is::<crate::study::StudyError>()
+            || cause.is::<crate::model::params::ParamsError>()
+            || cause.is::<crate::model::params::ParamError>()
+            || cause.is::<crate::engine::protocol::TimingError>()
+            || cause.is::<ScenarioError>()
+            || cause.is::<OutDirError>()
+            || cause.is::<LawError>()
+            || cause.is::<crate::optimize::OptimizeError>()
+        {
+            return 2;
+        }
+    }
+    1
 }
 
 /// Shorthand for a user-fixable error.

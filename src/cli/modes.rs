@@ -27,7 +27,7 @@ pub fn load_params(
     eccentricity: Option<f64>,
 ) -> anyhow::Result<Params> {
     let mut p = match config {
-        Some(path) => Params::from_toml_file(path).map_err(usage)?,
+        Some(path) => Params::from_toml_file(path)?,
         None => Params::default(),
     };
     if let Some(e) = eccentricity {

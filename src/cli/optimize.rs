@@ -17,7 +17,10 @@ use crate::optimize::{rank, Metrics, Optimize, Score, METRICS};
 use crate::output::fs::write_atomic;
 use crate::output::own::{self, OutputKind, Owned};
 use crate::output::results::{combine_points, read_results};
-use crate::study::{designs, files, Study};
+use crate::study::figures::designs;
+use crate::study::finish as files;
+use crate::study::report::STUDY_COPY;
+use crate::study::Study;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -50,7 +53,7 @@ fn is_generation_dir(d: &str) -> bool {
 /// A study directory the optimisation made (a generation, or `best/`): the study's files and
 /// the study file it was run from.
 static STUDY_DIR: Owned = Owned {
-    files: |n| files::is_top_file(n) || n == files::STUDY_COPY,
+    files: |n| files::is_top_file(n) || n == STUDY_COPY,
     dirs: |d| (files::OUTPUTS.dirs)(d),
 };
 
@@ -104,7 +107,7 @@ fn history_csv(opt: &Optimize, rows: &[Row]) -> anyhow::Result<Vec<u8>> {
 /// The ownership rule for the optimisation's folder, and the check that a resume continues the
 /// same optimisation. Returns whether the folder already holds this optimisation, finished.
 fn prepare(a: &Args, text: &str) -> anyhow::Result<bool> {
-    own::claim(&a.out, OutputKind::Optimize).map_err(usage)?;
+    own::claim(&a.out, OutputKind::Optimize)?;
     let shown = a.out.display();
     let copy = a.out.join(COPY);
     match std::fs::read_to_string(&copy) {
@@ -125,7 +128,7 @@ fn prepare(a: &Args, text: &str) -> anyhow::Result<bool> {
         }
         _ => {}
     }
-    own::prepare(&a.out, OutputKind::Optimize, &OUTPUTS, a.force).map_err(usage)?;
+    own::prepare(&a.out, OutputKind::Optimize, &OUTPUTS, a.force)?;
     write_atomic(&copy, text.as_bytes())?;
     Ok(false)
 }
@@ -142,7 +145,7 @@ fn generation(
     let text = opt.generation_study(&name, designs);
     std::fs::create_dir_all(dir)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", dir.display())))?;
-    let file = dir.join(files::STUDY_COPY);
+    let file = dir.join(STUDY_COPY);
     if std::fs::read_to_string(&file).ok().as_deref() != Some(text.as_str()) {
         write_atomic(&file, text.as_bytes())?;
     }
@@ -245,7 +248,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     let dir = a.out.join("best");
     std::fs::create_dir_all(&dir)?;
-    let file = dir.join(files::STUDY_COPY);
+    let file = dir.join(STUDY_COPY);
     write_atomic(&file, best_text.as_bytes())?;
     execute(Request::resume(&file, best_study, &dir, a.quiet))?;
     write_atomic(

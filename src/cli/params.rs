@@ -1,7 +1,6 @@
 //! `vibromap params`: print the full parameter set (the defaults, or a `--config` file resolved
 //! against them) as TOML, so a user starts an override file from the real keys and values.
 
-use super::usage;
 use crate::model::Params;
 use std::path::PathBuf;
 
@@ -14,7 +13,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let params = match &a.config {
-        Some(p) => Params::from_toml_file(p).map_err(usage)?,
+        Some(p) => Params::from_toml_file(p)?,
         None => Params::default(),
     };
     print!("{}", to_commented_toml(&params)?);

@@ -3,7 +3,7 @@
 
 use super::usage;
 use crate::output::table::{Condition, Table};
-use crate::study::slice::{self, Request, Source};
+use crate::study::figures::slice::{self, Request, Source};
 use clap::Parser;
 use std::path::PathBuf;
 
@@ -50,7 +50,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let table = Table::read(&path).map_err(|e| usage(format!("{e:#}")))?;
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("slices"));
-    crate::output::own::claim(&out, crate::output::own::OutputKind::Slices).map_err(usage)?;
+    crate::output::own::claim(&out, crate::output::own::OutputKind::Slices)?;
     std::fs::create_dir_all(&out)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", out.display())))?;
     let req = Request {
@@ -60,7 +60,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         z: a.z.clone(),
         conditions: a.conditions.clone(),
     };
-    for p in slice::draw(&study, &table, &req, &out).map_err(usage)? {
+    for p in slice::draw(&study, &table, &req, &out)? {
         println!("{}", p.display());
     }
     Ok(())

@@ -3,8 +3,8 @@
 //! directory's checksums first where it keeps them (study, shard, merge).
 
 use super::usage;
-use crate::study::manifest::MANIFEST_FILE;
-use crate::study::report::{regenerate, Regenerate};
+use crate::study::record::manifest::MANIFEST_FILE;
+use crate::study::report::regenerate;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -31,10 +31,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         )));
     }
     if dir.join(MANIFEST_FILE).is_file() {
-        regenerate(dir).map_err(|e| match e {
-            Regenerate::Refused(m) => usage(m),
-            Regenerate::Failed(e) => e,
-        })?;
+        regenerate(dir)?;
     } else if has(&LOOKUP_FILES) {
         write_lookup(dir).map_err(|e| {
             usage(format!(
@@ -49,7 +46,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 dir.display()
             ))
         })?;
-    } else if let Ok(Some(j)) = crate::study::journal::Journal::load(dir) {
+    } else if let Ok(Some(j)) = crate::study::record::journal::Journal::load(dir) {
         // A study still running (or stopped): its page comes with its outputs.
         return Err(usage(format!(
             "`DIR`: {} holds an unfinished study (`{}`, {} of {} instances done), whose report.html is written with its outputs; finish it with `vibromap study STUDY --out {}{} --resume`",

@@ -29,7 +29,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let sc = Scenario::from_file(&a.file, a.law.as_deref()).map_err(usage)?;
+    let sc = Scenario::from_file(&a.file, a.law.as_deref())?;
     if let Input::Controlled { law, law_path, .. } = &sc.input {
         if law.file.contact != sc.params.feed.contact.name() || law.file.dt != sc.dt {
             eprintln!(
@@ -42,7 +42,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             );
         }
     }
-    prepare_dir(&a.out, a.force).map_err(usage)?;
+    prepare_dir(&a.out, a.force)?;
     let total = sc.steps() + sc.warmup_steps();
     eprintln!(
         "scenario `{}`: {} s warm-up + {} s recorded, dt = {} s ({} steps)",

@@ -139,7 +139,7 @@ fn check_args(a: &Args, study: &Study) -> Result<(), String> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let study = Study::from_file(&a.study).map_err(usage)?;
+    let study = Study::from_file(&a.study)?;
     check_args(&a, &study).map_err(usage)?;
     let dt = study.timing.dt;
     let block_steps = ((a.block / dt).round() as u64).max(1);

@@ -53,7 +53,7 @@ impl PointArgs {
     /// The parameters: defaults, then --config, then the individual flags; validated.
     pub fn params(&self) -> anyhow::Result<Params> {
         let mut p = match &self.config {
-            Some(path) => Params::from_toml_file(path).map_err(usage)?,
+            Some(path) => Params::from_toml_file(path)?,
             None => Params::default(),
         };
         if let Some(m) = self.feed_mass {
@@ -161,7 +161,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         start: a.point.start,
         settle_window: a.point.settle_window,
     };
-    timing.validate(&params).map_err(usage)?;
+    timing.validate(&params)?;
     if a.replicas == 0 {
         return Err(usage("`--replicas`: must be at least 1"));
     }

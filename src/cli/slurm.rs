@@ -107,7 +107,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         if !dir.is_dir() {
             break;
         }
-        if let Ok(Some(j)) = crate::study::journal::Journal::load(&dir) {
+        if let Ok(Some(j)) = crate::study::record::journal::Journal::load(&dir) {
             if let Some(s) = j.shard.filter(|s| s.n != shards) {
                 return Err(usage(format!(
                     "`--shards`: {} already holds shard {s} of a {}-way split; use --shards {} to go on with it, or another --out",

@@ -6,10 +6,11 @@
 
 use super::usage;
 use crate::engine::gpu::Precision;
+use crate::study::definition::shard::ShardSpec;
 use crate::study::dir::{write_failure, Mode, OutputDir};
-use crate::study::estimate::{estimate, EstimateError};
-use crate::study::session::{Event, Outcome, Run, RunError, Stopped};
-use crate::study::shard::ShardSpec;
+use crate::study::error::{EstimateError, RunError};
+use crate::study::estimate::estimate;
+use crate::study::session::{Event, Outcome, Run, Stopped};
 use crate::study::{Backend, Study, EMBEDDED_QUICK_STUDY};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -85,8 +86,8 @@ impl Request {
 
 pub fn load_study(file: Option<&Path>) -> anyhow::Result<Study> {
     match file {
-        Some(p) => Study::from_file(p).map_err(usage),
-        None => Study::from_toml_str(EMBEDDED_QUICK_STUDY, "quick").map_err(usage),
+        Some(p) => Ok(Study::from_file(p)?),
+        None => Ok(Study::from_toml_str(EMBEDDED_QUICK_STUDY, "quick")?),
     }
 }
 
@@ -141,7 +142,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 pub fn execute(r: Request) -> anyhow::Result<()> {
     let resume_cmd = resume_command(&r);
     let say = &mut |line: &str| eprintln!("{line}");
-    crate::study::report::check_study_copy(&r.out, r.file.as_deref()).map_err(usage)?;
+    crate::study::report::check_study_copy(&r.out, r.file.as_deref())?;
     let dir = OutputDir::open(
         &r.out,
         r.mode,
@@ -150,8 +151,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
         r.chunk_size,
         super::STUDY_DERIVED,
         say,
-    )
-    .map_err(|e| usage(e.0))?;
+    )?;
     if let Some(j) = dir.finished() {
         eprintln!(
             "nothing to do: {} holds the finished study `{}` ({} instances); --force computes it again",
@@ -173,7 +173,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
             .context("installing signal handlers")?;
     }
 
-    let run = Run::new(r.study.clone(), dir, r.shard, r.chunk_size, say).map_err(|e| usage(e.0))?;
+    let run = Run::new(r.study.clone(), dir, r.shard, r.chunk_size, say)?;
     crate::study::report::keep_study_file(&r.out, r.file.as_deref())?;
     let study = &r.study;
     let steps = study.timing.total_steps();

@@ -7,7 +7,7 @@
 
 pub mod cmaes;
 
-use crate::study::designs::MassMetrics;
+use crate::study::figures::designs::MassMetrics;
 use crate::study::Study;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

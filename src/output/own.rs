@@ -391,44 +391,50 @@ impl OutputKind {
     }
 }
 
+/// Why a directory may not be used for an output, in one message with the fix: the user's to
+/// fix (the CLI exits with status 2).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct Refused(pub String);
+
 /// The one rule of an `--out` for the commands that write beside nothing else of vibromap's: a
 /// directory that holds another kind's outputs (its marker file, or a study's results.csv) is
 /// refused, since one command's files would replace or stand beside another's (a chart's
 /// manifest.json over a study's, a designs table over the one a journal vouches for); the root
 /// of the file system is never an output directory. `Err` is the message, with the fix.
-pub fn claim(out: &Path, kind: OutputKind) -> Result<(), String> {
+pub fn claim(out: &Path, kind: OutputKind) -> Result<(), Refused> {
     let shown = out.display();
     if out.symlink_metadata().is_ok() && !out.exists() {
         let target = std::fs::read_link(out)
             .map(|t| t.display().to_string())
             .unwrap_or_else(|_| "?".into());
-        return Err(format!(
+        return Err(Refused(format!(
             "`--out`: {shown} is a symbolic link to {target}, which does not exist; create the directory it points to, or give another --out"
-        ));
+        )));
     }
     let resolved = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
     if resolved.parent().is_none() {
-        return Err(format!(
+        return Err(Refused(format!(
             "`--out`: {shown} is the root of the file system; give the {} a directory of its own",
             kind.name()
-        ));
+        )));
     }
     for other in OutputKind::ALL.into_iter().filter(|&k| k != kind) {
         if let Some(m) = other.markers().iter().find(|m| out.join(m).exists()) {
-            return Err(format!(
+            return Err(Refused(format!(
                 "`--out`: {shown} holds the outputs of a {} ({m}); give the {} a directory of its own, e.g. {}",
                 other.name(),
                 kind.name(),
                 out.join(kind.name().replace(' ', "-")).display()
-            ));
+            )));
         }
     }
     if !matches!(kind, OutputKind::Study | OutputKind::Merge) && out.join("results.csv").exists() {
-        return Err(format!(
+        return Err(Refused(format!(
             "`--out`: {shown} holds a study's results.csv; give the {} a directory of its own, e.g. {}",
             kind.name(),
             out.join(kind.name().replace(' ', "-")).display()
-        ));
+        )));
     }
     Ok(())
 }
@@ -448,35 +454,38 @@ pub fn under(sub: &str, paths: &[String]) -> Vec<String> {
 /// those files, or it is refused with the fix. A file of the writer's names without the kind's
 /// marker (a user's `series.csv`, a run killed before its marker) is the writer's to replace only
 /// under `force` as well. Leftovers of a killed run are swept. `Err` is the message.
-pub fn prepare(out: &Path, kind: OutputKind, owned: &Owned, force: bool) -> Result<(), String> {
+pub fn prepare(out: &Path, kind: OutputKind, owned: &Owned, force: bool) -> Result<(), Refused> {
     claim(out, kind)?;
     let shown = out.display();
     if out.exists() && !out.is_dir() {
-        return Err(format!("`--out`: {shown} is not a directory"));
+        return Err(Refused(format!("`--out`: {shown} is not a directory")));
     }
     if force {
         owned.clear(out).map_err(|e| {
-            format!(
+            Refused(format!(
                 "`--force`: cannot clear {shown}: {e}; make it writable, or choose another --out"
-            )
+            ))
         })?;
     } else if let Some(m) = kind.markers().iter().find(|m| out.join(m).exists()) {
-        return Err(format!(
+        return Err(Refused(format!(
             "`--out`: {shown} already holds a {} ({m}); use --force to replace its files, or choose another --out",
             kind.name()
-        ));
+        )));
     } else if let Some(f) = owned.first_present(out) {
-        return Err(format!(
+        return Err(Refused(format!(
             "`--out`: {} is in the way: the {} would overwrite it, and nothing says vibromap wrote it; use --force to replace it, or choose another --out",
             f.display(),
             kind.name()
-        ));
+        )));
     }
-    std::fs::create_dir_all(out).map_err(|e| format!("`--out`: cannot create {shown}: {e}"))?;
+    std::fs::create_dir_all(out)
+        .map_err(|e| Refused(format!("`--out`: cannot create {shown}: {e}")))?;
     // Under --force, `clear` took the leftovers with the rest.
     if !force {
         owned.sweep(out).map_err(|e| {
-            format!("`--out`: cannot remove leftover temporary files in {shown}: {e}")
+            Refused(format!(
+                "`--out`: cannot remove leftover temporary files in {shown}: {e}"
+            ))
         })?;
     }
     Ok(())
@@ -492,19 +501,19 @@ mod claim_tests {
         assert_eq!(claim(d.path(), OutputKind::Chart), Ok(()), "empty");
         std::fs::write(d.path().join("conveying_chart.csv"), "x").unwrap();
         assert_eq!(claim(d.path(), OutputKind::Chart), Ok(()), "its own kind");
-        let e = claim(d.path(), OutputKind::Scenario).unwrap_err();
+        let e = claim(d.path(), OutputKind::Scenario).unwrap_err().0;
         assert!(
             e.contains("holds the outputs of a conveying chart (conveying_chart.csv)"),
             "{e}"
         );
         std::fs::write(d.path().join("journal.json"), "{}").unwrap();
-        let e = claim(d.path(), OutputKind::Chart).unwrap_err();
+        let e = claim(d.path(), OutputKind::Chart).unwrap_err().0;
         assert!(e.contains("of a study (journal.json)"), "{e}");
-        let e = claim(Path::new("/"), OutputKind::Lookup).unwrap_err();
+        let e = claim(Path::new("/"), OutputKind::Lookup).unwrap_err().0;
         assert!(e.contains("the root of the file system"), "{e}");
         let r = tempfile::tempdir().unwrap();
         std::fs::write(r.path().join("results.csv"), "index\n").unwrap();
-        let e = claim(r.path(), OutputKind::Designs).unwrap_err();
+        let e = claim(r.path(), OutputKind::Designs).unwrap_err().0;
         assert!(e.contains("holds a study's results.csv"), "{e}");
     }
 }

@@ -5,23 +5,20 @@
 //! refusal is a [`Refusal`]: one message the user can act on (the CLI exits with status 2). The
 //! files and their naming are `study::journal`'s and `output::own`'s.
 
-use super::files::OUTPUTS;
-use super::journal::{
-    fingerprint, has_chunk_files, recover, Damage, Journal, CHUNK_DIR, JOURNAL_FILE, JOURNAL_LOG,
-    LOCK_FILE, OUTPUT_FILES,
-};
-use super::shard::ShardSpec;
-use super::Study;
 use crate::output::own;
+use crate::study::definition::shard::ShardSpec;
+use crate::study::finish::OUTPUTS;
+use crate::study::finish::OUTPUT_FILES;
+use crate::study::record::chunks::{has_chunk_files, recover, CHUNK_DIR};
+use crate::study::record::journal::{fingerprint, Journal, JOURNAL_FILE, JOURNAL_LOG};
+use crate::study::record::lock::lock_directory;
+use crate::study::record::sums::Damage;
+use crate::study::Refusal;
+use crate::study::Study;
 use std::path::{Path, PathBuf};
 
-/// A reason not to go on that the user can fix, in one message.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{0}")]
-pub struct Refusal(pub String);
-
 fn refuse(msg: impl Into<String>) -> Refusal {
-    Refusal(msg.into())
+    Refusal::new(msg)
 }
 
 /// What the command asks of the directory.
@@ -89,7 +86,7 @@ impl OutputDir {
         derived: Derived,
         note: &mut dyn FnMut(&str),
     ) -> Result<OutputDir, Refusal> {
-        own::claim(path, own::OutputKind::Study).map_err(Refusal)?;
+        own::claim(path, own::OutputKind::Study)?;
         std::fs::create_dir_all(path)
             .map_err(|e| refuse(format!("`--out`: cannot create {}: {e}", path.display())))?;
         let lock = lock_directory(path)?;
@@ -147,7 +144,7 @@ fn open_existing(
     let has_chunks = has_chunk_files(dir);
     let journal = match Journal::load(dir) {
         Ok(j) => j,
-        Err(e) if a.repair => return rebuild_journal(a, study, &e, note).map(Some),
+        Err(e) if a.repair => return rebuild_journal(a, study, &e.0, note).map(Some),
         Err(e) => {
             return Err(refuse(format!(
                 "`--out`: {e}; rerun with --resume --repair to rebuild it from the chunk files that verify against the study, or use --force to start the study over in {shown}"
@@ -330,29 +327,6 @@ fn damage_message(dir: &Path, j: &Journal, damage: &[Damage]) -> String {
         "rerun with --resume --repair to assemble them again from the chunks (nothing needs computing)".to_string()
     };
     format!("`--resume`: {} holds damaged files: {}; nothing was changed; {fix}, or use --force to start over", dir.display(), list.join(", "))
-}
-
-/// Hold an exclusive lock on `dir` for the life of the process, so that two runs (a requeued
-/// Slurm task next to its predecessor, two terminals) cannot interleave their journals. The
-/// kernel releases a `flock` when the process dies, even by `kill -9`, so no stale lock remains.
-pub(crate) fn lock_directory(dir: &Path) -> Result<std::fs::File, Refusal> {
-    use std::os::unix::io::AsRawFd;
-    let path = dir.join(LOCK_FILE);
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .map_err(|e| refuse(format!("`--out`: cannot write into {}: {e}", dir.display())))?;
-    // SAFETY: flock on a descriptor we own; no memory is involved.
-    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-        return Err(refuse(format!(
-            "`--out`: {} is in use by another running `vibromap study` (it holds {}); wait for it to finish or stop it first",
-            dir.display(),
-            path.display()
-        )));
-    }
-    Ok(f)
 }
 
 /// Create the journal and the chunk directory of a fresh study; failures here mean `--out`

@@ -3,9 +3,10 @@
 //! twice so that start-up costs do not dominate — so that an overnight run can be sized before it
 //! starts. Touches no output directory.
 
-use super::run::{choose_engine, chunk_size, run_instances, EngineInfo};
-use super::shard::ShardSpec;
-use super::{Instance, Study};
+use crate::study::compute::run::{choose_engine, chunk_size, run_instances, EngineInfo};
+use crate::study::definition::shard::ShardSpec;
+use crate::study::error::EstimateError;
+use crate::study::{Instance, Study};
 
 /// What a dry run measured.
 pub struct Estimate {
@@ -39,7 +40,7 @@ pub fn estimate(
     on_sized: &mut dyn FnMut(&Estimate),
 ) -> Result<Estimate, EstimateError> {
     let (engine, fallback) =
-        choose_engine(study.backend, study.precision).map_err(EstimateError::Engine)?;
+        choose_engine(study.backend, study.precision).map_err(|r| EstimateError::Engine(r.0))?;
     let info = engine.info(study.precision, fallback);
     let steps = study.timing.total_steps();
     let mut e = Estimate {
@@ -118,10 +119,14 @@ pub fn estimate(
 }
 
 /// How many chunks a run of `count` instances at `per_instance_s` commits.
-fn planned_chunks(engine: &super::run::Engine, count: usize, per_instance_s: f64) -> usize {
-    let mut planner = super::chunking::Planner::new(
+fn planned_chunks(
+    engine: &crate::study::compute::run::Engine,
+    count: usize,
+    per_instance_s: f64,
+) -> usize {
+    let mut planner = crate::study::compute::chunking::Planner::new(
         None,
-        super::run::chunk_sizing(engine),
+        crate::study::compute::run::chunk_sizing(engine),
         count,
         vec![0..count],
         0,
@@ -143,10 +148,10 @@ fn bookkeeping_sample(
     shard: Option<ShardSpec>,
     sample: &[Instance],
 ) -> anyhow::Result<(f64, f64, f64)> {
-    use super::journal::{Journal, Session};
+    use crate::study::record::journal::{Journal, Session};
     let tmp = tempdir_for_estimate()?;
     let dir = tmp.as_path();
-    std::fs::create_dir_all(dir.join(super::journal::CHUNK_DIR))?;
+    std::fs::create_dir_all(dir.join(crate::study::record::chunks::CHUNK_DIR))?;
     // Rows of the sample's instances (statistics of a diverged run: the same columns, and
     // numbers that print no shorter than real ones would).
     let mut stats = crate::engine::Stats::diverged();
@@ -179,7 +184,8 @@ fn bookkeeping_sample(
     let mut j = Journal::new(study, shard, shard.map_or(len, |s| s.count(len)), None);
     j.push_session(Session {
         started_unix_s: 0,
-        engine: super::run::Engine::Cpu.info(crate::engine::gpu::Precision::F64, None),
+        engine: crate::study::compute::run::Engine::Cpu
+            .info(crate::engine::gpu::Precision::F64, None),
     });
     j.save(dir)?;
     // Commits: one tiny chunk each, so that their cost is the fsyncs, not the rows.
@@ -202,7 +208,7 @@ fn bookkeeping_sample(
         |sink: &mut dyn FnMut(Vec<crate::output::results::ResultRow>) -> anyhow::Result<()>| {
             sink(sorted.clone())
         };
-    super::assemble::assemble(dir, study, true, &mut source, &|| false)?;
+    crate::study::figures::assemble::assemble(dir, study, true, &mut source, &|| false)?;
     let per_row_s = started.elapsed().as_secs_f64() / target as f64;
     Ok((per_row_s, per_commit_s, body.len() as f64 / target as f64))
 }
@@ -249,13 +255,4 @@ pub fn free_bytes(path: &std::path::Path) -> Option<u64> {
         return None;
     }
     Some(st.f_bavail as u64 * st.f_frsize as u64)
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum EstimateError {
-    /// The engine cannot be used (the user's to fix).
-    #[error("{0}")]
-    Engine(String),
-    #[error("{0:#}")]
-    Run(anyhow::Error),
 }

@@ -8,26 +8,20 @@
 //! shards' chunk files in grid order (`ShardRows`), so a merge of any size runs in bounded
 //! memory.
 
-use super::dir::Refusal;
-use super::journal::{Journal, MergeRecord, JOURNAL_FILE, MERGE_FILE, MERGE_FORMAT};
-use super::manifest::{write_outputs, RunRecord, ShardRecord};
-use super::shard::ShardSpec;
 use crate::output::own;
 use crate::output::results::ResultRow;
+use crate::study::definition::shard::ShardSpec;
+use crate::study::finish::write_outputs;
+use crate::study::record::journal::{Journal, JOURNAL_FILE};
+use crate::study::record::manifest::{RunRecord, ShardRecord};
+use crate::study::record::merge_record::{MergeRecord, MERGE_FILE, MERGE_FORMAT};
+use crate::study::Refusal;
 use std::path::{Path, PathBuf};
 
 /// One shard directory and its journal, checked.
 pub struct Shard {
     pub dir: PathBuf,
     pub journal: Journal,
-}
-
-/// Why a merge did not happen.
-#[derive(Debug, thiserror::Error)]
-pub enum MergeError {
-    /// Something the user can fix (exit status 2 in the CLI).
-    #[error(transparent)]
-    Refused(#[from] Refusal),
 }
 
 /// What a merge did.
@@ -53,8 +47,8 @@ pub fn merge(
     dirs: &[PathBuf],
     out: &Path,
     force: bool,
-    derived: super::dir::Derived,
-) -> Result<Merged, MergeError> {
+    derived: crate::study::dir::Derived,
+) -> Result<Merged, Refusal> {
     let shards = load_shards(dirs)?;
     let instances = coverage(&shards)?;
     let study = &shards[0].journal.study;
@@ -139,7 +133,7 @@ pub fn load_shards(dirs: &[PathBuf]) -> Result<Vec<Shard>, Refusal> {
 
 /// Which shard owns each grid index, from the shards' specifications alone: every index of the
 /// study exactly once, or a refusal naming the overlap or the gap. Returns the instance count.
-pub fn coverage(shards: &[Shard]) -> Result<usize, MergeError> {
+pub fn coverage(shards: &[Shard]) -> Result<usize, Refusal> {
     let len = shards[0].journal.study.len();
     let owns = |s: &Shard, i: usize| s.journal.shard.is_none_or(|spec| spec.owns(i));
     let mut gaps = 0usize;
@@ -158,7 +152,7 @@ pub fn coverage(shards: &[Shard]) -> Result<usize, MergeError> {
                     describe(&shards[o].journal),
                     describe(&s.journal)
                 ))
-                .into());
+                );
             }
             owner = Some(k);
         }
@@ -193,7 +187,7 @@ pub fn coverage(shards: &[Shard]) -> Result<usize, MergeError> {
                 format!("; missing shard(s) {}", missing_shards.join(", "))
             }
         ))
-        .into());
+        );
     }
     Ok(len)
 }
@@ -264,7 +258,7 @@ fn prepare_out(
     shards: &[Shard],
     instances: usize,
     force: bool,
-    derived: super::dir::Derived,
+    derived: crate::study::dir::Derived,
 ) -> Result<Option<Merged>, Refusal> {
     if out.join(JOURNAL_FILE).exists() {
         return Err(refuse(format!(
@@ -272,7 +266,7 @@ fn prepare_out(
             out.display()
         )));
     }
-    own::claim(out, own::OutputKind::Merge).map_err(refuse)?;
+    own::claim(out, own::OutputKind::Merge)?;
     std::fs::create_dir_all(out)
         .map_err(|e| refuse(format!("`--out`: cannot create {}: {e}", out.display())))?;
     if out.join(JOURNAL_FILE).exists() {
@@ -283,7 +277,7 @@ fn prepare_out(
     }
     let j = &shards[0].journal;
     if force {
-        super::dir::clear_with_derived(out, derived).map_err(|e| {
+        crate::study::dir::clear_with_derived(out, derived).map_err(|e| {
             refuse(format!(
                 "`--force`: cannot clear {}: {e}; make it writable, or choose another --out",
                 out.display()
@@ -295,7 +289,7 @@ fn prepare_out(
             instances,
         }));
     }
-    super::files::OUTPUTS.sweep(out).map_err(|e| {
+    crate::study::finish::OUTPUTS.sweep(out).map_err(|e| {
         refuse(format!(
             "`--out`: cannot remove leftover temporary files in {}: {e}",
             out.display()
@@ -415,7 +409,7 @@ fn occupied(out: &Path, fingerprint: &str, name: &str) -> Result<bool, Refusal> 
         let mut plots: Vec<String> = rd
             .filter_map(|e| e.ok())
             .filter_map(|e| e.file_name().to_str().map(str::to_string))
-            .filter(|n| super::files::is_study_plot(n))
+            .filter(|n| crate::study::figures::plots::is_study_plot(n))
             .map(|n| format!("plots/{n}"))
             .collect();
         plots.sort();
@@ -426,8 +420,8 @@ fn occupied(out: &Path, fingerprint: &str, name: &str) -> Result<bool, Refusal> 
     }
     // A merge killed before its record leaves its manifest: the same study's is this merge's
     // own unfinished output, which the merge writes again from the shards.
-    if let Ok(Some(s)) = super::manifest::Manifest::load_study(out) {
-        if super::journal::fingerprint(&s) == fingerprint {
+    if let Ok(Some(s)) = crate::study::record::manifest::Manifest::load_study(out) {
+        if crate::study::record::journal::fingerprint(&s) == fingerprint {
             eprintln!(
                 "merge: {shown} holds an unfinished merge of study `{name}` (no {MERGE_FILE}: killed while writing?); writing it again"
             );

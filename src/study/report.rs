@@ -2,28 +2,35 @@
 //! the directory holds: `manifest.json` (engine, adapter, timing, counts), `journal.json` or the
 //! merged manifest's shards (sessions and their wall times), `results.csv` (the points, combined
 //! as in points.csv), `study.toml` (the study file verbatim, kept by `vibromap study`) and every
-//! figure in `plots/`. Written as the last step of [`super::manifest::write_outputs`] and again
+//! figure in `plots/`. Written as the last step of [`crate::study::finish::write_outputs`] and again
 //! by `vibromap report`; it reads only files, so both give the same bytes for the same
 //! directory (nothing in it depends on when it was written).
 
-use super::assemble::View;
-use super::files::STUDY_COPY;
-use super::journal::{fingerprint, FileSum, Journal, OutputSum};
-use super::manifest::{Manifest, MANIFEST_FILE};
-use super::Study;
 use crate::engine::Status;
 use crate::output::fs::write_atomic;
 use crate::output::html::{number, utc, Page};
 use crate::output::own::REPORT_FILE;
 use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker};
 use crate::output::results::PointRow;
+use crate::study::figures::assemble::View;
+use crate::study::record::journal::{fingerprint, Journal};
+use crate::study::record::manifest::{Manifest, MANIFEST_FILE};
+use crate::study::record::sums::{FileSum, OutputSum};
+use crate::study::Study;
+use crate::study::{Error, Refusal};
 use anyhow::Context;
 use std::path::Path;
+
+/// The study file as given, kept verbatim beside a study's outputs for the report (the manifest
+/// holds the study resolved, not its text). Not among the files `--force` clears: `vibromap
+/// slurm` keeps the copy its shards run from under the same name in the directory the merge
+/// writes into, and a study rewrites its own copy on every run anyway.
+pub const STUDY_COPY: &str = "study.toml";
 
 fn study_text(file: Option<&Path>) -> anyhow::Result<Vec<u8>> {
     Ok(match file {
         Some(p) => std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?,
-        None => super::EMBEDDED_QUICK_STUDY.as_bytes().to_vec(),
+        None => crate::study::EMBEDDED_QUICK_STUDY.as_bytes().to_vec(),
     })
 }
 
@@ -36,21 +43,24 @@ pub fn keep_study_file(dir: &Path, file: Option<&Path>) -> anyhow::Result<()> {
 /// Refuse to run a study into `dir` when its `study.toml` is a user's file that
 /// [`keep_study_file`] would overwrite: one that differs from the study's text in a directory
 /// without a study's record (a directory with a journal holds vibromap's own copy).
-pub fn check_study_copy(dir: &Path, file: Option<&Path>) -> Result<(), String> {
+pub fn check_study_copy(dir: &Path, file: Option<&Path>) -> Result<(), Refusal> {
     let copy = dir.join(STUDY_COPY);
     let Ok(there) = std::fs::read(&copy) else {
         return Ok(());
     };
-    let ours = [super::journal::JOURNAL_FILE, super::journal::JOURNAL_LOG]
-        .iter()
-        .any(|f| dir.join(f).exists());
+    let ours = [
+        crate::study::record::journal::JOURNAL_FILE,
+        crate::study::record::journal::JOURNAL_LOG,
+    ]
+    .iter()
+    .any(|f| dir.join(f).exists());
     if ours || study_text(file).is_ok_and(|t| t == there) {
         return Ok(());
     }
-    Err(format!(
+    Err(Refusal::from(format!(
         "`--out`: {} is not a copy vibromap made (no study record beside it) and the study would overwrite it with its own text; move it away, or choose another --out",
         copy.display()
-    ))
+    )))
 }
 
 /// Write `dir/report.html` and add it to the files written and their sums (the hook of
@@ -457,7 +467,7 @@ fn sessions_table(m: &Manifest, j: Option<&Journal>) -> String {
     .map(|s| s.to_string())
     .collect();
     let mut rows = Vec::new();
-    let engine = |e: &super::run::EngineInfo| {
+    let engine = |e: &crate::study::compute::run::EngineInfo| {
         (
             e.backend.clone(),
             e.adapter.clone(),
@@ -574,7 +584,7 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
         .iter()
         .cloned()
         .fold(f64::NEG_INFINITY, f64::max);
-    let vlines: Vec<(f64, String)> = super::plots::frequency_markers(study, lo, hi)
+    let vlines: Vec<(f64, String)> = crate::study::figures::plots::frequency_markers(study, lo, hi)
         .into_iter()
         .map(|v| (v.x, v.label))
         .collect();
@@ -741,26 +751,20 @@ fn design_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
     }
 }
 
-/// Why `vibromap report` made no page: a directory the user must repair or finish first (exit
-/// 2, the message names the command that helps), or a failure to read or write.
-#[derive(Debug)]
-pub enum Regenerate {
-    Refused(String),
-    Failed(anyhow::Error),
-}
-
 /// `vibromap report DIR` for a study, shard or merge directory: hold the directory's lock,
 /// verify every file its journal (or merge.json) vouches for — all but the report itself, which
 /// is what is being replaced — write report.html from the verified files and record its sum
 /// where the directory keeps its sums, so a later `--resume` or `lookup` verifies it too.
-pub fn regenerate(dir: &Path) -> Result<OutputSum, Regenerate> {
-    use super::journal::{Damage, MergeRecord, JOURNAL_FILE, MERGE_FILE};
+pub fn regenerate(dir: &Path) -> Result<OutputSum, Error> {
+    use crate::study::record::journal::JOURNAL_FILE;
+    use crate::study::record::merge_record::{MergeRecord, MERGE_FILE};
+    use crate::study::record::sums::Damage;
     let shown = dir.display();
-    let refused = |m: String| Regenerate::Refused(m);
-    let _lock = super::dir::lock_directory(dir)
+    let refused = |m: String| Error::Refusal(Refusal(m));
+    let _lock = crate::study::record::lock::lock_directory(dir)
         .map_err(|r| refused(r.0.replacen("`--out`", "`DIR`", 1)))?;
     let first_damage = |damage: Vec<Damage>| {
-        super::journal::damage_but_the_page(damage)
+        crate::study::record::sums::damage_but_the_page(damage)
             .into_iter()
             .next()
     };
@@ -796,9 +800,9 @@ pub fn regenerate(dir: &Path) -> Result<OutputSum, Regenerate> {
                     d.file, d.what
                 )));
             }
-            let sum = write(dir).map_err(Regenerate::Failed)?;
+            let sum = write(dir).map_err(Error::Failure)?;
             if record(&mut j.outputs, &sum) {
-                j.save(dir).map_err(Regenerate::Failed)?;
+                j.save(dir).map_err(Error::Failure)?;
             }
             Ok(sum)
         }
@@ -813,9 +817,9 @@ pub fn regenerate(dir: &Path) -> Result<OutputSum, Regenerate> {
                         d.file, d.what
                     )));
                 }
-                let sum = write(dir).map_err(Regenerate::Failed)?;
+                let sum = write(dir).map_err(Error::Failure)?;
                 if record(&mut r.outputs, &sum) {
-                    r.save(dir).map_err(Regenerate::Failed)?;
+                    r.save(dir).map_err(Error::Failure)?;
                 }
                 Ok(sum)
             }

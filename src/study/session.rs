@@ -6,16 +6,19 @@
 //! write phase between two complete files. What is printed, and how a signal is caught, is the
 //! caller's (`cli::study`).
 
-use super::chunking::Planner;
-use super::dir::{ensure_chunk_dir, start_directory, OutputDir, Refusal};
-use super::journal::{Journal, Session};
-use super::manifest::{write_outputs, RunRecord};
-use super::run::{
+use crate::output::results::ResultRow;
+use crate::study::compute::chunking::Planner;
+use crate::study::compute::run::{
     choose_engine, chunk_sizing, spawn_worker, Engine, EngineInfo, WorkPlan, WorkerEvent,
 };
-use super::shard::ShardSpec;
-use super::{Backend, Study};
-use crate::output::results::ResultRow;
+use crate::study::definition::shard::ShardSpec;
+use crate::study::dir::{ensure_chunk_dir, start_directory, OutputDir};
+use crate::study::error::RunError;
+use crate::study::finish::write_outputs;
+use crate::study::record::journal::{Journal, Session};
+use crate::study::record::manifest::RunRecord;
+use crate::study::Refusal;
+use crate::study::{Backend, Study};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -69,28 +72,6 @@ pub enum Outcome {
     },
 }
 
-/// Why a run did not complete; `done` of `total` instances are saved either way.
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    #[error("the GPU failed on chunk {chunk} ({error})")]
-    Gpu {
-        chunk: usize,
-        error: String,
-        done: usize,
-        total: usize,
-    },
-    #[error("{error:#}")]
-    Write {
-        error: anyhow::Error,
-        done: usize,
-        total: usize,
-    },
-    #[error("the study's worker thread stopped before every chunk was done")]
-    WorkerStopped,
-    #[error("{0:#}")]
-    Other(anyhow::Error),
-}
-
 impl Run {
     /// Choose the engine for the study's backend and precision, continue the directory's journal
     /// (keeping its chunking) or start a fresh one (chunks of `chunk_size`, or sized by work),
@@ -102,7 +83,7 @@ impl Run {
         chunk: Option<usize>,
         note: &mut dyn FnMut(&str),
     ) -> Result<Run, Refusal> {
-        let (engine, fallback) = choose_engine(study.backend, study.precision).map_err(Refusal)?;
+        let (engine, fallback) = choose_engine(study.backend, study.precision)?;
         let info = engine.info(study.precision, fallback);
         let mut dir = dir;
         let mut journal = match dir.journal.take() {
@@ -316,7 +297,7 @@ impl Run {
                 total,
             });
         }
-        let super::manifest::Written {
+        let crate::study::finish::Written {
             files,
             results,
             outputs,

@@ -80,7 +80,7 @@ pub const NO_GPU: [(&str, &str); 2] = [
 /// Drop the journal's last chunk (and its results record), as a kill between writing a chunk
 /// and journalling it would leave the directory.
 pub fn forget_last_chunk(out: &Path) {
-    let mut j = vibromap::study::journal::Journal::load(out)
+    let mut j = vibromap::study::record::journal::Journal::load(out)
         .unwrap()
         .unwrap();
     j.chunks.pop();

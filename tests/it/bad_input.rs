@@ -305,7 +305,7 @@ fn a_disk_that_fills_up_mid_run_stops_with_the_work_saved() {
             "vibromap study t.toml --out res --resume",
         ],
     );
-    let j = vibromap::study::journal::Journal::load(&d.join("res"))
+    let j = vibromap::study::record::journal::Journal::load(&d.join("res"))
         .unwrap()
         .unwrap();
     assert!(

@@ -241,7 +241,7 @@ fn a_sobol_design_is_fixed_by_its_seed_and_shards_merge_to_the_single_run() {
     ));
     assert!(read(&d.join("single/results.csv")) == before);
     // The manifest's study reads back and validates, design points included.
-    let m = vibromap::study::manifest::Manifest::load_study(&d.join("single"))
+    let m = vibromap::study::record::manifest::Manifest::load_study(&d.join("single"))
         .unwrap()
         .unwrap();
     assert_eq!(m.design.points, s.design.points);

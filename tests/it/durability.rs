@@ -10,7 +10,7 @@ use std::process::Stdio;
 use crate::common;
 use common::TINY;
 use common::{command as cmd, forget_last_chunk, ok, refused, send_signal, vibromap, wait_for};
-use vibromap::study::journal::Journal;
+use vibromap::study::record::journal::Journal;
 
 fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
@@ -353,7 +353,7 @@ fn a_duplicated_chunk_entry_is_a_named_error_and_repair_rebuilds_the_journal() {
     let first = log.lines().next().unwrap().to_string();
     std::fs::write(r.join("journal.log"), format!("{first}\n{log}")).unwrap();
     let err = Journal::load(&r).unwrap_err();
-    assert!(err.contains("chunk 0 twice"), "{err}");
+    assert!(err.0.contains("chunk 0 twice"), "{err}");
     refused(
         &study(d, "t.toml", "r", &["--resume"]),
         &["journal.log", "lists chunk 0 twice", "--resume --repair"],
@@ -440,7 +440,7 @@ fn chunk_files_without_a_header_are_still_read_and_refused_for_recovery() {
         );
         let body = text.split_once('\n').unwrap().1.to_string();
         std::fs::write(&p, &body).unwrap();
-        c.sum = vibromap::study::journal::FileSum::of(body.as_bytes());
+        c.sum = vibromap::study::record::sums::FileSum::of(body.as_bytes());
     }
     j.results = None;
     j.save(&r).unwrap();

@@ -164,3 +164,127 @@ fn only_the_command_line_mentions_clap() {
         files.len()
     );
 }
+
+/// The floors of `study/` (its module doc), bottom to top. A file of `src/study/` belongs to the
+/// floor of its first path component (`record/journal.rs` to `record`); it may name (as
+/// `crate::study::X`) only its own floor and the floors below. An item named at the layer's root
+/// (`crate::study::Study`, `crate::study::Error`) is the bottom floor's, re-exported.
+const STUDY_FLOORS: &[&[&str]] = &[
+    &["definition", "error"],
+    &["compute"],
+    &["record"],
+    &["figures"],
+    &["report"],
+    &["finish"],
+    &["dir"],
+    &["session", "merge", "estimate"],
+];
+
+fn study_floor(name: &str) -> Option<usize> {
+    STUDY_FLOORS.iter().position(|f| f.contains(&name))
+}
+
+/// `crate::study::X` paths on the code lines of `text`: X as written (a floor, or an item).
+fn study_paths(text: &str) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let code = line.find("//").map_or(line, |i| &line[..i]);
+        let mut rest = code;
+        while let Some(i) = rest.find("crate::study::") {
+            let after = &rest[i + "crate::study::".len()..];
+            let name: String = after
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                .collect();
+            if !name.is_empty() {
+                out.push((n + 1, name));
+            } else if after.starts_with('{') {
+                // `crate::study::{a, b}`: each name in the braces.
+                let inner = &after[1..after.find('}').unwrap_or(after.len())];
+                for part in inner.split(',') {
+                    let name: String = part
+                        .trim()
+                        .chars()
+                        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                        .collect();
+                    if !name.is_empty() {
+                        out.push((n + 1, name));
+                    }
+                }
+            }
+            rest = after;
+        }
+    }
+    out
+}
+
+#[test]
+fn the_study_path_reader_sees_floors_items_and_braces() {
+    let text = "use crate::study::record::journal::Journal;\nuse crate::study::{Study, figures};\n// crate::study::session\nlet e: crate::study::Error;";
+    let found: Vec<String> = study_paths(text).into_iter().map(|(_, m)| m).collect();
+    assert_eq!(found, ["record", "Study", "figures", "Error"]);
+}
+
+#[test]
+fn no_floor_of_study_names_a_floor_above_it() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/study");
+    let mut files = Vec::new();
+    rust_files(&root, &mut files);
+    files.sort();
+    let mut violations = Vec::new();
+    let mut unplaced = Vec::new();
+    let mut floors_seen = std::collections::BTreeSet::new();
+    for f in &files {
+        let rel = f.strip_prefix(&root).unwrap();
+        let first = rel
+            .components()
+            .next()
+            .unwrap()
+            .as_os_str()
+            .to_str()
+            .unwrap();
+        let module = first.trim_end_matches(".rs");
+        if module == "mod" {
+            continue; // the layer's root: its module list and re-exports
+        }
+        let Some(me) = study_floor(module) else {
+            unplaced.push(module.to_string());
+            continue;
+        };
+        floors_seen.insert(me);
+        let text = std::fs::read_to_string(f).unwrap();
+        // A test module may use anything of the layer: the rule is about the code it ships.
+        let code = text.split("#[cfg(test)]").next().unwrap();
+        for (line, name) in study_paths(code) {
+            let other = if name.starts_with(|c: char| c.is_ascii_uppercase())
+                || study_floor(&name).is_none()
+            {
+                study_floor("definition") // an item re-exported at the root
+            } else {
+                study_floor(&name)
+            };
+            if other.is_some_and(|o| o > me) {
+                violations.push(format!(
+                    "src/study/{}:{line}: floor `{module}` names `crate::study::{name}`, a floor above it",
+                    rel.display()
+                ));
+            }
+        }
+    }
+    unplaced.sort();
+    unplaced.dedup();
+    assert!(
+        unplaced.is_empty(),
+        "study modules without a floor (add them to STUDY_FLOORS and src/study/mod.rs's doc): {unplaced:?}"
+    );
+    assert!(
+        violations.is_empty(),
+        "imports against study's floors:\n{}",
+        violations.join("\n")
+    );
+    assert_eq!(
+        floors_seen.len(),
+        STUDY_FLOORS.len(),
+        "every floor has files"
+    );
+}

@@ -10,7 +10,7 @@ use crate::common;
 use common::TINY;
 use common::{command as cmd, ok, send_signal, vibromap, wait_for};
 use std::time::Instant;
-use vibromap::study::journal::Journal;
+use vibromap::study::record::journal::Journal;
 
 /// 32 instances of 40 000 steps: long enough (a second or so) to be killed mid-way.
 const MEDIUM: &str = r#"

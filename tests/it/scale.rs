@@ -6,7 +6,7 @@
 
 use crate::common;
 use common::{ok, run};
-use vibromap::study::journal::Journal;
+use vibromap::study::record::journal::Journal;
 
 /// 300 ω × 30 feed masses × 2 eccentricities = 18 000 instances of 126 steps each.
 const MANY: &str = r#"

@@ -360,7 +360,7 @@ fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
 
 #[test]
 fn a_study_read_back_from_the_journal_or_the_manifest_is_validated_as_a_study_file() {
-    use vibromap::study::manifest::Manifest;
+    use vibromap::study::record::manifest::Manifest;
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     std::fs::write(d.join("tiny.toml"), TINY).unwrap();
@@ -395,7 +395,7 @@ fn a_study_read_back_from_the_journal_or_the_manifest_is_validated_as_a_study_fi
         Manifest::load_study(&res).map(|_| ()).unwrap_err(),
     ] {
         assert!(
-            e.contains("manifest.json") && e.contains("params.feed.restitution"),
+            e.0.contains("manifest.json") && e.0.contains("params.feed.restitution"),
             "{e}"
         );
     }

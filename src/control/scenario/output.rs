@@ -49,7 +49,7 @@ pub enum OutDirError {
     /// Another kind of vibromap output, the root, a finished scenario without `--force`, a file
     /// in the way, or a directory that cannot be created or cleared (`output::own::prepare`).
     #[error("{0}")]
-    Other(String),
+    Other(#[from] own::Refused),
 }
 
 /// Make `out` ready for a scenario run (see the module comment); `force` replaces a scenario's
@@ -64,7 +64,12 @@ pub fn prepare_dir(out: &Path, force: bool) -> Result<(), OutDirError> {
             file: f,
         });
     }
-    own::prepare(out, own::OutputKind::Scenario, &OUTPUTS, force).map_err(OutDirError::Other)
+    Ok(own::prepare(
+        out,
+        own::OutputKind::Scenario,
+        &OUTPUTS,
+        force,
+    )?)
 }
 
 /// Write the run's files into `out`; returns their paths relative to `out`, in writing order.

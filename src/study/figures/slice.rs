@@ -5,10 +5,11 @@
 //! series per combination of the axes left free. Axes not on the figure must be fixed by
 //! `--where` (a heat map) or become series (a line plot).
 
-use super::designs;
-use super::{Sampling, Study};
 use crate::output::plot::{HeatMap, LinePlot, Series, SeriesStyle};
 use crate::output::table::{Condition, Table};
+use crate::study::figures::designs;
+use crate::study::Refusal;
+use crate::study::{Sampling, Study};
 use std::path::{Path, PathBuf};
 
 /// The figures `vibromap plot DIR` writes (`Y_vs_X….svg` / `.png`, into `DIR/slices` by
@@ -89,18 +90,18 @@ pub fn draw(
     table: &Table,
     req: &Request,
     out: &Path,
-) -> Result<[PathBuf; 2], String> {
+) -> Result<[PathBuf; 2], Refusal> {
     let axes = req.source.axes(study);
     let x = column_name(&req.x);
     let y = column_name(&req.y);
     // A text column (`status`) has no number to place or colour by: it drew an all-grey map.
-    let numeric = |flag: &str, key: &str| -> Result<usize, String> {
+    let numeric = |flag: &str, key: &str| -> Result<usize, Refusal> {
         let c = table.column(key).map_err(|e| format!("`{flag}`: {e}"))?;
         match table.text_values(c) {
-            Some(texts) => Err(format!(
+            Some(texts) => Err(Refusal::from(format!(
                 "`{flag}`: `{key}` is a text column ({}), not a number to draw; choose a numeric column, e.g. velocity_mean",
                 texts.iter().take(4).cloned().collect::<Vec<_>>().join(", ")
-            )),
+            ))),
             None => Ok(c),
         }
     };
@@ -125,10 +126,10 @@ pub fn draw(
             (Some(z), _) => column_name(z),
             (None, Source::Points) => "velocity_mean".into(),
             (None, _) => {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "`--z`: `{y}` is an axis of {}, so the figure is a heat map; name the quantity to colour it by, e.g. --z right_band_width_min",
                     req.source.file()
-                ))
+                )))
             }
         };
         let cz = numeric("--z", &z)?;
@@ -137,23 +138,23 @@ pub fn draw(
             let values = table.distinct(&rows, c);
             if values.len() > 1 {
                 let shown: Vec<String> = values.iter().take(8).map(|v| v.to_string()).collect();
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "`--where`: `{a}` has {} values here ({}{}); a heat map over ({x}, {y}) needs one: add --where {a}={}",
                     values.len(),
                     shown.join(", "),
                     if values.len() > 8 { ", …" } else { "" },
                     values[0]
-                ));
+                )));
             }
         }
         let xs = table.distinct(&rows, cx);
         let ys = table.distinct(&rows, cy);
         if xs.len() < 2 || ys.len() < 2 {
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "`--x`/`--y`: a heat map needs at least 2 values of each; `{x}` has {}, `{y}` has {}",
                 xs.len(),
                 ys.len()
-            ));
+            )));
         }
         let mut cells = vec![vec![f64::NAN; xs.len()]; ys.len()];
         let mut filled = 0;
@@ -169,10 +170,10 @@ pub fn draw(
             filled += 1;
         }
         if filled < xs.len() * ys.len() / 2 {
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "`--x`/`--y`: the points do not lie on a ({x}, {y}) grid (a sampled design?): {filled} of {} cells hold a value; draw a line plot instead, e.g. --y {z}",
                 xs.len() * ys.len()
-            ));
+            )));
         }
         let velocity = z == "velocity_mean";
         let title = format!("{z} over ({x}, {y}) — {}", study.name);
@@ -190,7 +191,7 @@ pub fn draw(
             ..Default::default()
         }
         .write(&out.join(format!("{stem}_{}", file_part(&z))))
-        .map_err(|e| e.with_causes())
+        .map_err(|e| Refusal(e.with_causes()))
     } else {
         // A line plot: one series per combination of the free axes other than x; a sampled
         // design's keys are not grouped (each point is its own design), they scatter.
@@ -205,11 +206,11 @@ pub fn draw(
         let groups = table.groups(&rows, &free);
         if groups.len() > MAX_SERIES {
             let names: Vec<&str> = free.iter().map(|&c| table.headers[c].as_str()).collect();
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "`--where`: the free axes ({}) give {} series, more than the {MAX_SERIES} one plot can tell apart; fix some with --where KEY=VALUE",
                 names.join(", "),
                 groups.len()
-            ));
+            )));
         }
         let err_col = (y == "velocity_mean")
             .then(|| table.column("velocity_stderr").ok())
@@ -246,7 +247,9 @@ pub fn draw(
                 .iter()
                 .all(|(a, b)| !(a.is_finite() && b.is_finite()))
         }) {
-            return Err(format!("`--y`: `{y}` holds no number in the rows selected"));
+            return Err(Refusal::from(format!(
+                "`--y`: `{y}` holds no number in the rows selected"
+            )));
         }
         let zero = vec![(0.0, String::new())];
         let title = format!("{y} against {x} — {}", study.name);
@@ -259,6 +262,6 @@ pub fn draw(
             ..Default::default()
         }
         .write(&out.join(stem))
-        .map_err(|e| e.with_causes())
+        .map_err(|e| Refusal(e.with_causes()))
     }
 }

@@ -4,10 +4,10 @@
 //! Owen-scrambled Sobol' points; `latin-hypercube`: one point per stratum of every axis), both
 //! fixed by the seed so that shards and resumed runs see the same points.
 
-use super::{Axis, StudyError};
 use crate::model::param_keys::{self, KeyKind, KeyLookup};
 use crate::model::DriveKind;
 use crate::model::Params;
+use crate::study::{Axis, StudyError};
 use serde::{Deserialize, Serialize};
 
 /// How the design axes are turned into design points.

@@ -4,6 +4,7 @@
 //! replica innermost and ω next, so every shard gets an even mix of frequencies, masses and
 //! replicas: the shards cost the same to within one instance, with no cost model to keep right.
 
+use crate::study::Refusal;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -44,17 +45,26 @@ impl fmt::Display for ShardSpec {
 }
 
 impl FromStr for ShardSpec {
-    type Err = String;
+    type Err = Refusal;
 
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, Refusal> {
         let bad = || format!("`--shard`: expected K/N with 1 <= K <= N (e.g. 2/8), got `{s}`");
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
         let k: usize = k.trim().parse().map_err(|_| bad())?;
         let n: usize = n.trim().parse().map_err(|_| bad())?;
         if n == 0 || k == 0 || k > n {
-            return Err(bad());
+            return Err(Refusal::from(bad()));
         }
         Ok(ShardSpec { k, n })
+    }
+}
+
+/// The instances of a study a directory computes, by position: position `p` is grid index `p`,
+/// or for shard K/N the p-th index that shard owns.
+pub fn grid_index(shard: Option<ShardSpec>, position: usize) -> usize {
+    match shard {
+        Some(s) => s.index_of(position),
+        None => position,
     }
 }
 

@@ -1,132 +1,64 @@
-//! `manifest.json`, the record of how a run's rows came to be: the schema ([`Manifest`],
-//! [`ShardRecord`]), written by the final write phase ([`write_outputs`], shared by `study` and
-//! `merge`) and read back typed ([`Manifest::load`]) by every command that looks at a finished run
-//! (`compare`, `lookup`). The field order is the file's: changing it changes every manifest.
+//! The final write phase of a study or merge (`write_outputs`: results, points, design tables,
+//! figures, manifest, report, their sums), and the files a study (and a merge of one) holds in
+//! its output directory, declared for the ownership rule of `output::own`: what `--force`
+//! removes, what a rerun replaces, whose leftovers a resume sweeps. Each writer below declares
+//! its own names (`record::chunks::CHUNKS`, `figures::plots::PLOTS`, `report::STUDY_COPY`);
+//! `OUTPUTS` puts them together. The figures and tables other commands derive from a study by
+//! default into its sub-directories (`designs/`, `slices/`) are declared by their writers and
+//! cleared with it.
 
-use super::assemble::{assemble, RowSource};
-use super::journal::{FileSum, OutputSum, Session};
-use super::run::EngineInfo;
-use super::shard::ShardSpec;
-use super::Study;
-use crate::engine::gpu::AdapterInfo;
 use crate::output::fs::write_atomic;
-use crate::output::own;
-
+use crate::output::own::{self, Owned, REPORT_FILE};
+use crate::study::figures::assemble::{assemble, RowSource};
+use crate::study::figures::plots::PLOTS;
+use crate::study::record::chunks::CHUNKS;
+use crate::study::record::manifest::{Manifest, RunRecord, MANIFEST_FILE};
+use crate::study::record::sums::{FileSum, OutputSum};
+use crate::study::Study;
 use anyhow::Context;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// The name of the manifest in an output directory.
-pub const MANIFEST_FILE: &str = "manifest.json";
+/// Files a finished study writes besides the journal and chunks (cleared by `--force`).
+pub const OUTPUT_FILES: [&str; 7] = [
+    "results.csv",
+    "points.csv",
+    "designs.csv",
+    "designs_by_mass.csv",
+    "manifest.json",
+    "plots",
+    REPORT_FILE,
+];
 
-/// The manifest written next to the results.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Manifest {
-    pub program: String,
-    pub version: String,
-    pub study: Study,
-    pub instances: usize,
-    pub engine: EngineInfo,
-    /// Compute time summed over chunks (and shards): what the rows cost, whatever the
-    /// interruptions.
-    pub wall_time_s: f64,
-    pub instance_steps: u64,
-    pub instance_steps_per_s: f64,
-    /// Rows per status name (`ok`, `unsettled`, `diverged`), in the order of the names.
-    pub status_counts: BTreeMap<String, usize>,
-    pub files: Vec<String>,
-    /// Set when this directory holds one shard of the study.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub shard: Option<ShardSpec>,
-    /// Each invocation that worked on this directory and its engine.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub sessions: Vec<Session>,
-    /// Set by `vibromap merge`: the shards combined.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub shards: Vec<ShardRecord>,
-    /// The GPU adapter (name, driver, device type) the last invocation ran on; absent for a run
-    /// on the CPU and for a merge (each shard's sessions name their engines).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub adapter: Option<AdapterInfo>,
+/// The top-level files of a study or merge directory.
+pub fn is_top_file(name: &str) -> bool {
+    matches!(
+        name,
+        "results.csv"
+            | "points.csv"
+            | "designs.csv"
+            | "designs_by_mass.csv"
+            | "manifest.json"
+            | "journal.json"
+            | "journal.log"
+            | "merge.json"
+            | REPORT_FILE
+    )
 }
 
-/// One shard as the merged manifest records it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ShardRecord {
-    pub dir: String,
-    pub shard: ShardSpec,
-    pub instances: usize,
-    pub wall_time_s: f64,
-    pub sessions: Vec<Session>,
-}
-
-/// How a run came to have its rows: the manifest fields that are not the rows themselves.
-pub struct RunRecord {
-    pub engine: EngineInfo,
-    pub wall_time_s: f64,
-    pub shard: Option<ShardSpec>,
-    pub sessions: Vec<Session>,
-    pub shards: Vec<ShardRecord>,
-    /// The GPU adapter that computed this invocation's chunks, if any.
-    pub adapter: Option<AdapterInfo>,
-}
-
-impl Manifest {
-    /// The study recorded in `dir`'s manifest (all `lookup` needs of it: a manifest written by
-    /// hand or by another tool may hold only `study`). `Ok(None)` when there is no manifest.
-    pub fn load_study(dir: &Path) -> Result<Option<Study>, String> {
-        #[derive(Deserialize)]
-        struct StudyOnly {
-            study: Study,
-        }
-        let path = dir.join(MANIFEST_FILE);
-        let text = match std::fs::read_to_string(&path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
-        };
-        let study = serde_json::from_str::<StudyOnly>(&text)
-            .map(|m| m.study)
-            .map_err(|e| {
-                format!(
-                    "{}: `study` is not a study this vibromap reads: {e}",
-                    path.display()
-                )
-            })?;
-        study.validate().map_err(|e| {
-            format!(
-                "{}: `study` is not a valid study ({e}): it was edited or damaged",
-                path.display()
-            )
-        })?;
-        Ok(Some(study))
-    }
-
-    /// The manifest of `dir` (a study's or a merge's output directory): `Ok(None)` when there is
-    /// none, an error naming the file when it cannot be read as one.
-    pub fn load(dir: &Path) -> Result<Option<Manifest>, String> {
-        let path = dir.join(MANIFEST_FILE);
-        let text = match std::fs::read_to_string(&path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
-        };
-        let m: Manifest = serde_json::from_str(&text).map_err(|e| {
-            format!(
-                "{}: not a manifest this vibromap reads: {e}",
-                path.display()
-            )
-        })?;
-        m.study.validate().map_err(|e| {
-            format!(
-                "{}: `study` is not a valid study ({e}): it was edited or damaged",
-                path.display()
-            )
-        })?;
-        Ok(Some(m))
-    }
-}
+/// A study or merge directory: its record, results, plots and report, and what `designs DIR`
+/// and `plot DIR` derive from them by default (their tables and figures must not stand beside
+/// another study's results).
+pub static OUTPUTS: Owned = Owned {
+    files: is_top_file,
+    dirs: |d| match d {
+        "chunks" => Some(&CHUNKS),
+        "plots" => Some(&PLOTS),
+        "designs" => Some(&crate::study::figures::designs::OUTPUTS),
+        "slices" => Some(&crate::study::figures::slice::OUTPUTS),
+        _ => None,
+    },
+};
 
 /// Written outputs: the files (relative to the directory), results.csv's sum, the sums of the
 /// other files, and the rows per status.
@@ -186,9 +118,9 @@ pub fn write_outputs(
             }
         }
         check()?;
-        let plots = super::plots::write(dir, &done.view.study, &done.view.points)
+        let plots = crate::study::figures::plots::write(dir, &done.view.study, &done.view.points)
             .context("writing plots")?;
-        super::files::PLOTS
+        crate::study::figures::plots::PLOTS
             .remove_stale(&dir.join("plots"), &own::under("plots", &plots))
             .context("removing the plots of an earlier run")?;
         for p in &plots {
@@ -220,7 +152,7 @@ pub fn write_outputs(
         file: MANIFEST_FILE.into(),
         sum: FileSum::of(manifest.as_bytes()),
     });
-    super::report::write_into(dir, &mut files, &mut sums)?;
+    crate::study::report::write_into(dir, &mut files, &mut sums)?;
     Ok(Written {
         files,
         results: done.results,
@@ -232,9 +164,9 @@ pub fn write_outputs(
 /// designs.csv and designs_by_mass.csv (`None` where the map has no ω axis to find bands on).
 fn design_tables(
     study: &Study,
-    metrics: &[super::designs::MassMetrics],
+    metrics: &[crate::study::figures::designs::MassMetrics],
 ) -> anyhow::Result<[(&'static str, Option<Vec<u8>>); 2]> {
-    use super::designs;
+    use crate::study::figures::designs;
     if !designs::applies(study) {
         return Ok([("designs.csv", None), ("designs_by_mass.csv", None)]);
     }
@@ -249,9 +181,70 @@ fn design_tables(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::study::figures::plots::is_study_plot;
+    use crate::study::record::chunks::is_chunk_file;
+    use crate::study::report::STUDY_COPY;
+
+    #[test]
+    fn a_studys_names_are_recognised_and_others_are_not() {
+        assert!(OUTPUTS.claims(".results.csv.tmp") && OUTPUTS.claims(".report.html.tmp"));
+        assert!(is_top_file("report.html") && !is_top_file(STUDY_COPY));
+        assert!(CHUNKS.claims(".chunk-000005.csv.tmp"));
+        assert!(is_chunk_file("chunk-000123.csv") && !is_chunk_file("chunk-1.csv"));
+        assert!(is_study_plot("velocity_map_e0.086.svg") && !is_study_plot("notes.txt"));
+        assert!(is_study_plot("velocity_by_eccentricity_m20.png"));
+        assert!(!is_study_plot("velocity_map.partial-12.svg"));
+        assert!(PLOTS.claims("velocity_map.partial-12.svg"));
+        assert!(!is_study_plot("velocity_map_notes.svg"));
+    }
+
+    #[test]
+    fn clearing_keeps_a_users_files() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path();
+        for f in ["chunks", "plots", "designs", "slices"] {
+            std::fs::create_dir_all(p.join(f)).unwrap();
+        }
+        for f in [
+            "results.csv",
+            "journal.json",
+            "notes.txt",
+            STUDY_COPY,
+            "chunks/chunk-000000.csv",
+            "chunks/README",
+            "plots/velocity_map.svg",
+            "plots/velocity_map.partial-9.png",
+            "designs/designs.csv",
+            "slices/velocity_mean_vs_omega_ss.svg",
+        ] {
+            std::fs::write(p.join(f), "x").unwrap();
+        }
+        OUTPUTS.clear(p).unwrap();
+        let left = |sub: &str| {
+            let mut v: Vec<String> = std::fs::read_dir(p.join(sub))
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            v.sort();
+            v
+        };
+        assert_eq!(left(""), vec!["chunks", "notes.txt", STUDY_COPY]);
+        assert_eq!(left("chunks"), vec!["README"]);
+        for gone in ["plots", "designs", "slices"] {
+            assert!(!p.join(gone).exists(), "{gone}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod write_tests {
+    use super::*;
     use crate::engine::gpu::Precision;
     use crate::engine::Stats;
     use crate::output::results::ResultRow;
+    use crate::study::compute::run::EngineInfo;
+    use crate::study::definition::shard::ShardSpec;
+    use crate::study::record::journal::Session;
 
     /// What `write_outputs` writes is read back typed, and writing the value read gives the same
     /// bytes: the schema has one definition for both directions.
@@ -332,6 +325,7 @@ mod tests {
         std::fs::write(e.path().join(MANIFEST_FILE), "{\"program\": 1").unwrap();
         assert!(Manifest::load(e.path())
             .unwrap_err()
+            .0
             .contains("manifest.json"));
     }
 }

@@ -5,10 +5,10 @@
 //! two band widths against the key, one series per feed mass (points only when the design is
 //! sampled, since the other keys vary between points).
 
-use super::designs::{self, MassMetrics};
-use super::{Sampling, Study};
 use crate::output::plot::{HeatMap, LinePlot, Series, SeriesStyle};
 use crate::output::results::PointRow;
+use crate::study::figures::designs::{self, MassMetrics};
+use crate::study::{Sampling, Study};
 use std::path::{Path, PathBuf};
 
 /// A design key as it may stand in a file name (`eliminators.k_f2` → `eliminators-k_f2`).

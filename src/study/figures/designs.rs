@@ -8,8 +8,8 @@
 //! `designs.csv` one row per design point and eccentricity with each metric's least and greatest
 //! value over the feed masses (the spread a robust design keeps small).
 
-use super::Study;
 use crate::output::own::{no_dirs, Owned};
+use crate::study::Study;
 
 /// The tables `vibromap designs DIR` writes (into `DIR/designs` by default).
 pub static OUTPUTS: Owned = Owned {

@@ -35,178 +35,27 @@
 //! Format 1 (journal.json with every chunk inline, rewritten per chunk) is still read; the first
 //! write of a resumed format-1 directory turns it into format 2 (the log first, then the header).
 
-use super::run::EngineInfo;
-use super::shard::ShardSpec;
-use super::{Backend, Study};
+use super::chunks::{chunk_file, chunk_numbers_on_disk, ChunkHeader, CHUNK_HEADER_PREFIX};
+use super::sums::{check_file, hex, verify_outputs, Damage, FileSum, OutputSum};
 use crate::engine::gpu::Precision;
 use crate::output::results::{parse_results, results_csv, write_atomic, ResultRow};
+use crate::study::compute::run::EngineInfo;
+use crate::study::definition::shard::ShardSpec;
+use crate::study::Refusal;
+use crate::study::{Backend, Study};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use std::io::{Read, Write};
+use std::io::Write;
 use std::ops::Range;
 use std::path::Path;
-
-/// The first bytes of a chunk file's header line.
-pub const CHUNK_HEADER_PREFIX: &str = "#vibromap-chunk ";
 
 pub const JOURNAL_FILE: &str = "journal.json";
 /// The append-only log of finished chunks beside the header.
 pub const JOURNAL_LOG: &str = "journal.log";
-pub const CHUNK_DIR: &str = "chunks";
-/// Held (flock) by the run working on the directory; never part of the study's outputs.
-pub const LOCK_FILE: &str = ".vibromap.lock";
 /// Bumped whenever the journal's meaning changes. Format 1 is read and converted; others are
 /// refused.
 pub const JOURNAL_FORMAT: u32 = 2;
-/// The format of `merge.json`.
-pub const MERGE_FORMAT: u32 = 1;
-/// Files a finished study writes besides the journal and chunks (cleared by `--force`).
-pub const OUTPUT_FILES: [&str; 7] = [
-    "results.csv",
-    "points.csv",
-    "designs.csv",
-    "designs_by_mass.csv",
-    "manifest.json",
-    "plots",
-    crate::output::own::REPORT_FILE,
-];
-
-/// The record `vibromap merge` writes beside its outputs (a merged directory has no journal):
-/// which study, from which shards, and the sum of every file it wrote, so that a later merge
-/// knows its own files and `lookup` can verify results.csv.
-pub const MERGE_FILE: &str = "merge.json";
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct MergeRecord {
-    pub format: u32,
-    pub program: String,
-    pub version: String,
-    pub fingerprint: String,
-    pub study: String,
-    pub instances: usize,
-    pub shards: Vec<String>,
-    pub results: FileSum,
-    pub outputs: Vec<OutputSum>,
-}
-
-impl MergeRecord {
-    /// The record in `dir`, `Ok(None)` when there is none, `Err` when it is unreadable.
-    pub fn load(dir: &Path) -> Result<Option<MergeRecord>, String> {
-        let path = dir.join(MERGE_FILE);
-        match std::fs::read(&path) {
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(format!("cannot read {}: {e}", path.display())),
-            Ok(b) => serde_json::from_slice(&b)
-                .map(Some)
-                .map_err(|e| format!("{} is damaged ({e})", path.display())),
-        }
-    }
-
-    pub fn save(&self, dir: &Path) -> anyhow::Result<()> {
-        write_atomic(
-            &dir.join(MERGE_FILE),
-            serde_json::to_string_pretty(self)?.as_bytes(),
-        )
-        .map_err(Into::into)
-    }
-
-    /// Every file the record vouches for that is missing or fails its checksum.
-    pub fn verify(&self, dir: &Path) -> Vec<Damage> {
-        let mut out = Vec::new();
-        if let Some(what) = check_file(&dir.join("results.csv"), &self.results) {
-            out.push(Damage {
-                file: "results.csv".into(),
-                what,
-                chunk: None,
-            });
-        }
-        out.extend(verify_outputs(dir, &self.outputs));
-        for d in &mut out {
-            d.what = d.what.replace("the journal", MERGE_FILE);
-        }
-        out
-    }
-}
-
-/// Size and SHA-256 of a file's bytes.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct FileSum {
-    pub bytes: u64,
-    pub sha256: String,
-}
-
-impl FileSum {
-    pub fn of(bytes: &[u8]) -> FileSum {
-        FileSum {
-            bytes: bytes.len() as u64,
-            sha256: hex(&Sha256::digest(bytes)),
-        }
-    }
-
-    /// The sum of everything `r` yields, read in blocks (a file of any size in bounded memory).
-    pub fn of_reader(mut r: impl Read) -> std::io::Result<FileSum> {
-        let mut h = Sha256::new();
-        let mut buf = vec![0u8; 1 << 20];
-        let mut bytes = 0u64;
-        loop {
-            let n = match r.read(&mut buf) {
-                Ok(0) => break,
-                Ok(n) => n,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                Err(e) => return Err(e),
-            };
-            h.update(&buf[..n]);
-            bytes += n as u64;
-        }
-        Ok(FileSum {
-            bytes,
-            sha256: hex(&h.finalize()),
-        })
-    }
-}
-
-/// A writer that sums what passes through it, for files streamed to disk (results.csv,
-/// points.csv) whose sum the journal records.
-pub struct SummingWriter<W: Write> {
-    inner: W,
-    hash: Sha256,
-    bytes: u64,
-}
-
-impl<W: Write> SummingWriter<W> {
-    pub fn new(inner: W) -> Self {
-        SummingWriter {
-            inner,
-            hash: Sha256::new(),
-            bytes: 0,
-        }
-    }
-
-    /// The sum of what was written, and the inner writer.
-    pub fn finish(self) -> (FileSum, W) {
-        (
-            FileSum {
-                bytes: self.bytes,
-                sha256: hex(&self.hash.finalize()),
-            },
-            self.inner,
-        )
-    }
-}
-
-impl<W: Write> Write for SummingWriter<W> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
-        self.hash.update(&buf[..n]);
-        self.bytes += n as u64;
-        Ok(n)
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
-    }
-}
 
 /// One invocation of `vibromap study` on this directory, and the engine it ran on. A GPU that
 /// fails under `backend = "auto"` opens a new session on the CPU.
@@ -275,95 +124,6 @@ pub struct Journal {
     log_len: u64,
 }
 
-/// One output file (path relative to the directory) and its sum.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct OutputSum {
-    pub file: String,
-    #[serde(flatten)]
-    pub sum: FileSum,
-}
-
-impl OutputSum {
-    /// The sum of `dir/file` as it is on disk now.
-    pub fn of_file(dir: &Path, file: &str) -> anyhow::Result<OutputSum> {
-        let path = dir.join(file);
-        let f = std::fs::File::open(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        Ok(OutputSum {
-            file: file.to_string(),
-            sum: FileSum::of_reader(f)
-                .with_context(|| format!("cannot read {}", path.display()))?,
-        })
-    }
-}
-
-/// The header line of a chunk file: enough to verify the chunk against a study without the
-/// journal.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ChunkHeader {
-    pub program: String,
-    pub version: String,
-    pub fingerprint: String,
-    pub shard: Option<ShardSpec>,
-    /// Instances of the directory (the study's, or its shard's).
-    pub instances: usize,
-    /// The journal's fixed chunk size, `None` when chunks are sized by work.
-    pub chunk_size: Option<usize>,
-    pub chunk: usize,
-    pub first: usize,
-    pub count: usize,
-    /// Size and SHA-256 of the CSV that follows the header line.
-    pub rows: FileSum,
-    pub session: Session,
-    pub wall_s: f64,
-}
-
-/// Split a chunk file into its header (`None` for chunk files of older versions) and its CSV.
-pub fn split_chunk(bytes: &[u8]) -> Result<(Option<ChunkHeader>, &[u8]), String> {
-    if !bytes.starts_with(CHUNK_HEADER_PREFIX.as_bytes()) {
-        return Ok((None, bytes));
-    }
-    let end = bytes
-        .iter()
-        .position(|&b| b == b'\n')
-        .ok_or("its header line has no end")?;
-    let json = &bytes[CHUNK_HEADER_PREFIX.len()..end];
-    let h: ChunkHeader =
-        serde_json::from_slice(json).map_err(|e| format!("its header is unreadable ({e})"))?;
-    Ok((Some(h), &bytes[end + 1..]))
-}
-
-/// What [`recover`] rebuilt, and what it could not use.
-pub struct Recovery {
-    pub journal: Journal,
-    /// Chunk files found in `chunks/`.
-    pub files: usize,
-    /// Those that verified and are now in the journal.
-    pub recovered: usize,
-    /// `(file, why)` for the others.
-    pub rejected: Vec<(String, String)>,
-    /// Whether any rejected file was written for another study.
-    pub foreign: bool,
-}
-
-/// A file the journal vouches for that is missing or does not match its checksum.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Damage {
-    pub file: String,
-    pub what: String,
-    /// The chunk it belongs to (`None`: results.csv or another output).
-    pub chunk: Option<usize>,
-}
-
-/// `damage` without report.html's: the page is written again by `vibromap report` from the
-/// files it shows, so a deleted or edited page is no reason to distrust them.
-pub fn damage_but_the_page(damage: Vec<Damage>) -> Vec<Damage> {
-    damage
-        .into_iter()
-        .filter(|d| d.file != crate::output::own::REPORT_FILE)
-        .collect()
-}
-
 /// Hash of the resolved study and the program version. The backend and GPU precision are left
 /// out: they decide where the numbers are computed, not which numbers are asked for, so a study
 /// started on a GPU may be finished on the CPU (each session's engine is journalled).
@@ -376,23 +136,6 @@ pub fn fingerprint(study: &Study) -> String {
     h.update(concat!("vibromap ", env!("CARGO_PKG_VERSION"), "\n").as_bytes());
     h.update(serde_json::to_vec(&s).expect("a study serialises"));
     hex(&h.finalize())[..32].to_string()
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-pub fn chunk_file(chunk: usize) -> String {
-    format!("{CHUNK_DIR}/chunk-{chunk:06}.csv")
-}
-
-/// The instances of a study a directory computes, by position: position `p` is grid index `p`,
-/// or for shard K/N the p-th index that shard owns.
-pub fn grid_index(shard: Option<ShardSpec>, position: usize) -> usize {
-    match shard {
-        Some(s) => s.index_of(position),
-        None => position,
-    }
 }
 
 impl Journal {
@@ -424,38 +167,43 @@ impl Journal {
 
     /// The journal in `dir`, `Ok(None)` when there is none, `Err` with a one-line reason when it
     /// cannot be read or is not a journal this program understands.
-    pub fn load(dir: &Path) -> Result<Option<Journal>, String> {
+    pub fn load(dir: &Path) -> Result<Option<Journal>, Refusal> {
         let path = dir.join(JOURNAL_FILE);
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+            Err(e) => {
+                return Err(Refusal::from(format!(
+                    "cannot read {}: {e}",
+                    path.display()
+                )))
+            }
         };
         let mut j: Journal = serde_json::from_str(&text)
             .map_err(|e| format!("{} is damaged ({e})", path.display()))?;
         if !(j.format == JOURNAL_FORMAT || j.format == 1) || j.program != "vibromap" {
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "{} has journal format {} of `{}`; this program reads formats 1 and {JOURNAL_FORMAT}",
                 path.display(),
                 j.format,
                 j.program
-            ));
+            )));
         }
         if j.format == 1 {
             // Format 1 kept its chunks inline and always had a fixed chunk size.
             if j.chunk_size.is_none() {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "{} (format 1) has no `chunk_size`: it was edited or damaged",
                     path.display()
-                ));
+                )));
             }
             j.legacy = true;
         } else {
             if !j.chunks.is_empty() {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "{} lists `chunks` inline, which format {JOURNAL_FORMAT} keeps in {JOURNAL_LOG}: it was edited or damaged",
                     path.display()
-                ));
+                )));
             }
             let (chunks, complete) = read_log(dir)?;
             j.chunks = chunks;
@@ -471,7 +219,7 @@ impl Journal {
         })?;
         j.validate().map_err(|e| {
             // Format 2 keeps the chunk list in the log, everything else in the header.
-            let file = if j.format != 1 && e.starts_with("lists chunk") {
+            let file = if j.format != 1 && e.0.starts_with("lists chunk") {
                 JOURNAL_LOG
             } else {
                 JOURNAL_FILE
@@ -485,58 +233,63 @@ impl Journal {
     /// numbers are unique, ranges do not overlap and lie inside the instance list (aligned to the
     /// chunk size when it is fixed), files are named by their number, sessions exist. `Err`
     /// completes "journal.log …" (or "journal.json …").
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Refusal> {
         if self.chunk_size == Some(0) {
             return Err("has chunk size 0".into());
         }
         let len = self.study.len();
         if self.instances_in_study != len {
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "records {} instances in the study, whose grid has {len}",
                 self.instances_in_study
-            ));
+            )));
         }
         let owned = match self.shard {
             Some(s) if s.k >= 1 && s.k <= s.n => s.count(len),
-            Some(s) => return Err(format!("names an impossible shard {}/{}", s.k, s.n)),
+            Some(s) => {
+                return Err(Refusal::from(format!(
+                    "names an impossible shard {}/{}",
+                    s.k, s.n
+                )))
+            }
             None => len,
         };
         if owned == 0 {
             // `vibromap study --shard` refuses a shard without instances; a journal naming one
             // was edited (and would pass every check below with nothing in it).
             return Err(match self.shard {
-                Some(s) => {
-                    format!("names `shard` {s}, which owns none of the study's {len} instances")
-                }
+                Some(s) => Refusal::from(format!(
+                    "names `shard` {s}, which owns none of the study's {len} instances"
+                )),
                 None => "holds a study without instances".into(),
             });
         }
         if self.instances != owned {
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "records {} instances where its {} has {owned}",
                 self.instances,
                 self.shard
                     .map(|s| format!("shard {s}"))
                     .unwrap_or_else(|| "study".into())
-            ));
+            )));
         }
         if self.sessions.is_empty() && (!self.chunks.is_empty() || self.results.is_some()) {
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "has `sessions: []` but records {} finished chunk(s){} (each names the session that computed it)",
                 self.chunks.len(),
                 if self.results.is_some() { " and results.csv" } else { "" }
-            ));
+            )));
         }
         let mut numbers: Vec<usize> = self.chunks.iter().map(|c| c.chunk).collect();
         numbers.sort_unstable();
         if let Some(w) = numbers.windows(2).find(|w| w[0] == w[1]) {
             let c = self.chunks.iter().find(|c| c.chunk == w[0]).unwrap();
-            return Err(format!(
+            return Err(Refusal::from(format!(
                 "lists chunk {} twice (instances {}..{})",
                 c.chunk,
                 c.first,
                 c.first + c.count
-            ));
+            )));
         }
         let mut end = 0usize;
         for c in &self.chunks {
@@ -545,27 +298,27 @@ impl Journal {
                     .checked_add(c.count)
                     .is_none_or(|e| e > self.instances)
             {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "lists chunk {} with instances {}..{}, beyond the {} instances",
                     c.chunk,
                     c.first,
                     c.first.saturating_add(c.count),
                     self.instances
-                ));
+                )));
             }
             if c.first < end {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "lists chunk {} with instances {}..{}, which overlap an earlier chunk's",
                     c.chunk,
                     c.first,
                     c.first + c.count
-                ));
+                )));
             }
             if let Some(cs) = self.chunk_size {
                 let want = c.chunk.saturating_mul(cs)
                     ..(c.chunk.saturating_mul(cs).saturating_add(cs)).min(self.instances);
                 if c.range() != want || c.file != chunk_file(c.chunk) {
-                    return Err(format!(
+                    return Err(Refusal::from(format!(
                         "lists chunk {} as {} with instances {}..{}, where it is {} with {}..{}",
                         c.chunk,
                         c.file,
@@ -574,23 +327,23 @@ impl Journal {
                         chunk_file(c.chunk),
                         want.start,
                         want.end
-                    ));
+                    )));
                 }
             } else if c.file != chunk_file(c.chunk) {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "lists chunk {} as {}, where it is {}",
                     c.chunk,
                     c.file,
                     chunk_file(c.chunk)
-                ));
+                )));
             }
             if c.session >= self.sessions.len() {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "lists chunk {} from session {}, but has {} sessions",
                     c.chunk,
                     c.session,
                     self.sessions.len()
-                ));
+                )));
             }
             end = c.first + c.count;
         }
@@ -902,12 +655,17 @@ impl Journal {
 
 /// journal.log's entries and the length of its complete lines. A last line without its newline
 /// is a kill during the append: ignored. Any other unreadable line is damage.
-fn read_log(dir: &Path) -> Result<(Vec<ChunkEntry>, u64), String> {
+fn read_log(dir: &Path) -> Result<(Vec<ChunkEntry>, u64), Refusal> {
     let path = dir.join(JOURNAL_LOG);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
-        Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+        Err(e) => {
+            return Err(Refusal::from(format!(
+                "cannot read {}: {e}",
+                path.display()
+            )))
+        }
     };
     let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
     let body = &bytes[..complete];
@@ -923,253 +681,10 @@ fn read_log(dir: &Path) -> Result<(Vec<ChunkEntry>, u64), String> {
     Ok((out, complete as u64))
 }
 
-/// Whether `dir/chunks/` holds any chunk file.
-pub fn has_chunk_files(dir: &Path) -> bool {
-    !chunk_file_names(dir).is_empty()
-}
-
-/// The numbers of the chunk files in `dir/chunks/`.
-fn chunk_numbers_on_disk(dir: &Path) -> Vec<usize> {
-    chunk_file_names(dir)
-        .iter()
-        .filter_map(|n| n.strip_prefix("chunk-")?.strip_suffix(".csv")?.parse().ok())
-        .collect()
-}
-
-fn chunk_file_names(dir: &Path) -> Vec<String> {
-    let mut names: Vec<String> = std::fs::read_dir(dir.join(CHUNK_DIR))
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .filter_map(|e| e.file_name().to_str().map(str::to_string))
-                .filter(|n| super::files::is_chunk_file(n))
-                .collect()
-        })
-        .unwrap_or_default();
-    names.sort();
-    names
-}
-
-/// Each of `outputs` (paths relative to `dir`) that is missing or fails its sum.
-pub fn verify_outputs(dir: &Path, outputs: &[OutputSum]) -> Vec<Damage> {
-    outputs
-        .iter()
-        .filter_map(|o| {
-            check_file(&dir.join(&o.file), &o.sum).map(|what| Damage {
-                file: o.file.clone(),
-                what,
-                chunk: None,
-            })
-        })
-        .collect()
-}
-
-/// Rebuild the journal of `dir` from the chunk files in `dir/chunks/` that verify against
-/// `study` (run as `shard`, `instances` positions): each file's header must name this program
-/// version, study and shard, its rows must match the header's checksum and be the study's
-/// instances of the range the header names. Verified chunks whose ranges overlap an earlier one
-/// are rejected (the earlier start, then the longer, wins). The journal keeps the fixed chunk
-/// size the verified chunks share, or `chunk_size` (the one asked for) when none verified;
-/// otherwise chunks are sized by work.
-pub fn recover(
-    dir: &Path,
-    study: &Study,
-    shard: Option<ShardSpec>,
-    instances: usize,
-    chunk_size: Option<usize>,
-) -> Recovery {
-    let fp = fingerprint(study);
-    let names = chunk_file_names(dir);
-    let mut rejected = Vec::new();
-    let mut foreign = false;
-    let mut good: Vec<(String, ChunkHeader, FileSum)> = Vec::new();
-    for n in &names {
-        let file = format!("{CHUNK_DIR}/{n}");
-        let number: Option<usize> = n
-            .strip_prefix("chunk-")
-            .and_then(|x| x.strip_suffix(".csv"))
-            .and_then(|x| x.parse().ok());
-        let check = || -> Result<(ChunkHeader, FileSum), (String, bool)> {
-            let bytes =
-                std::fs::read(dir.join(&file)).map_err(|e| (format!("unreadable: {e}"), false))?;
-            let (h, body) = split_chunk(&bytes).map_err(|e| (e, false))?;
-            let h = h.ok_or((
-                "no header: written by an older vibromap, so it cannot be verified without its journal".to_string(),
-                false,
-            ))?;
-            if h.program != "vibromap" || h.version != env!("CARGO_PKG_VERSION") {
-                return Err((
-                    format!(
-                        "written by {} {}, this is {}",
-                        h.program,
-                        h.version,
-                        env!("CARGO_PKG_VERSION")
-                    ),
-                    true,
-                ));
-            }
-            if h.fingerprint != fp {
-                return Err((
-                    format!(
-                        "written for another study: fingerprint {}, this study's is {fp}",
-                        h.fingerprint
-                    ),
-                    true,
-                ));
-            }
-            if h.shard != shard {
-                let show = |s: Option<ShardSpec>| {
-                    s.map(|s| format!("shard {s}"))
-                        .unwrap_or_else(|| "the whole study".into())
-                };
-                return Err((
-                    format!("written for {}, this run is {}", show(h.shard), show(shard)),
-                    true,
-                ));
-            }
-            if Some(h.chunk) != number || file != chunk_file(h.chunk) {
-                return Err((format!("its header names chunk {}", h.chunk), false));
-            }
-            if FileSum::of(body) != h.rows {
-                return Err((
-                    "its rows do not match its header's checksum: edited or damaged".into(),
-                    false,
-                ));
-            }
-            let aligned = match h.chunk_size {
-                Some(cs) => {
-                    cs > 0
-                        && h.first == h.chunk.saturating_mul(cs)
-                        && h.count == cs.min(instances.saturating_sub(h.first))
-                }
-                None => true,
-            };
-            let ok_range = h.instances == instances
-                && aligned
-                && h.count > 0
-                && h.first.checked_add(h.count).is_some_and(|e| e <= instances);
-            if !ok_range {
-                return Err((
-                    format!(
-                        "its header's instance range {}..{} is not chunk {} of this run",
-                        h.first,
-                        h.first.saturating_add(h.count),
-                        h.chunk
-                    ),
-                    false,
-                ));
-            }
-            let r = csv::ReaderBuilder::new()
-                .comment(Some(b'#'))
-                .from_reader(body);
-            let (keys, rows) =
-                parse_results(r, "the chunk").map_err(|e| (format!("{e:#}"), false))?;
-            let same = keys == study.design_keys()
-                && rows.len() == h.count
-                && rows.iter().enumerate().all(|(k, r)| {
-                    let i = study.instance(grid_index(shard, h.first + k));
-                    (r.index, r.omega_ss, r.feed_mass, r.eccentricity, r.replica)
-                        == (i.index, i.omega_ss, i.feed_mass, i.eccentricity, i.replica)
-                        && r.design == study.design.point(i.design)
-                });
-            if !same {
-                return Err((
-                    "its rows are not this study's instances of its range".into(),
-                    false,
-                ));
-            }
-            Ok((h, FileSum::of(&bytes)))
-        };
-        match check() {
-            Ok((h, sum)) => good.push((file, h, sum)),
-            Err((why, other)) => {
-                foreign |= other;
-                rejected.push((file, why));
-            }
-        }
-    }
-    // A fixed chunk size survives only when every verified chunk was written with it.
-    let sizes: Vec<Option<usize>> = good.iter().map(|g| g.1.chunk_size).collect();
-    let fixed = match sizes.first() {
-        Some(&first) if sizes.iter().all(|&s| s == first) => first,
-        Some(_) => None,
-        None => chunk_size,
-    };
-    let mut journal = Journal::new(study, shard, instances, fixed);
-    good.sort_by_key(|g| (g.1.first, std::cmp::Reverse(g.1.count)));
-    let mut end = 0usize;
-    let mut recovered = 0;
-    for (file, h, sum) in good {
-        if h.first < end {
-            rejected.push((
-                file,
-                format!(
-                    "its instances {}..{} overlap those of a chunk already recovered",
-                    h.first,
-                    h.first + h.count
-                ),
-            ));
-            continue;
-        }
-        end = h.first + h.count;
-        let session = match journal.sessions.iter().position(|s| *s == h.session) {
-            Some(i) => i,
-            None => {
-                journal.sessions.push(h.session.clone());
-                journal.sessions.len() - 1
-            }
-        };
-        journal.chunks.push(ChunkEntry {
-            chunk: h.chunk,
-            first: h.first,
-            count: h.count,
-            file,
-            sum,
-            session,
-            wall_s: h.wall_s,
-        });
-        recovered += 1;
-    }
-    rejected.sort();
-    Recovery {
-        journal,
-        files: names.len(),
-        recovered,
-        rejected,
-        foreign,
-    }
-}
-
-/// Whether `path` is missing or differs from `sum`, in words (read in blocks).
-fn check_file(path: &Path, sum: &FileSum) -> Option<String> {
-    let len = match std::fs::metadata(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Some("missing".into()),
-        Err(e) => return Some(format!("unreadable: {e}")),
-        Ok(m) => m.len(),
-    };
-    if len < sum.bytes {
-        return Some(format!(
-            "{len} bytes where the journal recorded {}: truncated",
-            sum.bytes
-        ));
-    }
-    if len != sum.bytes {
-        return Some(format!(
-            "{len} bytes where the journal recorded {}: edited",
-            sum.bytes
-        ));
-    }
-    match std::fs::File::open(path).and_then(FileSum::of_reader) {
-        Err(e) => Some(format!("unreadable: {e}")),
-        Ok(s) if s != *sum => {
-            Some("checksum differs from the journal's: edited or corrupted".into())
-        }
-        Ok(_) => None,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::study::record::chunks::CHUNK_DIR;
 
     const TINY: &str = "dt = 1e-5\nt_settle = 0.02\nt_average = 0.02\ncontact = \"spring-dashpot\"\n[axes]\nomega = [130.0, 135.0]\n";
 
@@ -1245,31 +760,34 @@ mod tests {
         assert!(twice
             .validate()
             .unwrap_err()
+            .0
             .contains("lists chunk 0 twice"));
         let mut beyond = j.clone();
         beyond.chunks.push(entry(3, 6, 2));
         assert!(beyond
             .validate()
             .unwrap_err()
+            .0
             .contains("beyond the 5 instances"));
         let mut shifted = j.clone();
         shifted.chunks[1] = entry(2, 3, 2);
-        assert!(shifted.validate().unwrap_err().contains("where it is"));
+        assert!(shifted.validate().unwrap_err().0.contains("where it is"));
         let mut count = j.clone();
         count.instances = 6;
         assert!(count
             .validate()
             .unwrap_err()
+            .0
             .contains("records 6 instances"));
         let mut session = j.clone();
         session.chunks[0].session = 4;
-        assert!(session.validate().unwrap_err().contains("session 4"));
+        assert!(session.validate().unwrap_err().0.contains("session 4"));
     }
 
     fn cpu_session() -> Session {
         Session {
             started_unix_s: 0,
-            engine: crate::study::run::EngineInfo {
+            engine: crate::study::compute::run::EngineInfo {
                 backend: "cpu".into(),
                 adapter: "test".into(),
                 precision: Precision::F64,
@@ -1336,7 +854,7 @@ mod tests {
         let text = std::fs::read_to_string(dir.path().join(JOURNAL_LOG)).unwrap();
         std::fs::write(dir.path().join(JOURNAL_LOG), text.replacen("{", "{x", 1)).unwrap();
         let err = Journal::load(dir.path()).unwrap_err();
-        assert!(err.contains("journal.log line 1 is damaged"), "{err}");
+        assert!(err.0.contains("journal.log line 1 is damaged"), "{err}");
     }
 
     #[test]

@@ -5,9 +5,6 @@
 //! and a bounded [`View`] of the map for the figures and the report. Nothing of the size of the
 //! study is held: a chunk's rows, one point's replicas, one ω curve, the view.
 
-use super::designs::{self, MassMetrics};
-use super::journal::{FileSum, SummingWriter};
-use super::Study;
 use crate::engine::cpu::Timing;
 use crate::engine::Status;
 use crate::output::fs::{crash_point, publish};
@@ -15,6 +12,9 @@ use crate::output::results::{
     combined_point, point_row, points_csv, results_csv, same_point, without_header, PointRow,
     ResultRow,
 };
+use crate::study::figures::designs::{self, MassMetrics};
+use crate::study::record::sums::{FileSum, SummingWriter};
+use crate::study::Study;
 use anyhow::Context;
 use std::collections::BTreeMap;
 use std::io::Write;

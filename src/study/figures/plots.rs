@@ -4,10 +4,11 @@
 //! axis, velocity against ω per eccentricity. Natural and tuned frequencies inside the ω range are
 //! marked.
 
-use super::Study;
 use crate::linear::modes::modal_report;
+use crate::output::own::{is_figure, no_dirs, Owned};
 use crate::output::plot::{HeatMap, LinePlot, Series, SeriesStyle, VMarker};
 use crate::output::results::PointRow;
+use crate::study::Study;
 use std::path::Path;
 
 /// Natural frequencies of the empty machine and the tuned frequencies that fall in [lo, hi].
@@ -55,7 +56,7 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
         }
     };
     if !study.design.is_empty() {
-        super::design_plots::write(&plots, study, points, &mut record)?;
+        crate::study::figures::design_plots::write(&plots, study, points, &mut record)?;
         return Ok(files);
     }
     if study.omega.len() < 2 {
@@ -166,3 +167,32 @@ fn velocity_series(points: &[PointRow], m: f64, e: f64, label: String) -> Series
     )
     .with_errors(rows.iter().map(|p| p.velocity_stderr).collect())
 }
+
+/// The plots `vibromap study` and `vibromap merge` write into `plots/`
+/// ([`crate::study::figures::plots::write`]).
+pub fn is_study_plot(name: &str) -> bool {
+    let number = |n: &str| {
+        !n.is_empty()
+            && n.bytes().any(|b| b.is_ascii_digit())
+            && n.bytes()
+                .all(|b| b.is_ascii_digit() || b"+-.eE".contains(&b))
+    };
+    let axis_suffix = |rest: &str| rest.is_empty() || rest.strip_prefix("_e").is_some_and(number);
+    is_figure(name, |s| {
+        s.strip_prefix("velocity_vs_omega").is_some_and(axis_suffix)
+            || s.strip_prefix("velocity_map").is_some_and(axis_suffix)
+            || s.strip_prefix("velocity_by_eccentricity_m")
+                .is_some_and(number)
+            || s.strip_prefix("design_").is_some_and(|rest| {
+                ["velocity_map_", "reversal_vs_", "bands_vs_"]
+                    .iter()
+                    .any(|p| rest.strip_prefix(p).is_some_and(|k| !k.is_empty()))
+            })
+    })
+}
+
+/// `plots/`.
+pub static PLOTS: Owned = Owned {
+    files: is_study_plot,
+    dirs: no_dirs,
+};

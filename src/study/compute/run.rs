@@ -2,13 +2,14 @@
 //! reporting progress and handing finished chunks to the caller as they complete, and what
 //! happens when the GPU fails part-way (stop, or continue on the CPU under `backend = "auto"`).
 
-use super::chunking::{Planner, Sizing};
-use super::journal::grid_index;
-use super::shard::ShardSpec;
-use super::{Backend, Instance, Study};
 use crate::engine::cpu::CpuJob;
 use crate::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use crate::engine::Stats;
+use crate::study::compute::chunking::{Planner, Sizing};
+use crate::study::definition::shard::grid_index;
+use crate::study::definition::shard::ShardSpec;
+use crate::study::Refusal;
+use crate::study::{Backend, Instance, Study};
 use serde::{Deserialize, Serialize};
 
 /// The engine a study actually runs on.
@@ -52,16 +53,16 @@ impl Engine {
 pub fn choose_engine(
     requested: Backend,
     precision: Precision,
-) -> Result<(Engine, Option<String>), String> {
+) -> Result<(Engine, Option<String>), Refusal> {
     match requested {
         Backend::Cpu => Ok((Engine::Cpu, None)),
         Backend::Gpu => {
             let g = GpuEngine::new().map_err(|e| format!("backend = \"gpu\" was requested but no GPU can be used: {e}; use backend = \"cpu\" or \"auto\""))?;
             if precision == Precision::F64 && !g.supports_f64() {
-                return Err(format!(
+                return Err(Refusal::from(format!(
                     "precision = \"f64\" was requested but the adapter {} has no SHADER_F64; use precision = \"f32\" or backend = \"cpu\"",
                     g.adapter_name()
-                ));
+                )));
             }
             Ok((Engine::Gpu(Box::new(g)), None))
         }
