@@ -1,6 +1,6 @@
 //! `vibromap designs`: the design metrics of a finished study (or merge) recomputed, e.g. with
 //! another band threshold, without running anything again. The tables themselves are
-//! `study::designs`'; this module holds the arguments, the checks and the printout.
+//! `study::figures::designs`'; this module holds the arguments, the checks and the printout.
 
 use super::usage;
 use crate::output::results::{read_results_with_keys, write_atomic};

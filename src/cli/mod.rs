@@ -25,7 +25,7 @@ mod value_enums;
 
 /// What commands above the study derive from a study or merge directory by default into its
 /// sub-directories, cleared with it by `study --force` and `merge --force` (`designs/` and
-/// `slices/` are the study layer's own and `study::files` declares them).
+/// `slices/` are the study layer's own and `study::finish` declares them).
 pub(crate) const STUDY_DERIVED: crate::study::dir::Derived =
     &[("lookup", &crate::control::lookup::OUTPUTS)];
 

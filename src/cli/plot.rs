@@ -1,5 +1,5 @@
 //! `vibromap plot`: another slice of a finished study, drawn from its tables without running
-//! anything (`study::slice` assembles the figure). Arguments, the directory check and messages.
+//! anything (`study::figures::slice` assembles the figure). Arguments, the directory check and messages.
 
 use super::usage;
 use crate::output::table::{Condition, Table};

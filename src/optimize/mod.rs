@@ -2,7 +2,7 @@
 //! bounds, the operating set each design is judged on as a study without design axes, the
 //! objective, the constraints, the algorithm and its budget), each generation's candidates as a
 //! study file (`sampling = "points"`: one design point per candidate), and the score of each
-//! candidate from the design metrics of `study::designs`. The search itself is [`cmaes`]; the
+//! candidate from the design metrics of `study::figures::designs`. The search itself is [`cmaes`]; the
 //! driver that runs each generation as a durable study is `cli::optimize`.
 
 pub mod cmaes;
@@ -196,7 +196,7 @@ pub struct Metrics {
 }
 
 impl Metrics {
-    /// The metrics of one design from its rows of `study::designs::metrics` (one per feed mass
+    /// The metrics of one design from its rows of `study::figures::designs::metrics` (one per feed mass
     /// and eccentricity). A missing band counts as width 0 and peak 0; a missing reversal as NaN.
     pub fn of(rows: &[&MassMetrics], reversal_target: Option<f64>) -> Metrics {
         let min = |f: &dyn Fn(&MassMetrics) -> f64| {

@@ -4,7 +4,7 @@
 //! share a directory (none: [`claim`]).
 //!
 //! Each writer declares the files it writes as an [`Owned`] next to the code that writes them
-//! (`study::files`, `study::designs`, `study::slice`, `control::lookup`, `control::scenario`,
+//! (`study::finish`, `study::figures::designs`, `study::figures::slice`, `control::lookup`, `control::scenario`,
 //! the conveying chart); this module knows only the kinds' marker files ([`OutputKind`]) and
 //! the two namings every writer shares:
 //! - atomic writes ([`crate::output::results::write_atomic`]) go through `.NAME.tmp` beside the
@@ -53,7 +53,7 @@ pub fn is_figure(name: &str, stem_ok: impl Fn(&str) -> bool) -> bool {
 
 /// What one writer owns in its output directory: the names it writes at the top, and what it
 /// owns in each sub-directory it writes into. Each writer declares its own `Owned` next to the
-/// code that writes those files (`study::files`, `control::scenario`, `control::lookup`, …);
+/// code that writes those files (`study::finish`, `control::scenario`, `control::lookup`, …);
 /// this module owns the rule that uses them: a `--force` or a rerun removes exactly the files
 /// their writer declares, with the temporaries and partial plots of those names, and nothing of
 /// a user's.

@@ -3,7 +3,7 @@
 //! message, the journal rebuilt from its chunks), the sweep of a killed run's temporaries, the
 //! creation of a fresh journal, and the message for a write that failed (errno in words). Every
 //! refusal is a [`Refusal`]: one message the user can act on (the CLI exits with status 2). The
-//! files and their naming are `study::journal`'s and `output::own`'s.
+//! files and their naming are `study::record`'s and `output::own`'s.
 
 use crate::output::own;
 use crate::study::definition::shard::ShardSpec;

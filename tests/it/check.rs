@@ -5,7 +5,9 @@
 use crate::common;
 use common::{gpu_available, vibromap, NO_GPU};
 
-const TINY: &str = r#"
+/// A study `check` can judge: the paper's contact law and 0.3 s + 0.2 s windows, so that the
+/// statistics `check` compares have settled (`common::TINY`'s 0.02 s would not).
+const CHECKED: &str = r#"
 name = "tiny-check"
 replicas = 2
 t_settle = 0.3
@@ -23,7 +25,7 @@ fn a_tiny_study_matches_on_both_backends_at_both_precisions() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CHECKED).unwrap();
     let f64_supported = vibromap::engine::gpu::GpuEngine::new()
         .unwrap()
         .supports_f64();
@@ -73,7 +75,7 @@ fn a_tiny_study_matches_on_both_backends_at_both_precisions() {
 #[test]
 fn check_without_an_adapter_is_a_clear_usage_error() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), CHECKED).unwrap();
     let out = vibromap(&["check", "tiny.toml"], dir.path(), &NO_GPU);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");

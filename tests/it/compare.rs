@@ -4,7 +4,9 @@
 use crate::common;
 use std::path::Path;
 
-const TINY: &str = r#"
+/// The study both sides of a comparison run: `common::TINY`'s machine with two masses and
+/// 0.05 s windows, long enough that the combined standard errors `compare` weighs are small.
+const COMPARED: &str = r#"
 name = "tiny-compare"
 replicas = 2
 dt = 1e-5
@@ -28,8 +30,8 @@ fn run_study(dir: &Path, text: &str, out: &str) {
 fn identical_runs_agree_and_a_perturbed_row_is_caught() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_study(d, TINY, "a");
-    run_study(d, TINY, "b");
+    run_study(d, COMPARED, "a");
+    run_study(d, COMPARED, "b");
     let o = common::vibromap(&["compare", "a", "b", "--json"], d, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -79,7 +81,7 @@ fn identical_runs_agree_and_a_perturbed_row_is_caught() {
 fn an_outlier_cannot_widen_its_own_tolerance() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_study(d, TINY, "a");
+    run_study(d, COMPARED, "a");
     std::fs::create_dir_all(d.join("loose")).unwrap();
     let csv = std::fs::read_to_string(d.join("a/results.csv")).unwrap();
     let mut lines: Vec<String> = csv.lines().map(String::from).collect();
@@ -103,8 +105,12 @@ fn an_outlier_cannot_widen_its_own_tolerance() {
 fn other_studies_on_one_grid_and_empty_tables_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_study(d, TINY, "a");
-    run_study(d, &format!("{TINY}\n[params.feed]\nfriction = 0.1\n"), "b");
+    run_study(d, COMPARED, "a");
+    run_study(
+        d,
+        &format!("{COMPARED}\n[params.feed]\nfriction = 0.1\n"),
+        "b",
+    );
     let o = common::vibromap(&["compare", "a", "b"], d, &[]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
@@ -128,8 +134,8 @@ fn other_studies_on_one_grid_and_empty_tables_are_refused() {
 fn runs_of_different_studies_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_study(d, TINY, "a");
-    run_study(d, &TINY.replace("[10.0, 30.0]", "[10.0, 20.0]"), "b");
+    run_study(d, COMPARED, "a");
+    run_study(d, &COMPARED.replace("[10.0, 30.0]", "[10.0, 20.0]"), "b");
     let o = common::vibromap(&["compare", "a", "b"], d, &[]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
@@ -142,8 +148,8 @@ fn runs_of_different_studies_are_refused() {
 fn points_mode_compares_replica_combined_points() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    run_study(d, TINY, "a");
-    run_study(d, TINY, "b");
+    run_study(d, COMPARED, "a");
+    run_study(d, COMPARED, "b");
     let o = common::vibromap(&["compare", "a", "b", "--points", "--json"], d, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

@@ -4,21 +4,8 @@
 use std::path::Path;
 
 use crate::common;
+use crate::common::TINY;
 use common::{forget_last_chunk, ok, refused, run as vibromap};
-
-const TINY: &str = r#"
-name = "tiny"
-replicas = 2
-dt = 1e-5
-t_settle = 0.02
-t_average = 0.02
-contact = "spring-dashpot"
-backend = "cpu"
-
-[axes]
-omega = [133.2, 136.0, 138.0]
-feed_mass = [10.0, 20.0]
-"#;
 
 fn read(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))

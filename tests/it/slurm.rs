@@ -9,22 +9,8 @@ use std::path::Path;
 use std::process::Command;
 
 use crate::common;
-use common::{ok, run as vibromap};
+use common::{ok, run as vibromap, TINY};
 use std::time::{Duration, Instant};
-
-const TINY: &str = r#"
-name = "tiny"
-replicas = 2
-dt = 1e-5
-t_settle = 0.02
-t_average = 0.02
-contact = "spring-dashpot"
-backend = "cpu"
-
-[axes]
-omega = [133.2, 136.0, 138.0]
-feed_mass = [10.0, 20.0]
-"#;
 
 /// Why Slurm cannot be used here, if it cannot.
 fn slurm_missing() -> Option<String> {

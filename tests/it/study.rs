@@ -7,7 +7,9 @@ use crate::common;
 use common::{ok, vibromap};
 use vibromap::study::Study;
 
-const TINY: &str = r#"
+/// `common::TINY` with 0.05 s windows and the feed mass as a `{ from, to, steps }` range, so
+/// that the range form is read on every run of these tests.
+const RANGED: &str = r#"
 name = "tiny"
 replicas = 2
 dt = 1e-5
@@ -49,7 +51,7 @@ fn study_files_are_validated_with_the_key_named() {
 
 #[test]
 fn the_grid_is_the_product_of_the_axes_and_replicas() {
-    let s = Study::from_toml_str(TINY, "t").unwrap();
+    let s = Study::from_toml_str(RANGED, "t").unwrap();
     let inst = s.instances();
     assert_eq!(inst.len(), 2 * 3 * 2);
     assert_eq!(
@@ -66,7 +68,7 @@ fn the_grid_is_the_product_of_the_axes_and_replicas() {
 #[test]
 fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), RANGED).unwrap();
     let out = vibromap(
         &["study", "tiny.toml", "--out", "res", "--quiet"],
         dir.path(),
@@ -160,7 +162,7 @@ fn a_cpu_study_writes_one_row_per_instance_a_manifest_and_plots() {
 fn a_diverging_instance_is_flagged_and_the_batch_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     // 20 m of eccentricity shakes the machine far beyond the 1 m runaway bound.
-    let text = TINY.replace(
+    let text = RANGED.replace(
         "feed_mass = { from = 10.0, to = 30.0, steps = 3 }",
         "feed_mass = [20.0]\neccentricity = [0.086, 20.0]",
     );
@@ -190,7 +192,7 @@ fn without_an_adapter_auto_falls_back_to_the_cpu_and_gpu_fails_clearly() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(
         dir.path().join("tiny.toml"),
-        TINY.replace("backend = \"cpu\"", "backend = \"auto\""),
+        RANGED.replace("backend = \"cpu\"", "backend = \"auto\""),
     )
     .unwrap();
     // An empty Vulkan driver list: the loader finds no device at all.
@@ -242,7 +244,7 @@ fn without_an_adapter_auto_falls_back_to_the_cpu_and_gpu_fails_clearly() {
 #[test]
 fn an_output_directory_that_cannot_be_created_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), RANGED).unwrap();
     std::fs::write(dir.path().join("file"), "not a directory").unwrap();
     let out = vibromap(
         &["study", "tiny.toml", "--out", "file/res", "--quiet"],
@@ -282,7 +284,7 @@ fn every_shipped_study_file_is_valid_and_keeps_the_default_step() {
 #[test]
 fn a_dry_run_sizes_the_study_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), RANGED).unwrap();
     let out = vibromap(
         &["study", "tiny.toml", "--out", "never", "--dry-run"],
         dir.path(),
@@ -363,7 +365,7 @@ fn a_study_read_back_from_the_journal_or_the_manifest_is_validated_as_a_study_fi
     use vibromap::study::record::manifest::Manifest;
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("tiny.toml"), TINY).unwrap();
+    std::fs::write(d.join("tiny.toml"), RANGED).unwrap();
     let out = vibromap(&["study", "tiny.toml", "--out", "res", "--quiet"], d, &[]);
     ok(&out);
     let res = d.join("res");

@@ -86,7 +86,7 @@ pub fn choose_engine(
     }
 }
 
-/// The bounds on a chunk sized by work for `engine` (`study::chunking`).
+/// The bounds on a chunk sized by work for `engine` (`study::compute::chunking`).
 pub fn chunk_sizing(engine: &Engine) -> Sizing {
     match engine {
         Engine::Cpu => Sizing::cpu(rayon::current_num_threads()),

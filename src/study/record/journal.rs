@@ -19,7 +19,7 @@
 //!   log names it. Its first line is a header (`#vibromap-chunk {json}`, [`ChunkHeader`]:
 //!   program version, study fingerprint, shard, instance range, the SHA-256 of its rows,
 //!   session), so that a lost or damaged journal can be rebuilt from the chunks that verify
-//!   against the study ([`recover`]). CSV readers skip it as a comment;
+//!   against the study ([`super::chunks::recover`]). CSV readers skip it as a comment;
 //! - `.vibromap.lock`: locked while a run works on the directory, so two runs never interleave;
 //! - `results.csv`, `points.csv`, `manifest.json`, `plots/`…: assembled from the chunks once all
 //!   are done; the header records the checksum of each ([`Journal::results`],
@@ -27,7 +27,7 @@
 //!
 //! Chunks are ranges of this directory's instance list (the study's, or a shard's, in grid
 //! order). Under `--chunk-size N` chunk `k` is instances `kN .. (k+1)N` (as in format 1);
-//! otherwise each chunk is sized by the work it holds (`study::chunking`) and numbered in the
+//! otherwise each chunk is sized by the work it holds (`study::compute::chunking`) and numbered in the
 //! order it was started. `results.csv` is always assembled by reading the chunk files back in
 //! instance order, and an instance's result does not depend on its chunk, so a resumed run, a
 //! merged set of shards and an uninterrupted run give byte-identical `results.csv`.
@@ -98,7 +98,7 @@ pub struct Journal {
     /// Instances this directory computes (all of them, or one shard's).
     pub instances: usize,
     /// Instances per chunk when fixed (`--chunk-size`, or any format-1 journal); `None`: each
-    /// chunk sized by its work (`study::chunking`).
+    /// chunk sized by its work (`study::compute::chunking`).
     pub chunk_size: Option<usize>,
     pub sessions: Vec<Session>,
     /// Sorted by `first`. In journal.log (format 2), inline in journal.json (format 1 only).
