@@ -20,7 +20,10 @@ if [ "${1:-}" = --compare ]; then
   [ $bad = 0 ] && echo "same outputs: $a and $b"
   exit $bad
 fi
-bin=$(realpath "$1"); out=$2
+bin=$(realpath "$1"); final=$2
+# Every run writes under one fixed path, moved to OUT at the end, so that the paths the outputs
+# record (a law's source, the report's title) are the same for both binaries.
+out=/tmp/vibromap-same-outputs.work
 root=$(cd "$(dirname "$0")/.." && pwd)
 rm -rf "$out"; mkdir -p "$out/src" "$out/bin"
 cp "$bin" "$out/bin/vibromap"; bin=$(realpath "$out/bin/vibromap")
@@ -33,7 +36,7 @@ for f in "$root"/studies/*.toml "$root"/studies/designs/*.toml; do
   "$bin" study "$out/src/$n.toml" --out "$out/$n" --backend cpu --quiet > "$out/$n.stdout" 2> "$out/$n.stderr"
   echo "study $n: rc $?"
 done
-"$bin" lookup "$out/quick" --targets 0.1,-0.1 --quiet > "$out/lookup.stdout" 2>&1; echo "lookup quick: rc $?"
+"$bin" lookup "$out/quick" --targets 0.05,-0.05 --quiet > "$out/lookup.stdout" 2>&1; echo "lookup quick: rc $?"
 "$bin" designs "$out/eliminator2-tuning" > "$out/designs.stdout" 2>&1; echo "designs: rc $?"
 "$bin" report "$out/quick" > "$out/report.stdout" 2>&1; echo "report: rc $?"
 cp -r "$root/studies/scenarios" "$out/scen-src"
@@ -43,3 +46,4 @@ for f in "$out"/scen-src/*.toml; do
   "$bin" scenario "$f" --out "$out/scen-$n" --quiet > "$out/scen-$n.stdout" 2> "$out/scen-$n.stderr"
   echo "scenario $n: rc $?"
 done
+rm -rf "$final"; mv "$out" "$final"

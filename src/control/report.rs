@@ -99,6 +99,16 @@ pub fn render_lookup(dir: &Path) -> anyhow::Result<String> {
         law_file.source
     ));
 
+    lookup_summary(&mut page, &law_file, &law_text, &table);
+    lookup_table1(&mut page, dir, &table)?;
+    lookup_fits(&mut page, &law_file);
+    lookup_surfaces(&mut page, dir)?;
+    lookup_plots_and_files(&mut page, dir)?;
+    Ok(page.finish())
+}
+
+/// The summary (how many entries are not ok) and the provenance, with the law file verbatim.
+fn lookup_summary(page: &mut Page, law_file: &ControlLawFile, law_text: &str, table: &[TableRow]) {
     page.section("summary", "Summary");
     let bad: Vec<&TableRow> = table.iter().filter(|r| r.status != "ok").collect();
     page.note(
@@ -129,8 +139,11 @@ pub fn render_lookup(dir: &Path) -> anyhow::Result<String> {
         ),
     ]);
     page.subheading("control-law.toml");
-    page.preformatted("law-file", &law_text);
+    page.preformatted("law-file", law_text);
+}
 
+/// Table 1: ω_ss per feed mass and target, with its standard error, and table.csv.
+fn lookup_table1(page: &mut Page, dir: &Path, table: &[TableRow]) -> anyhow::Result<()> {
     page.section("table1", "Table 1: ω_ss per feed mass and target velocity");
     let masses = sorted(table.iter().map(|r| r.feed_mass).collect());
     let targets = sorted(table.iter().map(|r| r.target_velocity).collect());
@@ -181,6 +194,11 @@ pub fn render_lookup(dir: &Path) -> anyhow::Result<String> {
     page.subheading("table.csv");
     page.csv_table("table-csv", &read_text(dir, "table.csv")?, Some("status"))?;
 
+    Ok(())
+}
+
+/// Both fits per curve and the table points against feed mass.
+fn lookup_fits(page: &mut Page, law_file: &ControlLawFile) {
     page.section("fits", "The law's fits");
     let fit_rows: Vec<(String, Vec<String>)> = law_file
         .curves
@@ -261,7 +279,10 @@ pub fn render_lookup(dir: &Path) -> anyhow::Result<String> {
             None,
         );
     }
+}
 
+/// The ω surfaces over (feed mass, velocity), one per direction that has one.
+fn lookup_surfaces(page: &mut Page, dir: &Path) -> anyhow::Result<()> {
     page.section("surface", "ω surfaces");
     let mut any = false;
     for side in ["right", "left"] {
@@ -328,6 +349,11 @@ pub fn render_lookup(dir: &Path) -> anyhow::Result<String> {
         page.paragraph("No surface: a surface needs at least two target speeds in one direction.");
     }
 
+    Ok(())
+}
+
+/// The figures of plots/ as written, and the list of files.
+fn lookup_plots_and_files(page: &mut Page, dir: &Path) -> anyhow::Result<()> {
     page.section("plots", "Plots");
     let embedded = page
         .svg_files(dir, "plots", |n| format!("{n}, as written"))
@@ -357,7 +383,7 @@ pub fn render_lookup(dir: &Path) -> anyhow::Result<String> {
         }
     }
     page.file_links(&files);
-    Ok(page.finish())
+    Ok(())
 }
 
 fn json_number(v: &serde_json::Value, sig: usize) -> String {
