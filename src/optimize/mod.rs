@@ -446,6 +446,16 @@ impl Optimize {
                     "give a finite `min`, `max` or both",
                 ));
             }
+            if let (Some(lo), Some(hi)) = (b.min, b.max) {
+                if lo > hi {
+                    return Err(refuse(
+                        format!("constraints.{k}"),
+                        format!(
+                            "`min` {lo} is above `max` {hi}: no design could meet it; swap them"
+                        ),
+                    ));
+                }
+            }
         }
         let a = f.algorithm;
         if !(a.sigma0.is_finite() && a.sigma0 > 0.0 && a.sigma0 <= 1.0) {
@@ -705,6 +715,11 @@ generations = 3
         assert!(e("population = 6", "population = 2").contains("`algorithm.population`"));
         assert!(e("omega = {", "omegax = {").contains("operating"));
         assert!(e("amp_max = { max = 3e-3 }", "amp_max = {}").contains("`constraints.amp_max`"));
+        assert!(e(
+            "amp_max = { max = 3e-3 }",
+            "amp_max = { min = 4e-3, max = 3e-3 }"
+        )
+        .contains("`min` 0.004 is above `max` 0.003"));
         assert!(e("maximize", "minimize = \"amp_max\"\nmaximize")
             .contains("one of `maximize` or `minimize`"));
     }

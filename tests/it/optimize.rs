@@ -142,6 +142,21 @@ fn bad_optimisation_files_are_refused_with_the_key() {
             "`algorithm.generations`",
         ),
         ("omega = {", "# omega = {", "`operating.axes.omega`"),
+        (
+            "maximize = \"left_peak_velocity_min\"",
+            "minimize = \"reversal_distance_max\"",
+            "`objective.reversal_target`",
+        ),
+        (
+            "[operating.axes]",
+            "[operating.axes]\n\"eliminators.m2\" = [12.0, 14.0]",
+            "put the parameters to search under [variables]",
+        ),
+        (
+            "amp_max = { max = 0.05 }",
+            "amp_max = { min = 0.05, max = 0.01 }",
+            "`constraints.amp_max`: `min` 0.05 is above `max` 0.01",
+        ),
     ] {
         std::fs::write(d.join("bad.toml"), FILE.replace(from, to)).unwrap();
         refused_in_one_line(
@@ -165,4 +180,54 @@ fn the_shipped_optimisation_files_are_valid() {
         n += 1;
     }
     assert!(n >= 1);
+}
+
+/// Example (a) of issue 23 at CI size (the microscopic protocol, 6 designs × 10 generations, a
+/// few seconds): k_f2 alone moves the reversal onto 137 rad/s (the default machine reverses near 136), and the best design's own map at
+/// 0.1 rad/s (`best/`, the fine sweep) puts its reversal within 0.05 rad/s of the target. The
+/// search sees the reversal on a 0.25 rad/s grid only, so the fine sweep is an independent check
+/// (137 rad/s is a node of that grid, where its interpolation is exact: off a node the two differ
+/// by up to 0.04 rad/s, seen with 6 generations).
+#[test]
+fn k_f2_alone_places_the_reversal_on_the_target_as_a_fine_sweep_confirms() {
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("studies/optimize/reversal-k_f2.toml");
+    let text = read(&shipped).replace(
+        "[operating]\nreplicas = 1\n",
+        "[operating]\nreplicas = 1\ndt = 1e-5\nt_settle = 0.05\nt_average = 0.05\n\
+         contact = \"spring-dashpot\"\nbackend = \"cpu\"\nband_threshold = 0.002\n\
+         [operating.params.feed]\ncolumns = 2\nlayers = 2\n",
+    );
+    let text = text.replace("seed = 1", "seed = 3").replace(
+        "reversal_target = 137.0\n",
+        "reversal_target = 137.0\n[constraints]\nunsettled_share = { max = 1.0 }\n",
+    );
+    assert!(text.contains("t_settle = 0.05") && text.contains("generations = 10"));
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("a.toml"), &text).unwrap();
+    ok(&run(&["optimize", "a.toml", "--out", "o", "--quiet"], d));
+    let designs = read(&d.join("o/best/designs_by_mass.csv"));
+    let header: Vec<&str> = designs.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "reversal_omega").unwrap();
+    let points = header.iter().position(|h| *h == "points").unwrap();
+    let row: Vec<&str> = designs.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(row[points], "121", "the fine sweep is 0.1 rad/s");
+    let reversal: f64 = row[col].parse().unwrap();
+    assert!(
+        (reversal - 137.0).abs() < 0.05,
+        "the best design reverses at {reversal} rad/s"
+    );
+    // And the default machine does not: the search had something to do.
+    let k: f64 = read(&d.join("o/best.toml"))
+        .lines()
+        .find_map(|l| l.strip_prefix("k_f2 = "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let default = vibromap::model::Params::default().eliminators.k_f2;
+    assert!(
+        (k - default).abs() > 1e3,
+        "k_f2 {k} is the default {default}"
+    );
 }
