@@ -8,15 +8,19 @@
 //! the generation it was in. The search state is not stored: it is replayed from the seed and the
 //! finished generations' points.csv, so a resumed run reaches the same designs as an
 //! uninterrupted one. `history.csv` (every candidate, its values, metrics and verdict) is written
-//! again after each generation; `best.toml` (the best feasible design as a `--config` parameter
-//! file) and `best/` (that design's own study over the operating set) at the end.
+//! again after each generation; at the end `best/` (the best design's own study over the
+//! operating set, at `best_omega`), `start/` (the same for the machine the search started from),
+//! report.html (convergence, the best against the start, constraint margins) and last
+//! `best.toml` (the best feasible design as a `--config` parameter file), the folder's mark of a
+//! finished optimisation.
 
 use super::study::{execute, Request};
 use super::usage;
+use crate::optimize::report::{self, Evaluation, Judged};
 use crate::optimize::{rank, Metrics, Optimize, Score, METRICS};
 use crate::output::fs::write_atomic;
 use crate::output::own::{self, OutputKind, Owned};
-use crate::output::results::{combine_points, read_results};
+use crate::output::results::{combine_points, read_results, PointRow};
 use crate::study::figures::designs;
 use crate::study::finish as files;
 use crate::study::report::STUDY_COPY;
@@ -59,8 +63,8 @@ static STUDY_DIR: Owned = Owned {
 
 /// What `vibromap optimize` writes into its directory.
 pub static OUTPUTS: Owned = Owned {
-    files: |n| matches!(n, COPY | "history.csv" | "best.toml"),
-    dirs: |d| (is_generation_dir(d) || d == "best").then_some(&STUDY_DIR),
+    files: |n| matches!(n, COPY | "history.csv" | "best.toml" | "report.html"),
+    dirs: |d| (is_generation_dir(d) || d == "best" || d == "start").then_some(&STUDY_DIR),
 };
 
 /// One row of history.csv.
@@ -247,10 +251,45 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         opt.name, best.generation, best.candidate, best.score.objective
     );
     let dir = a.out.join("best");
-    std::fs::create_dir_all(&dir)?;
-    let file = dir.join(STUDY_COPY);
-    write_atomic(&file, best_text.as_bytes())?;
-    execute(Request::resume(&file, best_study, &dir, a.quiet))?;
+    let (best_score, best_metrics, best_points) =
+        final_map(&opt, &dir, &name, &best.values, a.quiet)?;
+    // The machine the search started from, on the same operating set, for the report.
+    let start_values: Vec<f64> = opt
+        .variables
+        .iter()
+        .map(|(k, _)| opt.base.params.numeric(k).unwrap_or(f64::NAN))
+        .collect();
+    let (start_score, start_metrics, start_points) = final_map(
+        &opt,
+        &a.out.join("start"),
+        &format!("{}-start", opt.name),
+        &start_values,
+        a.quiet,
+    )?;
+    let evaluations: Vec<Evaluation> = history
+        .iter()
+        .map(|r| Evaluation {
+            generation: r.generation,
+            score: r.score,
+        })
+        .collect();
+    let html = report::render(
+        &opt,
+        &evaluations,
+        &Judged {
+            values: &best.values,
+            metrics: &best_metrics,
+            score: best_score,
+            points: &best_points,
+        },
+        &Judged {
+            values: &start_values,
+            metrics: &start_metrics,
+            score: start_score,
+            points: &start_points,
+        },
+    )?;
+    write_atomic(&a.out.join("report.html"), html.as_bytes())?;
     write_atomic(
         &a.out.join("best.toml"),
         format!("{header}{params}").as_bytes(),
@@ -258,12 +297,39 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     println!("{}", a.out.join("history.csv").display());
     println!("{}", a.out.join("best.toml").display());
     println!("{}", dir.join("results.csv").display());
+    println!("{}", a.out.join("report.html").display());
     eprintln!(
         "best: {} (objective {})",
         describe(&opt, &best.values),
         best.score.objective
     );
     Ok(())
+}
+
+/// Run (or continue) the study of one design (`values`) over the operating set at the best
+/// map's resolution in `dir`, and judge it as a generation's candidates are judged.
+fn final_map(
+    opt: &Optimize,
+    dir: &Path,
+    name: &str,
+    values: &[f64],
+    quiet: bool,
+) -> anyhow::Result<(Score, Metrics, Vec<PointRow>)> {
+    let text = opt.best_study(name, values);
+    let study = Study::from_toml_str(&text, name)
+        .map_err(|e| anyhow::anyhow!("internal: the study of {name} does not resolve: {e}"))?;
+    std::fs::create_dir_all(dir)?;
+    let file = dir.join(STUDY_COPY);
+    write_atomic(&file, text.as_bytes())?;
+    execute(Request::resume(&file, study.clone(), dir, quiet))?;
+    let rows = read_results(&dir.join("results.csv")).map_err(|e| usage(format!("{e:#}")))?;
+    let points = combine_points(&rows);
+    let metrics = designs::metrics(&study, &points, designs::threshold_of(&study));
+    let m = Metrics::of(
+        &metrics.iter().collect::<Vec<_>>(),
+        opt.objective.reversal_target,
+    );
+    Ok((opt.score(&m), m, points))
 }
 
 /// The best feasible row: the largest objective, the earliest on a tie.

@@ -118,6 +118,19 @@ fn an_optimisation_writes_its_history_and_best_design_and_resumes_a_kill_to_the_
     ));
     assert_eq!(read(&d.join("b/history.csv")), history);
     assert_eq!(read(&d.join("b/best.toml")), best);
+    // The report: convergence, the best against the starting machine, the same after a resume.
+    let page = read(&d.join("a/report.html"));
+    for part in [
+        "id=\"convergence\"",
+        "The best design against the starting machine",
+        "margin (best)",
+        "left_peak_velocity_min",
+        "start/report.html",
+    ] {
+        assert!(page.contains(part), "{part} not in report.html");
+    }
+    assert!(d.join("a/start/results.csv").is_file());
+    assert_eq!(read(&d.join("b/report.html")), page);
 }
 
 #[test]
