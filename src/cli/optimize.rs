@@ -156,17 +156,30 @@ fn generation(
     let study = Study::from_toml_str(&text, &name)
         .map_err(|e| anyhow::anyhow!("internal: generation {g}'s study does not resolve: {e}"))?;
     execute(Request::resume(&file, study.clone(), dir, quiet))?;
-    // Always from the files, so that a resumed run judges exactly what a fresh one did.
+    let (judged, _) = judge(opt, &study, dir, designs.len())?;
+    Ok(judged)
+}
+
+/// The score and metrics of each of a finished study's `n` design points (one point, `n = 1`,
+/// for a study without design axes), and its points. Always read from the files, so that a
+/// resumed run judges exactly what a fresh one did.
+fn judge(
+    opt: &Optimize,
+    study: &Study,
+    dir: &Path,
+    n: usize,
+) -> anyhow::Result<(Vec<(Score, Metrics)>, Vec<PointRow>)> {
     let rows = read_results(&dir.join("results.csv")).map_err(|e| usage(format!("{e:#}")))?;
     let points = combine_points(&rows);
-    let metrics = designs::metrics(&study, &points, designs::threshold_of(&study));
-    Ok((0..designs.len())
+    let metrics = designs::metrics(study, &points, designs::threshold_of(study));
+    let judged = (0..n)
         .map(|d| {
             let mine: Vec<_> = metrics.iter().filter(|m| m.design_point == d).collect();
             let m = Metrics::of(&mine, opt.objective.reversal_target);
             (opt.score(&m), m)
         })
-        .collect())
+        .collect();
+    Ok((judged, points))
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -322,14 +335,9 @@ fn final_map(
     let file = dir.join(STUDY_COPY);
     write_atomic(&file, text.as_bytes())?;
     execute(Request::resume(&file, study.clone(), dir, quiet))?;
-    let rows = read_results(&dir.join("results.csv")).map_err(|e| usage(format!("{e:#}")))?;
-    let points = combine_points(&rows);
-    let metrics = designs::metrics(&study, &points, designs::threshold_of(&study));
-    let m = Metrics::of(
-        &metrics.iter().collect::<Vec<_>>(),
-        opt.objective.reversal_target,
-    );
-    Ok((opt.score(&m), m, points))
+    let (mut judged, points) = judge(opt, &study, dir, 1)?;
+    let (score, metrics) = judged.remove(0);
+    Ok((score, metrics, points))
 }
 
 /// The best feasible row: the largest objective, the earliest on a tie.
