@@ -20,31 +20,47 @@ fn layer_of(module: &str) -> Option<usize> {
     LAYERS.iter().position(|l| l.contains(&module))
 }
 
-/// The top-level modules named by `crate::X` paths on the code lines of `text` (line comments,
-/// doc comments included, are skipped: an intra-doc link is not a dependency), with line numbers.
-fn crate_paths(text: &str) -> Vec<(usize, String)> {
+/// The names that follow `prefix` (`crate::`, `crate::study::`) on the code lines of `text`
+/// (line comments, doc comments included, are skipped: an intra-doc link is not a dependency),
+/// with line numbers; `prefix{a, b}` gives each name in the braces.
+fn paths_after(text: &str, prefix: &str) -> Vec<(usize, String)> {
+    let ident = |s: &str| -> String {
+        s.trim()
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
-        let code = match line.find("//") {
-            Some(i) => &line[..i],
-            None => line,
-        };
+        let code = line.find("//").map_or(line, |i| &line[..i]);
         let mut rest = code;
-        while let Some(i) = rest.find("crate::") {
-            let after = &rest[i + "crate::".len()..];
-            let name: String = after
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
+        while let Some(i) = rest.find(prefix) {
+            let after = &rest[i + prefix.len()..];
             let boundary =
                 i == 0 || !rest[..i].ends_with(|c: char| c.is_alphanumeric() || c == '_');
-            if boundary && !name.is_empty() {
-                out.push((n + 1, name));
+            if boundary {
+                if let Some(inner) = after.strip_prefix('{') {
+                    let inner = &inner[..inner.find('}').unwrap_or(inner.len())];
+                    out.extend(
+                        inner
+                            .split(',')
+                            .map(ident)
+                            .filter(|m| !m.is_empty())
+                            .map(|m| (n + 1, m)),
+                    );
+                } else if !ident(after).is_empty() {
+                    out.push((n + 1, ident(after)));
+                }
             }
             rest = after;
         }
     }
     out
+}
+
+/// The top-level modules named by `crate::X` paths on the code lines of `text`.
+fn crate_paths(text: &str) -> Vec<(usize, String)> {
+    paths_after(text, "crate::")
 }
 
 fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
@@ -186,36 +202,7 @@ fn study_floor(name: &str) -> Option<usize> {
 
 /// `crate::study::X` paths on the code lines of `text`: X as written (a floor, or an item).
 fn study_paths(text: &str) -> Vec<(usize, String)> {
-    let mut out = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let code = line.find("//").map_or(line, |i| &line[..i]);
-        let mut rest = code;
-        while let Some(i) = rest.find("crate::study::") {
-            let after = &rest[i + "crate::study::".len()..];
-            let name: String = after
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
-            if !name.is_empty() {
-                out.push((n + 1, name));
-            } else if after.starts_with('{') {
-                // `crate::study::{a, b}`: each name in the braces.
-                let inner = &after[1..after.find('}').unwrap_or(after.len())];
-                for part in inner.split(',') {
-                    let name: String = part
-                        .trim()
-                        .chars()
-                        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                        .collect();
-                    if !name.is_empty() {
-                        out.push((n + 1, name));
-                    }
-                }
-            }
-            rest = after;
-        }
-    }
-    out
+    paths_after(text, "crate::study::")
 }
 
 #[test]
