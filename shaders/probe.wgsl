@@ -1,13 +1,15 @@
-// Probe entry points: one per physics function of conveyor.wgsl, appended to the kernel (the
+// Probe entry points: one per physics function of the kernel, appended to the kernel (the
 // same source, header and prelude: `vibromap::engine::gpu::probe::probe_source`) so that each
 // function runs alone on inputs the host chooses and its result is compared with its Rust twin
 // (tests/gpu_probe.rs). Nothing here is dispatched by a study.
 //
-// Row i of probe_in is one case: the instance's state in the kernel's word order (q, v, η, η̇,
-// ξ̇, reaction: STATE_LEN reals, layout::kernel_state) followed by PROBE_ARGS arguments; row i
-// of probe_out receives the function's results from word 0 and, in its last word, the
-// instance's status (STATUS_UNKNOWN_CODE where a switch met a code it has no case for).
-// PROBE_IN and PROBE_OUT (the row lengths) and PROBE_ARGS come from the generated probe header.
+// Row i of probe_in is one case: the instance's state in the kernel's word order (STATE_LEN
+// reals, engine::gpu::state::kernel_state; read by the generated load_state_row) followed by
+// PROBE_ARGS arguments; row i of probe_out receives the function's results from word 0 and, in
+// its last word, the instance's status (STATUS_UNKNOWN_CODE where a switch met a code it has no
+// case for).
+// PROBE_IN and PROBE_OUT (the row lengths) and PROBE_ARGS come from the generated probe header,
+// load_state_row and put_state (the state in and out of a row) from engine::gpu::state.
 
 @group(0) @binding(5) var<storage, read> probe_in: array<real>;
 @group(0) @binding(6) var<storage, read_write> probe_out: array<real>;
@@ -22,19 +24,7 @@ fn probe_begin(gid: vec3<u32>) -> bool {
     }
     probe_row = idx;
     p = params[idx];
-    let base = idx * PROBE_IN;
-    for (var e = 0u; e < 6u; e++) {
-        q[e] = probe_in[base + e];
-        v[e] = probe_in[base + 6u + e];
-    }
-    for (var i = 0u; i < LAYERS_TOTAL; i++) {
-        eta[i] = probe_in[base + STATE_FEED_OFFSET + i];
-        eta_dot[i] = probe_in[base + STATE_FEED_OFFSET + LAYERS_TOTAL + i];
-        xi_dot[i] = probe_in[base + STATE_FEED_OFFSET + 2u * LAYERS_TOTAL + i];
-    }
-    for (var r = 0u; r < 3u; r++) {
-        reaction[r] = probe_in[base + STATE_FEED_OFFSET + 3u * LAYERS_TOTAL + r];
-    }
+    load_state_row(idx * PROBE_IN);
     return true;
 }
 
@@ -50,22 +40,6 @@ fn put(k: u32, x: real) {
 
 fn probe_end() {
     put(PROBE_OUT - 1u, real(st.status));
-}
-
-/// The private state (q, v, η, η̇, ξ̇, reaction) from result word `at` on, in the input's order.
-fn put_state(at: u32) {
-    for (var e = 0u; e < 6u; e++) {
-        put(at + e, q[e]);
-        put(at + 6u + e, v[e]);
-    }
-    for (var i = 0u; i < LAYERS_TOTAL; i++) {
-        put(at + STATE_FEED_OFFSET + i, eta[i]);
-        put(at + STATE_FEED_OFFSET + LAYERS_TOTAL + i, eta_dot[i]);
-        put(at + STATE_FEED_OFFSET + 2u * LAYERS_TOTAL + i, xi_dot[i]);
-    }
-    for (var r = 0u; r < 3u; r++) {
-        put(at + STATE_FEED_OFFSET + 3u * LAYERS_TOTAL + r, reaction[r]);
-    }
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)

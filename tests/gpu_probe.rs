@@ -244,9 +244,9 @@ fn case(
     }
 }
 
-/// The kernel's state words of a CPU state (`layout::kernel_state`: ξ left out).
+/// The kernel's state words of a CPU state (`state::kernel_state`: ξ left out).
 fn kernel_words(s: &State) -> Vec<f64> {
-    vibromap::engine::gpu::layout::kernel_state(s)
+    vibromap::engine::gpu::state::kernel_state(s)
 }
 
 /// Largest error of `got` against `want` over every case, per output component relative to

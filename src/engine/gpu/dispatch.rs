@@ -4,8 +4,8 @@
 
 use super::abi::{FLAG_STATS, SCHEME_IMPLICIT, WORKGROUP_SIZE};
 use super::device::one_line;
-use super::layout::{self, state_len};
 use super::readback::Output;
+use super::state::{kernel_state, state_len};
 use super::variant::Variant;
 use super::{batch_shape, GpuEngine, GpuError, GpuInstance, Plan, Precision};
 use crate::linear::warm_start::initial_state;
@@ -390,7 +390,7 @@ impl GpuEngine {
         let mut state = vec![V::real(0.0); words * n];
         for (i, inst) in part.iter().enumerate() {
             let s = initial_state(&inst.params, plan.start, inst.omega_ss, inst.phi0);
-            for (e, value) in layout::kernel_state(&s).into_iter().enumerate() {
+            for (e, value) in kernel_state(&s).into_iter().enumerate() {
                 state[e * n + i] = V::real(value);
             }
         }

@@ -1,4 +1,5 @@
-//! Host mirrors of the structs in `shaders/conveyor.wgsl`, one set per precision.
+//! The structs the host shares with the kernel, one set per precision, and the WGSL
+//! declarations of them, generated here (`wgsl`): the kernel never declares them itself.
 //!
 //! WGSL has no generics, so the kernel is written once against `alias real = …;` and the Rust
 //! side is written once as a macro that is expanded for `f32` ([`single`]) and `f64`
@@ -7,32 +8,46 @@
 //! largest member, size rounded up to it, scalar arrays with the scalar's stride) give exactly
 //! the `repr(C)` layout. The test at the bottom of this file parses the generated shader of both
 //! precisions with naga's WGSL front end and compares every member's offset and each struct's
-//! size with `offset_of!`/`size_of` here.
+//! size with `offset_of!`/`size_of` here: it checks the generator against the Rust structs.
+//!
+//! The state vector's layout is [`super::state`]'s.
 
 use super::abi::{contact_law_code, drive_code};
 use crate::engine::stats::{StatsAccumulator, N_BATCHES};
 use crate::model::{Conveyor, Params};
+use std::fmt::Write;
 
-/// Number of reals per instance in the state array: 6 positions, 6 velocities, then η, η̇, ξ̇
-/// of every layer, then the feed's last reaction on (x, y, α): the order of the CPU
-/// integrator's `flatten` without the layers' horizontal positions ξ, which no output reads
-/// (velocities, amplitudes and forces do not depend on them), so the kernel neither integrates,
-/// loads nor stores them.
-pub fn state_len(layers_total: usize) -> usize {
-    15 + 3 * layers_total
+/// A field type of a shared struct and its WGSL spelling. Both float types are spelt `real`,
+/// the prelude's alias of the precision at hand (each precision's structs are generated into its
+/// own source only): naga tells `array<f32, 3>` from `array<real, 3>` apart, so the kernel's
+/// `array<real, 3>(…)` could not be stored into a field spelt with the concrete type. The naga
+/// test below catches a struct whose floats are not the precision's.
+pub trait WgslType {
+    fn wgsl() -> String;
 }
 
-/// A state as the kernel holds it ([`state_len`] reals: `State::flatten` without ξ).
-pub fn kernel_state(s: &crate::model::State) -> Vec<f64> {
-    let f = &s.feed;
-    let mut y = Vec::with_capacity(state_len(f.eta.len()));
-    y.extend_from_slice(&s.body.q);
-    y.extend_from_slice(&s.body.v);
-    y.extend_from_slice(&f.eta);
-    y.extend_from_slice(&f.eta_dot);
-    y.extend_from_slice(&f.xi_dot);
-    y.extend_from_slice(&f.reaction);
-    y
+impl WgslType for f32 {
+    fn wgsl() -> String {
+        "real".into()
+    }
+}
+
+impl WgslType for f64 {
+    fn wgsl() -> String {
+        "real".into()
+    }
+}
+
+impl WgslType for u32 {
+    fn wgsl() -> String {
+        "u32".into()
+    }
+}
+
+impl<T: WgslType, const N: usize> WgslType for [T; N] {
+    fn wgsl() -> String {
+        format!("array<{}, {N}>", T::wgsl())
+    }
 }
 
 /// Defines a `#[repr(C)]` Pod struct and the list of its fields with their byte offsets.
@@ -49,6 +64,14 @@ macro_rules! gpu_struct {
             /// (field name, byte offset) of every field, in declaration order.
             pub const FIELDS: &'static [(&'static str, usize)] =
                 &[$((stringify!($field), std::mem::offset_of!($name, $field))),*];
+
+            /// The struct's WGSL declaration (the shader header's).
+            pub fn wgsl() -> String {
+                let mut s = format!("struct {} {{\n", stringify!($name));
+                $(writeln!(s, "    {}: {},", stringify!($field), <$ty as WgslType>::wgsl()).unwrap();)*
+                s.push_str("}\n");
+                s
+            }
         }
     };
 }
@@ -64,6 +87,11 @@ macro_rules! define_layouts {
 
             /// WGSL name of [`Real`].
             pub const REAL_WGSL: &str = $wgsl_name;
+
+            /// The WGSL declarations of every struct the host shares with the kernel.
+            pub fn wgsl() -> String {
+                [GpuParams::wgsl(), GpuRun::wgsl(), GpuStats::wgsl()].join("\n")
+            }
 
             gpu_struct! {
                 /// Everything one instance needs: the derived constants of `BodyConsts`,

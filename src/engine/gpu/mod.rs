@@ -10,7 +10,8 @@
 //! | module | owns |
 //! |---|---|
 //! | [`abi`] | every code and constant shared with the kernel, and the header that emits them |
-//! | [`layout`] | the `#[repr(C)]` mirrors of the WGSL structs, the state's word order |
+//! | [`state`] | the state vector's word order, its conversions and its generated WGSL (offsets, accessors) |
+//! | [`layout`] | the `#[repr(C)]` structs shared with the kernel and their generated WGSL declarations |
 //! | `device` | adapter choice, device and layouts, error capture |
 //! | `shader` | the generated source, pipelines |
 //! | [`unroll`] | the unrolling of counted loops for hardware adapters |
@@ -28,6 +29,7 @@ pub mod layout;
 pub mod probe;
 mod readback;
 mod shader;
+pub mod state;
 pub mod unroll;
 mod variant;
 

@@ -7,8 +7,8 @@
 
 use super::abi::{scheme_code, WORKGROUP_SIZE};
 use super::device::poisoned;
-use super::layout::{kernel_state, state_len};
 use super::shader::{generate, with_kernel, KernelForm};
+use super::state::{self, kernel_state, state_len};
 use super::variant::{Double, Single, Variant};
 use super::{batch_shape, GpuEngine, GpuError, GpuInstance, Plan, Precision};
 use crate::engine::stats::SteadyTolerance;
@@ -128,7 +128,7 @@ pub fn probe_source(precision: Precision, columns: u32, layers: u32, unrolled: b
             unrolled,
             averaging: true,
         },
-        &with_kernel(PROBE_WGSL),
+        &with_kernel(&format!("{}\n{PROBE_WGSL}", state::wgsl_row_accessors())),
         "probe_source",
         &consts,
     )

@@ -5,11 +5,10 @@
 use super::abi::{STATUS_DIVERGED, STATUS_OK, STATUS_POISONED, STATUS_UNKNOWN_CODE};
 use super::device::one_line;
 use super::dispatch::Chunk;
+use super::state;
 use super::variant::Variant;
 use super::{GpuEngine, GpuError, GpuInstance, Plan, SolverCounts};
 use crate::engine::stats::{SettleTolerance, Stats};
-use crate::model::body::BodyState;
-use crate::model::feed::FeedState;
 use crate::model::State;
 use bytemuck::Pod;
 use std::sync::mpsc;
@@ -169,31 +168,16 @@ pub(super) fn finish_all<V: Variant>(
         .collect()
 }
 
-/// Instance `i` of a structure-of-arrays state buffer holding `n` instances.
+/// Instance `i` of a structure-of-arrays state buffer holding `n` instances (ξ NaN: the kernel
+/// does not carry it, `state::from_words`).
 pub(super) fn unflatten_soa(raw: &[f64], n: usize, i: usize, layers_total: usize) -> State {
-    let at = |e: usize| raw[e * n + i];
-    let mut body = BodyState::default();
-    for e in 0..6 {
-        body.q[e] = at(e);
-        body.v[e] = at(6 + e);
-    }
-    let l = layers_total;
-    let feed = FeedState {
-        eta: (0..l).map(|j| at(12 + j)).collect(),
-        eta_dot: (0..l).map(|j| at(12 + l + j)).collect(),
-        // The kernel does not integrate ξ (layout::state_len): NaN, so no one mistakes it
-        // for a position.
-        xi: vec![f64::NAN; l],
-        xi_dot: (0..l).map(|j| at(12 + 2 * l + j)).collect(),
-        reaction: std::array::from_fn(|r| at(12 + 3 * l + r)),
-    };
-    State { body, feed }
+    state::from_words(layers_total, |e| raw[e * n + i])
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::gpu::layout::{kernel_state, state_len};
+    use crate::engine::gpu::state::{kernel_state, state_len};
     use crate::model::{Conveyor, Params};
 
     #[test]
