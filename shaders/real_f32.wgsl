@@ -1,4 +1,4 @@
-// Precision prelude of the f32 kernel: prepended to conveyor.wgsl by
+// Precision prelude of the f32 kernel: prepended to the kernel by
 // `vibromap::engine::gpu::shader_source` (see docs/GPU.md).
 //
 // sin/cos are computed here rather than with the builtins, whose Vulkan accuracy is only an

@@ -1,4 +1,4 @@
-// Precision prelude of the f64 kernel: prepended to conveyor.wgsl by
+// Precision prelude of the f64 kernel: prepended to the kernel by
 // `vibromap::engine::gpu::shader_source` (see docs/GPU.md). Needs wgpu::Features::SHADER_F64
 // (naga knows no `enable f64;` directive; f64 is gated by the device feature alone).
 //

@@ -1,5 +1,6 @@
 //! The GPU engine: runs many instances of the conveyor through the measuring protocol at once,
-//! one instance per shader invocation (`shaders/conveyor.wgsl`), with wgpu on Vulkan.
+//! one instance per shader invocation (`shaders/*.wgsl`, one file per physical piece), with wgpu on
+//! Vulkan.
 //!
 //! The kernel mirrors the CPU reference step for step (same model, scheme, initial state,
 //! divergence test and statistics); the statistics it accumulates are converted back into the

@@ -1,6 +1,7 @@
 //! The kernel's WGSL as the device gets it: the generated constants (`abi::header`), the
 //! precision prelude, the generated structs (`layout`) and state layout (`state`), and the
-//! kernel's files, unrolled or not (`unroll`), and the compiled pipelines, cached per
+//! kernel's files ([`KERNEL_FILES`], `shaders/*.wgsl` in a fixed order), unrolled or not
+//! (`unroll`, over the assembled source), and the compiled pipelines, cached per
 //! precision, feed shape and [`KernelForm`].
 
 use super::abi;
@@ -13,7 +14,32 @@ use crate::engine::stats::N_BATCHES;
 use std::collections::HashMap;
 use std::sync::Arc;
 
-const KERNEL_WGSL: &str = include_str!("../../../shaders/conveyor.wgsl");
+/// The kernel's files, one per physical piece (as the model's modules), in the order they are
+/// concatenated: the private instance first, the entry point last.
+pub const KERNEL_FILES: [(&str, &str); 10] = [
+    (
+        "instance.wgsl",
+        include_str!("../../../shaders/instance.wgsl"),
+    ),
+    ("body.wgsl", include_str!("../../../shaders/body.wgsl")),
+    (
+        "eliminators.wgsl",
+        include_str!("../../../shaders/eliminators.wgsl"),
+    ),
+    ("motor.wgsl", include_str!("../../../shaders/motor.wgsl")),
+    (
+        "vibration.wgsl",
+        include_str!("../../../shaders/vibration.wgsl"),
+    ),
+    ("feed.wgsl", include_str!("../../../shaders/feed.wgsl")),
+    (
+        "column_solve.wgsl",
+        include_str!("../../../shaders/column_solve.wgsl"),
+    ),
+    ("step.wgsl", include_str!("../../../shaders/step.wgsl")),
+    ("stats.wgsl", include_str!("../../../shaders/stats.wgsl")),
+    ("main.wgsl", include_str!("../../../shaders/main.wgsl")),
+];
 const PRELUDE_F32: &str = include_str!("../../../shaders/real_f32.wgsl");
 const PRELUDE_F64: &str = include_str!("../../../shaders/real_f64.wgsl");
 
@@ -66,7 +92,7 @@ pub fn shader_source_form(
         columns,
         layers,
         form,
-        KERNEL_WGSL,
+        &kernel_wgsl(),
         "shader_source",
         "",
     )
@@ -112,9 +138,18 @@ pub(super) fn generate(
     }
 }
 
+/// The kernel's files concatenated in [`KERNEL_FILES`] order, each behind a line naming it.
+pub fn kernel_wgsl() -> String {
+    let mut s = String::new();
+    for (name, text) in KERNEL_FILES {
+        s.push_str(&format!("// ---- shaders/{name}\n{text}\n"));
+    }
+    s
+}
+
 /// The kernel's source with `extra` appended (the probe entry points of `probe.rs`).
 pub(super) fn with_kernel(extra: &str) -> String {
-    format!("{KERNEL_WGSL}\n{extra}")
+    format!("{}\n{extra}", kernel_wgsl())
 }
 
 impl GpuEngine {
@@ -191,7 +226,7 @@ impl GpuEngine {
         let module = unsafe {
             self.device.create_shader_module_trusted(
                 wgpu::ShaderModuleDescriptor {
-                    label: Some("vibromap conveyor.wgsl"),
+                    label: Some("vibromap kernel"),
                     source: wgpu::ShaderSource::Wgsl(src.into()),
                 },
                 checks,
@@ -238,11 +273,11 @@ mod tests {
                 "{name} declared once"
             );
             // The kernel (which the header is prepended to) must not define it again.
-            for (file, text) in [("the kernel", KERNEL_WGSL), ("shaders/probe.wgsl", PROBE)] {
+            for (file, text) in KERNEL_FILES.into_iter().chain([("probe.wgsl", PROBE)]) {
                 assert!(
                     !text.contains(&format!("const {name}:"))
                         && !text.contains(&format!("const {name} =")),
-                    "{file} defines {name} itself; it has one Rust source in abi.rs"
+                    "shaders/{file} defines {name} itself; it has one Rust source in abi.rs"
                 );
             }
         }
@@ -252,16 +287,16 @@ mod tests {
 
     #[test]
     fn the_structs_and_the_state_layout_are_generated_not_written() {
-        for (file, text) in [("the kernel", KERNEL_WGSL), ("shaders/probe.wgsl", PROBE)] {
+        for (file, text) in KERNEL_FILES.into_iter().chain([("probe.wgsl", PROBE)]) {
             for name in ["GpuParams", "GpuRun", "GpuStats"] {
                 assert!(
                     !text.contains(&format!("struct {name}")),
-                    "{file} declares {name}; layout.rs generates it"
+                    "shaders/{file} declares {name}; layout.rs generates it"
                 );
             }
             assert!(
                 !text.contains("const STATE_"),
-                "{file} spells a state offset; state.rs generates them"
+                "shaders/{file} spells a state offset; state.rs generates them"
             );
             for f in [
                 "fn load_state(",

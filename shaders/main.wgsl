@@ -1,0 +1,130 @@
+// The entry point: the protocol (src/engine/protocol.rs, src/engine/cpu.rs run_instance) over
+// one dispatch's steps, the divergence test, and the statistics' loads and stores.
+
+/// protocol.rs has_diverged: non-finite body, |x|, |y|, |f1|, |f2| > RUNAWAY_DISPLACEMENT, or
+/// feed η, η̇ non-finite or beyond FEED_BOUND.
+fn has_diverged() -> bool {
+    var diverged = false;
+    for (var i = 0u; i < 6u; i++) {
+        diverged = diverged || !real_is_finite(q[i]) || !real_is_finite(v[i]);
+    }
+    let bound: real = RUNAWAY_DISPLACEMENT;
+    diverged = diverged || abs(q[X]) > bound || abs(q[Y]) > bound || abs(q[F1]) > bound || abs(q[F2]) > bound;
+    let feed_bound: real = FEED_BOUND;
+    for (var i = 0u; i < LAYERS_TOTAL; i++) {
+        diverged = diverged || !real_is_finite(eta[i]) || abs(eta[i]) > feed_bound || !real_is_finite(eta_dot[i]) || abs(eta_dot[i]) > feed_bound;
+    }
+    return diverged;
+}
+
+/// The part of GpuStats the settle pipeline (WITH_AVERAGING = false) reads or writes: status,
+/// counters, the settle detector. Only this part is loaded and stored there, so the averaging
+/// sums (59 of its 77 words in f32, N_BATCHES = 16) are neither loaded nor kept live across its
+/// step loop (issue 21 item 3); the full pipeline copies the whole struct.
+fn load_settle_stats(idx: u32) {
+    st.count = stats[idx].count;
+    st.status = stats[idx].status;
+    st.diverged_step = stats[idx].diverged_step;
+    st.solves = stats[idx].solves;
+    st.passes = stats[idx].passes;
+    st.fallbacks = stats[idx].fallbacks;
+    st.loop_cut = stats[idx].loop_cut;
+    st.settle_count = stats[idx].settle_count;
+    st.settle_windows = stats[idx].settle_windows;
+    st.settle_end = stats[idx].settle_end;
+    st.settle_velocity_sum = stats[idx].settle_velocity_sum;
+    st.settle_min = stats[idx].settle_min;
+    st.settle_max = stats[idx].settle_max;
+    st.settle_previous = stats[idx].settle_previous;
+}
+
+fn store_settle_stats(idx: u32) {
+    stats[idx].count = st.count;
+    stats[idx].status = st.status;
+    stats[idx].diverged_step = st.diverged_step;
+    stats[idx].solves = st.solves;
+    stats[idx].passes = st.passes;
+    stats[idx].fallbacks = st.fallbacks;
+    stats[idx].loop_cut = st.loop_cut;
+    stats[idx].settle_count = st.settle_count;
+    stats[idx].settle_windows = st.settle_windows;
+    stats[idx].settle_end = st.settle_end;
+    stats[idx].settle_velocity_sum = st.settle_velocity_sum;
+    stats[idx].settle_min = st.settle_min;
+    stats[idx].settle_max = st.settle_max;
+    stats[idx].settle_previous = st.settle_previous;
+}
+
+/// Advances instance gid.x + gid.y · (64 · num_workgroups.x) by run.step_count steps (a 2-D
+/// grid covers batches beyond 65535 workgroups). Diverged instances are frozen.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let idx = gid.x + gid.y * nwg.x * WORKGROUP_SIZE;
+    if idx >= run.n_instances {
+        return;
+    }
+    if WITH_AVERAGING {
+        st = stats[idx];
+    } else {
+        load_settle_stats(idx);
+    }
+    let collect = (run.flags & FLAG_STATS) != 0u;
+    // Diverged, or (with statistics) the averaging window is full: nothing left to do.
+    if st.status != STATUS_OK || (collect && st.count >= run.window_steps) {
+        return;
+    }
+    p = params[idx];
+    load_state(idx);
+    let dt = run.dt;
+    let check = (run.flags & FLAG_CHECK) != 0u;
+    let detect = collect && run.settle_window_steps > 0u;
+    var finished = false;
+    var s = 0u;
+    for (; s < run.step_count; s++) {
+        let step = run.first_step + s + 1u;
+        conveyor_step(dt);
+        if st.status != STATUS_OK {
+            // An unknown code: nothing this instance computes is a result.
+            break;
+        }
+        // Averaging starts after settle_end steps: the cap, or the end of the first steady
+        // window (cpu.rs run_instance).
+        var settle_end = run.n_settle;
+        if st.settle_end != 0u {
+            settle_end = st.settle_end;
+        }
+        if collect && step > settle_end {
+            // The settle pipeline (WITH_AVERAGING = false) is only dispatched over settling
+            // steps; reaching an averaging step in it poisons the instance instead of skipping.
+            if WITH_AVERAGING {
+                stats_push();
+                finished = st.count >= run.window_steps;
+            } else {
+                st.status = STATUS_POISONED;
+                break;
+            }
+        } else if detect && settle_push() && step < settle_end {
+            st.settle_end = step;
+        }
+        if check && (step % CHECK_EVERY == 0u || step == run.n_total || finished) {
+            if has_diverged() {
+                st.status = STATUS_DIVERGED;
+                st.diverged_step = step;
+                break;
+            }
+        }
+        if finished {
+            break;
+        }
+    }
+    note_loop_cut(s < run.step_count && st.status == STATUS_OK && !finished);
+    if st.status == STATUS_OK && !finished && !(collect && st.count >= run.window_steps) {
+        atomicAdd(&unfinished, 1u);
+    }
+    store_state(idx);
+    if WITH_AVERAGING {
+        stats[idx] = st;
+    } else {
+        store_settle_stats(idx);
+    }
+}
