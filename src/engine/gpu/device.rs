@@ -2,10 +2,15 @@
 //! device with its bind-group and pipeline layouts, the adapter in words, and the capture of
 //! validation errors and device loss into one-line [`GpuError`]s.
 
-use super::dispatch::DEFAULT_TARGET_DISPATCH;
+use super::error::{one_line, poisoned};
 use super::{CodeOverride, GpuEngine, GpuError};
+use bytemuck::Pod;
 use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::Duration;
+
+/// Default wall-time target of one dispatch; the step count per dispatch adapts to it.
+pub const DEFAULT_TARGET_DISPATCH: Duration = Duration::from_millis(40);
 
 /// Which adapter [`GpuEngine::open`] takes (the `--adapter` and `--allow-software` flags).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -84,15 +89,6 @@ fn device_type_rank(t: wgpu::DeviceType) -> u8 {
 
 fn desc_backends() -> wgpu::Backends {
     wgpu::Backends::all().with_env()
-}
-
-/// Collapse a (possibly multi-line) message into one line.
-pub(super) fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
-}
-
-pub(super) fn poisoned() -> GpuError {
-    GpuError::Device("a GPU engine lock was poisoned by a panic in another thread".into())
 }
 
 impl GpuEngine {
@@ -309,5 +305,121 @@ impl GpuEngine {
             })
             .map_err(|e| GpuError::Device(one_line(&format!("waiting for the GPU failed: {e}"))))?;
         self.check_device()
+    }
+
+    /// Compile `entry` of `src` into a compute pipeline; `layout` None derives the layout from
+    /// the bindings the entry point uses (the probes').
+    pub(super) fn compile(
+        &self,
+        src: &str,
+        entry: &str,
+        layout: Option<&wgpu::PipelineLayout>,
+        what: &str,
+    ) -> Result<wgpu::ComputePipeline, GpuError> {
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        // Bounds checks stay; wgpu's loop bounding (an extra counter and exit in every loop) is
+        // left out: every loop of the kernel has a constant or uniform trip bound.
+        let mut checks = wgpu::ShaderRuntimeChecks::checked();
+        checks.force_loop_bounding = false;
+        // SAFETY: the kernel has no unbounded loop (each `for` runs to a constant, a uniform
+        // count or COLUMN_MAX_PASSES / FALLBACK_SWEEPS), which is what the unchecked loop
+        // option requires; bounds checks are kept.
+        let module = unsafe {
+            self.device.create_shader_module_trusted(
+                wgpu::ShaderModuleDescriptor {
+                    label: Some("vibromap kernel"),
+                    source: wgpu::ShaderSource::Wgsl(src.into()),
+                },
+                checks,
+            )
+        };
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some("vibromap conveyor"),
+                layout,
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                cache: None,
+            });
+        if let Some(e) = pollster::block_on(validation.pop()) {
+            return Err(GpuError::Device(one_line(&format!(
+                "building {what} failed: {e}"
+            ))));
+        }
+        self.check_device()?;
+        Ok(pipeline)
+    }
+
+    /// Copy a storage buffer to a mappable one and read it.
+    pub(super) fn read_buffer<T: Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>, GpuError> {
+        let size = buffer.size();
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("vibromap readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("vibromap readback"),
+            });
+        encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
+        let index = self.queue.submit([encoder.finish()]);
+        self.map_read(&staging, index)
+    }
+
+    /// Map a MAP_READ buffer written by submission `index`, read it and unmap it. Waits for
+    /// that submission only: `PollType::wait_indefinitely()` waits for the latest one, which in
+    /// the dispatch loop is the dispatch queued behind this one, and so emptied the queue at
+    /// every read (issue 21 item 5). Counts the reads that found later work still queued
+    /// ([`GpuEngine::reads_overlapped_for_tests`]).
+    pub(super) fn map_read<T: Pod>(
+        &self,
+        staging: &wgpu::Buffer,
+        index: wgpu::SubmissionIndex,
+    ) -> Result<Vec<T>, GpuError> {
+        let (tx, rx) = mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        let status = self
+            .device
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(index),
+                timeout: None,
+            })
+            .map_err(|e| {
+                GpuError::Device(one_line(&format!("waiting for the read-back failed: {e}")))
+            })?;
+        {
+            let mut reads = self.reads.lock().unwrap_or_else(|e| e.into_inner());
+            reads.0 += 1;
+            reads.1 += u64::from(!status.is_queue_empty());
+        }
+        self.check_device()?;
+        match rx.recv_timeout(Duration::from_secs(60)) {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                return Err(GpuError::Device(one_line(&format!(
+                    "mapping the results failed: {e}"
+                ))))
+            }
+            Err(_) => {
+                return Err(GpuError::Device(
+                    "mapping the results never completed".into(),
+                ))
+            }
+        }
+        let data = {
+            let view = staging.get_mapped_range(..).map_err(|e| {
+                GpuError::Device(one_line(&format!("reading the results failed: {e}")))
+            })?;
+            bytemuck::pod_collect_to_vec::<u8, T>(&view)
+        };
+        staging.unmap();
+        Ok(data)
     }
 }

@@ -3,14 +3,16 @@
 //! stop once every instance is done) and the pure sizing rules it follows, unit-tested below.
 
 use super::abi::{FLAG_STATS, SCHEME_IMPLICIT, WORKGROUP_SIZE};
-use super::device::one_line;
-use super::readback::Output;
+use super::error::{one_line, poisoned};
+use super::readback::{refuse_void, unflatten_soa, Output};
+use super::shader::{shader_source_form, KernelForm};
 use super::state::{kernel_state, state_len};
 use super::variant::Variant;
 use super::{batch_shape, GpuEngine, GpuError, GpuInstance, Plan, Precision};
 use crate::linear::warm_start::initial_state;
 use crate::model::column_solve::max_passes;
 use crate::model::conveyor::IMPLICIT_PASSES;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use wgpu::util::DeviceExt;
 
@@ -31,8 +33,6 @@ struct InFlight {
     count: u32,
     done: u32,
 }
-/// Default wall-time target of one dispatch; the step count per dispatch adapts to it.
-pub const DEFAULT_TARGET_DISPATCH: Duration = Duration::from_millis(40);
 /// Instance-steps of the first dispatch of a run, before its duration has been measured.
 const FIRST_DISPATCH_WORK: u64 = 1 << 18;
 /// Loop iterations (back-edges of all loops together) that Mesa's llvmpipe/lavapipe lets one
@@ -133,54 +133,11 @@ pub(super) struct Chunk {
 }
 
 impl GpuEngine {
-    /// Upper bound K on the steps one dispatch advances every instance by: none on hardware
-    /// adapters (u32::MAX; the wall-time target sizes the dispatches, see
-    /// [`GpuEngine::set_target_dispatch_time`]), [`SOFTWARE_MAX_STEPS_PER_DISPATCH`] on software
-    /// ones, or what [`GpuEngine::set_max_steps_per_dispatch`] set. Results do not depend on it.
-    pub fn max_steps_per_dispatch(&self) -> u32 {
-        match self.max_steps_per_dispatch {
-            Some(k) => k,
-            None if self.is_software() => SOFTWARE_MAX_STEPS_PER_DISPATCH,
-            None => u32::MAX,
-        }
-    }
-
-    pub fn set_max_steps_per_dispatch(&mut self, k: u32) {
-        self.max_steps_per_dispatch = Some(k.max(1));
-    }
-
     /// The step cap of one dispatch of `scheme` for a feed shape: [`Self::max_steps_per_dispatch`],
     /// and on a software adapter the implicit scheme's loop-limit bound.
     fn steps_cap(&self, scheme: u32, columns: u32, layers: u32) -> u32 {
         let loop_limited = scheme == SCHEME_IMPLICIT && self.is_software() && self.software_cap;
         steps_cap(self.max_steps_per_dispatch(), loop_limited, columns, layers)
-    }
-
-    /// Wall-time target of one dispatch (default 40 ms): after each dispatch the next one's step
-    /// count is scaled towards it (at most doubling, never above the maximum).
-    pub fn set_target_dispatch_time(&mut self, t: Duration) {
-        self.target_dispatch = t.max(Duration::from_millis(1));
-    }
-
-    /// Cap on the instances held by one set of buffers (default: whatever the device's
-    /// storage-buffer limits allow). Larger batches are split into several buffer sets that are
-    /// dispatched side by side; results do not depend on it.
-    pub fn set_max_instances_per_buffer(&mut self, n: usize) {
-        self.chunk_limit = n.max(1);
-    }
-
-    /// Lower the workgroups-per-dimension limit below the device's (tests of the 2-D grid that
-    /// covers batches beyond 65535 workgroups).
-    #[doc(hidden)]
-    pub fn set_workgroups_per_dimension_for_tests(&mut self, n: u32) {
-        self.grid_limit = n.max(1);
-    }
-
-    /// Switch off the software adapter's cap on implicit-scheme steps per dispatch (tests of the
-    /// detection of loops cut short by llvmpipe's loop limit).
-    #[doc(hidden)]
-    pub fn set_software_loop_cap_for_tests(&mut self, on: bool) {
-        self.software_cap = on;
     }
 
     /// Largest number of instances one set of buffers may hold.
@@ -366,7 +323,7 @@ impl GpuEngine {
             ))));
         }
         self.check_device()?;
-        self.refuse_void::<V>(&out.stats)?;
+        refuse_void::<V>(&out.stats, &self.adapter_name())?;
         Ok(out)
     }
 
@@ -458,6 +415,64 @@ impl GpuEngine {
             state: state_buf,
             stats: stats_buf,
             bind_group,
+        })
+    }
+
+    /// The main pipeline for a precision and feed shape, compiled on first use.
+    pub(super) fn pipeline(
+        &self,
+        precision: Precision,
+        columns: u32,
+        layers: u32,
+        averaging: bool,
+    ) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
+        let form = KernelForm {
+            unrolled: self.unrolled,
+            averaging,
+        };
+        let key = (precision, columns, layers, form);
+        if let Some(p) = self.pipelines.lock().map_err(|_| poisoned())?.get(&key) {
+            return Ok(p.clone());
+        }
+        let src = shader_source_form(precision, columns, layers, form);
+        let pipeline = Arc::new(self.compile(
+            &src,
+            "main",
+            Some(&self.pipeline_layout),
+            &format!(
+                "the {} kernel for {columns}x{layers} layers",
+                precision.name()
+            ),
+        )?);
+        self.pipelines
+            .lock()
+            .map_err(|_| poisoned())?
+            .insert(key, pipeline.clone());
+        Ok(pipeline)
+    }
+
+    /// Every chunk's statistics, and with `read_state` its final states, in instance order.
+    pub(super) fn read_back<V: Variant>(
+        &self,
+        chunks: &[Chunk],
+        read_state: bool,
+        layers_total: usize,
+    ) -> Result<Output<V>, GpuError> {
+        let mut stats: Vec<V::Stats> = Vec::new();
+        let mut states = read_state.then(Vec::new);
+        for c in chunks {
+            stats.extend(self.read_buffer::<V::Stats>(&c.stats)?);
+            if let Some(states) = states.as_mut() {
+                let raw: Vec<V::Real> = self.read_buffer(&c.state)?;
+                let raw: Vec<f64> = raw.into_iter().map(V::to_f64).collect();
+                states.extend(
+                    (0..c.n as usize).map(|i| unflatten_soa(&raw, c.n as usize, i, layers_total)),
+                );
+            }
+        }
+        Ok(Output {
+            stats,
+            state: states,
         })
     }
 }

@@ -6,26 +6,35 @@
 //! divergence test and statistics); the statistics it accumulates are converted back into the
 //! CPU's [`StatsAccumulator`](crate::engine::StatsAccumulator) and finished by the same Rust
 //! code. This module owns the public surface (the engine, its instances, precisions and errors,
-//! the protocol runs); the parts live beside it:
+//! the protocol runs and the settings); the parts live beside it.
+//!
+//! Its modules, lowest first: each imports only modules of earlier rows (and this module's
+//! types), so there is no import circle:
 //!
 //! | module | owns |
 //! |---|---|
-//! | [`abi`] | every code and constant shared with the kernel, and the header that emits them |
+//! | `error` | [`GpuError`] and the one-line messages |
 //! | [`state`] | the state vector's word order, its conversions and its generated WGSL (offsets, accessors) |
+//! | [`abi`] | every code and constant shared with the kernel, and the header of WGSL constants |
 //! | [`layout`] | the `#[repr(C)]` structs shared with the kernel and their generated WGSL declarations |
-//! | `device` | adapter choice, device and layouts, error capture |
-//! | `shader` | the generated source, pipelines |
-//! | [`unroll`] | the unrolling of counted loops for hardware adapters |
-//! | `dispatch` | buffers, the dispatch loop and its sizing rules |
-//! | `readback` | reading results back, refusing void ones, finishing the statistics |
 //! | `variant` | the two precisions as one generic engine |
+//! | [`unroll`] | the unrolling of counted loops for hardware adapters |
+//! | `shader` | the assembled source: generated header, prelude, `shaders/*.wgsl` in order |
+//! | `device` | adapter choice, the device and its layouts, error capture, compiling and reading buffers |
+//! | `readback` | refusing void results, finishing the statistics, states from the read-back words |
+//! | `dispatch` | pipelines, buffers, the dispatch loop and its sizing rules |
 //! | [`probe`] | one entry point per physics function, for the per-function twin tests |
+//!
+//! `impl GpuEngine` is in four files: here the public surface (the runs, the settings and the
+//! tests' hooks), in `device` opening the adapter and the wgpu primitives every part uses
+//! (compile, wait, read a buffer), in `dispatch` running a batch, in `probe` running a probe.
 //!
 //! Design, dispatch sizing and the measured agreement with the CPU are in docs/GPU.md.
 
 pub mod abi;
 mod device;
 mod dispatch;
+mod error;
 pub mod layout;
 pub mod probe;
 mod readback;
@@ -35,10 +44,9 @@ pub mod unroll;
 mod variant;
 
 pub use abi::WORKGROUP_SIZE;
-pub use device::{AdapterChoice, AdapterInfo};
-pub use dispatch::{
-    software_implicit_steps, DEFAULT_TARGET_DISPATCH, SOFTWARE_MAX_STEPS_PER_DISPATCH,
-};
+pub use device::{AdapterChoice, AdapterInfo, DEFAULT_TARGET_DISPATCH};
+pub use dispatch::{software_implicit_steps, SOFTWARE_MAX_STEPS_PER_DISPATCH};
+pub use error::GpuError;
 pub use shader::{shader_source, shader_source_form, shader_source_with, KernelForm};
 
 use crate::engine::protocol::Timing;
@@ -75,21 +83,6 @@ pub struct GpuInstance {
     pub params: Params,
     pub omega_ss: f64,
     pub phi0: f64,
-}
-
-/// What can go wrong on the GPU path; every message is one line.
-#[derive(Debug, thiserror::Error)]
-pub enum GpuError {
-    #[error("no GPU adapter: {0}")]
-    NoAdapter(String),
-    #[error("f64 not supported: {0}")]
-    NoF64(String),
-    #[error("GPU device error: {0}")]
-    Device(String),
-    #[error("instances do not fit one batch: {0}")]
-    Mismatch(String),
-    #[error("invalid GPU run: {0}")]
-    Invalid(String),
 }
 
 /// The kernel's code for `scheme`, or the error that names the schemes it runs.
@@ -300,6 +293,69 @@ impl GpuEngine {
             Precision::F64 => self.execute::<Double>(instances, &plan, &mut none)?.state,
         };
         Ok(state.unwrap_or_default())
+    }
+
+    /// Upper bound K on the steps one dispatch advances every instance by: none on hardware
+    /// adapters (u32::MAX; the wall-time target sizes the dispatches, see
+    /// [`GpuEngine::set_target_dispatch_time`]), [`SOFTWARE_MAX_STEPS_PER_DISPATCH`] on software
+    /// ones, or what [`GpuEngine::set_max_steps_per_dispatch`] set. Results do not depend on it.
+    pub fn max_steps_per_dispatch(&self) -> u32 {
+        match self.max_steps_per_dispatch {
+            Some(k) => k,
+            None if self.is_software() => SOFTWARE_MAX_STEPS_PER_DISPATCH,
+            None => u32::MAX,
+        }
+    }
+
+    pub fn set_max_steps_per_dispatch(&mut self, k: u32) {
+        self.max_steps_per_dispatch = Some(k.max(1));
+    }
+
+    /// Wall-time target of one dispatch (default 40 ms): after each dispatch the next one's step
+    /// count is scaled towards it (at most doubling, never above the maximum).
+    pub fn set_target_dispatch_time(&mut self, t: Duration) {
+        self.target_dispatch = t.max(Duration::from_millis(1));
+    }
+
+    /// Cap on the instances held by one set of buffers (default: whatever the device's
+    /// storage-buffer limits allow). Larger batches are split into several buffer sets that are
+    /// dispatched side by side; results do not depend on it.
+    pub fn set_max_instances_per_buffer(&mut self, n: usize) {
+        self.chunk_limit = n.max(1);
+    }
+
+    /// Lower the workgroups-per-dimension limit below the device's (tests of the 2-D grid that
+    /// covers batches beyond 65535 workgroups).
+    #[doc(hidden)]
+    pub fn set_workgroups_per_dimension_for_tests(&mut self, n: u32) {
+        self.grid_limit = n.max(1);
+    }
+
+    /// Switch off the software adapter's cap on implicit-scheme steps per dispatch (tests of the
+    /// detection of loops cut short by llvmpipe's loop limit).
+    #[doc(hidden)]
+    pub fn set_software_loop_cap_for_tests(&mut self, on: bool) {
+        self.software_cap = on;
+    }
+
+    /// Use the unrolled kernel (the hardware adapters' default) or the rolled loop form (the
+    /// software adapters' default) on this adapter (issue 21 item 4: `bench --kernel` and the
+    /// device check measure both; which one a real card favours is unmeasured). On a software
+    /// adapter the unrolled kernel needs dispatches of at most ~1000 explicit steps
+    /// (llvmpipe's loop limit, docs/GPU.md); a cut is reported as an error, never a result.
+    pub fn set_unrolled_kernel(&mut self, on: bool) {
+        self.unrolled = on;
+    }
+
+    /// Tests' name for [`GpuEngine::set_unrolled_kernel`].
+    #[doc(hidden)]
+    pub fn set_unrolled_kernel_for_tests(&mut self, on: bool) {
+        self.set_unrolled_kernel(on);
+    }
+
+    /// Whether this engine compiles the unrolled kernel.
+    pub fn unrolled(&self) -> bool {
+        self.unrolled
     }
 }
 

@@ -6,7 +6,7 @@
 //! (h = H = 0, l1 = l2, cos β1 = sin β1) cannot see a swapped cosine or a dropped lever arm.
 
 use super::abi::{scheme_code, WORKGROUP_SIZE};
-use super::device::poisoned;
+use super::error::poisoned;
 use super::shader::{generate, with_kernel, KernelForm};
 use super::state::{self, kernel_state, state_len};
 use super::variant::{Double, Single, Variant};

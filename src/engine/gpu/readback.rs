@@ -3,16 +3,11 @@
 //! the statistics for both engines), and the refusal of results the kernel marked void.
 
 use super::abi::{STATUS_DIVERGED, STATUS_OK, STATUS_POISONED, STATUS_UNKNOWN_CODE};
-use super::device::one_line;
-use super::dispatch::Chunk;
 use super::state;
 use super::variant::Variant;
-use super::{GpuEngine, GpuError, GpuInstance, Plan, SolverCounts};
+use super::{GpuError, GpuInstance, Plan, SolverCounts};
 use crate::engine::stats::{SettleTolerance, Stats};
 use crate::model::State;
-use bytemuck::Pod;
-use std::sync::mpsc;
-use std::time::Duration;
 
 /// What a run reads back.
 pub(super) struct Output<V: Variant> {
@@ -20,128 +15,30 @@ pub(super) struct Output<V: Variant> {
     pub(super) state: Option<Vec<State>>,
 }
 
-impl GpuEngine {
-    /// Every chunk's statistics, and with `read_state` its final states, in instance order.
-    pub(super) fn read_back<V: Variant>(
-        &self,
-        chunks: &[Chunk],
-        read_state: bool,
-        layers_total: usize,
-    ) -> Result<Output<V>, GpuError> {
-        let mut stats: Vec<V::Stats> = Vec::new();
-        let mut states = read_state.then(Vec::new);
-        for c in chunks {
-            stats.extend(self.read_buffer::<V::Stats>(&c.stats)?);
-            if let Some(states) = states.as_mut() {
-                let raw: Vec<V::Real> = self.read_buffer(&c.state)?;
-                let raw: Vec<f64> = raw.into_iter().map(V::to_f64).collect();
-                states.extend(
-                    (0..c.n as usize).map(|i| unflatten_soa(&raw, c.n as usize, i, layers_total)),
-                );
-            }
-        }
-        Ok(Output {
-            stats,
-            state: states,
-        })
-    }
-
-    /// Refuse a batch in which an instance's result is void: a status other than ok/diverged
-    /// (a kernel bug), or loops cut short by the driver.
-    pub(super) fn refuse_void<V: Variant>(&self, stats: &[V::Stats]) -> Result<(), GpuError> {
-        if let Some(i) = stats
-            .iter()
-            .position(|s| ![STATUS_OK, STATUS_DIVERGED].contains(&V::status(s)))
-        {
-            let status = V::status(&stats[i]);
-            let why = match status {
-                STATUS_POISONED => "STATUS_POISONED: the settle pipeline reached an averaging step",
-                STATUS_UNKNOWN_CODE => "STATUS_UNKNOWN_CODE: the kernel met a contact-law, drive or scheme code it has no case for",
-                _ => "a status the host does not know",
-            };
-            return Err(GpuError::Device(format!(
-                "instance {i} came back with status {status} ({why}); this is a vibromap bug, the results are refused"
-            )));
-        }
-        if let Some(i) = stats.iter().position(V::loop_cut) {
-            return Err(GpuError::Device(format!(
-                "{} cut the kernel's loops short (instance {i}): its per-invocation loop limit was reached; lower the steps per dispatch (GpuEngine::set_max_steps_per_dispatch)",
-                self.adapter_name()
-            )));
-        }
-        Ok(())
-    }
-
-    /// Copy a storage buffer to a mappable one and read it.
-    pub(super) fn read_buffer<T: Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>, GpuError> {
-        let size = buffer.size();
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("vibromap readback"),
-            size,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut encoder = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("vibromap readback"),
-            });
-        encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
-        let index = self.queue.submit([encoder.finish()]);
-        self.map_read(&staging, index)
-    }
-
-    /// Map a MAP_READ buffer written by submission `index`, read it and unmap it. Waits for
-    /// that submission only: `PollType::wait_indefinitely()` waits for the latest one, which in
-    /// the dispatch loop is the dispatch queued behind this one, and so emptied the queue at
-    /// every read (issue 21 item 5). Counts the reads that found later work still queued
-    /// ([`GpuEngine::reads_overlapped_for_tests`]).
-    pub(super) fn map_read<T: Pod>(
-        &self,
-        staging: &wgpu::Buffer,
-        index: wgpu::SubmissionIndex,
-    ) -> Result<Vec<T>, GpuError> {
-        let (tx, rx) = mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
-        });
-        let status = self
-            .device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(index),
-                timeout: None,
-            })
-            .map_err(|e| {
-                GpuError::Device(one_line(&format!("waiting for the read-back failed: {e}")))
-            })?;
-        {
-            let mut reads = self.reads.lock().unwrap_or_else(|e| e.into_inner());
-            reads.0 += 1;
-            reads.1 += u64::from(!status.is_queue_empty());
-        }
-        self.check_device()?;
-        match rx.recv_timeout(Duration::from_secs(60)) {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => {
-                return Err(GpuError::Device(one_line(&format!(
-                    "mapping the results failed: {e}"
-                ))))
-            }
-            Err(_) => {
-                return Err(GpuError::Device(
-                    "mapping the results never completed".into(),
-                ))
-            }
-        }
-        let data = {
-            let view = staging.get_mapped_range(..).map_err(|e| {
-                GpuError::Device(one_line(&format!("reading the results failed: {e}")))
-            })?;
-            bytemuck::pod_collect_to_vec::<u8, T>(&view)
+/// Refuse a batch in which an instance's result is void: a status other than ok/diverged
+/// (a kernel bug), or loops cut short by the driver.
+pub(super) fn refuse_void<V: Variant>(stats: &[V::Stats], adapter: &str) -> Result<(), GpuError> {
+    if let Some(i) = stats
+        .iter()
+        .position(|s| ![STATUS_OK, STATUS_DIVERGED].contains(&V::status(s)))
+    {
+        let status = V::status(&stats[i]);
+        let why = match status {
+            STATUS_POISONED => "STATUS_POISONED: the settle pipeline reached an averaging step",
+            STATUS_UNKNOWN_CODE => "STATUS_UNKNOWN_CODE: the kernel met a contact-law, drive or scheme code it has no case for",
+            _ => "a status the host does not know",
         };
-        staging.unmap();
-        Ok(data)
+        return Err(GpuError::Device(format!(
+            "instance {i} came back with status {status} ({why}); this is a vibromap bug, the results are refused"
+        )));
     }
+    if let Some(i) = stats.iter().position(V::loop_cut) {
+        return Err(GpuError::Device(format!(
+            "{} cut the kernel's loops short (instance {i}): its per-invocation loop limit was reached; lower the steps per dispatch (GpuEngine::set_max_steps_per_dispatch)",
+            adapter
+        )));
+    }
+    Ok(())
 }
 
 /// The kernel's sums finished by the CPU's code; the settle time is the detected steady state's

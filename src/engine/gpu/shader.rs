@@ -5,14 +5,12 @@
 //! precision, feed shape and [`KernelForm`].
 
 use super::abi;
-use super::device::{one_line, poisoned};
 use super::layout;
 use super::state;
 use super::unroll::unroll;
-use super::{GpuEngine, GpuError, Precision};
+use super::Precision;
 use crate::engine::stats::N_BATCHES;
 use std::collections::HashMap;
-use std::sync::Arc;
 
 /// The kernel's files, one per physical piece (as the model's modules), in the order they are
 /// concatenated: the private instance first, the entry point last.
@@ -150,106 +148,6 @@ pub fn kernel_wgsl() -> String {
 /// The kernel's source with `extra` appended (the probe entry points of `probe.rs`).
 pub(super) fn with_kernel(extra: &str) -> String {
     format!("{}\n{extra}", kernel_wgsl())
-}
-
-impl GpuEngine {
-    /// Use the unrolled kernel (the hardware adapters' default) or the rolled loop form (the
-    /// software adapters' default) on this adapter (issue 21 item 4: `bench --kernel` and the
-    /// device check measure both; which one a real card favours is unmeasured). On a software
-    /// adapter the unrolled kernel needs dispatches of at most ~1000 explicit steps
-    /// (llvmpipe's loop limit, docs/GPU.md); a cut is reported as an error, never a result.
-    pub fn set_unrolled_kernel(&mut self, on: bool) {
-        self.unrolled = on;
-    }
-
-    /// Tests' name for [`GpuEngine::set_unrolled_kernel`].
-    #[doc(hidden)]
-    pub fn set_unrolled_kernel_for_tests(&mut self, on: bool) {
-        self.set_unrolled_kernel(on);
-    }
-
-    /// Whether this engine compiles the unrolled kernel.
-    pub fn unrolled(&self) -> bool {
-        self.unrolled
-    }
-
-    /// The main pipeline for a precision and feed shape, compiled on first use.
-    pub(super) fn pipeline(
-        &self,
-        precision: Precision,
-        columns: u32,
-        layers: u32,
-        averaging: bool,
-    ) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
-        let form = KernelForm {
-            unrolled: self.unrolled,
-            averaging,
-        };
-        let key = (precision, columns, layers, form);
-        if let Some(p) = self.pipelines.lock().map_err(|_| poisoned())?.get(&key) {
-            return Ok(p.clone());
-        }
-        let src = shader_source_form(precision, columns, layers, form);
-        let pipeline = Arc::new(self.compile(
-            &src,
-            "main",
-            Some(&self.pipeline_layout),
-            &format!(
-                "the {} kernel for {columns}x{layers} layers",
-                precision.name()
-            ),
-        )?);
-        self.pipelines
-            .lock()
-            .map_err(|_| poisoned())?
-            .insert(key, pipeline.clone());
-        Ok(pipeline)
-    }
-
-    /// Compile `entry` of `src` into a compute pipeline; `layout` None derives the layout from
-    /// the bindings the entry point uses (the probes').
-    pub(super) fn compile(
-        &self,
-        src: &str,
-        entry: &str,
-        layout: Option<&wgpu::PipelineLayout>,
-        what: &str,
-    ) -> Result<wgpu::ComputePipeline, GpuError> {
-        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        // Bounds checks stay; wgpu's loop bounding (an extra counter and exit in every loop) is
-        // left out: every loop of the kernel has a constant or uniform trip bound.
-        let mut checks = wgpu::ShaderRuntimeChecks::checked();
-        checks.force_loop_bounding = false;
-        // SAFETY: the kernel has no unbounded loop (each `for` runs to a constant, a uniform
-        // count or COLUMN_MAX_PASSES / FALLBACK_SWEEPS), which is what the unchecked loop
-        // option requires; bounds checks are kept.
-        let module = unsafe {
-            self.device.create_shader_module_trusted(
-                wgpu::ShaderModuleDescriptor {
-                    label: Some("vibromap kernel"),
-                    source: wgpu::ShaderSource::Wgsl(src.into()),
-                },
-                checks,
-            )
-        };
-        let pipeline = self
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("vibromap conveyor"),
-                layout,
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: wgpu::PipelineCompilationOptions::default(),
-                cache: None,
-            });
-        if let Some(e) = pollster::block_on(validation.pop()) {
-            return Err(GpuError::Device(one_line(&format!(
-                "building {what} failed: {e}"
-            ))));
-        }
-        self.check_device()?;
-        Ok(pipeline)
-    }
 }
 
 #[cfg(test)]
