@@ -1,64 +1,26 @@
 //! The GPU engine against the CPU reference (docs/GPU.md gives the measured numbers).
 //!
-//! Every test gets its engine from `engine()`: without an adapter it prints "skipping: <reason>"
-//! and passes, unless VIBROMAP_REQUIRE_GPU=1 (CI), where it fails. The f64 tests likewise skip
-//! on adapters without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1. Any Vulkan driver will do;
-//! Mesa's lavapipe (llvmpipe, a CPU implementation) runs all of this in a few seconds.
+//! Every test gets its engine from the one GPU harness (tests/common/gpu.rs: the binary's
+//! engine, opened once, or one of its own for a test that changes its settings): without an
+//! adapter it prints "skipping: <reason>" and passes, unless VIBROMAP_REQUIRE_GPU=1 (CI), where
+//! it fails; the f64 parts skip on adapters without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1.
+//! Any Vulkan driver will do; Mesa's lavapipe (llvmpipe, a CPU implementation) runs all of this.
 //!
 //! Every twin test runs both schemes the kernel implements: `Scheme::Implicit` (the default) and
 //! `Scheme::Explicit`, each at its own step (SCHEMES).
 
+#[path = "common/gpu.rs"]
+mod gpu_harness;
+#[path = "common/machine.rs"]
+mod machine;
+
+use gpu_harness::{engine, has_f64, new_engine};
 use std::f64::consts::TAU;
-use std::sync::OnceLock;
 use vibromap::engine::cpu::DEFAULT_DT_IMPLICIT;
 use vibromap::engine::gpu::GpuError;
 use vibromap::engine::gpu::{GpuEngine, GpuInstance, Precision};
 use vibromap::engine::{run_instance, RunSpec, Stats, Timing};
 use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
-
-fn env_is_one(key: &str) -> bool {
-    std::env::var(key).map(|v| v == "1").unwrap_or(false)
-}
-
-fn new_engine() -> Option<GpuEngine> {
-    match GpuEngine::new() {
-        Ok(e) => {
-            eprintln!(
-                "GPU adapter: {} (f64: {})",
-                e.adapter_name(),
-                e.supports_f64()
-            );
-            Some(e)
-        }
-        Err(err) => {
-            if env_is_one("VIBROMAP_REQUIRE_GPU") {
-                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {err}");
-            }
-            eprintln!("skipping: {err}");
-            None
-        }
-    }
-}
-
-/// One engine shared by the tests (its pipelines are compiled once).
-fn engine() -> Option<&'static GpuEngine> {
-    static ENGINE: OnceLock<Option<GpuEngine>> = OnceLock::new();
-    ENGINE.get_or_init(new_engine).as_ref()
-}
-
-fn has_f64(e: &GpuEngine) -> bool {
-    if e.supports_f64() {
-        return true;
-    }
-    if env_is_one("VIBROMAP_REQUIRE_GPU_F64") {
-        panic!(
-            "VIBROMAP_REQUIRE_GPU_F64=1 but {} lacks SHADER_F64",
-            e.adapter_name()
-        );
-    }
-    eprintln!("skipping: {} has no SHADER_F64", e.adapter_name());
-    false
-}
 
 fn instance(
     omega: f64,
@@ -78,17 +40,14 @@ fn instance(
     }
 }
 
-/// Body geometry with every asymmetric term switched on: h != 0 (trough height), H != 0 (hitch
-/// height), l1 != l2 and eliminator angles other than 45°/135°, so that swapped or dropped terms
-/// cannot pass.
+/// The tests' one asymmetric machine (tests/common/machine.rs: h ≠ 0, H ≠ 0, l1 ≠ l2, an
+/// anisotropic suspension, eliminator angles other than 45°/135°, unequal eliminator masses), so
+/// that swapped or dropped terms cannot pass; the instance's feed is kept.
 fn asymmetric(mut i: GpuInstance) -> GpuInstance {
-    let b = &mut i.params.body;
-    b.trough_height = 0.08;
-    b.hitch_height = -0.05;
-    b.support_left = 0.45;
-    b.support_right = 0.6;
-    i.params.eliminators.beta1_deg = 38.0;
-    i.params.eliminators.beta2_deg = 128.0;
+    machine::make_asymmetric(&mut i.params);
+    i.params
+        .validate()
+        .expect("the asymmetric machine is valid");
     i
 }
 
@@ -453,9 +412,19 @@ fn protocol_statistics_agree(e: &GpuEngine, scheme: Scheme) {
         calls.windows(2).all(|w| w[0].0 < w[1].0),
         "progress is monotonic"
     );
+    // f32: amplitudes within 2 %, phidot within 5e-5 (docs/GPU.md), except the explicit
+    // scheme's amplitudes, within 5 %: on the asymmetric machine (tests/common/machine.rs,
+    // instance 4) its impacting motion over this 0.2 s window is chaotic enough that the CPU's
+    // own amp_x moves by 0.4 % for a 1e-9 rad change of φ0 and by 2.1 % for 1e-4 rad, and f32's
+    // rounding of the inputs and of every step is a larger perturbation than either: measured
+    // f32 3.5 % (f64 0.2 %, and the implicit scheme's f32 2e-5, on the same instance).
+    let f32_amp = if scheme == Scheme::Explicit {
+        0.05
+    } else {
+        0.02
+    };
     for (i, (g, c)) in f32.iter().zip(&cpu).enumerate() {
-        // f32: amplitudes measured within 0.3 %, phidot within 5e-6 (docs/GPU.md).
-        assert_statistically_equal(&format!("f32 {name} instance {i}"), g, c, 0.02, 5e-5);
+        assert_statistically_equal(&format!("f32 {name} instance {i}"), g, c, f32_amp, 5e-5);
     }
     if !has_f64(e) {
         return;

@@ -1,10 +1,13 @@
 //! `vibromap bench` on the GPU (issue 9 item 4/5): one JSON line per measurement, each naming
 //! the adapter, its driver and device type, settle and average steps apart, batches up to
 //! `--max-batch` exactly; a software adapter only with `--allow-software`. Skips without an
-//! adapter unless VIBROMAP_REQUIRE_GPU=1.
+//! adapter unless VIBROMAP_REQUIRE_GPU=1 (the one GPU harness, tests/common/gpu.rs).
 
+#[path = "common/gpu.rs"]
+mod gpu_harness;
+
+use gpu_harness::engine;
 use std::process::Command;
-use vibromap::engine::gpu::GpuEngine;
 
 fn bench(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_vibromap"))
@@ -16,19 +19,6 @@ fn bench(args: &[&str]) -> std::process::Output {
         )
         .output()
         .unwrap()
-}
-
-fn engine() -> Option<GpuEngine> {
-    match GpuEngine::new() {
-        Ok(e) => Some(e),
-        Err(e) if std::env::var("VIBROMAP_REQUIRE_GPU").as_deref() == Ok("1") => {
-            panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {e}")
-        }
-        Err(e) => {
-            eprintln!("skipping: {e}");
-            None
-        }
-    }
 }
 
 #[test]

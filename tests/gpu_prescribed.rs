@@ -1,29 +1,16 @@
 //! The GPU kernel's prescribed-vibration branch (`conveyor_step_prescribed`) against the CPU's
-//! `Conveyor::step_prescribed` (issue 14). Like tests/gpu.rs: without an adapter it prints
-//! "skipping: <reason>" and passes, unless VIBROMAP_REQUIRE_GPU=1 (CI), where it fails; the f64
-//! comparison skips without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1.
+//! `Conveyor::step_prescribed` (issue 14). The one GPU harness (tests/common/gpu.rs): without an
+//! adapter it prints "skipping: <reason>" and passes, unless VIBROMAP_REQUIRE_GPU=1 (CI), where
+//! it fails; the f64 comparison skips without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1.
 
-use vibromap::engine::gpu::{GpuEngine, GpuInstance, Precision};
+#[path = "common/gpu.rs"]
+mod gpu_harness;
+
+use gpu_harness::{engine, has_f64};
+use vibromap::engine::gpu::{GpuInstance, Precision};
 use vibromap::engine::{run_instance, RunSpec, Stats, Timing};
 use vibromap::linear::warm_start::Start;
 use vibromap::model::{ContactLaw, DriveKind, Params, Scheme};
-
-fn env_is_one(key: &str) -> bool {
-    std::env::var(key).map(|v| v == "1").unwrap_or(false)
-}
-
-fn engine() -> Option<GpuEngine> {
-    match GpuEngine::new() {
-        Ok(e) => Some(e),
-        Err(err) => {
-            if env_is_one("VIBROMAP_REQUIRE_GPU") {
-                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {err}");
-            }
-            eprintln!("skipping: {err}");
-            None
-        }
-    }
-}
 
 /// A prescribed straight-line vibration of throw number Γ at β (ω_ss = 133.2 rad/s), with an
 /// optional normal component (an ellipse), on a `columns` × `layers` feed.
@@ -146,14 +133,7 @@ fn the_prescribed_vibration_on_the_gpu_equals_the_cpu() {
             let tol = 0.03 * c.velocity_mean.abs() + 1e-3;
             compare(&format!("f32 {} #{k}", scheme.name()), g, c, tol, 1e-4);
         }
-        if !e.supports_f64() {
-            if env_is_one("VIBROMAP_REQUIRE_GPU_F64") {
-                panic!(
-                    "VIBROMAP_REQUIRE_GPU_F64=1 but {} lacks SHADER_F64",
-                    e.adapter_name()
-                );
-            }
-            eprintln!("skipping f64: {} has no SHADER_F64", e.adapter_name());
+        if !has_f64(e) {
             continue;
         }
         let f64 = e

@@ -3,8 +3,8 @@
 //! random inputs, for every contact law and drive, both schemes where the function has them,
 //! and both precisions.
 //!
-//! The machine is asymmetric on purpose (h ≠ 0, H ≠ 0, l1 ≠ l2, β1 = 38°, β2 = 128°): on the
-//! default machine (h = H = 0, l1 = l2, cos β1 = sin β1) a swapped cosine or a dropped lever arm
+//! The machine is asymmetric on purpose (tests/common/machine.rs: h ≠ 0, H ≠ 0, l1 ≠ l2,
+//! β1 = 30°, β2 = 140°, an anisotropic suspension, m1 ≠ m2): on the default machine (h = H = 0, l1 = l2, cos β1 = sin β1) a swapped cosine or a dropped lever arm
 //! gives the same numbers, which is why the end-to-end tests in tests/gpu.rs passed such bugs
 //! (docs/VALIDATION.md, "Probe twin tests catch…").
 //!
@@ -17,11 +17,16 @@
 //! ~1e-10 m, so contact forces carry ~1e-4 (measured: 1.4e-4 for the paper law's 1.5e-6 m
 //! penetrations); the column solves and steps to F32_SOLVE_BOUND (2e-3).
 //!
-//! Without an adapter every test prints "skipping: <reason>" and passes, unless
-//! VIBROMAP_REQUIRE_GPU=1, where it fails; under VIBROMAP_REQUIRE_GPU=1 an adapter without
-//! SHADER_F64 fails too, unless VIBROMAP_REQUIRE_GPU_F64=0 says f64 may be missing.
+//! The engine comes from the one GPU harness (tests/common/gpu.rs): without an adapter every
+//! test prints "skipping: <reason>" and passes, unless VIBROMAP_REQUIRE_GPU=1, where it fails;
+//! the f64 cases skip on an adapter without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1.
 
-use std::sync::OnceLock;
+#[path = "common/gpu.rs"]
+mod gpu_harness;
+#[path = "common/machine.rs"]
+mod machine;
+
+use gpu_harness::{engine, new_engine, precisions};
 use vibromap::engine::gpu::abi::{STATUS_OK, STATUS_UNKNOWN_CODE};
 use vibromap::engine::gpu::probe::{Probe, ProbeCase, ProbeResult};
 use vibromap::engine::gpu::{CodeOverride, GpuEngine, GpuError, GpuInstance, Precision};
@@ -45,52 +50,6 @@ const LAYERS: u32 = 3;
 const LT: usize = (COLUMNS * LAYERS) as usize;
 const DT: f64 = 3.2e-5;
 
-fn env(key: &str) -> Option<String> {
-    std::env::var(key).ok()
-}
-
-fn new_engine() -> Option<GpuEngine> {
-    match GpuEngine::new() {
-        Ok(e) => {
-            eprintln!(
-                "GPU adapter: {} (f64: {})",
-                e.adapter_name(),
-                e.supports_f64()
-            );
-            Some(e)
-        }
-        Err(err) => {
-            if env("VIBROMAP_REQUIRE_GPU").as_deref() == Some("1") {
-                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {err}");
-            }
-            eprintln!("skipping: {err}");
-            None
-        }
-    }
-}
-
-fn engine() -> Option<&'static GpuEngine> {
-    static ENGINE: OnceLock<Option<GpuEngine>> = OnceLock::new();
-    ENGINE.get_or_init(new_engine).as_ref()
-}
-
-/// The precisions this adapter runs; a missing f64 fails where the environment requires it.
-fn precisions(e: &GpuEngine) -> Vec<Precision> {
-    if e.supports_f64() {
-        return vec![Precision::F32, Precision::F64];
-    }
-    let required = match env("VIBROMAP_REQUIRE_GPU_F64").as_deref() {
-        Some("1") => true,
-        Some("0") => false,
-        _ => env("VIBROMAP_REQUIRE_GPU").as_deref() == Some("1"),
-    };
-    if required {
-        panic!("{} lacks SHADER_F64 and f64 is required (VIBROMAP_REQUIRE_GPU=1; VIBROMAP_REQUIRE_GPU_F64=0 allows this)", e.adapter_name());
-    }
-    eprintln!("f64 skipped: {} has no SHADER_F64", e.adapter_name());
-    vec![Precision::F32]
-}
-
 /// SplitMix64: seeded, so every failure can be rerun exactly.
 struct Rng(u64);
 
@@ -111,16 +70,11 @@ impl Rng {
     }
 }
 
-/// Every asymmetric term switched on: trough height h, hitch height H, l1 ≠ l2, β1/β2 off
-/// 45°/135°, a Hertzian exponent for the spring–dashpot law, an elliptic prescribed orbit.
+/// The tests' one asymmetric machine (tests/common/machine.rs: every coupling of the body on)
+/// with this file's feed: a Hertzian exponent for the spring–dashpot law, and an elliptic
+/// prescribed orbit.
 fn machine(law: ContactLaw, drive: DriveKind) -> Params {
-    let mut p = Params::default();
-    p.body.trough_height = 0.08;
-    p.body.hitch_height = -0.05;
-    p.body.support_left = 0.45;
-    p.body.support_right = 0.6;
-    p.eliminators.beta1_deg = 38.0;
-    p.eliminators.beta2_deg = 128.0;
+    let mut p = machine::asymmetric();
     p.feed.columns = COLUMNS;
     p.feed.layers = LAYERS;
     p.feed.mass = 15.0;
