@@ -1,6 +1,8 @@
-//! The wgpu side of the engine that is not the kernel: choosing and opening an adapter, the
-//! device with its bind-group and pipeline layouts, the adapter in words, and the capture of
-//! validation errors and device loss into one-line [`GpuError`]s.
+//! The wgpu side of the engine that is not the kernel: choosing and opening an adapter (the
+//! engine's defaults, [`DEFAULT_TARGET_DISPATCH`]), the device with its bind-group and pipeline
+//! layouts, the adapter in words, the capture of validation errors and device loss into
+//! one-line [`GpuError`]s, and the primitives every other part uses: compiling a pipeline,
+//! waiting for a submission, reading a buffer back.
 
 use super::error::{one_line, poisoned};
 use super::{CodeOverride, GpuEngine, GpuError};

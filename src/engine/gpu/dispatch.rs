@@ -1,6 +1,7 @@
-//! Running a batch: its buffers (split into chunks that fit the device's limits), the dispatch
-//! loop (steps per dispatch sized towards a wall-time target, two submissions in flight, early
-//! stop once every instance is done) and the pure sizing rules it follows, unit-tested below.
+//! Running a batch: its pipelines (compiled on first use and cached), its buffers (split into
+//! chunks that fit the device's limits), the dispatch loop (steps per dispatch sized towards a
+//! wall-time target, two submissions in flight, early stop once every instance is done), reading
+//! it back, and the pure sizing rules it follows, unit-tested below.
 
 use super::abi::{FLAG_STATS, SCHEME_IMPLICIT, WORKGROUP_SIZE};
 use super::error::{one_line, poisoned};

@@ -1,6 +1,7 @@
-//! Getting results off the device: buffers copied to mappable ones and read, the raw
-//! statistics and states converted back into the CPU's types (`StatsAccumulator::finish` does
-//! the statistics for both engines), and the refusal of results the kernel marked void.
+//! What the host makes of the words a run read back (`dispatch` reads them with `device`'s
+//! `read_buffer`): the refusal of results the kernel marked void, the raw statistics and states
+//! converted back into the CPU's types (`StatsAccumulator::finish` does the statistics for both
+//! engines, `state::from_words` the states). No `impl GpuEngine` here.
 
 use super::abi::{STATUS_DIVERGED, STATUS_OK, STATUS_POISONED, STATUS_UNKNOWN_CODE};
 use super::state;
