@@ -10,8 +10,9 @@
 //!
 //! Bounds: f64 agrees to 1e-12 of each output component's range over the cases (the twins do
 //! the same operations in the same order; what is left is sin/cos and contraction round-off:
-//! measured ≤ 3e-16, and 1.8e-13 for the prescribed step, whose trough velocity is a difference
-//! of two orbit points over dt).
+//! measured ≤ 4e-16 on tests/common/machine.rs (3e-16 on this file's earlier machine), and
+//! 1.8e-13 for the prescribed step, whose trough velocity is a difference of two orbit points
+//! over dt).
 //! f32 runs on the inputs rounded to f32 and agrees to F32_BOUND (5e-4) of that range: a
 //! penetration of ~1e-6 m is the difference of positions of ~1e-3 m, which f32 holds to
 //! ~1e-10 m, so contact forces carry ~1e-4 (measured: 1.4e-4 for the paper law's 1.5e-6 m
