@@ -3,25 +3,31 @@
 //! random inputs, for every contact law and drive, both schemes where the function has them,
 //! and both precisions.
 //!
-//! The machine is asymmetric on purpose (h ≠ 0, H ≠ 0, l1 ≠ l2, β1 = 38°, β2 = 128°): on the
-//! default machine (h = H = 0, l1 = l2, cos β1 = sin β1) a swapped cosine or a dropped lever arm
+//! The machine is asymmetric on purpose (tests/common/machine.rs: h ≠ 0, H ≠ 0, l1 ≠ l2,
+//! β1 = 30°, β2 = 140°, an anisotropic suspension, m1 ≠ m2): on the default machine (h = H = 0, l1 = l2, cos β1 = sin β1) a swapped cosine or a dropped lever arm
 //! gives the same numbers, which is why the end-to-end tests in tests/gpu.rs passed such bugs
 //! (docs/VALIDATION.md, "Probe twin tests catch…").
 //!
 //! Bounds: f64 agrees to 1e-12 of each output component's range over the cases (the twins do
 //! the same operations in the same order; what is left is sin/cos and contraction round-off:
-//! measured ≤ 3e-16, and 1.8e-13 for the prescribed step, whose trough velocity is a difference
-//! of two orbit points over dt).
+//! measured ≤ 4e-16 on tests/common/machine.rs (3e-16 on this file's earlier machine), and
+//! 1.8e-13 for the prescribed step, whose trough velocity is a difference of two orbit points
+//! over dt).
 //! f32 runs on the inputs rounded to f32 and agrees to F32_BOUND (5e-4) of that range: a
 //! penetration of ~1e-6 m is the difference of positions of ~1e-3 m, which f32 holds to
 //! ~1e-10 m, so contact forces carry ~1e-4 (measured: 1.4e-4 for the paper law's 1.5e-6 m
 //! penetrations); the column solves and steps to F32_SOLVE_BOUND (2e-3).
 //!
-//! Without an adapter every test prints "skipping: <reason>" and passes, unless
-//! VIBROMAP_REQUIRE_GPU=1, where it fails; under VIBROMAP_REQUIRE_GPU=1 an adapter without
-//! SHADER_F64 fails too, unless VIBROMAP_REQUIRE_GPU_F64=0 says f64 may be missing.
+//! The engine comes from the one GPU harness (tests/common/gpu.rs): without an adapter every
+//! test prints "skipping: <reason>" and passes, unless VIBROMAP_REQUIRE_GPU=1, where it fails;
+//! the f64 cases skip on an adapter without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1.
 
-use std::sync::OnceLock;
+#[path = "common/gpu.rs"]
+mod gpu_harness;
+#[path = "common/machine.rs"]
+mod machine;
+
+use gpu_harness::{engine, new_engine, precisions};
 use vibromap::engine::gpu::abi::{STATUS_OK, STATUS_UNKNOWN_CODE};
 use vibromap::engine::gpu::probe::{Probe, ProbeCase, ProbeResult};
 use vibromap::engine::gpu::{CodeOverride, GpuEngine, GpuError, GpuInstance, Precision};
@@ -45,52 +51,6 @@ const LAYERS: u32 = 3;
 const LT: usize = (COLUMNS * LAYERS) as usize;
 const DT: f64 = 3.2e-5;
 
-fn env(key: &str) -> Option<String> {
-    std::env::var(key).ok()
-}
-
-fn new_engine() -> Option<GpuEngine> {
-    match GpuEngine::new() {
-        Ok(e) => {
-            eprintln!(
-                "GPU adapter: {} (f64: {})",
-                e.adapter_name(),
-                e.supports_f64()
-            );
-            Some(e)
-        }
-        Err(err) => {
-            if env("VIBROMAP_REQUIRE_GPU").as_deref() == Some("1") {
-                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {err}");
-            }
-            eprintln!("skipping: {err}");
-            None
-        }
-    }
-}
-
-fn engine() -> Option<&'static GpuEngine> {
-    static ENGINE: OnceLock<Option<GpuEngine>> = OnceLock::new();
-    ENGINE.get_or_init(new_engine).as_ref()
-}
-
-/// The precisions this adapter runs; a missing f64 fails where the environment requires it.
-fn precisions(e: &GpuEngine) -> Vec<Precision> {
-    if e.supports_f64() {
-        return vec![Precision::F32, Precision::F64];
-    }
-    let required = match env("VIBROMAP_REQUIRE_GPU_F64").as_deref() {
-        Some("1") => true,
-        Some("0") => false,
-        _ => env("VIBROMAP_REQUIRE_GPU").as_deref() == Some("1"),
-    };
-    if required {
-        panic!("{} lacks SHADER_F64 and f64 is required (VIBROMAP_REQUIRE_GPU=1; VIBROMAP_REQUIRE_GPU_F64=0 allows this)", e.adapter_name());
-    }
-    eprintln!("f64 skipped: {} has no SHADER_F64", e.adapter_name());
-    vec![Precision::F32]
-}
-
 /// SplitMix64: seeded, so every failure can be rerun exactly.
 struct Rng(u64);
 
@@ -111,16 +71,11 @@ impl Rng {
     }
 }
 
-/// Every asymmetric term switched on: trough height h, hitch height H, l1 ≠ l2, β1/β2 off
-/// 45°/135°, a Hertzian exponent for the spring–dashpot law, an elliptic prescribed orbit.
+/// The tests' one asymmetric machine (tests/common/machine.rs: every coupling of the body on)
+/// with this file's feed: a Hertzian exponent for the spring–dashpot law, and an elliptic
+/// prescribed orbit.
 fn machine(law: ContactLaw, drive: DriveKind) -> Params {
-    let mut p = Params::default();
-    p.body.trough_height = 0.08;
-    p.body.hitch_height = -0.05;
-    p.body.support_left = 0.45;
-    p.body.support_right = 0.6;
-    p.eliminators.beta1_deg = 38.0;
-    p.eliminators.beta2_deg = 128.0;
+    let mut p = machine::asymmetric();
     p.feed.columns = COLUMNS;
     p.feed.layers = LAYERS;
     p.feed.mass = 15.0;
@@ -244,9 +199,9 @@ fn case(
     }
 }
 
-/// The kernel's state words of a CPU state (`layout::kernel_state`: ξ left out).
+/// The kernel's state words of a CPU state (`state::kernel_state`: ξ left out).
 fn kernel_words(s: &State) -> Vec<f64> {
-    vibromap::engine::gpu::layout::kernel_state(s)
+    vibromap::engine::gpu::state::kernel_state(s)
 }
 
 /// Largest error of `got` against `want` over every case, per output component relative to
@@ -757,4 +712,133 @@ fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
             );
         }
     }
+}
+
+/// The kernel's functions that have no probe of their own, each with the reason: what covers
+/// it, or why it is no physics. A function of the kernel in neither this list nor
+/// [`Probe::ALL`] (with a twin test here) fails
+/// `every_kernel_function_has_a_probe_twin_or_a_stated_reason`.
+const NO_PROBE: &[(&str, &str)] = &[
+    // The instance and its status words.
+    ("unknown_code", "the default: arm of every switch: an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch"),
+    ("note_loop_cut", "the loop-cut flag: tests/gpu.rs a_dispatch_cut_by_the_driver_loop_limit_is_an_error"),
+    // Helpers of the feed and its column solve, inside the feed probes.
+    ("column_arm", "Params::column_arm: through feed_forces and feed_implicit_step (the asymmetric machine's arms)"),
+    ("sign_of", "feed.rs sign: through feed_friction_force"),
+    ("rate_guess", "the active-set guess: through feed_implicit_step (its solves, passes and fallbacks are compared)"),
+    ("column_solve_scale", "BoxQp::scale: through feed_implicit_step"),
+    ("thomas_on_free_set", "through feed_implicit_step"),
+    ("column_solve", "column_solve::solve: through feed_implicit_step, which returns its counters too"),
+    ("column_clamp", "through feed_implicit_step"),
+    ("projected_gauss_seidel", "the fallback: through feed_implicit_step (fallbacks compared)"),
+    ("feed_commit_trial", "FeedConsts::commit_trial: ends every committing feed_implicit_step (commit = 1 cases), and conveyor_step's implicit step"),
+    // The pieces of one step, inside the conveyor_step probe (every drive and scheme).
+    ("wrap_angle", "through conveyor_step"),
+    ("kinematic_phidot", "through conveyor_step (kinematic drive)"),
+    ("conveyor_step_symplectic_euler", "through conveyor_step (explicit scheme)"),
+    ("conveyor_step_implicit", "through conveyor_step (implicit scheme)"),
+    ("conveyor_step_prescribed", "through conveyor_step (prescribed drive)"),
+    ("body_forces_without_feed", "through conveyor_step (implicit scheme)"),
+    ("implicit_body_acc", "through conveyor_step (implicit scheme)"),
+    ("trough_at", "through conveyor_step (implicit scheme)"),
+    ("surface_velocity_change", "through conveyor_step (implicit scheme: the skip test)"),
+    // The protocol and the statistics, compared end to end with the CPU's.
+    ("feed_mean_velocity", "Conveyor::feed_mean_velocity: through the statistics, tests/gpu.rs protocol_statistics_agree_with_the_cpu_on_a_tiny_study"),
+    ("has_diverged", "protocol.rs has_diverged: tests/gpu.rs a_diverging_instance_is_flagged_and_the_rest_of_the_batch_finishes"),
+    ("kahan", "through stats_push"),
+    ("stats_push", "StatsAccumulator::push: tests/gpu.rs protocol_statistics_agree_with_the_cpu_on_a_tiny_study"),
+    ("settle_push", "SettleDetector::push: tests/gpu.rs steady_state_detection_on_the_gpu_is_the_cpus"),
+    // Moving words, no physics.
+    ("load_settle_stats", "plumbing: the settle pipeline's part of GpuStats (tests/gpu.rs protocol tests)"),
+    ("store_settle_stats", "plumbing, as load_settle_stats"),
+    ("load_state", "generated by engine::gpu::state: tests/gpu.rs f64_state_equals_the_cpu_reference_to_round_off_over_a_short_horizon reads states back"),
+    ("store_state", "generated by engine::gpu::state, as load_state"),
+    ("main", "the entry point: every tests/gpu.rs test"),
+    // The precision prelude's math.
+    ("real_kernel_sin", "prelude: through real_sin_cos"),
+    ("real_kernel_cos", "prelude: through real_sin_cos"),
+    ("real_sin_cos", "prelude: through body_unbalance_forces' callers, prescribed_displacement and conveyor_step"),
+    ("real_pow", "prelude: through feed_elastic_force (the spring-dashpot machine's exponent 1.5)"),
+    ("real_is_finite", "prelude: through has_diverged"),
+];
+
+/// Names of the functions `src` defines (`fn NAME(` outside comments).
+fn wgsl_functions(src: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    for line in src.lines() {
+        let code = line.split("//").next().unwrap_or("");
+        let mut rest = code;
+        while let Some(at) = rest.find("fn ") {
+            let boundary =
+                at == 0 || !rest[..at].ends_with(|c: char| c.is_alphanumeric() || c == '_');
+            let tail = &rest[at + 3..];
+            let name: String = tail
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '_')
+                .collect();
+            if boundary && !name.is_empty() && tail[name.len()..].trim_start().starts_with('(') {
+                names.push(name);
+            }
+            rest = tail;
+        }
+    }
+    names
+}
+
+#[test]
+fn every_kernel_function_has_a_probe_twin_or_a_stated_reason() {
+    use vibromap::engine::gpu::probe::probe_source;
+    use vibromap::engine::gpu::shader_source;
+    let kernel = shader_source(Precision::F32, COLUMNS, LAYERS);
+    let functions = wgsl_functions(&kernel);
+    let probes = wgsl_functions(&probe_source(Precision::F32, COLUMNS, LAYERS, false));
+    let twins = include_str!("gpu_probe.rs");
+    let mut problems = Vec::new();
+    for name in &functions {
+        if functions.iter().filter(|n| *n == name).count() > 1 {
+            problems.push(format!("`{name}` is defined more than once"));
+        }
+        let probe = Probe::ALL
+            .into_iter()
+            .find(|p| p.entry() == format!("probe_{name}"));
+        let reason = NO_PROBE.iter().find(|(n, _)| n == name);
+        match (probe, reason) {
+            (Some(p), None) => {
+                if !probes.contains(&p.entry().to_string()) {
+                    problems.push(format!("`{name}`: shaders/probe.wgsl has no `{}`", p.entry()));
+                }
+                // A twin test of this file runs the probe (the list's own mentions aside).
+                if twins.matches(&format!("Probe::{p:?},")).count() == 0 {
+                    problems.push(format!("`{name}`: no test here runs Probe::{p:?}"));
+                }
+            }
+            (Some(_), Some(_)) => problems.push(format!(
+                "`{name}` has a probe and a reason in NO_PROBE: drop the reason"
+            )),
+            (None, Some((_, why))) => assert!(!why.is_empty()),
+            (None, None) => problems.push(format!(
+                "`{name}` has no probe twin (shaders/probe.wgsl, Probe, a test here) and no reason in NO_PROBE"
+            )),
+        }
+    }
+    for (name, _) in NO_PROBE {
+        if !functions.iter().any(|f| f == name) {
+            problems.push(format!(
+                "NO_PROBE names `{name}`, which the kernel does not define"
+            ));
+        }
+    }
+    for p in Probe::ALL {
+        let name = p.entry().strip_prefix("probe_").unwrap();
+        if !functions.iter().any(|f| f == name) {
+            problems.push(format!(
+                "Probe::{p:?} probes `{name}`, which the kernel does not define"
+            ));
+        }
+    }
+    assert!(
+        functions.len() > NO_PROBE.len(),
+        "the kernel's functions were not found"
+    );
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
 }
