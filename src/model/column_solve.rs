@@ -13,7 +13,7 @@
 //! unknowns that violate their bound or whose multiplier has the wrong sign, repeat. For M-matrices
 //! it settles in a few passes from a good guess; a pass limit guards it, and projected
 //! Gauss–Seidel to a tolerance finishes the rare problem that reaches the limit. The same algorithm
-//! is written in WGSL as `column_solve` in shaders/conveyor.wgsl.
+//! is written in WGSL as `column_solve` in shaders/column_solve.wgsl.
 
 use super::lane::Lane;
 

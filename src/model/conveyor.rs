@@ -21,8 +21,9 @@ pub struct State<L = f64> {
 }
 
 impl State {
-    /// The state as one vector in the order q, v, η, η̇, ξ, ξ̇, reaction (3): RK4's stages and
-    /// the GPU's state buffers both use this order.
+    /// The state as one vector in the order q, v, η, η̇, ξ, ξ̇, reaction (3), for RK4's stages.
+    /// The GPU's state buffers keep this order without ξ (`engine::gpu::state`, whose test pins
+    /// it).
     pub fn flatten(&self) -> Vec<f64> {
         let f = &self.feed;
         let mut y = Vec::with_capacity(15 + 4 * f.eta.len());

@@ -56,19 +56,10 @@ pub fn refused_in_one_line(o: &Output, must: &[&str]) -> String {
     stderr
 }
 
-/// Whether a GPU engine starts here; with VIBROMAP_REQUIRE_GPU=1 (CI) a missing one fails the
-/// test instead of skipping it.
+/// Whether a GPU engine starts here, by the one rule of `tests/common/gpu.rs`: with
+/// VIBROMAP_REQUIRE_GPU=1 (CI) a missing one fails the test instead of skipping it.
 pub fn gpu_available() -> bool {
-    match vibromap::engine::gpu::GpuEngine::new() {
-        Ok(_) => true,
-        Err(e) => {
-            if std::env::var("VIBROMAP_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("VIBROMAP_REQUIRE_GPU=1 but no GPU engine: {e}");
-            }
-            eprintln!("skipping: {e}");
-            false
-        }
-    }
+    gpu::new_engine().is_some()
 }
 
 /// Environment that hides every Vulkan driver, so that no adapter can be found.
@@ -128,3 +119,6 @@ feed_mass = [10.0, 20.0, 30.0]
 
 #[path = "machine.rs"]
 pub mod machine;
+
+#[path = "gpu.rs"]
+pub mod gpu;
