@@ -158,6 +158,17 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         page.paragraph(&study.description);
     }
 
+    summary_section(&mut page, &m, &view);
+    provenance_section(&mut page, dir, &m, journal.as_ref());
+    let (embedded, linked) = figures_section(&mut page, dir, &view)?;
+    points_section(&mut page, &view)?;
+    files_section(&mut page, dir, &m, &embedded, &linked);
+    Ok(page.finish())
+}
+
+/// How the run ended: the status counts, and the unsettled and diverged points.
+fn summary_section(page: &mut Page, m: &Manifest, view: &View) {
+    let study = &m.study;
     page.section("summary", "Summary");
     let worst = view.worst;
     let counts: Vec<String> = m
@@ -174,7 +185,7 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
             view.points_total
         ),
     );
-    page.raw(&status_table(&m));
+    page.raw(&status_table(m));
     let attention = &view.attention;
     page.subheading("Unsettled and diverged points");
     if attention.is_empty() {
@@ -210,11 +221,15 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
             );
         }
     }
+}
 
+/// The version, engine and sessions, and the study file (verbatim where it matches the run).
+fn provenance_section(page: &mut Page, dir: &Path, m: &Manifest, journal: Option<&Journal>) {
+    let study = &m.study;
     page.section("provenance", "Provenance");
-    page.key_values(&provenance(&m, journal.as_ref()));
+    page.key_values(&provenance(m, journal));
     page.subheading("Sessions");
-    page.raw(&sessions_table(&m, journal.as_ref()));
+    page.raw(&sessions_table(m, journal));
     page.subheading("Study file");
     match std::fs::read_to_string(dir.join(STUDY_COPY)) {
         Ok(text) if matches_study(&text, study) => {
@@ -238,12 +253,20 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
             );
         }
     }
+}
 
+/// The interactive map and the figures of plots/ (inlined within the page's budget); returns
+/// the figures embedded and those only linked.
+fn figures_section(
+    page: &mut Page,
+    dir: &Path,
+    view: &View,
+) -> anyhow::Result<(Vec<String>, Vec<String>)> {
     page.section("figures", "Map (hover a point for its values)");
     if let Some(note) = view.thinning_note() {
         page.note("note", &note);
     }
-    interactive_figures(&mut page, &view.study, &view.points);
+    interactive_figures(page, &view.study, &view.points);
 
     page.section("plots", "Plots");
     let (embedded, linked) = page
@@ -262,6 +285,12 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         );
     }
 
+    Ok((embedded, linked))
+}
+
+/// The points table (the first of them, replicas combined).
+fn points_section(page: &mut Page, view: &View) -> anyhow::Result<()> {
+    let study = &view.study;
     page.section("points", "Points");
     page.note(
         "note",
@@ -284,6 +313,17 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         Some("status"),
     )?;
 
+    Ok(())
+}
+
+/// The list of the directory's files, by what the directory is.
+fn files_section(
+    page: &mut Page,
+    dir: &Path,
+    m: &Manifest,
+    embedded: &[String],
+    linked: &[String],
+) {
     page.section("files", "Files");
     let mut files: Vec<(String, String)> = Vec::new();
     let mut add = |f: &str, what: &str, always: bool| {
@@ -312,12 +352,11 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
         add("merge.json", "the merge's shards and checksums", true);
     }
     add(STUDY_COPY, "the study file as given", false);
-    for f in embedded.iter().chain(&linked) {
+    for f in embedded.iter().chain(linked) {
         add(f, "figure (SVG)", false);
         add(&f.replace(".svg", ".png"), "figure (PNG)", false);
     }
     page.file_links(&files);
-    Ok(page.finish())
 }
 
 /// Whether a study file's text resolves to `study` (the backend and precision aside: a command
