@@ -147,17 +147,31 @@ fn generation(
 ) -> anyhow::Result<Vec<(Score, Metrics)>> {
     let name = format!("{}-gen-{g:04}", opt.name);
     let text = opt.generation_study(&name, designs);
+    let (judged, _, _) = run_and_judge(opt, &name, &text, dir, designs.len(), quiet)?;
+    Ok(judged)
+}
+
+/// Run (or continue) the study `text` (named `name`) in `dir` through `vibromap study
+/// --resume`, keeping its file there as the study's copy, and judge its `n` design points.
+fn run_and_judge(
+    opt: &Optimize,
+    name: &str,
+    text: &str,
+    dir: &Path,
+    n: usize,
+    quiet: bool,
+) -> anyhow::Result<(Vec<(Score, Metrics)>, Vec<PointRow>, Study)> {
     std::fs::create_dir_all(dir)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", dir.display())))?;
     let file = dir.join(STUDY_COPY);
-    if std::fs::read_to_string(&file).ok().as_deref() != Some(text.as_str()) {
+    if std::fs::read_to_string(&file).ok().as_deref() != Some(text) {
         write_atomic(&file, text.as_bytes())?;
     }
-    let study = Study::from_toml_str(&text, &name)
-        .map_err(|e| anyhow::anyhow!("internal: generation {g}'s study does not resolve: {e}"))?;
+    let study = Study::from_toml_str(text, name)
+        .map_err(|e| anyhow::anyhow!("internal: the study {name} does not resolve: {e}"))?;
     execute(Request::resume(&file, study.clone(), dir, quiet))?;
-    let (judged, _) = judge(opt, &study, dir, designs.len())?;
-    Ok(judged)
+    let (judged, points) = judge(opt, &study, dir, n)?;
+    Ok((judged, points, study))
 }
 
 /// The score and metrics of each of a finished study's `n` design points (one point, `n = 1`,
@@ -255,24 +269,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ));
     };
     let name = format!("{}-best", opt.name);
-    let best_text = opt.best_study(&name, &best.values);
-    let best_study = Study::from_toml_str(&best_text, &name)
-        .map_err(|e| anyhow::anyhow!("internal: the best design's study does not resolve: {e}"))?;
+    let dir = a.out.join("best");
+    let (best_score, best_metrics, best_points, best_study) =
+        final_map(&opt, &dir, &name, &best.values, a.quiet)?;
     let params = super::params::to_commented_toml(&best_study.params)?;
     let header = format!(
         "# The best feasible design of optimisation `{}` (generation {}, candidate {}; objective {}), as a\n# parameter file for `vibromap study --config` or `vibromap simulate --config`.\n",
         opt.name, best.generation, best.candidate, best.score.objective
     );
-    let dir = a.out.join("best");
-    let (best_score, best_metrics, best_points) =
-        final_map(&opt, &dir, &name, &best.values, a.quiet)?;
     // The machine the search started from, on the same operating set, for the report.
     let start_values: Vec<f64> = opt
         .variables
         .iter()
         .map(|(k, _)| opt.base.params.numeric(k).unwrap_or(f64::NAN))
         .collect();
-    let (start_score, start_metrics, start_points) = final_map(
+    let (start_score, start_metrics, start_points, _) = final_map(
         &opt,
         &a.out.join("start"),
         &format!("{}-start", opt.name),
@@ -327,17 +338,11 @@ fn final_map(
     name: &str,
     values: &[f64],
     quiet: bool,
-) -> anyhow::Result<(Score, Metrics, Vec<PointRow>)> {
+) -> anyhow::Result<(Score, Metrics, Vec<PointRow>, Study)> {
     let text = opt.best_study(name, values);
-    let study = Study::from_toml_str(&text, name)
-        .map_err(|e| anyhow::anyhow!("internal: the study of {name} does not resolve: {e}"))?;
-    std::fs::create_dir_all(dir)?;
-    let file = dir.join(STUDY_COPY);
-    write_atomic(&file, text.as_bytes())?;
-    execute(Request::resume(&file, study.clone(), dir, quiet))?;
-    let (mut judged, points) = judge(opt, &study, dir, 1)?;
+    let (mut judged, points, study) = run_and_judge(opt, name, &text, dir, 1, quiet)?;
     let (score, metrics) = judged.remove(0);
-    Ok((score, metrics, points))
+    Ok((score, metrics, points, study))
 }
 
 /// The best feasible row: the largest objective, the earliest on a tie.

@@ -8,7 +8,7 @@ use super::usage;
 use crate::engine::gpu::Precision;
 use crate::study::definition::shard::ShardSpec;
 use crate::study::dir::{write_failure, Mode, OutputDir};
-use crate::study::error::{EstimateError, RunError};
+use crate::study::error::RunError;
 use crate::study::estimate::estimate;
 use crate::study::session::{Event, Outcome, Run, Stopped};
 use crate::study::{Backend, Study, EMBEDDED_QUICK_STUDY};
@@ -227,7 +227,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
                 "the GPU failed on chunk {chunk} ({error}); {done} of {total} instances are saved in {out}; resume on the CPU with `{resume_cmd} --backend cpu`, or with `{resume_cmd}` once the GPU works again"
             ),
             RunError::Write { error, done, total } => {
-                usage(write_failure(&error, &r.out, done, total, &resume_cmd).0)
+                write_failure(&error, &r.out, done, total, &resume_cmd).into()
             }
             RunError::WorkerStopped => anyhow::anyhow!(
                 "the study's worker thread stopped before every chunk was done; resume with `{resume_cmd}`"
@@ -328,10 +328,6 @@ fn dry_run(
             e.info.adapter,
             e.info.precision.name()
         );
-    })
-    .map_err(|e| match e {
-        EstimateError::Engine(m) => usage(m),
-        EstimateError::Run(e) => e,
     })?;
     let wall = e.seconds + e.bookkeeping_s;
     println!(

@@ -18,7 +18,7 @@ use crate::study::Study;
 use std::path::{Path, PathBuf};
 
 fn refuse(msg: impl Into<String>) -> Refusal {
-    Refusal::new(msg)
+    Refusal(msg.into())
 }
 
 /// What the command asks of the directory.

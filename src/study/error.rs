@@ -12,12 +12,6 @@ use super::definition::StudyError;
 #[error("{0}")]
 pub struct Refusal(pub String);
 
-impl Refusal {
-    pub fn new(msg: impl Into<String>) -> Refusal {
-        Refusal(msg.into())
-    }
-}
-
 impl From<String> for Refusal {
     fn from(msg: String) -> Refusal {
         Refusal(msg)

@@ -57,7 +57,7 @@ pub fn check_study_copy(dir: &Path, file: Option<&Path>) -> Result<(), Refusal> 
     if ours || study_text(file).is_ok_and(|t| t == there) {
         return Ok(());
     }
-    Err(Refusal::from(format!(
+    Err(Refusal(format!(
         "`--out`: {} is not a copy vibromap made (no study record beside it) and the study would overwrite it with its own text; move it away, or choose another --out",
         copy.display()
     )))

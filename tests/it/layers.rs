@@ -63,6 +63,19 @@ fn crate_paths(text: &str) -> Vec<(usize, String)> {
     paths_after(text, "crate::")
 }
 
+/// The module a file of `rel` (relative to a module's directory) belongs to: its first path
+/// component, without `.rs`.
+fn first_module(rel: &Path) -> &str {
+    let first = rel
+        .components()
+        .next()
+        .unwrap()
+        .as_os_str()
+        .to_str()
+        .unwrap();
+    first.trim_end_matches(".rs")
+}
+
 fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for e in std::fs::read_dir(dir).unwrap() {
         let p = e.unwrap().path();
@@ -91,14 +104,7 @@ fn no_lower_layer_imports_a_higher_one() {
     let mut unplaced = Vec::new();
     for f in &files {
         let rel = f.strip_prefix(&src).unwrap();
-        let top = rel
-            .components()
-            .next()
-            .unwrap()
-            .as_os_str()
-            .to_str()
-            .unwrap();
-        let module = top.trim_end_matches(".rs");
+        let module = first_module(rel);
         if module == "lib" || module == "main" {
             continue;
         }
@@ -223,14 +229,7 @@ fn no_floor_of_study_names_a_floor_above_it() {
     let mut floors_seen = std::collections::BTreeSet::new();
     for f in &files {
         let rel = f.strip_prefix(&root).unwrap();
-        let first = rel
-            .components()
-            .next()
-            .unwrap()
-            .as_os_str()
-            .to_str()
-            .unwrap();
-        let module = first.trim_end_matches(".rs");
+        let module = first_module(rel);
         if module == "mod" {
             continue; // the layer's root: its module list and re-exports
         }

@@ -59,7 +59,7 @@ pub fn choose_engine(
         Backend::Gpu => {
             let g = GpuEngine::new().map_err(|e| format!("backend = \"gpu\" was requested but no GPU can be used: {e}; use backend = \"cpu\" or \"auto\""))?;
             if precision == Precision::F64 && !g.supports_f64() {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "precision = \"f64\" was requested but the adapter {} has no SHADER_F64; use precision = \"f32\" or backend = \"cpu\"",
                     g.adapter_name()
                 )));

@@ -53,7 +53,7 @@ impl FromStr for ShardSpec {
         let k: usize = k.trim().parse().map_err(|_| bad())?;
         let n: usize = n.trim().parse().map_err(|_| bad())?;
         if n == 0 || k == 0 || k > n {
-            return Err(Refusal::from(bad()));
+            return Err(Refusal(bad()));
         }
         Ok(ShardSpec { k, n })
     }

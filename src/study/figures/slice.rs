@@ -98,7 +98,7 @@ pub fn draw(
     let numeric = |flag: &str, key: &str| -> Result<usize, Refusal> {
         let c = table.column(key).map_err(|e| format!("`{flag}`: {e}"))?;
         match table.text_values(c) {
-            Some(texts) => Err(Refusal::from(format!(
+            Some(texts) => Err(Refusal(format!(
                 "`{flag}`: `{key}` is a text column ({}), not a number to draw; choose a numeric column, e.g. velocity_mean",
                 texts.iter().take(4).cloned().collect::<Vec<_>>().join(", ")
             ))),
@@ -126,7 +126,7 @@ pub fn draw(
             (Some(z), _) => column_name(z),
             (None, Source::Points) => "velocity_mean".into(),
             (None, _) => {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "`--z`: `{y}` is an axis of {}, so the figure is a heat map; name the quantity to colour it by, e.g. --z right_band_width_min",
                     req.source.file()
                 )))
@@ -138,7 +138,7 @@ pub fn draw(
             let values = table.distinct(&rows, c);
             if values.len() > 1 {
                 let shown: Vec<String> = values.iter().take(8).map(|v| v.to_string()).collect();
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "`--where`: `{a}` has {} values here ({}{}); a heat map over ({x}, {y}) needs one: add --where {a}={}",
                     values.len(),
                     shown.join(", "),
@@ -150,7 +150,7 @@ pub fn draw(
         let xs = table.distinct(&rows, cx);
         let ys = table.distinct(&rows, cy);
         if xs.len() < 2 || ys.len() < 2 {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "`--x`/`--y`: a heat map needs at least 2 values of each; `{x}` has {}, `{y}` has {}",
                 xs.len(),
                 ys.len()
@@ -170,7 +170,7 @@ pub fn draw(
             filled += 1;
         }
         if filled < xs.len() * ys.len() / 2 {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "`--x`/`--y`: the points do not lie on a ({x}, {y}) grid (a sampled design?): {filled} of {} cells hold a value; draw a line plot instead, e.g. --y {z}",
                 xs.len() * ys.len()
             )));
@@ -206,7 +206,7 @@ pub fn draw(
         let groups = table.groups(&rows, &free);
         if groups.len() > MAX_SERIES {
             let names: Vec<&str> = free.iter().map(|&c| table.headers[c].as_str()).collect();
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "`--where`: the free axes ({}) give {} series, more than the {MAX_SERIES} one plot can tell apart; fix some with --where KEY=VALUE",
                 names.join(", "),
                 groups.len()
@@ -247,7 +247,7 @@ pub fn draw(
                 .iter()
                 .all(|(a, b)| !(a.is_finite() && b.is_finite()))
         }) {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "`--y`: `{y}` holds no number in the rows selected"
             )));
         }

@@ -172,17 +172,12 @@ impl Journal {
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => {
-                return Err(Refusal::from(format!(
-                    "cannot read {}: {e}",
-                    path.display()
-                )))
-            }
+            Err(e) => return Err(Refusal(format!("cannot read {}: {e}", path.display()))),
         };
         let mut j: Journal = serde_json::from_str(&text)
             .map_err(|e| format!("{} is damaged ({e})", path.display()))?;
         if !(j.format == JOURNAL_FORMAT || j.format == 1) || j.program != "vibromap" {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "{} has journal format {} of `{}`; this program reads formats 1 and {JOURNAL_FORMAT}",
                 path.display(),
                 j.format,
@@ -192,7 +187,7 @@ impl Journal {
         if j.format == 1 {
             // Format 1 kept its chunks inline and always had a fixed chunk size.
             if j.chunk_size.is_none() {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "{} (format 1) has no `chunk_size`: it was edited or damaged",
                     path.display()
                 )));
@@ -200,7 +195,7 @@ impl Journal {
             j.legacy = true;
         } else {
             if !j.chunks.is_empty() {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "{} lists `chunks` inline, which format {JOURNAL_FORMAT} keeps in {JOURNAL_LOG}: it was edited or damaged",
                     path.display()
                 )));
@@ -239,7 +234,7 @@ impl Journal {
         }
         let len = self.study.len();
         if self.instances_in_study != len {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "records {} instances in the study, whose grid has {len}",
                 self.instances_in_study
             )));
@@ -247,7 +242,7 @@ impl Journal {
         let owned = match self.shard {
             Some(s) if s.k >= 1 && s.k <= s.n => s.count(len),
             Some(s) => {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "names an impossible shard {}/{}",
                     s.k, s.n
                 )))
@@ -258,14 +253,14 @@ impl Journal {
             // `vibromap study --shard` refuses a shard without instances; a journal naming one
             // was edited (and would pass every check below with nothing in it).
             return Err(match self.shard {
-                Some(s) => Refusal::from(format!(
+                Some(s) => Refusal(format!(
                     "names `shard` {s}, which owns none of the study's {len} instances"
                 )),
                 None => "holds a study without instances".into(),
             });
         }
         if self.instances != owned {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "records {} instances where its {} has {owned}",
                 self.instances,
                 self.shard
@@ -274,7 +269,7 @@ impl Journal {
             )));
         }
         if self.sessions.is_empty() && (!self.chunks.is_empty() || self.results.is_some()) {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "has `sessions: []` but records {} finished chunk(s){} (each names the session that computed it)",
                 self.chunks.len(),
                 if self.results.is_some() { " and results.csv" } else { "" }
@@ -284,7 +279,7 @@ impl Journal {
         numbers.sort_unstable();
         if let Some(w) = numbers.windows(2).find(|w| w[0] == w[1]) {
             let c = self.chunks.iter().find(|c| c.chunk == w[0]).unwrap();
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "lists chunk {} twice (instances {}..{})",
                 c.chunk,
                 c.first,
@@ -298,7 +293,7 @@ impl Journal {
                     .checked_add(c.count)
                     .is_none_or(|e| e > self.instances)
             {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "lists chunk {} with instances {}..{}, beyond the {} instances",
                     c.chunk,
                     c.first,
@@ -307,7 +302,7 @@ impl Journal {
                 )));
             }
             if c.first < end {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "lists chunk {} with instances {}..{}, which overlap an earlier chunk's",
                     c.chunk,
                     c.first,
@@ -318,7 +313,7 @@ impl Journal {
                 let want = c.chunk.saturating_mul(cs)
                     ..(c.chunk.saturating_mul(cs).saturating_add(cs)).min(self.instances);
                 if c.range() != want || c.file != chunk_file(c.chunk) {
-                    return Err(Refusal::from(format!(
+                    return Err(Refusal(format!(
                         "lists chunk {} as {} with instances {}..{}, where it is {} with {}..{}",
                         c.chunk,
                         c.file,
@@ -330,7 +325,7 @@ impl Journal {
                     )));
                 }
             } else if c.file != chunk_file(c.chunk) {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "lists chunk {} as {}, where it is {}",
                     c.chunk,
                     c.file,
@@ -338,7 +333,7 @@ impl Journal {
                 )));
             }
             if c.session >= self.sessions.len() {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "lists chunk {} from session {}, but has {} sessions",
                     c.chunk,
                     c.session,
@@ -660,12 +655,7 @@ fn read_log(dir: &Path) -> Result<(Vec<ChunkEntry>, u64), Refusal> {
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
-        Err(e) => {
-            return Err(Refusal::from(format!(
-                "cannot read {}: {e}",
-                path.display()
-            )))
-        }
+        Err(e) => return Err(Refusal(format!("cannot read {}: {e}", path.display()))),
     };
     let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
     let body = &bytes[..complete];

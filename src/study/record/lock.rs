@@ -17,10 +17,10 @@ pub fn lock_directory(dir: &Path) -> Result<std::fs::File, Refusal> {
         .truncate(false)
         .write(true)
         .open(&path)
-        .map_err(|e| Refusal::new(format!("`--out`: cannot write into {}: {e}", dir.display())))?;
+        .map_err(|e| Refusal(format!("`--out`: cannot write into {}: {e}", dir.display())))?;
     // SAFETY: flock on a descriptor we own; no memory is involved.
     if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-        return Err(Refusal::new(format!(
+        return Err(Refusal(format!(
             "`--out`: {} is in use by another running `vibromap study` (it holds {}); wait for it to finish or stop it first",
             dir.display(),
             path.display()

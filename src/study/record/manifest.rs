@@ -81,12 +81,7 @@ impl Manifest {
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => {
-                return Err(Refusal::from(format!(
-                    "cannot read {}: {e}",
-                    path.display()
-                )))
-            }
+            Err(e) => return Err(Refusal(format!("cannot read {}: {e}", path.display()))),
         };
         let study = serde_json::from_str::<StudyOnly>(&text)
             .map(|m| m.study)
@@ -112,12 +107,7 @@ impl Manifest {
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => {
-                return Err(Refusal::from(format!(
-                    "cannot read {}: {e}",
-                    path.display()
-                )))
-            }
+            Err(e) => return Err(Refusal(format!("cannot read {}: {e}", path.display()))),
         };
         let m: Manifest = serde_json::from_str(&text).map_err(|e| {
             format!(

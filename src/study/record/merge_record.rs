@@ -33,13 +33,10 @@ impl MergeRecord {
         let path = dir.join(MERGE_FILE);
         match std::fs::read(&path) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(Refusal::from(format!(
-                "cannot read {}: {e}",
-                path.display()
-            ))),
+            Err(e) => Err(Refusal(format!("cannot read {}: {e}", path.display()))),
             Ok(b) => serde_json::from_slice(&b)
                 .map(Some)
-                .map_err(|e| Refusal::from(format!("{} is damaged ({e})", path.display()))),
+                .map_err(|e| Refusal(format!("{} is damaged ({e})", path.display()))),
         }
     }
 

@@ -14,7 +14,7 @@ use std::path::Path;
 pub fn finished_study(dir: &Path, purpose: &str) -> Result<Study, Refusal> {
     let csv = dir.join("results.csv");
     if !csv.is_file() {
-        return Err(Refusal::from(format!(
+        return Err(Refusal(format!(
             "`DIR`: {} has no results.csv; give the output directory of a finished `vibromap study` or `vibromap merge`",
             dir.display()
         )));
@@ -22,7 +22,7 @@ pub fn finished_study(dir: &Path, purpose: &str) -> Result<Study, Refusal> {
     finished_map(&csv, dir, purpose)?;
     match crate::study::record::manifest::Manifest::load_study(dir) {
         Ok(Some(s)) => Ok(s),
-        Ok(None) => Err(Refusal::from(format!(
+        Ok(None) => Err(Refusal(format!(
             "`DIR`: {} has no manifest.json, so the study behind its results is unknown",
             dir.display()
         ))),
@@ -49,7 +49,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), Refusal
     };
     match Journal::load(dir) {
         Err(e) => {
-            return Err(Refusal::from(format!(
+            return Err(Refusal(format!(
                 "`INPUT`: {e}, so {} cannot be verified; repair the study with `vibromap study STUDY --out {shown} --resume --repair`",
                 named("results.csv")
             )))
@@ -57,7 +57,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), Refusal
         Ok(Some(j)) => {
             let shard = j.shard.map(|s| format!(" --shard {s}")).unwrap_or_default();
             if j.results.is_none() {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "`INPUT`: {shown} holds an unfinished study ({} of {} instances done); finish it with `vibromap study STUDY --out {shown}{shard} --resume`",
                     j.instances_done(),
                     j.instances
@@ -65,7 +65,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), Refusal
             }
             let damage = crate::study::record::sums::damage_but_the_page(j.verify(dir));
             if let Some(d) = damage.iter().find(|d| d.file == "results.csv" || d.file == "manifest.json").or(damage.first()) {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "`INPUT`: {} ({}) does not match the study's journal, so {purpose}; repair it with `vibromap study STUDY --out {shown}{shard} --resume --repair`",
                     named(&d.file),
                     d.what
@@ -74,14 +74,14 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), Refusal
         }
         Ok(None) => match MergeRecord::load(dir) {
             Err(e) => {
-                return Err(Refusal::from(format!(
+                return Err(Refusal(format!(
                     "`INPUT`: {e}, so {} cannot be verified; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
                     named("results.csv")
                 )))
             }
             Ok(Some(r)) => {
                 if let Some(d) = crate::study::record::sums::damage_but_the_page(r.verify(dir)).first() {
-                    return Err(Refusal::from(format!(
+                    return Err(Refusal(format!(
                         "`INPUT`: {} ({}) does not match the merge record, so {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`",
                         named(&d.file),
                         d.what
@@ -94,7 +94,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), Refusal
                 // pass unseen. Only a results.csv that stands alone is taken as given.
                 let has_chunks = crate::study::record::chunks::has_chunk_files(dir);
                 if has_chunks || dir.join(crate::study::record::journal::JOURNAL_LOG).exists() {
-                    return Err(Refusal::from(format!(
+                    return Err(Refusal(format!(
                         "`INPUT`: {shown} holds a study's chunk files but no journal.json, so {} cannot be verified and {purpose}; rebuild the journal from the chunks with `vibromap study STUDY --out {shown} --resume --repair`",
                         named("results.csv")
                     )));
@@ -105,7 +105,7 @@ pub fn finished_map(csv: &Path, dir: &Path, purpose: &str) -> Result<(), Refusal
                     .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
                     .is_some_and(|v| v.get("program").is_some_and(|p| p == "vibromap"));
                 if written_by_vibromap {
-                    return Err(Refusal::from(format!(
+                    return Err(Refusal(format!(
                         "`INPUT`: {shown} holds a manifest.json but neither journal.json nor merge.json (a merge stopped before its record, or a record deleted), so {} cannot be verified and {purpose}; merge the shards again with `vibromap merge SHARDS… --out {shown} --force`, or run the study again",
                         named("results.csv")
                     )));
