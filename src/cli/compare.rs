@@ -237,7 +237,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 csv.display()
             )));
         }
-        read_results(&csv).map_err(|e| usage(format!("{e:#}")))
+        Ok(read_results(&csv)?)
     };
     let (ra, rb) = (read(&a.reference)?, read(&a.candidate)?);
     if ra.is_empty() || rb.is_empty() {

@@ -38,7 +38,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "`--threshold`: must be a finite speed > 0 m/s, got {threshold}"
         )));
     }
-    let (keys, rows) = read_results_with_keys(&csv).map_err(|e| usage(format!("{e:#}")))?;
+    let (keys, rows) = read_results_with_keys(&csv)?;
     if keys != study.design_keys() {
         return Err(usage(format!(
             "`DIR`: results.csv has the design columns [{}], its manifest's study [{}]",

@@ -109,7 +109,7 @@ fn run_study(input: &Path, out: &Path, quiet: bool) -> anyhow::Result<Vec<Result
     );
     let study = Study::from_file(input)?;
     super::study::execute(super::study::Request::resume(input, study, &map, quiet))?;
-    read_results(&map.join("results.csv")).map_err(|e| usage(format!("{e:#}")))
+    Ok(read_results(&map.join("results.csv"))?)
 }
 
 /// The ownership rule of `output::own` for a lookup's folder.
@@ -231,7 +231,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 study_from_manifest(&m)?
             }
         };
-        let rows = read_results(&csv).map_err(|e| usage(format!("{e:#}")))?;
+        let rows = read_results(&csv)?;
         // A results.csv with no manifest cannot be fingerprinted: its rows must at least be the
         // study's instances.
         if let Some(r) = rows.iter().find(|r| {

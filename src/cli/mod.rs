@@ -132,36 +132,20 @@ pub fn main() -> i32 {
     }
 }
 
-/// The exit status of a failed command, decided here once from the error's type: 2 for input
-/// the user can fix (the command line's own checks, a refusal of any layer, a study, parameter,
-/// timing, scenario, control-law or optimisation file that does not read or validate), the
-/// status a study error asks for, and 1 for everything else. The first cause in the chain that
-/// has a class decides, so context added on the way up does not change it.
+/// The exit status of a failed command, decided here once: 2 for the command line's own checks
+/// ([`UsageError`]), else the status the first cause in the chain that belongs to a layer asks
+/// for (each layer's `Error::exit_code_of` knows its own kinds and asks the layers below), else
+/// 1. Context added on the way up has no class, so it does not change the status. The top
+/// layers are asked here; `conveying_theory`, their neighbour, has no error of its own.
 pub fn exit_code(e: &anyhow::Error) -> i32 {
-    use crate::control::{law::LawError, scenario::OutDirError, scenario::ScenarioError};
     for cause in e.chain() {
-        if let Some(s) = cause.downcast_ref::<crate::study::Error>() {
-            return s.exit_code();
-        }
-        if let Some(r) = cause.downcast_ref::<crate::study::error::RunError>() {
-            return r.exit_code();
-        }
-        if let Some(r) = cause.downcast_ref::<crate::study::error::EstimateError>() {
-            return r.exit_code();
-        }
-        if cause.is::<UsageError>()
-            || cause.is::<crate::study::Refusal>()
-            || cause.is::<crate::output::own::Refused>()
-            || cause.is::<crate::study::StudyError>()
-            || cause.is::<crate::model::params::ParamsError>()
-            || cause.is::<crate::model::params::ParamError>()
-            || cause.is::<crate::engine::protocol::TimingError>()
-            || cause.is::<ScenarioError>()
-            || cause.is::<OutDirError>()
-            || cause.is::<LawError>()
-            || cause.is::<crate::optimize::OptimizeError>()
-        {
+        if cause.is::<UsageError>() {
             return 2;
+        }
+        let code = crate::control::error::Error::exit_code_of(cause)
+            .or_else(|| crate::optimize::error::Error::exit_code_of(cause));
+        if let Some(code) = code {
+            return code;
         }
     }
     1
@@ -170,4 +154,119 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
 /// Shorthand for a user-fixable error.
 pub fn usage(msg: impl std::fmt::Display) -> anyhow::Error {
     anyhow::Error::new(UsageError(msg.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exit_code;
+    use anyhow::Context;
+
+    fn io() -> std::io::Error {
+        std::io::Error::new(std::io::ErrorKind::Other, "disk full")
+    }
+
+    /// Every layer's kinds reach the status their layer gives them through `cli::exit_code`,
+    /// under context and inside the layers above, so the CLI needs to know none of them.
+    #[test]
+    fn each_layer_decides_the_status_of_its_own_errors() {
+        use crate::engine::error::{GpuError, TimingError};
+        use crate::model::error::ParamError;
+        use crate::output::error::{Refused, TableError, WriteError};
+        let param = || ParamError {
+            key: "body.m".into(),
+            message: "must be > 0".into(),
+        };
+        let cases: Vec<(anyhow::Error, i32, &str)> = vec![
+            (
+                anyhow::Error::new(param()).context("reading x"),
+                2,
+                "model kind under context",
+            ),
+            (
+                crate::study::Error::from(crate::model::error::Error::from(param())).into(),
+                2,
+                "model inside study",
+            ),
+            (
+                anyhow::Error::new(TimingError::Step(-1.0)),
+                2,
+                "engine timing",
+            ),
+            (
+                anyhow::Error::new(GpuError::NoAdapter("none".into())),
+                2,
+                "no adapter",
+            ),
+            (
+                anyhow::Error::new(GpuError::Device("lost".into())),
+                1,
+                "device lost",
+            ),
+            (
+                anyhow::Error::new(Refused("in the way".into())),
+                2,
+                "output refusal",
+            ),
+            (
+                anyhow::Error::new(TableError::NotACondition("x".into())),
+                2,
+                "a table condition the user gave",
+            ),
+            (
+                anyhow::Error::new(TableError::NoAnchor("omega".into())),
+                1,
+                "a table the program built",
+            ),
+            (
+                anyhow::Error::new(WriteError {
+                    path: "a".into(),
+                    err: io(),
+                }),
+                1,
+                "a failed write",
+            ),
+            (
+                anyhow::Error::new(crate::study::Refusal("damaged".into())),
+                2,
+                "study refusal",
+            ),
+            (
+                anyhow::Error::new(crate::study::Error::Failure(anyhow::anyhow!("bug"))),
+                1,
+                "study failure",
+            ),
+            (
+                anyhow::Error::new(crate::control::error::ScheduleError::At {
+                    key: "feed_mass".into(),
+                    at: -1.0,
+                }),
+                2,
+                "control schedule",
+            ),
+            (
+                anyhow::Error::new(crate::control::error::Error::from(
+                    crate::study::Error::Failure(anyhow::anyhow!("bug")),
+                )),
+                1,
+                "study failure inside control",
+            ),
+            (
+                anyhow::Error::new(crate::optimize::OptimizeError {
+                    key: "`variables`".into(),
+                    message: "empty".into(),
+                }),
+                2,
+                "optimize refusal",
+            ),
+            (
+                Err::<(), _>(io()).context("plain context").unwrap_err(),
+                1,
+                "no layer's",
+            ),
+            (super::usage("--out is missing"), 2, "usage"),
+        ];
+        for (e, want, what) in cases {
+            assert_eq!(exit_code(&e), want, "{what}: {e:#}");
+        }
+    }
 }

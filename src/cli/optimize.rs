@@ -183,7 +183,7 @@ fn judge(
     dir: &Path,
     n: usize,
 ) -> anyhow::Result<(Vec<(Score, Metrics)>, Vec<PointRow>)> {
-    let rows = read_results(&dir.join("results.csv")).map_err(|e| usage(format!("{e:#}")))?;
+    let rows = read_results(&dir.join("results.csv"))?;
     let points = combine_points(&rows);
     let metrics = designs::metrics(study, &points, designs::threshold_of(study));
     let judged = (0..n)

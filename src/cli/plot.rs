@@ -48,7 +48,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             source.file()
         )));
     }
-    let table = Table::read(&path).map_err(|e| usage(format!("{e:#}")))?;
+    let table = Table::read(&path)?;
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("slices"));
     crate::output::own::claim(&out, crate::output::own::OutputKind::Slices)?;
     std::fs::create_dir_all(&out)

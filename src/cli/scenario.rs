@@ -3,7 +3,6 @@
 //! The arguments, the progress bar and the messages; the directory's policy and the files are
 //! `control::scenario`'s (`prepare_dir`, `write_outputs`).
 
-use super::usage;
 use crate::control::scenario::{
     prepare_dir, run as run_scenario, summarise, write_outputs, Input, Scenario,
 };
@@ -59,7 +58,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let started = std::time::Instant::now();
-    let result = run_scenario(&sc, &|n| bar.inc(n)).map_err(usage)?;
+    let result = run_scenario(&sc, &|n| bar.inc(n))?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let summary = summarise(&sc, &result, wall);

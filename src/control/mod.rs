@@ -5,6 +5,7 @@
 //! See docs/CONTROL.md for the method and the file formats.
 
 pub mod controller;
+pub mod error;
 pub mod law;
 pub mod lookup;
 pub mod pchip;

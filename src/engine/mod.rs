@@ -2,6 +2,7 @@
 
 pub mod agreement;
 pub mod cpu;
+pub mod error;
 pub mod gpu;
 pub mod lanes;
 pub mod protocol;

@@ -4,6 +4,7 @@ pub mod body;
 pub mod column_solve;
 pub mod conveyor;
 pub mod eliminators;
+pub mod error;
 pub mod feed;
 pub mod lane;
 pub mod motor;

@@ -6,6 +6,7 @@
 //! driver that runs each generation as a durable study is `cli::optimize`.
 
 pub mod cmaes;
+pub mod error;
 pub mod report;
 
 use crate::study::figures::designs::MassMetrics;

@@ -3,7 +3,8 @@
 //! (a study file, a directory in the way, a damaged record, a full disk): status 2; a failure of
 //! the program or the machine is status 1. The CLI reads the status from here
 //! (`cli::exit_code`), not from each call site. [`RunError`] (a durable run that did not
-//! complete) and [`EstimateError`] (`--dry-run`) are the kinds of the floors above.
+//! complete) and [`EstimateError`] (`--dry-run`) are the kinds of the floors above; the layers
+//! below come in through `#[from]` ([`Error::Output`], which holds the engine's and the model's).
 
 use super::definition::StudyError;
 
@@ -41,6 +42,8 @@ pub enum Error {
     Run(#[from] RunError),
     #[error(transparent)]
     Estimate(#[from] EstimateError),
+    #[error(transparent)]
+    Output(#[from] crate::output::error::Error),
     /// A failure that is not the user's to fix (I/O on the program's own temporaries, a bug).
     #[error(transparent)]
     Failure(#[from] anyhow::Error),
@@ -54,8 +57,40 @@ impl Error {
             Error::Refusal(_) | Error::Definition(_) => 2,
             Error::Run(e) => e.exit_code(),
             Error::Estimate(e) => e.exit_code(),
+            Error::Output(e) => e.exit_code(),
             Error::Failure(_) => 1,
         }
+    }
+
+    /// The status `cause` asks for if it is this layer's error, one of its kinds or a layer's
+    /// below; `None` for an error of a layer above. `cli::exit_code` asks the top layers, which
+    /// ask this one for what they do not know.
+    pub fn exit_code_of(cause: &(dyn std::error::Error + 'static)) -> Option<i32> {
+        if let Some(e) = cause.downcast_ref::<Error>() {
+            return Some(e.exit_code());
+        }
+        if let Some(e) = cause.downcast_ref::<RunError>() {
+            return Some(e.exit_code());
+        }
+        if let Some(e) = cause.downcast_ref::<EstimateError>() {
+            return Some(e.exit_code());
+        }
+        if cause.is::<Refusal>() || cause.is::<StudyError>() {
+            return Some(2);
+        }
+        crate::output::error::Error::exit_code_of(cause)
+    }
+}
+
+impl From<crate::engine::error::Error> for Error {
+    fn from(e: crate::engine::error::Error) -> Error {
+        Error::Output(e.into())
+    }
+}
+
+impl From<crate::model::error::Error> for Error {
+    fn from(e: crate::model::error::Error) -> Error {
+        Error::Output(crate::engine::error::Error::from(e).into())
     }
 }
 
