@@ -16,15 +16,18 @@
 
 use super::study::{execute, Request};
 use super::usage;
+use crate::engine::protocol::replica_phase;
+use crate::optimize::bracket::{self, Bracket};
 use crate::optimize::report::{self, Evaluation, Judged};
 use crate::optimize::{rank, Metrics, Optimize, Score, METRICS};
 use crate::output::fs::write_atomic;
 use crate::output::own::{self, OutputKind, Owned};
-use crate::output::results::{combine_points, read_results, PointRow};
+use crate::output::results::{combine_points, read_results, results_csv, PointRow, ResultRow};
+use crate::study::compute::run::{choose_engine, run_instances, Engine};
 use crate::study::figures::designs;
 use crate::study::finish as files;
 use crate::study::report::STUDY_COPY;
-use crate::study::Study;
+use crate::study::{Instance, Study};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -32,7 +35,8 @@ pub struct Args {
     /// Optimisation file (TOML), e.g. studies/optimize/bands.toml.
     pub file: PathBuf,
     /// Output folder: optimize.toml (the file as given), gen-NNNN/ (one study per generation),
-    /// history.csv, best.toml, best/.
+    /// bracket-NNNN/ (its bracketing rounds, with [bracket]), history.csv, best.toml, best/,
+    /// start/, report.html.
     #[arg(long)]
     pub out: PathBuf,
     /// Continue the optimisation in --out (after an interruption).
@@ -61,10 +65,30 @@ static STUDY_DIR: Owned = Owned {
     dirs: |d| (files::OUTPUTS.dirs)(d),
 };
 
+/// A generation's bracketing rounds (`bracket-NNNN/round-RR.csv`, each a results table).
+static BRACKET_DIR: Owned = Owned {
+    files: |n| {
+        n.strip_prefix("round-")
+            .and_then(|r| r.strip_suffix(".csv"))
+            .is_some_and(|r| r.len() >= 2 && r.bytes().all(|b| b.is_ascii_digit()))
+    },
+    dirs: |_| None,
+};
+
+fn is_bracket_dir(d: &str) -> bool {
+    d.strip_prefix("bracket-")
+        .is_some_and(|n| n.len() >= 4 && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
 /// What `vibromap optimize` writes into its directory.
 pub static OUTPUTS: Owned = Owned {
     files: |n| matches!(n, COPY | "history.csv" | "best.toml" | "report.html"),
-    dirs: |d| (is_generation_dir(d) || d == "best" || d == "start").then_some(&STUDY_DIR),
+    dirs: |d| {
+        if is_bracket_dir(d) {
+            return Some(&BRACKET_DIR);
+        }
+        (is_generation_dir(d) || d == "best" || d == "start").then_some(&STUDY_DIR)
+    },
 };
 
 /// One row of history.csv.
@@ -147,12 +171,17 @@ fn generation(
 ) -> anyhow::Result<Vec<(Score, Metrics)>> {
     let name = format!("{}-gen-{g:04}", opt.name);
     let text = opt.generation_study(&name, designs);
-    let (judged, _, _) = run_and_judge(opt, &name, &text, dir, designs.len(), quiet)?;
+    let bracket = opt.bracket.map(|b| {
+        let parent = dir.parent().unwrap_or(Path::new("."));
+        (b, parent.join(format!("bracket-{g:04}")))
+    });
+    let (judged, _, _) = run_and_judge(opt, &name, &text, dir, designs.len(), quiet, bracket)?;
     Ok(judged)
 }
 
 /// Run (or continue) the study `text` (named `name`) in `dir` through `vibromap study
-/// --resume`, keeping its file there as the study's copy, and judge its `n` design points.
+/// --resume`, keeping its file there as the study's copy, then the bracketing rounds into their
+/// folder where `bracket` asks for them, and judge its `n` design points.
 fn run_and_judge(
     opt: &Optimize,
     name: &str,
@@ -160,6 +189,7 @@ fn run_and_judge(
     dir: &Path,
     n: usize,
     quiet: bool,
+    bracket: Option<(Bracket, PathBuf)>,
 ) -> anyhow::Result<(Vec<(Score, Metrics)>, Vec<PointRow>, Study)> {
     std::fs::create_dir_all(dir)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", dir.display())))?;
@@ -170,21 +200,117 @@ fn run_and_judge(
     let study = Study::from_toml_str(text, name)
         .map_err(|e| anyhow::anyhow!("internal: the study {name} does not resolve: {e}"))?;
     execute(Request::resume(&file, study.clone(), dir, quiet))?;
-    let (judged, points) = judge(opt, &study, dir, n)?;
+    let mut rows = read_results(&dir.join("results.csv"))?;
+    if let Some((b, bdir)) = bracket {
+        bracket_rounds(&study, &mut rows, b, &bdir, quiet)?;
+    }
+    let (judged, points) = judge(opt, &study, &rows, n);
     Ok((judged, points, study))
 }
 
+/// The bracketing search's rounds (`optimize::bracket`) after a generation's study, its rows
+/// `rows` extended with each round's. A round is one batch on the study's engine over every
+/// design, written to `bdir/round-RR.csv` before the next is planned; a finished round is read
+/// back, not run again, so a killed optimisation resumes at its last finished round and judges
+/// the same points. The search stops early when every bracket is closed.
+fn bracket_rounds(
+    study: &Study,
+    rows: &mut Vec<ResultRow>,
+    b: Bracket,
+    bdir: &Path,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    let threshold = designs::threshold_of(study);
+    let mut engine: Option<Engine> = None;
+    for r in 1..=b.rounds {
+        let path = bdir.join(format!("round-{r:02}.csv"));
+        if !path.is_file() {
+            let insts = bracket_instances(study, rows, threshold, b.tolerance);
+            if insts.is_empty() {
+                break;
+            }
+            if engine.is_none() {
+                engine = Some(choose_engine(study.backend, study.precision)?.0);
+            }
+            let engine = engine.as_ref().expect("chosen above");
+            if !quiet {
+                eprintln!(
+                    "  bracketing round {r}/{}: {} instances",
+                    b.rounds,
+                    insts.len()
+                );
+            }
+            let mut new = Vec::with_capacity(insts.len());
+            run_instances(
+                study,
+                engine,
+                study.precision,
+                &insts,
+                &|_| {},
+                &mut |chunk, stats| {
+                    new.extend(chunk.iter().zip(stats).map(|(i, s)| study.result_row(i, s)));
+                    Ok(())
+                },
+            )?;
+            std::fs::create_dir_all(bdir)
+                .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", bdir.display())))?;
+            write_atomic(&path, &results_csv(study.design_keys(), &new)?)?;
+        }
+        rows.extend(read_results(&path)?);
+    }
+    Ok(())
+}
+
+/// The next round's instances: for each curve (design, feed mass, eccentricity) of `rows`, the
+/// ω that `bracket::next_omegas` asks for, with every replica; numbered after the rows so far.
+fn bracket_instances(
+    study: &Study,
+    rows: &[ResultRow],
+    threshold: f64,
+    tolerance: f64,
+) -> Vec<Instance> {
+    let points = combine_points(rows);
+    let mut curves: Vec<((usize, f64, f64), Vec<&PointRow>)> = Vec::new();
+    for p in &points {
+        let d = (0..study.design.len().max(1))
+            .find(|&d| study.design.point(d) == p.design.as_slice())
+            .unwrap_or(0);
+        let key = (d, p.eccentricity, p.feed_mass);
+        match curves.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, c)) => c.push(p),
+            None => curves.push((key, vec![p])),
+        }
+    }
+    let mut out = Vec::new();
+    for ((design, eccentricity, feed_mass), mut curve) in curves {
+        curve.sort_by(|a, b| a.omega_ss.total_cmp(&b.omega_ss));
+        for omega_ss in bracket::next_omegas(&curve, threshold, tolerance) {
+            for replica in 0..study.replicas {
+                out.push(Instance {
+                    index: rows.len() + out.len(),
+                    omega_ss,
+                    feed_mass,
+                    eccentricity,
+                    replica,
+                    phi0: replica_phase(replica, study.replicas),
+                    design,
+                });
+            }
+        }
+    }
+    out
+}
+
 /// The score and metrics of each of a finished study's `n` design points (one point, `n = 1`,
-/// for a study without design axes), and its points. Always read from the files, so that a
-/// resumed run judges exactly what a fresh one did.
+/// for a study without design axes) from its `rows`, and its points. The rows are always read
+/// from the files, so that a resumed run judges exactly what a fresh one did.
 fn judge(
     opt: &Optimize,
     study: &Study,
-    dir: &Path,
+    rows: &[ResultRow],
     n: usize,
-) -> anyhow::Result<(Vec<(Score, Metrics)>, Vec<PointRow>)> {
-    let rows = read_results(&dir.join("results.csv"))?;
-    let points = combine_points(&rows);
+) -> (Vec<(Score, Metrics)>, Vec<PointRow>) {
+    let points = combine_points(rows);
     let metrics = designs::metrics(study, &points, designs::threshold_of(study));
     let judged = (0..n)
         .map(|d| {
@@ -193,7 +319,7 @@ fn judge(
             (opt.score(&m), m)
         })
         .collect();
-    Ok((judged, points))
+    (judged, points)
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -218,8 +344,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let (generations, lambda) = (opt.algorithm.generations, opt.population());
     eprintln!(
-        "optimisation `{}`: CMA-ES over {} variables, {generations} generations × {lambda} designs × {} operating instances each",
+        "optimisation `{}`: {} over {} variables, {generations} generations × {lambda} designs × {} operating instances each",
         opt.name,
+        opt.algorithm.name.label(),
         opt.variables.len(),
         opt.base.len()
     );
@@ -340,7 +467,7 @@ fn final_map(
     quiet: bool,
 ) -> anyhow::Result<(Score, Metrics, Vec<PointRow>, Study)> {
     let text = opt.best_study(name, values);
-    let (mut judged, points, study) = run_and_judge(opt, name, &text, dir, 1, quiet)?;
+    let (mut judged, points, study) = run_and_judge(opt, name, &text, dir, 1, quiet, None)?;
     let (score, metrics) = judged.remove(0);
     Ok((score, metrics, points, study))
 }

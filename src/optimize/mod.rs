@@ -5,6 +5,7 @@
 //! candidate from the design metrics of `study::figures::designs`. The search itself is [`cmaes`]; the
 //! driver that runs each generation as a durable study is `cli::optimize`.
 
+pub mod bracket;
 pub mod cmaes;
 pub mod error;
 pub mod report;
@@ -110,6 +111,67 @@ pub struct Algorithm {
 #[serde(rename_all = "kebab-case")]
 pub enum AlgorithmName {
     CmaEs,
+    /// The Owen-scrambled Sobol' sequence (points g·λ … (g+1)·λ − 1 in generation g), as a design
+    /// study would sample the box: no search, the baseline CMA-ES is compared with.
+    Sobol,
+}
+
+impl AlgorithmName {
+    /// The name in messages and the report.
+    pub fn label(self) -> &'static str {
+        match self {
+            AlgorithmName::CmaEs => "CMA-ES",
+            AlgorithmName::Sobol => "Sobol' sampling",
+        }
+    }
+}
+
+/// The search a file asks for, at its start ([`Optimize::search`]).
+#[derive(Debug, Clone)]
+pub enum Search {
+    CmaEs(cmaes::CmaEs),
+    Sobol {
+        n: usize,
+        lambda: usize,
+        seed: u32,
+        generation: u32,
+    },
+}
+
+impl Search {
+    /// The next generation's candidates in the unit cube.
+    pub fn ask(&self) -> Vec<cmaes::Candidate> {
+        match self {
+            Search::CmaEs(es) => es.ask(),
+            Search::Sobol {
+                n,
+                lambda,
+                seed,
+                generation,
+            } => (0..*lambda)
+                .map(|k| {
+                    let i = (*generation as usize * lambda + k) as u32;
+                    let x: Vec<f64> = (0..*n)
+                        .map(|j| sobol_burley::sample(i, j as u32, *seed) as f64)
+                        .collect();
+                    cmaes::Candidate {
+                        y: nalgebra::DVector::zeros(*n),
+                        x_sampled: nalgebra::DVector::from_vec(x.clone()),
+                        x,
+                        repair: 0.0,
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// Tell the search how the candidates of [`Search::ask`] ranked, best first.
+    pub fn tell(&mut self, ranked: &[&cmaes::Candidate]) {
+        match self {
+            Search::CmaEs(es) => es.tell(ranked),
+            Search::Sobol { generation, .. } => *generation += 1,
+        }
+    }
 }
 
 impl Algorithm {
@@ -138,6 +200,10 @@ struct OptimizeFile {
     /// operating set's).
     #[serde(default)]
     best_omega: Option<toml::Value>,
+    /// Refine each design's band edges and reversal by a bracketing search in ω after the
+    /// operating grid ([`bracket`]); without it the grid alone is used.
+    #[serde(default)]
+    bracket: Option<bracket::Bracket>,
 }
 
 /// The metrics a design is judged by, each over every feed mass and eccentricity of the
@@ -307,6 +373,7 @@ pub struct Optimize {
     pub constraints: Vec<(String, Bound)>,
     pub algorithm: Algorithm,
     pub best_omega: Option<toml::Value>,
+    pub bracket: Option<bracket::Bracket>,
 }
 
 /// The largest generation a file may ask for, and the largest population.
@@ -469,6 +536,16 @@ impl Optimize {
                 ),
             ));
         }
+        if a.name == AlgorithmName::Sobol && a.seed > u64::from(u32::MAX) {
+            return Err(refuse(
+                "algorithm.seed",
+                format!(
+                    "Sobol' sampling takes a seed in 0..={}, got {}; use a smaller seed",
+                    u32::MAX,
+                    a.seed
+                ),
+            ));
+        }
         if a.generations == 0 || a.generations > MAX_GENERATIONS {
             return Err(refuse(
                 "algorithm.generations",
@@ -481,6 +558,27 @@ impl Optimize {
                     "algorithm.population",
                     format!(
                         "must lie in 4..={MAX_POPULATION} (CMA-ES ranks the better half), got {p}"
+                    ),
+                ));
+            }
+        }
+        if let Some(b) = f.bracket {
+            if !(1..=bracket::MAX_ROUNDS).contains(&b.rounds) {
+                return Err(refuse(
+                    "bracket.rounds",
+                    format!(
+                        "must lie in 1..={} (each round is one batch over the generation), got {}",
+                        bracket::MAX_ROUNDS,
+                        b.rounds
+                    ),
+                ));
+            }
+            if !(b.tolerance.is_finite() && b.tolerance > 0.0) {
+                return Err(refuse(
+                    "bracket.tolerance",
+                    format!(
+                        "must be a width in ω > 0 rad/s, e.g. 0.02, got {}",
+                        crate::model::shown(b.tolerance)
                     ),
                 ));
             }
@@ -504,6 +602,7 @@ impl Optimize {
             constraints: constraints.into_iter().collect(),
             algorithm: a,
             best_omega: f.best_omega,
+            bracket: f.bracket,
         })
     }
 
@@ -514,13 +613,21 @@ impl Optimize {
     }
 
     /// The search, at its start.
-    pub fn search(&self) -> cmaes::CmaEs {
-        cmaes::CmaEs::new(
-            vec![0.5; self.variables.len()],
-            self.algorithm.sigma0,
-            self.population(),
-            self.algorithm.seed,
-        )
+    pub fn search(&self) -> Search {
+        match self.algorithm.name {
+            AlgorithmName::CmaEs => Search::CmaEs(cmaes::CmaEs::new(
+                vec![0.5; self.variables.len()],
+                self.algorithm.sigma0,
+                self.population(),
+                self.algorithm.seed,
+            )),
+            AlgorithmName::Sobol => Search::Sobol {
+                n: self.variables.len(),
+                lambda: self.population(),
+                seed: self.algorithm.seed as u32,
+                generation: 0,
+            },
+        }
     }
 
     /// The parameter values of a point of the unit cube.
@@ -652,6 +759,31 @@ pub fn rank(scores: &[Score], repairs: &[f64]) -> Vec<usize> {
 
 #[cfg(test)]
 mod tests {
+
+    /// The Sobol' baseline asks for consecutive points of the scrambled sequence: over two
+    /// generations of 4 the 8 points fall one in each eighth of every coordinate (the
+    /// stratification of the first 2^k points), which repeating a generation's points would not.
+    #[test]
+    fn the_sobol_baseline_walks_the_sequence_one_generation_after_another() {
+        let mut s = Search::Sobol {
+            n: 3,
+            lambda: 4,
+            seed: 5,
+            generation: 0,
+        };
+        let mut xs = Vec::new();
+        for _ in 0..2 {
+            let c = s.ask();
+            assert!(c.iter().all(|c| c.repair == 0.0 && c.x.len() == 3));
+            s.tell(&c.iter().collect::<Vec<_>>());
+            xs.extend(c.into_iter().map(|c| c.x));
+        }
+        for j in 0..3 {
+            let mut cells: Vec<usize> = xs.iter().map(|x| (x[j] * 8.0) as usize).collect();
+            cells.sort();
+            assert_eq!(cells, (0..8).collect::<Vec<_>>(), "coordinate {j}: {xs:?}");
+        }
+    }
     use super::*;
 
     const FILE: &str = r#"

@@ -103,7 +103,8 @@ fn summary(page: &mut Page, opt: &Optimize, history: &[Evaluation], best: &Judge
             "search",
             "search",
             format!(
-                "CMA-ES, {} generations × {} designs, seed {}",
+                "{}, {} generations × {} designs, seed {}",
+                opt.algorithm.name.label(),
                 opt.algorithm.generations,
                 opt.population(),
                 opt.algorithm.seed

@@ -170,6 +170,16 @@ fn bad_optimisation_files_are_refused_with_the_key() {
             "amp_max = { min = 0.05, max = 0.01 }",
             "`constraints.amp_max`: `min` 0.05 is above `max` 0.01",
         ),
+        (
+            "seed = 7\n",
+            "seed = 7\n[bracket]\nrounds = 0\ntolerance = 0.02\n",
+            "`bracket.rounds`: must lie in 1..=20",
+        ),
+        (
+            "seed = 7\n",
+            "seed = 7\n[bracket]\nrounds = 2\ntolerance = -1\n",
+            "`bracket.tolerance`: must be a width in ω > 0 rad/s",
+        ),
     ] {
         std::fs::write(d.join("bad.toml"), FILE.replace(from, to)).unwrap();
         refused_in_one_line(
@@ -195,16 +205,11 @@ fn the_shipped_optimisation_files_are_valid() {
     assert!(n >= 1);
 }
 
-/// Example (a) of issue 23 at CI size (the microscopic protocol, 6 designs × 10 generations, a
-/// few seconds): k_f2 alone moves the reversal onto 137 rad/s (the default machine reverses near 136), and the best design's own map at
-/// 0.1 rad/s (`best/`, the fine sweep) puts its reversal within 0.05 rad/s of the target. The
-/// search sees the reversal on a 0.25 rad/s grid only, so the fine sweep is an independent check
-/// (137 rad/s is a node of that grid, where its interpolation is exact: off a node the two differ
-/// by up to 0.04 rad/s, seen with 6 generations).
-#[test]
-fn k_f2_alone_places_the_reversal_on_the_target_as_a_fine_sweep_confirms() {
+/// The shipped example (a) with the microscopic protocol of the test below, as `from` reads.
+fn micro_reversal(from: &str) -> String {
     let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("studies/optimize/reversal-k_f2.toml");
+        .join("studies/optimize")
+        .join(from);
     let text = read(&shipped).replace(
         "[operating]\nreplicas = 1\n",
         "[operating]\nreplicas = 1\ndt = 1e-5\nt_settle = 0.05\nt_average = 0.05\n\
@@ -216,6 +221,76 @@ fn k_f2_alone_places_the_reversal_on_the_target_as_a_fine_sweep_confirms() {
         "reversal_target = 137.0\n[constraints]\nunsettled_share = { max = 1.0 }\n",
     );
     assert!(text.contains("t_settle = 0.05") && text.contains("generations = 10"));
+    text
+}
+
+/// Issue 23 item 3 at CI size: example (a) with each design judged on a 1 rad/s grid and its
+/// reversal and band edges refined by bracketing rounds (`[bracket]`). The search reaches the
+/// target as the fine sweep of its best design confirms, with at most 60 % of the evaluations
+/// of the 0.25 rad/s grid of the test below (60 designs × 49 ω), every gap it refined closed or
+/// narrowed; and the rounds are durable: with the last generation's rounds and the finished
+/// mark removed, `--resume` runs them again and writes the same history byte for byte.
+#[test]
+fn bracketing_in_omega_finds_the_reversal_with_fewer_evaluations_and_resumes_its_rounds() {
+    let text = micro_reversal("reversal-k_f2-bracket.toml");
+    assert!(text.contains("steps = 13") && text.contains("[bracket]"));
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("a.toml"), &text).unwrap();
+    ok(&run(&["optimize", "a.toml", "--out", "o", "--quiet"], d));
+    let o = d.join("o");
+    let history = read(&o.join("history.csv"));
+    let header: Vec<&str> = history.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = history
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 60);
+    let evaluations: usize = rows
+        .iter()
+        .map(|r| r[col("points")].parse::<usize>().unwrap())
+        .sum();
+    assert!(
+        evaluations > 60 * 13 && evaluations * 10 <= 60 * 49 * 6,
+        "{evaluations} evaluations against 2940 on the fine grid"
+    );
+    assert!(o.join("bracket-0000/round-01.csv").is_file());
+    let designs = read(&o.join("best/designs_by_mass.csv"));
+    let h: Vec<&str> = designs.lines().next().unwrap().split(',').collect();
+    let row: Vec<&str> = designs.lines().nth(1).unwrap().split(',').collect();
+    let reversal: f64 = row[h.iter().position(|c| *c == "reversal_omega").unwrap()]
+        .parse()
+        .unwrap();
+    assert!(
+        (reversal - 137.0).abs() < 0.05,
+        "the best design reverses at {reversal} rad/s on the fine sweep"
+    );
+    // The rounds are durable: the last generation's removed, the finish undone, resumed.
+    std::fs::remove_dir_all(o.join("bracket-0009")).unwrap();
+    std::fs::remove_file(o.join("best.toml")).unwrap();
+    ok(&run(
+        &["optimize", "a.toml", "--out", "o", "--quiet", "--resume"],
+        d,
+    ));
+    assert!(o.join("bracket-0009/round-01.csv").is_file());
+    assert_eq!(
+        read(&o.join("history.csv")),
+        history,
+        "resumed rounds judged alike"
+    );
+}
+
+/// Example (a) of issue 23 at CI size (the microscopic protocol, 6 designs × 10 generations, a
+/// few seconds): k_f2 alone moves the reversal onto 137 rad/s (the default machine reverses near 136), and the best design's own map at
+/// 0.1 rad/s (`best/`, the fine sweep) puts its reversal within 0.05 rad/s of the target. The
+/// search sees the reversal on a 0.25 rad/s grid only, so the fine sweep is an independent check
+/// (137 rad/s is a node of that grid, where its interpolation is exact: off a node the two differ
+/// by up to 0.04 rad/s, seen with 6 generations).
+#[test]
+fn k_f2_alone_places_the_reversal_on_the_target_as_a_fine_sweep_confirms() {
+    let text = micro_reversal("reversal-k_f2.toml");
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     std::fs::write(d.join("a.toml"), &text).unwrap();
