@@ -262,7 +262,8 @@ fn bracket_rounds(
 }
 
 /// The next round's instances: for each curve (design, feed mass, eccentricity) of `rows`, the
-/// ω that `bracket::next_omegas` asks for, with every replica; numbered after the rows so far.
+/// ω that `bracket::next_omegas` asks for around the band edges and the reversal that the
+/// metrics find on the curve so far, with every replica; numbered after the rows so far.
 fn bracket_instances(
     study: &Study,
     rows: &[ResultRow],
@@ -270,30 +271,33 @@ fn bracket_instances(
     tolerance: f64,
 ) -> Vec<Instance> {
     let points = combine_points(rows);
-    let mut curves: Vec<((usize, f64, f64), Vec<&PointRow>)> = Vec::new();
-    for p in &points {
-        let d = (0..study.design.len().max(1))
-            .find(|&d| study.design.point(d) == p.design.as_slice())
-            .unwrap_or(0);
-        let key = (d, p.eccentricity, p.feed_mass);
-        match curves.iter_mut().find(|(k, _)| *k == key) {
-            Some((_, c)) => c.push(p),
-            None => curves.push((key, vec![p])),
-        }
-    }
     let mut out = Vec::new();
-    for ((design, eccentricity, feed_mass), mut curve) in curves {
+    for m in designs::metrics(study, &points, threshold) {
+        let mut curve: Vec<&PointRow> = points
+            .iter()
+            .filter(|p| {
+                p.design.as_slice() == m.design.as_slice()
+                    && p.feed_mass == m.feed_mass
+                    && p.eccentricity == m.eccentricity
+            })
+            .collect();
         curve.sort_by(|a, b| a.omega_ss.total_cmp(&b.omega_ss));
-        for omega_ss in bracket::next_omegas(&curve, threshold, tolerance) {
+        let roots: Vec<f64> = [m.right, m.left]
+            .into_iter()
+            .flatten()
+            .flat_map(|b| [b.from, b.to])
+            .chain(m.reversal_omega)
+            .collect();
+        for omega_ss in bracket::next_omegas(&curve, threshold, tolerance, &roots) {
             for replica in 0..study.replicas {
                 out.push(Instance {
                     index: rows.len() + out.len(),
                     omega_ss,
-                    feed_mass,
-                    eccentricity,
+                    feed_mass: m.feed_mass,
+                    eccentricity: m.eccentricity,
                     replica,
                     phi0: replica_phase(replica, study.replicas),
-                    design,
+                    design: m.design_point,
                 });
             }
         }

@@ -1,9 +1,11 @@
 //! The bracketing search in ω (issue 23, item 3): each design's band edges and reversal found by
 //! refining where they are instead of by a dense ω grid. The generation's study runs a coarse
 //! operating grid; then, round by round, every gap between neighbouring points of a curve (one
-//! design, feed mass and eccentricity) across which v changes sign (the reversal) or
-//! s·v − threshold does (an edge of the right, s = +1, or left, s = −1, band) and that is wider
-//! than the tolerance gets two new points: the false-position estimate of the root ± a quarter
+//! design, feed mass and eccentricity) that holds one of the values the metrics read — an edge of
+//! the right or left band or the reversal, as `study::figures::designs` finds them on the points
+//! so far — and across which v changes sign (the reversal) or s·v − threshold does (an edge of
+//! the right, s = +1, or left, s = −1, band), and that is wider than the tolerance, gets two new
+//! points: the false-position estimate of the root ± a quarter
 //! of the tolerance. When the curve is close to linear in the gap the root falls between the two
 //! and the gap is closed in one round; otherwise the bracket still shrinks to one side of the
 //! estimate and the next round estimates again. The metrics are then those of
@@ -34,15 +36,18 @@ fn usable(p: &PointRow) -> bool {
 }
 
 /// The ω to add to one curve (its points sorted by ω) for the next round, in increasing order;
-/// empty when every bracket is closed.
-pub fn next_omegas(curve: &[&PointRow], threshold: f64, tolerance: f64) -> Vec<f64> {
+/// empty when every bracket is closed. Only the gaps that hold one of `roots` (the band edges and
+/// the reversal the metrics interpolated on these points) are refined: a sign change elsewhere
+/// (v can flip back and forth above the reversal, where the response is not smooth in ω) is no
+/// value the judgement reads, and chasing it would cost as much as the dense grid.
+pub fn next_omegas(curve: &[&PointRow], threshold: f64, tolerance: f64, roots: &[f64]) -> Vec<f64> {
     let pts: Vec<&PointRow> = curve.iter().copied().filter(|p| usable(p)).collect();
     let h = tolerance / 4.0;
     let mut out: Vec<f64> = Vec::new();
     for w in pts.windows(2) {
         let (a, b) = (w[0], w[1]);
         let gap = b.omega_ss - a.omega_ss;
-        if gap <= tolerance {
+        if gap <= tolerance || !roots.iter().any(|r| *r > a.omega_ss && *r < b.omega_ss) {
             continue;
         }
         let (va, vb) = (a.velocity_mean, b.velocity_mean);
@@ -96,6 +101,21 @@ mod tests {
         }
     }
 
+    /// Every interpolated root of v, v − threshold and −v − threshold on the points: what the
+    /// metrics would read if every crossing were an edge or the reversal.
+    fn crossings(curve: &[&PointRow], threshold: f64) -> Vec<f64> {
+        let mut out = Vec::new();
+        for w in curve.windows(2) {
+            for off in [0.0, threshold, -threshold] {
+                let (fa, fb) = (w[0].velocity_mean - off, w[1].velocity_mean - off);
+                if fa * fb < 0.0 {
+                    out.push(w[0].omega_ss + fa / (fa - fb) * (w[1].omega_ss - w[0].omega_ss));
+                }
+            }
+        }
+        out
+    }
+
     /// Rounds of the search on a known smooth curve, v(ω) = 0.1·sin(ω − 133): its roots (the
     /// reversal at 133 + π and the edges where |v| = 0.05) are each bracketed within the
     /// tolerance after a few rounds, starting from a grid 2 rad/s apart.
@@ -108,7 +128,7 @@ mod tests {
         loop {
             let pts: Vec<PointRow> = omegas.iter().map(|&w| point(w, f(w))).collect();
             let curve: Vec<&PointRow> = pts.iter().collect();
-            let new = next_omegas(&curve, threshold, tol);
+            let new = next_omegas(&curve, threshold, tol, &crossings(&curve, threshold));
             if new.is_empty() {
                 break;
             }
@@ -157,10 +177,13 @@ mod tests {
         let curve: Vec<&PointRow> = pts.iter().collect();
         // 131.01 → 133 (skipping the diverged point) changes sign: that gap is refined, the
         // others are not.
-        let new = next_omegas(&curve, 0.05, 0.02);
+        let roots = crossings(&[&pts[0], &pts[1], &pts[2], &pts[4]], 0.05);
+        let new = next_omegas(&curve, 0.05, 0.02, &roots);
         assert!(
             !new.is_empty() && new.iter().all(|w| *w > 131.01 && *w < 133.0),
             "{new:?}"
         );
+        // A sign change whose gap holds no value the metrics read is left alone.
+        assert!(next_omegas(&curve, 0.05, 0.02, &[130.5]).is_empty());
     }
 }
