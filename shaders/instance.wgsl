@@ -51,6 +51,23 @@
 // Instances of this buffer set still settling or averaging at the end of the dispatch (the host
 // zeroes it before each dispatch and stops once a dispatch leaves it at zero).
 @group(0) @binding(4) var<storage, read_write> unfinished: atomic<u32>;
+// The live instances (issue 21 item 2: compaction between dispatches). Invocation `slot` of a
+// dispatch integrates instance live_in.index[slot] for slot < live_in.count, and an instance
+// still unfinished at its end appends itself to live_out, which the next dispatch of this
+// buffer set reads as its live_in (the host alternates the two lists and clears live_out's
+// count before each dispatch). So a finished or diverged instance leaves the grid instead of
+// idling in its warp (its SIMD group on llvmpipe) until the slowest lane there is done;
+// instances are independent and the step numbering is the batch's, so no result changes.
+struct LiveIn {
+    count: u32,
+    index: array<u32>,
+}
+struct LiveOut {
+    count: atomic<u32>,
+    index: array<u32>,
+}
+@group(0) @binding(5) var<storage, read> live_in: LiveIn;
+@group(0) @binding(6) var<storage, read_write> live_out: LiveOut;
 
 // The instance this invocation integrates, held in private memory for a whole dispatch.
 var<private> p: GpuParams;

@@ -55,11 +55,17 @@ fn store_settle_stats(idx: u32) {
     stats[idx].settle_previous = st.settle_previous;
 }
 
-/// Advances instance gid.x + gid.y · (64 · num_workgroups.x) by run.step_count steps (a 2-D
-/// grid covers batches beyond 65535 workgroups). Diverged instances are frozen.
+/// Advances the live instance of slot gid.x + gid.y · (64 · num_workgroups.x) by
+/// run.step_count steps (a 2-D grid covers batches beyond 65535 workgroups; the host sizes the
+/// grid by the live count it last read, which only shrinks, so slots beyond live_in.count
+/// return). Diverged and finished instances are not in the list.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * WORKGROUP_SIZE;
+    let slot = gid.x + gid.y * nwg.x * WORKGROUP_SIZE;
+    if slot >= live_in.count {
+        return;
+    }
+    let idx = live_in.index[slot];
     if idx >= run.n_instances {
         return;
     }
@@ -120,6 +126,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     note_loop_cut(s < run.step_count && st.status == STATUS_OK && !finished);
     if st.status == STATUS_OK && !finished && !(collect && st.count >= run.window_steps) {
         atomicAdd(&unfinished, 1u);
+        // Appended in the order the invocations get here: within a workgroup that is mostly
+        // slot order, so neighbours in ω stay neighbours (issue 21 item 1's shared skip).
+        live_out.index[atomicAdd(&live_out.count, 1u)] = idx;
     }
     store_state(idx);
     if WITH_AVERAGING {

@@ -904,6 +904,99 @@ fn with_detection_the_next_dispatch_stays_in_flight_while_one_is_read() {
     );
 }
 
+/// Issue 21 item 2: with steady-state detection each dispatch covers only the instances still
+/// live at the last read-back (the kernel appends every unfinished instance to the next
+/// dispatch's list), and no result changes. The slots dispatched are exactly the live counts
+/// that the instances' own end steps give at each read dispatch's boundary (two in flight:
+/// dispatch d is sized by the read of dispatch d − 2), and the same batch reversed (every
+/// instance in another lane, another workgroup, another place in the lists) and instances run
+/// alone give bit-identical statistics.
+#[test]
+fn compaction_dispatches_only_live_instances_and_changes_no_result() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    e.set_max_steps_per_dispatch(150);
+    let timing = Timing {
+        dt: DEFAULT_DT_IMPLICIT,
+        t_settle: 0.6,
+        t_average: 0.05,
+        scheme: Scheme::Implicit,
+        start: vibromap::linear::warm_start::Start::Warm,
+        settle_window: 0.05,
+    };
+    // Feed-free instances settle within a few windows, fed ones later or at the cap.
+    let batch: Vec<GpuInstance> = (0..96)
+        .map(|i| {
+            let feed = if i % 3 == 0 { 0.0 } else { 20.0 };
+            instance(
+                126.0 + 0.2 * i as f64,
+                feed,
+                ContactLaw::Paper,
+                DriveKind::Motor,
+                0.0,
+            )
+        })
+        .collect();
+    let n = batch.len() as u64;
+    let (dispatches_before, slots_before) = e.slots_dispatched_for_tests();
+    let mut done = Vec::new();
+    let stats = e
+        .run_protocol(&batch, &timing, Precision::F32, &mut |d, _| done.push(d))
+        .unwrap();
+    let (dispatches, slots) = e.slots_dispatched_for_tests();
+    let (dispatches, slots) = (dispatches - dispatches_before, slots - slots_before);
+    let window = timing.average_steps();
+    let end: Vec<u64> = stats
+        .iter()
+        .map(|s| {
+            assert!(!s.diverged);
+            (s.settle_time / timing.dt).round() as u64 + window
+        })
+        .collect();
+    let latest = *end.iter().max().unwrap();
+    assert!(
+        end.iter().filter(|&&x| 2 * x < latest).count() as u64 >= n / 4,
+        "precondition: a quarter of the instances end before half of the run, ends {end:?}"
+    );
+    // The progress calls give the boundary of every dispatch read before the one that found
+    // none live (that one reports the total).
+    let boundaries = &done[..done.len() - 1];
+    let live_after = |j: usize| end.iter().filter(|&&x| x > boundaries[j]).count() as u64;
+    let expected: u64 = (0..dispatches as usize)
+        .map(|d| if d < 2 { n } else { live_after(d - 2).min(n) })
+        .sum();
+    assert_eq!(
+        slots, expected,
+        "{dispatches} dispatches, boundaries {boundaries:?}, ends {end:?}"
+    );
+    assert!(
+        slots * 10 < dispatches * n * 9,
+        "compaction saved less than a tenth: {slots} slots in {dispatches} dispatches of {n}"
+    );
+    eprintln!(
+        "{slots} instance slots in {dispatches} dispatches of {n} instances ({:.2} of the full grid)",
+        slots as f64 / (dispatches * n) as f64
+    );
+
+    let reversed: Vec<GpuInstance> = batch.iter().rev().cloned().collect();
+    let back = e
+        .run_protocol(&reversed, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap();
+    for (i, s) in stats.iter().enumerate() {
+        assert_eq!(
+            s,
+            &back[batch.len() - 1 - i],
+            "instance {i} differs in the reversed batch"
+        );
+    }
+    for i in [0, 1, 95] {
+        let alone = e
+            .run_protocol(&batch[i..=i], &timing, Precision::F32, &mut |_, _| {})
+            .unwrap();
+        assert_eq!(stats[i], alone[0], "instance {i} differs when run alone");
+    }
+}
+
 /// The unrolled kernel (what hardware adapters run, engine::wgsl_unroll) on this adapter, with
 /// dispatches short enough for llvmpipe's loop limit: f64 equals the CPU to round-off over the
 /// short horizon for both schemes, as the loop form does.

@@ -229,6 +229,9 @@ impl GpuEngine {
                 storage(2, false),
                 storage(3, false),
                 storage(4, false),
+                // The live lists: read this dispatch's, append to the next one's.
+                storage(5, true),
+                storage(6, false),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -255,6 +258,7 @@ impl GpuEngine {
             software_cap: true,
             unrolled: !software,
             reads: Mutex::new((0, 0)),
+            slots: Mutex::new((0, 0)),
             code_override: CodeOverride::default(),
         })
     }

@@ -130,7 +130,11 @@ pub(super) struct Chunk {
     run: wgpu::Buffer,
     pub(super) state: wgpu::Buffer,
     pub(super) stats: wgpu::Buffer,
-    bind_group: wgpu::BindGroup,
+    /// The two live lists (a count word, then instance indices; shaders/instance.wgsl
+    /// `LiveIn`/`LiveOut`): dispatch d reads `live[d % 2]` and appends to the other.
+    live: [wgpu::Buffer; 2],
+    /// `bind_groups[p]` reads `live[p]` and appends to `live[1 - p]`.
+    bind_groups: [wgpu::BindGroup; 2],
 }
 
 impl GpuEngine {
@@ -235,6 +239,11 @@ impl GpuEngine {
             })
             .collect();
         let mut k = first_steps(n_all, kmax);
+        // Which live list the next dispatch reads (the other one it appends to), and how many
+        // instances of the batch were live at the last read-back (issue 21 item 2: the grid
+        // shrinks with it; without detection nothing is read and the grid stays whole).
+        let mut parity = 0usize;
+        let mut live_bound = u32::MAX;
         let mut submitted: u32 = 0;
         let mut in_flight: std::collections::VecDeque<InFlight> = Default::default();
         let mut slot = 0usize;
@@ -258,6 +267,11 @@ impl GpuEngine {
                         .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                             label: Some("vibromap steps"),
                         });
+                // The list this dispatch appends to starts empty; the one it reads is what the
+                // previous dispatch appended (queue order).
+                for c in &chunks {
+                    encoder.clear_buffer(&c.live[1 - parity], 0, Some(4));
+                }
                 {
                     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some("vibromap steps"),
@@ -269,11 +283,18 @@ impl GpuEngine {
                         &pipeline
                     });
                     for c in &chunks {
-                        let (x, y) = grid(c.n, self.workgroups_per_dimension());
-                        pass.set_bind_group(0, &c.bind_group, &[]);
+                        let live = c.n.min(live_bound);
+                        let (x, y) = grid(live, self.workgroups_per_dimension());
+                        {
+                            let mut slots = self.slots.lock().unwrap_or_else(|e| e.into_inner());
+                            slots.0 += 1;
+                            slots.1 += u64::from(live);
+                        }
+                        pass.set_bind_group(0, &c.bind_groups[parity], &[]);
                         pass.dispatch_workgroups(x, y, 1);
                     }
                 }
+                parity = 1 - parity;
                 if detect {
                     encoder.copy_buffer_to_buffer(&unfinished, 0, &staging[slot], 0, 4);
                 }
@@ -299,13 +320,21 @@ impl GpuEngine {
             let now = Instant::now();
             let elapsed = now - last_done;
             last_done = now;
-            if detect && self.map_read::<u32>(&staging[f.slot], f.index)?.first() == Some(&0) {
-                // Every instance is done; what is still in flight returns at once.
-                for rest in in_flight.drain(..) {
-                    self.wait(rest.index)?;
+            if detect {
+                let live = self
+                    .map_read::<u32>(&staging[f.slot], f.index)?
+                    .first()
+                    .copied()
+                    .unwrap_or(u32::MAX);
+                if live == 0 {
+                    // Every instance is done; what is still in flight returns at once.
+                    for rest in in_flight.drain(..) {
+                        self.wait(rest.index)?;
+                    }
+                    progress(total as u64, total as u64);
+                    break;
                 }
-                progress(total as u64, total as u64);
-                break;
+                live_bound = live_bound.min(live);
             }
             progress(f.done as u64, total as u64);
             k = next_steps(f.count, elapsed, self.target_dispatch, kmax);
@@ -384,38 +413,60 @@ impl GpuEngine {
                 contents: bytemuck::bytes_of(&V::run(plan, n as u32, 0, 0)),
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             });
-        let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("vibromap conveyor"),
-            layout: &self.bind_group_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: run_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: params_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: state_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: stats_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: unfinished.as_entire_binding(),
-                },
-            ],
+        // The first dispatch reads every instance in order; the other list is written before
+        // it is read.
+        let first: Vec<u32> = std::iter::once(n as u32).chain(0..n as u32).collect();
+        let live = [first, vec![0u32; n + 1]].map(|words| {
+            self.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("vibromap live"),
+                    contents: bytemuck::cast_slice(&words),
+                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                })
+        });
+        let bind_groups = [0usize, 1].map(|p| {
+            self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("vibromap conveyor"),
+                layout: &self.bind_group_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: run_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: params_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: state_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: stats_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: unfinished.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 5,
+                        resource: live[p].as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 6,
+                        resource: live[1 - p].as_entire_binding(),
+                    },
+                ],
+            })
         });
         Ok(Chunk {
             n: n as u32,
             run: run_buf,
             state: state_buf,
             stats: stats_buf,
-            bind_group,
+            live,
+            bind_groups,
         })
     }
 

@@ -154,6 +154,9 @@ pub struct GpuEngine {
     code_override: CodeOverride,
     /// Read-backs so far, and those that found a later submission still in flight.
     reads: Mutex<(u64, u64)>,
+    /// Dispatches (one per chunk) and the instance slots they covered, since the engine
+    /// opened: compaction of the live instances shrinks the grid (issue 21 item 2).
+    slots: Mutex<(u64, u64)>,
 }
 
 impl std::fmt::Debug for GpuEngine {
@@ -178,6 +181,14 @@ impl GpuEngine {
     #[doc(hidden)]
     pub fn reads_overlapped_for_tests(&self) -> (u64, u64) {
         *self.reads.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// (dispatches, instance slots they covered) since the engine opened: with steady-state
+    /// detection the grid covers only the instances still live at the last read-back
+    /// (issue 21 item 2), so a batch whose instances finish early dispatches fewer slots.
+    #[doc(hidden)]
+    pub fn slots_dispatched_for_tests(&self) -> (u64, u64) {
+        *self.slots.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The kernel's code for `scheme` (or the override).
