@@ -164,7 +164,7 @@ impl GpuEngine {
             )));
         }
         let info = adapter.get_info();
-        let software = info.device_type == wgpu::DeviceType::Cpu;
+        let unrolled = super::shader::unrolled_by_default(info.device_type);
         let f64_supported = adapter.features().contains(wgpu::Features::SHADER_F64);
         let required_features = if f64_supported {
             wgpu::Features::SHADER_F64
@@ -256,7 +256,7 @@ impl GpuEngine {
             chunk_limit: usize::MAX,
             grid_limit: u32::MAX,
             software_cap: true,
-            unrolled: !software,
+            unrolled,
             reads: Mutex::new((0, 0)),
             slots: Mutex::new((0, 0)),
             code_override: CodeOverride::default(),

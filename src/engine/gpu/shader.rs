@@ -57,6 +57,20 @@ pub struct KernelForm {
     pub averaging: bool,
 }
 
+/// Whether an adapter of this type gets the unrolled kernel unless told otherwise
+/// (`GpuEngine::set_unrolled_kernel`, `bench --kernel`; issue 21 item 4). A software renderer
+/// (llvmpipe/lavapipe, SwiftShader: `DeviceType::Cpu`) gets the loop form, which is what
+/// lavapipe favours, measured: its per-invocation loop limit cuts the unrolled explicit step
+/// loop between 1000 and 2000 steps per dispatch, and its first compile of the unrolled kernel
+/// took 55 s against 18.5 s cold and 3.9 s warm for the loop form (f32 5 × 4). Every other
+/// adapter gets the unrolled kernel, which is what the estimate favours: a GPU compiler keeps a
+/// private array in registers only when every index into it is a constant (docs/GPU.md
+/// "Registers by construction"); what it costs in instruction cache is for a card to say, and
+/// no card has measured either form yet, so no vendor is told apart.
+pub fn unrolled_by_default(device_type: wgpu::DeviceType) -> bool {
+    device_type != wgpu::DeviceType::Cpu
+}
+
 /// [`shader_source`] with the counted loops unrolled (`engine::gpu::unroll`: what a hardware
 /// adapter gets, so that the instance's arrays stay in registers) or left as loops (what a
 /// software adapter gets: llvmpipe unrolls them itself, and its per-invocation loop limit cuts
@@ -155,6 +169,15 @@ mod tests {
     use super::*;
 
     const PROBE: &str = include_str!("../../../shaders/probe.wgsl");
+
+    #[test]
+    fn software_renderers_get_the_loop_form_and_every_other_adapter_the_unrolled_kernel() {
+        use wgpu::DeviceType::*;
+        assert!(!unrolled_by_default(Cpu));
+        for t in [DiscreteGpu, IntegratedGpu, VirtualGpu, Other] {
+            assert!(unrolled_by_default(t), "{t:?}");
+        }
+    }
 
     #[test]
     fn the_header_declares_every_constant_once_and_the_kernel_defines_none_of_them() {
