@@ -410,16 +410,17 @@ mod spirv {
     /// words, per variant: (precision, columns, layers, with averaging) and the bound it must
     /// not exceed. Issue 21, f32 5 × 4: 531 words before the round, 566 after it (+40 for the
     /// trial forces that the one-pass commit keeps, 2 · layers words; −5 for the commit trough
-    /// the old kernel held). The bounds are the kernel's numbers now: any growth fails here and
-    /// has to be argued for in docs/GPU.md. The settle pipeline counts the same as the full
+    /// the old kernel held); 526 at the start of round 3 (1981a68) and after it (the live lists
+    /// are storage bindings, not private words), the bounds lowered to that. The bounds are the
+    /// kernel's numbers now: any growth fails here and has to be argued for in docs/GPU.md. The settle pipeline counts the same as the full
     /// kernel: naga keeps the `if WITH_AVERAGING` branch, which a driver removes.
     const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, u64); 6] = [
-        (Precision::F32, 5, 4, true, 566),
-        (Precision::F32, 5, 4, false, 566),
-        (Precision::F64, 5, 4, true, 1050),
-        (Precision::F64, 5, 4, false, 1050),
-        (Precision::F32, 1, 1, true, 214),
-        (Precision::F32, 3, 2, true, 312),
+        (Precision::F32, 5, 4, true, 526),
+        (Precision::F32, 5, 4, false, 526),
+        (Precision::F64, 5, 4, true, 980),
+        (Precision::F64, 5, 4, false, 980),
+        (Precision::F32, 1, 1, true, 212),
+        (Precision::F32, 3, 2, true, 300),
     ];
 
     #[test]
