@@ -170,13 +170,25 @@ fn generation(
     quiet: bool,
 ) -> anyhow::Result<Vec<(Score, Metrics)>> {
     let name = format!("{}-gen-{g:04}", opt.name);
-    let text = opt.generation_study(&name, designs);
+    // Candidates clamped onto the same face or corner of the box are one design: it is run
+    // once (a study's points must differ) and judged for each of them.
+    let mut distinct: Vec<Vec<f64>> = Vec::new();
+    let slot: Vec<usize> = designs
+        .iter()
+        .map(|d| {
+            distinct.iter().position(|x| x == d).unwrap_or_else(|| {
+                distinct.push(d.clone());
+                distinct.len() - 1
+            })
+        })
+        .collect();
+    let text = opt.generation_study(&name, &distinct);
     let bracket = opt.bracket.map(|b| {
         let parent = dir.parent().unwrap_or(Path::new("."));
         (b, parent.join(format!("bracket-{g:04}")))
     });
-    let (judged, _, _) = run_and_judge(opt, &name, &text, dir, designs.len(), quiet, bracket)?;
-    Ok(judged)
+    let (judged, _, _) = run_and_judge(opt, &name, &text, dir, distinct.len(), quiet, bracket)?;
+    Ok(slot.iter().map(|&i| judged[i].clone()).collect())
 }
 
 /// Run (or continue) the study `text` (named `name`) in `dir` through `vibromap study

@@ -133,6 +133,34 @@ fn an_optimisation_writes_its_history_and_best_design_and_resumes_a_kill_to_the_
     assert_eq!(read(&d.join("b/report.html")), page);
 }
 
+/// Candidates clamped onto the same face of the box are one design: a generation with two of
+/// them runs it once (a study's points must differ; this generation used to be refused) and
+/// judges both alike. With σ₀ = 1 and seed 7, generation 1 draws k_f2 = 290 000 twice.
+#[test]
+fn candidates_clamped_onto_one_bound_are_run_once_and_judged_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let text = FILE.replace("generations = 3", "generations = 3\nsigma0 = 1.0");
+    std::fs::write(d.join("a.toml"), text).unwrap();
+    ok(&run(&["optimize", "a.toml", "--out", "o", "--quiet"], d));
+    let history = read(&d.join("o/history.csv"));
+    let gen1: Vec<&str> = history.lines().filter(|l| l.starts_with("1,")).collect();
+    let twins: Vec<&str> = gen1
+        .iter()
+        .filter(|l| l.split(',').nth(2) == Some("290000"))
+        .copied()
+        .collect();
+    assert_eq!(twins.len(), 2, "the case this test is about: {gen1:?}");
+    let rest = |l: &str| l.splitn(3, ',').nth(2).unwrap().to_string();
+    assert_eq!(rest(twins[0]), rest(twins[1]), "judged alike");
+    let points = read(&d.join("o/gen-0001/points.csv"));
+    assert_eq!(
+        points.lines().count() - 1,
+        3 * 5,
+        "3 distinct designs × 5 ω"
+    );
+}
+
 #[test]
 fn bad_optimisation_files_are_refused_with_the_key() {
     let dir = tempfile::tempdir().unwrap();

@@ -53,11 +53,14 @@ impl Axis {
     }
 
     /// Check the axis; call only once its length is known to be within [`MAX_INSTANCES`].
+    /// `distinct` refuses a value given twice (an axis of a grid); a column of
+    /// `sampling = "points"` may repeat values, since only its points must differ.
     pub(crate) fn validate(
         &self,
         key: &str,
         allowed: &str,
         ok: fn(f64) -> bool,
+        distinct: bool,
     ) -> Result<(), StudyError> {
         if let Axis::Interval { .. } = self {
             return Err(StudyError::at(
@@ -100,6 +103,9 @@ impl Axis {
         }
         // Identical values would run identical instances (same φ0) that points.csv then counts
         // as replicas, shrinking the standard error with no new information.
+        if !distinct {
+            return Ok(());
+        }
         let mut sorted = v.clone();
         sorted.sort_by(f64::total_cmp);
         let mut i = 0;

@@ -151,9 +151,37 @@ impl DesignSpace {
                     ));
                 }
                 let columns: Vec<Vec<f64>> = axes.iter().map(|(_, a)| a.values()).collect();
-                (0..n as usize)
+                let points: Vec<Vec<f64>> = (0..n as usize)
                     .map(|i| columns.iter().map(|c| c[i]).collect())
-                    .collect()
+                    .collect();
+                // Identical points would run identical instances that points.csv then counts as
+                // replicas of one point; a value repeated in one column is fine.
+                let mut order: Vec<usize> = (0..points.len()).collect();
+                order.sort_by(|&a, &b| {
+                    points[a]
+                        .iter()
+                        .zip(&points[b])
+                        .map(|(x, y)| x.total_cmp(y))
+                        .find(|o| o.is_ne())
+                        .unwrap_or(std::cmp::Ordering::Equal)
+                        .then(a.cmp(&b))
+                });
+                if let Some(w) = order.windows(2).find(|w| points[w[0]] == points[w[1]]) {
+                    return Err(StudyError::at(
+                        format!("axes.{}", axes[0].0),
+                        format!(
+                            "design points {} and {} are the same point ({}); every point of `sampling = \"points\"` must differ in at least one axis (identical instances would be counted as replicas); remove one, and use `replicas` for repeated runs",
+                            w[0],
+                            w[1],
+                            axes.iter()
+                                .zip(&points[w[0]])
+                                .map(|((k, _), v)| format!("{k} = {v}"))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    ));
+                }
+                points
             }
             Sampling::Sobol | Sampling::LatinHypercube => {
                 let n = samples.ok_or_else(|| {
@@ -308,7 +336,7 @@ fn check_key(
             ))
         }
         (Sampling::Grid, _) | (Sampling::Points, Axis::List(_)) => {
-            axis.validate(key, "a finite number", |_| true)?;
+            axis.validate(key, "a finite number", |_| true, sampling == Sampling::Grid)?;
             axis.values()
         }
         (Sampling::Points, _) => {
@@ -541,6 +569,37 @@ mod tests {
             .points
             .iter()
             .all(|p| (2.9e5..3.5e5).contains(&p[0]) && (0.3..0.5).contains(&p[1])));
+    }
+
+    /// Points may share a value in one column (two optimiser candidates on one face of the box),
+    /// but not be the same point.
+    #[test]
+    fn points_may_repeat_a_value_in_a_column_but_not_a_whole_point() {
+        let k = |v: Vec<f64>| ("eliminators.k_f2", Axis::List(v));
+        let m = |v: Vec<f64>| ("eliminators.m2", Axis::List(v));
+        let ok = resolve(
+            vec![k(vec![3e5, 3e5, 3.2e5]), m(vec![15.0, 16.0, 15.0])],
+            Sampling::Points,
+            None,
+        )
+        .unwrap();
+        assert_eq!(ok.points.len(), 3);
+        let e = resolve(
+            vec![k(vec![3e5, 3.2e5, 3e5]), m(vec![15.0, 16.0, 15.0])],
+            Sampling::Points,
+            None,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("`axes.eliminators.k_f2`: design points 0 and 2 are the same point (eliminators.k_f2 = 300000, eliminators.m2 = 15)"),
+            "{e}"
+        );
+        // A grid axis still takes each value once.
+        let e = resolve(vec![k(vec![3e5, 3e5])], Sampling::Grid, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("the value 300000 appears 2 times"), "{e}");
     }
 
     #[test]

@@ -225,7 +225,7 @@ impl Study {
          -> Result<Vec<f64>, StudyError> {
             match a {
                 Some(a) => {
-                    a.validate(key, allowed, ok)?;
+                    a.validate(key, allowed, ok, true)?;
                     Ok(a.values())
                 }
                 None => Ok(vec![default]),
