@@ -345,10 +345,19 @@ fn study_sample_scalar_against_lanes(file: &str, every: usize) {
     use vibromap::study::Study;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
     let study = Study::from_file(&path).unwrap();
-    let jobs: Vec<CpuJob> = study
-        .instances()
+    // `VIBROMAP_RANGE=a,b`: instances a..b (neighbours in the grid) instead of every n-th.
+    let range: Option<(usize, usize)> = std::env::var("VIBROMAP_RANGE").ok().map(|v| {
+        let (a, b) = v.split_once(',').expect("VIBROMAP_RANGE: a,b");
+        (a.trim().parse().unwrap(), b.trim().parse().unwrap())
+    });
+    let instances = study.instances();
+    let chosen = match range {
+        Some((a, b)) => &instances[a..b.min(instances.len())],
+        None => &instances[..],
+    };
+    let jobs: Vec<CpuJob> = chosen
         .iter()
-        .step_by(every.max(1))
+        .step_by(if range.is_some() { 1 } else { every.max(1) })
         .map(|inst| CpuJob {
             params: study.params_for(inst),
             spec: RunSpec::new(inst.omega_ss, study.timing),
@@ -497,4 +506,97 @@ fn peer_constants() {
         "after_1000": state(&s),
     });
     std::fs::write(out, serde_json::to_string_pretty(&j).unwrap()).unwrap();
+}
+
+/// Where a lane group's time goes on a study's instances: four instances of fig9 chosen by
+/// index (`VIBROMAP_LANES_OF`, e.g. "0,1,2,3": two ω × two replicas, as the queue fills a group;
+/// "0,0,0,0": one instance four times, the group in perfect lockstep) stepped `VIBROMAP_STEPS`
+/// steps (default 60 000) from their initial states as one group and then one by one, with the
+/// time of each and the column solves and second passes of the group against its lanes alone
+/// (the cost of out-of-step lanes). Asserts that every lane ends bit-identical to its scalar run.
+/// `VIBROMAP_LANES_OF=0,0,0,0 cargo test --release --test cpu_lanes -- --ignored --nocapture group_cost`
+#[test]
+#[ignore]
+fn group_cost_on_fig9_instances() {
+    use vibromap::study::Study;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/paper-fig9.toml");
+    let study = Study::from_file(&path).unwrap();
+    let instances = study.instances();
+    let sel: Vec<usize> = std::env::var("VIBROMAP_LANES_OF")
+        .unwrap_or_else(|_| "0,1,2,3".into())
+        .split(',')
+        .map(|x| {
+            x.trim()
+                .parse()
+                .expect("VIBROMAP_LANES_OF: four instance indices")
+        })
+        .collect();
+    assert_eq!(sel.len(), 4, "VIBROMAP_LANES_OF: four instance indices");
+    let steps: usize = std::env::var("VIBROMAP_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(60_000);
+    let dt = study.timing.dt;
+    let ps: Vec<Params> = sel
+        .iter()
+        .map(|&j| study.params_for(&instances[j]))
+        .collect();
+    let omegas: Vec<f64> = sel.iter().map(|&j| instances[j].omega_ss).collect();
+    let cs: Vec<Conveyor> = ps.iter().map(Conveyor::new).collect();
+    let mut scalar: Vec<State> = sel
+        .iter()
+        .zip(&ps)
+        .map(|(&j, p)| {
+            let inst = &instances[j];
+            vibromap::linear::warm_start::initial_state(
+                p,
+                study.timing.start,
+                inst.omega_ss,
+                inst.phi0,
+            )
+        })
+        .collect();
+    let mut group = Conveyor::<F64x4a>::splat(&cs[0]);
+    let mut state: State<F64x4a> = splat_state(&scalar[0]);
+    let mut input = DriveInput::<F64x4a>::splat(DriveInput::constant(0.0));
+    for i in 0..4 {
+        group.set_lane(i, &cs[i]);
+        set_lane_state(&mut state, i, &scalar[i]);
+        input.omega_ss.set_lane(i, omegas[i]);
+        input.omega_ss_next.set_lane(i, omegas[i]);
+    }
+    let mut w = group.scratch();
+    let t = std::time::Instant::now();
+    for _ in 0..steps {
+        group.step_implicit(&mut state, &mut w, F64x4a::splat(dt), input);
+        wrap_angle(&mut state.body.q[PHI]);
+    }
+    let t_group = t.elapsed().as_secs_f64();
+    let mut ws: Vec<_> = cs.iter().map(|c| c.scratch()).collect();
+    let t = std::time::Instant::now();
+    for i in 0..4 {
+        for _ in 0..steps {
+            let input = DriveInput::constant(omegas[i]);
+            cs[i].step(Scheme::Implicit, &mut scalar[i], &mut ws[i], dt, input);
+        }
+    }
+    let t_scalar = t.elapsed().as_secs_f64();
+    for (i, s) in scalar.iter().enumerate() {
+        assert_eq!(bits(&lane_state(&state, i)), bits(s), "lane {i}");
+    }
+    // Each pass over the feed solves two problems per column (counted once per lane), so the
+    // solves beyond one pass per step are the second passes: the group's count what it ran
+    // (for every lane where any lane needed one), the lanes' what each needed.
+    let per_pass = 2 * cs[0].feed.columns as u64;
+    let solves: u64 = ws.iter().map(|w| w.column.counts.solves).sum();
+    let second_alone = (solves - 4 * steps as u64 * per_pass) / per_pass;
+    let second_group = (w.column.counts.solves / 4 - steps as u64 * per_pass) / per_pass;
+    let passes: u64 = ws.iter().map(|w| w.column.counts.passes).sum();
+    eprintln!(
+        "fig9 instances {sel:?}, {steps} steps: group {t_group:.3} s, one by one {t_scalar:.3} s, \
+         lanes / scalar {:.2}×; active-set passes (lanes in a pass) group {} / alone {passes}; \
+         second passes: group steps {second_group} (× 4 lanes) / lane-steps alone {second_alone}",
+        t_scalar / t_group,
+        w.column.counts.passes,
+    );
 }
