@@ -145,6 +145,9 @@ pub fn run_batch_lanes(
         }
         results.lock().unwrap()[j] = Some(s);
     });
+    // A freed lane's next instance starts in phase with the running lanes (`engine::lanes::work`);
+    // `VIBROMAP_NO_ALIGN` set in the environment starts it at once (for measuring).
+    let align = std::env::var_os("VIBROMAP_NO_ALIGN").is_none();
     for (_, order) in &groups {
         let threads = rayon::current_num_threads().max(1);
         // Spread a short queue over the threads before filling any group.
@@ -159,7 +162,7 @@ pub fn run_batch_lanes(
         };
         rayon::scope(|sc| {
             for _ in 0..workers {
-                sc.spawn(|_| work_f64x4(&queue, fill));
+                sc.spawn(|_| work_f64x4(&queue, fill, align));
             }
         });
     }
@@ -178,19 +181,19 @@ pub fn run_batch_lanes(
 /// lane: the compiler's vectoriser makes one 256-bit instruction of each). Both compute the same
 /// IEEE operations lane by lane (no contraction into FMA), so the results are the same bit for
 /// bit. `VIBROMAP_NO_AVX2` set in the environment keeps the portable copy (for measuring).
-fn work_f64x4(queue: &Queue, fill: usize) {
+fn work_f64x4(queue: &Queue, fill: usize, align: bool) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::env::var_os("VIBROMAP_NO_AVX2").is_none() {
             // SAFETY: the CPU has AVX2 (checked just above).
-            return unsafe { work_f64x4_avx2(queue, fill) };
+            return unsafe { work_f64x4_avx2(queue, fill, align) };
         }
     }
-    work::<F64x4>(queue, fill, true)
+    work::<F64x4>(queue, fill, true, align)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn work_f64x4_avx2(queue: &Queue, fill: usize) {
-    work::<F64x4a>(queue, fill, true)
+unsafe fn work_f64x4_avx2(queue: &Queue, fill: usize, align: bool) {
+    work::<F64x4a>(queue, fill, true, align)
 }

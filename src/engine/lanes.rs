@@ -222,28 +222,33 @@ impl Queue<'_> {
 /// One worker: a lane group of `L::LANES` lanes (at most `fill` filled at the start) pulling jobs
 /// from `queue` until it is empty and every lane has finished. Once the queue is empty and only
 /// one lane is left, that lane goes on at scalar width (`switch_to_scalar`).
+///
+/// A lane group pays for the union of its lanes' contact work: a column's active-set passes run
+/// while any lane has that column in contact, until the last lane's set has settled, and the
+/// second body–feed pass whenever any lane needs it. Lanes whose troughs move in phase touch
+/// and leave the trough at the same steps, so a new instance does not start at once in a freed
+/// lane: it waits (the lane repeating a running lane meanwhile, which costs no extra solver
+/// work) until a running lane's rotor angle φ passes the new instance's initial φ, at most
+/// [`MAX_ALIGN_PERIODS`] periods of its drive. The instance's own steps are unchanged (its
+/// trajectory depends on its initial state only), so its results stay bit-identical.
 #[inline(always)]
-pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) {
+pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool, align: bool) {
     let mut runs: Vec<Option<LaneRun>> = (0..L::LANES).map(|_| None).collect();
-    let mut first: Option<(Conveyor<L>, State<L>, DriveInput<L>)> = None;
-    for i in 0..fill.clamp(1, L::LANES) {
-        let Some(l) = queue.next_loaded() else { break };
-        let (c, s, input) = first.get_or_insert_with(|| {
-            (
-                Conveyor::splat(&l.conveyor),
-                splat_state(&l.state),
-                DriveInput::splat(DriveInput::constant(l.run.spec.omega_ss)),
-            )
-        });
-        c.set_lane(i, &l.conveyor);
-        set_lane_state(s, i, &l.state);
-        input.omega_ss.set_lane(i, l.run.spec.omega_ss);
-        input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
-        runs[i] = Some(l.run);
-    }
-    let Some((mut conveyor, mut state, mut input)) = first else {
+    // Loaded instances waiting for their lane's start, with the group steps waited so far.
+    let mut pending: Vec<Option<(Loaded, u64)>> = (0..L::LANES).map(|_| None).collect();
+    let Some(l) = queue.next_loaded() else {
         return;
     };
+    // Every lane starts as a copy of the first instance; the others wait in `pending`.
+    let mut conveyor = Conveyor::<L>::splat(&l.conveyor);
+    let mut state = splat_state::<L>(&l.state);
+    let mut input = DriveInput::<L>::splat(DriveInput::constant(l.run.spec.omega_ss));
+    let dt_scalar = l.run.spec.timing.dt;
+    runs[0] = Some(l.run);
+    for slot in pending.iter_mut().take(fill.clamp(1, L::LANES)).skip(1) {
+        let Some(l) = queue.next_loaded() else { break };
+        *slot = Some((l, 0));
+    }
     // Lanes without an instance repeat a running lane's (any finite work will do; a copy
     // costs no extra solver passes).
     let copy_into_idle = |runs: &[Option<LaneRun>],
@@ -265,16 +270,29 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
             }
         }
     };
-    copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
-    let dt_scalar = runs.iter().flatten().next().unwrap().spec.timing.dt;
     let dt = L::splat(dt_scalar);
     let mut scratch = conveyor.scratch();
     loop {
+        if pending.iter().any(Option::is_some) {
+            let started = start_aligned(
+                &mut runs,
+                &mut pending,
+                &mut conveyor,
+                &mut state,
+                &mut input,
+                dt_scalar,
+                align,
+            );
+            if started {
+                copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
+            }
+        }
         let active = runs.iter().filter(|r| r.is_some()).count();
         if active == 0 {
             return;
         }
-        if switch_to_scalar && L::LANES > 1 && active == 1 && queue.is_empty() {
+        let waiting = pending.iter().any(Option::is_some);
+        if switch_to_scalar && L::LANES > 1 && active == 1 && !waiting && queue.is_empty() {
             let i = runs.iter().position(|r| r.is_some()).unwrap();
             let run = runs[i].take().unwrap();
             let c = lane_conveyor(&conveyor, i);
@@ -286,7 +304,7 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
         wrap_angle(&mut state.body.q[PHI]);
         let feed_velocity = conveyor.feed_mean_velocity(&state);
         let foundation = conveyor.body.foundation_force(&state.body);
-        let mut refilled = false;
+        let mut finished = false;
         for i in 0..L::LANES {
             let Some(run) = runs[i].as_mut() else {
                 continue;
@@ -325,21 +343,72 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
             if let Some(diverged) = outcome {
                 let run = runs[i].take().unwrap();
                 queue.done(run, diverged);
-                // Refill the lane from the queue.
+                // The lane's next instance waits for its start in phase.
                 if let Some(l) = queue.next_loaded() {
-                    conveyor.set_lane(i, &l.conveyor);
-                    set_lane_state(&mut state, i, &l.state);
-                    input.omega_ss.set_lane(i, l.run.spec.omega_ss);
-                    input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
-                    runs[i] = Some(l.run);
+                    pending[i] = Some((l, 0));
                 }
-                refilled = true;
+                finished = true;
             }
         }
-        if refilled {
+        if finished {
             copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
         }
+        for (_, waited) in pending.iter_mut().flatten() {
+            *waited += 1;
+        }
     }
+}
+
+/// The longest a loaded instance waits for its start in phase with a running lane, in periods
+/// of its drive (2π/ω_ss): one period always holds a step in phase; the bound covers a running
+/// lane whose rotor is slower (spinning up from rest).
+pub const MAX_ALIGN_PERIODS: f64 = 1.5;
+
+/// Start every pending instance whose initial rotor angle a running lane's angle has just
+/// passed (within that lane's advance over one step), or that has waited its longest; with no
+/// lane running, the first pending instance starts at once; with `align` false, every pending
+/// instance starts at once (the engine before the alignment, for measuring). Returns whether
+/// any started.
+fn start_aligned<L: Lane>(
+    runs: &mut [Option<LaneRun>],
+    pending: &mut [Option<(Loaded, u64)>],
+    conveyor: &mut Conveyor<L>,
+    state: &mut State<L>,
+    input: &mut DriveInput<L>,
+    dt: f64,
+    align: bool,
+) -> bool {
+    use std::f64::consts::TAU;
+    let mut started = false;
+    for i in 0..L::LANES {
+        let Some((l, waited)) = pending[i].as_ref() else {
+            continue;
+        };
+        let reference = runs.iter().position(|r| r.is_some());
+        let start = match reference {
+            None => true,
+            Some(r) => {
+                let phi_ref = state.body.q[PHI].lane(r);
+                let advance = state.body.v[PHI].lane(r).abs() * dt;
+                let behind = (phi_ref - l.state.body.q[PHI]).rem_euclid(TAU);
+                // No bound without a drive frequency: start at once.
+                let longest = MAX_ALIGN_PERIODS * TAU / (l.run.spec.omega_ss.abs() * dt);
+                let longest = if longest.is_finite() { longest } else { 0.0 };
+                let longest = if align { longest } else { 0.0 };
+                behind < advance || *waited as f64 >= longest
+            }
+        };
+        if start {
+            let (l, _) = pending[i].take().unwrap();
+            conveyor.set_lane(i, &l.conveyor);
+            set_lane_state(state, i, &l.state);
+            input.omega_ss.set_lane(i, l.run.spec.omega_ss);
+            input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
+            runs[i] = Some(l.run);
+            started = true;
+        }
+    }
+    started
 }
 
 /// The rest of one lane's instance at scalar width (the tail of a worker's queue).
