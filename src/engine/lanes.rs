@@ -501,3 +501,130 @@ fn lane_conveyor<L: Lane>(c: &Conveyor<L>, i: usize) -> Conveyor {
         skip_tolerance: c.skip_tolerance,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::protocol::Timing;
+    use crate::linear::warm_start::Start;
+    use crate::model::lane::F64x4a;
+    use crate::model::Scheme;
+    use std::f64::consts::TAU;
+
+    const DT: f64 = 3.2e-5;
+
+    fn jobs() -> Vec<CpuJob> {
+        let timing = Timing {
+            dt: DT,
+            t_settle: 1.0,
+            t_average: 0.1,
+            scheme: Scheme::Implicit,
+            start: Start::Warm,
+            settle_window: 0.0,
+        };
+        [0.0, 2.0]
+            .iter()
+            .map(|&phi0| CpuJob {
+                params: Params::default(),
+                spec: RunSpec::new(133.2, timing),
+                phi0,
+            })
+            .collect()
+    }
+
+    /// A group whose lane 0 runs job `running` with its rotor at `phi`, lanes 1–3 repeating it,
+    /// and job `waiting` pending in lane 1 after `waited` steps.
+    fn group(
+        jobs: &[CpuJob],
+        (running, waiting): (usize, usize),
+        phi: f64,
+        waited: u64,
+    ) -> (
+        Vec<Option<LaneRun>>,
+        Vec<Option<(Loaded, u64)>>,
+        Conveyor<F64x4a>,
+        State<F64x4a>,
+        DriveInput<F64x4a>,
+    ) {
+        let l0 = load(jobs, running);
+        let l1 = load(jobs, waiting);
+        assert_eq!(l1.state.body.q[PHI], jobs[waiting].phi0);
+        let c = Conveyor::splat(&l0.conveyor);
+        let mut s: State<F64x4a> = splat_state(&l0.state);
+        s.body.q[PHI] = F64x4a::splat(phi);
+        let input = DriveInput::splat(DriveInput::constant(133.2));
+        let runs = vec![Some(l0.run), None, None, None];
+        let pending = vec![None, Some((l1, waited)), None, None];
+        (runs, pending, c, s, input)
+    }
+
+    #[test]
+    fn a_pending_instance_starts_when_a_running_lane_s_angle_passes_its_own() {
+        let jobs = jobs();
+        // Below the warm start's φ̇ (the motor's slip), so within the reference's advance.
+        let advance = 133.0 * DT;
+        // (running job, pending job, the running lane's φ, whether the pending one starts): job
+        // 1 starts at φ = 2, job 0 at φ = 0 (across the wrap at 2π).
+        let cases = [
+            (0, 1, 2.0 - 0.1 * advance, false),
+            (0, 1, 2.0 + TAU / 2.0, false),
+            (0, 1, 2.0 + 2.0 * advance, false),
+            (0, 1, 2.0 + 0.5 * advance, true),
+            (0, 1, 2.0 + 0.9 * advance, true),
+            (1, 0, TAU - 0.5 * advance, false),
+            (1, 0, 0.5 * advance, true),
+        ];
+        for (running, waiting, phi, starts) in cases {
+            let (mut runs, mut pending, mut c, mut s, mut input) =
+                group(&jobs, (running, waiting), phi, 0);
+            let started = start_aligned(
+                &mut runs,
+                &mut pending,
+                &mut c,
+                &mut s,
+                &mut input,
+                DT,
+                true,
+            );
+            assert_eq!(started, starts, "job {waiting} at the running φ = {phi}");
+            assert_eq!(runs[1].is_some(), starts);
+            assert_eq!(pending[1].is_none(), starts);
+            // Lane 0 is untouched.
+            assert_eq!(s.body.q[PHI].lane(0), phi);
+            if starts {
+                // The lane holds the instance's own constants, state and drive.
+                assert_eq!(runs[1].as_ref().map(|r| r.job), Some(waiting));
+                let want = load(&jobs, waiting).state;
+                assert_eq!(lane_state(&s, 1).flatten(), want.flatten());
+                assert_eq!(input.omega_ss.lane(1), 133.2);
+            }
+        }
+    }
+
+    #[test]
+    fn a_pending_instance_waits_at_most_its_bound_and_not_at_all_unaligned_or_alone() {
+        let jobs = jobs();
+        let longest = MAX_ALIGN_PERIODS * TAU / (133.2 * DT);
+        let out_of_phase = 2.0 + TAU / 2.0;
+        let start = |waited: u64, align: bool, lane0_running: bool| {
+            let (mut runs, mut pending, mut c, mut s, mut input) =
+                group(&jobs, (0, 1), out_of_phase, waited);
+            if !lane0_running {
+                runs[0] = None;
+            }
+            start_aligned(
+                &mut runs,
+                &mut pending,
+                &mut c,
+                &mut s,
+                &mut input,
+                DT,
+                align,
+            )
+        };
+        assert!(!start(longest.floor() as u64, true, true));
+        assert!(start(longest.ceil() as u64, true, true));
+        assert!(start(0, false, true), "without alignment: at once");
+        assert!(start(0, true, false), "no lane running: at once");
+    }
+}
