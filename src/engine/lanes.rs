@@ -222,28 +222,33 @@ impl Queue<'_> {
 /// One worker: a lane group of `L::LANES` lanes (at most `fill` filled at the start) pulling jobs
 /// from `queue` until it is empty and every lane has finished. Once the queue is empty and only
 /// one lane is left, that lane goes on at scalar width (`switch_to_scalar`).
+///
+/// A lane group pays for the union of its lanes' contact work: a column's active-set passes run
+/// while any lane has that column in contact, until the last lane's set has settled, and the
+/// second body–feed pass whenever any lane needs it. Lanes whose troughs move in phase touch
+/// and leave the trough at the same steps, so a new instance does not start at once in a freed
+/// lane: it waits (the lane repeating a running lane meanwhile, which costs no extra solver
+/// work) until a running lane's rotor angle φ passes the new instance's initial φ, at most
+/// [`MAX_ALIGN_PERIODS`] periods of its drive. The instance's own steps are unchanged (its
+/// trajectory depends on its initial state only), so its results stay bit-identical.
 #[inline(always)]
-pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) {
+pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool, align: bool) {
     let mut runs: Vec<Option<LaneRun>> = (0..L::LANES).map(|_| None).collect();
-    let mut first: Option<(Conveyor<L>, State<L>, DriveInput<L>)> = None;
-    for i in 0..fill.clamp(1, L::LANES) {
-        let Some(l) = queue.next_loaded() else { break };
-        let (c, s, input) = first.get_or_insert_with(|| {
-            (
-                Conveyor::splat(&l.conveyor),
-                splat_state(&l.state),
-                DriveInput::splat(DriveInput::constant(l.run.spec.omega_ss)),
-            )
-        });
-        c.set_lane(i, &l.conveyor);
-        set_lane_state(s, i, &l.state);
-        input.omega_ss.set_lane(i, l.run.spec.omega_ss);
-        input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
-        runs[i] = Some(l.run);
-    }
-    let Some((mut conveyor, mut state, mut input)) = first else {
+    // Loaded instances waiting for their lane's start, with the group steps waited so far.
+    let mut pending: Vec<Option<(Loaded, u64)>> = (0..L::LANES).map(|_| None).collect();
+    let Some(l) = queue.next_loaded() else {
         return;
     };
+    // Every lane starts as a copy of the first instance; the others wait in `pending`.
+    let mut conveyor = Conveyor::<L>::splat(&l.conveyor);
+    let mut state = splat_state::<L>(&l.state);
+    let mut input = DriveInput::<L>::splat(DriveInput::constant(l.run.spec.omega_ss));
+    let dt_scalar = l.run.spec.timing.dt;
+    runs[0] = Some(l.run);
+    for slot in pending.iter_mut().take(fill.clamp(1, L::LANES)).skip(1) {
+        let Some(l) = queue.next_loaded() else { break };
+        *slot = Some((l, 0));
+    }
     // Lanes without an instance repeat a running lane's (any finite work will do; a copy
     // costs no extra solver passes).
     let copy_into_idle = |runs: &[Option<LaneRun>],
@@ -265,16 +270,29 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
             }
         }
     };
-    copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
-    let dt_scalar = runs.iter().flatten().next().unwrap().spec.timing.dt;
     let dt = L::splat(dt_scalar);
     let mut scratch = conveyor.scratch();
     loop {
+        if pending.iter().any(Option::is_some) {
+            let started = start_aligned(
+                &mut runs,
+                &mut pending,
+                &mut conveyor,
+                &mut state,
+                &mut input,
+                dt_scalar,
+                align,
+            );
+            if started {
+                copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
+            }
+        }
         let active = runs.iter().filter(|r| r.is_some()).count();
         if active == 0 {
             return;
         }
-        if switch_to_scalar && L::LANES > 1 && active == 1 && queue.is_empty() {
+        let waiting = pending.iter().any(Option::is_some);
+        if switch_to_scalar && L::LANES > 1 && active == 1 && !waiting && queue.is_empty() {
             let i = runs.iter().position(|r| r.is_some()).unwrap();
             let run = runs[i].take().unwrap();
             let c = lane_conveyor(&conveyor, i);
@@ -286,7 +304,7 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
         wrap_angle(&mut state.body.q[PHI]);
         let feed_velocity = conveyor.feed_mean_velocity(&state);
         let foundation = conveyor.body.foundation_force(&state.body);
-        let mut refilled = false;
+        let mut finished = false;
         for i in 0..L::LANES {
             let Some(run) = runs[i].as_mut() else {
                 continue;
@@ -325,21 +343,72 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool) 
             if let Some(diverged) = outcome {
                 let run = runs[i].take().unwrap();
                 queue.done(run, diverged);
-                // Refill the lane from the queue.
+                // The lane's next instance waits for its start in phase.
                 if let Some(l) = queue.next_loaded() {
-                    conveyor.set_lane(i, &l.conveyor);
-                    set_lane_state(&mut state, i, &l.state);
-                    input.omega_ss.set_lane(i, l.run.spec.omega_ss);
-                    input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
-                    runs[i] = Some(l.run);
+                    pending[i] = Some((l, 0));
                 }
-                refilled = true;
+                finished = true;
             }
         }
-        if refilled {
+        if finished {
             copy_into_idle(&runs, &mut conveyor, &mut state, &mut input);
         }
+        for (_, waited) in pending.iter_mut().flatten() {
+            *waited += 1;
+        }
     }
+}
+
+/// The longest a loaded instance waits for its start in phase with a running lane, in periods
+/// of its drive (2π/ω_ss): one period always holds a step in phase; the bound covers a running
+/// lane whose rotor is slower (spinning up from rest).
+pub const MAX_ALIGN_PERIODS: f64 = 1.5;
+
+/// Start every pending instance whose initial rotor angle a running lane's angle has just
+/// passed (within that lane's advance over one step), or that has waited its longest; with no
+/// lane running, the first pending instance starts at once; with `align` false, every pending
+/// instance starts at once (the engine before the alignment, for measuring). Returns whether
+/// any started.
+fn start_aligned<L: Lane>(
+    runs: &mut [Option<LaneRun>],
+    pending: &mut [Option<(Loaded, u64)>],
+    conveyor: &mut Conveyor<L>,
+    state: &mut State<L>,
+    input: &mut DriveInput<L>,
+    dt: f64,
+    align: bool,
+) -> bool {
+    use std::f64::consts::TAU;
+    let mut started = false;
+    for i in 0..L::LANES {
+        let Some((l, waited)) = pending[i].as_ref() else {
+            continue;
+        };
+        let reference = runs.iter().position(|r| r.is_some());
+        let start = match reference {
+            None => true,
+            Some(r) => {
+                let phi_ref = state.body.q[PHI].lane(r);
+                let advance = state.body.v[PHI].lane(r).abs() * dt;
+                let behind = (phi_ref - l.state.body.q[PHI]).rem_euclid(TAU);
+                // No bound without a drive frequency: start at once.
+                let longest = MAX_ALIGN_PERIODS * TAU / (l.run.spec.omega_ss.abs() * dt);
+                let longest = if longest.is_finite() { longest } else { 0.0 };
+                let longest = if align { longest } else { 0.0 };
+                behind < advance || *waited as f64 >= longest
+            }
+        };
+        if start {
+            let (l, _) = pending[i].take().unwrap();
+            conveyor.set_lane(i, &l.conveyor);
+            set_lane_state(state, i, &l.state);
+            input.omega_ss.set_lane(i, l.run.spec.omega_ss);
+            input.omega_ss_next.set_lane(i, l.run.spec.omega_ss);
+            runs[i] = Some(l.run);
+            started = true;
+        }
+    }
+    started
 }
 
 /// The rest of one lane's instance at scalar width (the tail of a worker's queue).
@@ -430,5 +499,132 @@ fn lane_conveyor<L: Lane>(c: &Conveyor<L>, i: usize) -> Conveyor {
         drive: c.drive,
         vibration: c.vibration,
         skip_tolerance: c.skip_tolerance,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::protocol::Timing;
+    use crate::linear::warm_start::Start;
+    use crate::model::lane::F64x4a;
+    use crate::model::Scheme;
+    use std::f64::consts::TAU;
+
+    const DT: f64 = 3.2e-5;
+
+    fn jobs() -> Vec<CpuJob> {
+        let timing = Timing {
+            dt: DT,
+            t_settle: 1.0,
+            t_average: 0.1,
+            scheme: Scheme::Implicit,
+            start: Start::Warm,
+            settle_window: 0.0,
+        };
+        [0.0, 2.0]
+            .iter()
+            .map(|&phi0| CpuJob {
+                params: Params::default(),
+                spec: RunSpec::new(133.2, timing),
+                phi0,
+            })
+            .collect()
+    }
+
+    /// A group whose lane 0 runs job `running` with its rotor at `phi`, lanes 1–3 repeating it,
+    /// and job `waiting` pending in lane 1 after `waited` steps.
+    fn group(
+        jobs: &[CpuJob],
+        (running, waiting): (usize, usize),
+        phi: f64,
+        waited: u64,
+    ) -> (
+        Vec<Option<LaneRun>>,
+        Vec<Option<(Loaded, u64)>>,
+        Conveyor<F64x4a>,
+        State<F64x4a>,
+        DriveInput<F64x4a>,
+    ) {
+        let l0 = load(jobs, running);
+        let l1 = load(jobs, waiting);
+        assert_eq!(l1.state.body.q[PHI], jobs[waiting].phi0);
+        let c = Conveyor::splat(&l0.conveyor);
+        let mut s: State<F64x4a> = splat_state(&l0.state);
+        s.body.q[PHI] = F64x4a::splat(phi);
+        let input = DriveInput::splat(DriveInput::constant(133.2));
+        let runs = vec![Some(l0.run), None, None, None];
+        let pending = vec![None, Some((l1, waited)), None, None];
+        (runs, pending, c, s, input)
+    }
+
+    #[test]
+    fn a_pending_instance_starts_when_a_running_lane_s_angle_passes_its_own() {
+        let jobs = jobs();
+        // Below the warm start's φ̇ (the motor's slip), so within the reference's advance.
+        let advance = 133.0 * DT;
+        // (running job, pending job, the running lane's φ, whether the pending one starts): job
+        // 1 starts at φ = 2, job 0 at φ = 0 (across the wrap at 2π).
+        let cases = [
+            (0, 1, 2.0 - 0.1 * advance, false),
+            (0, 1, 2.0 + TAU / 2.0, false),
+            (0, 1, 2.0 + 2.0 * advance, false),
+            (0, 1, 2.0 + 0.5 * advance, true),
+            (0, 1, 2.0 + 0.9 * advance, true),
+            (1, 0, TAU - 0.5 * advance, false),
+            (1, 0, 0.5 * advance, true),
+        ];
+        for (running, waiting, phi, starts) in cases {
+            let (mut runs, mut pending, mut c, mut s, mut input) =
+                group(&jobs, (running, waiting), phi, 0);
+            let started = start_aligned(
+                &mut runs,
+                &mut pending,
+                &mut c,
+                &mut s,
+                &mut input,
+                DT,
+                true,
+            );
+            assert_eq!(started, starts, "job {waiting} at the running φ = {phi}");
+            assert_eq!(runs[1].is_some(), starts);
+            assert_eq!(pending[1].is_none(), starts);
+            // Lane 0 is untouched.
+            assert_eq!(s.body.q[PHI].lane(0), phi);
+            if starts {
+                // The lane holds the instance's own constants, state and drive.
+                assert_eq!(runs[1].as_ref().map(|r| r.job), Some(waiting));
+                let want = load(&jobs, waiting).state;
+                assert_eq!(lane_state(&s, 1).flatten(), want.flatten());
+                assert_eq!(input.omega_ss.lane(1), 133.2);
+            }
+        }
+    }
+
+    #[test]
+    fn a_pending_instance_waits_at_most_its_bound_and_not_at_all_unaligned_or_alone() {
+        let jobs = jobs();
+        let longest = MAX_ALIGN_PERIODS * TAU / (133.2 * DT);
+        let out_of_phase = 2.0 + TAU / 2.0;
+        let start = |waited: u64, align: bool, lane0_running: bool| {
+            let (mut runs, mut pending, mut c, mut s, mut input) =
+                group(&jobs, (0, 1), out_of_phase, waited);
+            if !lane0_running {
+                runs[0] = None;
+            }
+            start_aligned(
+                &mut runs,
+                &mut pending,
+                &mut c,
+                &mut s,
+                &mut input,
+                DT,
+                align,
+            )
+        };
+        assert!(!start(longest.floor() as u64, true, true));
+        assert!(start(longest.ceil() as u64, true, true));
+        assert!(start(0, false, true), "without alignment: at once");
+        assert!(start(0, true, false), "no lane running: at once");
     }
 }
