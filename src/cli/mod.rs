@@ -135,8 +135,8 @@ pub fn main() -> i32 {
 /// The exit status of a failed command, decided here once: 2 for the command line's own checks
 /// ([`UsageError`]), else the status the first cause in the chain that belongs to a layer asks
 /// for (each layer's `Error::exit_code_of` knows its own kinds and asks the layers below), else
-/// 1. Context added on the way up has no class, so it does not change the status. The top
-/// layers are asked here; `conveying_theory`, their neighbour, has no error of its own.
+/// status 1. Context added on the way up has no class, so it does not change the status. The
+/// top layers are asked here; `conveying_theory`, their neighbour, has no error of its own.
 pub fn exit_code(e: &anyhow::Error) -> i32 {
     for cause in e.chain() {
         if cause.is::<UsageError>() {
@@ -162,7 +162,7 @@ mod tests {
     use anyhow::Context;
 
     fn io() -> std::io::Error {
-        std::io::Error::new(std::io::ErrorKind::Other, "disk full")
+        std::io::Error::other("disk full")
     }
 
     /// Every layer's kinds reach the status their layer gives them through `cli::exit_code`,

@@ -129,7 +129,7 @@ impl AlgorithmName {
 /// The search a file asks for, at its start ([`Optimize::search`]).
 #[derive(Debug, Clone)]
 pub enum Search {
-    CmaEs(cmaes::CmaEs),
+    CmaEs(Box<cmaes::CmaEs>),
     Sobol {
         n: usize,
         lambda: usize,
@@ -615,12 +615,12 @@ impl Optimize {
     /// The search, at its start.
     pub fn search(&self) -> Search {
         match self.algorithm.name {
-            AlgorithmName::CmaEs => Search::CmaEs(cmaes::CmaEs::new(
+            AlgorithmName::CmaEs => Search::CmaEs(Box::new(cmaes::CmaEs::new(
                 vec![0.5; self.variables.len()],
                 self.algorithm.sigma0,
                 self.population(),
                 self.algorithm.seed,
-            )),
+            ))),
             AlgorithmName::Sobol => Search::Sobol {
                 n: self.variables.len(),
                 lambda: self.population(),
