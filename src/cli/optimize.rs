@@ -54,8 +54,7 @@ pub struct Args {
 pub const COPY: &str = "optimize.toml";
 
 fn is_generation_dir(d: &str) -> bool {
-    d.strip_prefix("gen-")
-        .is_some_and(|n| n.len() >= 4 && n.bytes().all(|b| b.is_ascii_digit()))
+    own::is_numbered(d, "gen-", 4, "")
 }
 
 /// A study directory the optimisation made (a generation, or `best/`): the study's files and
@@ -67,17 +66,12 @@ static STUDY_DIR: Owned = Owned {
 
 /// A generation's bracketing rounds (`bracket-NNNN/round-RR.csv`, each a results table).
 static BRACKET_DIR: Owned = Owned {
-    files: |n| {
-        n.strip_prefix("round-")
-            .and_then(|r| r.strip_suffix(".csv"))
-            .is_some_and(|r| r.len() >= 2 && r.bytes().all(|b| b.is_ascii_digit()))
-    },
-    dirs: |_| None,
+    files: |n| own::is_numbered(n, "round-", 2, ".csv"),
+    dirs: own::no_dirs,
 };
 
 fn is_bracket_dir(d: &str) -> bool {
-    d.strip_prefix("bracket-")
-        .is_some_and(|n| n.len() >= 4 && n.bytes().all(|b| b.is_ascii_digit()))
+    own::is_numbered(d, "bracket-", 4, "")
 }
 
 /// What `vibromap optimize` writes into its directory.
@@ -161,13 +155,24 @@ fn prepare(a: &Args, text: &str) -> anyhow::Result<bool> {
     Ok(false)
 }
 
-/// Run (or continue) the generation's study in `dir` and judge its candidates.
+/// Where a generation's bracketing rounds go, and the engine that runs them: chosen at the
+/// optimisation's first round and kept for the rest, so that a GPU is opened and its pipeline
+/// compiled once, not once a generation.
+struct Bracketing<'a> {
+    settings: Bracket,
+    dir: PathBuf,
+    engine: &'a mut Option<Engine>,
+}
+
+/// Run (or continue) the generation's study in `dir` and judge its candidates; `engine` is the
+/// bracketing rounds' (see [`Bracketing`]).
 fn generation(
     opt: &Optimize,
     g: u32,
     designs: &[Vec<f64>],
     dir: &Path,
     quiet: bool,
+    engine: &mut Option<Engine>,
 ) -> anyhow::Result<Vec<(Score, Metrics)>> {
     let name = format!("{}-gen-{g:04}", opt.name);
     // Candidates clamped onto the same face or corner of the box are one design: it is run
@@ -183,9 +188,13 @@ fn generation(
         })
         .collect();
     let text = opt.generation_study(&name, &distinct);
-    let bracket = opt.bracket.map(|b| {
-        let parent = dir.parent().unwrap_or(Path::new("."));
-        (b, parent.join(format!("bracket-{g:04}")))
+    let bracket = opt.bracket.map(|settings| Bracketing {
+        settings,
+        dir: dir
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(format!("bracket-{g:04}")),
+        engine,
     });
     let (judged, _, _) = run_and_judge(opt, &name, &text, dir, distinct.len(), quiet, bracket)?;
     Ok(slot.iter().map(|&i| judged[i].clone()).collect())
@@ -201,7 +210,7 @@ fn run_and_judge(
     dir: &Path,
     n: usize,
     quiet: bool,
-    bracket: Option<(Bracket, PathBuf)>,
+    bracket: Option<Bracketing>,
 ) -> anyhow::Result<(Vec<(Score, Metrics)>, Vec<PointRow>, Study)> {
     std::fs::create_dir_all(dir)
         .map_err(|e| usage(format!("`--out`: cannot create {}: {e}", dir.display())))?;
@@ -213,8 +222,8 @@ fn run_and_judge(
         .map_err(|e| anyhow::anyhow!("internal: the study {name} does not resolve: {e}"))?;
     execute(Request::resume(&file, study.clone(), dir, quiet))?;
     let mut rows = read_results(&dir.join("results.csv"))?;
-    if let Some((b, bdir)) = bracket {
-        bracket_rounds(&study, &mut rows, b, &bdir, quiet)?;
+    if let Some(b) = bracket {
+        bracket_rounds(&study, &mut rows, b, quiet)?;
     }
     let (judged, points) = judge(opt, &study, &rows, n);
     Ok((judged, points, study))
@@ -222,18 +231,22 @@ fn run_and_judge(
 
 /// The bracketing search's rounds (`optimize::bracket`) after a generation's study, its rows
 /// `rows` extended with each round's. A round is one batch on the study's engine over every
-/// design, written to `bdir/round-RR.csv` before the next is planned; a finished round is read
+/// design, written to `DIR/round-RR.csv` before the next is planned; a finished round is read
 /// back, not run again, so a killed optimisation resumes at its last finished round and judges
 /// the same points. The search stops early when every bracket is closed.
 fn bracket_rounds(
     study: &Study,
     rows: &mut Vec<ResultRow>,
-    b: Bracket,
-    bdir: &Path,
+    bracketing: Bracketing,
     quiet: bool,
 ) -> anyhow::Result<()> {
     let threshold = designs::threshold_of(study);
-    let mut engine: Option<Engine> = None;
+    let Bracketing {
+        settings: b,
+        dir: bdir,
+        engine,
+    } = bracketing;
+    let bdir = bdir.as_path();
     for r in 1..=b.rounds {
         let path = bdir.join(format!("round-{r:02}.csv"));
         if !path.is_file() {
@@ -242,7 +255,7 @@ fn bracket_rounds(
                 break;
             }
             if engine.is_none() {
-                engine = Some(choose_engine(study.backend, study.precision)?.0);
+                *engine = Some(choose_engine(study.backend, study.precision)?.0);
             }
             let engine = engine.as_ref().expect("chosen above");
             if !quiet {
@@ -368,6 +381,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     let mut es = opt.search();
     let mut history: Vec<Row> = Vec::new();
+    let mut bracket_engine: Option<Engine> = None;
     for g in 0..generations {
         let cands = es.ask();
         let designs: Vec<Vec<f64>> = cands.iter().map(|c| opt.values(&c.x)).collect();
@@ -377,6 +391,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             &designs,
             &a.out.join(format!("gen-{g:04}")),
             a.quiet,
+            &mut bracket_engine,
         )?;
         let scores: Vec<Score> = judged.iter().map(|(s, _)| *s).collect();
         let repairs: Vec<f64> = cands.iter().map(|c| c.repair).collect();

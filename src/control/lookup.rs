@@ -13,7 +13,7 @@ use super::law::{ControlLawFile, Direction, LawCurve, LAW_FORMAT};
 use super::regression::LinearFit;
 use crate::linear::modes::modal_report;
 use crate::model::Params;
-use crate::output::own::{is_figure, no_dirs, Owned, REPORT_FILE};
+use crate::output::own::{is_figure, is_numbered, no_dirs, Owned, REPORT_FILE};
 use serde::Serialize;
 
 /// The law's figures in `plots/` (`law_DIRECTION_TARGET`, `surface_DIRECTION`).
@@ -40,12 +40,7 @@ pub static OUTPUTS: Owned = Owned {
     },
     dirs: |d| match d {
         "plots" => Some(&PLOTS),
-        d if d
-            .strip_prefix("design-")
-            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())) =>
-        {
-            Some(&OUTPUTS)
-        }
+        d if is_numbered(d, "design-", 1, "") => Some(&OUTPUTS),
         _ => None,
     },
 };

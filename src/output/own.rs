@@ -22,6 +22,14 @@ use std::path::Path;
 pub const REPORT_FILE: &str = "report.html";
 
 /// `STEM.partial-PID.svg` / `.png`: a plot being drawn by process PID.
+/// `PREFIX` + at least `min_digits` decimal digits + `SUFFIX` (`chunk-000012.csv`, `gen-0003`,
+/// `design-2`): the numbered names a writer owns.
+pub fn is_numbered(name: &str, prefix: &str, min_digits: usize, suffix: &str) -> bool {
+    name.strip_prefix(prefix)
+        .and_then(|n| n.strip_suffix(suffix))
+        .is_some_and(|n| n.len() >= min_digits.max(1) && n.bytes().all(|b| b.is_ascii_digit()))
+}
+
 pub fn is_partial_plot(name: &str) -> bool {
     let Some(stem) = name
         .strip_suffix(".svg")
@@ -214,6 +222,23 @@ impl Owned {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_numbered_name_has_its_prefix_enough_digits_and_its_suffix() {
+        assert!(is_numbered("chunk-000012.csv", "chunk-", 6, ".csv"));
+        assert!(
+            !is_numbered("chunk-00012.csv", "chunk-", 6, ".csv"),
+            "too few digits"
+        );
+        assert!(!is_numbered("chunk-00001a.csv", "chunk-", 6, ".csv"));
+        assert!(!is_numbered("chunk-000012.tsv", "chunk-", 6, ".csv"));
+        assert!(is_numbered("design-2", "design-", 1, ""));
+        assert!(
+            !is_numbered("design-", "design-", 0, ""),
+            "at least one digit"
+        );
+        assert!(!is_numbered("gen-0003x", "gen-", 4, ""));
+    }
 
     fn is_table(n: &str) -> bool {
         matches!(n, "a.csv" | "report.html")

@@ -27,9 +27,7 @@ pub static PLOTS: own::Owned = own::Owned {
                     | "feed_mass"
                     | "trough_velocity"
                     | "forces"
-            ) || s
-                .strip_prefix("forces_zoom")
-                .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+            ) || own::is_numbered(s, "forces_zoom", 1, "")
         })
     },
     dirs: own::no_dirs,

@@ -274,9 +274,7 @@ pub fn recover(
 
 /// `chunk-NNNNNN.csv` ([`crate::study::record::chunks::chunk_file`]).
 pub fn is_chunk_file(name: &str) -> bool {
-    name.strip_prefix("chunk-")
-        .and_then(|n| n.strip_suffix(".csv"))
-        .is_some_and(|n| n.len() >= 6 && n.bytes().all(|b| b.is_ascii_digit()))
+    crate::output::own::is_numbered(name, "chunk-", 6, ".csv")
 }
 
 /// `chunks/`.
