@@ -214,12 +214,22 @@ impl PointStream {
 }
 
 /// A CSV table streamed to `.NAME.tmp` beside its final name, summed on the way, put in place
-/// by [`Self::publish`] (fsync, rename, fsync of the directory).
+/// by [`Self::publish`] (fsync, rename, fsync of the directory). A table dropped unpublished (an
+/// error, or a stop between results.csv and points.csv) removes its temporary file, so a stopped
+/// phase leaves only complete files.
 struct StreamedTable {
     tmp: PathBuf,
     path: PathBuf,
-    out: std::io::BufWriter<SummingWriter<std::fs::File>>,
+    out: Option<std::io::BufWriter<SummingWriter<std::fs::File>>>,
     started: bool,
+}
+
+impl Drop for StreamedTable {
+    fn drop(&mut self) {
+        if self.out.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
 }
 
 impl StreamedTable {
@@ -231,7 +241,10 @@ impl StreamedTable {
         Ok(StreamedTable {
             tmp,
             path: dir.join(name),
-            out: std::io::BufWriter::with_capacity(1 << 20, SummingWriter::new(f)),
+            out: Some(std::io::BufWriter::with_capacity(
+                1 << 20,
+                SummingWriter::new(f),
+            )),
             started: false,
         })
     }
@@ -245,20 +258,28 @@ impl StreamedTable {
         };
         self.started |= !csv.is_empty();
         self.out
+            .as_mut()
+            .expect("an unpublished table")
             .write_all(bytes)
             .with_context(|| format!("cannot write {}", self.tmp.display()))
     }
 
-    fn publish(self) -> anyhow::Result<FileSum> {
-        let (sum, _f) = self
-            .out
+    fn publish(mut self) -> anyhow::Result<FileSum> {
+        let out = self.out.take().expect("an unpublished table");
+        let unpublished = |e: anyhow::Error| {
+            let _ = std::fs::remove_file(&self.tmp);
+            e
+        };
+        let (sum, _f) = out
             .into_inner()
             .map_err(|e| e.into_error())
-            .with_context(|| format!("cannot write {}", self.tmp.display()))?
+            .with_context(|| format!("cannot write {}", self.tmp.display()))
+            .map_err(unpublished)?
             .finish();
         crash_point();
         publish(&self.tmp, &self.path)
-            .with_context(|| format!("cannot write {}", self.path.display()))?;
+            .with_context(|| format!("cannot write {}", self.path.display()))
+            .map_err(unpublished)?;
         Ok(sum)
     }
 }
@@ -416,4 +437,35 @@ pub fn assemble(
         metrics: sink.metrics,
         view: sink.view,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn a_table_dropped_unpublished_leaves_no_temporary_and_a_published_one_is_whole() {
+        let d = tempfile::tempdir().unwrap();
+        let mut stopped = StreamedTable::create(d.path(), "points.csv").unwrap();
+        stopped.append(b"a,b\n1,2\n").unwrap();
+        let mut done = StreamedTable::create(d.path(), "results.csv").unwrap();
+        done.append(b"a,b\n1,2\n").unwrap();
+        done.append(b"a,b\n3,4\n").unwrap();
+        assert_eq!(names(d.path()), [".points.csv.tmp", ".results.csv.tmp"]);
+        let sum = done.publish().unwrap();
+        drop(stopped);
+        assert_eq!(names(d.path()), ["results.csv"]);
+        let bytes = std::fs::read(d.path().join("results.csv")).unwrap();
+        assert_eq!(bytes, b"a,b\n1,2\n3,4\n");
+        assert_eq!(sum, FileSum::of(&bytes));
+    }
 }
