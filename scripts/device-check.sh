@@ -4,8 +4,8 @@
 # as it is made, in at most about 6 minutes.
 #
 #   scripts/device-check.sh build [DIR]    # here, with cargo and apt: the stripped release
-#                                          # binary, the GPU test binaries (gpu, gpu_prescribed,
-#                                          # gpu_probe) and the Vulkan loader's .debs into DIR
+#                                          # binary, the integration-test binary (its GPU
+#                                          # modules) and the Vulkan loader's .debs into DIR
 #                                          # (default target/device-check; target/ is ignored)
 #   OUT=/some/dir scripts/device-check.sh  # on the device machine, from the repository root
 #   scripts/device-check.sh --dry-run      # the same steps, bounded, on whatever adapter is
@@ -22,8 +22,8 @@
 #   compile   the first use of the pipelines with an empty driver shader cache (cold), then again
 #             with the cache it filled (warm), f32 and f64: $OUT/compile.jsonl (phase "compile",
 #             field wall_s)
-#   tests     the GPU test binaries with VIBROMAP_REQUIRE_GPU=1 VIBROMAP_REQUIRE_GPU_F64=1:
-#             $OUT/tests-*.log
+#   tests     the GPU modules of the integration tests (gpu, gpu_prescribed, gpu_probe) with
+#             VIBROMAP_REQUIRE_GPU=1 VIBROMAP_REQUIRE_GPU_F64=1: $OUT/tests-*.log
 #   bench     `vibromap bench --backend gpu` over BATCHES (about one and two waves of an H100 at
 #             8 warps per SM, up to 10^6), f32 and f64, unrolled and rolled kernel, then the CPU
 #             of this box at the same phase: $OUT/bench.jsonl (JSON Lines, flushed)
@@ -50,16 +50,15 @@ if [ "${1:-}" = build ]; then
     cargo build --release --bin vibromap
     install -m 755 target/release/vibromap "$dir/vibromap"
     strip "$dir/vibromap"
-    for t in gpu gpu_prescribed gpu_probe; do
-        exe=$(cargo test --release --no-run --test "$t" --message-format=json 2>/dev/null |
-            python3 -c 'import json,sys
+    # The integration-test binary, whose GPU modules the check runs (tests/it/main.rs).
+    exe=$(cargo test --release --no-run --test it --message-format=json 2>/dev/null |
+        python3 -c 'import json,sys
 for l in sys.stdin:
     m = json.loads(l)
     if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["kind"] == ["test"]:
         print(m["executable"])')
-        install -m 755 "$exe" "$dir/tests-$t"
-        strip "$dir/tests-$t"
-    done
+    install -m 755 "$exe" "$dir/tests-it"
+    strip "$dir/tests-it"
     # The Vulkan loader and its GL siblings, for a card whose image has the NVIDIA driver but no
     # loader (the device README's recipe). Best effort: without apt here the check still runs
     # where a loader exists.
@@ -78,7 +77,7 @@ if [ "${1:-}" = --dry-run ]; then
     : "${BATCHES:=1,16}"
     : "${SECONDS_PER:=0.05}"
     # llvmpipe compiles the unrolled kernel in about a minute per process; the GPU tests run
-    # it (tests-gpu's the_unrolled_kernel_equals_the_cpu_reference_to_round_off).
+    # it (tests-gpu's gpu::the_unrolled_kernel_equals_the_cpu_reference_to_round_off).
     : "${KERNELS:=rolled}"
     : "${FIG9_STUDY:=scripts/device-check-tiny.toml}"
     : "${BIG_INSTANCES:=16}"
@@ -201,12 +200,11 @@ for temp in cold warm; do
     done
 done
 
-# 3. The GPU tests, f64 required.
-for t in "$bin_dir"/tests-*; do
-    [ -x "$t" ] || continue
-    name=$(basename "$t")
-    # shellcheck disable=SC2086
-    VIBROMAP_REQUIRE_GPU=1 VIBROMAP_REQUIRE_GPU_F64=1 step "$name" "$t" --test-threads 2 ${TEST_FILTER:-}
+# 3. The GPU tests, f64 required: the GPU modules of the integration-test binary, one step each.
+for module in gpu gpu_prescribed gpu_probe; do
+    [ -x "$bin_dir/tests-it" ] || break
+    name=tests-$module
+    VIBROMAP_REQUIRE_GPU=1 VIBROMAP_REQUIRE_GPU_F64=1 step "$name" "$bin_dir/tests-it" --test-threads 2 "$module::${TEST_FILTER:-}"
     cat "$OUT/$name.out" "$OUT/$name.err" >"$OUT/$name.log"
 done
 

@@ -1,8 +1,7 @@
-//! The one GPU harness of the GPU test binaries (tests/gpu.rs, gpu_probe.rs, gpu_prescribed.rs,
-//! gpu_bench.rs), each of which includes this file by path
-//! (`#[path = "common/gpu.rs"] mod gpu_harness;`).
+//! The one GPU harness of the GPU tests (the modules gpu, gpu_probe, gpu_prescribed and
+//! gpu_bench of tests/it, and the study tests that need an adapter): one engine per binary.
 //!
-//! One rule, for every binary:
+//! One rule, for every test:
 //! - no adapter: the test fails under `VIBROMAP_REQUIRE_GPU=1` (CI, the device check), else it
 //!   passes after one line on stderr, "skipping: <reason>";
 //! - no `SHADER_F64`: the f64 part fails under `VIBROMAP_REQUIRE_GPU_F64=1`, else it is skipped

@@ -1,7 +1,10 @@
 //! The integration tests, in one binary (issue 24: one link of the library and its dependencies
 //! instead of one per file). Each module is one former `tests/NAME.rs`; run one with
-//! `cargo test --release --test it NAME::`. The GPU tests, the CPU-lane equality tests and the
-//! fuzzer (whose bounded allocator would apply to everything here) stay binaries of their own.
+//! `cargo test --release --test it NAME::`. The GPU tests are modules here too, so that they run
+//! beside the CPU tests instead of one binary after another (`scripts/device-check.sh` carries
+//! this binary and runs their modules). The CPU-lane equality tests (with their ignored
+//! benchmarks and environment knobs) and the fuzzer (whose bounded allocator would apply to
+//! everything here) stay binaries of their own.
 
 #[path = "../common/mod.rs"]
 mod common;
@@ -20,6 +23,10 @@ mod design_axes;
 mod durability;
 mod frf;
 mod golden;
+mod gpu;
+mod gpu_bench;
+mod gpu_prescribed;
+mod gpu_probe;
 mod input_limits;
 mod layers;
 mod modes;

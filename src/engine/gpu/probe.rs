@@ -1,7 +1,7 @@
 //! The probes: one compute entry point per physics function of the kernel
 //! (`shaders/probe.wgsl`, appended to the kernel itself, so the functions probed are the ones a
 //! study runs), dispatched on cases the caller chooses and read back as f64. They exist for the
-//! per-function twin tests (`tests/gpu_probe.rs`), which compare each function with its Rust
+//! per-function twin tests (`tests/it/gpu_probe.rs`), which compare each function with its Rust
 //! twin on random inputs and an asymmetric machine: an end-to-end run on the default machine
 //! (h = H = 0, l1 = l2, cos β1 = sin β1) cannot see a swapped cosine or a dropped lever arm.
 

@@ -3,8 +3,7 @@
 //! adapter it prints "skipping: <reason>" and passes, unless VIBROMAP_REQUIRE_GPU=1 (CI), where
 //! it fails; the f64 comparison skips without SHADER_F64 unless VIBROMAP_REQUIRE_GPU_F64=1.
 
-#[path = "common/gpu.rs"]
-mod gpu_harness;
+use crate::common::gpu as gpu_harness;
 
 use gpu_harness::{engine, has_f64};
 use vibromap::engine::gpu::{GpuInstance, Precision};
@@ -142,7 +141,7 @@ fn the_prescribed_vibration_on_the_gpu_equals_the_cpu() {
         for (k, (g, c)) in f64.iter().zip(&cpu).enumerate() {
             // f64: the kernel is the CPU step to round-off (its sin/cos are the prelude's).
             // The 5 × 4 feed bounces chaotically (layers on layers): there the velocity agrees
-            // statistically, within 4 combined standard errors, as in tests/gpu.rs.
+            // statistically, within 4 combined standard errors, as in tests/it/gpu.rs.
             let se = (g.velocity_stderr.powi(2) + c.velocity_stderr.powi(2)).sqrt();
             let chaotic = set[k].params.feed.layers > 1;
             let tol = if chaotic {

@@ -9,10 +9,8 @@
 //! Every twin test runs both schemes the kernel implements: `Scheme::Implicit` (the default) and
 //! `Scheme::Explicit`, each at its own step (SCHEMES).
 
-#[path = "common/gpu.rs"]
-mod gpu_harness;
-#[path = "common/machine.rs"]
-mod machine;
+use crate::common::gpu as gpu_harness;
+use crate::common::machine;
 
 use gpu_harness::{engine, has_f64, new_engine};
 use std::f64::consts::TAU;

@@ -3,8 +3,7 @@
 //! `--max-batch` exactly; a software adapter only with `--allow-software`. Skips without an
 //! adapter unless VIBROMAP_REQUIRE_GPU=1 (the one GPU harness, tests/common/gpu.rs).
 
-#[path = "common/gpu.rs"]
-mod gpu_harness;
+use crate::common::gpu as gpu_harness;
 
 use gpu_harness::engine;
 use std::process::Command;
