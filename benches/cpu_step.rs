@@ -2,7 +2,8 @@
 //! feed under both contact laws and both schemes (each at its default step), the statistics push that follows it in the protocol, and the
 //! bare body (no feed) to show what the feed costs. Throughput is reported per instance-step.
 //!
-//! `cargo bench --bench cpu_step`; results in BENCHMARKS.md.
+//! `cargo bench -p vibromap-benches --bench cpu_step` (a package of its own: benches/Cargo.toml);
+//! results in BENCHMARKS.md.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
 use vibromap::engine::cpu::sample;
