@@ -140,7 +140,7 @@ impl<L: Lane> BodyConsts<L> {
 
     /// Generalised forces of the suspension springs and dampers on (x, y, α): rows 1–3 of (6)
     /// without the unbalance and feed terms.
-    #[inline]
+    #[inline(always)]
     pub fn suspension_forces(&self, s: &BodyState<L>) -> [L; 3] {
         let [x, y, a, ..] = s.q;
         let [vx, vy, va, ..] = s.v;
@@ -158,7 +158,7 @@ impl<L: Lane> BodyConsts<L> {
 
     /// Force the suspension transmits to the foundation (N, horizontal and vertical), relative
     /// to the static load of the empty machine; 0 under the prescribed drive (no suspension).
-    #[inline]
+    #[inline(always)]
     pub fn foundation_force(&self, s: &BodyState<L>) -> [L; 2] {
         if self.prescribed {
             return [L::splat(0.0); 2];
@@ -168,7 +168,7 @@ impl<L: Lane> BodyConsts<L> {
     }
 
     /// Centrifugal terms of the unbalance in rows 1–2 of (6).
-    #[inline]
+    #[inline(always)]
     pub fn unbalance_forces(&self, phi_sin: L, phi_cos: L, phidot: L) -> [L; 2] {
         let c = self.unbalance * phidot * phidot;
         [-c * phi_cos, c * phi_sin]
@@ -177,7 +177,12 @@ impl<L: Lane> BodyConsts<L> {
     /// Solve M q̈ = Q in closed form. `drive` is the motor torque Q4 or the prescribed φ̈.
     /// Rows 3–6 give α̈, φ̈, f̈1, f̈2 in terms of ẍ, ÿ; substituted into rows 1–2 they leave a
     /// 2×2 system (a Schur complement) for ẍ, ÿ.
-    #[inline]
+    ///
+    /// Always inlined, as every function the lane step calls: a separate function is compiled
+    /// once, for the crate's baseline target, so the AVX2 copy of the lane engine
+    /// (`engine::cpu::work_f64x4_avx2`) would run it at SSE2 width (≈ 5–7 % of its time in
+    /// `perf`, issue 22 round 3).
+    #[inline(always)]
     pub fn solve(&self, phi_sin: L, phi_cos: L, gen_force: &[L; 6], drive: Drive<L>) -> [L; 6] {
         let el = &self.elim;
         let me = self.unbalance;
