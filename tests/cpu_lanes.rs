@@ -3,7 +3,9 @@
 //! (feed in flight, sliding, at an impact); and `run_batch` (lane groups, finished lanes refilled
 //! from the queue) returns exactly `run_instance`'s statistics for every job, in input order.
 
-use vibromap::engine::cpu::{run_batch, run_batch_lanes, run_instance, CpuJob, RunSpec, Timing};
+use vibromap::engine::cpu::{
+    run_batch, run_batch_f32, run_batch_lanes, run_instance, CpuJob, RunSpec, Timing,
+};
 use vibromap::engine::lanes::{lane_state, set_lane_state, splat_state};
 use vibromap::engine::stats::Stats;
 use vibromap::linear::warm_start::Start;
@@ -313,6 +315,94 @@ fn the_portable_copy_returns_the_same_statistics_too() {
     }
 }
 
+/// The quick study's jobs (`studies/quick.toml`, 40 instances), in grid order.
+fn quick_jobs() -> Vec<CpuJob> {
+    use vibromap::study::Study;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/quick.toml");
+    let study = Study::from_file(&path).unwrap();
+    study
+        .instances()
+        .iter()
+        .map(|inst| CpuJob {
+            params: study.params_for(inst),
+            spec: RunSpec::new(inst.omega_ss, study.timing),
+            phi0: inst.phi0,
+        })
+        .collect()
+}
+
+/// The f32 lanes (opt-in precision) against the f64 reference on the quick study's instances,
+/// with `vibromap check`'s f32 tolerance (docs/VALIDATION.md: 4σ + 5 mm/s + 3 % on the mean
+/// velocity, 10 % on amp_x, amp_y and elim2_amp). Asserted where the map is reproducible, at
+/// ω_ss ≤ 138.5 rad/s (both operating bands and the reversal): above it the feed has coexisting
+/// attractors and round-off of any size (GPU f64 included) decides which one a run ends on
+/// (VALIDATION §6), so there the differences are printed, not asserted. There the CPU's f32
+/// lanes are also held to the tighter agreement docs/VALIDATION.md states for them ("CPU f32
+/// lanes": |Δv| ≤ 1e-3 m/s, amplitudes within 3 %; measured 6.9e-5 m/s and 0.87 %). Also
+/// asserts that no run diverged and that the f32 lanes are not the f64 ones (their results
+/// differ somewhere).
+#[test]
+fn f32_lanes_agree_with_the_f64_reference_within_check_s_f32_tolerance() {
+    use vibromap::engine::agreement::Tolerance;
+    use vibromap::engine::gpu::Precision;
+    let jobs = quick_jobs();
+    let reference = run_batch(&jobs, None);
+    let f32_lanes = run_batch_f32(&jobs, None);
+    let tol = Tolerance::for_precision(Precision::F32);
+    let (mut worst_dv, mut worst_amp, mut differ, mut failed) = (0.0f64, 0.0f64, 0, Vec::new());
+    for (j, (a, b)) in reference.iter().zip(&f32_lanes).enumerate() {
+        let omega = jobs[j].spec.omega_ss;
+        assert!(!a.diverged && !b.diverged, "job {j} (ω {omega}) diverged");
+        let dv = (a.velocity_mean - b.velocity_mean).abs();
+        let amp = [
+            (a.amp_x, b.amp_x),
+            (a.amp_y, b.amp_y),
+            (a.elim2_amp, b.elim2_amp),
+        ]
+        .iter()
+        .map(|(x, y)| (x - y).abs() / x.abs().max(y.abs()).max(1e-9))
+        .fold(0.0, f64::max);
+        differ += (!same(a, b)) as usize;
+        let verdict = tol.compare(a, b);
+        eprintln!(
+            "ω {omega:7.2} feed {:4.1} kg phase {:.2}: v f64 {:+.5} ± {:.5}, f32 {:+.5}: |Δv| {dv:.2e} (allowed {:.2e}); largest amplitude difference {:.2} % {}",
+            jobs[j].params.feed.mass,
+            jobs[j].phi0,
+            a.velocity_mean,
+            a.velocity_stderr,
+            b.velocity_mean,
+            tol.velocity_allowed(a, b),
+            100.0 * amp,
+            if verdict.is_ok() { "ok" } else { "DISAGREES" }
+        );
+        if omega <= 138.5 {
+            worst_dv = worst_dv.max(dv);
+            worst_amp = worst_amp.max(amp);
+            if let Err(e) = verdict {
+                failed.push(format!("job {j} (ω {omega}): {e}"));
+            }
+        }
+    }
+    eprintln!(
+        "f32 lanes against f64 at ω ≤ 138.5 rad/s: largest |Δv| {worst_dv:.2e} m/s, largest amplitude difference {:.2} %",
+        100.0 * worst_amp
+    );
+    assert!(failed.is_empty(), "f32 disagrees: {failed:?}");
+    assert!(
+        worst_dv <= 1e-3,
+        "f32 mean velocity off by {worst_dv:.2e} m/s"
+    );
+    assert!(
+        worst_amp <= 0.03,
+        "f32 amplitude off by {:.2} %",
+        100.0 * worst_amp
+    );
+    assert!(
+        differ > 0,
+        "the f32 lanes returned the f64 results: f32 never ran"
+    );
+}
+
 /// The cost of `studies/paper-fig9.toml`'s map on this machine, scalar against lanes, through
 /// the batch entry point the study calls (not part of the suite: minutes).
 /// `cargo test --release --test cpu_lanes -- --ignored --nocapture fig9`
@@ -366,20 +456,25 @@ fn study_sample_scalar_against_lanes(file: &str, every: usize) {
         .collect();
     let mut results = Vec::new();
     // `VIBROMAP_WIDTHS` (default "1,4,1,4"): the lane widths to run, in order (e.g. "4" alone
-    // under a profiler).
-    let widths: Vec<usize> = std::env::var("VIBROMAP_WIDTHS")
+    // under a profiler); "f32" is the f32 lanes (eight per group), timed but, not being the
+    // reference's bits, left out of the equality assertion.
+    let widths: Vec<String> = std::env::var("VIBROMAP_WIDTHS")
         .unwrap_or_else(|_| "1,4,1,4".into())
         .split(',')
-        .map(|w| {
-            w.trim()
-                .parse()
-                .expect("VIBROMAP_WIDTHS: 1 or 4, comma-separated")
-        })
+        .map(|w| w.trim().to_string())
         .collect();
-    for &lanes in &widths {
+    for width in &widths {
         let t = std::time::Instant::now();
         let cpu0 = process_cpu_seconds();
-        let stats = run_batch_lanes(&jobs, lanes, None);
+        let stats = match width.as_str() {
+            "f32" => run_batch_f32(&jobs, None),
+            w => run_batch_lanes(
+                &jobs,
+                w.parse()
+                    .expect("VIBROMAP_WIDTHS: 1, 4 or f32, comma-separated"),
+                None,
+            ),
+        };
         let wall = t.elapsed().as_secs_f64();
         let cpu = process_cpu_seconds() - cpu0;
         let steps: f64 = stats
@@ -387,16 +482,18 @@ fn study_sample_scalar_against_lanes(file: &str, every: usize) {
             .map(|s| s.settle_time / study.timing.dt + study.timing.average_steps() as f64)
             .sum();
         eprintln!(
-            "{file}: {} instances, {lanes} lanes, {} threads: {wall:.1} s, {:.3} s per map point, {:.3e} instance-steps/s; CPU time {cpu:.1} s, {:.3} CPU s per map point",
+            "{file}: {} instances, {width} lanes, {} threads: {wall:.1} s, {:.3} s per map point, {:.3e} instance-steps/s; CPU time {cpu:.1} s, {:.3} CPU s per map point",
             jobs.len(),
             rayon::current_num_threads(),
             wall / jobs.len() as f64,
             steps / wall,
             cpu / jobs.len() as f64,
         );
-        results.push(stats);
+        if width != "f32" {
+            results.push(stats);
+        }
     }
-    for r in &results[1..] {
+    for r in results.iter().skip(1) {
         for (a, b) in results[0].iter().zip(r) {
             assert!(same(a, b), "{file}: lanes differ from the scalar reference");
         }

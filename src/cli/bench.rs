@@ -12,7 +12,9 @@
 //! adapter, its driver and its device type, so a run cut short keeps what it measured.
 
 use super::usage;
-use crate::engine::cpu::{default_dt, default_lanes, run_batch_lanes, CpuJob, RunSpec, Timing};
+use crate::engine::cpu::{
+    default_dt, default_lanes, run_batch_f32, run_batch_lanes, CpuJob, RunSpec, Timing, F32_LANES,
+};
 use crate::engine::gpu::{AdapterChoice, GpuEngine, GpuInstance, Precision};
 use crate::model::{Params, Scheme};
 use serde::Serialize;
@@ -43,7 +45,9 @@ pub struct Args {
     /// Only this kind of step (default: both, measured apart).
     #[arg(long, value_enum)]
     pub phase: Option<Phase>,
-    /// Only this GPU precision (default: f32, and f64 where the adapter has it).
+    /// Only this GPU precision (default: f32, and f64 where the adapter has it). With
+    /// `--backend cpu`, `f32` measures the CPU's f32 lanes (eight instances per lane group,
+    /// implicit scheme only) instead of its f64 ones.
     #[arg(long, value_enum)]
     pub precision: Option<Precision>,
     /// Use the GPU adapter whose name contains this (case-insensitive), e.g. `H100`.
@@ -164,6 +168,7 @@ struct Timed {
     wall: f64,
 }
 
+/// `lanes`: 1 or 4 (f64), or `F32_LANES` for the f32 lanes.
 fn cpu_measure(scheme: Scheme, phase: Phase, batch: usize, steps: u64, lanes: usize) -> Timed {
     let p = Params::default();
     let t = timing(scheme, phase, steps);
@@ -177,10 +182,12 @@ fn cpu_measure(scheme: Scheme, phase: Phase, batch: usize, steps: u64, lanes: us
         })
         .collect();
     let started = Instant::now();
-    let v: Vec<f64> = run_batch_lanes(&jobs, lanes, None)
-        .into_iter()
-        .map(|s| s.velocity_mean)
-        .collect();
+    let stats = if lanes == F32_LANES {
+        run_batch_f32(&jobs, None)
+    } else {
+        run_batch_lanes(&jobs, lanes, None)
+    };
+    let v: Vec<f64> = stats.into_iter().map(|s| s.velocity_mean).collect();
     std::hint::black_box(v);
     let wall = started.elapsed().as_secs_f64();
     Timed {
@@ -346,13 +353,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             )))
         }
     };
-    if a.backend == Some(BenchBackend::Cpu)
-        && (a.adapter.is_some() || a.precision == Some(Precision::F32))
-    {
+    if a.backend == Some(BenchBackend::Cpu) && a.adapter.is_some() {
         return Err(usage(
-            "`--adapter` and `--precision f32` choose the GPU; with `--backend cpu` (f64 on all cores) drop them",
+            "`--adapter` chooses the GPU; with `--backend cpu` drop it",
         ));
     }
+    // `--precision f32` is the GPU's unless the CPU alone is measured: then its f32 lanes.
+    let cpu_f32 = a.backend == Some(BenchBackend::Cpu) && a.precision == Some(Precision::F32);
     let phases: Vec<Phase> = match a.phase {
         None => vec![Phase::Settle, Phase::Average],
         Some(p) => vec![p],
@@ -392,11 +399,29 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     if a.backend != Some(BenchBackend::Gpu) {
         let threads = rayon::current_num_threads();
-        let lanes = a.cpu_lanes.unwrap_or_else(default_lanes);
-        if lanes != 1 && lanes != 4 {
-            return Err(usage(format!("`--cpu-lanes`: 1 or 4, got {lanes}")));
+        let lanes = if cpu_f32 {
+            match a.cpu_lanes {
+                None => F32_LANES,
+                Some(l) if l == F32_LANES => l,
+                Some(l) => return Err(usage(format!("`--cpu-lanes {l}` with `--precision f32`: the CPU's f32 lanes are groups of {F32_LANES} (the scalar reference is f64 only)"))),
+            }
+        } else {
+            let lanes = a.cpu_lanes.unwrap_or_else(default_lanes);
+            if lanes != 1 && lanes != 4 {
+                return Err(usage(format!("`--cpu-lanes`: 1 or 4, got {lanes}")));
+            }
+            lanes
+        };
+        if cpu_f32 && a.scheme == Some(Scheme::Explicit) {
+            return Err(usage(
+                "`--precision f32` on the CPU: its f32 lanes run the implicit scheme only; use --scheme implicit",
+            ));
         }
+        let cpu_precision = if cpu_f32 { "f32" } else { "f64" };
         for &scheme in &schemes {
+            if cpu_f32 && scheme != Scheme::Implicit {
+                continue;
+            }
             for &phase in &phases {
                 let mut b = 1;
                 while b <= 16 * threads {
@@ -405,7 +430,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     })?;
                     sink.say(Measurement {
                         backend: "cpu".into(),
-                        precision: "f64".into(),
+                        precision: cpu_precision.into(),
                         scheme: scheme.name().into(),
                         phase: phase.name().into(),
                         batch: b,
@@ -537,7 +562,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         for scheme in &schemes {
             for phase in &phases {
-                for (backend, precision) in [("cpu", "f64"), ("gpu", "f32"), ("gpu", "f64")] {
+                for (backend, precision) in [
+                    ("cpu", "f64"),
+                    ("cpu", "f32"),
+                    ("gpu", "f32"),
+                    ("gpu", "f64"),
+                ] {
                     if let Some(s) =
                         saturation(out, backend, precision, scheme.name(), phase.name())
                     {

@@ -93,6 +93,13 @@ pub fn load_study(file: Option<&Path>) -> anyhow::Result<Study> {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let mut study = load_study(a.file.as_deref())?;
+    if a.backend == Some(Backend::Cpu) && a.precision == Some(Precision::F32) {
+        // The study's precision is the GPU's; the CPU's f32 lanes are not in the study path
+        // (its record states the CPU as f64), so say so instead of running f64 silently.
+        return Err(usage(
+            "`--precision f32` with `--backend cpu`: a study on the CPU runs in f64 (the CPU's f32 lanes are measured by `vibromap bench --backend cpu --precision f32`); drop --precision",
+        ));
+    }
     if let Some(b) = a.backend {
         study.backend = b;
     }

@@ -12,7 +12,7 @@ use std::sync::Mutex;
 
 pub use super::lanes::CpuJob;
 use super::lanes::{work, GroupKey, Queue};
-use crate::model::lane::{F64x4, F64x4a, Lane};
+use crate::model::lane::{F32x8, F64x4, F64x4a, Lane};
 
 // The protocol's definitions moved to `engine::protocol`; re-exported so that every
 // `engine::cpu::…` path keeps working.
@@ -125,6 +125,56 @@ pub fn run_batch_lanes(
     progress: Option<&(dyn Fn(u64) + Sync)>,
 ) -> Vec<Stats> {
     assert!(lanes == 1 || lanes == 4, "lane width 1 or 4, not {lanes}");
+    let width = if lanes == 1 {
+        Width::Scalar
+    } else {
+        Width::F64x4
+    };
+    run_batch_width(jobs, width, progress)
+}
+
+/// Instances per lane group of [`run_batch_f32`].
+pub const F32_LANES: usize = F32x8::LANES;
+
+/// [`run_batch`] in f32, the opt-in reduced precision (`vibromap bench --backend cpu
+/// --precision f32`): the implicit scheme's lane groups hold eight instances of f32
+/// (`model::lane::F32x8`, one AVX2 register), each lane in f32 to its end (no scalar tail).
+/// Unlike the f64 lanes these do **not** equal the reference bit for bit: a bouncing feed's
+/// trajectories separate, and the statistics agree within `vibromap check`'s f32 tolerance
+/// (docs/VALIDATION.md, "CPU f32 lanes"; `tests/cpu_lanes.rs` asserts it on the quick study).
+/// Jobs that no lane group can hold (another scheme, the prescribed drive) run through the
+/// f64 reference, as in [`run_batch`].
+pub fn run_batch_f32(jobs: &[CpuJob], progress: Option<&(dyn Fn(u64) + Sync)>) -> Vec<Stats> {
+    run_batch_width(jobs, Width::F32x8, progress)
+}
+
+/// What a batch's lane groups compute in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Width {
+    /// One instance per task, the reference.
+    Scalar,
+    /// Four f64 lanes, bit-identical to the reference.
+    F64x4,
+    /// Eight f32 lanes.
+    F32x8,
+}
+
+impl Width {
+    fn lanes(self) -> usize {
+        match self {
+            Width::Scalar => 1,
+            Width::F64x4 => F64x4::LANES,
+            Width::F32x8 => F32x8::LANES,
+        }
+    }
+}
+
+fn run_batch_width(
+    jobs: &[CpuJob],
+    width: Width,
+    progress: Option<&(dyn Fn(u64) + Sync)>,
+) -> Vec<Stats> {
+    let lanes = width.lanes();
     let results = Mutex::new(vec![None; jobs.len()]);
     let mut scalar = Vec::new();
     let mut groups: Vec<(GroupKey, Vec<usize>)> = Vec::new();
@@ -162,7 +212,10 @@ pub fn run_batch_lanes(
         };
         rayon::scope(|sc| {
             for _ in 0..workers {
-                sc.spawn(|_| work_f64x4(&queue, fill, align));
+                sc.spawn(|_| match width {
+                    Width::F32x8 => work_f32x8(&queue, fill, align),
+                    _ => work_f64x4(&queue, fill, align),
+                });
             }
         });
     }
@@ -196,4 +249,24 @@ fn work_f64x4(queue: &Queue, fill: usize, align: bool) {
 #[target_feature(enable = "avx2")]
 unsafe fn work_f64x4_avx2(queue: &Queue, fill: usize, align: bool) {
     work::<F64x4a>(queue, fill, true, align)
+}
+
+/// One lane-group worker of eight f32 lanes, the AVX2 copy where the CPU has AVX2 (as
+/// [`work_f64x4`]; `VIBROMAP_NO_AVX2` keeps the portable copy). Its last instance stays in its
+/// f32 lanes (no scalar tail), so that every instance of an f32 batch is computed in f32 alone.
+fn work_f32x8(queue: &Queue, fill: usize, align: bool) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::env::var_os("VIBROMAP_NO_AVX2").is_none() {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { work_f32x8_avx2(queue, fill, align) };
+        }
+    }
+    work::<F32x8>(queue, fill, false, align)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn work_f32x8_avx2(queue: &Queue, fill: usize, align: bool) {
+    work::<F32x8>(queue, fill, false, align)
 }

@@ -196,8 +196,9 @@ pub fn solve_lanes<L: Lane>(
         return report;
     }
     let (x_scale, r_scale) = qp.scale();
-    // Relative tolerances: the KKT signs are decided beyond round-off of the solve.
-    let eps = L::splat(64.0 * f64::EPSILON);
+    // Relative tolerances: the KKT signs are decided beyond round-off of the solve (in the
+    // lanes' own arithmetic: f32 lanes round 2^29 times coarser than f64).
+    let eps = L::splat(64.0 * L::EPSILON);
     let x_tol = eps * x_scale;
     let r_tol = eps * r_scale;
     for j in 0..n {

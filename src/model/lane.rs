@@ -1,5 +1,6 @@
 //! The number type the model's implicit step is written in: one f64 (the scalar reference), or
-//! several instances' f64s side by side ([`F64x4`], four instances per instruction stream).
+//! several instances' f64s side by side ([`F64x4`], four instances per instruction stream), or,
+//! as an opt-in lower precision, eight instances' f32s ([`F32x8`]).
 //!
 //! Every operation of [`Lane`] acts on each lane alone and exactly as the scalar operation of
 //! the same name acts on an f64 (IEEE add, subtract, multiply, divide, square root; no fused
@@ -12,6 +13,11 @@
 //! on what every lane of a group shares (the contact law, the drive, the feed's shape) stay
 //! ordinary `if`s. For `f64` a mask is a `bool` and `select` an `if`, so the scalar reference
 //! reads and runs as before.
+//!
+//! [`F32x8`] is the exception to "bit for bit": its lanes compute the same operations in f32
+//! (the interface stays in f64: constants and states are rounded to f32 on the way in, and
+//! read back exactly), so it agrees with the reference statistically, as the GPU's f32 kernel
+//! does (docs/VALIDATION.md, "CPU f32 lanes").
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
@@ -37,6 +43,9 @@ pub trait Lane:
     type Mask: Copy + Debug + Default + PartialEq + Send + Sync + 'static;
     /// How many instances side by side.
     const LANES: usize;
+    /// The machine epsilon of the lanes' arithmetic (f64's, or f32's for [`F32x8`]), for
+    /// tolerances that must lie beyond the round-off of a computation.
+    const EPSILON: f64;
 
     fn splat(v: f64) -> Self;
     /// Lane i is `f(i)`.
@@ -85,6 +94,7 @@ pub trait Lane:
 impl Lane for f64 {
     type Mask = bool;
     const LANES: usize = 1;
+    const EPSILON: f64 = f64::EPSILON;
 
     #[inline(always)]
     fn splat(v: f64) -> Self {
@@ -196,6 +206,7 @@ fn ones() -> F64x4 {
 impl Lane for F64x4 {
     type Mask = F64x4;
     const LANES: usize = 4;
+    const EPSILON: f64 = f64::EPSILON;
 
     #[inline(always)]
     fn splat(v: f64) -> Self {
@@ -367,6 +378,7 @@ fn bits4(m: M64x4, n: M64x4, f: impl Fn(u64, u64) -> u64) -> M64x4 {
 impl Lane for F64x4a {
     type Mask = M64x4;
     const LANES: usize = 4;
+    const EPSILON: f64 = f64::EPSILON;
 
     #[inline(always)]
     fn splat(v: f64) -> Self {
@@ -470,6 +482,213 @@ impl Lane for F64x4a {
     }
 }
 
+/// `[e(0), e(1), …, e(7)]` with `$i` the lane index: written out, so that the vectoriser makes
+/// one 256-bit instruction (two 128-bit ones at the baseline target) of the eight.
+macro_rules! lanes8 {
+    ($i:ident => $e:expr) => {
+        [
+            {
+                let $i = 0;
+                $e
+            },
+            {
+                let $i = 1;
+                $e
+            },
+            {
+                let $i = 2;
+                $e
+            },
+            {
+                let $i = 3;
+                $e
+            },
+            {
+                let $i = 4;
+                $e
+            },
+            {
+                let $i = 5;
+                $e
+            },
+            {
+                let $i = 6;
+                $e
+            },
+            {
+                let $i = 7;
+                $e
+            },
+        ]
+    };
+}
+
+/// Eight f32 lanes as a plain aligned array, every operation lane by lane (as [`F64x4a`]: one
+/// AVX2 register in the AVX2 copy of the lane engine). The opt-in reduced precision of the CPU
+/// engine (`--precision f32`): its lanes are IEEE f32 operations, so they do *not* equal the
+/// f64 reference bit for bit; `Lane`'s f64 interface rounds to f32 (`splat`, `set_lane`,
+/// `from_fn`) and reads back exactly (`lane`). Sine, cosine and powers are taken in f64 lane by
+/// lane and rounded (the f32 error is the rounding of their result only).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct F32x8(pub [f32; 8]);
+
+/// A mask of [`F32x8`]: every bit of a set lane set.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct M32x8(pub [u32; 8]);
+
+macro_rules! lanewise_op8 {
+    ($tr:ident, $f:ident, $op:tt, $tra:ident, $fa:ident) => {
+        impl std::ops::$tr for F32x8 {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                let (a, b) = (self.0, o.0);
+                F32x8(lanes8!(i => a[i] $op b[i]))
+            }
+        }
+        impl std::ops::$tra for F32x8 {
+            #[inline(always)]
+            fn $fa(&mut self, o: Self) {
+                *self = std::ops::$tr::$f(*self, o);
+            }
+        }
+    };
+}
+lanewise_op8!(Add, add, +, AddAssign, add_assign);
+lanewise_op8!(Sub, sub, -, SubAssign, sub_assign);
+lanewise_op8!(Mul, mul, *, MulAssign, mul_assign);
+lanewise_op8!(Div, div, /, DivAssign, div_assign);
+
+impl std::ops::Neg for F32x8 {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        let a = self.0;
+        F32x8(lanes8!(i => -a[i]))
+    }
+}
+
+#[inline(always)]
+fn cmp8(a: [f32; 8], b: [f32; 8], f: impl Fn(f32, f32) -> bool) -> M32x8 {
+    M32x8(lanes8!(i => if f(a[i], b[i]) { u32::MAX } else { 0 }))
+}
+
+#[inline(always)]
+fn bits8(m: M32x8, n: M32x8, f: impl Fn(u32, u32) -> u32) -> M32x8 {
+    let (a, b) = (m.0, n.0);
+    M32x8(lanes8!(i => f(a[i], b[i])))
+}
+
+impl Lane for F32x8 {
+    type Mask = M32x8;
+    const LANES: usize = 8;
+    const EPSILON: f64 = f32::EPSILON as f64;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        F32x8([v as f32; 8])
+    }
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        F32x8(std::array::from_fn(|i| f(i) as f32))
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.0[i] as f64
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, i: usize, v: f64) {
+        self.0[i] = v as f32;
+    }
+    #[inline(always)]
+    fn lgt(self, o: Self) -> M32x8 {
+        cmp8(self.0, o.0, |a, b| a > b)
+    }
+    #[inline(always)]
+    fn llt(self, o: Self) -> M32x8 {
+        cmp8(self.0, o.0, |a, b| a < b)
+    }
+    #[inline(always)]
+    fn lle(self, o: Self) -> M32x8 {
+        cmp8(self.0, o.0, |a, b| a <= b)
+    }
+    #[inline(always)]
+    fn lge(self, o: Self) -> M32x8 {
+        cmp8(self.0, o.0, |a, b| a >= b)
+    }
+    #[inline(always)]
+    fn leq(self, o: Self) -> M32x8 {
+        cmp8(self.0, o.0, |a, b| a == b)
+    }
+    #[inline(always)]
+    fn select(m: M32x8, a: Self, b: Self) -> Self {
+        let (m, a, b) = (m.0, a.0, b.0);
+        F32x8(lanes8!(i => f32::from_bits((m[i] & a[i].to_bits()) | (!m[i] & b[i].to_bits()))))
+    }
+    #[inline(always)]
+    fn mask(b: bool) -> M32x8 {
+        M32x8([if b { u32::MAX } else { 0 }; 8])
+    }
+    #[inline(always)]
+    fn and(a: M32x8, b: M32x8) -> M32x8 {
+        bits8(a, b, |x, y| x & y)
+    }
+    #[inline(always)]
+    fn or(a: M32x8, b: M32x8) -> M32x8 {
+        bits8(a, b, |x, y| x | y)
+    }
+    #[inline(always)]
+    fn not(a: M32x8) -> M32x8 {
+        bits8(a, a, |x, _| !x)
+    }
+    #[inline(always)]
+    fn any(m: M32x8) -> bool {
+        m.0.iter().fold(0, |acc, &x| acc | x) != 0
+    }
+    #[inline(always)]
+    fn all(m: M32x8) -> bool {
+        m.0.iter().fold(u32::MAX, |acc, &x| acc & x) == u32::MAX
+    }
+    #[inline(always)]
+    fn count(m: M32x8) -> u32 {
+        m.0.iter().map(|&x| x & 1).sum()
+    }
+    #[inline(always)]
+    fn mask_lane(m: M32x8, i: usize) -> bool {
+        m.0[i] != 0
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        let a = self.0;
+        F32x8(lanes8!(i => a[i].abs()))
+    }
+    #[inline(always)]
+    fn is_finite(self) -> M32x8 {
+        Lane::llt(Lane::abs(self), Self::splat(f64::INFINITY))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let a = self.0;
+        F32x8(lanes8!(i => a[i].sqrt()))
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let sc: [(f64, f64); 8] = std::array::from_fn(|i| (self.0[i] as f64).sin_cos());
+        (
+            F32x8(std::array::from_fn(|i| sc[i].0 as f32)),
+            F32x8(std::array::from_fn(|i| sc[i].1 as f32)),
+        )
+    }
+    #[inline(always)]
+    fn powf(self, e: Self) -> Self {
+        F32x8(std::array::from_fn(|i| {
+            (self.0[i] as f64).powf(e.0[i] as f64) as f32
+        }))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -504,5 +723,49 @@ mod tests {
             <F64x4 as Lane>::count(<F64x4 as Lane>::not(v.lgt(F64x4::splat(1.0)))),
             2
         );
+    }
+
+    #[test]
+    fn f32_lanes_are_the_f32_operations_lane_by_lane() {
+        let xs = [
+            0.0f32,
+            -0.0,
+            1.5,
+            -2.25,
+            f32::INFINITY,
+            f32::NAN,
+            1e-30,
+            3.0,
+        ];
+        let a = F32x8(xs);
+        let mut r = xs;
+        r.reverse();
+        let b = F32x8(r);
+        let (sum, quot, mx) = (a + b, a / b, Lane::max(a, b));
+        let m = a.lgt(b);
+        // Equal bits, or both NaN (a NaN's payload may differ between a folded constant and
+        // the instruction).
+        let same = |x: f32, y: f32| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+        for i in 0..8 {
+            assert!(same(sum.0[i], xs[i] + r[i]), "lane {i}");
+            assert!(same(quot.0[i], xs[i] / r[i]), "lane {i}");
+            let want = if xs[i] > r[i] { xs[i] } else { r[i] };
+            assert!(same(mx.0[i], want), "lane {i}");
+            assert_eq!(<F32x8 as Lane>::mask_lane(m, i), xs[i] > r[i]);
+            assert_eq!(
+                <F32x8 as Lane>::mask_lane(Lane::is_finite(a), i),
+                xs[i].is_finite()
+            );
+        }
+        // The f64 interface rounds on the way in and reads back exactly.
+        let mut v = F32x8::splat(0.1);
+        assert_eq!(v.lane(3), 0.1f32 as f64);
+        v.set_lane(5, 1.0 + 1e-12);
+        assert_eq!(v.lane(5), 1.0);
+        assert_eq!(<F32x8 as Lane>::count(v.lgt(F32x8::splat(0.5))), 1);
+        assert!(<F32x8 as Lane>::any(v.lgt(F32x8::splat(0.5))));
+        assert!(!<F32x8 as Lane>::all(v.lgt(F32x8::splat(0.5))));
+        assert!(<F32x8 as Lane>::all(<F32x8 as Lane>::mask(true)));
+        assert_eq!(<F32x8 as Lane>::EPSILON, f32::EPSILON as f64);
     }
 }
