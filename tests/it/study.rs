@@ -188,6 +188,29 @@ fn a_diverging_instance_is_flagged_and_the_batch_goes_on() {
 }
 
 #[test]
+fn f32_on_the_cpu_is_refused_for_a_study_instead_of_running_f64_silently() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("t.toml"), RANGED).unwrap();
+    let o = vibromap(
+        &[
+            "study",
+            "t.toml",
+            "--out",
+            "x",
+            "--backend",
+            "cpu",
+            "--precision",
+            "f32",
+            "--quiet",
+        ],
+        dir.path(),
+        &[],
+    );
+    common::refused_in_one_line(&o, &["--precision f32", "runs in f64", "drop --precision"]);
+    assert!(!dir.path().join("x").exists(), "nothing written");
+}
+
+#[test]
 fn without_an_adapter_auto_falls_back_to_the_cpu_and_gpu_fails_clearly() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(
