@@ -82,7 +82,29 @@ var<private> reaction: array<real, 3>;
 var<private> acc_body: array<real, 6>;
 var<private> eta_acc: array<real, LAYERS_TOTAL>;
 var<private> xi_acc: array<real, LAYERS_TOTAL>;
-var<private> st: GpuStats;
+// The part of GpuStats the step loop carries: status, counters, the settle detector (issue 21
+// item 3). The averaging sums (59 of GpuStats' 77 words in f32) stay in the `stats` binding and
+// stats_push updates them there, one Kahan pair at a time, so they are live in neither phase:
+// not while an instance settles (with detection on, one invocation crosses from settling to
+// averaging inside a dispatch), and only one pair at a time while it averages. Not a shared
+// struct: the host never sees it (main.wgsl load_loop_stats / store_loop_stats move it).
+struct LoopStats {
+    settle_velocity_sum: real,
+    settle_min: array<real, 2>,
+    settle_max: array<real, 2>,
+    settle_previous: array<real, 3>,
+    count: u32,
+    status: u32,
+    diverged_step: u32,
+    solves: u32,
+    passes: u32,
+    fallbacks: u32,
+    loop_cut: u32,
+    settle_count: u32,
+    settle_windows: u32,
+    settle_end: u32,
+}
+var<private> st: LoopStats;
 // The box-constrained QP of one column (column_solve.rs BoxQp) and the solve's scratch
 // (feed.rs ColumnWork): off[j] couples j and j + 1.
 var<private> qp_diag: array<real, N_LAYERS>;

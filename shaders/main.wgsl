@@ -17,11 +17,9 @@ fn has_diverged() -> bool {
     return diverged;
 }
 
-/// The part of GpuStats the settle pipeline (WITH_AVERAGING = false) reads or writes: status,
-/// counters, the settle detector. Only this part is loaded and stored there, so the averaging
-/// sums (59 of its 77 words in f32, N_BATCHES = 16) are neither loaded nor kept live across its
-/// step loop (issue 21 item 3); the full pipeline copies the whole struct.
-fn load_settle_stats(idx: u32) {
+/// Loads the loop's part of GpuStats (LoopStats: status, counters, the settle detector) into
+/// `st`, in both pipelines; the averaging sums stay in storage, where stats_push updates them.
+fn load_loop_stats(idx: u32) {
     st.count = stats[idx].count;
     st.status = stats[idx].status;
     st.diverged_step = stats[idx].diverged_step;
@@ -38,7 +36,8 @@ fn load_settle_stats(idx: u32) {
     st.settle_previous = stats[idx].settle_previous;
 }
 
-fn store_settle_stats(idx: u32) {
+/// Stores `st` back into the loop's part of GpuStats.
+fn store_loop_stats(idx: u32) {
     stats[idx].count = st.count;
     stats[idx].status = st.status;
     stats[idx].diverged_step = st.diverged_step;
@@ -69,11 +68,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if idx >= run.n_instances {
         return;
     }
-    if WITH_AVERAGING {
-        st = stats[idx];
-    } else {
-        load_settle_stats(idx);
-    }
+    load_loop_stats(idx);
     let collect = (run.flags & FLAG_STATS) != 0u;
     // Diverged, or (with statistics) the averaging window is full: nothing left to do.
     if st.status != STATUS_OK || (collect && st.count >= run.window_steps) {
@@ -103,7 +98,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             // The settle pipeline (WITH_AVERAGING = false) is only dispatched over settling
             // steps; reaching an averaging step in it poisons the instance instead of skipping.
             if WITH_AVERAGING {
-                stats_push();
+                stats_push(idx);
                 finished = st.count >= run.window_steps;
             } else {
                 st.status = STATUS_POISONED;
@@ -131,9 +126,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         live_out.index[atomicAdd(&live_out.count, 1u)] = idx;
     }
     store_state(idx);
-    if WITH_AVERAGING {
-        stats[idx] = st;
-    } else {
-        store_settle_stats(idx);
-    }
+    store_loop_stats(idx);
 }

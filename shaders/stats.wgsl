@@ -9,66 +9,65 @@ fn kahan(sum: real, comp: real, x: real) -> vec2<real> {
     return vec2<real>(t, (t - sum) - y);
 }
 
-/// StatsAccumulator::push of cpu.rs `sample` at the current state.
-fn stats_push() {
+/// StatsAccumulator::push of cpu.rs `sample` at the current state, into instance idx's GpuStats
+/// in storage (issue 21 item 3): each sum is read, compensated and written back in turn, so one
+/// Kahan pair is live at a time and none is carried through the step loop (st, LoopStats, holds
+/// only the count). Storage may be indexed at run time without costing registers, so the batch
+/// and the half-window are indexed directly (the private struct needed a predicated pass over
+/// every batch to keep its indices constants). The same operations as before on the same
+/// values: the results did not change.
+fn stats_push(idx: u32) {
     // Sample
     let feed_velocity = feed_mean_velocity();
     let x = q[X];
     let y = q[Y];
-    let f1 = q[F1];
-    let f2 = q[F2];
     let phidot = v[PHI];
-    let foundation = body_foundation_force();
 
     let i = st.count;
     if i == 0u {
-        st.origin_x = x;
-        st.origin_y = y;
+        stats[idx].origin_x = x;
+        stats[idx].origin_y = y;
     }
-    // batch_of(i) = i * N_BATCHES / steps_total in integers.
+    // batch_of(i) = i * N_BATCHES / steps_total in integers (< N_BATCHES: i < steps_total).
     let b = (i * N_BATCHES) / run.window_steps;
-    // Predicated over every batch so that the indices are constants (engine::gpu::unroll).
-    for (var n = 0u; n < N_BATCHES; n++) {
-        if n == b {
-            let kb = kahan(st.batch_sum[n], st.batch_sum_c[n], feed_velocity);
-            st.batch_sum[n] = kb.x;
-            st.batch_sum_c[n] = kb.y;
-        }
-    }
-    var k = kahan(st.phidot_sum, st.phidot_sum_c, phidot);
-    st.phidot_sum = k.x;
-    st.phidot_sum_c = k.y;
-    let dx = x - st.origin_x;
-    let dy = y - st.origin_y;
-    k = kahan(st.sx, st.sx_c, dx);
-    st.sx = k.x;
-    st.sx_c = k.y;
-    k = kahan(st.sy, st.sy_c, dy);
-    st.sy = k.x;
-    st.sy_c = k.y;
-    k = kahan(st.sxx, st.sxx_c, dx * dx);
-    st.sxx = k.x;
-    st.sxx_c = k.y;
-    k = kahan(st.syy, st.syy_c, dy * dy);
-    st.syy = k.x;
-    st.syy_c = k.y;
-    k = kahan(st.sxy, st.sxy_c, dx * dy);
-    st.sxy = k.x;
-    st.sxy_c = k.y;
-    let vals = array<real, 4>(x, y, f1, f2);
-    for (var m = 0u; m < 4u; m++) {
-        st.min[m] = min(st.min[m], vals[m]);
-        st.max[m] = max(st.max[m], vals[m]);
-    }
+    var k = kahan(stats[idx].batch_sum[b], stats[idx].batch_sum_c[b], feed_velocity);
+    stats[idx].batch_sum[b] = k.x;
+    stats[idx].batch_sum_c[b] = k.y;
+    k = kahan(stats[idx].phidot_sum, stats[idx].phidot_sum_c, phidot);
+    stats[idx].phidot_sum = k.x;
+    stats[idx].phidot_sum_c = k.y;
+    let dx = x - stats[idx].origin_x;
+    let dy = y - stats[idx].origin_y;
+    k = kahan(stats[idx].sx, stats[idx].sx_c, dx);
+    stats[idx].sx = k.x;
+    stats[idx].sx_c = k.y;
+    k = kahan(stats[idx].sy, stats[idx].sy_c, dy);
+    stats[idx].sy = k.x;
+    stats[idx].sy_c = k.y;
+    k = kahan(stats[idx].sxx, stats[idx].sxx_c, dx * dx);
+    stats[idx].sxx = k.x;
+    stats[idx].sxx_c = k.y;
+    k = kahan(stats[idx].syy, stats[idx].syy_c, dy * dy);
+    stats[idx].syy = k.x;
+    stats[idx].syy_c = k.y;
+    k = kahan(stats[idx].sxy, stats[idx].sxy_c, dx * dy);
+    stats[idx].sxy = k.x;
+    stats[idx].sxy_c = k.y;
+    // Extremes of x, y, f1, f2 (StatsAccumulator's min/max order).
+    stats[idx].min[0] = min(stats[idx].min[0], x);
+    stats[idx].max[0] = max(stats[idx].max[0], x);
+    stats[idx].min[1] = min(stats[idx].min[1], y);
+    stats[idx].max[1] = max(stats[idx].max[1], y);
+    stats[idx].min[2] = min(stats[idx].min[2], q[F1]);
+    stats[idx].max[2] = max(stats[idx].max[2], q[F1]);
+    stats[idx].min[3] = min(stats[idx].min[3], q[F2]);
+    stats[idx].max[3] = max(stats[idx].max[3], q[F2]);
     let half = select(0u, 1u, 2u * i >= run.window_steps);
-    for (var h = 0u; h < 2u; h++) {
-        if h == half {
-            st.y_half_min[h] = min(st.y_half_min[h], y);
-            st.y_half_max[h] = max(st.y_half_max[h], y);
-        }
-    }
+    stats[idx].y_half_min[half] = min(stats[idx].y_half_min[half], y);
+    stats[idx].y_half_max[half] = max(stats[idx].y_half_max[half], y);
+    let foundation = body_foundation_force();
     let f = sqrt(foundation.x * foundation.x + foundation.y * foundation.y);
-    st.foundation_peak = max(st.foundation_peak, f);
+    stats[idx].foundation_peak = max(stats[idx].foundation_peak, f);
     st.count = i + 1u;
 }
 

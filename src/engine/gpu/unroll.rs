@@ -411,16 +411,19 @@ mod spirv {
     /// not exceed. Issue 21, f32 5 × 4: 531 words before the round, 566 after it (+40 for the
     /// trial forces that the one-pass commit keeps, 2 · layers words; −5 for the commit trough
     /// the old kernel held); 526 at the start of round 3 (1981a68) and after it (the live lists
-    /// are storage bindings, not private words), the bounds lowered to that. The bounds are the
-    /// kernel's numbers now: any growth fails here and has to be argued for in docs/GPU.md. The settle pipeline counts the same as the full
-    /// kernel: naga keeps the `if WITH_AVERAGING` branch, which a driver removes.
+    /// are storage bindings, not private words), the bounds lowered to that. Round 4: 467 (the
+    /// averaging sums, 59 words in f32 and 118 in f64, stay in the `stats` binding and
+    /// stats_push updates them there one Kahan pair at a time; the private `st` is LoopStats).
+    /// The bounds are the kernel's numbers now: any growth fails here and has to be argued for
+    /// in docs/GPU.md. The settle pipeline counts the same as the full kernel: naga keeps the
+    /// `if WITH_AVERAGING` branch, which a driver removes.
     const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, u64); 6] = [
-        (Precision::F32, 5, 4, true, 526),
-        (Precision::F32, 5, 4, false, 526),
-        (Precision::F64, 5, 4, true, 980),
-        (Precision::F64, 5, 4, false, 980),
-        (Precision::F32, 1, 1, true, 212),
-        (Precision::F32, 3, 2, true, 300),
+        (Precision::F32, 5, 4, true, 467),
+        (Precision::F32, 5, 4, false, 467),
+        (Precision::F64, 5, 4, true, 862),
+        (Precision::F64, 5, 4, false, 862),
+        (Precision::F32, 1, 1, true, 153),
+        (Precision::F32, 3, 2, true, 241),
     ];
 
     #[test]
