@@ -233,8 +233,8 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
         // solved (feed_commit_trial, the one commit loop: no column reads another's layers, so
         // this is the CPU's per-column commit), a trial leaves the state as it was.
         for (var j = 0u; j < N_LAYERS; j++) {
-            trial_normal[base + j] = col_normal[j];
-            trial_tangential[base + j] = col_tangential[j];
+            trial_normal[base + j][lane] = col_normal[j];
+            trial_tangential[base + j][lane] = col_tangential[j];
         }
         r[0] -= col_tangential[0];
         r[1] -= col_normal[0];
@@ -259,11 +259,11 @@ fn feed_commit_trial(dt: real) {
             var f_above: real = 0.0;
             var t_above: real = 0.0;
             if j + 1u < N_LAYERS {
-                f_above = trial_normal[i + 1u];
-                t_above = trial_tangential[i + 1u];
+                f_above = trial_normal[i + 1u][lane];
+                t_above = trial_tangential[i + 1u][lane];
             }
-            eta_dot[i] += dt * (-p.gravity) + dt_over_m * (trial_normal[i] - f_above);
-            xi_dot[i] += dt_over_m * (trial_tangential[i] - t_above);
+            eta_dot[i] += dt * (-p.gravity) + dt_over_m * (trial_normal[i][lane] - f_above);
+            xi_dot[i] += dt_over_m * (trial_tangential[i][lane] - t_above);
             eta[i] += eta_dot[i] * dt;
         }
     }

@@ -122,9 +122,11 @@ var<private> col_tangential: array<real, N_LAYERS>;
 // at k·n_l + j: a committing pass applies them at its end, a trial's are committed as they are
 // when the step needs no second pass (feed_commit_trial, the one commit loop), so that, as on
 // the CPU, the second body–feed pass runs only where IMPLICIT_SKIP_TOLERANCE says so. Two words
-// per layer is the least a deferred commit can keep (forces or new velocities).
-var<private> trial_normal: array<real, LAYERS_TOTAL>;
-var<private> trial_tangential: array<real, LAYERS_TOTAL>;
+// per layer is the least a deferred commit can keep (forces or new velocities). Declared by
+// src/engine/gpu/shader.rs (trial_storage_wgsl), indexed trial_normal[i][lane]: in workgroup
+// memory laid out [word][lane] in the unrolled kernel where a workgroup's share fits the
+// storage every adapter has (f32 up to 32 layers in all: 40 fewer private words for the 5 × 4
+// feed, issue 21 item 3), else private with one lane and `lane` the constant 0.
 
 /// The `default:` arm of every switch on a host-written code: marks the instance
 /// STATUS_UNKNOWN_CODE (the host refuses the batch; the step loop stops) and returns a NaN, so

@@ -68,6 +68,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if idx >= run.n_instances {
         return;
     }
+    set_lane(gid);
     load_loop_stats(idx);
     let collect = (run.flags & FLAG_STATS) != 0u;
     // Diverged, or (with statistics) the averaging window is full: nothing left to do.

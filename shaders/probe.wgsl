@@ -23,6 +23,7 @@ fn probe_begin(gid: vec3<u32>) -> bool {
         return false;
     }
     probe_row = idx;
+    set_lane(gid);
     p = params[idx];
     load_state_row(idx * PROBE_IN);
     return true;

@@ -997,17 +997,43 @@ fn compaction_dispatches_only_live_instances_and_changes_no_result() {
 
 /// The unrolled kernel (what hardware adapters run, engine::wgsl_unroll) on this adapter, with
 /// dispatches short enough for llvmpipe's loop limit: f64 equals the CPU to round-off over the
-/// short horizon for both schemes, as the loop form does.
+/// short horizon for both schemes, as the loop form does. In f32 its trial forces live in
+/// workgroup memory, one lane per invocation (engine::gpu::shader::trial_forces_in_workgroup;
+/// only this form has them there): it stays within the loop form's f32 bounds of
+/// f32_state_stays_within_its_bound_over_a_short_horizon, where invocations sharing a lane's
+/// words would mix the instances' feed forces.
 #[test]
 fn the_unrolled_kernel_equals_the_cpu_reference_to_round_off() {
     let Some(_) = engine() else { return };
     let Some(mut e) = new_engine() else { return };
-    if !has_f64(&e) {
-        return;
-    }
     e.set_unrolled_kernel_for_tests(true);
     e.set_max_steps_per_dispatch(200);
     let set = short_horizon_set();
+    assert!(vibromap::engine::gpu::trial_forces_in_workgroup(
+        Precision::F32,
+        set[0].params.feed.columns * set[0].params.feed.layers
+    ));
+    for (scheme, dt, steps) in SCHEMES {
+        let gpu = e
+            .run_steps(&set, dt, steps, scheme, Precision::F32)
+            .unwrap();
+        for (i, inst) in set.iter().enumerate() {
+            let cpu = cpu_steps(inst, scheme, dt, steps);
+            let s = scaled_error(&gpu[i], &cpu);
+            let phi = state_error(&gpu[i], &cpu)[2] * TAU;
+            assert!(
+                s[0] < 5e-4 && s[1] < 2e-3 && s[2] < 6e-5 && phi < 3e-3,
+                "unrolled f32 {} instance {i}: body q {:.1e}, v {:.1e}, phidot {:.1e}, phi {phi:.1e} rad",
+                scheme.name(),
+                s[0],
+                s[1],
+                s[2]
+            );
+        }
+    }
+    if !has_f64(&e) {
+        return;
+    }
     for (scheme, dt, steps) in SCHEMES {
         let gpu = e
             .run_steps(&set, dt, steps, scheme, Precision::F64)

@@ -47,7 +47,9 @@ pub use abi::WORKGROUP_SIZE;
 pub use device::{AdapterChoice, AdapterInfo, DEFAULT_TARGET_DISPATCH};
 pub use dispatch::{software_implicit_steps, SOFTWARE_MAX_STEPS_PER_DISPATCH};
 pub use error::GpuError;
-pub use shader::{shader_source, shader_source_form, shader_source_with, KernelForm};
+pub use shader::{
+    shader_source, shader_source_form, shader_source_with, trial_forces_in_workgroup, KernelForm,
+};
 
 use crate::engine::protocol::Timing;
 use crate::engine::stats::{Stats, SteadyTolerance};

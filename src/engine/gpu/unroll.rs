@@ -413,17 +413,19 @@ mod spirv {
     /// the old kernel held); 526 at the start of round 3 (1981a68) and after it (the live lists
     /// are storage bindings, not private words), the bounds lowered to that. Round 4: 467 (the
     /// averaging sums, 59 words in f32 and 118 in f64, stay in the `stats` binding and
-    /// stats_push updates them there one Kahan pair at a time; the private `st` is LoopStats).
+    /// stats_push updates them there one Kahan pair at a time; the private `st` is LoopStats),
+    /// then 428 (the trial forces in workgroup memory [word][lane], 40 words, and `lane`, 1;
+    /// f64 5 × 4 keeps them private: 20 KiB per workgroup is over the guaranteed 16).
     /// The bounds are the kernel's numbers now: any growth fails here and has to be argued for
     /// in docs/GPU.md. The settle pipeline counts the same as the full kernel: naga keeps the
     /// `if WITH_AVERAGING` branch, which a driver removes.
     const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, u64); 6] = [
-        (Precision::F32, 5, 4, true, 467),
-        (Precision::F32, 5, 4, false, 467),
+        (Precision::F32, 5, 4, true, 428),
+        (Precision::F32, 5, 4, false, 428),
         (Precision::F64, 5, 4, true, 862),
         (Precision::F64, 5, 4, false, 862),
-        (Precision::F32, 1, 1, true, 153),
-        (Precision::F32, 3, 2, true, 241),
+        (Precision::F32, 1, 1, true, 152),
+        (Precision::F32, 3, 2, true, 230),
     ];
 
     #[test]
