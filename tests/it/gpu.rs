@@ -998,10 +998,13 @@ fn compaction_dispatches_only_live_instances_and_changes_no_result() {
 /// The unrolled kernel (what hardware adapters run, engine::wgsl_unroll) on this adapter, with
 /// dispatches short enough for llvmpipe's loop limit: f64 equals the CPU to round-off over the
 /// short horizon for both schemes, as the loop form does. In f32 its trial forces live in
-/// workgroup memory, one lane per invocation (engine::gpu::shader::trial_forces_in_workgroup;
-/// only this form has them there): it stays within the loop form's f32 bounds of
-/// f32_state_stays_within_its_bound_over_a_short_horizon, where invocations sharing a lane's
-/// words would mix the instances' feed forces.
+/// workgroup memory, one lane per invocation (engine::gpu::trial_forces_in_workgroup; only this
+/// form has them there): it stays within the loop form's f32 bounds of
+/// f32_state_stays_within_its_bound_over_a_short_horizon. That shows the workgroup form runs
+/// and integrates correctly; it does not show that each invocation has its own lane: measured on
+/// lavapipe with `lane` forced to 0, this test still passed and the feed state equalled the loop
+/// form's in 7 of the 8 implicit instances (with no barrier between an invocation's stores and
+/// its loads, LLVM may forward each lane's stored values, so the shared words are not read back).
 #[test]
 fn the_unrolled_kernel_equals_the_cpu_reference_to_round_off() {
     let Some(_) = engine() else { return };
