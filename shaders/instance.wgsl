@@ -82,7 +82,29 @@ var<private> reaction: array<real, 3>;
 var<private> acc_body: array<real, 6>;
 var<private> eta_acc: array<real, LAYERS_TOTAL>;
 var<private> xi_acc: array<real, LAYERS_TOTAL>;
-var<private> st: GpuStats;
+// The part of GpuStats the step loop carries: status, counters, the settle detector (issue 21
+// item 3). The averaging sums (59 of GpuStats' 77 words in f32) stay in the `stats` binding and
+// stats_push updates them there, one Kahan pair at a time, so they are live in neither phase:
+// not while an instance settles (with detection on, one invocation crosses from settling to
+// averaging inside a dispatch), and only one pair at a time while it averages. Not a shared
+// struct: the host never sees it (main.wgsl load_loop_stats / store_loop_stats move it).
+struct LoopStats {
+    settle_velocity_sum: real,
+    settle_min: array<real, 2>,
+    settle_max: array<real, 2>,
+    settle_previous: array<real, 3>,
+    count: u32,
+    status: u32,
+    diverged_step: u32,
+    solves: u32,
+    passes: u32,
+    fallbacks: u32,
+    loop_cut: u32,
+    settle_count: u32,
+    settle_windows: u32,
+    settle_end: u32,
+}
+var<private> st: LoopStats;
 // The box-constrained QP of one column (column_solve.rs BoxQp) and the solve's scratch
 // (feed.rs ColumnWork): off[j] couples j and j + 1.
 var<private> qp_diag: array<real, N_LAYERS>;
@@ -100,9 +122,11 @@ var<private> col_tangential: array<real, N_LAYERS>;
 // at k·n_l + j: a committing pass applies them at its end, a trial's are committed as they are
 // when the step needs no second pass (feed_commit_trial, the one commit loop), so that, as on
 // the CPU, the second body–feed pass runs only where IMPLICIT_SKIP_TOLERANCE says so. Two words
-// per layer is the least a deferred commit can keep (forces or new velocities).
-var<private> trial_normal: array<real, LAYERS_TOTAL>;
-var<private> trial_tangential: array<real, LAYERS_TOTAL>;
+// per layer is the least a deferred commit can keep (forces or new velocities). Declared by
+// src/engine/gpu/shader.rs (trial_storage_wgsl), indexed trial_normal[i][lane]: in workgroup
+// memory laid out [word][lane] in the unrolled kernel where a workgroup's share fits the
+// storage every adapter has (f32 up to 32 layers in all: 40 fewer private words for the 5 × 4
+// feed, issue 21 item 3), else private with one lane and `lane` the constant 0.
 
 /// The `default:` arm of every switch on a host-written code: marks the instance
 /// STATUS_UNKNOWN_CODE (the host refuses the batch; the step loop stops) and returns a NaN, so
