@@ -11,7 +11,7 @@ py=${PEER_PYTHON:-python3}
 json=$(mktemp --suffix=.json)
 trap 'rm -f "$json"' EXIT
 cargo build --release --quiet
-VIBROMAP_PEER_JSON=$json cargo test --release --quiet --test cpu_lanes -- --ignored peer_constants >/dev/null
+VIBROMAP_PEER_JSON=$json cargo test --release --quiet --test it -- --ignored cpu_lanes::peer_constants >/dev/null
 echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
 for round in 1 2; do
   echo "-- round $round"

@@ -102,7 +102,7 @@ pub fn default_lanes() -> usize {
 }
 
 /// Run `jobs` on all cores (rayon's pool) and return their statistics in input order, each
-/// bit-identical to `run_instance(&job.params, &job.spec, job.phi0, None)` (`tests/cpu_lanes.rs`).
+/// bit-identical to `run_instance(&job.params, &job.spec, job.phi0, None)` (`tests/it/cpu_lanes.rs`).
 ///
 /// Jobs of the implicit scheme (the default) run in lane groups of [`default_lanes`] instances
 /// stepped side by side through the model's one generic step; a lane whose instance finishes
@@ -141,7 +141,7 @@ pub const F32_LANES: usize = F32x8::LANES;
 /// (`model::lane::F32x8`, one AVX2 register), each lane in f32 to its end (no scalar tail).
 /// Unlike the f64 lanes these do **not** equal the reference bit for bit: a bouncing feed's
 /// trajectories separate, and the statistics agree within `vibromap check`'s f32 tolerance
-/// (docs/VALIDATION.md, "CPU f32 lanes"; `tests/cpu_lanes.rs` asserts it on the quick study).
+/// (docs/VALIDATION.md, "CPU f32 lanes"; `tests/it/cpu_lanes.rs` asserts it on the quick study).
 /// Jobs that no lane group can hold (another scheme, the prescribed drive) run through the
 /// f64 reference, as in [`run_batch`].
 pub fn run_batch_f32(jobs: &[CpuJob], progress: Option<&(dyn Fn(u64) + Sync)>) -> Vec<Stats> {

@@ -6,7 +6,7 @@
 //!
 //! Each lane computes exactly what the scalar reference computes for its instance (the same
 //! operations in the same order, lane by lane), so the results are bit-identical to
-//! `run_instance`'s; `tests/cpu_lanes.rs` checks it.
+//! `run_instance`'s; `tests/it/cpu_lanes.rs` checks it.
 
 use super::protocol::{has_diverged, RunSpec, CHECK_EVERY};
 use super::stats::{Sample, SettleDetector, Stats, StatsAccumulator};

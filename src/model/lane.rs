@@ -7,7 +7,7 @@
 //! multiply–add; sine, cosine and powers lane by lane through the scalar `libm` calls). So a
 //! lane of a step written generically over `L: Lane` computes bit for bit what the `f64`
 //! instance of the same step computes for that lane's instance: there is one source for the
-//! physics, and the lanes equal the reference exactly (`tests/cpu_lanes.rs`).
+//! physics, and the lanes equal the reference exactly (`tests/it/cpu_lanes.rs`).
 //!
 //! Branches that depend on a lane's values are written as masks and [`Lane::select`]; branches
 //! on what every lane of a group shares (the contact law, the drive, the feed's shape) stay

@@ -2,9 +2,9 @@
 //! instead of one per file). Each module is one former `tests/NAME.rs`; run one with
 //! `cargo test --release --test it NAME::`. The GPU tests are modules here too, so that they run
 //! beside the CPU tests instead of one binary after another (`scripts/device-check.sh` carries
-//! this binary and runs their modules). The CPU-lane equality tests (with their ignored
-//! benchmarks and environment knobs) and the fuzzer (whose bounded allocator would apply to
-//! everything here) stay binaries of their own.
+//! this binary and runs their modules), and so are the CPU-lane equality tests (`cpu_lanes`, with
+//! their ignored benchmarks: `cargo test --release --test it -- --ignored cpu_lanes::NAME`). The
+//! fuzzer stays a binary of its own: its bounded allocator would apply to everything here.
 
 #[path = "../common/mod.rs"]
 mod common;
@@ -19,6 +19,7 @@ mod control_fits;
 mod control_law;
 mod control_lookup;
 mod conveying;
+mod cpu_lanes;
 mod design_axes;
 mod durability;
 mod frf;

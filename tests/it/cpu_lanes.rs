@@ -405,7 +405,7 @@ fn f32_lanes_agree_with_the_f64_reference_within_check_s_f32_tolerance() {
 
 /// The cost of `studies/paper-fig9.toml`'s map on this machine, scalar against lanes, through
 /// the batch entry point the study calls (not part of the suite: minutes).
-/// `cargo test --release --test cpu_lanes -- --ignored --nocapture fig9`
+/// `cargo test --release --test it -- --ignored --nocapture cpu_lanes::fig9`
 #[test]
 #[ignore]
 fn fig9_map_scalar_against_lanes() {
@@ -416,7 +416,7 @@ fn fig9_map_scalar_against_lanes() {
 
 /// Every `VIBROMAP_SAMPLE`-th instance of fig9 (default 5), scalar against lanes back to back
 /// twice, asserting bit-identity: the quick form of `fig9_map_scalar_against_lanes`.
-/// `VIBROMAP_SAMPLE=5 cargo test --release --test cpu_lanes -- --ignored --nocapture sample`
+/// `VIBROMAP_SAMPLE=5 cargo test --release --test it -- --ignored --nocapture cpu_lanes::sample`
 #[test]
 #[ignore]
 fn fig9_sample_scalar_against_lanes() {
@@ -516,8 +516,8 @@ fn process_cpu_seconds() -> f64 {
 
 /// fig9 through run_batch chunk by chunk, as `study::run` hands the CPU its chunks
 /// (`VIBROMAP_CHUNK` instances each, default 16 = 8 × 2 threads): what the chunk size costs the
-/// lanes in idle tails. `VIBROMAP_CHUNK=16 cargo test --release --test cpu_lanes -- --ignored
-/// --nocapture chunked`
+/// lanes in idle tails. `VIBROMAP_CHUNK=16 cargo test --release --test it -- --ignored
+/// --nocapture cpu_lanes::fig9_in_chunks`
 #[test]
 #[ignore]
 fn fig9_in_chunks() {
@@ -611,7 +611,7 @@ fn peer_constants() {
 /// steps (default 60 000) from their initial states as one group and then one by one, with the
 /// time of each and the column solves and second passes of the group against its lanes alone
 /// (the cost of out-of-step lanes). Asserts that every lane ends bit-identical to its scalar run.
-/// `VIBROMAP_LANES_OF=0,0,0,0 cargo test --release --test cpu_lanes -- --ignored --nocapture group_cost`
+/// `VIBROMAP_LANES_OF=0,0,0,0 cargo test --release --test it -- --ignored --nocapture cpu_lanes::group_cost`
 #[test]
 #[ignore]
 fn group_cost_on_fig9_instances() {
