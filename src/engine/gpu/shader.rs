@@ -116,7 +116,7 @@ pub const GUARANTEED_WORKGROUP_BYTES: u32 = 16384;
 
 /// Whether the trial interface forces (2 · layers words per invocation, live from the first
 /// column's solve to the commit, so across the column solves' peak) live in workgroup memory
-/// laid out [word][lane] instead of private memory (issue 21 item 3): where a workgroup's
+/// laid out `[word][lane]` instead of private memory (issue 21 item 3): where a workgroup's
 /// share, 2 · layers · WORKGROUP_SIZE reals, fits the storage every adapter has, so that the
 /// choice depends on the precision and the shape only, never on the device. f32 5 × 4: 10 KiB;
 /// f64 5 × 4 needs 20 KiB and keeps them private. Applied to the unrolled kernel only
