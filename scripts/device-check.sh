@@ -57,6 +57,7 @@ for l in sys.stdin:
     m = json.loads(l)
     if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["kind"] == ["test"]:
         print(m["executable"])')
+    rm -f "$dir"/tests-* # test binaries of an earlier layout (tests-gpu, tests-gpu_probe…)
     install -m 755 "$exe" "$dir/tests-it"
     strip "$dir/tests-it"
     # The Vulkan loader and its GL siblings, for a card whose image has the NVIDIA driver but no
