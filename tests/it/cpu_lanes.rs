@@ -317,18 +317,14 @@ fn the_portable_copy_returns_the_same_statistics_too() {
 
 /// The quick study's jobs (`studies/quick.toml`, 40 instances), in grid order.
 fn quick_jobs() -> Vec<CpuJob> {
-    use vibromap::study::Study;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/quick.toml");
-    let study = Study::from_file(&path).unwrap();
-    study
-        .instances()
-        .iter()
-        .map(|inst| CpuJob {
-            params: study.params_for(inst),
-            spec: RunSpec::new(inst.omega_ss, study.timing),
-            phi0: inst.phi0,
-        })
-        .collect()
+    let study = shipped_study("studies/quick.toml");
+    study.instances().iter().map(|i| study.cpu_job(i)).collect()
+}
+
+/// A study file of the repository (`file` relative to its root).
+fn shipped_study(file: &str) -> vibromap::study::Study {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+    vibromap::study::Study::from_file(&path).unwrap()
 }
 
 /// The f32 lanes (opt-in precision) against the f64 reference on the quick study's instances,
@@ -432,9 +428,7 @@ fn study_scalar_against_lanes(file: &str) {
 }
 
 fn study_sample_scalar_against_lanes(file: &str, every: usize) {
-    use vibromap::study::Study;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
-    let study = Study::from_file(&path).unwrap();
+    let study = shipped_study(file);
     // `VIBROMAP_RANGE=a,b`: instances a..b (neighbours in the grid) instead of every n-th.
     let range: Option<(usize, usize)> = std::env::var("VIBROMAP_RANGE").ok().map(|v| {
         let (a, b) = v.split_once(',').expect("VIBROMAP_RANGE: a,b");
@@ -448,11 +442,7 @@ fn study_sample_scalar_against_lanes(file: &str, every: usize) {
     let jobs: Vec<CpuJob> = chosen
         .iter()
         .step_by(if range.is_some() { 1 } else { every.max(1) })
-        .map(|inst| CpuJob {
-            params: study.params_for(inst),
-            spec: RunSpec::new(inst.omega_ss, study.timing),
-            phi0: inst.phi0,
-        })
+        .map(|inst| study.cpu_job(inst))
         .collect();
     let mut results = Vec::new();
     // `VIBROMAP_WIDTHS` (default "1,4,1,4"): the lane widths to run, in order (e.g. "4" alone
@@ -521,18 +511,8 @@ fn process_cpu_seconds() -> f64 {
 #[test]
 #[ignore]
 fn fig9_in_chunks() {
-    use vibromap::study::Study;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/paper-fig9.toml");
-    let study = Study::from_file(&path).unwrap();
-    let jobs: Vec<CpuJob> = study
-        .instances()
-        .iter()
-        .map(|inst| CpuJob {
-            params: study.params_for(inst),
-            spec: RunSpec::new(inst.omega_ss, study.timing),
-            phi0: inst.phi0,
-        })
-        .collect();
+    let study = shipped_study("studies/paper-fig9.toml");
+    let jobs: Vec<CpuJob> = study.instances().iter().map(|i| study.cpu_job(i)).collect();
     let chunk: usize = std::env::var("VIBROMAP_CHUNK")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -615,9 +595,7 @@ fn peer_constants() {
 #[test]
 #[ignore]
 fn group_cost_on_fig9_instances() {
-    use vibromap::study::Study;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/paper-fig9.toml");
-    let study = Study::from_file(&path).unwrap();
+    let study = shipped_study("studies/paper-fig9.toml");
     let instances = study.instances();
     let sel: Vec<usize> = std::env::var("VIBROMAP_LANES_OF")
         .unwrap_or_else(|_| "0,1,2,3".into())
