@@ -198,6 +198,16 @@ fn run_batch_width(
     // A freed lane's next instance starts in phase with the running lanes (`engine::lanes::work`);
     // `VIBROMAP_NO_ALIGN` set in the environment starts it at once (for measuring).
     let align = std::env::var_os("VIBROMAP_NO_ALIGN").is_none();
+    // A group's queue in drive-frequency order (stable: the input order within one ω): lanes
+    // driven at one ω keep one period, so lanes started in phase stay near it and touch the
+    // trough at nearly the same steps, where neighbours in ω drift apart by Δω t (a lane group
+    // pays for the union of its lanes' contact work; BENCHMARKS.md, issue 22 round 5).
+    // `VIBROMAP_INPUT_ORDER` set in the environment keeps the input order (for measuring).
+    if std::env::var_os("VIBROMAP_INPUT_ORDER").is_none() {
+        for (_, order) in groups.iter_mut() {
+            order.sort_by(|&a, &b| jobs[a].spec.omega_ss.total_cmp(&jobs[b].spec.omega_ss));
+        }
+    }
     for (_, order) in &groups {
         let threads = rayon::current_num_threads().max(1);
         // Spread a short queue over the threads before filling any group.

@@ -502,14 +502,13 @@ impl<L: Lane> Conveyor<L> {
             let commit = self
                 .surface_velocity_change(&predicted, &corrected)
                 .lle(L::splat(self.skip_tolerance));
+            // (A second pass for every lane goes through second_pass_where too, not through a
+            // committing implicit_step: one copy of the feed step fewer in the inlined lane
+            // step, and the same bits, since committing a trial equals a committing pass.)
             if L::all(commit) {
                 self.feed.commit_trial(&mut s.feed, dt, &acc.column);
                 reaction = trial;
                 acc.column.trials_committed += L::LANES as u64;
-            } else if !L::any(commit) {
-                reaction =
-                    self.feed
-                        .implicit_step(&mut s.feed, corrected, dt, &mut acc.column, true);
             } else {
                 acc.column.trials_committed += L::count(commit) as u64;
                 reaction = self.feed.second_pass_where(
