@@ -17,8 +17,8 @@ pub struct Args {
     pub reference: PathBuf,
     /// Run to test against it: a study output directory or its results.csv.
     pub candidate: PathBuf,
-    /// Tolerance to apply (default: f32 if either run's manifest says it ran in f32 on a GPU,
-    /// else f64).
+    /// Tolerance to apply (default: f32 if either run's manifest says it ran in f32, on a GPU or
+    /// on the CPU's f32 lanes, else f64).
     #[arg(long, value_enum)]
     pub tolerance: Option<Precision>,
     /// Smallest fraction of rows that must agree for exit status 0.
@@ -42,7 +42,8 @@ fn results_path(p: &Path) -> PathBuf {
     }
 }
 
-/// The precision a run's manifest records ("f32" only for GPU runs), if there is a manifest.
+/// The precision a run's manifest records (f32 for a GPU run in f32 or a CPU study on the f32
+/// lanes), if there is a manifest.
 fn manifest_precision(p: &Path) -> Option<Precision> {
     let dir = if p.is_dir() {
         p.to_path_buf()

@@ -31,6 +31,10 @@ pub struct Args {
     /// Override the study's GPU precision.
     #[arg(long, value_enum)]
     pub precision: Option<Precision>,
+    /// Override the study's CPU precision: f64 (the reference) or f32 (the CPU's f32 lanes,
+    /// opt-in for maps, implicit scheme only; agreement in docs/VALIDATION.md "CPU f32 lanes").
+    #[arg(long, value_enum)]
+    pub cpu_precision: Option<Precision>,
     /// Continue the study already in `--out` (from its journal); starts it when `--out` is empty.
     #[arg(long, conflicts_with = "force")]
     pub resume: bool,
@@ -94,10 +98,10 @@ pub fn load_study(file: Option<&Path>) -> anyhow::Result<Study> {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let mut study = load_study(a.file.as_deref())?;
     if a.backend == Some(Backend::Cpu) && a.precision == Some(Precision::F32) {
-        // The study's precision is the GPU's; the CPU's f32 lanes are not in the study path
-        // (its record states the CPU as f64), so say so instead of running f64 silently.
+        // The study's precision is the GPU's; the CPU's has its own option, so say so instead
+        // of running f64 silently.
         return Err(usage(
-            "`--precision f32` with `--backend cpu`: a study on the CPU runs in f64 (the CPU's f32 lanes are measured by `vibromap bench --backend cpu --precision f32`); drop --precision",
+            "`--precision f32` with `--backend cpu`: --precision is the GPU kernel's; for the CPU's f32 lanes use --cpu-precision f32",
         ));
     }
     if let Some(b) = a.backend {
@@ -106,7 +110,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(p) = a.precision {
         study.precision = p;
     }
-    if a.backend.is_some() || a.precision.is_some() {
+    if let Some(p) = a.cpu_precision {
+        study.cpu_precision = p;
+    }
+    if a.backend.is_some() || a.precision.is_some() || a.cpu_precision.is_some() {
         // The overrides must give a study the file could have said: a shape axis under
         // `--backend auto` or `gpu` computed everything and then failed in the write phase.
         study.validate().map_err(|e| {
@@ -116,6 +123,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     .map(|b| format!(" --backend {}", serde_json::to_string(&b).unwrap_or_default().trim_matches('"')))
                     .unwrap_or_default(),
                 a.precision.map(|p| format!(" --precision {}", p.name())).unwrap_or_default()
+                    + &a.cpu_precision.map(|p| format!(" --cpu-precision {}", p.name())).unwrap_or_default()
             ))
         })?;
     }
@@ -183,6 +191,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
     let run = Run::new(r.study.clone(), dir, r.shard, r.chunk_size, say)?;
     crate::study::report::keep_study_file(&r.out, r.file.as_deref())?;
     let study = &r.study;
+    let cpu_precision = study.cpu_precision;
     let steps = study.timing.total_steps();
     let left = run.left();
     let info = run.info.clone();
@@ -224,7 +233,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
     let progress_bar = bar.clone();
     let out = r.out.display();
     let outcome = run.execute(signal.clone(), Arc::new(move |s| progress_bar.inc(s)), &mut |ev| match ev {
-        Event::FellBack { chunk, reason } => bar.suspend(|| eprintln!("warning: the GPU failed at chunk {chunk} ({reason}); running this chunk and the rest on the CPU in f64")),
+        Event::FellBack { chunk, reason } => bar.suspend(|| eprintln!("warning: the GPU failed at chunk {chunk} ({reason}); running this chunk and the rest on the CPU in {}", cpu_precision.name())),
         Event::Computed => bar.finish_and_clear(),
     });
     let outcome = outcome.map_err(|e| {

@@ -39,8 +39,8 @@ pub fn estimate(
     count: usize,
     on_sized: &mut dyn FnMut(&Estimate),
 ) -> Result<Estimate, EstimateError> {
-    let (engine, fallback) =
-        choose_engine(study.backend, study.precision).map_err(|r| EstimateError::Engine(r.0))?;
+    let (engine, fallback) = choose_engine(study.backend, study.precision, study.cpu_precision)
+        .map_err(|r| EstimateError::Engine(r.0))?;
     let info = engine.info(study.precision, fallback);
     let steps = study.timing.total_steps();
     let mut e = Estimate {
@@ -184,7 +184,7 @@ fn bookkeeping_sample(
     let mut j = Journal::new(study, shard, shard.map_or(len, |s| s.count(len)), None);
     j.push_session(Session {
         started_unix_s: 0,
-        engine: crate::study::compute::run::Engine::Cpu
+        engine: crate::study::compute::run::Engine::Cpu(crate::engine::gpu::Precision::F64)
             .info(crate::engine::gpu::Precision::F64, None),
     });
     j.save(dir)?;

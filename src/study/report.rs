@@ -359,7 +359,7 @@ fn files_section(
     page.file_links(&files);
 }
 
-/// Whether a study file's text resolves to `study` (the backend and precision aside: a command
+/// Whether a study file's text resolves to `study` (the backend and precisions aside: a command
 /// line may override them).
 fn matches_study(text: &str, study: &Study) -> bool {
     Study::from_toml_str(text, &study.name)
@@ -421,7 +421,13 @@ fn provenance(m: &Manifest, j: Option<&Journal>) -> Vec<(&'static str, &'static 
         (
             "requested",
             "requested",
-            format!("backend {:?}, GPU precision {}", s.backend, s.precision.name()).to_lowercase(),
+            format!(
+                "backend {:?}, GPU precision {}, CPU precision {}",
+                s.backend,
+                s.precision.name(),
+                s.cpu_precision.name()
+            )
+            .to_lowercase(),
         ),
         ("scheme", "scheme", t.scheme.name().to_string()),
         ("dt", "dt", format!("{} s", t.dt)),

@@ -83,7 +83,8 @@ impl Run {
         chunk: Option<usize>,
         note: &mut dyn FnMut(&str),
     ) -> Result<Run, Refusal> {
-        let (engine, fallback) = choose_engine(study.backend, study.precision)?;
+        let (engine, fallback) =
+            choose_engine(study.backend, study.precision, study.cpu_precision)?;
         let info = engine.info(study.precision, fallback);
         let mut dir = dir;
         let mut journal = match dir.journal.take() {
@@ -161,7 +162,7 @@ impl Run {
         let saved = |j: &Journal| (j.instances_done(), j.instances);
         let adapter = match &engine {
             Engine::Gpu(g) => Some(g.adapter_info()),
-            Engine::Cpu => None,
+            Engine::Cpu(_) => None,
         };
         let missing = journal.missing_ranges();
         if !missing.is_empty() {

@@ -188,7 +188,7 @@ fn a_diverging_instance_is_flagged_and_the_batch_goes_on() {
 }
 
 #[test]
-fn f32_on_the_cpu_is_refused_for_a_study_instead_of_running_f64_silently() {
+fn the_gpu_precision_flag_on_the_cpu_is_refused_with_a_pointer_to_the_cpu_s_own() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("t.toml"), RANGED).unwrap();
     let o = vibromap(
@@ -206,8 +206,91 @@ fn f32_on_the_cpu_is_refused_for_a_study_instead_of_running_f64_silently() {
         dir.path(),
         &[],
     );
-    common::refused_in_one_line(&o, &["--precision f32", "runs in f64", "drop --precision"]);
+    common::refused_in_one_line(
+        &o,
+        &["--precision f32", "GPU kernel's", "--cpu-precision f32"],
+    );
     assert!(!dir.path().join("x").exists(), "nothing written");
+}
+
+#[test]
+fn a_study_on_the_cpu_s_f32_lanes_is_recorded_as_f32_and_agrees_with_the_f64_reference() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("t.toml"), RANGED).unwrap();
+    let run = |out: &str, extra: &[&str]| {
+        let mut args = vec!["study", "t.toml", "--out", out, "--quiet"];
+        args.extend_from_slice(extra);
+        ok(&vibromap(&args, dir.path(), &[]));
+        let m: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(out).join("manifest.json")).unwrap(),
+        )
+        .unwrap();
+        let rows =
+            vibromap::output::results::read_results(&dir.path().join(out).join("results.csv"))
+                .unwrap();
+        (m, rows)
+    };
+    let (m64, r64) = run("f64", &[]);
+    let (m32, r32) = run("f32", &["--cpu-precision", "f32"]);
+    assert_eq!(m64["engine"]["precision"], "f64", "{}", m64["engine"]);
+    assert_eq!(m32["engine"]["precision"], "f32", "{}", m32["engine"]);
+    assert_eq!(m32["engine"]["backend"], "cpu");
+    assert_eq!(m32["study"]["cpu_precision"], "f32");
+    // A record without the key is an f64 one (records written before it existed).
+    assert!(
+        m64["study"].get("cpu_precision").is_none(),
+        "{}",
+        m64["study"]
+    );
+    let journal = std::fs::read_to_string(dir.path().join("f32/journal.json")).unwrap();
+    assert!(
+        journal.contains("\"precision\": \"f32\"") || journal.contains("\"precision\":\"f32\""),
+        "{journal}"
+    );
+    assert_eq!(r64.len(), r32.len());
+    let mut differ = 0;
+    for (a, b) in r64.iter().zip(&r32) {
+        assert_eq!((a.omega_ss, a.feed_mass), (b.omega_ss, b.feed_mass));
+        assert_eq!(a.status, b.status);
+        let dv = (a.velocity_mean - b.velocity_mean).abs();
+        assert!(
+            dv <= 1e-3,
+            "ω {} m {}: f64 {} against f32 {}",
+            a.omega_ss,
+            a.feed_mass,
+            a.velocity_mean,
+            b.velocity_mean
+        );
+        differ += (a.velocity_mean != b.velocity_mean) as usize;
+    }
+    assert!(
+        differ > 0,
+        "the f32 run returned the f64 results: it did not run in f32"
+    );
+    // The f32 lanes integrate the implicit scheme only.
+    std::fs::write(
+        dir.path().join("e.toml"),
+        RANGED.replace(
+            "backend = \"cpu\"",
+            "backend = \"cpu\"\nscheme = \"explicit\"",
+        ),
+    )
+    .unwrap();
+    let o = vibromap(
+        &[
+            "study",
+            "e.toml",
+            "--out",
+            "e",
+            "--cpu-precision",
+            "f32",
+            "--quiet",
+        ],
+        dir.path(),
+        &[],
+    );
+    common::refused_in_one_line(&o, &["cpu_precision", "implicit scheme only"]);
+    assert!(!dir.path().join("e").exists(), "nothing written");
 }
 
 #[test]

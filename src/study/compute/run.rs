@@ -12,9 +12,10 @@ use crate::study::Refusal;
 use crate::study::{Backend, Instance, Study};
 use serde::{Deserialize, Serialize};
 
-/// The engine a study actually runs on.
+/// The engine a study actually runs on: the CPU in its precision (f64, the reference, or its
+/// f32 lanes), or a GPU.
 pub enum Engine {
-    Cpu,
+    Cpu(Precision),
     Gpu(Box<GpuEngine>),
 }
 
@@ -31,10 +32,10 @@ pub struct EngineInfo {
 impl Engine {
     pub fn info(&self, precision: Precision, fallback_reason: Option<String>) -> EngineInfo {
         match self {
-            Engine::Cpu => EngineInfo {
+            Engine::Cpu(cpu_precision) => EngineInfo {
                 backend: "cpu".into(),
                 adapter: format!("{} CPU threads (rayon)", rayon::current_num_threads()),
-                precision: Precision::F64,
+                precision: *cpu_precision,
                 fallback_reason,
             },
             Engine::Gpu(g) => EngineInfo {
@@ -48,14 +49,15 @@ impl Engine {
 }
 
 /// Pick the engine for `requested`. `auto` takes a hardware GPU when one works (and has f64 when
-/// f64 is asked for) and otherwise falls back to the CPU with one warning line on stderr; `gpu`
-/// fails with the reason instead.
+/// f64 is asked for) and otherwise falls back to the CPU (in `cpu_precision`) with one warning
+/// line on stderr; `gpu` fails with the reason instead.
 pub fn choose_engine(
     requested: Backend,
     precision: Precision,
+    cpu_precision: Precision,
 ) -> Result<(Engine, Option<String>), Refusal> {
     match requested {
-        Backend::Cpu => Ok((Engine::Cpu, None)),
+        Backend::Cpu => Ok((Engine::Cpu(cpu_precision), None)),
         Backend::Gpu => {
             let g = GpuEngine::new().map_err(|e| format!("backend = \"gpu\" was requested but no GPU can be used: {e}; use backend = \"cpu\" or \"auto\""))?;
             if precision == Precision::F64 && !g.supports_f64() {
@@ -80,8 +82,11 @@ pub fn choose_engine(
                 Ok(g) => return Ok((Engine::Gpu(Box::new(g)), None)),
                 Err(e) => e.to_string(),
             };
-            eprintln!("warning: not using a GPU ({reason}); running on the CPU in f64");
-            Ok((Engine::Cpu, Some(reason)))
+            eprintln!(
+                "warning: not using a GPU ({reason}); running on the CPU in {}",
+                cpu_precision.name()
+            );
+            Ok((Engine::Cpu(cpu_precision), Some(reason)))
         }
     }
 }
@@ -89,7 +94,7 @@ pub fn choose_engine(
 /// The bounds on a chunk sized by work for `engine` (`study::compute::chunking`).
 pub fn chunk_sizing(engine: &Engine) -> Sizing {
     match engine {
-        Engine::Cpu => Sizing::cpu(rayon::current_num_threads()),
+        Engine::Cpu(_) => Sizing::cpu(rayon::current_num_threads()),
         Engine::Gpu(_) => Sizing::gpu(),
     }
 }
@@ -124,11 +129,14 @@ fn run_chunk(
     progress: &(dyn Fn(u64) + Sync),
 ) -> anyhow::Result<Vec<Stats>> {
     match engine {
-        Engine::Cpu => {
+        Engine::Cpu(cpu_precision) => {
             // Lane groups of the CPU engine (`engine::cpu::run_batch`): bit-identical to
-            // `Study::run_on_cpu` per instance, in input order.
+            // `Study::run_on_cpu` per instance, in input order; or its f32 lanes.
             let jobs: Vec<CpuJob> = chunk.iter().map(|inst| study.cpu_job(inst)).collect();
-            Ok(crate::engine::cpu::run_batch(&jobs, Some(progress)))
+            Ok(match cpu_precision {
+                Precision::F64 => crate::engine::cpu::run_batch(&jobs, Some(progress)),
+                Precision::F32 => crate::engine::cpu::run_batch_f32(&jobs, Some(progress)),
+            })
         }
         Engine::Gpu(g) => {
             let gi: Vec<GpuInstance> = chunk.iter().map(|inst| study.gpu_instance(inst)).collect();
@@ -229,7 +237,7 @@ pub fn spawn_worker(
                 Ok(s) => s,
                 Err(e) if cpu_fallback && matches!(engine, Engine::Gpu(_)) => {
                     let reason = format!("{e:#}");
-                    engine = Engine::Cpu;
+                    engine = Engine::Cpu(study.cpu_precision);
                     let info = engine.info(precision, Some(reason.clone()));
                     if tx
                         .send(WorkerEvent::FellBack {

@@ -110,6 +110,9 @@ pub struct StudyFile {
     pub drive: Option<DriveKind>,
     pub backend: Option<Backend>,
     pub precision: Option<Precision>,
+    /// The CPU's precision: `f64` (default, the reference) or `f32` (the f32 lane groups, an
+    /// opt-in for maps: docs/VALIDATION.md "CPU f32 lanes"; implicit scheme only).
+    pub cpu_precision: Option<Precision>,
     /// How the design axes become design points: `grid` (default), `sobol`, `latin-hypercube`.
     pub sampling: Option<design_space::Sampling>,
     /// The number of sampled design points (`sobol`, `latin-hypercube`).
@@ -132,7 +135,12 @@ pub struct Study {
     pub replicas: u32,
     pub timing: Timing,
     pub backend: Backend,
+    /// The GPU kernel's precision.
     pub precision: Precision,
+    /// The CPU engine's precision (absent from JSON when f64, so that records written before
+    /// it existed read back as what they were).
+    #[serde(default = "cpu_f64", skip_serializing_if = "is_f64")]
+    pub cpu_precision: Precision,
     /// The design axes and their points; empty (and absent from JSON) for an operating-space
     /// study, whose one design is `params`.
     #[serde(default, skip_serializing_if = "DesignSpace::is_empty")]
@@ -140,6 +148,14 @@ pub struct Study {
     /// The band threshold of designs.csv when the study file sets one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub band_threshold: Option<f64>,
+}
+
+fn cpu_f64() -> Precision {
+    Precision::F64
+}
+
+fn is_f64(p: &Precision) -> bool {
+    *p == Precision::F64
 }
 
 /// Default ω_ss when a study leaves the axis out: the right-moving operating point of Table 1.
@@ -311,6 +327,13 @@ impl Study {
             }
         }
         let precision = f.precision.unwrap_or(Precision::F32);
+        let cpu_precision = f.cpu_precision.unwrap_or(Precision::F64);
+        if cpu_precision == Precision::F32 && timing.scheme != Scheme::Implicit {
+            return Err(StudyError::at(
+                "cpu_precision",
+                "the CPU's f32 lanes run the implicit scheme only; drop `scheme` (or set it to \"implicit\"), or use cpu_precision = \"f64\"",
+            ));
+        }
         Ok(Study {
             name,
             description: f.description.unwrap_or_default(),
@@ -322,6 +345,7 @@ impl Study {
             timing,
             backend,
             precision,
+            cpu_precision,
             design,
             band_threshold: f.band_threshold,
         })
@@ -360,6 +384,7 @@ impl Study {
             drive: None,
             backend: Some(self.backend),
             precision: Some(self.precision),
+            cpu_precision: Some(self.cpu_precision),
             sampling: Some(self.design.sampling).filter(|_| !self.design.is_empty()),
             samples: self.design.samples,
             seed: self.design.seed,

@@ -124,13 +124,15 @@ pub struct Journal {
     log_len: u64,
 }
 
-/// Hash of the resolved study and the program version. The backend and GPU precision are left
-/// out: they decide where the numbers are computed, not which numbers are asked for, so a study
-/// started on a GPU may be finished on the CPU (each session's engine is journalled).
+/// Hash of the resolved study and the program version. The backend and the GPU's and CPU's
+/// precisions are left out: they decide where the numbers are computed, not which numbers are
+/// asked for, so a study started on a GPU may be finished on the CPU (each session's engine is
+/// journalled).
 pub fn fingerprint(study: &Study) -> String {
     let mut s = study.clone();
     s.backend = Backend::Auto;
     s.precision = Precision::F32;
+    s.cpu_precision = Precision::F64;
     s.description.clear();
     let mut h = Sha256::new();
     h.update(concat!("vibromap ", env!("CARGO_PKG_VERSION"), "\n").as_bytes());
