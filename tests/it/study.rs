@@ -242,11 +242,23 @@ fn a_study_on_the_cpu_s_f32_lanes_is_recorded_as_f32_and_agrees_with_the_f64_ref
         "{}",
         m64["study"]
     );
-    let journal = std::fs::read_to_string(dir.path().join("f32/journal.json")).unwrap();
-    assert!(
-        journal.contains("\"precision\": \"f32\"") || journal.contains("\"precision\":\"f32\""),
-        "{journal}"
-    );
+    // The session's engine in the journal (the study's own `precision` is the GPU's, f32 here).
+    let journal: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("f32/journal.json")).unwrap(),
+    )
+    .unwrap();
+    let engines: Vec<_> = journal["sessions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["engine"]["backend"].clone(),
+                s["engine"]["precision"].clone(),
+            )
+        })
+        .collect();
+    assert_eq!(engines, [("cpu".into(), "f32".into())], "{journal}");
     assert_eq!(r64.len(), r32.len());
     let mut differ = 0;
     for (a, b) in r64.iter().zip(&r32) {
