@@ -31,6 +31,12 @@ fn study_err(text: &str) -> String {
 
 #[test]
 fn study_files_are_validated_with_the_key_named() {
+    // An empty axis does not make the grid's size zero: the axis of 2 × 10⁷ values beside it is
+    // refused before it is built (the fuzzer found 4.3e9 steps beside `eccentricity = []`).
+    assert!(study_err(
+        "[axes]\nomega = { from = 1.0, to = 1.0, steps = 20000000 }\neccentricity = []\n"
+    )
+    .contains("beyond the limit"));
     assert!(study_err("[axes]\nomega = []\n").contains("axes.omega"));
     assert!(
         study_err("[axes]\nomega = { from = 130.0, to = 140.0, steps = 0 }\n")

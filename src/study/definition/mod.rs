@@ -529,7 +529,9 @@ fn check_size(f: &StudyFile) -> Result<(), StudyError> {
                 .clamp(1, u64::MAX as u128) as u64,
         ),
     ];
-    let total: u128 = lens.iter().map(|(_, n)| *n as u128).product();
+    // An empty axis counts as one: it is refused later, and must not hide a huge axis beside
+    // it from this check (the huge one is built before the empty one is seen).
+    let total: u128 = lens.iter().map(|(_, n)| (*n).max(1) as u128).product();
     if total > MAX_INSTANCES as u128 {
         let (worst, _) = lens.iter().max_by_key(|(_, n)| *n).unwrap();
         let key = if *worst == "replicas" {
