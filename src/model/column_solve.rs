@@ -22,6 +22,30 @@ pub const FREE: u8 = 0;
 pub const AT_LO: u8 = 1;
 pub const AT_HI: u8 = 2;
 
+/// The layer count a column solve and the feed step are compiled for: 0 takes it from the
+/// problem at run time; [`COMPILED_LAYERS`] fixes it, so that every loop over a column's
+/// unknowns has a known trip count and unrolls (`Conveyor::step_implicit` picks it where the feed
+/// has that many layers). The operations and their order are the same either way, so the
+/// results are the same bit for bit.
+pub const RUNTIME_LAYERS: usize = 0;
+
+/// The layer count compiled in for the default feed (5 × 4): with it the lane step runs 1.3×
+/// and the scalar step 1.1× faster than with the count read at run time (BENCHMARKS.md, issue
+/// 22 round 6), because loops of unknown trip count over four-lane vectors are vectorised across
+/// the loop, not across the lanes.
+pub const COMPILED_LAYERS: usize = 4;
+
+/// `N`, or `n` where `N` is [`RUNTIME_LAYERS`].
+#[inline(always)]
+pub fn layers<const N: usize>(n: usize) -> usize {
+    if N == RUNTIME_LAYERS {
+        n
+    } else {
+        debug_assert_eq!(n, N, "a feed step compiled for {N} layers run on {n}");
+        N
+    }
+}
+
 /// Largest number of active-set passes before projected Gauss–Seidel takes over.
 pub fn max_passes(n: usize) -> usize {
     2 * n + 4
@@ -95,7 +119,13 @@ impl<L: Lane> BoxQp<'_, L> {
     /// Residual r = A x − b at row j (the gradient of the objective).
     #[inline(always)]
     pub fn residual(&self, x: &[L], j: usize) -> L {
-        let n = self.len();
+        self.residual_of::<RUNTIME_LAYERS>(x, j)
+    }
+
+    /// [`BoxQp::residual`] with the size compiled in (see [`layers`]).
+    #[inline(always)]
+    fn residual_of<const N: usize>(&self, x: &[L], j: usize) -> L {
+        let n = layers::<N>(self.len());
         let mut r = self.diag[j] * x[j] - self.rhs[j];
         if j > 0 {
             r += self.off[j - 1] * x[j - 1];
@@ -110,13 +140,13 @@ impl<L: Lane> BoxQp<'_, L> {
     /// bound or right side over the smallest diagonal (≥ 1 for the column matrices), and that
     /// times the largest diagonal for the residuals.
     #[inline(always)]
-    fn scale(&self) -> (L, L) {
+    fn scale<const N: usize>(&self) -> (L, L) {
         let zero = L::splat(0.0);
         let mut bound = zero;
         let mut rhs = zero;
         let mut d_min = L::splat(f64::INFINITY);
         let mut d_max = zero;
-        for j in 0..self.len() {
+        for j in 0..layers::<N>(self.len()) {
             let (lo, hi) = (self.lo[j].abs(), self.hi[j].abs());
             bound = L::select(lo.is_finite(), bound.max(lo), bound);
             bound = L::select(hi.is_finite(), bound.max(hi), bound);
@@ -136,7 +166,7 @@ pub fn solve(qp: &BoxQp, x: &mut [f64], set: &mut [u8], work: &mut [f64]) -> Sol
     let n = qp.len();
     let mut at_lo: Vec<bool> = set.iter().map(|&c| c == AT_LO).collect();
     let mut at_hi: Vec<bool> = set.iter().map(|&c| c == AT_HI).collect();
-    let rep = solve_lanes(qp, x, &mut at_lo[..n], &mut at_hi[..n], work);
+    let rep = solve_lanes::<f64, RUNTIME_LAYERS>(qp, x, &mut at_lo[..n], &mut at_hi[..n], work);
     for j in 0..n {
         set[j] = if at_lo[j] {
             AT_LO
@@ -167,15 +197,16 @@ pub struct LaneSolveReport {
 /// (`at_lo`, `at_hi`; neither = free). The passes run, masked, until every lane's active set
 /// has settled; a lane whose set has settled repeats its last pass exactly (same set, same
 /// Thomas solve), so each lane's result is bit for bit the scalar solve's of its problem.
+/// `N`: the problem's size compiled in, or [`RUNTIME_LAYERS`] (see [`layers`]).
 #[inline(always)]
-pub fn solve_lanes<L: Lane>(
+pub fn solve_lanes<L: Lane, const N: usize>(
     qp: &BoxQp<L>,
     x: &mut [L],
     at_lo: &mut [L::Mask],
     at_hi: &mut [L::Mask],
     work: &mut [L],
 ) -> LaneSolveReport {
-    let n = qp.len();
+    let n = layers::<N>(qp.len());
     let mut report = LaneSolveReport {
         lanes: L::LANES as u32,
         ..Default::default()
@@ -195,7 +226,7 @@ pub fn solve_lanes<L: Lane>(
         x.copy_from_slice(lo);
         return report;
     }
-    let (x_scale, r_scale) = qp.scale();
+    let (x_scale, r_scale) = qp.scale::<N>();
     // Relative tolerances: the KKT signs are decided beyond round-off of the solve (in the
     // lanes' own arithmetic: f32 lanes round 2^29 times coarser than f64).
     let eps = L::splat(64.0 * L::EPSILON);
@@ -210,7 +241,7 @@ pub fn solve_lanes<L: Lane>(
     let mut active = L::not(all_fixed);
     for _ in 0..max_passes(n) {
         report.passes += L::count(active);
-        thomas_on_free_set(qp, at_lo, at_hi, x, c_prime, d_prime);
+        thomas_on_free_set::<L, N>(qp, at_lo, at_hi, x, c_prime, d_prime);
         let mut changed = L::mask(false);
         for j in 0..n {
             let fixed = lo[j].leq(hi[j]);
@@ -221,7 +252,7 @@ pub fn solve_lanes<L: Lane>(
             let to_hi = L::and(L::and(free, L::not(to_lo)), x[j].lgt(hi[j] + x_tol));
             // The multiplier of a bound unknown (the residual), where any lane has one.
             let (lo_free, hi_free) = if L::any(bound) {
-                let r = qp.residual(x, j);
+                let r = qp.residual_of::<N>(x, j);
                 (
                     L::and(L::and(l, L::not(fixed)), r.llt(-r_tol)),
                     L::and(h, r.lgt(r_tol)),
@@ -252,7 +283,7 @@ pub fn solve_lanes<L: Lane>(
 
 /// Thomas' algorithm for A x = b with the rows of bound unknowns replaced by x_j = bound.
 #[inline(always)]
-fn thomas_on_free_set<L: Lane>(
+fn thomas_on_free_set<L: Lane, const N: usize>(
     qp: &BoxQp<L>,
     at_lo: &[L::Mask],
     at_hi: &[L::Mask],
@@ -260,7 +291,7 @@ fn thomas_on_free_set<L: Lane>(
     c_prime: &mut [L],
     d_prime: &mut [L],
 ) {
-    let n = qp.len();
+    let n = layers::<N>(qp.len());
     let (diag, rhs, lo, hi) = (&qp.diag[..n], &qp.rhs[..n], &qp.lo[..n], &qp.hi[..n]);
     let (at_lo, at_hi) = (&at_lo[..n], &at_hi[..n]);
     let (x, c_prime, d_prime) = (&mut x[..n], &mut c_prime[..n], &mut d_prime[..n]);

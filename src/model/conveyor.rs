@@ -6,6 +6,7 @@
 //! scheme the GPU kernel mirrors; RK4 exists only to measure the choice (docs/VALIDATION.md).
 
 use super::body::{BodyConsts, BodyState, Drive, ALPHA, F1, F2, PHI, X, Y};
+use super::column_solve::{COMPILED_LAYERS, RUNTIME_LAYERS};
 use super::feed::{ColumnWork, FeedConsts, FeedState, TroughSurface};
 use super::lane::Lane;
 use super::motor::MotorConsts;
@@ -470,6 +471,23 @@ impl<L: Lane> Conveyor<L> {
         dt: L,
         input: DriveInput<L>,
     ) {
+        // The default feed's layer count compiled in (the same operations, bit for bit; see
+        // `column_solve::COMPILED_LAYERS` for why it pays).
+        if self.feed.layers == COMPILED_LAYERS {
+            self.step_implicit_with_layers::<COMPILED_LAYERS>(s, acc, dt, input)
+        } else {
+            self.step_implicit_with_layers::<RUNTIME_LAYERS>(s, acc, dt, input)
+        }
+    }
+
+    #[inline(always)]
+    fn step_implicit_with_layers<const N: usize>(
+        &self,
+        s: &mut State<L>,
+        acc: &mut Accelerations<L>,
+        dt: L,
+        input: DriveInput<L>,
+    ) {
         let phi_ddot = (input.omega_ss_next - input.omega_ss) / dt;
         let (phi_sin, phi_cos) = s.body.q[PHI].sin_cos();
         let (base, drive) =
@@ -495,9 +513,13 @@ impl<L: Lane> Conveyor<L> {
             // velocity within the tolerance of the corrected one); otherwise a second pass
             // solves at the corrected prediction and commits (docs/MODEL-NOTES.md).
             let predicted = trough_at(&body_acc(s.feed.reaction));
-            let trial = self
-                .feed
-                .implicit_step(&mut s.feed, predicted, dt, &mut acc.column, false);
+            let trial = self.feed.implicit_step_with_layers::<N>(
+                &mut s.feed,
+                predicted,
+                dt,
+                &mut acc.column,
+                false,
+            );
             let corrected = trough_at(&body_acc(trial));
             let commit = self
                 .surface_velocity_change(&predicted, &corrected)
@@ -506,12 +528,13 @@ impl<L: Lane> Conveyor<L> {
             // committing implicit_step: one copy of the feed step fewer in the inlined lane
             // step, and the same bits, since committing a trial equals a committing pass.)
             if L::all(commit) {
-                self.feed.commit_trial(&mut s.feed, dt, &acc.column);
+                self.feed
+                    .commit_trial_with_layers::<N>(&mut s.feed, dt, &acc.column);
                 reaction = trial;
                 acc.column.trials_committed += L::LANES as u64;
             } else {
                 acc.column.trials_committed += L::count(commit) as u64;
-                reaction = self.feed.second_pass_where(
+                reaction = self.feed.second_pass_where::<N>(
                     L::not(commit),
                     &mut s.feed,
                     corrected,

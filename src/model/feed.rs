@@ -4,7 +4,7 @@
 //! Layer (j, k) with j = 1 … n_l counted from the bottom is stored at index k·n_l + j − 1.
 //! Layer j = 0 of a column is the trough surface under it.
 
-use super::column_solve::{self, BoxQp, SolveCounts};
+use super::column_solve::{self, layers, BoxQp, SolveCounts, RUNTIME_LAYERS};
 use super::lane::Lane;
 use super::params::{ContactLaw, Params};
 
@@ -299,7 +299,7 @@ impl<L: Lane> ColumnWork<L> {
     /// Solve the problem set up in rhs / lo / hi / at_lo / at_hi into `normal` or
     /// `tangential`, and count it.
     #[inline(always)]
-    fn solve(&mut self, problem: ColumnProblem) {
+    fn solve<const N: usize>(&mut self, problem: ColumnProblem) {
         let diag = match problem {
             ColumnProblem::Normal { dashpot: true } => &self.dashpot_diag,
             _ => &self.chain_diag,
@@ -308,7 +308,7 @@ impl<L: Lane> ColumnWork<L> {
             ColumnProblem::Normal { .. } => &mut self.normal,
             ColumnProblem::Tangential => &mut self.tangential,
         };
-        let rep = column_solve::solve_lanes(
+        let rep = column_solve::solve_lanes::<L, N>(
             &BoxQp {
                 diag,
                 off: &self.off,
@@ -372,7 +372,21 @@ impl<L: Lane> FeedConsts<L> {
         w: &mut ColumnWork<L>,
         commit: bool,
     ) -> [L; 3] {
-        let n = self.layers;
+        self.implicit_step_with_layers::<RUNTIME_LAYERS>(s, trough, dt, w, commit)
+    }
+
+    /// [`FeedConsts::implicit_step`] compiled for `N` layers per column (or for the count at
+    /// run time: `column_solve::layers`); the same operations either way.
+    #[inline(always)]
+    pub fn implicit_step_with_layers<const N: usize>(
+        &self,
+        s: &mut FeedState<L>,
+        trough: TroughSurface<L>,
+        dt: L,
+        w: &mut ColumnWork<L>,
+        commit: bool,
+    ) -> [L; 3] {
+        let n = layers::<N>(self.layers);
         let m = self.layer_mass;
         let m_over_dt = m / dt;
         let zero = L::splat(0.0);
@@ -439,7 +453,7 @@ impl<L: Lane> FeedConsts<L> {
                     }
                 }
             }
-            w.solve(ColumnProblem::Normal { dashpot });
+            w.solve::<N>(ColumnProblem::Normal { dashpot });
             // Tangential problem: slip⁺ = d + (dt/m) L T, T ∈ −μ F Sgn(slip⁺).
             {
                 let xi_dot = &s.xi_dot[column.clone()];
@@ -465,10 +479,10 @@ impl<L: Lane> FeedConsts<L> {
                     (at_lo[j], at_hi[j]) = guess_from_rate(slip_free);
                 }
             }
-            w.solve(ColumnProblem::Tangential);
+            w.solve::<N>(ColumnProblem::Tangential);
             let (normal, tangential) = (&w.normal[..n], &w.tangential[..n]);
             if commit {
-                self.apply_column_forces(s, k, normal, tangential, dt);
+                self.apply_column_forces::<N>(s, k, normal, tangential, dt);
             } else {
                 let stored = &mut w.trial_forces[2 * k * n..2 * (k + 1) * n];
                 stored[..n].copy_from_slice(normal);
@@ -486,10 +500,22 @@ impl<L: Lane> FeedConsts<L> {
     /// made of it.
     #[inline(always)]
     pub fn commit_trial(&self, s: &mut FeedState<L>, dt: L, w: &ColumnWork<L>) {
-        let n = self.layers;
+        self.commit_trial_with_layers::<RUNTIME_LAYERS>(s, dt, w)
+    }
+
+    /// [`FeedConsts::commit_trial`] compiled for `N` layers per column (as
+    /// [`FeedConsts::implicit_step_with_layers`]).
+    #[inline(always)]
+    pub fn commit_trial_with_layers<const N: usize>(
+        &self,
+        s: &mut FeedState<L>,
+        dt: L,
+        w: &ColumnWork<L>,
+    ) {
+        let n = layers::<N>(self.layers);
         for k in 0..self.arms.len() {
             let stored = &w.trial_forces[2 * k * n..2 * (k + 1) * n];
-            self.apply_column_forces(s, k, &stored[..n], &stored[n..], dt);
+            self.apply_column_forces::<N>(s, k, &stored[..n], &stored[n..], dt);
         }
     }
 
@@ -497,9 +523,10 @@ impl<L: Lane> FeedConsts<L> {
     /// commit their trial: keeps the trial's forces, runs the second pass at `corrected` as a
     /// trial, and commits for each lane the forces its scalar step would have committed (the
     /// trial's, or the second pass's). Returns each lane's reaction (the trial's `trial` or the
-    /// second pass's).
+    /// second pass's). Compiled for `N` layers per column (as
+    /// [`FeedConsts::implicit_step_with_layers`]).
     #[inline(always)]
-    pub fn second_pass_where(
+    pub fn second_pass_where<const N: usize>(
         &self,
         second: L::Mask,
         s: &mut FeedState<L>,
@@ -509,17 +536,17 @@ impl<L: Lane> FeedConsts<L> {
         w: &mut ColumnWork<L>,
     ) -> [L; 3] {
         std::mem::swap(&mut w.kept_forces, &mut w.trial_forces);
-        let again = self.implicit_step(s, corrected, dt, w, false);
+        let again = self.implicit_step_with_layers::<N>(s, corrected, dt, w, false);
         for (f, &kept) in w.trial_forces.iter_mut().zip(&w.kept_forces) {
             *f = L::select(second, *f, kept);
         }
-        self.commit_trial(s, dt, w);
+        self.commit_trial_with_layers::<N>(s, dt, w);
         std::array::from_fn(|i| L::select(second, again[i], trial[i]))
     }
 
     /// New velocities of column k from its interface forces, positions from the new velocities.
     #[inline(always)]
-    fn apply_column_forces(
+    fn apply_column_forces<const N: usize>(
         &self,
         s: &mut FeedState<L>,
         k: usize,
@@ -527,7 +554,7 @@ impl<L: Lane> FeedConsts<L> {
         tangential: &[L],
         dt: L,
     ) {
-        let n = self.layers;
+        let n = layers::<N>(self.layers);
         let dt_over_m = dt / self.layer_mass;
         let minus_g_dt = dt * (-self.gravity);
         let zero = L::splat(0.0);
