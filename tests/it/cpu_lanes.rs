@@ -677,91 +677,90 @@ fn group_cost_on_fig9_instances() {
 }
 
 /// The step compiled for the default feed's four layers and the step that reads the count
-/// at run time make the same state bit for bit, for one instance and for a lane group whose
-/// lanes touch the trough at different steps (feed masses 10 to 40 kg, other phases).
+/// at run time make the same state bit for bit, under both contact laws (the spring–dashpot
+/// law's implicit dashpot included), for one instance and for a lane group whose lanes touch
+/// the trough at different steps (feed masses 10 to 40 kg, other phases).
 #[test]
 fn the_step_compiled_for_four_layers_equals_the_run_time_step_bit_for_bit() {
     use vibromap::linear::warm_start::initial_state;
     use vibromap::model::column_solve::{COMPILED_LAYERS, RUNTIME_LAYERS};
-    let p = |mass: f64| {
-        let mut p = Params::default();
-        p.feed.mass = mass;
-        p
-    };
-    let c = Conveyor::new(&p(20.0));
-    assert_eq!(c.feed.layers, COMPILED_LAYERS);
-    let start = |mass: f64, phi0: f64| initial_state(&p(mass), Start::Warm, 133.2, phi0);
-    let (mut compiled, mut run_time) = (start(20.0, 0.3), start(20.0, 0.3));
-    let (mut w_compiled, mut w_run_time) = (c.scratch(), c.scratch());
-    let input = DriveInput::constant(133.2);
-    for step in 0..4000 {
-        c.step_implicit_with_layers::<COMPILED_LAYERS>(
-            &mut compiled,
-            &mut w_compiled,
-            3.2e-5,
-            input,
-        );
-        c.step_implicit_with_layers::<RUNTIME_LAYERS>(
-            &mut run_time,
-            &mut w_run_time,
-            3.2e-5,
-            input,
-        );
-        assert_eq!(
-            compiled.flatten(),
-            run_time.flatten(),
-            "one instance, step {step}"
-        );
-    }
-    assert!(w_compiled.column.counts.solves > 0);
-    assert_eq!(w_compiled.column.counts, w_run_time.column.counts);
-
-    let masses = [10.0, 20.0, 30.0, 40.0];
-    let mut group = Conveyor::<F64x4a>::splat(&Conveyor::new(&p(masses[0])));
-    let mut compiled = splat_state::<F64x4a>(&start(masses[0], 0.0));
-    for (i, &m) in masses.iter().enumerate() {
-        group.set_lane(i, &Conveyor::new(&p(m)));
-        set_lane_state(&mut compiled, i, &start(m, 1.5 * i as f64));
-    }
-    let mut run_time = compiled.clone();
-    let (mut w_compiled, mut w_run_time) = (group.scratch(), group.scratch());
-    let input = DriveInput::<F64x4a>::splat(DriveInput::constant(133.2));
-    let dt = F64x4a::splat(3.2e-5);
-    // Steps where the first column's bottom layer touches the trough in some lanes only.
-    let mut mixed = 0;
-    for step in 0..4000 {
-        group.step_implicit_with_layers::<COMPILED_LAYERS>(
-            &mut compiled,
-            &mut w_compiled,
-            dt,
-            input,
-        );
-        group.step_implicit_with_layers::<RUNTIME_LAYERS>(
-            &mut run_time,
-            &mut w_run_time,
-            dt,
-            input,
-        );
-        for i in 0..4 {
+    for (law, dt) in [(ContactLaw::Paper, DT), (ContactLaw::SpringDashpot, 1.6e-5)] {
+        let c = Conveyor::new(&params(law, 20.0));
+        assert_eq!(c.feed.layers, COMPILED_LAYERS);
+        let start =
+            |mass: f64, phi0: f64| initial_state(&params(law, mass), Start::Warm, 133.2, phi0);
+        let (mut compiled, mut run_time) = (start(20.0, 0.3), start(20.0, 0.3));
+        let (mut w_compiled, mut w_run_time) = (c.scratch(), c.scratch());
+        let input = DriveInput::constant(133.2);
+        for step in 0..4000 {
+            c.step_implicit_with_layers::<COMPILED_LAYERS>(
+                &mut compiled,
+                &mut w_compiled,
+                dt,
+                input,
+            );
+            c.step_implicit_with_layers::<RUNTIME_LAYERS>(
+                &mut run_time,
+                &mut w_run_time,
+                dt,
+                input,
+            );
             assert_eq!(
-                lane_state(&compiled, i).flatten(),
-                lane_state(&run_time, i).flatten(),
-                "lane {i}, step {step}"
+                compiled.flatten(),
+                run_time.flatten(),
+                "{law:?}, one instance, step {step}"
             );
         }
-        let b = &compiled.body;
-        let arm = group.feed.arms[0];
-        let touching = (0..4)
-            .filter(|&i| {
-                let surface = b.q[Y].lane(i) + arm.lane(i) * b.q[ALPHA].lane(i);
-                surface > compiled.feed.eta[0].lane(i)
-            })
-            .count();
-        mixed += usize::from(touching > 0 && touching < 4);
+        assert!(w_compiled.column.counts.solves > 0);
+        assert_eq!(w_compiled.column.counts, w_run_time.column.counts);
+
+        let masses = [10.0, 20.0, 30.0, 40.0];
+        let mut group = Conveyor::<F64x4a>::splat(&Conveyor::new(&params(law, masses[0])));
+        let mut compiled = splat_state::<F64x4a>(&start(masses[0], 0.0));
+        for (i, &m) in masses.iter().enumerate() {
+            group.set_lane(i, &Conveyor::new(&params(law, m)));
+            set_lane_state(&mut compiled, i, &start(m, 1.5 * i as f64));
+        }
+        let mut run_time = compiled.clone();
+        let (mut w_compiled, mut w_run_time) = (group.scratch(), group.scratch());
+        let input = DriveInput::<F64x4a>::splat(DriveInput::constant(133.2));
+        let dt = F64x4a::splat(dt);
+        // Steps where the first column's bottom layer touches the trough in some lanes only.
+        let mut mixed = 0;
+        for step in 0..4000 {
+            group.step_implicit_with_layers::<COMPILED_LAYERS>(
+                &mut compiled,
+                &mut w_compiled,
+                dt,
+                input,
+            );
+            group.step_implicit_with_layers::<RUNTIME_LAYERS>(
+                &mut run_time,
+                &mut w_run_time,
+                dt,
+                input,
+            );
+            for i in 0..4 {
+                assert_eq!(
+                    lane_state(&compiled, i).flatten(),
+                    lane_state(&run_time, i).flatten(),
+                    "{law:?}, lane {i}, step {step}"
+                );
+            }
+            let b = &compiled.body;
+            let arm = group.feed.arms[0];
+            let touching = (0..4)
+                .filter(|&i| {
+                    let surface = b.q[Y].lane(i) + arm.lane(i) * b.q[ALPHA].lane(i);
+                    surface > compiled.feed.eta[0].lane(i)
+                })
+                .count();
+            mixed += usize::from(touching > 0 && touching < 4);
+        }
+        assert_eq!(w_compiled.column.counts, w_run_time.column.counts);
+        assert!(
+            mixed > 400,
+            "{law:?}: the lanes touched in step, {mixed} mixed steps of 4000"
+        );
     }
-    assert_eq!(w_compiled.column.counts, w_run_time.column.counts);
-    assert!(
-        mixed > 400,
-        "the lanes touched in step: {mixed} mixed steps of 4000"
-    );
 }
