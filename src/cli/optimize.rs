@@ -255,8 +255,7 @@ fn bracket_rounds(
                 break;
             }
             if engine.is_none() {
-                *engine =
-                    Some(choose_engine(study.backend, study.precision, study.cpu_precision)?.0);
+                *engine = Some(choose_engine(study)?.0);
             }
             let engine = engine.as_ref().expect("chosen above");
             if !quiet {

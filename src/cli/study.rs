@@ -191,7 +191,6 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
     let run = Run::new(r.study.clone(), dir, r.shard, r.chunk_size, say)?;
     crate::study::report::keep_study_file(&r.out, r.file.as_deref())?;
     let study = &r.study;
-    let cpu_precision = study.cpu_precision;
     let steps = study.timing.total_steps();
     let left = run.left();
     let info = run.info.clone();
@@ -233,7 +232,7 @@ pub fn execute(r: Request) -> anyhow::Result<()> {
     let progress_bar = bar.clone();
     let out = r.out.display();
     let outcome = run.execute(signal.clone(), Arc::new(move |s| progress_bar.inc(s)), &mut |ev| match ev {
-        Event::FellBack { chunk, reason } => bar.suspend(|| eprintln!("warning: the GPU failed at chunk {chunk} ({reason}); running this chunk and the rest on the CPU in {}", cpu_precision.name())),
+        Event::FellBack { chunk, reason, precision } => bar.suspend(|| eprintln!("warning: the GPU failed at chunk {chunk} ({reason}); running this chunk and the rest on the CPU in {}", precision.name())),
         Event::Computed => bar.finish_and_clear(),
     });
     let outcome = outcome.map_err(|e| {

@@ -39,8 +39,7 @@ pub fn estimate(
     count: usize,
     on_sized: &mut dyn FnMut(&Estimate),
 ) -> Result<Estimate, EstimateError> {
-    let (engine, fallback) = choose_engine(study.backend, study.precision, study.cpu_precision)
-        .map_err(|r| EstimateError::Engine(r.0))?;
+    let (engine, fallback) = choose_engine(study).map_err(|r| EstimateError::Engine(r.0))?;
     let info = engine.info(study.precision, fallback);
     let steps = study.timing.total_steps();
     let mut e = Estimate {

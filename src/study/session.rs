@@ -6,6 +6,7 @@
 //! write phase between two complete files. What is printed, and how a signal is caught, is the
 //! caller's (`cli::study`).
 
+use crate::engine::gpu::Precision;
 use crate::output::results::ResultRow;
 use crate::study::compute::chunking::Planner;
 use crate::study::compute::run::{
@@ -37,8 +38,13 @@ pub struct Run {
 
 /// What happens while a run executes, for the caller to show.
 pub enum Event {
-    /// The GPU failed under `backend = "auto"`; this chunk and the rest run on the CPU.
-    FellBack { chunk: usize, reason: String },
+    /// The GPU failed under `backend = "auto"`; this chunk and the rest run on the CPU, in
+    /// `precision`.
+    FellBack {
+        chunk: usize,
+        reason: String,
+        precision: Precision,
+    },
     /// Every chunk is computed; the final write phase starts.
     Computed,
 }
@@ -83,8 +89,7 @@ impl Run {
         chunk: Option<usize>,
         note: &mut dyn FnMut(&str),
     ) -> Result<Run, Refusal> {
-        let (engine, fallback) =
-            choose_engine(study.backend, study.precision, study.cpu_precision)?;
+        let (engine, fallback) = choose_engine(&study)?;
         let info = engine.info(study.precision, fallback);
         let mut dir = dir;
         let mut journal = match dir.journal.take() {
@@ -214,7 +219,11 @@ impl Run {
                         reason,
                         engine,
                     } => {
-                        on_event(Event::FellBack { chunk, reason });
+                        on_event(Event::FellBack {
+                            chunk,
+                            reason,
+                            precision: engine.precision,
+                        });
                         session = journal.push_session(Session {
                             started_unix_s: unix_now(),
                             engine,

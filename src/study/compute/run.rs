@@ -48,15 +48,12 @@ impl Engine {
     }
 }
 
-/// Pick the engine for `requested`. `auto` takes a hardware GPU when one works (and has f64 when
-/// f64 is asked for) and otherwise falls back to the CPU (in `cpu_precision`) with one warning
-/// line on stderr; `gpu` fails with the reason instead.
-pub fn choose_engine(
-    requested: Backend,
-    precision: Precision,
-    cpu_precision: Precision,
-) -> Result<(Engine, Option<String>), Refusal> {
-    match requested {
+/// Pick the engine for `study`'s backend. `auto` takes a hardware GPU when one works (and has
+/// f64 when the study's GPU precision is f64) and otherwise falls back to the CPU (in the study's
+/// CPU precision) with one warning line on stderr; `gpu` fails with the reason instead.
+pub fn choose_engine(study: &Study) -> Result<(Engine, Option<String>), Refusal> {
+    let (precision, cpu_precision) = (study.precision, study.cpu_precision);
+    match study.backend {
         Backend::Cpu => Ok((Engine::Cpu(cpu_precision), None)),
         Backend::Gpu => {
             let g = GpuEngine::new().map_err(|e| format!("backend = \"gpu\" was requested but no GPU can be used: {e}; use backend = \"cpu\" or \"auto\""))?;
