@@ -11,6 +11,7 @@ use vibromap::engine::stats::Stats;
 use vibromap::linear::warm_start::Start;
 use vibromap::model::body::{ALPHA, PHI, X, Y};
 use vibromap::model::conveyor::wrap_angle;
+use vibromap::model::conveyor::Accelerations;
 use vibromap::model::lane::{F64x4, F64x4a, Lane};
 use vibromap::model::{ContactLaw, Conveyor, DriveInput, DriveKind, Params, Scheme, State};
 
@@ -676,6 +677,22 @@ fn group_cost_on_fig9_instances() {
     );
 }
 
+/// One implicit step of `states[0]` in the form compiled for four layers and of `states[1]` in
+/// the form that reads the count at run time, each with its own scratch.
+fn step_both_forms<L: Lane>(
+    c: &Conveyor<L>,
+    states: [&mut State<L>; 2],
+    scratch: &mut [Accelerations<L>; 2],
+    dt: L,
+    input: DriveInput<L>,
+) {
+    use vibromap::model::column_solve::{COMPILED_LAYERS, RUNTIME_LAYERS};
+    let [compiled, run_time] = states;
+    let [w_compiled, w_run_time] = scratch;
+    c.step_implicit_with_layers::<COMPILED_LAYERS>(compiled, w_compiled, dt, input);
+    c.step_implicit_with_layers::<RUNTIME_LAYERS>(run_time, w_run_time, dt, input);
+}
+
 /// The step compiled for the default feed's four layers and the step that reads the count
 /// at run time make the same state bit for bit, under both contact laws (the spring–dashpot
 /// law's implicit dashpot included), for one instance and for a lane group whose lanes touch
@@ -683,36 +700,25 @@ fn group_cost_on_fig9_instances() {
 #[test]
 fn the_step_compiled_for_four_layers_equals_the_run_time_step_bit_for_bit() {
     use vibromap::linear::warm_start::initial_state;
-    use vibromap::model::column_solve::{COMPILED_LAYERS, RUNTIME_LAYERS};
+    use vibromap::model::column_solve::COMPILED_LAYERS;
     for (law, dt) in [(ContactLaw::Paper, DT), (ContactLaw::SpringDashpot, 1.6e-5)] {
         let c = Conveyor::new(&params(law, 20.0));
         assert_eq!(c.feed.layers, COMPILED_LAYERS);
         let start =
             |mass: f64, phi0: f64| initial_state(&params(law, mass), Start::Warm, 133.2, phi0);
         let (mut compiled, mut run_time) = (start(20.0, 0.3), start(20.0, 0.3));
-        let (mut w_compiled, mut w_run_time) = (c.scratch(), c.scratch());
+        let mut w = [c.scratch(), c.scratch()];
         let input = DriveInput::constant(133.2);
         for step in 0..4000 {
-            c.step_implicit_with_layers::<COMPILED_LAYERS>(
-                &mut compiled,
-                &mut w_compiled,
-                dt,
-                input,
-            );
-            c.step_implicit_with_layers::<RUNTIME_LAYERS>(
-                &mut run_time,
-                &mut w_run_time,
-                dt,
-                input,
-            );
+            step_both_forms(&c, [&mut compiled, &mut run_time], &mut w, dt, input);
             assert_eq!(
                 compiled.flatten(),
                 run_time.flatten(),
                 "{law:?}, one instance, step {step}"
             );
         }
-        assert!(w_compiled.column.counts.solves > 0);
-        assert_eq!(w_compiled.column.counts, w_run_time.column.counts);
+        assert!(w[0].column.counts.solves > 0);
+        assert_eq!(w[0].column.counts, w[1].column.counts);
 
         let masses = [10.0, 20.0, 30.0, 40.0];
         let mut group = Conveyor::<F64x4a>::splat(&Conveyor::new(&params(law, masses[0])));
@@ -722,24 +728,13 @@ fn the_step_compiled_for_four_layers_equals_the_run_time_step_bit_for_bit() {
             set_lane_state(&mut compiled, i, &start(m, 1.5 * i as f64));
         }
         let mut run_time = compiled.clone();
-        let (mut w_compiled, mut w_run_time) = (group.scratch(), group.scratch());
+        let mut w = [group.scratch(), group.scratch()];
         let input = DriveInput::<F64x4a>::splat(DriveInput::constant(133.2));
         let dt = F64x4a::splat(dt);
         // Steps where the first column's bottom layer touches the trough in some lanes only.
         let mut mixed = 0;
         for step in 0..4000 {
-            group.step_implicit_with_layers::<COMPILED_LAYERS>(
-                &mut compiled,
-                &mut w_compiled,
-                dt,
-                input,
-            );
-            group.step_implicit_with_layers::<RUNTIME_LAYERS>(
-                &mut run_time,
-                &mut w_run_time,
-                dt,
-                input,
-            );
+            step_both_forms(&group, [&mut compiled, &mut run_time], &mut w, dt, input);
             for i in 0..4 {
                 assert_eq!(
                     lane_state(&compiled, i).flatten(),
@@ -757,7 +752,7 @@ fn the_step_compiled_for_four_layers_equals_the_run_time_step_bit_for_bit() {
                 .count();
             mixed += usize::from(touching > 0 && touching < 4);
         }
-        assert_eq!(w_compiled.column.counts, w_run_time.column.counts);
+        assert_eq!(w[0].column.counts, w[1].column.counts);
         assert!(
             mixed > 400,
             "{law:?}: the lanes touched in step, {mixed} mixed steps of 4000"
