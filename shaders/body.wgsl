@@ -19,7 +19,7 @@ fn body_suspension_forces() -> array<real, 3> {
 /// BodyConsts::foundation_force (N, horizontal and vertical).
 fn body_foundation_force() -> vec2<real> {
     var force = vec2<real>(0.0, 0.0);
-    switch p.drive {
+    switch drive_code() {
         case DRIVE_MOTOR, DRIVE_KINEMATIC: {
             let f = body_suspension_forces();
             force = vec2<real>(-f[0], -f[1]);

@@ -19,7 +19,7 @@ fn sign_of(x: real) -> real {
 fn feed_normal_force(delta: real, delta_dot: real) -> real {
     let elastic = feed_elastic_force(delta);
     var force: real;
-    switch p.contact_law {
+    switch contact_law_code() {
         case CONTACT_PAPER: {
             var c_r: real;
             if delta_dot > 0.0 {
@@ -103,7 +103,7 @@ struct TroughSurface {
 /// FeedConsts::elastic_force: k_s δ^p of a penetration δ > 0.
 fn feed_elastic_force(delta: real) -> real {
     var force: real;
-    if p.exponent == 1.0 {
+    if linear_elastic() {
         force = p.stiffness * delta;
     } else {
         force = p.stiffness * real_pow(delta, p.exponent);
@@ -135,7 +135,7 @@ fn feed_implicit_step(trough: TroughSurface, dt: real, commit: bool) -> array<re
     // spring-dashpot law's; times 1 is exact, so both are the CPU's bounds).
     var dashpot = false;
     var lo_factor: real;
-    switch p.contact_law {
+    switch contact_law_code() {
         case CONTACT_PAPER: {
             lo_factor = p.restitution_sq;
         }

@@ -128,6 +128,35 @@ var<private> col_tangential: array<real, N_LAYERS>;
 // storage every adapter has (f32 up to 32 layers in all: 40 fewer private words for the 5 × 4
 // feed, issue 21 item 3), else private with one lane and `lane` the constant 0.
 
+/// The batch constants (abi::BatchCodes, docs/GPU.md "Batch constants"): a code every instance
+/// of the batch shares is a constant of the kernel it runs on, and a `switch` on it keeps one
+/// arm, so the compiler drops the other schemes', drives' and laws' code (llvmpipe runs every
+/// arm of a switch under a mask). Where the instances differ (CODE_VARIES) the instance's or the
+/// run's own word is read. Every branch on a host-written code reads it through one of these.
+fn scheme_code() -> u32 {
+    return select(run.scheme, BATCH_SCHEME, BATCH_SCHEME != CODE_VARIES);
+}
+
+/// GpuParams::drive, or the batch's constant (scheme_code).
+fn drive_code() -> u32 {
+    return select(p.drive, BATCH_DRIVE, BATCH_DRIVE != CODE_VARIES);
+}
+
+/// GpuParams::contact_law, or the batch's constant (scheme_code).
+fn contact_law_code() -> u32 {
+    return select(p.contact_law, BATCH_CONTACT_LAW, BATCH_CONTACT_LAW != CODE_VARIES);
+}
+
+/// GpuParams::has_feed, or the batch's constant (scheme_code).
+fn has_feed() -> bool {
+    return select(p.has_feed, BATCH_HAS_FEED, BATCH_HAS_FEED != CODE_VARIES) != 0u;
+}
+
+/// Whether the contact is linear (exponent exactly 1), or the batch's constant (scheme_code).
+fn linear_elastic() -> bool {
+    return select(u32(p.exponent == 1.0), BATCH_LINEAR_ELASTIC, BATCH_LINEAR_ELASTIC != CODE_VARIES) != 0u;
+}
+
 /// The `default:` arm of every switch on a host-written code: marks the instance
 /// STATUS_UNKNOWN_CODE (the host refuses the batch; the step loop stops) and returns a NaN, so
 /// that nothing computed from it looks like a result.

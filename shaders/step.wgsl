@@ -10,7 +10,7 @@ fn conveyor_accelerations(omega_ss: real, phi_ddot: real) {
     let unb = body_unbalance_forces(phi_sin, phi_cos, v[PHI]);
     let elim = eliminator_forces();
     var feed = array<real, 3>(0.0, 0.0, 0.0);
-    if p.has_feed != 0u {
+    if has_feed() {
         feed = feed_forces(q[Y], v[Y], q[ALPHA], v[ALPHA], v[X]);
     }
     let gen_force = array<real, 6>(
@@ -21,7 +21,7 @@ fn conveyor_accelerations(omega_ss: real, phi_ddot: real) {
         elim[0],
         elim[1],
     );
-    switch p.drive {
+    switch drive_code() {
         case DRIVE_MOTOR: {
             acc_body = body_solve(phi_sin, phi_cos, gen_force, true, motor_torque(omega_ss, v[PHI]));
         }
@@ -45,7 +45,7 @@ fn wrap_angle() {
 
 /// advance_body's kinematic drive: φ̇ = ω_ss exactly, so round-off does not accumulate in it.
 fn kinematic_phidot() {
-    switch p.drive {
+    switch drive_code() {
         case DRIVE_KINEMATIC: {
             v[PHI] = p.omega_ss;
         }
@@ -65,7 +65,7 @@ fn conveyor_step_symplectic_euler(dt: real) {
         q[i] += v[i] * dt;
     }
     kinematic_phidot();
-    if p.has_feed != 0u {
+    if has_feed() {
         for (var i = 0u; i < LAYERS_TOTAL; i++) {
             eta_dot[i] += eta_acc[i] * dt;
             eta[i] += eta_dot[i] * dt;
@@ -91,7 +91,7 @@ fn implicit_body_acc(base: array<real, 6>, rf: array<real, 3>, phi_sin: real, ph
     g[Y] += rf[1];
     g[ALPHA] += rf[2];
     var a: array<real, 6>;
-    switch p.drive {
+    switch drive_code() {
         case DRIVE_MOTOR: {
             a = body_solve(phi_sin, phi_cos, g, true, torque);
         }
@@ -137,7 +137,7 @@ fn conveyor_step_implicit(dt: real) {
     let phi_cos = sc.y;
     let base = body_forces_without_feed(phi_sin, phi_cos);
     var torque: real = 0.0;
-    switch p.drive {
+    switch drive_code() {
         case DRIVE_MOTOR: {
             torque = motor_torque(p.omega_ss, v[PHI]);
         }
@@ -147,16 +147,31 @@ fn conveyor_step_implicit(dt: real) {
         }
     }
     var rf = array<real, 3>(0.0, 0.0, 0.0);
-    if p.has_feed != 0u {
-        let predicted = trough_at(implicit_body_acc(base, reaction, phi_sin, phi_cos, torque), dt);
-        let trial = feed_implicit_step(predicted, dt, false);
-        let corrected = trough_at(implicit_body_acc(base, trial, phi_sin, phi_cos, torque), dt);
-        if surface_velocity_change(predicted, corrected) <= IMPLICIT_SKIP_TOLERANCE {
-            feed_commit_trial(dt);
-            rf = trial;
-        } else {
-            rf = feed_implicit_step(corrected, dt, true);
+    if has_feed() {
+        // At most IMPLICIT_PASSES trips: the trial, predicted with the previous step's
+        // reaction, then where needed the corrected pass, predicted with the trial's (which the
+        // trial's check computed too: the same value again). A loop, not an `if`: llvmpipe
+        // (Mesa 22.3) runs both sides of an `if` under a mask, so an `if` cost every lane the
+        // second pass; a loop it leaves once no lane goes round again, so a SIMD group pays the
+        // second pass only when one of its lanes needs it (as a warp on a card). `reaction`
+        // carries the prediction's force, so the loop keeps no trough of its own. Both passes
+        // leave their forces in trial_*; one commit follows.
+        var body_feed_pass = 1u;
+        var done = false;
+        loop {
+            let trough = trough_at(implicit_body_acc(base, reaction, phi_sin, phi_cos, torque), dt);
+            rf = feed_implicit_step(trough, dt, false);
+            let corrected = trough_at(implicit_body_acc(base, rf, phi_sin, phi_cos, torque), dt);
+            done = body_feed_pass >= IMPLICIT_PASSES
+                || surface_velocity_change(trough, corrected) <= IMPLICIT_SKIP_TOLERANCE;
+            if done {
+                break;
+            }
+            reaction = rf;
+            body_feed_pass += 1u;
         }
+        note_loop_cut(!done);
+        feed_commit_trial(dt);
         reaction = rf;
     }
     acc_body = implicit_body_acc(base, rf, phi_sin, phi_cos, torque);
@@ -185,8 +200,8 @@ fn conveyor_step_prescribed(dt: real) {
     let r = prescribed_displacement(theta);
     let vx = (r.x - q[X]) / dt;
     let vy = (r.y - q[Y]) / dt;
-    if p.has_feed != 0u {
-        switch run.scheme {
+    if has_feed() {
+        switch scheme_code() {
             case SCHEME_IMPLICIT: {
                 reaction = feed_implicit_step(TroughSurface(q[Y], vy, 0.0, 0.0, vx), dt, true);
             }
@@ -216,12 +231,12 @@ fn conveyor_step_prescribed(dt: real) {
 
 /// Conveyor::step with the scheme of run.scheme (the prescribed drive first), then wrap_angle.
 fn conveyor_step(dt: real) {
-    switch p.drive {
+    switch drive_code() {
         case DRIVE_PRESCRIBED: {
             conveyor_step_prescribed(dt);
         }
         case DRIVE_MOTOR, DRIVE_KINEMATIC: {
-            switch run.scheme {
+            switch scheme_code() {
                 case SCHEME_IMPLICIT: {
                     conveyor_step_implicit(dt);
                 }

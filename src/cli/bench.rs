@@ -69,6 +69,17 @@ pub struct Args {
     /// (the default on software ones).
     #[arg(long, value_enum)]
     pub kernel: Option<KernelLoops>,
+    /// Fix the codes the bench batch shares (scheme, drive, contact law, feed) as constants of
+    /// the GPU kernel (`on`, what every run does) or read them per instance (`off`: the generic
+    /// kernel a batch of mixed codes runs), to measure what the constants are worth.
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    pub batch_constants: OnOff,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -77,11 +88,13 @@ pub enum KernelLoops {
     Unrolled,
 }
 
-fn kernel_name(unrolled: bool) -> &'static str {
-    if unrolled {
-        "unrolled"
+/// The kernel's loop form, and `generic` where the batch constants are off.
+fn kernel_name(g: &GpuEngine) -> String {
+    let loops = if g.unrolled() { "unrolled" } else { "rolled" };
+    if g.batch_constants() {
+        loops.to_string()
     } else {
-        "rolled"
+        format!("{loops} generic")
     }
 }
 
@@ -372,6 +385,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         };
         match GpuEngine::open(&choice) {
             Ok(mut g) => {
+                g.set_batch_constants(a.batch_constants == OnOff::On);
                 if let Some(k) = a.kernel {
                     g.set_unrolled_kernel(k == KernelLoops::Unrolled);
                     // llvmpipe's loop limit cuts the unrolled explicit step loop between 1000
@@ -462,7 +476,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             None if g.supports_f64() => vec![Precision::F32, Precision::F64],
             None => vec![Precision::F32],
         };
-        let kernel = kernel_name(g.unrolled());
+        let kernel = kernel_name(g);
         let ladder = if a.batches.is_empty() {
             gpu_batches(a.max_batch)
         } else {
@@ -489,7 +503,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     adapter: info.name.clone(),
                     driver: info.driver.clone(),
                     device_type: info.device_type.clone(),
-                    kernel: kernel.into(),
+                    kernel: kernel.clone(),
                 })?;
                 for &phase in &phases {
                     let mut best = 0.0f64;
@@ -524,7 +538,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                             adapter: info.name.clone(),
                             driver: info.driver.clone(),
                             device_type: info.device_type.clone(),
-                            kernel: kernel.into(),
+                            kernel: kernel.clone(),
                         })?;
                         // Past saturation a 4× larger batch gains little: stop at < 10 %.
                         if !all_batches && b >= 4096 && rate < 1.1 * best {

@@ -995,6 +995,78 @@ fn compaction_dispatches_only_live_instances_and_changes_no_result() {
     }
 }
 
+/// The batch constants (engine::gpu::abi::BatchCodes: the codes a batch shares are constants of
+/// its kernel) change no result. A batch whose instances differ in every code (drive, contact
+/// law, feed, linear or Hertzian contact) runs the kernel that reads them all; each instance
+/// alone runs one with all of its codes fixed; with the constants off, the one alone runs the
+/// generic kernel again. On a software adapter every state is the same bit for bit (the same
+/// operations on the same values: the dead arms are gone, nothing else); a card's compiler
+/// may contract differently per kernel, so there the f32 round-off bound holds instead.
+#[test]
+fn a_batch_of_mixed_codes_gives_each_instance_what_it_gets_alone() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    let mut hertz = instance(
+        135.0,
+        20.0,
+        ContactLaw::SpringDashpot,
+        DriveKind::Kinematic,
+        0.7,
+    );
+    hertz.params.feed.exponent = 1.5;
+    hertz.params.feed.stiffness = 1e10;
+    let set = [
+        instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.3),
+        hertz,
+        instance(140.0, 0.0, ContactLaw::Paper, DriveKind::Motor, 5.5),
+    ];
+    let exact = e.is_software();
+    let same = |tag: &str, a: &State, b: &State| {
+        if exact {
+            // Debug prints every f64 exactly (and ξ's NaN as NaN).
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "{tag}");
+        } else {
+            let err = state_error(a, b);
+            assert!(err.iter().all(|&x| x < 1e-4), "{tag}: {err:?}");
+        }
+    };
+    let steps = 300;
+    for (scheme, dt, _) in SCHEMES {
+        let mixed = e
+            .run_steps(&set, dt, steps, scheme, Precision::F32)
+            .unwrap();
+        for (i, inst) in set.iter().enumerate() {
+            let alone = e
+                .run_steps(
+                    std::slice::from_ref(inst),
+                    dt,
+                    steps,
+                    scheme,
+                    Precision::F32,
+                )
+                .unwrap();
+            same(
+                &format!(
+                    "{} instance {i}: in the mixed batch and alone",
+                    scheme.name()
+                ),
+                &mixed[i],
+                &alone[0],
+            );
+        }
+        e.set_batch_constants(false);
+        let generic = e
+            .run_steps(&set[1..2], dt, steps, scheme, Precision::F32)
+            .unwrap();
+        e.set_batch_constants(true);
+        same(
+            &format!("{} instance 1: alone with the constants off", scheme.name()),
+            &mixed[1],
+            &generic[0],
+        );
+    }
+}
+
 /// The unrolled kernel (what hardware adapters run, engine::wgsl_unroll) on this adapter, with
 /// dispatches short enough for llvmpipe's loop limit: f64 equals the CPU to round-off over the
 /// short horizon for both schemes, as the loop form does. In f32 its trial forces live in

@@ -719,6 +719,11 @@ fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
 const NO_PROBE: &[(&str, &str)] = &[
     // The instance and its status words.
     ("unknown_code", "the default: arm of every switch: an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch"),
+    ("scheme_code", "a batch constant or run.scheme: every conveyor_step probe (probe kernels fix no code), and tests/it/gpu.rs a_batch_of_mixed_codes_gives_each_instance_what_it_gets_alone"),
+    ("drive_code", "a batch constant or GpuParams::drive, as scheme_code"),
+    ("contact_law_code", "a batch constant or GpuParams::contact_law, as scheme_code"),
+    ("has_feed", "a batch constant or GpuParams::has_feed, as scheme_code"),
+    ("linear_elastic", "a batch constant or GpuParams::exponent == 1, as scheme_code"),
     ("note_loop_cut", "the loop-cut flag: tests/it/gpu.rs a_dispatch_cut_by_the_driver_loop_limit_is_an_error"),
     // Helpers of the feed and its column solve, inside the feed probes.
     ("column_arm", "Params::column_arm: through feed_forces and feed_implicit_step (the asymmetric machine's arms)"),

@@ -257,6 +257,7 @@ impl GpuEngine {
             grid_limit: u32::MAX,
             software_cap: true,
             unrolled,
+            batch_constants: true,
             reads: Mutex::new((0, 0)),
             slots: Mutex::new((0, 0)),
             code_override: CodeOverride::default(),

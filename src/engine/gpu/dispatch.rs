@@ -3,7 +3,7 @@
 //! wall-time target, two submissions in flight, early stop once every instance is done), reading
 //! it back, and the pure sizing rules it follows, unit-tested below.
 
-use super::abi::{FLAG_STATS, SCHEME_IMPLICIT, WORKGROUP_SIZE};
+use super::abi::{BatchCodes, FLAG_STATS, SCHEME_IMPLICIT, WORKGROUP_SIZE};
 use super::error::{one_line, poisoned};
 use super::readback::{refuse_void, unflatten_soa, Output};
 use super::shader::{shader_source_form, KernelForm};
@@ -43,12 +43,15 @@ pub(super) const SOFTWARE_LOOP_ITERATIONS: u64 = 65_535;
 
 /// Most steps one dispatch of the implicit scheme may take on a software adapter: the loop
 /// limit over a bound on the kernel's loop iterations per step, every column solve taking its
-/// largest number of active-set passes (the loops of fixed trip count are unrolled by the
-/// compiler; the PGS fallback is not covered, a cut it causes is detected and reported).
+/// largest number of active-set passes, and both body–feed passes taken (the loops of fixed
+/// trip count are unrolled by the compiler; the PGS fallback is not covered, a cut it causes is
+/// detected and reported).
 pub fn software_implicit_steps(columns: u32, layers: u32) -> u32 {
-    let per_step =
-        (IMPLICIT_PASSES as u64) * columns as u64 * (1 + 2 * max_passes(layers as usize) as u64)
-            + 1;
+    // Per body–feed pass: every column's two solves at their most passes, and the pass loop's
+    // own trip (shaders/step.wgsl conveyor_step_implicit); one more for the step loop.
+    let per_step = (IMPLICIT_PASSES as u64)
+        * (columns as u64 * (1 + 2 * max_passes(layers as usize) as u64) + 1)
+        + 1;
     (SOFTWARE_LOOP_ITERATIONS / per_step).max(1) as u32
 }
 
@@ -190,8 +193,11 @@ impl GpuEngine {
         }
         let (columns, layers) = batch_shape(instances)?;
         let layers_total = (columns * layers) as usize;
-        let pipeline = self.pipeline(V::PRECISION, columns, layers, true)?;
-        let settle_pipeline = self.pipeline(V::PRECISION, columns, layers, false)?;
+        let codes = self.batch_codes::<V>(instances, plan);
+        // Compiled where first dispatched: a run without statistics needs only the settle
+        // pipeline, one with steady-state detection only the averaging one.
+        let mut averaging_pipeline = None;
+        let mut settle_pipeline = None;
         self.check_device()?;
 
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
@@ -277,11 +283,16 @@ impl GpuEngine {
                         label: Some("vibromap steps"),
                         timestamp_writes: None,
                     });
-                    pass.set_pipeline(if settling {
-                        &settle_pipeline
+                    let (slot, averaging) = if settling {
+                        (&mut settle_pipeline, false)
                     } else {
-                        &pipeline
-                    });
+                        (&mut averaging_pipeline, true)
+                    };
+                    if slot.is_none() {
+                        *slot =
+                            Some(self.pipeline(V::PRECISION, columns, layers, averaging, codes)?);
+                    }
+                    pass.set_pipeline(slot.as_deref().expect("compiled above"));
                     for c in &chunks {
                         let live = c.n.min(live_bound);
                         let (x, y) = grid(live, self.workgroups_per_dimension());
@@ -470,17 +481,39 @@ impl GpuEngine {
         })
     }
 
-    /// The main pipeline for a precision and feed shape, compiled on first use.
+    /// The codes the kernel of this batch fixes: those all its instances share (as uploaded,
+    /// test overrides included), or none with batch constants off.
+    pub(super) fn batch_codes<V: Variant>(
+        &self,
+        instances: &[GpuInstance],
+        plan: &Plan,
+    ) -> BatchCodes {
+        if !self.batch_constants {
+            return BatchCodes::VARIES;
+        }
+        BatchCodes::shared(
+            plan.scheme,
+            instances.iter().map(|i| {
+                let mut p = V::params(i);
+                V::override_codes(&mut p, &self.code_override);
+                V::codes(&p)
+            }),
+        )
+    }
+
+    /// The main pipeline for a precision, feed shape and batch codes, compiled on first use.
     pub(super) fn pipeline(
         &self,
         precision: Precision,
         columns: u32,
         layers: u32,
         averaging: bool,
+        codes: BatchCodes,
     ) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
         let form = KernelForm {
             unrolled: self.unrolled,
             averaging,
+            codes,
         };
         let key = (precision, columns, layers, form);
         if let Some(p) = self.pipelines.lock().map_err(|_| poisoned())?.get(&key) {
@@ -600,8 +633,7 @@ mod tests {
         for (columns, layers) in [(1, 1), (5, 4), (8, 8), (3, 64)] {
             let k = software_implicit_steps(columns, layers);
             let per_step = IMPLICIT_PASSES as u64
-                * columns as u64
-                * (1 + 2 * max_passes(layers as usize) as u64)
+                * (columns as u64 * (1 + 2 * max_passes(layers as usize) as u64) + 1)
                 + 1;
             assert!(k >= 1);
             assert!(

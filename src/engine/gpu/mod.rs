@@ -152,6 +152,8 @@ pub struct GpuEngine {
     software_cap: bool,
     /// Kernels with the counted loops unrolled (default: on hardware adapters).
     unrolled: bool,
+    /// Kernels with the codes a batch shares fixed in them (abi::BatchCodes; default on).
+    batch_constants: bool,
     /// Codes written over the ones the instances' parameters give (tests only).
     code_override: CodeOverride,
     /// Read-backs so far, and those that found a later submission still in flight.
@@ -369,6 +371,19 @@ impl GpuEngine {
     /// Whether this engine compiles the unrolled kernel.
     pub fn unrolled(&self) -> bool {
         self.unrolled
+    }
+
+    /// Fix the codes a batch shares (scheme, drive, contact law, feed, linear contact) as
+    /// constants of the kernel it runs on (`abi::BatchCodes`, the default), or compile the one
+    /// kernel that reads them all (`bench --batch-constants off`, to measure what the constants
+    /// are worth; every result is the same either way).
+    pub fn set_batch_constants(&mut self, on: bool) {
+        self.batch_constants = on;
+    }
+
+    /// Whether this engine fixes a batch's shared codes in its kernel.
+    pub fn batch_constants(&self) -> bool {
+        self.batch_constants
     }
 }
 

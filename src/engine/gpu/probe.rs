@@ -5,7 +5,7 @@
 //! twin on random inputs and an asymmetric machine: an end-to-end run on the default machine
 //! (h = H = 0, l1 = l2, cos β1 = sin β1) cannot see a swapped cosine or a dropped lever arm.
 
-use super::abi::{scheme_code, WORKGROUP_SIZE};
+use super::abi::{scheme_code, BatchCodes, WORKGROUP_SIZE};
 use super::error::poisoned;
 use super::shader::{generate, with_kernel, KernelForm};
 use super::state::{self, kernel_state, state_len};
@@ -127,6 +127,7 @@ pub fn probe_source(precision: Precision, columns: u32, layers: u32, unrolled: b
         KernelForm {
             unrolled,
             averaging: true,
+            codes: BatchCodes::VARIES,
         },
         &with_kernel(&format!("{}\n{PROBE_WGSL}", state::wgsl_row_accessors())),
         "probe_source",

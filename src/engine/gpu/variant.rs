@@ -2,6 +2,7 @@
 //! (`layout::single`, `layout::double`) and converts between them and the f64 world (the
 //! protocol's [`Plan`], the instances' parameters, the statistics read back).
 
+use super::abi::{BatchCodes, CODE_VARIES};
 use super::layout;
 use super::{CodeOverride, GpuInstance, Plan, Precision, SolverCounts};
 use crate::engine::stats::StatsAccumulator;
@@ -17,6 +18,8 @@ pub(super) trait Variant {
     fn real(v: f64) -> Self::Real;
     fn to_f64(r: Self::Real) -> f64;
     fn params(i: &GpuInstance) -> Self::Params;
+    /// The codes of one instance as `abi::BatchCodes` (scheme CODE_VARIES: it is the run's).
+    fn codes(p: &Self::Params) -> BatchCodes;
     /// Replace the contact-law and drive codes (tests of the kernel's unknown-code arms).
     fn override_codes(p: &mut Self::Params, codes: &CodeOverride);
     fn run(plan: &Plan, n_instances: u32, first_step: u32, step_count: u32) -> Self::Run;
@@ -46,6 +49,15 @@ macro_rules! variant {
             }
             fn params(i: &GpuInstance) -> Self::Params {
                 layout::$m::GpuParams::new(&i.params, i.omega_ss, i.phi0)
+            }
+            fn codes(p: &Self::Params) -> BatchCodes {
+                BatchCodes {
+                    scheme: CODE_VARIES,
+                    drive: p.drive,
+                    contact_law: p.contact_law,
+                    has_feed: p.has_feed,
+                    linear_elastic: u32::from(p.exponent == 1.0),
+                }
             }
             fn override_codes(p: &mut Self::Params, codes: &CodeOverride) {
                 if let Some(c) = codes.contact_law {
