@@ -77,6 +77,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     p = params[idx];
     load_state(idx);
+    // `&`, not `&&`: naga lowers a short-circuit into a local bool (a word per invocation).
+    if WITH_AVERAGING & collect {
+        load_sums(idx);
+    }
     let dt = run.dt;
     let check = (run.flags & FLAG_CHECK) != 0u;
     let detect = collect && run.settle_window_steps > 0u;
@@ -127,5 +131,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         live_out.index[atomicAdd(&live_out.count, 1u)] = idx;
     }
     store_state(idx);
+    // Before the loop's part: a private copy of the sums carries stale loop words.
+    if WITH_AVERAGING & collect {
+        store_sums(idx);
+    }
     store_loop_stats(idx);
 }

@@ -9,14 +9,20 @@ fn kahan(sum: real, comp: real, x: real) -> vec2<real> {
     return vec2<real>(t, (t - sum) - y);
 }
 
-/// StatsAccumulator::push of cpu.rs `sample` at the current state, into instance idx's GpuStats
-/// in storage (issue 21 item 3): each sum is read, compensated and written back in turn, so one
-/// Kahan pair is live at a time and none is carried through the step loop (st, LoopStats, holds
-/// only the count). Storage may be indexed at run time without costing registers, so the batch
-/// and the half-window are indexed directly (the private struct needed a predicated pass over
-/// every batch to keep its indices constants). The same operations as before on the same
-/// values: the results did not change.
+/// StatsAccumulator::push of cpu.rs `sample` at the current state, into instance idx's averaging
+/// sums (issue 21 item 3). In the unrolled kernel (hardware adapters) they are its GpuStats in
+/// the `stats` binding: each sum is read, compensated and written back in turn, so one Kahan
+/// pair is live at a time and none is carried through the step loop (st, LoopStats, holds only
+/// the count); storage may be indexed at run time without costing registers, so the batch and
+/// the half-window are indexed directly. In the loop form (software adapters) they are a
+/// private copy, loaded once per dispatch and stored at its end (load_sums, store_sums): on
+/// llvmpipe every access to the binding is a per-lane gather or scatter, and those cost 35 % of
+/// an averaging step (docs/GPU.md "Batch constants"), while its private memory is memory anyway.
+/// The same operations on the same values in both: the results do not depend on the form.
 fn stats_push(idx: u32) {
+    // The averaging sums: instance idx's GpuStats in the `stats` binding, or its private copy
+    // in the loop form (engine::gpu::shader::private_sums_pointer rewrites this line).
+    let sums = &stats[idx];
     // Sample
     let feed_velocity = feed_mean_velocity();
     let x = q[X];
@@ -25,49 +31,49 @@ fn stats_push(idx: u32) {
 
     let i = st.count;
     if i == 0u {
-        stats[idx].origin_x = x;
-        stats[idx].origin_y = y;
+        (*sums).origin_x = x;
+        (*sums).origin_y = y;
     }
     // batch_of(i) = i * N_BATCHES / steps_total in integers (< N_BATCHES: i < steps_total).
     let b = (i * N_BATCHES) / run.window_steps;
-    var k = kahan(stats[idx].batch_sum[b], stats[idx].batch_sum_c[b], feed_velocity);
-    stats[idx].batch_sum[b] = k.x;
-    stats[idx].batch_sum_c[b] = k.y;
-    k = kahan(stats[idx].phidot_sum, stats[idx].phidot_sum_c, phidot);
-    stats[idx].phidot_sum = k.x;
-    stats[idx].phidot_sum_c = k.y;
-    let dx = x - stats[idx].origin_x;
-    let dy = y - stats[idx].origin_y;
-    k = kahan(stats[idx].sx, stats[idx].sx_c, dx);
-    stats[idx].sx = k.x;
-    stats[idx].sx_c = k.y;
-    k = kahan(stats[idx].sy, stats[idx].sy_c, dy);
-    stats[idx].sy = k.x;
-    stats[idx].sy_c = k.y;
-    k = kahan(stats[idx].sxx, stats[idx].sxx_c, dx * dx);
-    stats[idx].sxx = k.x;
-    stats[idx].sxx_c = k.y;
-    k = kahan(stats[idx].syy, stats[idx].syy_c, dy * dy);
-    stats[idx].syy = k.x;
-    stats[idx].syy_c = k.y;
-    k = kahan(stats[idx].sxy, stats[idx].sxy_c, dx * dy);
-    stats[idx].sxy = k.x;
-    stats[idx].sxy_c = k.y;
+    var k = kahan((*sums).batch_sum[b], (*sums).batch_sum_c[b], feed_velocity);
+    (*sums).batch_sum[b] = k.x;
+    (*sums).batch_sum_c[b] = k.y;
+    k = kahan((*sums).phidot_sum, (*sums).phidot_sum_c, phidot);
+    (*sums).phidot_sum = k.x;
+    (*sums).phidot_sum_c = k.y;
+    let dx = x - (*sums).origin_x;
+    let dy = y - (*sums).origin_y;
+    k = kahan((*sums).sx, (*sums).sx_c, dx);
+    (*sums).sx = k.x;
+    (*sums).sx_c = k.y;
+    k = kahan((*sums).sy, (*sums).sy_c, dy);
+    (*sums).sy = k.x;
+    (*sums).sy_c = k.y;
+    k = kahan((*sums).sxx, (*sums).sxx_c, dx * dx);
+    (*sums).sxx = k.x;
+    (*sums).sxx_c = k.y;
+    k = kahan((*sums).syy, (*sums).syy_c, dy * dy);
+    (*sums).syy = k.x;
+    (*sums).syy_c = k.y;
+    k = kahan((*sums).sxy, (*sums).sxy_c, dx * dy);
+    (*sums).sxy = k.x;
+    (*sums).sxy_c = k.y;
     // Extremes of x, y, f1, f2 (StatsAccumulator's min/max order).
-    stats[idx].min[0] = min(stats[idx].min[0], x);
-    stats[idx].max[0] = max(stats[idx].max[0], x);
-    stats[idx].min[1] = min(stats[idx].min[1], y);
-    stats[idx].max[1] = max(stats[idx].max[1], y);
-    stats[idx].min[2] = min(stats[idx].min[2], q[F1]);
-    stats[idx].max[2] = max(stats[idx].max[2], q[F1]);
-    stats[idx].min[3] = min(stats[idx].min[3], q[F2]);
-    stats[idx].max[3] = max(stats[idx].max[3], q[F2]);
+    (*sums).min[0] = min((*sums).min[0], x);
+    (*sums).max[0] = max((*sums).max[0], x);
+    (*sums).min[1] = min((*sums).min[1], y);
+    (*sums).max[1] = max((*sums).max[1], y);
+    (*sums).min[2] = min((*sums).min[2], q[F1]);
+    (*sums).max[2] = max((*sums).max[2], q[F1]);
+    (*sums).min[3] = min((*sums).min[3], q[F2]);
+    (*sums).max[3] = max((*sums).max[3], q[F2]);
     let half = select(0u, 1u, 2u * i >= run.window_steps);
-    stats[idx].y_half_min[half] = min(stats[idx].y_half_min[half], y);
-    stats[idx].y_half_max[half] = max(stats[idx].y_half_max[half], y);
+    (*sums).y_half_min[half] = min((*sums).y_half_min[half], y);
+    (*sums).y_half_max[half] = max((*sums).y_half_max[half], y);
     let foundation = body_foundation_force();
     let f = sqrt(foundation.x * foundation.x + foundation.y * foundation.y);
-    stats[idx].foundation_peak = max(stats[idx].foundation_peak, f);
+    (*sums).foundation_peak = max((*sums).foundation_peak, f);
     st.count = i + 1u;
 }
 

@@ -1124,6 +1124,28 @@ fn the_unrolled_kernel_equals_the_cpu_reference_to_round_off() {
     }
 }
 
+/// The unrolled kernel keeps the averaging sums in the `stats` binding, the loop form a private
+/// copy per dispatch (engine::gpu::shader::sums_storage_wgsl): the unrolled kernel's protocol
+/// statistics agree with the CPU's within the f32 bounds of
+/// protocol_statistics_agree_with_the_cpu_on_a_tiny_study, as the loop form's do there.
+#[test]
+fn the_unrolled_kernels_statistics_agree_with_the_cpu() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    e.set_unrolled_kernel_for_tests(true);
+    e.set_max_steps_per_dispatch(200);
+    let timing = tiny_timing(Scheme::Implicit);
+    let study = tiny_study();
+    let set = [study[0].clone(), study[4].clone()];
+    let cpu = cpu_stats(&set, &timing);
+    let gpu = e
+        .run_protocol(&set, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap();
+    for (i, (g, c)) in gpu.iter().zip(&cpu).enumerate() {
+        assert_statistically_equal(&format!("unrolled f32 instance {i}"), g, c, 0.02, 5e-5);
+    }
+}
+
 /// The adapter is named in words in normal output, not with Rust debug names (issue 12).
 #[test]
 fn the_adapter_is_named_in_words() {
