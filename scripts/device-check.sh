@@ -25,8 +25,9 @@
 #   tests     the GPU modules of the integration tests (gpu, gpu_prescribed, gpu_probe) with
 #             VIBROMAP_REQUIRE_GPU=1 VIBROMAP_REQUIRE_GPU_F64=1: $OUT/tests-*.log
 #   bench     `vibromap bench --backend gpu` over BATCHES (about one and two waves of an H100 at
-#             8 warps per SM, up to 10^6), f32 and f64, unrolled and rolled kernel, then the CPU
-#             of this box at the same phase: $OUT/bench.jsonl (JSON Lines, flushed)
+#             8 warps per SM, up to 10^6), f32 and f64, unrolled and rolled kernel, the default
+#             form without batch constants (f32, kernel "... generic"), then the CPU of this box
+#             at the same phase: $OUT/bench.jsonl (JSON Lines, flushed)
 #   study     real protocol end to end (steady-state detection on): the fig9 study on the GPU
 #             and on this box's CPU cores, and a 10^5-instance study on the GPU:
 #             $OUT/study-*/ and their wall times in summary.jsonl
@@ -224,6 +225,12 @@ for scheme in $schemes; do
             done
         done
     done
+    # What the batch constants are worth here: the adapter's default form, f32, every code read
+    # per instance (kernel "… generic" in bench.jsonl), against its line above.
+    step "bench-$scheme-generic-f32-average" sh -c '"$@" >>"$0"' "$OUT/bench.jsonl" \
+        "$vm" bench --backend gpu --scheme "$scheme" --phase average --precision f32 \
+        --batch-constants off --seconds "$seconds" --batches "$batches" --json \
+        "${gpu_args[@]}" "${soft_args[@]}"
     step "bench-$scheme-cpu" sh -c '"$@" >>"$0"' "$OUT/bench-cpu.jsonl" \
         "$vm" bench --backend cpu --scheme "$scheme" --phase average --seconds "$seconds" --json
 done

@@ -3,6 +3,7 @@
 # print one JSON line per size: wall time, compute time (the manifest's summed chunk time),
 # bookkeeping fraction, peak RSS, files and bytes in the directory, report size, chunk count.
 # Usage: benches/scale/run.sh BINARY WORKDIR [SIZES...]   (sizes: 1e4 1e5 1e6 1e7; default 1e4 1e5 1e6)
+# SCALE_ARGS adds options to every `study` run, e.g. SCALE_ARGS="--backend gpu --precision f32".
 set -euo pipefail
 bin=$(realpath "${1:?usage: run.sh BINARY WORKDIR [SIZES...]}")
 work=${2:?usage: run.sh BINARY WORKDIR [SIZES...]}
@@ -14,7 +15,7 @@ here=$(dirname "$0")
 for n in "${sizes[@]}"; do
     out="$work/out-$n"
     rm -rf "$out"
-    /usr/bin/time -f '%e %M' -o "$work/time-$n" "$bin" study "$work/studies/scale-$n.toml" --out "$out" --quiet 2>"$work/stderr-$n" || { cat "$work/stderr-$n"; exit 1; }
+    /usr/bin/time -f '%e %M' -o "$work/time-$n" "$bin" study "$work/studies/scale-$n.toml" --out "$out" --quiet ${SCALE_ARGS:-} 2>"$work/stderr-$n" || { cat "$work/stderr-$n"; exit 1; }
     read -r wall rss_kb <"$work/time-$n"
     python3 - "$out" "$n" "$wall" "$rss_kb" <<'PY'
 import json, os, sys

@@ -99,18 +99,27 @@ pub fn steps_cap(max_steps: u32, loop_limited: bool, columns: u32, layers: u32) 
     }
 }
 
+/// Fewest steps a dispatch takes, wall-time target or not (unless the cap is lower): every
+/// dispatch loads and stores each instance's state, parameters and statistics and costs a host
+/// round trip, a few steps' worth, so a batch large enough that one step outlasts the target
+/// (10⁵ instances on lavapipe) would otherwise run one step per dispatch and spend most of its
+/// time there (measured: docs/GPU.md "Dispatches of bounded length").
+pub const MIN_STEPS_PER_DISPATCH: u32 = 32;
+
 /// Steps of a run's first dispatch, before any has been timed: FIRST_DISPATCH_WORK
-/// instance-steps, at least one step, at most the cap.
+/// instance-steps, at least MIN_STEPS_PER_DISPATCH, at most the cap.
 pub fn first_steps(n_instances: u64, kmax: u32) -> u32 {
-    (FIRST_DISPATCH_WORK / n_instances.max(1)).clamp(1, kmax as u64) as u32
+    let floor = MIN_STEPS_PER_DISPATCH.min(kmax).max(1) as u64;
+    (FIRST_DISPATCH_WORK / n_instances.max(1)).clamp(floor, kmax.max(1) as u64) as u32
 }
 
 /// Steps of the dispatch after one of `count` steps that took `elapsed`: scaled towards
-/// `target`, at most doubling, at least one step, at most the cap.
+/// `target`, at most doubling, at least MIN_STEPS_PER_DISPATCH, at most the cap.
 pub fn next_steps(count: u32, elapsed: Duration, target: Duration, kmax: u32) -> u32 {
     let ratio = target.as_secs_f64() / elapsed.as_secs_f64().max(1e-6);
     let next = (count as f64 * ratio).clamp(1.0, 2.0 * count as f64);
-    (next.min(u32::MAX as f64) as u32).clamp(1, kmax)
+    let floor = MIN_STEPS_PER_DISPATCH.min(kmax).max(1);
+    (next.min(u32::MAX as f64) as u32).clamp(floor, kmax.max(1))
 }
 
 /// The next submission after `submitted` steps with `k` steps wanted: its steps and whether it
@@ -652,12 +661,15 @@ mod tests {
         // Twice too fast: doubles; ten times too fast: still only doubles.
         assert_eq!(next_steps(100, ms(20), ms(40), u32::MAX), 200);
         assert_eq!(next_steps(100, ms(4), ms(40), u32::MAX), 200);
-        // Too slow: shrinks in proportion, never below one step.
+        // Too slow: shrinks in proportion, never below MIN_STEPS_PER_DISPATCH, nor below one
+        // step where the cap is lower still.
         assert_eq!(next_steps(100, ms(80), ms(40), u32::MAX), 50);
         assert_eq!(
             next_steps(100, Duration::from_secs(1000), ms(40), u32::MAX),
-            1
+            MIN_STEPS_PER_DISPATCH
         );
+        assert_eq!(next_steps(100, Duration::from_secs(1000), ms(40), 5), 5);
+        assert_eq!(next_steps(1, Duration::from_secs(1000), ms(40), 0), 1);
         // Never above the cap, and an unmeasurably short dispatch does not divide by zero.
         assert_eq!(next_steps(100, ms(20), ms(40), 150), 150);
         assert_eq!(
@@ -665,7 +677,8 @@ mod tests {
             u32::MAX
         );
         assert_eq!(first_steps(1, 2000), 2000);
-        assert_eq!(first_steps(1 << 20, 2000), 1);
+        assert_eq!(first_steps(1 << 20, 2000), MIN_STEPS_PER_DISPATCH);
+        assert_eq!(first_steps(1 << 20, 7), 7);
         assert_eq!(first_steps(1 << 10, 2000), 256);
         assert_eq!(first_steps(0, 5), 5);
     }
