@@ -996,12 +996,15 @@ fn compaction_dispatches_only_live_instances_and_changes_no_result() {
 }
 
 /// The batch constants (engine::gpu::abi::BatchCodes: the codes a batch shares are constants of
-/// its kernel) change no result. A batch whose instances differ in every code (drive, contact
-/// law, feed, linear or Hertzian contact) runs the kernel that reads them all; each instance
-/// alone runs one with all of its codes fixed; with the constants off, the one alone runs the
-/// generic kernel again. On a software adapter every state is the same bit for bit (the same
-/// operations on the same values: the dead arms are gone, nothing else); a card's compiler
-/// may contract differently per kernel, so there the f32 round-off bound holds instead.
+/// its kernel) change no result beyond round-off. A batch whose instances differ in every code
+/// (drive, contact law, feed, linear or Hertzian contact) runs the kernel that reads them all;
+/// each instance alone runs one with all of its codes fixed; with the constants off, the one
+/// alone runs the generic kernel again. The kernels' text differs only by the arms removed, but
+/// a compiler may contract or order the remaining operations differently once they are gone
+/// (on lavapipe these states are the same bit for bit; in the 10⁵-instance scale study one row
+/// in 10⁵ differs at 3e-8, docs/GPU.md "Batch constants"), so the bound is f32 round-off.
+/// Computing the shared codes wrongly (each instance given the first one's) fails here by
+/// orders of magnitude (checked).
 #[test]
 fn a_batch_of_mixed_codes_gives_each_instance_what_it_gets_alone() {
     let Some(_) = engine() else { return };
@@ -1020,15 +1023,15 @@ fn a_batch_of_mixed_codes_gives_each_instance_what_it_gets_alone() {
         hertz,
         instance(140.0, 0.0, ContactLaw::Paper, DriveKind::Motor, 5.5),
     ];
-    let exact = e.is_software();
     let same = |tag: &str, a: &State, b: &State| {
-        if exact {
-            // Debug prints every f64 exactly (and ξ's NaN as NaN).
-            assert_eq!(format!("{a:?}"), format!("{b:?}"), "{tag}");
-        } else {
-            let err = state_error(a, b);
-            assert!(err.iter().all(|&x| x < 1e-4), "{tag}: {err:?}");
-        }
+        let err = state_error(a, b);
+        // Debug prints every f64 exactly (and ξ's NaN as NaN).
+        let bitwise = format!("{a:?}") == format!("{b:?}");
+        eprintln!(
+            "{tag}: largest relative difference {:.1e}, bit for bit: {bitwise}",
+            err.iter().fold(0.0f64, |a, &b| a.max(b))
+        );
+        assert!(err.iter().all(|&x| x < 1e-4), "{tag}: {err:?}");
     };
     let steps = 300;
     for (scheme, dt, _) in SCHEMES {
