@@ -49,6 +49,15 @@ fn asymmetric(mut i: GpuInstance) -> GpuInstance {
     i
 }
 
+/// The tests' Hertzian contact (p = 1.5, the spring-dashpot law, a stiffness for it) under
+/// `drive`.
+fn hertzian(drive: DriveKind) -> GpuInstance {
+    let mut i = instance(135.0, 20.0, ContactLaw::SpringDashpot, drive, 0.7);
+    i.params.feed.exponent = 1.5;
+    i.params.feed.stiffness = 1e10;
+    i
+}
+
 /// Both contact laws, both drives, both feed masses, non-zero φ0, p = 1.5, an empty trough and
 /// an asymmetric body.
 fn short_horizon_set() -> Vec<GpuInstance> {
@@ -71,16 +80,7 @@ fn short_horizon_set() -> Vec<GpuInstance> {
         ),
         instance(140.0, 0.0, ContactLaw::Paper, DriveKind::Motor, 5.5),
     ];
-    let mut hertz = instance(
-        135.0,
-        20.0,
-        ContactLaw::SpringDashpot,
-        DriveKind::Motor,
-        0.7,
-    );
-    hertz.params.feed.exponent = 1.5;
-    hertz.params.feed.stiffness = 1e10;
-    v.push(hertz);
+    v.push(hertzian(DriveKind::Motor));
     v.push(asymmetric(instance(
         134.0,
         15.0,
@@ -1009,18 +1009,9 @@ fn compaction_dispatches_only_live_instances_and_changes_no_result() {
 fn a_batch_of_mixed_codes_gives_each_instance_what_it_gets_alone() {
     let Some(_) = engine() else { return };
     let Some(mut e) = new_engine() else { return };
-    let mut hertz = instance(
-        135.0,
-        20.0,
-        ContactLaw::SpringDashpot,
-        DriveKind::Kinematic,
-        0.7,
-    );
-    hertz.params.feed.exponent = 1.5;
-    hertz.params.feed.stiffness = 1e10;
     let set = [
         instance(133.2, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.3),
-        hertz,
+        hertzian(DriveKind::Kinematic),
         instance(140.0, 0.0, ContactLaw::Paper, DriveKind::Motor, 5.5),
     ];
     let same = |tag: &str, a: &State, b: &State| {
