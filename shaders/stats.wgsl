@@ -18,7 +18,7 @@ fn kahan(sum: real, comp: real, x: real) -> vec2<real> {
 /// private copy, loaded once per dispatch and stored at its end (load_sums, store_sums): on
 /// llvmpipe every access to the binding is a per-lane gather or scatter, and those cost 35 % of
 /// an averaging step (docs/GPU.md "Batch constants"), while its private memory is memory anyway.
-/// The same operations on the same values in both: the results do not depend on the form.
+/// The same operations on the same values in both forms.
 fn stats_push(idx: u32) {
     // The averaging sums: instance idx's GpuStats in the `stats` binding, or its private copy
     // in the loop form (engine::gpu::shader::private_sums_pointer rewrites this line).

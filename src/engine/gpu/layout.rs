@@ -461,15 +461,40 @@ mod tests {
         }
     }
 
+    /// Every generated form: both precisions, unrolled (sums in storage) and loop form (a
+    /// private copy of the sums), the generic kernel and one with every batch code fixed.
     #[test]
     fn both_variants_pass_naga_validation_with_f64_capability() {
+        use crate::engine::gpu::abi::{self, BatchCodes};
+        use crate::engine::gpu::{shader_source_form, KernelForm};
+        let fixed = BatchCodes {
+            scheme: abi::SCHEME_IMPLICIT,
+            drive: abi::DRIVE_MOTOR,
+            contact_law: abi::CONTACT_PAPER,
+            has_feed: 1,
+            linear_elastic: 1,
+        };
         for precision in [Precision::F32, Precision::F64] {
-            let src = shader_source(precision, 5, 4);
-            let module = naga::front::wgsl::parse_str(&src).expect("parses");
-            let caps = naga::valid::Capabilities::default() | naga::valid::Capabilities::FLOAT64;
-            naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
-                .validate(&module)
-                .unwrap_or_else(|e| panic!("{precision:?}: {}", e.emit_to_string(&src)));
+            for unrolled in [true, false] {
+                for codes in [BatchCodes::VARIES, fixed] {
+                    let form = KernelForm {
+                        unrolled,
+                        averaging: true,
+                        codes,
+                    };
+                    let src = shader_source_form(precision, 5, 4, form);
+                    let module = naga::front::wgsl::parse_str(&src).expect("parses");
+                    let caps =
+                        naga::valid::Capabilities::default() | naga::valid::Capabilities::FLOAT64;
+                    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
+                        .validate(&module)
+                        .unwrap_or_else(|e| {
+                            panic!("{precision:?} {form:?}: {}", e.emit_to_string(&src))
+                        });
+                    let private = src.contains("let sums = &private_sums;");
+                    assert_eq!(private, !unrolled, "{form:?}: the sums' storage");
+                }
+            }
         }
     }
 
