@@ -61,7 +61,7 @@ pub const CODE_VARIES: u32 = u32::MAX;
 /// every arm of every `switch` for every lane, and a card's compiler carries the dead arms'
 /// code and registers. A field the instances do not share is [`CODE_VARIES`], and the kernel
 /// reads it from `run` or `params` as before: the same operations on the same values either
-/// way, so no result depends on the batch a run shares.
+/// way (a driver may still compile them differently: equal to round-off, docs/GPU.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct BatchCodes {
     /// `GpuRun::scheme` (one per run).

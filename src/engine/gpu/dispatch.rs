@@ -202,7 +202,17 @@ impl GpuEngine {
         }
         let (columns, layers) = batch_shape(instances)?;
         let layers_total = (columns * layers) as usize;
-        let codes = self.batch_codes::<V>(instances, plan);
+        // The parameters as uploaded (test overrides included), built once: the batch's codes
+        // are read from them, and each chunk uploads its part.
+        let params: Vec<V::Params> = instances
+            .iter()
+            .map(|i| {
+                let mut p = V::params(i);
+                V::override_codes(&mut p, &self.code_override);
+                p
+            })
+            .collect();
+        let codes = self.batch_codes::<V>(&params, plan);
         // Compiled where first dispatched: a run without statistics needs only the settle
         // pipeline, one with steady-state detection only the averaging one.
         let mut averaging_pipeline = None;
@@ -231,8 +241,8 @@ impl GpuEngine {
                     | wgpu::BufferUsages::COPY_DST,
             });
         let mut chunks = Vec::new();
-        for part in instances.chunks(chunk_max) {
-            chunks.push(self.upload::<V>(part, plan, layers_total, &unfinished)?);
+        for (part, part_params) in instances.chunks(chunk_max).zip(params.chunks(chunk_max)) {
+            chunks.push(self.upload::<V>(part, part_params, plan, layers_total, &unfinished)?);
         }
         // With steady-state detection instances finish at different steps; the dispatches stop
         // once none is left (the kernel counts the unfinished ones).
@@ -380,19 +390,12 @@ impl GpuEngine {
     fn upload<V: Variant>(
         &self,
         part: &[GpuInstance],
+        params: &[V::Params],
         plan: &Plan,
         layers_total: usize,
         unfinished: &wgpu::Buffer,
     ) -> Result<Chunk, GpuError> {
         let n = part.len();
-        let params: Vec<V::Params> = part
-            .iter()
-            .map(|i| {
-                let mut p = V::params(i);
-                V::override_codes(&mut p, &self.code_override);
-                p
-            })
-            .collect();
         let words = state_len(layers_total);
         let mut state = vec![V::real(0.0); words * n];
         for (i, inst) in part.iter().enumerate() {
@@ -490,24 +493,13 @@ impl GpuEngine {
         })
     }
 
-    /// The codes the kernel of this batch fixes: those all its instances share (as uploaded,
-    /// test overrides included), or none with batch constants off.
-    pub(super) fn batch_codes<V: Variant>(
-        &self,
-        instances: &[GpuInstance],
-        plan: &Plan,
-    ) -> BatchCodes {
+    /// The codes the kernel of this batch fixes: those all its instances' parameters (as
+    /// uploaded) share, or none with batch constants off.
+    pub(super) fn batch_codes<V: Variant>(&self, params: &[V::Params], plan: &Plan) -> BatchCodes {
         if !self.batch_constants {
             return BatchCodes::VARIES;
         }
-        BatchCodes::shared(
-            plan.scheme,
-            instances.iter().map(|i| {
-                let mut p = V::params(i);
-                V::override_codes(&mut p, &self.code_override);
-                V::codes(&p)
-            }),
-        )
+        BatchCodes::shared(plan.scheme, params.iter().map(V::codes))
     }
 
     /// The main pipeline for a precision, feed shape and batch codes, compiled on first use.

@@ -376,7 +376,8 @@ impl GpuEngine {
     /// Fix the codes a batch shares (scheme, drive, contact law, feed, linear contact) as
     /// constants of the kernel it runs on (`abi::BatchCodes`, the default), or compile the one
     /// kernel that reads them all (`bench --batch-constants off`, to measure what the constants
-    /// are worth; every result is the same either way).
+    /// are worth; the same operations either way, equal to round-off, docs/GPU.md "Batch
+    /// constants").
     pub fn set_batch_constants(&mut self, on: bool) {
         self.batch_constants = on;
     }
