@@ -162,8 +162,9 @@ fn conveyor_step_implicit(dt: real) {
             let trough = trough_at(implicit_body_acc(base, reaction, phi_sin, phi_cos, torque), dt);
             rf = feed_implicit_step(trough, dt, false);
             let corrected = trough_at(implicit_body_acc(base, rf, phi_sin, phi_cos, torque), dt);
-            done = body_feed_pass >= IMPLICIT_PASSES
-                || surface_velocity_change(trough, corrected) <= IMPLICIT_SKIP_TOLERANCE;
+            // `|`, not `||`: naga lowers a short-circuit into a local bool (main.wgsl).
+            done = (body_feed_pass >= IMPLICIT_PASSES)
+                | (surface_velocity_change(trough, corrected) <= IMPLICIT_SKIP_TOLERANCE);
             if done {
                 break;
             }

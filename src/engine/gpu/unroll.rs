@@ -416,7 +416,7 @@ mod spirv {
     /// stats_push updates them there one Kahan pair at a time; the private `st` is LoopStats),
     /// then 428 (the trial forces in workgroup memory [word][lane], 40 words, and `lane`, 1;
     /// f64 5 × 4 keeps them private: 20 KiB per workgroup is over the guaranteed 16).
-    /// Round 5: +5 in every variant (433, 867, 157, 235), no real among them: the body–feed pass
+    /// Round 5: +4 in every variant (432, 866, 156, 234), no real among them: the body–feed pass
     /// loop that replaced the `if` around the second pass (its counter, its done flag, and the
     /// `loop_bound` vec2<u32> naga adds to every loop it emits), so that llvmpipe and a warp
     /// skip the second pass where no lane needs it (docs/GPU.md "Batch constants").
@@ -424,12 +424,12 @@ mod spirv {
     /// in docs/GPU.md. The settle pipeline counts the same as the full kernel: naga keeps the
     /// `if WITH_AVERAGING` branch, which a driver removes.
     const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, u64); 6] = [
-        (Precision::F32, 5, 4, true, 433),
-        (Precision::F32, 5, 4, false, 433),
-        (Precision::F64, 5, 4, true, 867),
-        (Precision::F64, 5, 4, false, 867),
-        (Precision::F32, 1, 1, true, 157),
-        (Precision::F32, 3, 2, true, 235),
+        (Precision::F32, 5, 4, true, 432),
+        (Precision::F32, 5, 4, false, 432),
+        (Precision::F64, 5, 4, true, 866),
+        (Precision::F64, 5, 4, false, 866),
+        (Precision::F32, 1, 1, true, 156),
+        (Precision::F32, 3, 2, true, 234),
     ];
 
     #[test]
