@@ -412,7 +412,7 @@ impl GpuEngine {
             .device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("vibromap params"),
-                contents: bytemuck::cast_slice(&params),
+                contents: bytemuck::cast_slice(params),
                 usage: wgpu::BufferUsages::STORAGE,
             });
         let state_buf = self
