@@ -168,6 +168,7 @@ fn timing(scheme: Scheme, phase: Phase, steps: u64) -> Timing {
         scheme,
         start: crate::linear::warm_start::Start::Rest,
         settle_window: 0.0,
+        averaging: Default::default(),
     }
 }
 

@@ -299,6 +299,7 @@ fn compute(
                 scheme: Scheme::Implicit,
                 start: Start::Warm,
                 settle_window: 0.0,
+                averaging: Default::default(),
             };
             timing.validate(&p)?;
             let s = run_instance(&p, &RunSpec::new(chart.omega, timing), 0.0, None);

@@ -96,6 +96,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             scheme: a.scheme,
             start: a.point.start,
             settle_window: a.point.settle_window,
+            averaging: Default::default(),
         };
         timing.validate(&params)?;
         let spec = RunSpec::new(a.point.omega, timing);

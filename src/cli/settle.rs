@@ -69,6 +69,7 @@ fn block_velocities(
         t_average: study.timing.dt * (block_steps * blocks as u64) as f64,
         start,
         settle_window: 0.0,
+        averaging: Default::default(),
         ..study.timing
     };
     let mut sums = vec![0.0; blocks];

@@ -160,6 +160,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         scheme: a.scheme,
         start: a.point.start,
         settle_window: a.point.settle_window,
+        averaging: Default::default(),
     };
     timing.validate(&params)?;
     if a.replicas == 0 {

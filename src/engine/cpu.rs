@@ -32,6 +32,7 @@ pub fn sample(conveyor: &Conveyor, s: &State) -> Sample {
         f1: s.body.q[F1],
         f2: s.body.q[F2],
         phidot: s.body.v[PHI],
+        phi: s.body.q[PHI],
         foundation: conveyor.body.foundation_force(&s.body),
     }
 }
@@ -49,7 +50,8 @@ pub fn run_instance(
     let mut scratch = conveyor.scratch();
     let dt = spec.timing.dt;
     let n_settle = spec.timing.settle_steps();
-    let mut acc = StatsAccumulator::new(spec.timing.average_steps());
+    let mut acc =
+        StatsAccumulator::with_averaging(spec.timing.average_steps(), &spec.timing.averaging, dt);
     let input = DriveInput::constant(spec.omega_ss);
     let window = spec.timing.settle_window_steps();
     let mut detector = SettleDetector::new(window, spec.steady_tol);
@@ -63,6 +65,10 @@ pub fn run_instance(
         conveyor.step(spec.timing.scheme, &mut state, &mut scratch, dt, input);
         if step > settle_end {
             acc.push(&sample(&conveyor, &state));
+            if acc.target_met {
+                // The precision target ended the window here.
+                n_total = step;
+            }
         } else if window > 0 && detector.push(&sample(&conveyor, &state)) && step < settle_end {
             settle_end = step;
             n_total = step + spec.timing.average_steps();
@@ -82,6 +88,7 @@ pub fn run_instance(
     }
     let mut stats = acc.finish(params.gravity, spec.settle_tol);
     stats.settle_time = settle_end as f64 * dt;
+    stats.average_time = acc.count as f64 * dt;
     stats
 }
 

@@ -62,7 +62,11 @@ fn load(jobs: &[CpuJob], j: usize) -> Loaded {
             settle_end: spec.timing.settle_steps(),
             n_total: spec.timing.total_steps(),
             window,
-            acc: StatsAccumulator::new(spec.timing.average_steps()),
+            acc: StatsAccumulator::with_averaging(
+                spec.timing.average_steps(),
+                &spec.timing.averaging,
+                spec.timing.dt,
+            ),
             detector: SettleDetector::new(window, spec.steady_tol),
             gravity: job.params.gravity,
             spec,
@@ -77,6 +81,7 @@ fn finish(run: LaneRun, diverged: bool) -> Stats {
     }
     let mut stats = run.acc.finish(run.gravity, run.spec.settle_tol);
     stats.settle_time = run.settle_end as f64 * run.spec.timing.dt;
+    stats.average_time = run.acc.count as f64 * run.spec.timing.dt;
     stats
 }
 
@@ -319,10 +324,14 @@ pub(crate) fn work<L: Lane>(queue: &Queue, fill: usize, switch_to_scalar: bool, 
                 f1: b.q[F1].lane(i),
                 f2: b.q[F2].lane(i),
                 phidot: b.v[PHI].lane(i),
+                phi: b.q[PHI].lane(i),
                 foundation: [foundation[0].lane(i), foundation[1].lane(i)],
             };
             if step > run.settle_end {
                 run.acc.push(&sample);
+                if run.acc.target_met {
+                    run.n_total = step;
+                }
             } else if run.window > 0 && run.detector.push(&sample) && step < run.settle_end {
                 run.settle_end = step;
                 run.n_total = step + run.spec.timing.average_steps();
@@ -430,6 +439,9 @@ fn continue_scalar(
         let sample = super::cpu::sample(&conveyor, &state);
         if step > run.settle_end {
             run.acc.push(&sample);
+            if run.acc.target_met {
+                run.n_total = step;
+            }
         } else if run.window > 0 && run.detector.push(&sample) && step < run.settle_end {
             run.settle_end = step;
             run.n_total = step + run.spec.timing.average_steps();
@@ -521,6 +533,7 @@ mod tests {
             scheme: Scheme::Implicit,
             start: Start::Warm,
             settle_window: 0.0,
+            averaging: Default::default(),
         };
         [0.0, 2.0]
             .iter()

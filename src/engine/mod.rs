@@ -1,6 +1,7 @@
 //! Integrating instances: the CPU reference integrator and the statistics both engines return.
 
 pub mod agreement;
+pub mod averaging;
 pub mod cpu;
 pub mod error;
 pub mod gpu;

@@ -5,6 +5,7 @@
 //! `engine::gpu::shader_source_with` emits into the WGSL header, so the kernel has one Rust source
 //! for each. The CPU run itself is `engine::cpu`.
 
+use super::averaging::{Averaging, AveragingError};
 use super::stats::{SettleTolerance, SteadyTolerance, N_BATCHES};
 use crate::linear::warm_start::Start;
 use crate::model::body::{F1, F2, X, Y};
@@ -38,6 +39,8 @@ pub enum TimingError {
         t_average: f64,
         dt: f64,
     },
+    #[error(transparent)]
+    Averaging(#[from] AveragingError),
     #[error("`scheme`: rk4 is not available with the prescribed drive (`motor.drive = \"prescribed\"`); use implicit (default) or explicit")]
     Rk4Prescribed,
     #[error("`dt`: {dt} s is beyond the stability limit {limit:.3e} s of the contact springs (explicit in both schemes) for contact stiffness k_s = {stiffness:e} N/m and layer mass m_n = {layer_mass} kg (2/ω_max with ω_max = 2√(k_s/m_n)); use dt <= {suggested:.1e} s (the accuracy default for the `{law}` law is {default_dt:e} s)")]
@@ -112,6 +115,10 @@ pub struct Timing {
     /// is otherwise the cap on settling.
     #[serde(default)]
     pub settle_window: f64,
+    /// The averaging window's rule (`engine::averaging`): absent from JSON for the fixed flat
+    /// window, so that records written before it existed read back as what they were.
+    #[serde(default, skip_serializing_if = "Averaging::is_fixed_flat")]
+    pub averaging: Averaging,
 }
 
 impl Timing {
@@ -121,6 +128,16 @@ impl Timing {
 
     pub fn average_steps(&self) -> u64 {
         (self.t_average / self.dt).round() as u64
+    }
+
+    /// The fewest averaging steps a run takes: the window, or under a precision target the
+    /// shortest window `t_average_min`.
+    pub fn min_average_steps(&self) -> u64 {
+        if self.averaging.has_target() {
+            ((self.averaging.t_min / self.dt).round() as u64).min(self.average_steps())
+        } else {
+            self.average_steps()
+        }
     }
 
     /// The most steps a run can take: the settling cap plus the averaging window.
@@ -168,6 +185,7 @@ impl Timing {
                 dt: self.dt,
             });
         }
+        self.averaging.validate(self.t_average)?;
         if params.motor.drive == DriveKind::Prescribed && self.scheme == Scheme::Rk4 {
             return Err(TimingError::Rk4Prescribed);
         }

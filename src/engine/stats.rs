@@ -3,6 +3,7 @@
 //! kernel in its own precision) and [`StatsAccumulator::finish`] turns them into [`Stats`], so every
 //! statistic is defined in exactly one place.
 
+use super::averaging::{Averaging, Cells, MIN_CELLS};
 use serde::{Deserialize, Serialize};
 
 /// Number of batches the averaging window is split into for the batch-means uncertainty.
@@ -18,6 +19,8 @@ pub struct Sample {
     pub f1: f64,
     pub f2: f64,
     pub phidot: f64,
+    /// Rotor angle φ in [0, 2π) (the turns of the cells of `engine::averaging`).
+    pub phi: f64,
     /// Force transmitted to the foundation, horizontal and vertical (N).
     pub foundation: [f64; 2],
 }
@@ -43,6 +46,23 @@ pub struct StatsAccumulator {
     pub y_half_min: [f64; 2],
     pub y_half_max: [f64; 2],
     pub foundation_peak: f64,
+    /// The window's cells when it is not the fixed flat window (`engine::averaging`); `None`:
+    /// the 16 batch means, exactly as before cells existed.
+    pub cells: Option<Cells>,
+    /// The precision target that may end the window early, when there is one.
+    pub target: Option<Target>,
+    /// Whether the target was met (the window ended there).
+    pub target_met: bool,
+}
+
+/// When a precision target ends an averaging window: at the first closed cell, from
+/// [`MIN_CELLS`] cells and `min_count` samples on, whose calibrated standard error is at most
+/// `max(tolerance, rel_tolerance·|mean|)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    pub tolerance: f64,
+    pub rel_tolerance: f64,
+    pub min_count: u64,
 }
 
 /// Tolerance of the `settled` test: the velocity of the two halves of the window may differ by
@@ -96,6 +116,12 @@ pub struct Stats {
     /// (for replicas, the longest).
     #[serde(default)]
     pub settle_time: f64,
+    /// Time averaged (s): the window's length, or where a precision target ended it.
+    #[serde(default)]
+    pub average_time: f64,
+    /// Whether the precision target was met (`None`: no target; for replicas, all of them).
+    #[serde(default)]
+    pub target_met: Option<bool>,
 }
 
 impl StatsAccumulator {
@@ -117,7 +143,46 @@ impl StatsAccumulator {
             y_half_min: [f64::INFINITY; 2],
             y_half_max: [f64::NEG_INFINITY; 2],
             foundation_peak: 0.0,
+            cells: None,
+            target: None,
+            target_met: false,
         }
+    }
+
+    /// An accumulator for a window of at most `steps_total` steps of `dt` under `averaging`:
+    /// the plain one for the fixed flat window, else with cells and the target if any.
+    pub fn with_averaging(steps_total: u64, averaging: &Averaging, dt: f64) -> Self {
+        let mut a = Self::new(steps_total);
+        if averaging.uses_cells() {
+            a.cells = Some(Cells::new(averaging.window, averaging.cell_turns));
+        }
+        if averaging.has_target() {
+            a.target = Some(Target {
+                tolerance: averaging.tolerance,
+                rel_tolerance: averaging.rel_tolerance,
+                min_count: (averaging.t_min / dt).round() as u64,
+            });
+        }
+        a
+    }
+
+    /// True once the window is over: full, or ended by its target.
+    #[inline]
+    pub fn done(&self) -> bool {
+        self.target_met || self.count >= self.steps_total
+    }
+
+    /// Whether the cells closed so far meet the target (checked where a cell closes).
+    pub fn meets_target(&self) -> bool {
+        let (Some(c), Some(t)) = (&self.cells, &self.target) else {
+            return false;
+        };
+        if c.m < MIN_CELLS || self.count < t.min_count {
+            return false;
+        }
+        c.estimate().is_some_and(|e| {
+            e.stderr <= t.tolerance.max(t.rel_tolerance * e.mean.abs())
+        })
     }
 
     /// Batch of the `i`-th sample of the window: the window is cut into N_BATCHES equal parts
@@ -153,6 +218,11 @@ impl StatsAccumulator {
         let f = (s.foundation[0] * s.foundation[0] + s.foundation[1] * s.foundation[1]).sqrt();
         self.foundation_peak = self.foundation_peak.max(f);
         self.count = i + 1;
+        if let Some(c) = self.cells.as_mut() {
+            if c.push(s.feed_velocity, s.y, s.phi) && self.target.is_some() {
+                self.target_met = self.meets_target();
+            }
+        }
     }
 
     /// Number of samples in batch `b`.
@@ -190,6 +260,29 @@ impl StatsAccumulator {
         let velocity_ok = (m2 - m1).abs()
             <= 3.0 * (se1 * se1 + se2 * se2).sqrt() + tol.abs + tol.rel * velocity_mean.abs();
         let amp_ok = (amp_y_half[1] - amp_y_half[0]).abs() <= tol.amp_rel * amp_y.max(1e-12);
+        let (mut velocity_mean, mut stderr, mut m1, mut m2) = (velocity_mean, stderr, m1, m2);
+        let (mut velocity_ok, mut amp_ok) = (velocity_ok, amp_ok);
+        // With cells, the velocity's statistics are the cells' (whole turns only); below
+        // MIN_CELLS cells (a rotor that hardly turns) the window ran full and its batch means
+        // stand.
+        if let Some(e) = self
+            .cells
+            .as_ref()
+            .filter(|c| c.m >= MIN_CELLS)
+            .and_then(Cells::estimate)
+        {
+            let c = self.cells.as_ref().unwrap();
+            velocity_mean = e.mean;
+            stderr = e.stderr;
+            m1 = e.first_half;
+            m2 = e.second_half;
+            // The fitted line's halves differ by slope·m/2, whose standard error is √3 times
+            // the mean's (Var slope = 12 σ²/(m(m²−1))): three of them, as the batch rule allows
+            // three combined errors of its halves.
+            velocity_ok = (m2 - m1).abs()
+                <= 3.0 * 3f64.sqrt() * stderr + tol.abs + tol.rel * velocity_mean.abs();
+            amp_ok = c.amplitude_drift().abs() <= tol.amp_rel * amp_y.max(1e-12);
+        }
         let finite = velocity_mean.is_finite() && amp_y.is_finite();
         Stats {
             velocity_mean,
@@ -214,6 +307,8 @@ impl StatsAccumulator {
             diverged: !finite,
             replicas: 1,
             settle_time: 0.0,
+            average_time: 0.0,
+            target_met: self.target.map(|_| self.target_met),
         }
     }
 }
@@ -339,6 +434,8 @@ impl Stats {
             diverged: true,
             replicas: 1,
             settle_time: f64::NAN,
+            average_time: f64::NAN,
+            target_met: None,
         }
     }
 
@@ -382,6 +479,12 @@ impl Stats {
             diverged: false,
             replicas: runs.len() as u32,
             settle_time: runs.iter().map(|r| r.settle_time).fold(0.0, f64::max),
+            average_time: runs.iter().map(|r| r.average_time).fold(0.0, f64::max),
+            target_met: runs
+                .iter()
+                .map(|r| r.target_met)
+                .reduce(|a, b| a.zip(b).map(|(a, b)| a && b))
+                .flatten(),
         }
     }
 }

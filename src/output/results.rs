@@ -11,7 +11,7 @@ use std::path::Path;
 pub use crate::output::fs::{crash_point, write_atomic};
 
 /// Columns of results.csv, in order.
-pub const RESULT_COLUMNS: [&str; 21] = [
+pub const RESULT_COLUMNS: [&str; 23] = [
     "index",
     "omega_ss",
     "feed_mass",
@@ -33,6 +33,8 @@ pub const RESULT_COLUMNS: [&str; 21] = [
     "foundation_force_peak",
     "settled",
     "settle_time",
+    "average_time",
+    "average_target_met",
 ];
 
 /// One row of results.csv.
@@ -61,6 +63,12 @@ pub struct ResultRow {
     /// Time settled before averaging (s): the detected steady state or the cap.
     #[serde(default)]
     pub settle_time: f64,
+    /// Time averaged (s): `t_average`, or less where a precision target ended the window.
+    #[serde(default)]
+    pub average_time: f64,
+    /// Whether the precision target (`average_tolerance`) was met; empty without a target.
+    #[serde(default)]
+    pub average_target_met: Option<bool>,
     /// The values of the study's design axes, in the order of its keys; written as columns named
     /// by the keys after `eccentricity` ([`results_csv`]), absent when the study has none.
     #[serde(skip)]
@@ -90,6 +98,8 @@ impl ResultRow {
             diverged: self.status == Status::Diverged,
             replicas: 1,
             settle_time: self.settle_time,
+            average_time: self.average_time,
+            target_met: self.average_target_met,
         }
     }
 }

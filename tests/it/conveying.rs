@@ -46,6 +46,7 @@ fn layered(p: &Params, scheme: Scheme) -> Stats {
         scheme,
         start: Start::Warm,
         settle_window: 0.0,
+        averaging: Default::default(),
     };
     timing.validate(p).unwrap();
     run_instance(p, &RunSpec::new(OMEGA, timing), 0.0, None)

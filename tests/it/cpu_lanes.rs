@@ -178,6 +178,7 @@ fn timing(scheme: Scheme, start: Start, settle: f64, average: f64, window: f64) 
         scheme,
         start,
         settle_window: window,
+        averaging: Default::default(),
     }
 }
 

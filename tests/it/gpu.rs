@@ -276,6 +276,7 @@ fn timing(scheme: Scheme, t: f64) -> Timing {
         scheme,
         start: vibromap::linear::warm_start::Start::Rest,
         settle_window: 0.0,
+        averaging: Default::default(),
     }
 }
 
@@ -753,6 +754,7 @@ fn steady_state_detection_on_the_gpu_is_the_cpus() {
         scheme: Scheme::Implicit,
         start: vibromap::linear::warm_start::Start::Warm,
         settle_window: 0.05,
+        averaging: Default::default(),
     };
     let smooth = vec![
         instance(133.2, 0.0, ContactLaw::Paper, DriveKind::Motor, 0.5),
@@ -875,6 +877,7 @@ fn with_detection_the_next_dispatch_stays_in_flight_while_one_is_read() {
         scheme: Scheme::Implicit,
         start: vibromap::linear::warm_start::Start::Warm,
         settle_window: 0.1,
+        averaging: Default::default(),
     };
     let batch: Vec<GpuInstance> = (0..64)
         .map(|i| {
@@ -921,6 +924,7 @@ fn compaction_dispatches_only_live_instances_and_changes_no_result() {
         scheme: Scheme::Implicit,
         start: vibromap::linear::warm_start::Start::Warm,
         settle_window: 0.05,
+        averaging: Default::default(),
     };
     // Feed-free instances settle within a few windows, fed ones later or at the cap.
     let batch: Vec<GpuInstance> = (0..96)

@@ -47,6 +47,7 @@ fn timing(scheme: Scheme, dt: f64) -> Timing {
         scheme,
         start: Start::Warm,
         settle_window: 0.0,
+        averaging: Default::default(),
     }
 }
 

@@ -695,6 +695,7 @@ fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
                 scheme: Scheme::Implicit,
                 start: Start::Rest,
                 settle_window: 0.0,
+                averaging: Default::default(),
             };
             let err = e
                 .run_protocol(

@@ -226,6 +226,7 @@ fn motor_runs_below_synchronism_and_the_feed_goes_right_at_133_and_left_at_138_r
                 scheme: Scheme::Implicit,
                 start: vibromap::linear::warm_start::Start::Warm,
                 settle_window: 0.0,
+                averaging: Default::default(),
             },
         );
         let s = vibromap::engine::run_instance(&p, &spec, 0.0, None);

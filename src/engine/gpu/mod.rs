@@ -241,6 +241,13 @@ impl GpuEngine {
                 timing.t_average, timing.dt
             )));
         }
+        if timing.averaging.uses_cells() {
+            return Err(GpuError::Invalid(format!(
+                "the kernel averages over the fixed flat window only; a precision target or the taper (window = \"{}\", average_tolerance = {} m/s) runs on the CPU engine (backend = \"cpu\")",
+                timing.averaging.window.name(),
+                timing.averaging.tolerance
+            )));
+        }
         let n_total = timing.total_steps();
         let settle_window = timing.settle_window_steps();
         if n_total > (u32::MAX / 2) as u64 || window > (u32::MAX / 16) as u64 {

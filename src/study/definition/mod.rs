@@ -201,6 +201,8 @@ impl crate::output::results::ResultRow {
             foundation_force_peak: s.foundation_force_peak,
             settled: s.settled,
             settle_time: s.settle_time,
+            average_time: s.average_time,
+            average_target_met: s.target_met,
             design: Vec::new(),
         }
     }
@@ -283,6 +285,7 @@ impl Study {
             settle_window: f.settle_window.unwrap_or(DEFAULT_SETTLE_WINDOW),
             t_settle: f.t_settle.unwrap_or(DEFAULT_T_SETTLE),
             t_average: f.t_average.unwrap_or(DEFAULT_T_AVERAGE),
+            averaging: Default::default(),
         };
         let backend = f.backend.unwrap_or_default();
         let design = DesignSpace::resolve(

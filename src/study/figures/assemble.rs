@@ -299,11 +299,17 @@ pub struct Assembled {
 }
 
 /// Steps a row's run integrated: it settled for its `settle_time` (the detected steady state or
-/// the cap) and then averaged; a diverged row counts the whole protocol (it stopped earlier, at
-/// a step no row records).
+/// the cap) and then averaged for its `average_time` (the window, or where a precision target
+/// ended it; rows written before it was recorded averaged the window); a diverged row counts
+/// the whole protocol (it stopped earlier, at a step no row records).
 fn integrated_steps(r: &ResultRow, timing: &Timing) -> u64 {
     if r.settle_time.is_finite() && r.settle_time >= 0.0 {
-        (r.settle_time / timing.dt).round() as u64 + timing.average_steps()
+        let average = if r.average_time.is_finite() && r.average_time > 0.0 {
+            (r.average_time / timing.dt).round() as u64
+        } else {
+            timing.average_steps()
+        };
+        (r.settle_time / timing.dt).round() as u64 + average
     } else {
         timing.total_steps()
     }
