@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod calibrate;
 pub mod chart;
 pub mod check;
 pub mod compare;
@@ -81,6 +82,10 @@ pub enum Command {
     /// Measure the settling time a study's points need, cold and warm start, against a long
     /// cold-start reference, and what the default protocol settles for.
     Settle(settle::Args),
+    /// Whether the stated error of velocity_mean covers the error: every averaging rule (batch
+    /// means, flat and tapered cells, the precision target) replayed on long runs of a study's
+    /// points against their long means.
+    Calibrate(calibrate::Args),
     /// The conveying chart: K_v over the throw number Γ per vibration angle β, for the layered
     /// feed on a prescribed vibration and for the point-mass theory (studies/charts/conveying-chart.toml).
     ConveyingChart(chart::Args),
@@ -120,6 +125,7 @@ pub fn main() -> i32 {
         Command::Scenario(a) => scenario::run(a),
         Command::Optimize(a) => optimize::run(a),
         Command::Settle(a) => settle::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
         Command::ConveyingChart(a) => chart::run(a),
         Command::Report(a) => report::run(a),
     };

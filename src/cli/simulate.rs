@@ -10,6 +10,7 @@ use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme, State};
 use rayon::prelude::*;
 use std::path::PathBuf;
 
+use crate::engine::averaging::{Averaging, Window, DEFAULT_CELL_TURNS, DEFAULT_T_AVERAGE_MIN};
 use crate::engine::cpu::{default_dt, DEFAULT_SETTLE_WINDOW, DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE};
 
 /// Flags that set the machine and its operating point, shared by every single-point command.
@@ -103,6 +104,42 @@ pub struct Args {
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub averaging: AveragingArgs,
+}
+
+/// Flags of the averaging window's rule (`engine::averaging`; the study keys of the same names).
+#[derive(clap::Args, Debug, Clone)]
+pub struct AveragingArgs {
+    /// Precision target of velocity_mean (m/s, its calibrated standard error): the averaging
+    /// window ends once it is met, between --t-average-min and --t-average (the maximum); 0: the
+    /// fixed window.
+    #[arg(long, default_value_t = 0.0)]
+    pub average_tolerance: f64,
+    /// The same target relative to |velocity_mean| (the larger of the two applies).
+    #[arg(long, default_value_t = 0.0)]
+    pub average_rel_tolerance: f64,
+    /// The shortest averaging window under a target (s).
+    #[arg(long, default_value_t = DEFAULT_T_AVERAGE_MIN)]
+    pub t_average_min: f64,
+    /// The averaging window's weight over each cell of whole rotor turns.
+    #[arg(long, value_enum, default_value_t = Window::Flat)]
+    pub window: Window,
+    /// Rotor turns per cell of the averaging window.
+    #[arg(long, default_value_t = DEFAULT_CELL_TURNS)]
+    pub average_cell_turns: u32,
+}
+
+impl AveragingArgs {
+    pub fn averaging(&self) -> Averaging {
+        Averaging {
+            window: self.window,
+            tolerance: self.average_tolerance,
+            rel_tolerance: self.average_rel_tolerance,
+            t_min: self.t_average_min,
+            cell_turns: self.average_cell_turns,
+        }
+    }
 }
 
 /// Columns of the `--series` CSV.
@@ -160,7 +197,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         scheme: a.scheme,
         start: a.point.start,
         settle_window: a.point.settle_window,
-        averaging: Default::default(),
+        averaging: a.averaging.averaging(),
     };
     timing.validate(&params)?;
     if a.replicas == 0 {
@@ -270,6 +307,22 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         m.insert("scheme".into(), timing.scheme.name().into());
         m.insert("start".into(), timing.start.name().into());
         m.insert("settle_window".into(), timing.settle_window.into());
+        m.insert("window".into(), timing.averaging.window.name().into());
+        m.insert(
+            "average_tolerance".into(),
+            timing.averaging.tolerance.into(),
+        );
+        m.insert(
+            "average_rel_tolerance".into(),
+            timing.averaging.rel_tolerance.into(),
+        );
+        m.insert(
+            "replica_average_times".into(),
+            runs.iter()
+                .map(|r| r.average_time)
+                .collect::<Vec<_>>()
+                .into(),
+        );
         // Steps each replica took: its settling (detected or capped) plus the window.
         let steps: Vec<u64> = runs.iter().map(|r| steps_taken(&timing, r)).collect();
         m.insert(
@@ -373,10 +426,11 @@ pub fn check_series_target(path: &std::path::Path) -> anyhow::Result<PathBuf> {
     Ok(tmp)
 }
 
-/// Steps a finished run took (a diverged run: the most it could have taken).
+/// Steps a finished run took: its settling and its averaging (a diverged run: the most it could
+/// have taken).
 pub fn steps_taken(timing: &Timing, s: &Stats) -> u64 {
-    if s.settle_time.is_finite() {
-        (s.settle_time / timing.dt).round() as u64 + timing.average_steps()
+    if s.settle_time.is_finite() && s.average_time.is_finite() {
+        ((s.settle_time + s.average_time) / timing.dt).round() as u64
     } else {
         timing.total_steps()
     }
@@ -384,7 +438,7 @@ pub fn steps_taken(timing: &Timing, s: &Stats) -> u64 {
 
 fn print_summary(p: &Params, spec: &RunSpec, s: &Stats, wall: f64) {
     println!(
-        "ω_ss = {} rad/s, feed {} kg, e = {} m, contact {}, drive {}, scheme {}, {} start, dt = {:e} s, settled {:.2} s (cap {} s) + average {} s = {} steps, {} replica(s)",
+        "ω_ss = {} rad/s, feed {} kg, e = {} m, contact {}, drive {}, scheme {}, {} start, dt = {:e} s, settled {:.2} s (cap {} s) + average {:.3} s (max {} s) = {} steps, {} replica(s)",
         spec.omega_ss,
         p.feed.mass,
         p.vibrator.eccentricity,
@@ -395,6 +449,7 @@ fn print_summary(p: &Params, spec: &RunSpec, s: &Stats, wall: f64) {
         spec.timing.dt,
         s.settle_time,
         spec.timing.t_settle,
+        s.average_time,
         spec.timing.t_average,
         steps_taken(&spec.timing, s),
         s.replicas
@@ -428,6 +483,27 @@ fn print_summary(p: &Params, spec: &RunSpec, s: &Stats, wall: f64) {
         s.elim1_amp * 1e3,
         s.elim2_amp * 1e3
     );
+    let a = &spec.timing.averaging;
+    if a.uses_cells() {
+        let target = match s.target_met {
+            None => "no target".to_string(),
+            Some(met) => format!(
+                "target {} m/s{} {}",
+                a.tolerance,
+                if a.rel_tolerance > 0.0 {
+                    format!(" or {} of |v|", a.rel_tolerance)
+                } else {
+                    String::new()
+                },
+                if met { "met" } else { "NOT met by t_average" }
+            ),
+        };
+        println!(
+            "averaging           {} cells of {} turns, {target}",
+            a.window.name(),
+            a.cell_turns
+        );
+    }
     println!("throw coefficient   {:.3}", s.throw_coefficient);
     println!("foundation force    {:.1} N peak", s.foundation_force_peak);
     println!(

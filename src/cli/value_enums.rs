@@ -4,6 +4,7 @@
 //! are the variants' doc comments in one line, as the derive printed them. A variant added to an
 //! enum fails to compile here until it is given a name and a help text.
 
+use crate::engine::averaging::Window;
 use crate::engine::gpu::Precision;
 use crate::linear::warm_start::Start;
 use crate::model::{ContactLaw, DriveKind, Scheme};
@@ -106,6 +107,22 @@ impl ValueEnum for Start {
             Start::Warm => {
                 v.help("The linear body's periodic steady state with the feed resting on it (this module)")
             }
+        })
+    }
+}
+
+impl ValueEnum for Window {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[Window::Flat, Window::Taper]
+    }
+
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        let v = PossibleValue::new(self.name());
+        Some(match self {
+            Window::Flat => v.help("Every step of a cell of whole rotor turns counts the same"),
+            Window::Taper => v.help(
+                "Each cell weighted by exp(−1/(s(1−s))) of the rotor's progress s through it (a weighted Birkhoff average)",
+            ),
         })
     }
 }

@@ -87,8 +87,7 @@ pub fn run_instance(
         return Stats::diverged();
     }
     let mut stats = acc.finish(params.gravity, spec.settle_tol);
-    stats.settle_time = settle_end as f64 * dt;
-    stats.average_time = acc.count as f64 * dt;
+    stats.set_times(settle_end as f64 * dt, acc.count as f64 * dt);
     stats
 }
 

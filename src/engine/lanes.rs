@@ -80,8 +80,8 @@ fn finish(run: LaneRun, diverged: bool) -> Stats {
         return Stats::diverged();
     }
     let mut stats = run.acc.finish(run.gravity, run.spec.settle_tol);
-    stats.settle_time = run.settle_end as f64 * run.spec.timing.dt;
-    stats.average_time = run.acc.count as f64 * run.spec.timing.dt;
+    let dt = run.spec.timing.dt;
+    stats.set_times(run.settle_end as f64 * dt, run.acc.count as f64 * dt);
     stats
 }
 

@@ -122,6 +122,9 @@ pub struct Stats {
     /// Whether the precision target was met (`None`: no target; for replicas, all of them).
     #[serde(default)]
     pub target_met: Option<bool>,
+    /// Time integrated (s): settling plus averaging (for replicas, their sum): the effort.
+    #[serde(default)]
+    pub instance_time: f64,
 }
 
 impl StatsAccumulator {
@@ -180,9 +183,8 @@ impl StatsAccumulator {
         if c.m < MIN_CELLS || self.count < t.min_count {
             return false;
         }
-        c.estimate().is_some_and(|e| {
-            e.stderr <= t.tolerance.max(t.rel_tolerance * e.mean.abs())
-        })
+        c.estimate()
+            .is_some_and(|e| e.stderr <= t.tolerance.max(t.rel_tolerance * e.mean.abs()))
     }
 
     /// Batch of the `i`-th sample of the window: the window is cut into N_BATCHES equal parts
@@ -309,6 +311,7 @@ impl StatsAccumulator {
             settle_time: 0.0,
             average_time: 0.0,
             target_met: self.target.map(|_| self.target_met),
+            instance_time: 0.0,
         }
     }
 }
@@ -412,6 +415,13 @@ fn mean_and_stderr(v: &[f64]) -> (f64, f64) {
 }
 
 impl Stats {
+    /// Record what a run integrated: `settle` s of settling, then `average` s of averaging.
+    pub fn set_times(&mut self, settle: f64, average: f64) {
+        self.settle_time = settle;
+        self.average_time = average;
+        self.instance_time = settle + average;
+    }
+
     /// Stats of a run that left the physical range; every number is NaN.
     pub fn diverged() -> Self {
         let nan = f64::NAN;
@@ -436,6 +446,7 @@ impl Stats {
             settle_time: f64::NAN,
             average_time: f64::NAN,
             target_met: None,
+            instance_time: f64::NAN,
         }
     }
 
@@ -485,6 +496,7 @@ impl Stats {
                 .map(|r| r.target_met)
                 .reduce(|a, b| a.zip(b).map(|(a, b)| a && b))
                 .flatten(),
+            instance_time: runs.iter().map(|r| r.instance_time).sum(),
         }
     }
 }

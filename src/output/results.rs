@@ -100,6 +100,7 @@ impl ResultRow {
             settle_time: self.settle_time,
             average_time: self.average_time,
             target_met: self.average_target_met,
+            instance_time: self.settle_time + self.average_time,
         }
     }
 }
@@ -124,6 +125,9 @@ pub struct PointRow {
     pub elim2_amp: f64,
     pub throw_coefficient: f64,
     pub foundation_force_peak: f64,
+    /// Time integrated over the point's runs (s): settling plus averaging, the effort it cost.
+    #[serde(default)]
+    pub instance_time: f64,
     /// The design axes' values, as in [`ResultRow::design`].
     #[serde(skip)]
     pub design: Vec<f64>,
@@ -191,6 +195,7 @@ pub fn point_row((key, design, s): CombinedPoint) -> PointRow {
         elim2_amp: s.elim2_amp,
         throw_coefficient: s.throw_coefficient,
         foundation_force_peak: s.foundation_force_peak,
+        instance_time: s.instance_time,
     }
 }
 
@@ -321,7 +326,7 @@ pub fn parse_points<R: std::io::Read>(
 }
 
 /// Columns of points.csv, in order (without design columns).
-pub const POINT_COLUMNS: [&str; 17] = [
+pub const POINT_COLUMNS: [&str; 18] = [
     "omega_ss",
     "feed_mass",
     "eccentricity",
@@ -339,6 +344,7 @@ pub const POINT_COLUMNS: [&str; 17] = [
     "elim2_amp",
     "throw_coefficient",
     "foundation_force_peak",
+    "instance_time",
 ];
 
 fn parse_with_design<R: std::io::Read, T: serde::de::DeserializeOwned + DesignValues>(

@@ -682,6 +682,55 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
                 );
                 drawn = true;
             }
+            // The effort map: what each point cost (settling + averaging over its runs), so that
+            // where a precision target or the settling detector spent its time shows.
+            let effort: Vec<Vec<Cell>> = study
+                .feed_mass
+                .iter()
+                .map(|&mass| {
+                    study
+                        .omega
+                        .iter()
+                        .map(|&w| {
+                            let p = find(w, mass, e);
+                            Cell {
+                                value: p.map_or(f64::NAN, |p| p.instance_time),
+                                title: p.map_or_else(String::new, |p| {
+                                    format!(
+                                        "ω_ss = {} rad/s, m = {} kg: {} s integrated over {} run(s)",
+                                        number(p.omega_ss, 8),
+                                        number(p.feed_mass, 6),
+                                        number(p.instance_time, 4),
+                                        p.replicas
+                                    )
+                                }),
+                                status: p.map(|p| p.status),
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            let recorded = effort.iter().flatten().any(|c| c.value > 0.0);
+            if let Some(svg) = (HeatFigure {
+                id: &format!("effort-{k}"),
+                title: &format!("Effort: time integrated per point (settle + average), e = {e} m"),
+                x_label: "ω_ss (rad/s)",
+                y_label: "feed mass (kg)",
+                colorbar_label: "instance time (s)",
+                xs: &study.omega,
+                ys: &study.feed_mass,
+                cells: &effort,
+                zero_contour: false,
+            })
+            .svg()
+            .filter(|_| recorded)
+            {
+                page.figure(
+                    &svg,
+                    "Effort map: seconds of model time integrated per point, settling plus averaging, summed over its runs (points.csv's instance_time). Hover a cell for its point.",
+                    None,
+                );
+            }
         }
         let curves: Vec<Curve> = study
             .feed_mass

@@ -11,6 +11,7 @@ mod common;
 #[path = "../control_common/mod.rs"]
 mod control_common;
 
+mod averaging;
 mod bad_input;
 mod check;
 mod compare;

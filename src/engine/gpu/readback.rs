@@ -58,8 +58,10 @@ pub(super) fn finish_all<V: Variant>(
             } else {
                 let acc = V::accumulator(s, plan.window as u64);
                 let mut st = acc.finish(inst.params.gravity, SettleTolerance::default());
-                st.settle_time = V::settle_end(s).unwrap_or(plan.n_settle) as f64 * plan.dt;
-                st.average_time = acc.count as f64 * plan.dt;
+                st.set_times(
+                    V::settle_end(s).unwrap_or(plan.n_settle) as f64 * plan.dt,
+                    acc.count as f64 * plan.dt,
+                );
                 st
             };
             (stats, V::counts(s))

@@ -6,6 +6,7 @@ pub mod axes;
 pub mod design_space;
 pub mod shard;
 
+use crate::engine::averaging::{Averaging, Window, DEFAULT_CELL_TURNS, DEFAULT_T_AVERAGE_MIN};
 use crate::engine::cpu::{
     default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_SETTLE_WINDOW,
     DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE,
@@ -104,6 +105,18 @@ pub struct StudyFile {
     pub start: Option<Start>,
     /// Steady-state detection window (s); 0 settles for exactly `t_settle`.
     pub settle_window: Option<f64>,
+    /// The precision target of `velocity_mean` (m/s, its calibrated standard error): the
+    /// averaging window ends once it is met, between `t_average_min` and `t_average`
+    /// (`engine::averaging`). Absent or 0: the fixed window.
+    pub average_tolerance: Option<f64>,
+    /// The same target relative to |velocity_mean| (the larger of the two applies).
+    pub average_rel_tolerance: Option<f64>,
+    /// The shortest averaging window under a target (s).
+    pub t_average_min: Option<f64>,
+    /// The averaging window's weight: `flat` (default) or `taper`.
+    pub window: Option<Window>,
+    /// Rotor turns per cell of the averaging window.
+    pub average_cell_turns: Option<u32>,
     /// Shorthand for `params.feed.contact`.
     pub contact: Option<ContactLaw>,
     /// Shorthand for `params.motor.drive`.
@@ -285,7 +298,13 @@ impl Study {
             settle_window: f.settle_window.unwrap_or(DEFAULT_SETTLE_WINDOW),
             t_settle: f.t_settle.unwrap_or(DEFAULT_T_SETTLE),
             t_average: f.t_average.unwrap_or(DEFAULT_T_AVERAGE),
-            averaging: Default::default(),
+            averaging: Averaging {
+                window: f.window.unwrap_or_default(),
+                tolerance: f.average_tolerance.unwrap_or(0.0),
+                rel_tolerance: f.average_rel_tolerance.unwrap_or(0.0),
+                t_min: f.t_average_min.unwrap_or(DEFAULT_T_AVERAGE_MIN),
+                cell_turns: f.average_cell_turns.unwrap_or(DEFAULT_CELL_TURNS),
+            },
         };
         let backend = f.backend.unwrap_or_default();
         let design = DesignSpace::resolve(
@@ -383,6 +402,11 @@ impl Study {
             scheme: Some(self.timing.scheme),
             start: Some(self.timing.start),
             settle_window: Some(self.timing.settle_window),
+            average_tolerance: Some(self.timing.averaging.tolerance),
+            average_rel_tolerance: Some(self.timing.averaging.rel_tolerance),
+            t_average_min: Some(self.timing.averaging.t_min),
+            window: Some(self.timing.averaging.window),
+            average_cell_turns: Some(self.timing.averaging.cell_turns),
             contact: None,
             drive: None,
             backend: Some(self.backend),
