@@ -226,7 +226,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         .par_iter()
         .map(|inst| {
             let params = study.params_for(inst);
-            let spec = RunSpec::new(inst.omega_ss, reference);
+            // Settled as the study's own protocol settles (under a target, the detector of
+            // `Timing::steady_tolerance`), however long the reference window.
+            let mut spec = RunSpec::new(inst.omega_ss, reference);
+            spec.steady_tol = timing.steady_tolerance();
             let mut trace: Vec<[f64; 3]> = Vec::new();
             let mut observe =
                 |_: u64, _: f64, c: &crate::model::Conveyor, s: &crate::model::State| {

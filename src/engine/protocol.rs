@@ -90,6 +90,12 @@ pub const DEFAULT_T_SETTLE: f64 = 15.0;
 pub const DEFAULT_SETTLE_WINDOW: f64 = 0.5;
 pub const DEFAULT_T_AVERAGE: f64 = 5.0;
 
+/// How many precision targets two consecutive settling windows may differ by, under a target.
+pub const STEADY_TARGET_FACTOR: f64 = 3.0;
+
+/// Sub-windows per settling window under a target (their spread is the window mean's error).
+pub const STEADY_SUB_WINDOWS: u32 = 5;
+
 /// The most time steps one instance (or one `simulate` replica) may take: settling cap plus
 /// averaging window. At the implicit scheme's ~10⁶ steps/s per core this is hours per instance;
 /// beyond it a step or window is a typo (`dt = 1e-300` would otherwise saturate the count and
@@ -128,6 +134,24 @@ impl Timing {
 
     pub fn average_steps(&self) -> u64 {
         (self.t_average / self.dt).round() as u64
+    }
+
+    /// The steady-state detector's tolerance: the default, or under a precision target one whose
+    /// velocity part is no looser than `STEADY_TARGET_FACTOR` times the target (two settling
+    /// windows whose means differ by more than the target allows would start the average on a
+    /// transient the target cannot see; docs/VALIDATION.md "Averaging to a precision").
+    pub fn steady_tolerance(&self) -> SteadyTolerance {
+        let d = SteadyTolerance::default();
+        let a = &self.averaging;
+        if !a.has_target() {
+            return d;
+        }
+        SteadyTolerance {
+            velocity_abs: d.velocity_abs.min(STEADY_TARGET_FACTOR * a.tolerance),
+            velocity_rel: d.velocity_rel.min(STEADY_TARGET_FACTOR * a.rel_tolerance),
+            amp_rel: d.amp_rel,
+            sub_windows: STEADY_SUB_WINDOWS,
+        }
     }
 
     /// The fewest averaging steps a run takes: the window, or under a precision target the
@@ -268,7 +292,7 @@ impl RunSpec {
             omega_ss,
             timing,
             settle_tol: SettleTolerance::default(),
-            steady_tol: SteadyTolerance::default(),
+            steady_tol: timing.steady_tolerance(),
         }
     }
 }

@@ -317,13 +317,20 @@ impl StatsAccumulator {
 }
 
 /// Tolerance of steady-state detection: two consecutive settling windows agree when their mean
-/// velocities differ by at most `velocity_abs + velocity_rel·|v|` and their x and y amplitudes by
-/// at most `amp_rel` of the amplitude.
+/// velocities differ by at most `velocity_abs + velocity_rel·|v|` (plus, with `sub_windows`,
+/// three combined standard errors of the two means) and their x and y amplitudes by at most
+/// `amp_rel` of the amplitude.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SteadyTolerance {
     pub velocity_abs: f64,
     pub velocity_rel: f64,
     pub amp_rel: f64,
+    /// Sub-windows per window whose means' spread gives each window mean its standard error
+    /// (0: none, the detector as it always was). Under a precision target the detector judges
+    /// the windows as the averaging judges its cells: an irregular motion's windows differ by
+    /// their own noise, which no transient is.
+    #[serde(default)]
+    pub sub_windows: u32,
 }
 
 impl Default for SteadyTolerance {
@@ -332,6 +339,7 @@ impl Default for SteadyTolerance {
             velocity_abs: 1e-3,
             velocity_rel: 0.01,
             amp_rel: 0.02,
+            sub_windows: 0,
         }
     }
 }
@@ -351,6 +359,14 @@ pub struct SettleDetector {
     pub max: [f64; 2],
     /// The previous window's mean velocity and x, y amplitudes (NaN before the first window).
     pub previous: [f64; 3],
+    /// With sub-windows: the open sub-window's velocity sum and steps, the window's closed
+    /// sub-windows' count, Σ mean and Σ mean², and the previous window's standard error.
+    pub sub_sum: f64,
+    pub sub_count: u64,
+    pub subs: u32,
+    pub sub_mean_sum: f64,
+    pub sub_mean_sq: f64,
+    pub previous_stderr: f64,
 }
 
 impl SettleDetector {
@@ -363,9 +379,34 @@ impl SettleDetector {
             min: [0.0; 2],
             max: [0.0; 2],
             previous: [f64::NAN; 3],
+            sub_sum: 0.0,
+            sub_count: 0,
+            subs: 0,
+            sub_mean_sum: 0.0,
+            sub_mean_sq: 0.0,
+            previous_stderr: 0.0,
         };
         d.start_window();
         d
+    }
+
+    /// Steps of one sub-window (0: no sub-windows).
+    fn sub_len(&self) -> u64 {
+        match self.tol.sub_windows {
+            0 => 0,
+            n => (self.window_steps / n as u64).max(1),
+        }
+    }
+
+    /// The standard error of the closing window's mean from its sub-windows (0 below two).
+    fn window_stderr(&self) -> f64 {
+        if self.subs < 2 {
+            return 0.0;
+        }
+        let n = self.subs as f64;
+        let mean = self.sub_mean_sum / n;
+        let var = ((self.sub_mean_sq - n * mean * mean) / (n - 1.0)).max(0.0);
+        (var / n).sqrt()
     }
 
     fn start_window(&mut self) {
@@ -373,6 +414,11 @@ impl SettleDetector {
         self.velocity_sum = 0.0;
         self.min = [f64::INFINITY; 2];
         self.max = [f64::NEG_INFINITY; 2];
+        self.sub_sum = 0.0;
+        self.sub_count = 0;
+        self.subs = 0;
+        self.sub_mean_sum = 0.0;
+        self.sub_mean_sq = 0.0;
     }
 
     /// Add one settling step; true when this step closes a window that agrees with the last.
@@ -384,9 +430,25 @@ impl SettleDetector {
         self.min[1] = self.min[1].min(s.y);
         self.max[1] = self.max[1].max(s.y);
         self.count += 1;
+        let sub_len = self.sub_len();
+        if sub_len > 0 {
+            self.sub_sum += s.feed_velocity;
+            self.sub_count += 1;
+            if self.sub_count == sub_len {
+                let m = self.sub_sum / sub_len as f64;
+                self.sub_mean_sum += m;
+                self.sub_mean_sq += m * m;
+                self.subs += 1;
+                self.sub_sum = 0.0;
+                self.sub_count = 0;
+            }
+        }
         if self.count < self.window_steps {
             return false;
         }
+        let stderr = self.window_stderr();
+        let noise = 3.0 * (stderr * stderr + self.previous_stderr * self.previous_stderr).sqrt();
+        self.previous_stderr = stderr;
         let current = [
             self.velocity_sum / self.window_steps as f64,
             0.5 * (self.max[0] - self.min[0]),
@@ -395,7 +457,7 @@ impl SettleDetector {
         let prev = self.previous;
         let t = &self.tol;
         let steady = (current[0] - prev[0]).abs()
-            <= t.velocity_abs + t.velocity_rel * current[0].abs()
+            <= t.velocity_abs + t.velocity_rel * current[0].abs() + noise
             && (current[1] - prev[1]).abs() <= t.amp_rel * current[1]
             && (current[2] - prev[2]).abs() <= t.amp_rel * current[2];
         self.previous = current;
