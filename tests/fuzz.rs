@@ -475,6 +475,8 @@ proptest! {
                 foundation_force_peak: v[15],
                 settled: *settled,
                 settle_time: v[16],
+                average_time: v[15],
+                average_target_met: [None, Some(true), Some(false)][i % 3],
                 design: d[..keys.len()].to_vec(),
             })
             .collect();

@@ -620,4 +620,48 @@ mod tests {
         }
         assert!(!acc.finish(9.81, SettleTolerance::default()).settled);
     }
+
+    /// A stationary but noisy velocity (uncorrelated, σ = 0.05 m/s per step) with a drift of
+    /// `drift` m/s per window of 1000 steps; the step at which the detector closes.
+    fn detector_closes(sub_windows: u32, drift: f64) -> Option<u64> {
+        let tol = SteadyTolerance {
+            velocity_abs: 6e-4,
+            velocity_rel: 0.0,
+            amp_rel: 0.02,
+            sub_windows,
+        };
+        let mut d = SettleDetector::new(1000, tol);
+        let mut x: u64 = 11;
+        let mut noise = move || {
+            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = x;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) as f64 / u64::MAX as f64 - 0.5) * 12f64.sqrt() * 0.05
+        };
+        (0..40_000u64).find(|&i| {
+            d.push(&Sample {
+                feed_velocity: 0.2 + noise() + drift * i as f64 / 1000.0,
+                x: (i as f64 * 0.3).sin() * 1e-3,
+                y: (i as f64 * 0.3).cos() * 1e-3,
+                ..Default::default()
+            })
+        })
+    }
+
+    #[test]
+    fn windows_judged_with_their_own_errors_settle_a_noisy_motion_but_not_a_drift() {
+        // Window means of 1000 noisy steps differ by ~2e-3 m/s, beyond a 6e-4 tolerance: without
+        // sub-windows the detector waits for a lucky pair; with them the windows' own errors
+        // (~1.6e-3 each) allow the second window already.
+        let with = detector_closes(5, 0.0);
+        let without = detector_closes(0, 0.0);
+        assert_eq!(with, Some(1999), "without: {without:?}");
+        assert!(without.is_none_or(|w| w > 1999), "{without:?}");
+        // A drift of 0.05 m/s per window is far beyond the noise: never steady.
+        assert_eq!(detector_closes(5, 0.05), None);
+        // Sub-windows off by default: the detector as it always was.
+        let d = SettleDetector::new(100, SteadyTolerance::default());
+        assert_eq!(d.sub_len(), 0);
+    }
 }

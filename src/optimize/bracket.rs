@@ -97,6 +97,7 @@ mod tests {
             elim2_amp: 0.0,
             throw_coefficient: 0.0,
             foundation_force_peak: 0.0,
+            instance_time: 0.0,
             design: vec![],
         }
     }

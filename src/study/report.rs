@@ -255,6 +255,27 @@ fn provenance_section(page: &mut Page, dir: &Path, m: &Manifest, journal: Option
     }
 }
 
+/// How the protocol averages, in words: the fixed window, or the cells and the target.
+fn averaging_description(t: &crate::engine::Timing) -> String {
+    let a = &t.averaging;
+    if a.is_fixed_flat() {
+        return format!("over t_average = {} s", t.t_average);
+    }
+    let cells = format!("{} cells of {} rotor turns", a.window.name(), a.cell_turns);
+    if !a.has_target() {
+        return format!("over t_average = {} s in {cells}", t.t_average);
+    }
+    let target = match (a.tolerance > 0.0, a.rel_tolerance > 0.0) {
+        (true, true) => format!("{} m/s or {} of |v|", a.tolerance, a.rel_tolerance),
+        (true, false) => format!("{} m/s", a.tolerance),
+        _ => format!("{} of |v|", a.rel_tolerance),
+    };
+    format!(
+        "in {cells} until the calibrated error of velocity_mean is {target}, from t_average_min = {} s to t_average = {} s (average_time and average_target_met in results.csv)",
+        a.t_min, t.t_average
+    )
+}
+
 /// The interactive map and the figures of plots/ (inlined within the page's budget); returns
 /// the figures embedded and those only linked.
 fn figures_section(
@@ -435,7 +456,7 @@ fn provenance(m: &Manifest, j: Option<&Journal>) -> Vec<(&'static str, &'static 
             "protocol",
             "protocol",
             format!(
-                "start {}, settle up to t_settle = {} s ({}), then average over t_average = {} s; {} replica{} per point",
+                "start {}, settle up to t_settle = {} s ({}), then average {}; {} replica{} per point",
                 t.start.name(),
                 t.t_settle,
                 if t.settle_window > 0.0 {
@@ -443,7 +464,7 @@ fn provenance(m: &Manifest, j: Option<&Journal>) -> Vec<(&'static str, &'static 
                 } else {
                     "fixed".to_string()
                 },
-                t.t_average,
+                averaging_description(t),
                 s.replicas,
                 if s.replicas == 1 { "" } else { "s" }
             ),

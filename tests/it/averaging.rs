@@ -219,3 +219,37 @@ fn a_bad_averaging_key_is_refused_with_its_name() {
         assert!(err.contains(key), "{line}: {err}");
     }
 }
+
+#[test]
+fn a_target_stops_at_the_same_step_whatever_the_chunks() {
+    // Stopping is a function of the run alone: one chunk per instance and one chunk for all give
+    // the same bytes.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("target.toml");
+    std::fs::write(
+        &file,
+        "t_settle = 6.0\nt_average = 3.0\naverage_tolerance = 2e-4\nt_average_min = 0.3\nsettle_window = 0.25\nbackend = \"cpu\"\n[axes]\nomega = [133.2, 133.6, 138.0]\nfeed_mass = [20.0]\n",
+    )
+    .unwrap();
+    let mut tables = Vec::new();
+    for (name, chunk) in [("one", "1"), ("all", "64")] {
+        let out = dir.path().join(name);
+        ok(&run(
+            &[
+                "study",
+                file.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--chunk-size",
+                chunk,
+            ],
+            dir.path(),
+        ));
+        tables.push(std::fs::read(out.join("results.csv")).unwrap());
+    }
+    assert_eq!(tables[0], tables[1]);
+    let text = String::from_utf8(tables.remove(0)).unwrap();
+    assert!(text.contains(",true\n"), "a run met its target:\n{text}");
+    let report = std::fs::read_to_string(dir.path().join("one/report.html")).unwrap();
+    assert!(report.contains("until the calibrated error of velocity_mean is 0.0002 m/s"));
+}

@@ -184,8 +184,8 @@ fn a_study_report_holds_its_provenance_every_plot_and_every_point() {
     assert_eq!(doc.select(&sel("#attention tbody tr")).count(), bad.len());
 
     // Every point has a hover title with its values on the map and on the line plot, and its
-    // status marked there.
-    let with_title = sel("g.point");
+    // status marked there (the effort map's cells, checked below, are a third figure).
+    let with_title = sel("svg:not([id^=\"effort-\"]) g.point");
     let marks: Vec<ElementRef> = doc.select(&with_title).collect();
     for p in &points {
         let at: Vec<&ElementRef> = marks
@@ -224,6 +224,13 @@ fn a_study_report_holds_its_provenance_every_plot_and_every_point() {
         }
     }
     assert_eq!(marks.len(), 2 * points.len(), "no title without a point");
+    // The effort map: one cell per point, titled with the time it integrated.
+    let effort: Vec<ElementRef> = doc.select(&sel("svg[id^=\"effort-\"] g.point")).collect();
+    assert!(!effort.is_empty(), "the report draws the effort map");
+    for g in &effort {
+        let t = g.select(&sel("title")).next().map(text).unwrap_or_default();
+        assert!(t.contains("s integrated over"), "{t}");
+    }
 
     // Every plot file inline, the CSVs and the manifest linked, the points table complete.
     assert!(assert_every_plot_embedded(&dir, &doc) >= 2);

@@ -495,6 +495,7 @@ mod tests {
             elim2_amp: 0.0,
             throw_coefficient: 1.0,
             foundation_force_peak: 100.0 * omega,
+            instance_time: 0.0,
             design: vec![],
         }
     }
