@@ -441,7 +441,7 @@ proptest! {
     #[test]
     fn a_results_table_written_and_read_is_equal(
         rows in proptest::collection::vec(
-            (any::<u32>(), proptest::collection::vec(any::<f64>(), 17), 0usize..3, any::<bool>(), proptest::collection::vec(any::<f64>(), 2)),
+            (any::<u32>(), proptest::collection::vec(any::<f64>(), 18), 0usize..3, any::<bool>(), proptest::collection::vec(any::<f64>(), 2)),
             1..20,
         ),
         design in 0usize..3,
@@ -475,6 +475,8 @@ proptest! {
                 foundation_force_peak: v[15],
                 settled: *settled,
                 settle_time: v[16],
+                average_time: v[17],
+                average_target_met: [None, Some(false), Some(true)][i % 3],
                 design: d[..keys.len()].to_vec(),
             })
             .collect();
@@ -489,8 +491,9 @@ proptest! {
             prop_assert_eq!(a.replica, b.replica);
             prop_assert_eq!(a.status, b.status);
             prop_assert_eq!(a.settled, b.settled);
-            let fa = [a.omega_ss, a.feed_mass, a.eccentricity, a.phi0, a.velocity_mean, a.velocity_stderr, a.velocity_first_half, a.velocity_second_half, a.phidot_mean, a.amp_x, a.amp_y, a.vibration_angle_deg, a.elim1_amp, a.elim2_amp, a.throw_coefficient, a.foundation_force_peak, a.settle_time];
-            let fb = [b.omega_ss, b.feed_mass, b.eccentricity, b.phi0, b.velocity_mean, b.velocity_stderr, b.velocity_first_half, b.velocity_second_half, b.phidot_mean, b.amp_x, b.amp_y, b.vibration_angle_deg, b.elim1_amp, b.elim2_amp, b.throw_coefficient, b.foundation_force_peak, b.settle_time];
+            prop_assert_eq!(a.average_target_met, b.average_target_met);
+            let fa = [a.omega_ss, a.feed_mass, a.eccentricity, a.phi0, a.velocity_mean, a.velocity_stderr, a.velocity_first_half, a.velocity_second_half, a.phidot_mean, a.amp_x, a.amp_y, a.vibration_angle_deg, a.elim1_amp, a.elim2_amp, a.throw_coefficient, a.foundation_force_peak, a.settle_time, a.average_time];
+            let fb = [b.omega_ss, b.feed_mass, b.eccentricity, b.phi0, b.velocity_mean, b.velocity_stderr, b.velocity_first_half, b.velocity_second_half, b.phidot_mean, b.amp_x, b.amp_y, b.vibration_angle_deg, b.elim1_amp, b.elim2_amp, b.throw_coefficient, b.foundation_force_peak, b.settle_time, b.average_time];
             for (k, (x, y)) in fa.iter().zip(&fb).enumerate() {
                 prop_assert!(same(*x, *y), "column {} of {}: wrote {:e}, read {:e}", k, va, x, y);
             }
