@@ -14,14 +14,15 @@
 // generated header and the precision prelude:
 //   * the constants of src/engine/gpu/abi.rs (`abi::header`): the batch's feed shape (N_COLUMNS,
 //     N_LAYERS, LAYERS_TOTAL), every code the host writes (SCHEME_*, CONTACT_*, DRIVE_*, FLAG_*,
-//     STATUS_*), the coordinate indices X … F2, the column solve's set codes and bounds (FREE,
+//     STATUS_*, WINDOW_*), the coordinate indices X … F2, the column solve's set codes and bounds (FREE,
 //     AT_LO, AT_HI, COLUMN_MAX_PASSES, FALLBACK_SWEEPS), the implicit step's
 //     RATE_GUESS_TOLERANCE, IMPLICIT_PASSES and IMPLICIT_SKIP_TOLERANCE, and the divergence
-//     test's CHECK_EVERY, RUNAWAY_DISPLACEMENT and FEED_BOUND: each with one Rust source, none
-//     of them spelt here;
+//     test's CHECK_EVERY, RUNAWAY_DISPLACEMENT and FEED_BOUND, the averaging cells' MIN_CELLS and
+//     MAX_CELL_CORRELATION, and the kernel form's WITH_AVERAGING and WITH_CELLS: each with one
+//     Rust source, none of them spelt here;
 //   * a precision prelude (shaders/real_f32.wgsl or shaders/real_f64.wgsl) that defines
-//     `alias real = f32|f64;`, TAU, REAL_EPSILON, REAL_UNBOUNDED, real_sin_cos, real_pow and
-//     real_is_finite;
+//     `alias real = f32|f64;`, TAU, REAL_EPSILON, REAL_UNBOUNDED, real_sin_cos, real_pow,
+//     real_exp and real_is_finite;
 //   * the structs GpuParams, GpuRun and GpuStats, generated from their Rust definitions
 //     (src/engine/gpu/layout.rs, whose naga test compares every offset and size);
 //   * the state's layout (STATE_Q … STATE_REACTION, STATE_LEN) and its accessors load_state /
@@ -83,8 +84,9 @@ var<private> acc_body: array<real, 6>;
 var<private> eta_acc: array<real, LAYERS_TOTAL>;
 var<private> xi_acc: array<real, LAYERS_TOTAL>;
 // The part of GpuStats the step loop carries: status, counters, the settle detector (issue 21
-// item 3). The averaging sums (59 of GpuStats' 77 words in f32) stay in the `stats` binding and
-// stats_push updates them there, one Kahan pair at a time, so they are live in neither phase:
+// item 3). The averaging sums (78 of GpuStats' 96 words in f32, the averaging cells' 19 among
+// them) stay in the `stats` binding and stats_push (cells_push) updates them there, one Kahan
+// pair at a time, so they are live in neither phase:
 // not while an instance settles (with detection on, one invocation crosses from settling to
 // averaging inside a dispatch), and only one pair at a time while it averages. Not a shared
 // struct: the host never sees it (main.wgsl load_loop_stats / store_loop_stats move it).

@@ -17,6 +17,14 @@ fn has_diverged() -> bool {
     return diverged;
 }
 
+/// The averaging window is over (StatsAccumulator::done): full, or ended by its precision
+/// target in an earlier dispatch (GpuStats::target_met, which only the kernel with WITH_CELLS
+/// sets; one met in this dispatch is the step loop's `finished`, the loop form's private copy of
+/// the sums not being stored yet).
+fn averaging_done(idx: u32) -> bool {
+    return (st.count >= run.window_steps) | (WITH_CELLS & (stats[idx].target_met != 0u));
+}
+
 /// Loads the loop's part of GpuStats (LoopStats: status, counters, the settle detector) into
 /// `st`, in both pipelines; the averaging sums stay in storage, where stats_push updates them.
 fn load_loop_stats(idx: u32) {
@@ -71,8 +79,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     set_lane(gid);
     load_loop_stats(idx);
     let collect = (run.flags & FLAG_STATS) != 0u;
-    // Diverged, or (with statistics) the averaging window is full: nothing left to do.
-    if st.status != STATUS_OK || (collect && st.count >= run.window_steps) {
+    // Diverged, or (with statistics) the averaging window is over: nothing left to do.
+    if st.status != STATUS_OK || (collect && averaging_done(idx)) {
         return;
     }
     p = params[idx];
@@ -103,8 +111,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             // The settle pipeline (WITH_AVERAGING = false) is only dispatched over settling
             // steps; reaching an averaging step in it poisons the instance instead of skipping.
             if WITH_AVERAGING {
-                stats_push(idx);
-                finished = st.count >= run.window_steps;
+                // Full, or ended here by the precision target (cells_push).
+                let met = stats_push(idx);
+                finished = (st.count >= run.window_steps) | met;
             } else {
                 st.status = STATUS_POISONED;
                 break;
@@ -124,7 +133,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         }
     }
     note_loop_cut(s < run.step_count && st.status == STATUS_OK && !finished);
-    if st.status == STATUS_OK && !finished && !(collect && st.count >= run.window_steps) {
+    if st.status == STATUS_OK && !finished && !(collect && averaging_done(idx)) {
         atomicAdd(&unfinished, 1u);
         // Appended in the order the invocations get here: within a workgroup that is mostly
         // slot order, so neighbours in ω stay neighbours (issue 21 item 1's shared skip).

@@ -209,3 +209,35 @@ fn probe_conveyor_step(@builtin(global_invocation_id) gid: vec3<u32>) {
         probe_end();
     }
 }
+
+/// cell_estimate(m = arg 0, origin, Σ y, Σ y², Σ y·y_prev, Σ j·y, y_last = args 1–6): the mean,
+/// its standard error, the fitted line's first and second half.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn probe_cell_estimate(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if probe_begin(gid) {
+        let e = cell_estimate(u32(arg(0u)), arg(1u), arg(2u), arg(3u), arg(4u), arg(5u), arg(6u));
+        put(0u, e.x);
+        put(1u, e.y);
+        put(2u, e.z);
+        put(3u, e.w);
+        probe_end();
+    }
+}
+
+/// student_t975(ν = arg 0).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn probe_student_t975(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if probe_begin(gid) {
+        put(0u, student_t975(arg(0u)));
+        probe_end();
+    }
+}
+
+/// taper_weight(s = arg 0).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn probe_taper_weight(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if probe_begin(gid) {
+        put(0u, taper_weight(arg(0u)));
+        probe_end();
+    }
+}

@@ -63,6 +63,13 @@ fn real_pow(x: f32, e: f32) -> f32 {
     return pow(x, e);
 }
 
+/// e^x (the averaging taper's weight, x <= -4): the builtin, whose Vulkan accuracy is
+/// 3 + 2|x| ulp, a relative 1e-5 at the taper's steepest weights that still count (x ≈ -40),
+/// where a weight's error moves a cell's mean by far less than the cells' spread.
+fn real_exp(x: f32) -> f32 {
+    return exp(x);
+}
+
 /// Not NaN and not ±∞, decided on the bits (comparisons may be folded by fast-math compilers).
 fn real_is_finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;

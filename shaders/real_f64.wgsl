@@ -5,8 +5,9 @@
 // SPIR-V's GLSL.std.450 sin/cos/pow/exp/log are 32-bit only, so this file never calls them on
 // f64: sin/cos use Cody–Waite reduction by π/2 (fdlibm's 33-bit + tail split of π/2) and
 // fdlibm's __kernel_sin/__kernel_cos polynomials on [-π/4, π/4] (max abs error 2.2e-16 on
-// [-1, 7.5], measured against libm). pow for an exponent other than 1, 1.5 or 2 is computed in
-// f32 (documented limitation).
+// [-1, 7.5], measured against libm); exp is fdlibm's e_exp.c (reduction by ln 2 in two parts, a
+// degree-5 minimax polynomial, scaling by ldexp). pow for an exponent other than 1, 1.5 or 2 is
+// computed in f32 (documented limitation).
 
 alias real = f64;
 
@@ -69,6 +70,32 @@ fn real_sin_cos(x: f64) -> vec2<f64> {
         case 2u: { return vec2<f64>(-s, -c); }
         default: { return vec2<f64>(-c, s); }
     }
+}
+
+const EXP_LN2_HI: f64 = 6.93147180369123816490e-01;
+const EXP_LN2_LO: f64 = 1.90821492927058770002e-10;
+const EXP_INV_LN2: f64 = 1.44269504088896338700e+00;
+const EXP_P1: f64 = 1.66666666666666019037e-01;
+const EXP_P2: f64 = -2.77777777770155933842e-03;
+const EXP_P3: f64 = 6.61375632143793436117e-05;
+const EXP_P4: f64 = -1.65339022054652515390e-06;
+const EXP_P5: f64 = 4.13813679705723846039e-08;
+
+/// e^x for x <= 709 (the averaging taper's weight calls it with x <= -4): fdlibm's e_exp.c,
+/// x = k ln 2 + r with |r| <= ln 2 / 2, e^r from the rational approximation R(r²), 2^k by
+/// ldexp; 0 below -745 (where e^x is below the smallest subnormal). About 1 ulp.
+fn real_exp(x: f64) -> f64 {
+    if x < -745.0 {
+        return 0.0;
+    }
+    let k = floor(x * EXP_INV_LN2 + 0.5);
+    let hi = x - k * EXP_LN2_HI;
+    let lo = k * EXP_LN2_LO;
+    let r = hi - lo;
+    let t = r * r;
+    let c = r - t * (EXP_P1 + t * (EXP_P2 + t * (EXP_P3 + t * (EXP_P4 + t * EXP_P5))));
+    let y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
+    return ldexp(y, i32(k));
 }
 
 /// x^e for x > 0 (contact law with exponent != 1; e == 1 never gets here).

@@ -26,6 +26,7 @@ use crate::common::gpu as gpu_harness;
 use crate::common::machine;
 
 use gpu_harness::{engine, new_engine, precisions};
+use vibromap::engine::averaging::{cell_estimate, student_t975, taper_weight, Averaging, Window};
 use vibromap::engine::gpu::abi::{STATUS_OK, STATUS_UNKNOWN_CODE};
 use vibromap::engine::gpu::probe::{Probe, ProbeCase, ProbeResult};
 use vibromap::engine::gpu::{CodeOverride, GpuEngine, GpuError, GpuInstance, Precision};
@@ -591,6 +592,111 @@ fn one_conveyor_step_equals_its_twin_for_every_drive_and_scheme() {
     );
 }
 
+/// The closed cells' sums of `engine::averaging::Cells` for cell means `u` (the twin tests of
+/// the cells' statistic draw the means, not the sums, so that the sums are consistent).
+fn cell_sums(u: &[f64]) -> Vec<f64> {
+    let origin = u[0];
+    let (mut sum_y, mut sum_yy, mut sum_lag, mut sum_jy, mut y_last) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (j, &uj) in u.iter().enumerate() {
+        let y = uj - origin;
+        sum_y += y;
+        sum_yy += y * y;
+        if j > 0 {
+            sum_lag += y * y_last;
+        }
+        sum_jy += (j + 1) as f64 * y;
+        y_last = y;
+    }
+    vec![
+        u.len() as f64,
+        origin,
+        sum_y,
+        sum_yy,
+        sum_lag,
+        sum_jy,
+        y_last,
+    ]
+}
+
+#[test]
+fn the_cells_estimate_equals_its_twin() {
+    check(
+        Probe::CellEstimate,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        26,
+        F32_BOUND,
+        |rng, _, _| {
+            // 2 to 60 cells about a mean velocity, with noise, a drift and a beat of their own
+            // (correlated cells: the AR(1) inflation), or all alike (no spread).
+            let m = 2 + (rng.next() % 59) as usize;
+            let mean = rng.signed(0.4);
+            let (noise, drift, beat) = if rng.range(0.0, 1.0) < 0.1 {
+                (0.0, 0.0, 0.0)
+            } else {
+                (rng.range(0.0, 2e-3), rng.signed(1e-4), rng.range(0.0, 1e-3))
+            };
+            let u: Vec<f64> = (0..m)
+                .map(|j| {
+                    let j = j as f64;
+                    mean + noise * rng.signed(1.0) + drift * j + beat * (0.7 * j).sin()
+                })
+                .collect();
+            cell_sums(&u)
+        },
+        |_, _, a, _, _| {
+            let e = cell_estimate(a[0] as u32, a[1], a[2], a[3], a[4], a[5], a[6])
+                .expect("two cells or more");
+            vec![e.mean, e.stderr, e.first_half, e.second_half]
+        },
+    );
+}
+
+#[test]
+fn student_t975_equals_its_twin() {
+    check(
+        Probe::StudentT975,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        27,
+        F32_BOUND,
+        |rng, _, _| {
+            // Below one degree (clamped), the few cells of a target, many, and the kernel's ∞.
+            let dof = match rng.next() % 8 {
+                0 => rng.range(0.0, 1.0),
+                1 => 1e30,
+                2..=4 => (1 + rng.next() % 12) as f64,
+                _ => rng.range(1.0, 500.0),
+            };
+            vec![dof]
+        },
+        |_, _, a, _, _| vec![student_t975(a[0])],
+    );
+}
+
+#[test]
+fn the_taper_weight_equals_its_twin() {
+    check(
+        Probe::TaperWeight,
+        &ALL_DRIVES[..1],
+        &ONE_SCHEME,
+        28,
+        F32_BOUND,
+        |rng, _, _| {
+            // Outside, at and near the ends (weights that underflow), and inside.
+            let s = match rng.next() % 8 {
+                0 => rng.range(-0.5, 0.0),
+                1 => [0.0, 1.0][(rng.next() % 2) as usize],
+                2 => rng.range(1.0, 1.5),
+                3 => rng.range(0.0, 0.02),
+                _ => rng.range(0.0, 1.0),
+            };
+            vec![s]
+        },
+        |_, _, a, _, _| vec![taper_weight(a[0])],
+    );
+}
+
 /// An engine of its own: the code override is per engine.
 fn engine_with(codes: CodeOverride) -> Option<GpuEngine> {
     let mut e = new_engine()?;
@@ -710,6 +816,37 @@ fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
                 "{codes:?}: {err}"
             );
         }
+        // The averaging cells' window code, which the kernel with cells reads once the first
+        // cell opens (a window of a few turns).
+        let unknown_window = CodeOverride {
+            window: Some(7),
+            ..Default::default()
+        };
+        let Some(e) = engine_with(unknown_window) else { return };
+        let timing = Timing {
+            dt: DT,
+            t_settle: 0.002,
+            t_average: 0.1,
+            scheme: Scheme::Implicit,
+            start: Start::Rest,
+            settle_window: 0.0,
+            averaging: Averaging {
+                window: Window::Taper,
+                ..Default::default()
+            },
+        };
+        let err = e
+            .run_protocol(
+                &[cases[0].instance.clone()],
+                &timing,
+                precision,
+                &mut |_, _| {},
+            )
+            .expect_err("an unknown window code must not give statistics");
+        assert!(
+            matches!(&err, GpuError::Device(m) if m.contains("STATUS_UNKNOWN_CODE")),
+            "{unknown_window:?}: {err}"
+        );
     }
 }
 
@@ -752,6 +889,10 @@ const NO_PROBE: &[(&str, &str)] = &[
     ("kahan", "through stats_push"),
     ("stats_push", "StatsAccumulator::push: tests/it/gpu.rs protocol_statistics_agree_with_the_cpu_on_a_tiny_study"),
     ("settle_push", "SettleDetector::push: tests/it/gpu.rs steady_state_detection_on_the_gpu_is_the_cpus"),
+    ("cells_push", "Cells::push (it writes the instance's sums, which a probe case has not): tests/it/gpu.rs a_precision_target_ends_the_gpu_window_where_its_cells_meet_it and the_taper_window_on_the_gpu_is_the_cpus"),
+    ("stats_meets_target", "StatsAccumulator::meets_target (it reads the run's target): tests/it/gpu.rs a_precision_target_ends_the_gpu_window_where_its_cells_meet_it and an_unreachable_target_runs_the_whole_window_on_the_gpu"),
+    ("line_drift", "engine::averaging::line_drift: through cell_estimate (its first and second half)"),
+    ("averaging_done", "plumbing: the window full or its target met, main's early return and live-list test (tests/it/gpu.rs a_precision_target_ends_the_gpu_window_where_its_cells_meet_it)"),
     // Moving words, no physics.
     ("load_loop_stats", "plumbing: the step loop's part of GpuStats, LoopStats (tests/it/gpu.rs protocol tests)"),
     ("store_loop_stats", "plumbing, as load_loop_stats"),
@@ -767,6 +908,7 @@ const NO_PROBE: &[(&str, &str)] = &[
     ("real_sin_cos", "prelude: through body_unbalance_forces' callers, prescribed_displacement and conveyor_step"),
     ("real_pow", "prelude: through feed_elastic_force (the spring-dashpot machine's exponent 1.5)"),
     ("real_is_finite", "prelude: through has_diverged"),
+    ("real_exp", "prelude: through taper_weight"),
 ];
 
 /// Names of the functions `src` defines (`fn NAME(` outside comments).

@@ -244,9 +244,12 @@ impl GpuEngine {
         for (part, part_params) in instances.chunks(chunk_max).zip(params.chunks(chunk_max)) {
             chunks.push(self.upload::<V>(part, part_params, plan, layers_total, &unfinished)?);
         }
-        // With steady-state detection instances finish at different steps; the dispatches stop
-        // once none is left (the kernel counts the unfinished ones).
-        let detect = plan.settle_window > 0 && plan.flags & FLAG_STATS != 0;
+        // With steady-state detection, or a precision target that ends an instance's window
+        // where its cells meet it, instances finish at different steps; the dispatches stop
+        // once none is left (the kernel counts the unfinished ones) and each covers only the
+        // instances still live (compaction).
+        let detect =
+            (plan.settle_window > 0 || plan.may_stop_early()) && plan.flags & FLAG_STATS != 0;
 
         // Integrate: dispatches sized by the wall-time target, two in flight, so the device
         // never waits for the host between them.
@@ -308,8 +311,15 @@ impl GpuEngine {
                         (&mut averaging_pipeline, true)
                     };
                     if slot.is_none() {
-                        *slot =
-                            Some(self.pipeline(V::PRECISION, columns, layers, averaging, codes)?);
+                        let form = KernelForm {
+                            unrolled: self.unrolled,
+                            averaging,
+                            // The settle pipeline has no statistics: its cells are off, so one
+                            // settle pipeline serves every averaging rule.
+                            cells: averaging && plan.cells(),
+                            codes,
+                        };
+                        *slot = Some(self.pipeline(V::PRECISION, columns, layers, form)?);
                     }
                     pass.set_pipeline(slot.as_deref().expect("compiled above"));
                     for c in &chunks {
@@ -502,20 +512,14 @@ impl GpuEngine {
         BatchCodes::shared(plan.scheme, params.iter().map(V::codes))
     }
 
-    /// The main pipeline for a precision, feed shape and batch codes, compiled on first use.
+    /// The main pipeline for a precision, feed shape and kernel form, compiled on first use.
     pub(super) fn pipeline(
         &self,
         precision: Precision,
         columns: u32,
         layers: u32,
-        averaging: bool,
-        codes: BatchCodes,
+        form: KernelForm,
     ) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
-        let form = KernelForm {
-            unrolled: self.unrolled,
-            averaging,
-            codes,
-        };
         let key = (precision, columns, layers, form);
         if let Some(p) = self.pipelines.lock().map_err(|_| poisoned())?.get(&key) {
             return Ok(p.clone());
@@ -685,6 +689,8 @@ mod tests {
             flags,
             scheme: SCHEME_EXPLICIT,
             steady: SteadyTolerance::default(),
+            averaging: Default::default(),
+            window_code: crate::engine::gpu::abi::WINDOW_FLAT,
             start: Start::Rest,
             read_state: false,
         }

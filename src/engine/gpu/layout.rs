@@ -13,6 +13,7 @@
 //! The state vector's layout is [`super::state`]'s.
 
 use super::abi::{contact_law_code, drive_code};
+use crate::engine::averaging::{Averaging, Cells};
 use crate::engine::stats::{StatsAccumulator, N_BATCHES};
 use crate::model::{Conveyor, Params};
 use std::fmt::Write;
@@ -161,6 +162,10 @@ macro_rules! define_layouts {
                     steady_velocity_abs: Real,
                     steady_velocity_rel: Real,
                     steady_amp_rel: Real,
+                    /// The precision target (engine::averaging::Averaging): the absolute and the
+                    /// relative target of the cells' standard error (with `target` set).
+                    tolerance: Real,
+                    rel_tolerance: Real,
                     /// Instances in this buffer set; also the stride of the state array (SoA).
                     n_instances: u32,
                     /// Steps already done before this dispatch; the dispatch does steps
@@ -180,6 +185,14 @@ macro_rules! define_layouts {
                     scheme: u32,
                     /// Steps of one steady-state detection window (0: settle for n_settle).
                     settle_window_steps: u32,
+                    /// The averaging cells (read only by the kernel with WITH_CELLS): the
+                    /// cells' weight (WINDOW_FLAT or WINDOW_TAPER), the rotor turns per cell,
+                    /// 1 where a precision target may end the window, and the fewest averaging
+                    /// steps before it may (Target::min_count).
+                    window: u32,
+                    cell_turns: u32,
+                    has_target: u32,
+                    min_count: u32,
                     pad0: u32,
                 }
             }
@@ -215,6 +228,27 @@ macro_rules! define_layouts {
                     settle_min: [Real; 2],
                     settle_max: [Real; 2],
                     settle_previous: [Real; 3],
+                    /// engine::averaging::Cells (the kernel's cells_push, with WITH_CELLS): the
+                    /// rotor angle of the step before, the open cell's weighted sums of velocity
+                    /// and weight (Kahan pairs: a cell holds thousands of steps) and its y
+                    /// extremes, the first cell's mean (the origin of the sums that follow),
+                    /// Σ y, Σ y², Σ y·y_prev, Σ j·y over the closed cells, the last one's y, and
+                    /// Σ a, Σ j·a of their half peak-to-peak y.
+                    cell_last_phi: Real,
+                    cell_wv: Real,
+                    cell_wv_c: Real,
+                    cell_w: Real,
+                    cell_w_c: Real,
+                    cell_y_min: Real,
+                    cell_y_max: Real,
+                    cell_origin: Real,
+                    cell_sum_y: Real,
+                    cell_sum_yy: Real,
+                    cell_sum_lag: Real,
+                    cell_sum_jy: Real,
+                    cell_y_last: Real,
+                    cell_sum_amp: Real,
+                    cell_sum_jamp: Real,
                     count: u32,
                     /// STATUS_OK or STATUS_DIVERGED.
                     status: u32,
@@ -234,6 +268,14 @@ macro_rules! define_layouts {
                     /// Step after which averaging began when steady state was detected before
                     /// the cap (0: not detected).
                     settle_end: u32,
+                    /// Cells: 1 once the window's first turn has begun, the turns completed in
+                    /// the open cell, the closed cells.
+                    cell_open: u32,
+                    cell_turns: u32,
+                    cell_m: u32,
+                    /// 1 where the precision target was met: the window ended at that step
+                    /// (StatsAccumulator::target_met).
+                    target_met: u32,
                 }
             }
 
@@ -310,14 +352,28 @@ macro_rules! define_layouts {
                     s.y_half_max = [Real::NEG_INFINITY; 2];
                     s.settle_min = [Real::INFINITY; 2];
                     s.settle_max = [Real::NEG_INFINITY; 2];
+                    s.cell_y_min = Real::INFINITY;
+                    s.cell_y_max = Real::NEG_INFINITY;
                     s
                 }
 
                 /// Back to the f64 accumulator of the CPU path (compensated sums folded in), so
-                /// that `StatsAccumulator::finish` computes every statistic.
-                pub fn to_accumulator(&self, steps_total: u64) -> StatsAccumulator {
+                /// that `StatsAccumulator::finish` computes every statistic: the accumulator of
+                /// `StatsAccumulator::with_averaging` for a window of `steps_total` steps of
+                /// `dt` under `averaging`, with the kernel's cells (where it has them) and
+                /// whether its target was met.
+                pub fn to_accumulator(
+                    &self,
+                    steps_total: u64,
+                    averaging: &Averaging,
+                    dt: f64,
+                ) -> StatsAccumulator {
                     let k = |s: Real, c: Real| s as f64 - c as f64;
-                    let mut a = StatsAccumulator::new(steps_total);
+                    let mut a = StatsAccumulator::with_averaging(steps_total, averaging, dt);
+                    if let Some(c) = a.cells.as_mut() {
+                        self.fill_cells(c);
+                    }
+                    a.target_met = a.target.is_some() && self.target_met != 0;
                     a.count = self.count as u64;
                     for b in 0..N_BATCHES {
                         a.batch_sum[b] = k(self.batch_sum[b], self.batch_sum_c[b]);
@@ -339,6 +395,33 @@ macro_rules! define_layouts {
                     }
                     a.foundation_peak = self.foundation_peak as f64;
                     a
+                }
+
+                /// The kernel's cells into `c` (whose window and cell length are the run's).
+                /// The open cell's extremes come back as the kernel keeps them (±REAL_UNBOUNDED
+                /// after a cell closed, where the CPU has ±∞); the step before the window's
+                /// first has no angle (NaN, as the CPU's).
+                fn fill_cells(&self, c: &mut Cells) {
+                    c.open = self.cell_open != 0;
+                    c.turns = self.cell_turns;
+                    c.last_phi = if self.count == 0 {
+                        f64::NAN
+                    } else {
+                        self.cell_last_phi as f64
+                    };
+                    c.wv = self.cell_wv as f64 - self.cell_wv_c as f64;
+                    c.w = self.cell_w as f64 - self.cell_w_c as f64;
+                    c.y_min = self.cell_y_min as f64;
+                    c.y_max = self.cell_y_max as f64;
+                    c.m = self.cell_m;
+                    c.origin = self.cell_origin as f64;
+                    c.sum_y = self.cell_sum_y as f64;
+                    c.sum_yy = self.cell_sum_yy as f64;
+                    c.sum_lag = self.cell_sum_lag as f64;
+                    c.sum_jy = self.cell_sum_jy as f64;
+                    c.y_last = self.cell_y_last as f64;
+                    c.sum_amp = self.cell_sum_amp as f64;
+                    c.sum_jamp = self.cell_sum_jamp as f64;
                 }
             }
 
@@ -476,10 +559,16 @@ mod tests {
         };
         for precision in [Precision::F32, Precision::F64] {
             for unrolled in [true, false] {
-                for codes in [BatchCodes::VARIES, fixed] {
+                for (codes, cells) in [
+                    (BatchCodes::VARIES, false),
+                    (fixed, false),
+                    (BatchCodes::VARIES, true),
+                    (fixed, true),
+                ] {
                     let form = KernelForm {
                         unrolled,
                         averaging: true,
+                        cells,
                         codes,
                     };
                     let src = shader_source_form(precision, 5, 4, form);
@@ -500,9 +589,30 @@ mod tests {
 
     #[test]
     fn accumulator_round_trip_keeps_the_empty_state() {
-        let a = single::GpuStats::new().to_accumulator(100);
+        use crate::engine::averaging::Window;
+        let flat = Averaging::default();
+        let a = single::GpuStats::new().to_accumulator(100, &flat, 1e-3);
         assert_eq!(a, StatsAccumulator::new(100));
-        let a = double::GpuStats::new().to_accumulator(100);
+        let a = double::GpuStats::new().to_accumulator(100, &flat, 1e-3);
         assert_eq!(a, StatsAccumulator::new(100));
+        // With cells and a target: the empty cells of `with_averaging` (Debug, so that the
+        // NaN angle of "no step yet" compares equal).
+        let cells = Averaging {
+            window: Window::Taper,
+            tolerance: 1e-4,
+            t_min: 0.05,
+            cell_turns: 3,
+            ..flat
+        };
+        let want = format!("{:?}", StatsAccumulator::with_averaging(100, &cells, 1e-3));
+        let a = single::GpuStats::new().to_accumulator(100, &cells, 1e-3);
+        assert_eq!(format!("{a:?}"), want);
+        let a = double::GpuStats::new().to_accumulator(100, &cells, 1e-3);
+        assert_eq!(format!("{a:?}"), want);
+        // A met target comes back only where the run has one.
+        let mut met = double::GpuStats::new();
+        met.target_met = 1;
+        assert!(met.to_accumulator(100, &cells, 1e-3).target_met);
+        assert!(!met.to_accumulator(100, &flat, 1e-3).target_met);
     }
 }

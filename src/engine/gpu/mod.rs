@@ -51,11 +51,12 @@ pub use shader::{
     shader_source, shader_source_form, shader_source_with, trial_forces_in_workgroup, KernelForm,
 };
 
+use crate::engine::averaging::{Averaging, Window};
 use crate::engine::protocol::Timing;
 use crate::engine::stats::{Stats, SteadyTolerance};
 use crate::linear::warm_start::Start;
 use crate::model::{Params, Scheme, State};
-use abi::{scheme_code, FLAG_CHECK, FLAG_STATS};
+use abi::{scheme_code, window_code, FLAG_CHECK, FLAG_STATS};
 use readback::finish_all;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -114,9 +115,38 @@ struct Plan {
     scheme: u32,
     /// Tolerances of the steady-state detection.
     steady: SteadyTolerance,
+    /// The averaging window's rule (`Timing::averaging`): the fixed flat window, or cells and
+    /// a precision target that may end it early (the kernel with WITH_CELLS).
+    averaging: Averaging,
+    /// `abi::window_code` of `averaging.window` (or the tests' override).
+    window_code: u32,
     /// The initial state (cpu.rs run_instance starts from the same one).
     start: Start,
     read_state: bool,
+}
+
+impl Plan {
+    /// Whether the averaging window is cut into cells (the kernel form with WITH_CELLS).
+    fn cells(&self) -> bool {
+        self.averaging.uses_cells()
+    }
+
+    /// Whether an instance may end its window before it is full (a precision target).
+    fn may_stop_early(&self) -> bool {
+        self.averaging.has_target()
+    }
+
+    /// The fewest averaging steps before a target may end the window (`Target::min_count` of
+    /// `StatsAccumulator::with_averaging`); 0 without a target.
+    fn min_count(&self) -> u32 {
+        if self.averaging.has_target() {
+            (self.averaging.t_min / self.dt)
+                .round()
+                .min(u32::MAX as f64) as u32
+        } else {
+            0
+        }
+    }
 }
 
 /// Codes the engine writes over the ones it derives (tests of the kernel's `default:` arms:
@@ -127,6 +157,8 @@ pub struct CodeOverride {
     pub contact_law: Option<u32>,
     pub drive: Option<u32>,
     pub scheme: Option<u32>,
+    /// The averaging cells' window code (`GpuRun::window`, read by the kernel with cells).
+    pub window: Option<u32>,
 }
 
 /// A wgpu device with the kernel's pipelines, cached per (precision, columns, layers, form).
@@ -203,9 +235,11 @@ impl GpuEngine {
 
     /// Run every instance through the full protocol (MODEL.md §6, as in `engine::cpu`) with
     /// `timing.scheme` (`implicit` or `explicit`; the others are refused with
-    /// [`GpuError::Invalid`]); `progress(steps_done_so_far_per_instance, total_steps)` is called
-    /// after each dispatch. Returns one [`Stats`] per instance, in order ([`Stats::diverged`]
-    /// for diverged ones).
+    /// [`GpuError::Invalid`]) and `timing.averaging` (the fixed flat window, or the cells of
+    /// `engine::averaging`, flat or tapered, with a precision target that ends an instance's
+    /// window where its cells meet it, as on the CPU);
+    /// `progress(steps_done_so_far_per_instance, total_steps)` is called after each dispatch.
+    /// Returns one [`Stats`] per instance, in order ([`Stats::diverged`] for diverged ones).
     pub fn run_protocol(
         &self,
         instances: &[GpuInstance],
@@ -241,13 +275,6 @@ impl GpuEngine {
                 timing.t_average, timing.dt
             )));
         }
-        if timing.averaging.uses_cells() {
-            return Err(GpuError::Invalid(format!(
-                "the kernel averages over the fixed flat window only; a precision target or the taper (window = \"{}\", average_tolerance = {} m/s) runs on the CPU engine (backend = \"cpu\")",
-                timing.averaging.window.name(),
-                timing.averaging.tolerance
-            )));
-        }
         let n_total = timing.total_steps();
         let settle_window = timing.settle_window_steps();
         if n_total > (u32::MAX / 2) as u64 || window > (u32::MAX / 16) as u64 {
@@ -262,6 +289,11 @@ impl GpuEngine {
             window: window as u32,
             settle_window: settle_window as u32,
             steady: SteadyTolerance::default(),
+            averaging: timing.averaging,
+            window_code: self
+                .code_override
+                .window
+                .unwrap_or(window_code(timing.averaging.window)),
             flags: FLAG_STATS | FLAG_CHECK,
             scheme,
             start: timing.start,
@@ -304,6 +336,8 @@ impl GpuEngine {
             window: 1,
             settle_window: 0,
             steady: SteadyTolerance::default(),
+            averaging: Averaging::default(),
+            window_code: window_code(Window::Flat),
             flags: 0,
             scheme,
             start: Start::Rest,

@@ -5,7 +5,7 @@
 //! twin on random inputs and an asymmetric machine: an end-to-end run on the default machine
 //! (h = H = 0, l1 = l2, cos β1 = sin β1) cannot see a swapped cosine or a dropped lever arm.
 
-use super::abi::{scheme_code, BatchCodes, WORKGROUP_SIZE};
+use super::abi::{self, scheme_code, BatchCodes, WORKGROUP_SIZE};
 use super::error::poisoned;
 use super::shader::{generate, with_kernel, KernelForm};
 use super::state::{self, kernel_state, state_len};
@@ -55,10 +55,17 @@ pub enum Probe {
     ConveyorAccelerations,
     /// `conveyor_step(dt = arg 0)` with the run's scheme → the state after the step.
     ConveyorStep,
+    /// `cell_estimate(m = arg 0, origin, Σ y, Σ y², Σ y·y_prev, Σ j·y, y_last = args 1–6)` →
+    /// mean, stderr, first half, second half.
+    CellEstimate,
+    /// `student_t975(ν = arg 0)` → t.
+    StudentT975,
+    /// `taper_weight(s = arg 0)` → w.
+    TaperWeight,
 }
 
 impl Probe {
-    pub const ALL: [Probe; 14] = [
+    pub const ALL: [Probe; 17] = [
         Probe::FeedNormalForce,
         Probe::FeedElasticForce,
         Probe::FeedFrictionForce,
@@ -73,6 +80,9 @@ impl Probe {
         Probe::PrescribedDisplacement,
         Probe::ConveyorAccelerations,
         Probe::ConveyorStep,
+        Probe::CellEstimate,
+        Probe::StudentT975,
+        Probe::TaperWeight,
     ];
 
     /// The WGSL entry point.
@@ -92,6 +102,9 @@ impl Probe {
             Probe::PrescribedDisplacement => "probe_prescribed_displacement",
             Probe::ConveyorAccelerations => "probe_conveyor_accelerations",
             Probe::ConveyorStep => "probe_conveyor_step",
+            Probe::CellEstimate => "probe_cell_estimate",
+            Probe::StudentT975 => "probe_student_t975",
+            Probe::TaperWeight => "probe_taper_weight",
         }
     }
 
@@ -127,6 +140,7 @@ pub fn probe_source(precision: Precision, columns: u32, layers: u32, unrolled: b
         KernelForm {
             unrolled,
             averaging: true,
+            cells: true,
             codes: BatchCodes::VARIES,
         },
         &with_kernel(&format!("{}\n{PROBE_WGSL}", state::wgsl_row_accessors())),
@@ -225,6 +239,8 @@ impl GpuEngine {
             flags: 0,
             scheme,
             steady: SteadyTolerance::default(),
+            averaging: Default::default(),
+            window_code: abi::WINDOW_FLAT,
             start: Start::Rest,
             read_state: false,
         };

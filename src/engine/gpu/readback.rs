@@ -26,7 +26,7 @@ pub(super) fn refuse_void<V: Variant>(stats: &[V::Stats], adapter: &str) -> Resu
         let status = V::status(&stats[i]);
         let why = match status {
             STATUS_POISONED => "STATUS_POISONED: the settle pipeline reached an averaging step",
-            STATUS_UNKNOWN_CODE => "STATUS_UNKNOWN_CODE: the kernel met a contact-law, drive or scheme code it has no case for",
+            STATUS_UNKNOWN_CODE => "STATUS_UNKNOWN_CODE: the kernel met a contact-law, drive, scheme or averaging-window code it has no case for",
             _ => "a status the host does not know",
         };
         return Err(GpuError::Device(format!(
@@ -56,7 +56,7 @@ pub(super) fn finish_all<V: Variant>(
             let stats = if V::status(s) == STATUS_DIVERGED {
                 Stats::diverged()
             } else {
-                let acc = V::accumulator(s, plan.window as u64);
+                let acc = V::accumulator(s, plan);
                 let mut st = acc.finish(inst.params.gravity, SettleTolerance::default());
                 st.settle_time = V::settle_end(s).unwrap_or(plan.n_settle) as f64 * plan.dt;
                 st.average_time = acc.count as f64 * plan.dt;

@@ -407,8 +407,9 @@ mod spirv {
     }
 
     /// Named per-invocation storage of the engine's kernel (entry point `main`), in 32-bit
-    /// words, per variant: (precision, columns, layers, with averaging) and the bound it must
-    /// not exceed. Issue 21, f32 5 × 4: 531 words before the round, 566 after it (+40 for the
+    /// words, per variant: (precision, columns, layers, with averaging, with the averaging
+    /// cells) and the bound it must not exceed. Issue 21, f32 5 × 4: 531 words before the
+    /// round, 566 after it (+40 for the
     /// trial forces that the one-pass commit keeps, 2 · layers words; −5 for the commit trough
     /// the old kernel held); 526 at the start of round 3 (1981a68) and after it (the live lists
     /// are storage bindings, not private words), the bounds lowered to that. Round 4: 467 (the
@@ -420,23 +421,27 @@ mod spirv {
     /// loop that replaced the `if` around the second pass (its counter, its done flag, and the
     /// `loop_bound` vec2<u32> naga adds to every loop it emits), so that llvmpipe and a warp
     /// skip the second pass where no lane needs it (docs/GPU.md "Batch constants").
+    /// The averaging cells (WITH_CELLS, issue 33) add none: their state is part of the sums in
+    /// the `stats` binding, and cells_push's locals are fewer than the step's deepest path's.
     /// The bounds are the kernel's numbers now: any growth fails here and has to be argued for
     /// in docs/GPU.md. The settle pipeline counts the same as the full kernel: naga keeps the
     /// `if WITH_AVERAGING` branch, which a driver removes.
-    const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, u64); 6] = [
-        (Precision::F32, 5, 4, true, 432),
-        (Precision::F32, 5, 4, false, 432),
-        (Precision::F64, 5, 4, true, 866),
-        (Precision::F64, 5, 4, false, 866),
-        (Precision::F32, 1, 1, true, 156),
-        (Precision::F32, 3, 2, true, 234),
+    const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, bool, u64); 8] = [
+        (Precision::F32, 5, 4, true, false, 432),
+        (Precision::F32, 5, 4, false, false, 432),
+        (Precision::F64, 5, 4, true, false, 866),
+        (Precision::F64, 5, 4, false, false, 866),
+        (Precision::F32, 1, 1, true, false, 156),
+        (Precision::F32, 3, 2, true, false, 234),
+        (Precision::F32, 5, 4, true, true, 432),
+        (Precision::F64, 5, 4, true, true, 866),
     ];
 
     #[test]
     fn the_kernel_holds_no_more_words_per_invocation_than_recorded() {
         let mut report = Vec::new();
         let mut grew = Vec::new();
-        for (precision, columns, layers, averaging, bound) in RESIDENT_BOUNDS {
+        for (precision, columns, layers, averaging, cells, bound) in RESIDENT_BOUNDS {
             let src = crate::engine::gpu::shader_source_form(
                 precision,
                 columns,
@@ -444,18 +449,19 @@ mod spirv {
                 crate::engine::gpu::KernelForm {
                     unrolled: true,
                     averaging,
+                    cells,
                     codes: crate::engine::gpu::abi::BatchCodes::VARIES,
                 },
             );
             let words = resident_words(&spirv_of(&src));
             let main = words["main"];
             report.push(format!(
-                "{} {columns}x{layers} averaging={averaging}: {main} words",
+                "{} {columns}x{layers} averaging={averaging} cells={cells}: {main} words",
                 precision.name()
             ));
             if main > bound {
                 grew.push(format!(
-                    "{} {columns}x{layers} averaging={averaging}: {main} > {bound}",
+                    "{} {columns}x{layers} averaging={averaging} cells={cells}: {main} > {bound}",
                     precision.name()
                 ));
             }

@@ -29,7 +29,9 @@ pub(super) trait Variant {
     fn loop_cut(s: &Self::Stats) -> bool;
     /// The step after which averaging began, when steady state was detected before the cap.
     fn settle_end(s: &Self::Stats) -> Option<u32>;
-    fn accumulator(s: &Self::Stats, steps_total: u64) -> StatsAccumulator;
+    /// The accumulator of the run's averaging window (`Plan::window` steps under
+    /// `Plan::averaging`), filled with the kernel's sums.
+    fn accumulator(s: &Self::Stats, plan: &Plan) -> StatsAccumulator;
 }
 
 macro_rules! variant {
@@ -74,6 +76,8 @@ macro_rules! variant {
                     steady_velocity_abs: plan.steady.velocity_abs as Self::Real,
                     steady_velocity_rel: plan.steady.velocity_rel as Self::Real,
                     steady_amp_rel: plan.steady.amp_rel as Self::Real,
+                    tolerance: plan.averaging.tolerance as Self::Real,
+                    rel_tolerance: plan.averaging.rel_tolerance as Self::Real,
                     n_instances,
                     first_step,
                     step_count,
@@ -83,6 +87,10 @@ macro_rules! variant {
                     flags: plan.flags,
                     scheme: plan.scheme,
                     settle_window_steps: plan.settle_window,
+                    window: plan.window_code,
+                    cell_turns: plan.averaging.cell_turns.max(1),
+                    has_target: u32::from(plan.averaging.has_target()),
+                    min_count: plan.min_count(),
                     pad0: 0,
                 }
             }
@@ -105,8 +113,8 @@ macro_rules! variant {
                     fallbacks: s.fallbacks as u64,
                 }
             }
-            fn accumulator(s: &Self::Stats, steps_total: u64) -> StatsAccumulator {
-                s.to_accumulator(steps_total)
+            fn accumulator(s: &Self::Stats, plan: &Plan) -> StatsAccumulator {
+                s.to_accumulator(plan.window as u64, &plan.averaging, plan.dt)
             }
         }
     };
