@@ -14,6 +14,7 @@ use crate::common::machine;
 
 use gpu_harness::{engine, has_f64, new_engine};
 use std::f64::consts::TAU;
+use vibromap::engine::averaging::{Averaging, Window};
 use vibromap::engine::cpu::DEFAULT_DT_IMPLICIT;
 use vibromap::engine::gpu::GpuError;
 use vibromap::engine::gpu::{GpuEngine, GpuInstance, Precision};
@@ -1142,6 +1143,205 @@ fn the_unrolled_kernels_statistics_agree_with_the_cpu() {
     for (i, (g, c)) in gpu.iter().zip(&cpu).enumerate() {
         assert_statistically_equal(&format!("unrolled f32 instance {i}"), g, c, 0.02, 5e-5);
     }
+}
+
+/// The averaging cells' protocol (engine::averaging, issue 33) at a regular point of the
+/// default machine: ω_ss = 133.2 rad/s, 20 kg of feed, the paper's law and the motor, from the
+/// warm start, settled for `t_settle` without detection, then averaged over at most `t_average`
+/// under `averaging`.
+fn cells_timing(t_settle: f64, t_average: f64, averaging: Averaging) -> Timing {
+    Timing {
+        dt: DEFAULT_DT_IMPLICIT,
+        t_settle,
+        t_average,
+        scheme: Scheme::Implicit,
+        start: vibromap::linear::warm_start::Start::Warm,
+        settle_window: 0.0,
+        averaging,
+    }
+}
+
+fn regular_point() -> GpuInstance {
+    instance(133.2, 20.0, ContactLaw::Paper, DriveKind::Motor, 0.0)
+}
+
+/// A precision target of `tolerance` m/s on flat cells of 4 turns, from 0.3 s on.
+fn flat_target(tolerance: f64) -> Averaging {
+    Averaging {
+        window: Window::Flat,
+        tolerance,
+        rel_tolerance: 0.0,
+        t_min: 0.3,
+        cell_turns: 4,
+    }
+}
+
+/// The cells' statistics of the GPU against the CPU's: f32 within 3 combined standard errors
+/// (the cells' own, calibrated) and its stated error within a quarter of the CPU's; f64 equal
+/// to 1e-7 (velocity) and 1e-6 (its error) over these short windows, where the trajectories
+/// differ by round-off grown over 1-2 s of impacts (measured on lavapipe: 3e-10 relative after
+/// 1.8 s, 2e-5 after 3 s). Both report the window and the target's outcome as the CPU does
+/// (f64 to the step; f32 may close its cells in a turn of its own).
+fn assert_cells_agree(tag: &str, precision: Precision, g: &Stats, c: &Stats) {
+    let se = (g.velocity_stderr.powi(2) + c.velocity_stderr.powi(2)).sqrt();
+    let dv = (g.velocity_mean - c.velocity_mean).abs();
+    eprintln!(
+        "{tag}: velocity {:.6} ± {:.2e} vs CPU {:.6} ± {:.2e} ({:.2} se, relative {:.1e}), average_time {} vs {} s, target_met {:?} vs {:?}",
+        g.velocity_mean,
+        g.velocity_stderr,
+        c.velocity_mean,
+        c.velocity_stderr,
+        dv / se,
+        rel(g.velocity_mean, c.velocity_mean),
+        g.average_time,
+        c.average_time,
+        g.target_met,
+        c.target_met
+    );
+    assert!(!g.diverged, "{tag}: diverged");
+    assert_eq!(g.target_met, c.target_met, "{tag}: target_met");
+    match precision {
+        Precision::F32 => {
+            assert!(
+                dv <= 3.0 * se,
+                "{tag}: {:.1} combined standard errors apart",
+                dv / se
+            );
+            assert!(
+                rel(g.velocity_stderr, c.velocity_stderr) < 0.25,
+                "{tag}: stderr {} vs CPU {}",
+                g.velocity_stderr,
+                c.velocity_stderr
+            );
+        }
+        Precision::F64 => {
+            assert_eq!(g.average_time, c.average_time, "{tag}: average_time");
+            assert!(
+                rel(g.velocity_mean, c.velocity_mean) < 1e-7
+                    && rel(g.velocity_stderr, c.velocity_stderr) < 1e-6,
+                "{tag}: {g:?} vs CPU {c:?}"
+            );
+        }
+    }
+}
+
+/// Issue 33 on the GPU: a precision target ends the averaging window where the cells meet it.
+/// At the regular point the CPU reference meets 4e-4 m/s after about 0.8 s of the 2 s window
+/// (MIN_CELLS = 4 cells of 4 turns, 0.19 s each, after the first partial turn); the GPU meets it
+/// too, after t_min and before the window's end, its statistics agree (assert_cells_agree), and
+/// its dispatches stop there instead of running on to the cap (a run with a target reads the
+/// live count, as one with detection does; the instance left the live list).
+#[test]
+fn a_precision_target_ends_the_gpu_window_where_its_cells_meet_it() {
+    let Some(e) = engine() else { return };
+    let timing = cells_timing(1.0, 2.0, flat_target(4e-4));
+    let set = [regular_point()];
+    let c = &cpu_stats(&set, &timing)[0];
+    assert!(
+        c.target_met == Some(true) && c.average_time < timing.t_average - 0.5,
+        "precondition: the CPU meets the target well before the window's end: {c:?}"
+    );
+    let total = timing.total_steps();
+    for precision in gpu_harness::precisions(e) {
+        let mut calls = Vec::new();
+        let g = &e
+            .run_protocol(&set, &timing, precision, &mut |done, total| {
+                calls.push((done, total))
+            })
+            .unwrap()[0];
+        let tag = format!("{} target 4e-4", precision.name());
+        assert_cells_agree(&tag, precision, g, c);
+        assert!(
+            g.average_time >= timing.averaging.t_min && g.average_time < timing.t_average,
+            "{tag}: averaged {} s",
+            g.average_time
+        );
+        // The dispatch before the final progress call ended before the instance stopped: the
+        // one that found it finished was the last.
+        let stop = timing.settle_steps() + (g.average_time / timing.dt).round() as u64;
+        assert_eq!(
+            calls.last(),
+            Some(&(total, total)),
+            "{tag}: progress ends at the total"
+        );
+        let before_last = calls[calls.len() - 2].0;
+        assert!(
+            before_last < stop,
+            "{tag}: dispatches went on to step {before_last} of {total} for a run that stopped at step {stop}"
+        );
+    }
+}
+
+/// A target the cells cannot meet (1e-12 m/s) leaves the window as long as it is, and both
+/// engines say the target was not met (`target_met = Some(false)`), with the cells' statistics.
+#[test]
+fn an_unreachable_target_runs_the_whole_window_on_the_gpu() {
+    let Some(e) = engine() else { return };
+    let timing = cells_timing(0.5, 1.0, flat_target(1e-12));
+    let set = [regular_point()];
+    let c = &cpu_stats(&set, &timing)[0];
+    assert_eq!(c.target_met, Some(false), "precondition: {c:?}");
+    let window = timing.average_steps() as f64 * timing.dt;
+    assert_eq!(c.average_time, window);
+    for precision in gpu_harness::precisions(e) {
+        let g = &e
+            .run_protocol(&set, &timing, precision, &mut |_, _| {})
+            .unwrap()[0];
+        let tag = format!("{} target 1e-12", precision.name());
+        assert_cells_agree(&tag, precision, g, c);
+        assert_eq!(g.average_time, window, "{tag}: the whole window");
+    }
+}
+
+/// The taper (cells weighted by exp(−1/(s(1−s))), no target): the GPU's cells are the CPU's,
+/// over the whole window.
+#[test]
+fn the_taper_window_on_the_gpu_is_the_cpus() {
+    let Some(e) = engine() else { return };
+    let taper = Averaging {
+        window: Window::Taper,
+        ..Averaging::default()
+    };
+    let timing = cells_timing(0.5, 1.0, taper);
+    let set = [regular_point()];
+    let c = &cpu_stats(&set, &timing)[0];
+    assert_eq!(c.target_met, None);
+    // Precondition: the cells' error, not the batch means' (which the fixed window gives).
+    let flat = &cpu_stats(&set, &cells_timing(0.5, 1.0, Averaging::default()))[0];
+    assert!(
+        rel(c.velocity_stderr, flat.velocity_stderr) > 0.1,
+        "precondition: the taper's cells state their own error: {} vs {}",
+        c.velocity_stderr,
+        flat.velocity_stderr
+    );
+    for precision in gpu_harness::precisions(e) {
+        let g = &e
+            .run_protocol(&set, &timing, precision, &mut |_, _| {})
+            .unwrap()[0];
+        let tag = format!("{} taper", precision.name());
+        assert_cells_agree(&tag, precision, g, c);
+        assert_eq!(g.average_time, c.average_time, "{tag}: the whole window");
+    }
+}
+
+/// The unrolled kernel (hardware adapters) keeps the cells in the `stats` binding, the loop
+/// form in its private copy of the sums (engine::gpu::shader::sums_storage_wgsl): the unrolled
+/// kernel meets the target of a_precision_target_ends_the_gpu_window_where_its_cells_meet_it
+/// as the CPU does (f32, dispatches short enough for llvmpipe's loop limit).
+#[test]
+fn the_unrolled_kernel_stops_on_the_target_as_the_cpu() {
+    let Some(_) = engine() else { return };
+    let Some(mut e) = new_engine() else { return };
+    e.set_unrolled_kernel_for_tests(true);
+    e.set_max_steps_per_dispatch(200);
+    let timing = cells_timing(1.0, 2.0, flat_target(4e-4));
+    let set = [regular_point()];
+    let c = &cpu_stats(&set, &timing)[0];
+    let g = &e
+        .run_protocol(&set, &timing, Precision::F32, &mut |_, _| {})
+        .unwrap()[0];
+    assert_cells_agree("unrolled f32 target 4e-4", Precision::F32, g, c);
+    assert!(g.average_time < timing.t_average, "{g:?}");
 }
 
 /// The adapter is named in words in normal output, not with Rust debug names (issue 12).
