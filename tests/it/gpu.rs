@@ -1327,7 +1327,9 @@ fn the_taper_window_on_the_gpu_is_the_cpus() {
 /// The unrolled kernel (hardware adapters) keeps the cells in the `stats` binding, the loop
 /// form in its private copy of the sums (engine::gpu::shader::sums_storage_wgsl): the unrolled
 /// kernel meets the target of a_precision_target_ends_the_gpu_window_where_its_cells_meet_it
-/// as the CPU does (f32, dispatches short enough for llvmpipe's loop limit).
+/// as the CPU does (dispatches short enough for llvmpipe's loop limit). f64 stops at the CPU's
+/// step: a window that ran on to the end of the dispatch in which it met its target (the live
+/// list alone dropping it) passes the f32 comparison and fails there (checked).
 #[test]
 fn the_unrolled_kernel_stops_on_the_target_as_the_cpu() {
     let Some(_) = engine() else { return };
@@ -1337,11 +1339,14 @@ fn the_unrolled_kernel_stops_on_the_target_as_the_cpu() {
     let timing = cells_timing(1.0, 2.0, flat_target(4e-4));
     let set = [regular_point()];
     let c = &cpu_stats(&set, &timing)[0];
-    let g = &e
-        .run_protocol(&set, &timing, Precision::F32, &mut |_, _| {})
-        .unwrap()[0];
-    assert_cells_agree("unrolled f32 target 4e-4", Precision::F32, g, c);
-    assert!(g.average_time < timing.t_average, "{g:?}");
+    for precision in gpu_harness::precisions(&e) {
+        let g = &e
+            .run_protocol(&set, &timing, precision, &mut |_, _| {})
+            .unwrap()[0];
+        let tag = format!("unrolled {} target 4e-4", precision.name());
+        assert_cells_agree(&tag, precision, g, c);
+        assert!(g.average_time < timing.t_average, "{tag}: {g:?}");
+    }
 }
 
 /// The adapter is named in words in normal output, not with Rust debug names (issue 12).

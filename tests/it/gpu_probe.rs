@@ -822,7 +822,9 @@ fn an_unknown_code_poisons_the_instance_instead_of_running_a_known_branch() {
             window: Some(7),
             ..Default::default()
         };
-        let Some(e) = engine_with(unknown_window) else { return };
+        let Some(e) = engine_with(unknown_window) else {
+            return;
+        };
         let timing = Timing {
             dt: DT,
             t_settle: 0.002,
