@@ -134,7 +134,9 @@ impl Averaging {
             return Err(AveragingError::RelTolerance(self.rel_tolerance));
         }
         // The shortest window matters only under a target.
-        if self.has_target() && !(self.t_min.is_finite() && self.t_min >= 0.0 && self.t_min <= t_average) {
+        if self.has_target()
+            && !(self.t_min.is_finite() && self.t_min >= 0.0 && self.t_min <= t_average)
+        {
             return Err(AveragingError::Minimum {
                 t_min: self.t_min,
                 t_average,
@@ -382,10 +384,18 @@ mod tests {
     #[test]
     fn student_t_is_close_to_its_table() {
         // Two-sided 95 % quantiles of Student's t (any statistics table).
-        for (dof, want) in [(3.0, 3.182), (4.0, 2.776), (7.0, 2.365), (15.0, 2.131), (30.0, 2.042)]
-        {
+        for (dof, want) in [
+            (3.0, 3.182),
+            (4.0, 2.776),
+            (7.0, 2.365),
+            (15.0, 2.131),
+            (30.0, 2.042),
+        ] {
             let t = student_t975(dof);
-            assert!((t - want).abs() < 0.002 * want, "ν = {dof}: {t} against {want}");
+            assert!(
+                (t - want).abs() < 0.002 * want,
+                "ν = {dof}: {t} against {want}"
+            );
         }
         assert!((student_t975(f64::INFINITY) - 1.959_964).abs() < 1e-6);
     }
@@ -400,7 +410,14 @@ mod tests {
     }
 
     /// Samples of a rotor at `omega` (rad/s) with step `dt` from angle `phi0`.
-    fn run(cells: &mut Cells, steps: usize, dt: f64, omega: f64, phi0: f64, v: impl Fn(f64) -> f64) {
+    fn run(
+        cells: &mut Cells,
+        steps: usize,
+        dt: f64,
+        omega: f64,
+        phi0: f64,
+        v: impl Fn(f64) -> f64,
+    ) {
         for i in 1..=steps {
             let t = i as f64 * dt;
             let phi = (phi0 + omega * t).rem_euclid(TAU);
@@ -447,7 +464,12 @@ mod tests {
         run(&mut taper, 2_000_000, dt, omega, 0.0, v);
         let (f, t) = (flat.estimate().unwrap(), taper.estimate().unwrap());
         assert!((t.mean - 0.1).abs() < 5e-6, "taper {}", t.mean);
-        assert!(t.stderr < f.stderr / 10.0, "taper {} flat {}", t.stderr, f.stderr);
+        assert!(
+            t.stderr < f.stderr / 10.0,
+            "taper {} flat {}",
+            t.stderr,
+            f.stderr
+        );
         // The flat cells' stated error still covers their own error.
         assert!((f.mean - 0.1).abs() < 1.96 * f.stderr, "{f:?}");
     }
@@ -488,10 +510,7 @@ mod tests {
         run(&mut c, 20_000, dt, omega, 0.0, drift);
         let e = c.estimate().unwrap();
         // 2 s of a drift of 0.01 m/s²: the halves differ by about 0.01 m/s.
-        assert!(
-            (e.second_half - e.first_half - 0.01).abs() < 2e-3,
-            "{e:?}"
-        );
+        assert!((e.second_half - e.first_half - 0.01).abs() < 2e-3, "{e:?}");
         // The lag-1 correlation of a line is near 1: the inflation is at its bound.
         let n = c.m as f64;
         let ybar = c.sum_y / n;
@@ -503,12 +522,34 @@ mod tests {
     fn validation_names_the_key() {
         let bad = |a: Averaging| a.validate(5.0).unwrap_err().to_string();
         let base = Averaging::default();
-        assert!(bad(Averaging { tolerance: -1.0, ..base }).contains("`average_tolerance`"));
-        assert!(bad(Averaging { rel_tolerance: f64::NAN, ..base }).contains("`average_rel_tolerance`"));
-        let target = Averaging { tolerance: 1e-4, ..base };
-        assert!(bad(Averaging { t_min: 6.0, ..target }).contains("`t_average_min`"));
-        assert!(Averaging { t_min: 6.0, ..base }.validate(5.0).is_ok(), "no target, no minimum");
-        assert!(bad(Averaging { cell_turns: 0, ..base }).contains("`average_cell_turns`"));
+        assert!(bad(Averaging {
+            tolerance: -1.0,
+            ..base
+        })
+        .contains("`average_tolerance`"));
+        assert!(bad(Averaging {
+            rel_tolerance: f64::NAN,
+            ..base
+        })
+        .contains("`average_rel_tolerance`"));
+        let target = Averaging {
+            tolerance: 1e-4,
+            ..base
+        };
+        assert!(bad(Averaging {
+            t_min: 6.0,
+            ..target
+        })
+        .contains("`t_average_min`"));
+        assert!(
+            Averaging { t_min: 6.0, ..base }.validate(5.0).is_ok(),
+            "no target, no minimum"
+        );
+        assert!(bad(Averaging {
+            cell_turns: 0,
+            ..base
+        })
+        .contains("`average_cell_turns`"));
         assert!(base.validate(5.0).is_ok());
         assert!(base.is_fixed_flat() && !base.uses_cells());
     }

@@ -180,9 +180,8 @@ impl StatsAccumulator {
         if c.m < MIN_CELLS || self.count < t.min_count {
             return false;
         }
-        c.estimate().is_some_and(|e| {
-            e.stderr <= t.tolerance.max(t.rel_tolerance * e.mean.abs())
-        })
+        c.estimate()
+            .is_some_and(|e| e.stderr <= t.tolerance.max(t.rel_tolerance * e.mean.abs()))
     }
 
     /// Batch of the `i`-th sample of the window: the window is cut into N_BATCHES equal parts
