@@ -95,6 +95,12 @@ struct LoopStats {
     settle_min: array<real, 2>,
     settle_max: array<real, 2>,
     settle_previous: array<real, 3>,
+    // SettleDetector's sub-windows (with run.steady_sub_windows): the open sub-window's velocity
+    // sum, the closed ones' Σ mean and Σ mean², the previous window's standard error.
+    settle_sub_sum: real,
+    settle_sub_mean_sum: real,
+    settle_sub_mean_sq: real,
+    settle_previous_stderr: real,
     count: u32,
     status: u32,
     diverged_step: u32,
@@ -105,6 +111,9 @@ struct LoopStats {
     settle_count: u32,
     settle_windows: u32,
     settle_end: u32,
+    // Steps in the open sub-window, sub-windows closed in this window.
+    settle_sub_count: u32,
+    settle_subs: u32,
 }
 var<private> st: LoopStats;
 // The box-constrained QP of one column (column_solve.rs BoxQp) and the solve's scratch

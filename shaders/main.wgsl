@@ -42,6 +42,12 @@ fn load_loop_stats(idx: u32) {
     st.settle_min = stats[idx].settle_min;
     st.settle_max = stats[idx].settle_max;
     st.settle_previous = stats[idx].settle_previous;
+    st.settle_sub_sum = stats[idx].settle_sub_sum;
+    st.settle_sub_mean_sum = stats[idx].settle_sub_mean_sum;
+    st.settle_sub_mean_sq = stats[idx].settle_sub_mean_sq;
+    st.settle_previous_stderr = stats[idx].settle_previous_stderr;
+    st.settle_sub_count = stats[idx].settle_sub_count;
+    st.settle_subs = stats[idx].settle_subs;
 }
 
 /// Stores `st` back into the loop's part of GpuStats.
@@ -60,6 +66,12 @@ fn store_loop_stats(idx: u32) {
     stats[idx].settle_min = st.settle_min;
     stats[idx].settle_max = st.settle_max;
     stats[idx].settle_previous = st.settle_previous;
+    stats[idx].settle_sub_sum = st.settle_sub_sum;
+    stats[idx].settle_sub_mean_sum = st.settle_sub_mean_sum;
+    stats[idx].settle_sub_mean_sq = st.settle_sub_mean_sq;
+    stats[idx].settle_previous_stderr = st.settle_previous_stderr;
+    stats[idx].settle_sub_count = st.settle_sub_count;
+    stats[idx].settle_subs = st.settle_subs;
 }
 
 /// Advances the live instance of slot gid.x + gid.y · (64 · num_workgroups.x) by

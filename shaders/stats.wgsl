@@ -252,14 +252,39 @@ fn settle_push() -> bool {
     st.settle_min[1] = min(st.settle_min[1], y);
     st.settle_max[1] = max(st.settle_max[1], y);
     st.settle_count += 1u;
+    // Sub-windows (SettleDetector::sub_len): their means' spread is the window mean's error.
+    var sub_len = 0u;
+    if run.steady_sub_windows > 0u {
+        sub_len = max(run.settle_window_steps / run.steady_sub_windows, 1u);
+        st.settle_sub_sum += feed_velocity;
+        st.settle_sub_count += 1u;
+        if st.settle_sub_count == sub_len {
+            let m = st.settle_sub_sum / real(sub_len);
+            st.settle_sub_mean_sum += m;
+            st.settle_sub_mean_sq += m * m;
+            st.settle_subs += 1u;
+            st.settle_sub_sum = 0.0;
+            st.settle_sub_count = 0u;
+        }
+    }
     if st.settle_count < run.settle_window_steps {
         return false;
     }
+    // SettleDetector::window_stderr, and three combined errors of the two windows' means.
+    var stderr: real = 0.0;
+    if st.settle_subs >= 2u {
+        let n = real(st.settle_subs);
+        let mean = st.settle_sub_mean_sum / n;
+        let var_ = max((st.settle_sub_mean_sq - n * mean * mean) / (n - 1.0), 0.0);
+        stderr = sqrt(var_ / n);
+    }
+    let noise = 3.0 * sqrt(stderr * stderr + st.settle_previous_stderr * st.settle_previous_stderr);
+    st.settle_previous_stderr = stderr;
     let velocity = st.settle_velocity_sum / real(run.settle_window_steps);
     let amp_x = 0.5 * (st.settle_max[0] - st.settle_min[0]);
     let amp_y = 0.5 * (st.settle_max[1] - st.settle_min[1]);
     let steady = st.settle_windows > 0u
-        && abs(velocity - st.settle_previous[0]) <= run.steady_velocity_abs + run.steady_velocity_rel * abs(velocity)
+        && abs(velocity - st.settle_previous[0]) <= run.steady_velocity_abs + run.steady_velocity_rel * abs(velocity) + noise
         && abs(amp_x - st.settle_previous[1]) <= run.steady_amp_rel * amp_x
         && abs(amp_y - st.settle_previous[2]) <= run.steady_amp_rel * amp_y;
     st.settle_previous = array<real, 3>(velocity, amp_x, amp_y);
@@ -268,5 +293,10 @@ fn settle_push() -> bool {
     st.settle_velocity_sum = 0.0;
     st.settle_min = array<real, 2>(REAL_UNBOUNDED, REAL_UNBOUNDED);
     st.settle_max = array<real, 2>(-REAL_UNBOUNDED, -REAL_UNBOUNDED);
+    st.settle_sub_sum = 0.0;
+    st.settle_sub_count = 0u;
+    st.settle_subs = 0u;
+    st.settle_sub_mean_sum = 0.0;
+    st.settle_sub_mean_sq = 0.0;
     return steady;
 }

@@ -1415,3 +1415,48 @@ fn the_adapter_is_chosen_by_name_and_software_needs_permission() {
         );
     }
 }
+
+/// Under a target the steady-state detector judges its windows with their own errors (five
+/// sub-windows each, `SteadyTolerance::sub_windows`) and a velocity tolerance of three targets
+/// (`Timing::steady_tolerance`); the kernel's `settle_push` is its twin: f64 settles at the
+/// CPU's step, f32 within a window of it. At 139.5 rad/s, 10 kg (irregular) the sub-windows
+/// are what lets the detector close.
+#[test]
+fn the_gpu_settles_under_a_target_where_the_cpu_does() {
+    let Some(e) = engine() else { return };
+    let mut timing = cells_timing(4.0, 1.0, flat_target(2e-4));
+    timing.settle_window = 0.25;
+    let set = [
+        regular_point(),
+        instance(139.5, 10.0, ContactLaw::Paper, DriveKind::Motor, 0.0),
+    ];
+    let c = cpu_stats(&set, &timing);
+    let without = {
+        let mut spec = RunSpec::new(139.5, timing);
+        spec.steady_tol.sub_windows = 0;
+        run_instance(&set[1].params, &spec, 0.0, None)
+    };
+    assert!(
+        c[1].settle_time < without.settle_time,
+        "precondition: the sub-windows let the irregular point settle earlier ({} s) than without them ({} s)",
+        c[1].settle_time,
+        without.settle_time
+    );
+    for precision in gpu_harness::precisions(e) {
+        let g = e
+            .run_protocol(&set, &timing, precision, &mut |_, _| {})
+            .unwrap();
+        for (k, (g, c)) in g.iter().zip(&c).enumerate() {
+            let tag = format!("{} point {k}", precision.name());
+            match precision {
+                Precision::F64 => assert_eq!(g.settle_time, c.settle_time, "{tag}"),
+                Precision::F32 => assert!(
+                    (g.settle_time - c.settle_time).abs() <= timing.settle_window + 1e-9,
+                    "{tag}: settled {} s against the CPU's {} s",
+                    g.settle_time,
+                    c.settle_time
+                ),
+            }
+        }
+    }
+}

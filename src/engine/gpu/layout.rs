@@ -193,7 +193,8 @@ macro_rules! define_layouts {
                     cell_turns: u32,
                     has_target: u32,
                     min_count: u32,
-                    pad0: u32,
+                    /// SteadyTolerance::sub_windows (0: none).
+                    steady_sub_windows: u32,
                 }
             }
 
@@ -228,6 +229,13 @@ macro_rules! define_layouts {
                     settle_min: [Real; 2],
                     settle_max: [Real; 2],
                     settle_previous: [Real; 3],
+                    /// SettleDetector's sub-windows (SteadyTolerance::sub_windows, under a
+                    /// precision target): the open sub-window's velocity sum, Σ mean and Σ mean²
+                    /// of the window's closed ones, the previous window's standard error.
+                    settle_sub_sum: Real,
+                    settle_sub_mean_sum: Real,
+                    settle_sub_mean_sq: Real,
+                    settle_previous_stderr: Real,
                     /// engine::averaging::Cells (the kernel's cells_push, with WITH_CELLS): the
                     /// rotor angle of the step before, the open cell's weighted sums of velocity
                     /// and weight (Kahan pairs: a cell holds thousands of steps) and its y
@@ -268,6 +276,9 @@ macro_rules! define_layouts {
                     /// Step after which averaging began when steady state was detected before
                     /// the cap (0: not detected).
                     settle_end: u32,
+                    /// Steps in the open sub-window; sub-windows closed in this window.
+                    settle_sub_count: u32,
+                    settle_subs: u32,
                     /// Cells: 1 once the window's first turn has begun, the turns completed in
                     /// the open cell, the closed cells.
                     cell_open: u32,

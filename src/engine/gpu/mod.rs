@@ -288,7 +288,7 @@ impl GpuEngine {
             n_total: n_total as u32,
             window: window as u32,
             settle_window: settle_window as u32,
-            steady: SteadyTolerance::default(),
+            steady: timing.steady_tolerance(),
             averaging: timing.averaging,
             window_code: self
                 .code_override

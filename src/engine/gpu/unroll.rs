@@ -423,18 +423,22 @@ mod spirv {
     /// skip the second pass where no lane needs it (docs/GPU.md "Batch constants").
     /// The averaging cells (WITH_CELLS, issue 33) add none: their state is part of the sums in
     /// the `stats` binding, and cells_push's locals are fewer than the step's deepest path's.
+    /// The settle detector's sub-windows (issue 33 item 6, under a precision target) add 6 words
+    /// in f32 and 10 in f64 to every variant (438, 876, 162, 240): four reals and two counters in
+    /// LoopStats, which the step loop carries while an instance settles, as it carries the rest
+    /// of the detector (docs/GPU.md "Averaging cells and the precision target").
     /// The bounds are the kernel's numbers now: any growth fails here and has to be argued for
     /// in docs/GPU.md. The settle pipeline counts the same as the full kernel: naga keeps the
     /// `if WITH_AVERAGING` branch, which a driver removes.
     const RESIDENT_BOUNDS: [(Precision, u32, u32, bool, bool, u64); 8] = [
-        (Precision::F32, 5, 4, true, false, 432),
-        (Precision::F32, 5, 4, false, false, 432),
-        (Precision::F64, 5, 4, true, false, 866),
-        (Precision::F64, 5, 4, false, false, 866),
-        (Precision::F32, 1, 1, true, false, 156),
-        (Precision::F32, 3, 2, true, false, 234),
-        (Precision::F32, 5, 4, true, true, 432),
-        (Precision::F64, 5, 4, true, true, 866),
+        (Precision::F32, 5, 4, true, false, 438),
+        (Precision::F32, 5, 4, false, false, 438),
+        (Precision::F64, 5, 4, true, false, 876),
+        (Precision::F64, 5, 4, false, false, 876),
+        (Precision::F32, 1, 1, true, false, 162),
+        (Precision::F32, 3, 2, true, false, 240),
+        (Precision::F32, 5, 4, true, true, 438),
+        (Precision::F64, 5, 4, true, true, 876),
     ];
 
     #[test]

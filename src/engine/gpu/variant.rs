@@ -91,7 +91,7 @@ macro_rules! variant {
                     cell_turns: plan.averaging.cell_turns.max(1),
                     has_target: u32::from(plan.averaging.has_target()),
                     min_count: plan.min_count(),
-                    pad0: 0,
+                    steady_sub_windows: plan.steady.sub_windows,
                 }
             }
             fn stats_init() -> Self::Stats {
