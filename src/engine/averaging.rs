@@ -377,6 +377,20 @@ pub fn line_drift(m: u32, sum_x: f64, sum_jx: f64) -> f64 {
     slope * n / 2.0
 }
 
+/// Uncorrelated noise of standard deviation `sigma` (SplitMix64 → uniform), the same sequence
+/// for a seed: the tests' stand-in for an irregular velocity.
+#[cfg(test)]
+pub(crate) fn uniform_noise(seed: u64, sigma: f64) -> impl FnMut() -> f64 {
+    let mut x = seed;
+    move || {
+        x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = x;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) as f64 / u64::MAX as f64 - 0.5) * 12f64.sqrt() * sigma
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -478,14 +492,7 @@ mod tests {
     fn independent_cells_give_the_error_of_their_mean() {
         // White noise of σ = 0.01 per step (SplitMix64 → uniform, variance 1/12 scaled): the error
         // of the mean of N steps is σ/√N, and the cells' estimate is that within its spread.
-        let mut x: u64 = 7;
-        let mut next = move || {
-            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = x;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            ((z ^ (z >> 31)) as f64 / u64::MAX as f64 - 0.5) * 12f64.sqrt() * 0.01
-        };
+        let mut next = uniform_noise(7, 0.01);
         let (dt, omega) = (1e-4, 100.0);
         let mut c = Cells::new(Window::Flat, 2);
         let steps = 2_000_000;

@@ -631,14 +631,7 @@ mod tests {
             sub_windows,
         };
         let mut d = SettleDetector::new(1000, tol);
-        let mut x: u64 = 11;
-        let mut noise = move || {
-            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = x;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            ((z ^ (z >> 31)) as f64 / u64::MAX as f64 - 0.5) * 12f64.sqrt() * 0.05
-        };
+        let mut noise = crate::engine::averaging::uniform_noise(11, 0.05);
         (0..40_000u64).find(|&i| {
             d.push(&Sample {
                 feed_velocity: 0.2 + noise() + drift * i as f64 / 1000.0,

@@ -255,6 +255,44 @@ fn provenance_section(page: &mut Page, dir: &Path, m: &Manifest, journal: Option
     }
 }
 
+/// The cells of a heat map over (ω, feed mass): each point's value and title from `of`, a
+/// grey cell for a grid point this directory does not hold.
+fn grid_cells<'a>(
+    study: &Study,
+    find: impl Fn(f64, f64) -> Option<&'a PointRow>,
+    of: impl Fn(&PointRow) -> (f64, String),
+) -> Vec<Vec<Cell>> {
+    study
+        .feed_mass
+        .iter()
+        .map(|&mass| {
+            study
+                .omega
+                .iter()
+                .map(|&w| match find(w, mass) {
+                    Some(p) => {
+                        let (value, title) = of(p);
+                        Cell {
+                            value,
+                            title,
+                            status: Some(p.status),
+                        }
+                    }
+                    None => Cell {
+                        value: f64::NAN,
+                        title: format!(
+                            "ω_ss = {} rad/s, m = {} kg: not in this directory",
+                            number(w, 8),
+                            number(mass, 6)
+                        ),
+                        status: None,
+                    },
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// How the protocol averages, in words: the fixed window, or the cells and the target.
 fn averaging_description(t: &crate::engine::Timing) -> String {
     let a = &t.averaging;
@@ -657,32 +695,11 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
     let mut drawn = false;
     for (k, &e) in study.eccentricity.iter().enumerate() {
         if study.feed_mass.len() > 1 && study.omega.len() > 1 {
-            let cells: Vec<Vec<Cell>> = study
-                .feed_mass
-                .iter()
-                .map(|&mass| {
-                    study
-                        .omega
-                        .iter()
-                        .map(|&w| match find(w, mass, e) {
-                            Some(p) => Cell {
-                                value: p.velocity_mean,
-                                title: point_title(p, with_e),
-                                status: Some(p.status),
-                            },
-                            None => Cell {
-                                value: f64::NAN,
-                                title: format!(
-                                    "ω_ss = {} rad/s, m = {} kg: not in this directory",
-                                    number(w, 8),
-                                    number(mass, 6)
-                                ),
-                                status: None,
-                            },
-                        })
-                        .collect()
-                })
-                .collect();
+            let cells = grid_cells(
+                study,
+                |w, mass| find(w, mass, e),
+                |p| (p.velocity_mean, point_title(p, with_e)),
+            );
             if let Some(svg) = (HeatFigure {
                 id: &format!("map-{k}"),
                 title: &format!("Transport velocity over (ω, feed mass), e = {e} m"),
@@ -705,32 +722,22 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
             }
             // The effort map: what each point cost (settling + averaging over its runs), so that
             // where a precision target or the settling detector spent its time shows.
-            let effort: Vec<Vec<Cell>> = study
-                .feed_mass
-                .iter()
-                .map(|&mass| {
-                    study
-                        .omega
-                        .iter()
-                        .map(|&w| {
-                            let p = find(w, mass, e);
-                            Cell {
-                                value: p.map_or(f64::NAN, |p| p.instance_time),
-                                title: p.map_or_else(String::new, |p| {
-                                    format!(
-                                        "ω_ss = {} rad/s, m = {} kg: {} s integrated over {} run(s)",
-                                        number(p.omega_ss, 8),
-                                        number(p.feed_mass, 6),
-                                        number(p.instance_time, 4),
-                                        p.replicas
-                                    )
-                                }),
-                                status: p.map(|p| p.status),
-                            }
-                        })
-                        .collect()
-                })
-                .collect();
+            let effort = grid_cells(
+                study,
+                |w, mass| find(w, mass, e),
+                |p| {
+                    (
+                        p.instance_time,
+                        format!(
+                            "ω_ss = {} rad/s, m = {} kg: {} s integrated over {} run(s)",
+                            number(p.omega_ss, 8),
+                            number(p.feed_mass, 6),
+                            number(p.instance_time, 4),
+                            p.replicas
+                        ),
+                    )
+                },
+            );
             let recorded = effort.iter().flatten().any(|c| c.value > 0.0);
             if let Some(svg) = (HeatFigure {
                 id: &format!("effort-{k}"),
