@@ -253,3 +253,67 @@ fn a_target_stops_at_the_same_step_whatever_the_chunks() {
     let report = std::fs::read_to_string(dir.path().join("one/report.html")).unwrap();
     assert!(report.contains("until the calibrated error of velocity_mean is 0.0002 m/s"));
 }
+
+#[test]
+fn calibrate_replays_every_rule_on_long_runs_and_counts_their_coverage() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("cal.toml");
+    std::fs::write(
+        &file,
+        "t_settle = 6.0\nt_average = 2.0\n[axes]\nomega = [133.2, 134.0, 135.0]\nfeed_mass = [20.0]\n",
+    )
+    .unwrap();
+    let csv = dir.path().join("cal.csv");
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "calibrate",
+            file.to_str().unwrap(),
+            "--points",
+            "2",
+            "--reference",
+            "4",
+            "--windows",
+            "1",
+            "--cell-turns",
+            "4,8",
+        ];
+        a.extend_from_slice(extra);
+        a.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let argv = args(&["--csv", csv.to_str().unwrap()]);
+    let argv: Vec<&str> = argv.iter().map(String::as_str).collect();
+    let o = run(&argv, dir.path());
+    ok(&o);
+    let table = String::from_utf8_lossy(&o.stdout);
+    // One row per rule: the batch means and four cell rules over the 1 s window, four targets.
+    for rule in [
+        "batch@1",
+        "flat/4@1",
+        "taper/8@1",
+        "flat/4-target",
+        "taper/8-target",
+    ] {
+        let row = table
+            .lines()
+            .find(|l| l.starts_with(&format!("| {rule} |")))
+            .unwrap_or_else(|| panic!("no row {rule}:\n{table}"));
+        assert!(row.contains("/2 |"), "{row}");
+    }
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(rows.lines().count(), 1 + 2 * 9, "{rows}");
+    assert!(rows.starts_with("omega_ss,feed_mass,settle_time,v_reference,stderr_reference,rule,"));
+    // The regular right band: the fixed flat cells' 95 % interval covers the 4 s mean.
+    for line in rows.lines().filter(|l| l.contains(",flat/4@1,")) {
+        assert!(line.contains(",true,"), "{line}");
+    }
+    // An existing --csv is not overwritten; a zero count is refused with its flag.
+    let again = run(&argv, dir.path());
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("`--csv`"));
+    let o = run(
+        &["calibrate", file.to_str().unwrap(), "--points", "0"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("`--points`"));
+}
