@@ -221,7 +221,7 @@ fn a_bad_averaging_key_is_refused_with_its_name() {
 }
 
 #[test]
-fn a_target_stops_at_the_same_step_whatever_the_chunks() {
+fn a_target_stops_at_the_same_step_whatever_the_chunks_and_after_a_resume() {
     // Stopping is a function of the run alone: one chunk per instance and one chunk for all give
     // the same bytes.
     let dir = tempfile::tempdir().unwrap();
@@ -248,6 +248,20 @@ fn a_target_stops_at_the_same_step_whatever_the_chunks() {
         tables.push(std::fs::read(out.join("results.csv")).unwrap());
     }
     assert_eq!(tables[0], tables[1]);
+    // A run that lost its last chunk (a kill before its journal line) resumes to the same bytes.
+    let one = dir.path().join("one");
+    crate::common::forget_last_chunk(&one);
+    ok(&run(
+        &[
+            "study",
+            file.to_str().unwrap(),
+            "--out",
+            one.to_str().unwrap(),
+            "--resume",
+        ],
+        dir.path(),
+    ));
+    assert_eq!(std::fs::read(one.join("results.csv")).unwrap(), tables[1]);
     let text = String::from_utf8(tables.remove(0)).unwrap();
     assert!(text.contains(",true\n"), "a run met its target:\n{text}");
     let report = std::fs::read_to_string(dir.path().join("one/report.html")).unwrap();
