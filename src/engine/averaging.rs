@@ -121,9 +121,14 @@ impl Averaging {
         !self.is_fixed_flat()
     }
 
-    /// The 95 % half-width that meets the target at a mean velocity `v`.
-    pub fn target_at(&self, v: f64) -> f64 {
-        self.tolerance.max(self.rel_tolerance * v.abs())
+    /// The fewest averaging steps of `dt` before a target may end the window (`t_min`
+    /// rounded to steps; 0 without a target).
+    pub fn min_steps(&self, dt: f64) -> u64 {
+        if self.has_target() {
+            (self.t_min / dt).round() as u64
+        } else {
+            0
+        }
     }
 
     pub fn validate(&self, t_average: f64) -> Result<(), AveragingError> {

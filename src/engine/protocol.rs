@@ -154,16 +154,6 @@ impl Timing {
         }
     }
 
-    /// The fewest averaging steps a run takes: the window, or under a precision target the
-    /// shortest window `t_average_min`.
-    pub fn min_average_steps(&self) -> u64 {
-        if self.averaging.has_target() {
-            ((self.averaging.t_min / self.dt).round() as u64).min(self.average_steps())
-        } else {
-            self.average_steps()
-        }
-    }
-
     /// The most steps a run can take: the settling cap plus the averaging window.
     pub fn total_steps(&self) -> u64 {
         self.settle_steps() + self.average_steps()

@@ -55,6 +55,16 @@ pub struct StatsAccumulator {
     pub target_met: bool,
 }
 
+/// The velocity's part of [`Stats`], by batch means or by cells.
+struct Velocity {
+    mean: f64,
+    stderr: f64,
+    first_half: f64,
+    second_half: f64,
+    /// Both halves agree (velocity and vertical amplitude): the `settled` test but finiteness.
+    settled: bool,
+}
+
 /// When a precision target ends an averaging window: at the first closed cell, from
 /// [`MIN_CELLS`] cells and `min_count` samples on, whose calibrated standard error is at most
 /// `max(tolerance, rel_tolerance·|mean|)`.
@@ -163,7 +173,7 @@ impl StatsAccumulator {
             a.target = Some(Target {
                 tolerance: averaging.tolerance,
                 rel_tolerance: averaging.rel_tolerance,
-                min_count: (averaging.t_min / dt).round() as u64,
+                min_count: averaging.min_steps(dt),
             });
         }
         a
@@ -235,16 +245,56 @@ impl StatsAccumulator {
         end - start
     }
 
-    pub fn finish(&self, gravity: f64, tol: SettleTolerance) -> Stats {
+    /// The velocity's statistics from the 16 batch means, and the `settled` test of the two
+    /// halves of the window (velocity and vertical amplitude).
+    fn batch_velocity(&self, amp_y: f64, tol: SettleTolerance) -> Velocity {
         let n = self.count.max(1) as f64;
         let means: Vec<f64> = (0..N_BATCHES)
             .map(|b| self.batch_sum[b] / self.batch_len(b).max(1) as f64)
             .collect();
-        let velocity_mean = self.batch_sum.iter().sum::<f64>() / n;
+        let mean = self.batch_sum.iter().sum::<f64>() / n;
         let (first, second) = means.split_at(N_BATCHES / 2);
         let (m1, se1) = mean_and_stderr(first);
         let (m2, se2) = mean_and_stderr(second);
         let (_, stderr) = mean_and_stderr(&means);
+        let amp_y_half = [
+            0.5 * (self.y_half_max[0] - self.y_half_min[0]),
+            0.5 * (self.y_half_max[1] - self.y_half_min[1]),
+        ];
+        let velocity_ok = (m2 - m1).abs()
+            <= 3.0 * (se1 * se1 + se2 * se2).sqrt() + tol.abs + tol.rel * mean.abs();
+        let amp_ok = (amp_y_half[1] - amp_y_half[0]).abs() <= tol.amp_rel * amp_y.max(1e-12);
+        Velocity {
+            mean,
+            stderr,
+            first_half: m1,
+            second_half: m2,
+            settled: velocity_ok && amp_ok,
+        }
+    }
+
+    /// The velocity's statistics from the cells (whole turns only; `None` below two), and the
+    /// `settled` test of their fitted drift. Below MIN_CELLS cells (a rotor that hardly turns)
+    /// the window ran full and [`Self::batch_velocity`] stands instead.
+    fn cell_velocity(&self, c: &Cells, amp_y: f64, tol: SettleTolerance) -> Option<Velocity> {
+        let e = c.estimate()?;
+        // The fitted line's halves differ by slope·m/2, whose standard error is √3 times the
+        // mean's (Var slope = 12 σ²/(m(m²−1))): three of them, as the batch rule allows three
+        // combined errors of its halves.
+        let velocity_ok = (e.second_half - e.first_half).abs()
+            <= 3.0 * 3f64.sqrt() * e.stderr + tol.abs + tol.rel * e.mean.abs();
+        let amp_ok = c.amplitude_drift().abs() <= tol.amp_rel * amp_y.max(1e-12);
+        Some(Velocity {
+            mean: e.mean,
+            stderr: e.stderr,
+            first_half: e.first_half,
+            second_half: e.second_half,
+            settled: velocity_ok && amp_ok,
+        })
+    }
+
+    pub fn finish(&self, gravity: f64, tol: SettleTolerance) -> Stats {
+        let n = self.count.max(1) as f64;
         let phidot_mean = self.phidot_sum / n;
         let cxx = self.sxx / n - (self.sx / n).powi(2);
         let cyy = self.syy / n - (self.sy / n).powi(2);
@@ -255,36 +305,18 @@ impl StatsAccumulator {
         }
         let amp = |k: usize| 0.5 * (self.max[k] - self.min[k]);
         let amp_y = amp(1);
-        let amp_y_half = [
-            0.5 * (self.y_half_max[0] - self.y_half_min[0]),
-            0.5 * (self.y_half_max[1] - self.y_half_min[1]),
-        ];
-        let velocity_ok = (m2 - m1).abs()
-            <= 3.0 * (se1 * se1 + se2 * se2).sqrt() + tol.abs + tol.rel * velocity_mean.abs();
-        let amp_ok = (amp_y_half[1] - amp_y_half[0]).abs() <= tol.amp_rel * amp_y.max(1e-12);
-        let (mut velocity_mean, mut stderr, mut m1, mut m2) = (velocity_mean, stderr, m1, m2);
-        let (mut velocity_ok, mut amp_ok) = (velocity_ok, amp_ok);
-        // With cells, the velocity's statistics are the cells' (whole turns only); below
-        // MIN_CELLS cells (a rotor that hardly turns) the window ran full and its batch means
-        // stand.
-        if let Some(e) = self
+        let Velocity {
+            mean: velocity_mean,
+            stderr,
+            first_half: m1,
+            second_half: m2,
+            settled,
+        } = self
             .cells
             .as_ref()
             .filter(|c| c.m >= MIN_CELLS)
-            .and_then(Cells::estimate)
-        {
-            let c = self.cells.as_ref().unwrap();
-            velocity_mean = e.mean;
-            stderr = e.stderr;
-            m1 = e.first_half;
-            m2 = e.second_half;
-            // The fitted line's halves differ by slope·m/2, whose standard error is √3 times
-            // the mean's (Var slope = 12 σ²/(m(m²−1))): three of them, as the batch rule allows
-            // three combined errors of its halves.
-            velocity_ok = (m2 - m1).abs()
-                <= 3.0 * 3f64.sqrt() * stderr + tol.abs + tol.rel * velocity_mean.abs();
-            amp_ok = c.amplitude_drift().abs() <= tol.amp_rel * amp_y.max(1e-12);
-        }
+            .and_then(|c| self.cell_velocity(c, amp_y, tol))
+            .unwrap_or_else(|| self.batch_velocity(amp_y, tol));
         let finite = velocity_mean.is_finite() && amp_y.is_finite();
         Stats {
             velocity_mean,
@@ -305,7 +337,7 @@ impl StatsAccumulator {
                 f64::INFINITY
             },
             foundation_force_peak: self.foundation_peak,
-            settled: finite && velocity_ok && amp_ok,
+            settled: finite && settled,
             diverged: !finite,
             replicas: 1,
             settle_time: 0.0,

@@ -139,13 +139,7 @@ impl Plan {
     /// The fewest averaging steps before a target may end the window (`Target::min_count` of
     /// `StatsAccumulator::with_averaging`); 0 without a target.
     fn min_count(&self) -> u32 {
-        if self.averaging.has_target() {
-            (self.averaging.t_min / self.dt)
-                .round()
-                .min(u32::MAX as f64) as u32
-        } else {
-            0
-        }
+        self.averaging.min_steps(self.dt).min(u32::MAX as u64) as u32
     }
 }
 
