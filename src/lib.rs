@@ -8,4 +8,5 @@ pub mod linear;
 pub mod model;
 pub mod optimize;
 pub mod output;
+pub mod rng;
 pub mod study;

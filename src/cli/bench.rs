@@ -193,6 +193,7 @@ fn cpu_measure(scheme: Scheme, phase: Phase, batch: usize, steps: u64, lanes: us
             params: p.clone(),
             spec,
             phi0: i as f64 * 0.1,
+            perturbation: None,
         })
         .collect();
     let started = Instant::now();
@@ -225,6 +226,7 @@ fn gpu_measure(
             params: Params::default(),
             omega_ss: OMEGA,
             phi0: i as f64 * 0.1,
+            perturbation: None,
         })
         .collect();
     let t = timing(scheme, phase, steps);

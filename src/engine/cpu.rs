@@ -3,6 +3,7 @@
 //! (batches in lane groups, several instances per instruction stream: [`run_batch`]).
 
 use super::stats::{Sample, SettleDetector, Stats, StatsAccumulator};
+use crate::linear::sampler::Perturbation;
 use crate::linear::warm_start::initial_state;
 use crate::model::body::{F1, F2, PHI, X, Y};
 use crate::model::{Conveyor, DriveInput, Params, State};
@@ -43,10 +44,22 @@ pub fn run_instance(
     params: &Params,
     spec: &RunSpec,
     phi0: f64,
+    observe: Option<&mut dyn FnMut(u64, f64, &Conveyor, &State)>,
+) -> Stats {
+    run_instance_from(params, spec, phi0, None, observe)
+}
+
+/// [`run_instance`] from the start of an ensemble's run: rotor angle `phi0` and, for the
+/// `perturbed` sampler, its draws.
+pub fn run_instance_from(
+    params: &Params,
+    spec: &RunSpec,
+    phi0: f64,
+    perturbation: Option<&Perturbation>,
     mut observe: Option<&mut dyn FnMut(u64, f64, &Conveyor, &State)>,
 ) -> Stats {
     let conveyor = Conveyor::new(params);
-    let mut state = initial_state(params, spec.timing.start, spec.omega_ss, phi0);
+    let mut state = initial_state(params, spec.timing.start, spec.omega_ss, phi0, perturbation);
     let mut scratch = conveyor.scratch();
     let dt = spec.timing.dt;
     let n_settle = spec.timing.settle_steps();

@@ -10,6 +10,7 @@
 
 use super::protocol::{has_diverged, RunSpec, CHECK_EVERY};
 use super::stats::{Sample, SettleDetector, Stats, StatsAccumulator};
+use crate::linear::sampler::Perturbation;
 use crate::linear::warm_start::initial_state;
 use crate::model::body::{BodyState, F1, F2, PHI, X, Y};
 use crate::model::conveyor::wrap_angle;
@@ -25,6 +26,8 @@ pub struct CpuJob {
     pub params: Params,
     pub spec: RunSpec,
     pub phi0: f64,
+    /// The `perturbed` sampler's draws for this run (`linear::sampler`), if any.
+    pub perturbation: Option<Perturbation>,
 }
 
 /// The protocol's bookkeeping of one lane's instance (what `run_instance` keeps in locals).
@@ -51,7 +54,13 @@ fn load(jobs: &[CpuJob], j: usize) -> Loaded {
     let job = &jobs[j];
     let spec = job.spec;
     let conveyor = Conveyor::new(&job.params);
-    let state = initial_state(&job.params, spec.timing.start, spec.omega_ss, job.phi0);
+    let state = initial_state(
+        &job.params,
+        spec.timing.start,
+        spec.omega_ss,
+        job.phi0,
+        job.perturbation.as_ref(),
+    );
     let window = spec.timing.settle_window_steps();
     Loaded {
         conveyor,
@@ -541,6 +550,7 @@ mod tests {
                 params: Params::default(),
                 spec: RunSpec::new(133.2, timing),
                 phi0,
+                perturbation: None,
             })
             .collect()
     }

@@ -5,6 +5,7 @@
 
 pub mod frf;
 pub mod modes;
+pub mod sampler;
 pub mod warm_start;
 
 pub use frf::{frf, FrfPoint};

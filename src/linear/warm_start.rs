@@ -9,6 +9,7 @@
 
 use super::frf::unbalance_force;
 use super::modes::linear_matrices;
+use super::sampler::Perturbation;
 use crate::model::body::{ALPHA, F1, F2, PHI, X, Y};
 use crate::model::feed::{FeedConsts, FeedState};
 use crate::model::{Conveyor, DriveKind, Params, State};
@@ -39,15 +40,28 @@ impl Start {
 }
 
 /// The protocol's initial state for `start` at control value ω_ss and vibrator angle φ0.
-pub fn initial_state(params: &Params, start: Start, omega_ss: f64, phi0: f64) -> State {
+pub fn initial_state(
+    params: &Params,
+    start: Start,
+    omega_ss: f64,
+    phi0: f64,
+    perturbation: Option<&Perturbation>,
+) -> State {
     let conveyor = Conveyor::new(params);
-    match start {
+    let mut state = match start {
         Start::Rest => conveyor.initial_state(omega_ss, phi0),
         Start::Warm if params.motor.drive == DriveKind::Prescribed => {
             prescribed_warm_state(&conveyor, omega_ss, phi0)
         }
-        Start::Warm => warm_state(params, &conveyor, omega_ss, phi0),
+        Start::Warm => {
+            let scale = perturbation.map_or(1.0, |p| p.body_factor());
+            warm_state(params, &conveyor, omega_ss, phi0, scale)
+        }
+    };
+    if let Some(p) = perturbation.filter(|_| conveyor.has_feed()) {
+        p.apply_to_feed(&conveyor.feed, &mut state.feed);
     }
+    state
 }
 
 /// The warm start under the prescribed drive: the trough on its orbit at phase φ0, every layer
@@ -68,7 +82,15 @@ fn prescribed_warm_state(conveyor: &Conveyor, omega_ss: f64, phi0: f64) -> State
     state
 }
 
-fn warm_state(params: &Params, conveyor: &Conveyor, omega_ss: f64, phi0: f64) -> State {
+/// `response_scale` multiplies the periodic response about the sag (1: the linear steady
+/// state; the `perturbed` sampler draws it).
+fn warm_state(
+    params: &Params,
+    conveyor: &Conveyor,
+    omega_ss: f64,
+    phi0: f64,
+    response_scale: f64,
+) -> State {
     let feed = &conveyor.feed;
     let (mut m, k, c) = linear_matrices(params);
     // The resting feed as rigid mass on the trough surface at (s_k, h).
@@ -111,7 +133,7 @@ fn warm_state(params: &Params, conveyor: &Conveyor, omega_ss: f64, phi0: f64) ->
     let mut state = conveyor.initial_state(omega_ss, phi0);
     let coords = [X, Y, ALPHA, F1, F2];
     for (i, &q) in coords.iter().enumerate() {
-        let z = phasor[i] * turn;
+        let z = phasor[i] * turn * response_scale;
         state.body.q[q] = sag[i] + z.re;
         state.body.v[q] = (Complex::new(0.0, omega) * z).re;
     }
@@ -160,7 +182,7 @@ mod tests {
         p.vibrator.eccentricity = 0.0;
         p.body.support_right = 0.4;
         let conveyor = Conveyor::new(&p);
-        let mut s = initial_state(&p, Start::Warm, 133.2, 0.0);
+        let mut s = initial_state(&p, Start::Warm, 133.2, 0.0, None);
         let y0 = s.body.q[Y];
         let expected_sag = -p.feed.mass * p.gravity / (2.0 * p.body.k_y);
         assert!(

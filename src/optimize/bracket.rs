@@ -99,6 +99,7 @@ mod tests {
             foundation_force_peak: 0.0,
             instance_time: 0.0,
             design: vec![],
+            ensemble: None,
         }
     }
 

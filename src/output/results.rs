@@ -131,6 +131,10 @@ pub struct PointRow {
     /// The design axes' values, as in [`ResultRow::design`].
     #[serde(skip)]
     pub design: Vec<f64>,
+    /// An ensemble's attractor count and direction certainty (`output::attractors`), written
+    /// as the last columns of points.csv when the study is an ensemble.
+    #[serde(skip)]
+    pub ensemble: Option<EnsembleColumns>,
 }
 
 /// One operating point: its axis values (ω_ss, feed mass, e), its design values and its
@@ -196,6 +200,7 @@ pub fn point_row((key, design, s): CombinedPoint) -> PointRow {
         throw_coefficient: s.throw_coefficient,
         foundation_force_peak: s.foundation_force_peak,
         instance_time: s.instance_time,
+        ensemble: None,
     }
 }
 
@@ -240,6 +245,8 @@ pub(crate) use design_values_field;
 
 design_values_field!(ResultRow, PointRow);
 
+pub use crate::output::attractors::{AttractorRow, EnsembleColumns};
+
 /// The design columns come right after the grid's own axes, so that a row reads as "where" then
 /// "what was measured".
 const DESIGN_COLUMNS_AFTER: &str = "eccentricity";
@@ -251,8 +258,38 @@ pub fn results_csv(design_keys: &[String], rows: &[ResultRow]) -> Result<Vec<u8>
 }
 
 /// points.csv, with the design columns placed as in [`results_csv`].
+/// An ensemble's points (every row with its [`EnsembleColumns`]) end with those columns.
 pub fn points_csv(design_keys: &[String], rows: &[PointRow]) -> Result<Vec<u8>, TableError> {
+    let fixed = csv_with_design(design_keys, rows, DESIGN_COLUMNS_AFTER)?;
+    let extra: Option<Vec<EnsembleColumns>> = rows.iter().map(|r| r.ensemble).collect();
+    match extra {
+        Some(extra) if !rows.is_empty() => append_columns(&fixed, &csv_bytes(&extra)?),
+        _ => Ok(fixed),
+    }
+}
+
+/// attractors.csv (or a part of it), with the design columns placed as in [`results_csv`].
+pub fn attractors_csv(
+    design_keys: &[String],
+    rows: &[AttractorRow],
+) -> Result<Vec<u8>, TableError> {
     csv_with_design(design_keys, rows, DESIGN_COLUMNS_AFTER)
+}
+
+/// Two tables of the same rows side by side: `right`'s columns after `left`'s.
+fn append_columns(left: &[u8], right: &[u8]) -> Result<Vec<u8>, TableError> {
+    let mut a = csv::Reader::from_reader(left);
+    let mut b = csv::Reader::from_reader(right);
+    let mut out = csv::Writer::from_writer(Vec::new());
+    let mut header = a.headers()?.clone();
+    header.extend(b.headers()?.iter());
+    out.write_record(&header)?;
+    for (x, y) in a.records().zip(b.records()) {
+        let mut row = x?;
+        row.extend(y?.iter());
+        out.write_record(&row)?;
+    }
+    Ok(out.into_inner().map_err(|e| e.into_error())?)
 }
 
 /// Any table of rows with design values: the fixed columns as serde writes them, with one

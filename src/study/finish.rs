@@ -9,7 +9,7 @@
 
 use crate::output::fs::write_atomic;
 use crate::output::own::{self, Owned, REPORT_FILE};
-use crate::study::figures::assemble::{assemble, RowSource};
+use crate::study::figures::assemble::{assemble, RowSource, ATTRACTORS_FILE};
 use crate::study::figures::plots::PLOTS;
 use crate::study::record::chunks::CHUNKS;
 use crate::study::record::manifest::{Manifest, RunRecord, MANIFEST_FILE};
@@ -20,9 +20,10 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Files a finished study writes besides the journal and chunks (cleared by `--force`).
-pub const OUTPUT_FILES: [&str; 7] = [
+pub const OUTPUT_FILES: [&str; 8] = [
     "results.csv",
     "points.csv",
+    ATTRACTORS_FILE,
     "designs.csv",
     "designs_by_mass.csv",
     "manifest.json",
@@ -36,6 +37,7 @@ pub fn is_top_file(name: &str) -> bool {
         name,
         "results.csv"
             | "points.csv"
+            | ATTRACTORS_FILE
             | "designs.csv"
             | "designs_by_mass.csv"
             | "manifest.json"
@@ -96,6 +98,23 @@ pub fn write_outputs(
             file: "points.csv".into(),
             sum: points.clone(),
         });
+        match &done.attractors {
+            Some(sum) => {
+                files.push(ATTRACTORS_FILE.into());
+                sums.push(OutputSum {
+                    file: ATTRACTORS_FILE.into(),
+                    sum: sum.clone(),
+                });
+            }
+            // A study that is no longer an ensemble leaves no attractors of an earlier run.
+            None => match std::fs::remove_file(dir.join(ATTRACTORS_FILE)) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(anyhow::Error::new(e)
+                        .context(format!("removing the {ATTRACTORS_FILE} of an earlier run")))
+                }
+                _ => {}
+            },
+        }
         check()?;
         for (file, bytes) in design_tables(study, &done.metrics)? {
             match bytes {

@@ -98,6 +98,7 @@ fn the_cpu_lanes_stop_where_the_reference_stops() {
             params: params(mass),
             spec: RunSpec::new(omega, timing(target(tol))),
             phi0: 0.0,
+            perturbation: None,
         })
         .collect();
     let lanes = run_batch(&jobs, None);

@@ -59,7 +59,7 @@ fn sliding(c: &Conveyor, s: &State) -> bool {
 /// A state of `c`'s instance from the warm start at which the next step is of the kind `want`
 /// says: "flight", "sliding" or "impact" (the step needs its second pass).
 fn find(c: &Conveyor, p: &Params, omega: f64, want: &str) -> State {
-    let mut s = vibromap::linear::warm_start::initial_state(p, Start::Warm, omega, 0.4);
+    let mut s = vibromap::linear::warm_start::initial_state(p, Start::Warm, omega, 0.4, None);
     let mut w = c.scratch();
     let input = DriveInput::constant(omega);
     for step in 0..200_000 {
@@ -217,6 +217,7 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
                         params: p,
                         spec: RunSpec::new(omega, t),
                         phi0: std::f64::consts::PI * r as f64,
+                        perturbation: None,
                     });
                 }
             }
@@ -232,6 +233,7 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
             params: p,
             spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Rest, 0.2, 0.1, 0.0)),
             phi0: 0.0,
+            perturbation: None,
         },
     );
     let p = params(ContactLaw::Paper, 20.0);
@@ -244,6 +246,7 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
                 timing(Scheme::Explicit, Start::Warm, 0.01, 0.01, 0.0),
             ),
             phi0: 0.0,
+            perturbation: None,
         },
     );
     let mut p = params(ContactLaw::Paper, 20.0);
@@ -255,6 +258,7 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
             params: p,
             spec: RunSpec::new(136.0, timing(Scheme::Implicit, Start::Warm, 0.2, 0.1, 0.05)),
             phi0: 1.0,
+            perturbation: None,
         },
     );
     // No steps at all.
@@ -263,6 +267,7 @@ fn run_batch_returns_run_instance_s_statistics_bit_for_bit_in_input_order() {
         params: p,
         spec: RunSpec::new(133.2, timing(Scheme::Implicit, Start::Warm, 0.0, 0.0, 0.0)),
         phi0: 0.0,
+        perturbation: None,
     });
 
     let counted = std::sync::atomic::AtomicU64::new(0);
@@ -307,6 +312,7 @@ fn the_portable_copy_returns_the_same_statistics_too() {
             params: params(ContactLaw::Paper, 10.0 + 5.0 * i as f64),
             spec: RunSpec::new(omega, timing(Scheme::Implicit, Start::Warm, 1.0, 0.1, 0.15)),
             phi0: 0.3 * i as f64,
+            perturbation: None,
         })
         .collect();
     let lanes = run_batch(&jobs, None);
@@ -543,7 +549,7 @@ fn peer_constants() {
     let omega = 133.2;
     let p = Params::default();
     let c = Conveyor::new(&p);
-    let s0 = vibromap::linear::warm_start::initial_state(&p, Start::Warm, omega, 0.0);
+    let s0 = vibromap::linear::warm_start::initial_state(&p, Start::Warm, omega, 0.0, None);
     let mut s = s0.clone();
     let mut w = c.scratch();
     let input = DriveInput::constant(omega);
@@ -630,6 +636,7 @@ fn group_cost_on_fig9_instances() {
                 study.timing.start,
                 inst.omega_ss,
                 inst.phi0,
+                None,
             )
         })
         .collect();
@@ -705,8 +712,9 @@ fn the_step_compiled_for_four_layers_equals_the_run_time_step_bit_for_bit() {
     for (law, dt) in [(ContactLaw::Paper, DT), (ContactLaw::SpringDashpot, 1.6e-5)] {
         let c = Conveyor::new(&params(law, 20.0));
         assert_eq!(c.feed.layers, COMPILED_LAYERS);
-        let start =
-            |mass: f64, phi0: f64| initial_state(&params(law, mass), Start::Warm, 133.2, phi0);
+        let start = |mass: f64, phi0: f64| {
+            initial_state(&params(law, mass), Start::Warm, 133.2, phi0, None)
+        };
         let (mut compiled, mut run_time) = (start(20.0, 0.3), start(20.0, 0.3));
         let mut w = [c.scratch(), c.scratch()];
         let input = DriveInput::constant(133.2);

@@ -36,6 +36,7 @@ fn instance(
         params: p,
         omega_ss: omega,
         phi0,
+        perturbation: None,
     }
 }
 

@@ -190,6 +190,7 @@ fn case(
                 params,
                 omega_ss: omega,
                 phi0: 0.0,
+                perturbation: None,
             },
             state,
             args: a,

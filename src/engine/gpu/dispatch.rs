@@ -409,7 +409,13 @@ impl GpuEngine {
         let words = state_len(layers_total);
         let mut state = vec![V::real(0.0); words * n];
         for (i, inst) in part.iter().enumerate() {
-            let s = initial_state(&inst.params, plan.start, inst.omega_ss, inst.phi0);
+            let s = initial_state(
+                &inst.params,
+                plan.start,
+                inst.omega_ss,
+                inst.phi0,
+                inst.perturbation.as_ref(),
+            );
             for (e, value) in kernel_state(&s).into_iter().enumerate() {
                 state[e * n + i] = V::real(value);
             }

@@ -86,6 +86,9 @@ pub struct GpuInstance {
     pub params: Params,
     pub omega_ss: f64,
     pub phi0: f64,
+    /// The `perturbed` sampler's draws for this run (`linear::sampler`), if any: the start is
+    /// built on the host, so both engines start a run from the same state.
+    pub perturbation: Option<crate::linear::sampler::Perturbation>,
 }
 
 /// The kernel's code for `scheme`, or the error that names the schemes it runs.

@@ -7,6 +7,7 @@
 use crate::model::param_keys::{self, KeyKind, KeyLookup};
 use crate::model::DriveKind;
 use crate::model::Params;
+use crate::rng::SplitMix64;
 use crate::study::{Axis, StudyError};
 use serde::{Deserialize, Serialize};
 
@@ -430,35 +431,11 @@ fn sobol(boxes: &[(f64, f64)], n: u32, seed: u64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// SplitMix64: a small generator whose output is fixed by its definition (not by a crate's
-/// version), which is what reproducible sampling needs.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1) with 53 random bits.
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in 0..n (n > 0); the modulo bias is below 2^-40 for the sizes allowed here.
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-}
-
 /// One point in each of `n` equal strata of every axis: the strata are matched by an
 /// independent random permutation per axis, the position inside a stratum is uniform.
 fn latin_hypercube(boxes: &[(f64, f64)], n: u32, seed: u64) -> Vec<Vec<f64>> {
     let n = n as usize;
-    let mut rng = SplitMix64(seed);
+    let mut rng = SplitMix64::new(seed);
     let columns: Vec<Vec<f64>> = boxes
         .iter()
         .map(|(lo, hi)| {

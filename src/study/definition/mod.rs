@@ -8,12 +8,13 @@ pub mod shard;
 
 use crate::engine::averaging::{Averaging, Window, DEFAULT_CELL_TURNS, DEFAULT_T_AVERAGE_MIN};
 use crate::engine::cpu::{
-    default_dt, replica_phase, run_instance, RunSpec, Timing, DEFAULT_SETTLE_WINDOW,
+    default_dt, replica_phase, run_instance_from, RunSpec, Timing, DEFAULT_SETTLE_WINDOW,
     DEFAULT_T_AVERAGE, DEFAULT_T_SETTLE,
 };
 use crate::engine::gpu::{GpuInstance, Precision};
 use crate::engine::protocol::TimingError;
 use crate::engine::Stats;
+use crate::linear::sampler::{Ensemble, Perturbation, PerturbationBounds, Sampler};
 use crate::linear::warm_start::Start;
 use crate::model::params::{format_toml_error, ParamsError};
 use crate::model::{ContactLaw, DriveKind, Params, Scheme};
@@ -96,6 +97,16 @@ pub struct StudyFile {
     #[serde(default)]
     pub axes: Axes,
     pub replicas: Option<u32>,
+    /// Runs per operating point of an initial-condition ensemble (replaces `replicas`; naming
+    /// it, `sampler`, `sampler_seed` or `[perturbation]` makes the study an ensemble, whose
+    /// runs are grouped into attractors: attractors.csv).
+    pub runs: Option<u32>,
+    /// How the runs start: `phase` (default), `perturbed`, `rest` (`linear::sampler`).
+    pub sampler: Option<Sampler>,
+    /// The seed of the `perturbed` sampler's draws (default 1).
+    pub sampler_seed: Option<u64>,
+    /// The `perturbed` sampler's bounds.
+    pub perturbation: Option<PerturbationBounds>,
     pub dt: Option<f64>,
     pub t_settle: Option<f64>,
     pub t_average: Option<f64>,
@@ -145,7 +156,12 @@ pub struct Study {
     pub omega: Vec<f64>,
     pub feed_mass: Vec<f64>,
     pub eccentricity: Vec<f64>,
+    /// Runs per operating point (the ensemble's K, or the replicas).
     pub replicas: u32,
+    /// The initial-condition ensemble, when the study declares one (absent from JSON
+    /// otherwise, so that records written before it existed read back as what they were).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ensemble: Option<Ensemble>,
     pub timing: Timing,
     pub backend: Backend,
     /// The GPU kernel's precision.
@@ -169,6 +185,65 @@ fn cpu_f64() -> Precision {
 
 fn is_f64(p: &Precision) -> bool {
     *p == Precision::F64
+}
+
+/// The runs per point and the ensemble of a study file: `runs` (or `replicas`, never both),
+/// and the sampler with its seed and bounds, each checked against the others.
+fn resolve_ensemble(f: &StudyFile) -> Result<(u32, Option<Ensemble>), StudyError> {
+    if f.runs.is_some() && f.replicas.is_some() {
+        return Err(StudyError::at(
+            "runs",
+            "`runs` (an ensemble) and `replicas` are the same count; give one of them",
+        ));
+    }
+    let declared = f.runs.is_some()
+        || f.sampler.is_some()
+        || f.sampler_seed.is_some()
+        || f.perturbation.is_some();
+    let (key, count) = match f.runs {
+        Some(k) => ("runs", k),
+        None => ("replicas", f.replicas.unwrap_or(1)),
+    };
+    if count == 0 {
+        return Err(StudyError::at(key, "must be at least 1"));
+    }
+    if !declared {
+        return Ok((count, None));
+    }
+    let sampler = f.sampler.unwrap_or_default();
+    if sampler == Sampler::Rest && f.start == Some(Start::Warm) {
+        return Err(StudyError::at(
+            "start",
+            "sampler = \"rest\" starts every run cold; drop `start` (or use sampler = \"phase\" with start = \"warm\")",
+        ));
+    }
+    let perturbation = match (sampler, f.perturbation) {
+        (Sampler::Perturbed, bounds) => {
+            let bounds = bounds.unwrap_or_default();
+            bounds
+                .validate()
+                .map_err(|(k, msg)| StudyError::at(format!("perturbation.{k}"), msg))?;
+            Some(bounds)
+        }
+        (_, Some(_)) => {
+            return Err(StudyError::at(
+                "perturbation",
+                format!(
+                    "bounds the `perturbed` sampler only; set sampler = \"perturbed\" or drop [perturbation] (the sampler is \"{}\")",
+                    sampler.name()
+                ),
+            ))
+        }
+        (_, None) => None,
+    };
+    Ok((
+        count,
+        Some(Ensemble {
+            sampler,
+            seed: f.sampler_seed.unwrap_or(1),
+            perturbation,
+        }),
+    ))
 }
 
 /// Default ω_ss when a study leaves the axis out: the right-moving operating point of Table 1.
@@ -247,6 +322,7 @@ impl Study {
         let name = f.name.clone().unwrap_or_else(|| name_hint.to_string());
         check_plain_name(&name)?;
         check_size(&f)?;
+        let (replicas, ensemble) = resolve_ensemble(&f)?;
         let params = f.params.resolve_file_table(f.contact, f.drive)?;
         let axis = |a: &Option<Axis>,
                     key: &str,
@@ -283,10 +359,6 @@ impl Study {
             "an eccentricity >= 0 m",
             |x| x >= 0.0,
         )?;
-        let replicas = f.replicas.unwrap_or(1);
-        if replicas == 0 {
-            return Err(StudyError::at("replicas", "must be at least 1"));
-        }
         let scheme = f.scheme.unwrap_or(Scheme::Implicit);
         if scheme == Scheme::Rk4 {
             return Err(StudyError::at("scheme", "studies run `implicit` (the default) or `explicit`; `rk4` is for `simulate` and `converge` only"));
@@ -294,7 +366,10 @@ impl Study {
         let timing = Timing {
             dt: f.dt.unwrap_or(default_dt(params.feed.contact, scheme)),
             scheme,
-            start: f.start.unwrap_or(Start::Warm),
+            start: match ensemble.map(|e| e.sampler) {
+                Some(Sampler::Rest) => Start::Rest,
+                _ => f.start.unwrap_or(Start::Warm),
+            },
             settle_window: f.settle_window.unwrap_or(DEFAULT_SETTLE_WINDOW),
             t_settle: f.t_settle.unwrap_or(DEFAULT_T_SETTLE),
             t_average: f.t_average.unwrap_or(DEFAULT_T_AVERAGE),
@@ -364,6 +439,7 @@ impl Study {
             feed_mass,
             eccentricity,
             replicas,
+            ensemble,
             timing,
             backend,
             precision,
@@ -395,7 +471,11 @@ impl Study {
                     .zip(self.design.axes.iter().cloned())
                     .collect(),
             },
-            replicas: Some(self.replicas),
+            replicas: Some(self.replicas).filter(|_| self.ensemble.is_none()),
+            runs: self.ensemble.map(|_| self.replicas),
+            sampler: self.ensemble.map(|e| e.sampler),
+            sampler_seed: self.ensemble.map(|e| e.seed),
+            perturbation: self.ensemble.and_then(|e| e.perturbation),
             dt: Some(self.timing.dt),
             t_settle: Some(self.timing.t_settle),
             t_average: Some(self.timing.t_average),
@@ -482,7 +562,20 @@ impl Study {
     /// One instance through the protocol on the CPU reference.
     pub fn run_on_cpu(&self, inst: &Instance) -> Stats {
         let job = self.cpu_job(inst);
-        run_instance(&job.params, &job.spec, job.phi0, None)
+        run_instance_from(
+            &job.params,
+            &job.spec,
+            job.phi0,
+            job.perturbation.as_ref(),
+            None,
+        )
+    }
+
+    /// The `perturbed` sampler's draws for an instance (None for the other samplers): a pure
+    /// function of the seed, the point (its first run's grid index over K) and the run.
+    pub fn perturbation_of(&self, inst: &Instance) -> Option<Perturbation> {
+        let point = (inst.index / self.replicas.max(1) as usize) as u64;
+        self.ensemble?.perturbation(point, inst.replica)
     }
 
     /// One instance as the CPU engine's batch takes it (`engine::cpu::run_batch`).
@@ -491,6 +584,7 @@ impl Study {
             params: self.params_for(inst),
             spec: RunSpec::new(inst.omega_ss, self.timing),
             phi0: inst.phi0,
+            perturbation: self.perturbation_of(inst),
         }
     }
 
@@ -500,6 +594,7 @@ impl Study {
             params: self.params_for(inst),
             omega_ss: inst.omega_ss,
             phi0: inst.phi0,
+            perturbation: self.perturbation_of(inst),
         }
     }
 
@@ -549,7 +644,10 @@ fn check_size(f: &StudyFile) -> Result<(), StudyError> {
             "eccentricity",
             f.axes.eccentricity.as_ref().map_or(1, Axis::len),
         ),
-        ("replicas", f.replicas.unwrap_or(1) as u64),
+        (
+            if f.runs.is_some() { "runs" } else { "replicas" },
+            f.runs.or(f.replicas).unwrap_or(1) as u64,
+        ),
         (
             "design",
             DesignSpace::count(&f.axes.design, f.sampling.unwrap_or_default(), f.samples)
@@ -561,8 +659,8 @@ fn check_size(f: &StudyFile) -> Result<(), StudyError> {
     let total: u128 = lens.iter().map(|(_, n)| (*n).max(1) as u128).product();
     if total > MAX_INSTANCES as u128 {
         let (worst, _) = lens.iter().max_by_key(|(_, n)| *n).unwrap();
-        let key = if *worst == "replicas" {
-            "`replicas`".to_string()
+        let key = if *worst == "replicas" || *worst == "runs" {
+            format!("`{worst}`")
         } else if *worst == "design" {
             "`axes` (the design axes)".to_string()
         } else {

@@ -7,10 +7,11 @@
 
 use crate::engine::cpu::Timing;
 use crate::engine::Status;
+use crate::output::attractors::{attractor_rows, attractors_of, AttractorRow, EnsembleColumns};
 use crate::output::fs::{crash_point, publish};
 use crate::output::results::{
-    combined_point, point_row, points_csv, results_csv, same_point, without_header, PointRow,
-    ResultRow,
+    attractors_csv, combined_point, point_row, points_csv, results_csv, same_point, without_header,
+    PointRow, ResultRow,
 };
 use crate::study::figures::designs::{self, MassMetrics};
 use crate::study::record::sums::{FileSum, SummingWriter};
@@ -55,6 +56,31 @@ pub struct View {
     /// The first [`ATTENTION_MAX_ROWS`] points that are not `ok`, and how many there are.
     pub attention: Vec<PointRow>,
     pub attention_total: usize,
+    /// An ensemble's attractors of the kept points, in grid order.
+    pub attractors: Vec<AttractorRow>,
+    /// An ensemble's runs of the kept points: every run as a dot with its attractor.
+    pub runs: Vec<RunDot>,
+}
+
+/// One run of an ensemble's point as the figures draw it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunDot {
+    pub omega_ss: f64,
+    pub feed_mass: f64,
+    pub eccentricity: f64,
+    pub design: Vec<f64>,
+    pub replica: u32,
+    pub velocity: f64,
+    /// Its attractor's id at the point (0 the main one); `None` for a diverged run.
+    pub attractor: Option<u32>,
+    pub status: Status,
+}
+
+/// What an ensemble's point adds to its combined row: its attractors and its runs' dots.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnsemblePoint {
+    pub attractors: Vec<AttractorRow>,
+    pub runs: Vec<RunDot>,
 }
 
 fn stride(len: usize, max: usize) -> usize {
@@ -91,6 +117,8 @@ impl View {
             table: Vec::new(),
             attention: Vec::new(),
             attention_total: 0,
+            attractors: Vec::new(),
+            runs: Vec::new(),
         }
     }
 
@@ -99,8 +127,15 @@ impl View {
         self.strides.iter().any(|&s| s > 1)
     }
 
-    /// Take the next point of the map, whose first replica is grid index `index` of `study`.
-    pub fn push(&mut self, study: &Study, index: usize, p: PointRow) {
+    /// Take the next point of the map, whose first replica is grid index `index` of `study`
+    /// (with an ensemble's attractors and runs).
+    pub fn push(
+        &mut self,
+        study: &Study,
+        index: usize,
+        p: PointRow,
+        e_point: Option<&EnsemblePoint>,
+    ) {
         self.points_total += 1;
         self.worst = match (self.worst, p.status) {
             (Status::Diverged, _) | (_, Status::Diverged) => Status::Diverged,
@@ -121,28 +156,32 @@ impl View {
         let w = (index / r) % nw;
         let m = (index / r / nw) % nm;
         let e = (index / r / nw / nm) % ne;
-        if w.is_multiple_of(self.strides[0])
+        let kept = w.is_multiple_of(self.strides[0])
             && m.is_multiple_of(self.strides[1])
-            && e.is_multiple_of(self.strides[2])
-        {
+            && e.is_multiple_of(self.strides[2]);
+        if kept {
             self.points.push(p);
+            if let Some(ensemble) = e_point {
+                self.attractors.extend(ensemble.attractors.iter().cloned());
+                self.runs.extend(ensemble.runs.iter().cloned());
+            }
         }
     }
 
     /// The view of a finished directory's results.csv, read one row at a time.
     pub fn of_results(path: &Path, study: &Study) -> anyhow::Result<View> {
         let mut view = View::new(study);
-        let mut points = PointStream::default();
+        let mut points = PointStream::new(study);
         let r = csv::Reader::from_path(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
         crate::output::results::each_result(r, &path.display().to_string(), &mut |_, row| {
-            if let Some((i, p)) = points.push(row) {
-                view.push(study, i, p);
+            if let Some((i, p, e)) = points.push(row) {
+                view.push(study, i, p, e.as_ref());
             }
             Ok(())
         })?;
-        if let Some((i, p)) = points.finish() {
-            view.push(study, i, p);
+        if let Some((i, p, e)) = points.finish() {
+            view.push(study, i, p, e.as_ref());
         }
         Ok(view)
     }
@@ -183,16 +222,29 @@ fn ordinal(n: usize) -> String {
     format!("{n}{suffix}")
 }
 
-/// Rows in, combined points out: the replicas of one operating point are consecutive rows.
-#[derive(Default)]
+/// Rows in, combined points out: the replicas of one operating point are consecutive rows. An
+/// ensemble's point also gets its attractors (`output::attractors`), which set its ensemble
+/// columns.
 pub struct PointStream {
     pending: Vec<ResultRow>,
+    ensemble: bool,
 }
 
+/// A completed point: the grid index of its first run, its row of points.csv and, for an
+/// ensemble, its attractors and runs.
+pub type CompletedPoint = (usize, PointRow, Option<EnsemblePoint>);
+
 impl PointStream {
+    pub fn new(study: &Study) -> Self {
+        Self {
+            pending: Vec::new(),
+            ensemble: study.ensemble.is_some(),
+        }
+    }
+
     /// Take a row; when it starts a new point, the point before it is complete: returned with
     /// the grid index of its first replica.
-    pub fn push(&mut self, row: ResultRow) -> Option<(usize, PointRow)> {
+    pub fn push(&mut self, row: ResultRow) -> Option<CompletedPoint> {
         let done = match self.pending.first() {
             Some(r0) if !same_point(r0, &row) => self.finish(),
             _ => None,
@@ -202,14 +254,42 @@ impl PointStream {
     }
 
     /// The last point, once the rows are done.
-    pub fn finish(&mut self) -> Option<(usize, PointRow)> {
+    pub fn finish(&mut self) -> Option<CompletedPoint> {
         if self.pending.is_empty() {
             return None;
         }
         let index = self.pending[0].index;
-        let p = point_row(combined_point(&self.pending));
+        let mut p = point_row(combined_point(&self.pending));
+        let ensemble = self.ensemble.then(|| {
+            let found = attractors_of(&self.pending);
+            p.ensemble = Some(EnsembleColumns::of(&found));
+            let attractor_of = |replica: u32| {
+                found
+                    .attractors
+                    .iter()
+                    .position(|a| a.runs.contains(&replica))
+                    .map(|i| i as u32)
+            };
+            EnsemblePoint {
+                attractors: attractor_rows(&self.pending, &found),
+                runs: self
+                    .pending
+                    .iter()
+                    .map(|r| RunDot {
+                        omega_ss: r.omega_ss,
+                        feed_mass: r.feed_mass,
+                        eccentricity: r.eccentricity,
+                        design: r.design.clone(),
+                        replica: r.replica,
+                        velocity: r.velocity_mean,
+                        attractor: attractor_of(r.replica),
+                        status: r.status,
+                    })
+                    .collect(),
+            }
+        });
         self.pending.clear();
-        Some((index, p))
+        Some((index, p, ensemble))
     }
 }
 
@@ -289,6 +369,8 @@ pub struct Assembled {
     pub results: FileSum,
     /// points.csv's sum (a whole study; a shard writes none).
     pub points: Option<FileSum>,
+    /// attractors.csv's sum (a whole study that is an ensemble).
+    pub attractors: Option<FileSum>,
     pub rows: usize,
     pub status_counts: BTreeMap<String, usize>,
     /// Steps the rows' runs integrated.
@@ -315,6 +397,9 @@ fn integrated_steps(r: &ResultRow, timing: &Timing) -> u64 {
     }
 }
 
+/// An ensemble's attractors table.
+pub const ATTRACTORS_FILE: &str = "attractors.csv";
+
 /// Points serialised per this many, so that a part's CSV stays small.
 const POINTS_PER_PART: usize = 4096;
 
@@ -326,6 +411,8 @@ struct PointSink<'a> {
     threshold: f64,
     file: Option<StreamedTable>,
     part: Vec<PointRow>,
+    attractor_file: Option<StreamedTable>,
+    attractor_part: Vec<AttractorRow>,
     curve: Vec<PointRow>,
     metrics: Vec<MassMetrics>,
     view: View,
@@ -333,7 +420,13 @@ struct PointSink<'a> {
 
 impl PointSink<'_> {
     /// Take the next point (its first replica is grid index `index`); `last`: no point follows.
-    fn take(&mut self, index: usize, p: PointRow, last: bool) -> anyhow::Result<()> {
+    fn take(
+        &mut self,
+        index: usize,
+        p: PointRow,
+        e: Option<EnsemblePoint>,
+        last: bool,
+    ) -> anyhow::Result<()> {
         if self.with_metrics {
             let same_curve = self.curve.first().is_none_or(|c| {
                 (c.eccentricity, c.feed_mass) == (p.eccentricity, p.feed_mass)
@@ -344,7 +437,17 @@ impl PointSink<'_> {
             }
             self.curve.push(p.clone());
         }
-        self.view.push(self.study, index, p.clone());
+        self.view.push(self.study, index, p.clone(), e.as_ref());
+        if let (Some(f), Some(e)) = (self.attractor_file.as_mut(), e) {
+            self.attractor_part.extend(e.attractors);
+            if self.attractor_part.len() >= POINTS_PER_PART || last {
+                f.append(&attractors_csv(
+                    self.study.design_keys(),
+                    &self.attractor_part,
+                )?)?;
+                self.attractor_part.clear();
+            }
+        }
         if let Some(f) = self.file.as_mut() {
             self.part.push(p);
             if self.part.len() >= POINTS_PER_PART || last {
@@ -391,6 +494,12 @@ pub fn assemble(
             None
         },
         part: Vec::new(),
+        attractor_file: if whole && study.ensemble.is_some() {
+            Some(StreamedTable::create(dir, ATTRACTORS_FILE)?)
+        } else {
+            None
+        },
+        attractor_part: Vec::new(),
         curve: Vec::new(),
         metrics: Vec::new(),
         view: View::new(study),
@@ -399,7 +508,7 @@ pub fn assemble(
     let mut steps = 0u64;
     let mut rows = 0usize;
     let mut next_index: Option<usize> = None;
-    let mut stream = PointStream::default();
+    let mut stream = PointStream::new(study);
     source(&mut |batch: Vec<ResultRow>| {
         check()?;
         results.append(&results_csv(keys, &batch)?)?;
@@ -415,14 +524,14 @@ pub fn assemble(
             *status_counts
                 .entry(row.status.name().to_string())
                 .or_insert(0) += 1;
-            if let Some((i, p)) = stream.push(row) {
-                sink.take(i, p, false)?;
+            if let Some((i, p, e)) = stream.push(row) {
+                sink.take(i, p, e, false)?;
             }
         }
         Ok(())
     })?;
-    if let Some((i, p)) = stream.finish() {
-        sink.take(i, p, true)?;
+    if let Some((i, p, e)) = stream.finish() {
+        sink.take(i, p, e, true)?;
     }
     sink.finish_curve();
     check()?;
@@ -434,9 +543,17 @@ pub fn assemble(
         }
         None => None,
     };
+    let attractors = match sink.attractor_file {
+        Some(f) => {
+            check()?;
+            Some(f.publish()?)
+        }
+        None => None,
+    };
     Ok(Assembled {
         results,
         points,
+        attractors,
         rows,
         status_counts,
         steps,

@@ -497,6 +497,7 @@ mod tests {
             foundation_force_peak: 100.0 * omega,
             instance_time: 0.0,
             design: vec![],
+            ensemble: None,
         }
     }
 
