@@ -2,11 +2,15 @@
 //! optional decimated time series and a JSON or human-readable summary.
 
 use super::usage;
-use crate::engine::cpu::{replica_phase, run_instance, RunSpec, Timing};
+use crate::engine::cpu::{replica_phase, run_instance_from, RunSpec, Timing};
 use crate::engine::Stats;
+use crate::linear::sampler::{Ensemble, PerturbationBounds, Sampler};
 use crate::linear::warm_start::Start;
 use crate::model::body::{ALPHA, F1, F2, PHI, X, Y};
 use crate::model::{ContactLaw, Conveyor, DriveKind, Params, Scheme, State};
+use crate::output::attractors::{attractor_rows, attractors_of, AttractorRow};
+use crate::output::results::ResultRow;
+use crate::study::Instance;
 use rayon::prelude::*;
 use std::path::PathBuf;
 
@@ -91,6 +95,13 @@ pub struct Args {
     /// Number of runs with the initial vibrator angle spread evenly over one turn.
     #[arg(long, default_value_t = 1)]
     pub replicas: u32,
+    /// Start the replicas as an initial-condition ensemble and group them into attractors
+    /// (printed, and `attractors` in --json): `rest` overrides --start.
+    #[arg(long, value_enum)]
+    pub sampler: Option<Sampler>,
+    /// The seed of the `perturbed` sampler's draws.
+    #[arg(long, default_value_t = 1)]
+    pub sampler_seed: u64,
     /// Write a decimated time series of the first replica to this CSV file.
     #[arg(long)]
     pub series: Option<PathBuf>,
@@ -190,12 +201,22 @@ pub fn series_row(t: f64, c: &Conveyor, s: &State) -> [f64; 17] {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let params = a.point.params()?;
     let dt = a.dt.unwrap_or(default_dt(params.feed.contact, a.scheme));
+    let ensemble = a.sampler.map(|sampler| Ensemble {
+        sampler,
+        seed: a.sampler_seed,
+        perturbation: (sampler == Sampler::Perturbed).then(PerturbationBounds::default),
+    });
+    let perturbation = |r: u32| ensemble.and_then(|e| e.perturbation(0, r));
     let timing = Timing {
         dt,
         t_settle: a.point.t_settle,
         t_average: a.point.t_average,
         scheme: a.scheme,
-        start: a.point.start,
+        start: if a.sampler == Some(Sampler::Rest) {
+            Start::Rest
+        } else {
+            a.point.start
+        },
         settle_window: a.point.settle_window,
         averaging: a.averaging.averaging(),
     };
@@ -244,10 +265,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 }
                 tick(step);
             };
-            let st = run_instance(
+            let st = run_instance_from(
                 &params,
                 &spec,
                 replica_phase(0, a.replicas),
+                perturbation(0).as_ref(),
                 Some(&mut observe),
             );
             if let Some(e) = err {
@@ -281,10 +303,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             .into_par_iter()
             .map(|r| {
                 let mut observe = |step: u64, _: f64, _: &Conveyor, _: &State| tick(step);
-                run_instance(
+                run_instance_from(
                     &params,
                     &spec,
                     replica_phase(r, a.replicas),
+                    perturbation(r).as_ref(),
                     Some(&mut observe),
                 )
             })
@@ -292,6 +315,25 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     bar.finish_and_clear();
     let stats = Stats::combine(&runs);
+    let found = ensemble.map(|_| {
+        let rows: Vec<ResultRow> = runs
+            .iter()
+            .enumerate()
+            .map(|(r, st)| {
+                let inst = Instance {
+                    index: r,
+                    omega_ss: a.point.omega,
+                    feed_mass: params.feed.mass,
+                    eccentricity: params.vibrator.eccentricity,
+                    replica: r as u32,
+                    phi0: replica_phase(r as u32, a.replicas),
+                    design: 0,
+                };
+                ResultRow::new(&inst, st)
+            })
+            .collect();
+        attractor_rows(&rows, &attractors_of(&rows))
+    });
     let wall = started.elapsed().as_secs_f64();
     if a.json {
         let mut obj = serde_json::to_value(&stats)?;
@@ -337,10 +379,17 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 .collect::<Vec<_>>()
                 .into(),
         );
+        if let (Some(e), Some(found)) = (&ensemble, &found) {
+            m.insert("sampler".into(), e.sampler.name().into());
+            m.insert("attractors".into(), serde_json::to_value(found)?);
+        }
         m.insert("wall_time_s".into(), wall.into());
         println!("{}", serde_json::to_string(&obj)?);
     } else {
         print_summary(&params, &spec, &stats, wall);
+        if let Some(found) = &found {
+            print_attractors(found);
+        }
     }
     Ok(())
 }
@@ -433,6 +482,25 @@ pub fn steps_taken(timing: &Timing, s: &Stats) -> u64 {
         ((s.settle_time + s.average_time) / timing.dt).round() as u64
     } else {
         timing.total_steps()
+    }
+}
+
+fn print_attractors(found: &[AttractorRow]) {
+    println!("attractors          {}", found.len());
+    for a in found {
+        println!(
+            "  {}: {:+.5} ± {:.5} m/s ({:.4} … {:.4}), {} run(s), share {:.3} [{:.3}, {:.3}], {}",
+            a.attractor,
+            a.velocity_mean,
+            a.velocity_stderr,
+            a.velocity_min,
+            a.velocity_max,
+            a.runs,
+            a.share,
+            a.share_low,
+            a.share_high,
+            if a.irregular { "irregular" } else { "regular" }
+        );
     }
 }
 

@@ -6,6 +6,7 @@
 
 use crate::engine::averaging::Window;
 use crate::engine::gpu::Precision;
+use crate::linear::sampler::Sampler;
 use crate::linear::warm_start::Start;
 use crate::model::{ContactLaw, DriveKind, Scheme};
 use crate::study::Backend;
@@ -107,6 +108,23 @@ impl ValueEnum for Start {
             Start::Warm => {
                 v.help("The linear body's periodic steady state with the feed resting on it (this module)")
             }
+        })
+    }
+}
+
+impl ValueEnum for Sampler {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[Sampler::Phase, Sampler::Perturbed, Sampler::Rest]
+    }
+
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        let v = PossibleValue::new(self.name());
+        Some(match self {
+            Sampler::Phase => v.help("The start (`--start`), the rotor angle of run r of K at 2πr/K"),
+            Sampler::Perturbed => v.help(
+                "The phase start, the body's response scaled by U[0.5, 1.5], every layer lifted by U[0, 1 mm] above the one under it and its velocities offset by U[±0.1 m/s] (seeded by --sampler-seed)",
+            ),
+            Sampler::Rest => v.help("The cold start (`--start rest`), the rotor angle spread over one turn"),
         })
     }
 }
