@@ -7,6 +7,7 @@ use std::path::Path;
 
 /// Bottom to top. Modules on one line are one layer and may not import each other.
 const LAYERS: &[&[&str]] = &[
+    &["rng"],
     &["model"],
     &["linear"],
     &["engine"],
