@@ -226,6 +226,10 @@ pub struct AttractorRow {
     pub eccentricity: f64,
     /// 0 is the main attractor (most runs), then by share.
     pub attractor: u32,
+    /// The branch it continues along ω in its line of the map (`output::branches`): unique over
+    /// the study, kept from point to point where the features match.
+    #[serde(default)]
+    pub branch: u32,
     pub attractors: u32,
     pub runs: u32,
     pub share: f64,
@@ -265,6 +269,8 @@ pub fn attractor_rows(rows: &[ResultRow], found: &PointAttractors) -> Vec<Attrac
             feed_mass: r0.feed_mass,
             eccentricity: r0.eccentricity,
             attractor: i as u32,
+            // The point's own order until a `BranchTracker` continues its line's branches.
+            branch: i as u32,
             attractors: count,
             runs: a.runs.len() as u32,
             share: a.share,

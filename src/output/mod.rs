@@ -6,6 +6,7 @@
 //! `engine` (statistics) and `linear`, never `study` (see docs/ARCHITECTURE.md, Layers).
 
 pub mod attractors;
+pub mod branches;
 pub mod contour;
 pub mod error;
 pub mod fs;

@@ -8,6 +8,7 @@
 use crate::engine::cpu::Timing;
 use crate::engine::Status;
 use crate::output::attractors::{attractor_rows, attractors_of, AttractorRow, EnsembleColumns};
+use crate::output::branches::BranchTracker;
 use crate::output::fs::{crash_point, publish};
 use crate::output::results::{
     attractors_csv, combined_point, point_row, points_csv, results_csv, same_point, without_header,
@@ -228,6 +229,7 @@ fn ordinal(n: usize) -> String {
 pub struct PointStream {
     pending: Vec<ResultRow>,
     ensemble: bool,
+    branches: BranchTracker,
 }
 
 /// A completed point: the grid index of its first run, its row of points.csv and, for an
@@ -239,6 +241,7 @@ impl PointStream {
         Self {
             pending: Vec::new(),
             ensemble: study.ensemble.is_some(),
+            branches: BranchTracker::default(),
         }
     }
 
@@ -270,8 +273,10 @@ impl PointStream {
                     .position(|a| a.runs.contains(&replica))
                     .map(|i| i as u32)
             };
+            let mut attractors = attractor_rows(&self.pending, &found);
+            self.branches.assign(&mut attractors);
             EnsemblePoint {
-                attractors: attractor_rows(&self.pending, &found),
+                attractors,
                 runs: self
                     .pending
                     .iter()
