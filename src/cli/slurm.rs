@@ -62,6 +62,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             )));
         }
     }
+    // Every path that goes into a script is checked before anything is written (R1).
+    script_value("--out", &a.out)?;
+    if let Some(p) = &a.vibromap {
+        script_value("--vibromap", p)?;
+    }
     let slurm_dir = a.out.join("slurm");
     std::fs::create_dir_all(&slurm_dir).map_err(|e| {
         usage(format!(
@@ -80,6 +85,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             .map_err(|e| usage(format!("`--vibromap`: {}: {e}", p.display())))?,
         None => std::env::current_exe().context("finding this program's path")?,
     };
+    script_value("--vibromap", &exe)?;
+    script_value("--out", &out)?;
     // A frozen copy, so that editing the study file later cannot mix two studies' shards.
     let text = match &a.file {
         Some(p) => std::fs::read_to_string(p)
@@ -119,7 +126,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
     }
 
-    let q = |p: &Path| shell_word(&p.display().to_string());
+    let q = |p: &Path| script_word(p);
     let job = format!(
         "vibromap-{}",
         study
@@ -155,10 +162,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     writeln!(array, "#SBATCH --requeue")?;
     writeln!(array, "#SBATCH --open-mode=append")?;
+    // The logs' paths are given on submit.sh's sbatch command line, where the shell quotes
+    // them: an #SBATCH line has no quoting a path with spaces or quotes survives.
     writeln!(
         array,
-        "#SBATCH --output={}/task-%a.log",
-        slurm_dir_abs(&out)
+        "# Logs: slurm/task-<task>.log beside this file when submitted by submit.sh."
     )?;
     array.push_str(&common);
     writeln!(array, "set -euo pipefail")?;
@@ -184,8 +192,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     writeln!(merge, "#SBATCH --ntasks=1")?;
     writeln!(
         merge,
-        "#SBATCH --output={}/merge-%j.log",
-        slurm_dir_abs(&out)
+        "# Log: slurm/merge-<job>.log beside this file when submitted by submit.sh."
     )?;
     merge.push_str(&common);
     writeln!(merge, "set -euo pipefail")?;
@@ -207,14 +214,24 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     writeln!(submit, "# Submit the shards as one job array, then the merge, which starts only once every shard succeeded.")?;
     writeln!(submit, "set -eu")?;
     writeln!(submit, "here=$(cd \"$(dirname \"$0\")\" && pwd)")?;
-    writeln!(submit, "array=$(sbatch --parsable \"$here/array.sbatch\")")?;
+    let log = |name: &str| {
+        shell_word(&format!(
+            "--output={}/{name}",
+            slurm_pattern(&slurm_dir_abs(&out))
+        ))
+    };
+    writeln!(
+        submit,
+        "array=$(sbatch --parsable {} \"$here/array.sbatch\")",
+        log("task-%a.log")
+    )?;
     writeln!(submit, "array=${{array%%;*}}")?;
-    writeln!(submit, "merge=$(sbatch --parsable --dependency=afterok:$array --kill-on-invalid-dep=yes \"$here/merge.sbatch\")")?;
+    writeln!(submit, "merge=$(sbatch --parsable --dependency=afterok:$array --kill-on-invalid-dep=yes {} \"$here/merge.sbatch\")", log("merge-%j.log"))?;
     writeln!(submit, "merge=${{merge%%;*}}")?;
     writeln!(
         submit,
-        "echo \"array job $array ({shards} shards), merge job $merge; results in {}\"",
-        out.display()
+        "echo \"array job $array ({shards} shards), merge job $merge; results in \"{}",
+        q(&out)
     )?;
 
     let files = [
@@ -245,6 +262,36 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ),
         Err(e) => anyhow::bail!("cannot run {}: {e}", submit_path.display()),
     }
+}
+
+/// R1, the one rule for a value in a generated script: a path is written as one shell word
+/// ([`shell_word`]: single quotes, so `$()`, backticks, `;`, `*` and spaces are inert), and one
+/// that no line-based script can hold (a newline or carriage return, or not UTF-8) is refused
+/// naming its flag.
+fn script_value(flag: &str, p: &Path) -> anyhow::Result<String> {
+    let s = p.to_str().ok_or_else(|| {
+        usage(format!(
+            "`{flag}`: {} is not valid UTF-8, which a generated script cannot name; use a path in UTF-8",
+            p.display()
+        ))
+    })?;
+    if s.contains(['\n', '\r']) {
+        return Err(usage(format!(
+            "`{flag}`: {s:?} holds a line break, which a generated script cannot hold; use a path without one"
+        )));
+    }
+    Ok(s.to_string())
+}
+
+/// A path checked by [`script_value`] (always, before this is called) as one shell word.
+fn script_word(p: &Path) -> String {
+    shell_word(&p.display().to_string())
+}
+
+/// A directory as the fixed part of a Slurm filename pattern: `%` doubled, so that only the
+/// pattern's own `%a`/`%j` are replaced.
+fn slurm_pattern(dir: &str) -> String {
+    dir.replace('%', "%%")
 }
 
 fn slurm_dir_abs(out: &Path) -> String {

@@ -29,10 +29,8 @@ pub const AMPLITUDE_RATE: f64 = 3.0;
 pub fn distance(a: &AttractorRow, b: &AttractorRow) -> f64 {
     let step = (b.omega_ss - a.omega_ss).abs();
     let half = |r: &AttractorRow| 0.5 * (r.velocity_max - r.velocity_min).abs();
-    let s_v = VELOCITY_RATE * step
-        + half(a)
-        + half(b)
-        + 4.0 * a.velocity_stderr.hypot(b.velocity_stderr);
+    let s_v =
+        VELOCITY_RATE * step + half(a) + half(b) + 4.0 * a.velocity_stderr.hypot(b.velocity_stderr);
     let rel = |x: f64, y: f64| {
         let s = AMPLITUDE_RATE * step * 0.5 * (x.abs() + y.abs());
         if s > 0.0 {

@@ -41,6 +41,7 @@ mod report;
 mod resume;
 mod scale;
 mod scenario;
+mod scripts_quote;
 mod shards;
 mod simulate;
 mod slurm;
