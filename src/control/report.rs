@@ -333,7 +333,9 @@ fn lookup_surfaces(page: &mut Page, dir: &Path) -> anyhow::Result<()> {
             xs: &vs,
             ys: &ms,
             cells: &cells,
-            zero_contour: false,
+            contour: None,
+            centre: 0.0,
+            range: None,
         })
         .svg()
         {

@@ -29,7 +29,9 @@ pub struct Cell {
 }
 
 /// A heat map of `cells[iy][ix]` at centres (`xs[ix]`, `ys[iy]`) on the diverging colour map
-/// centred on 0, each cell with its tooltip; unsettled cells carry a ring, diverged ones a cross.
+/// centred on `centre`, each cell with its tooltip; unsettled cells carry a ring, diverged ones a
+/// cross. The centre, the bar's range and the contour mean what they mean in
+/// [`crate::output::plot::HeatMap`].
 pub struct HeatFigure<'a> {
     pub id: &'a str,
     pub title: &'a str,
@@ -39,8 +41,14 @@ pub struct HeatFigure<'a> {
     pub xs: &'a [f64],
     pub ys: &'a [f64],
     pub cells: &'a [Vec<Cell>],
-    pub zero_contour: bool,
+    /// The level set `value = centre`, drawn black with this hover text; `None`: no contour.
+    pub contour: Option<&'a str>,
+    pub centre: f64,
+    pub range: Option<(f64, f64)>,
 }
+
+/// The contour of a velocity map (v = 0 is where the feed changes direction).
+pub const REVERSAL: Option<&str> = Some("v = 0 (the reversal)");
 
 /// One marker of a [`Curve`]: position, half-length of its error bar (NaN: none), tooltip and
 /// status. A marker with no finite y (a diverged point) is drawn as a cross on the x axis.
@@ -260,14 +268,23 @@ impl HeatFigure<'_> {
         let (xe, ye) = (cell_edges(xs), cell_edges(ys));
         let sx = Scale::new(span(xe.iter().copied())?, LEFT, W - 170.0);
         let sy = Scale::new(span(ye.iter().copied())?, BOTTOM, TOP);
-        let vmax = self
-            .cells
-            .iter()
-            .flatten()
-            .map(|c| c.value)
-            .filter(|v| v.is_finite())
-            .fold(0.0f64, |m, v| m.max(v.abs()));
-        let vmax = if vmax > 0.0 { vmax } else { 1.0 };
+        let centre = self.centre;
+        let half = match self.range {
+            Some((lo, hi)) => (lo - centre).abs().max((hi - centre).abs()),
+            None => self
+                .cells
+                .iter()
+                .flatten()
+                .map(|c| c.value)
+                .filter(|v| v.is_finite())
+                .fold(0.0f64, |m, v| m.max((v - centre).abs())),
+        };
+        let half = if half > 0.0 && half.is_finite() {
+            half
+        } else {
+            1.0
+        };
+        let colour = |v: f64| hex(diverging_colour((v - centre) / half));
         let mut out = String::new();
         open(&mut out, self.id, self.title);
         let (mut any_unsettled, mut any_diverged, mut any_missing) = (false, false, false);
@@ -277,7 +294,7 @@ impl HeatFigure<'_> {
                 let (px0, px1) = (sx.at(xe[i]), sx.at(xe[i + 1]));
                 let (py0, py1) = (sy.at(ye[j + 1]), sy.at(ye[j]));
                 let fill = if c.value.is_finite() {
-                    hex(diverging_colour(c.value / vmax))
+                    colour(c.value)
                 } else {
                     any_missing |= c.status != Some(Status::Diverged);
                     hex(MISSING)
@@ -319,11 +336,11 @@ impl HeatFigure<'_> {
             }
         }
         out.push_str("</g>\n");
-        if self.zero_contour {
+        if let Some(contour_title) = self.contour {
             let values: Vec<Vec<f64>> = self
                 .cells
                 .iter()
-                .map(|r| r.iter().map(|c| c.value).collect())
+                .map(|r| r.iter().map(|c| c.value - centre).collect())
                 .collect();
             let segs = zero_contour_segments(xs, ys, &values);
             if !segs.is_empty() {
@@ -338,7 +355,7 @@ impl HeatFigure<'_> {
                         f(sy.at(b.1))
                     );
                 }
-                out.push_str("\"><title>v = 0 (the reversal)</title></path>\n");
+                let _ = writeln!(out, "\"><title>{}</title></path>", escape(contour_title));
             }
         }
         let xt = centre_or_nice_ticks(xs, (sx.d0, sx.d1), 8);
@@ -346,22 +363,33 @@ impl HeatFigure<'_> {
         axes(&mut out, sx, sy, &xt, &yt, self.x_label, self.y_label);
         // The colour bar.
         let (bx, bw) = (W - 130.0, 22.0);
-        let bar = Scale::new((-vmax, vmax), BOTTOM, TOP);
+        let (bar_lo, bar_hi) = self.range.unwrap_or((centre - half, centre + half));
+        let bar = Scale::new((bar_lo, bar_hi), BOTTOM, TOP);
         let levels = 64;
         out.push_str("<g class=\"colorbar\">\n");
         for k in 0..levels {
-            let lo = -vmax + 2.0 * vmax * k as f64 / levels as f64;
-            let hi = -vmax + 2.0 * vmax * (k + 1) as f64 / levels as f64;
+            let lo = bar_lo + (bar_hi - bar_lo) * k as f64 / levels as f64;
+            let hi = bar_lo + (bar_hi - bar_lo) * (k + 1) as f64 / levels as f64;
             let _ = writeln!(
                 out,
                 "<rect x=\"{bx}\" y=\"{}\" width=\"{bw}\" height=\"{}\" fill=\"{}\"/>",
                 f(bar.at(hi)),
                 f(bar.at(lo) - bar.at(hi) + 0.3),
-                hex(diverging_colour(0.5 * (lo + hi) / vmax))
+                colour(0.5 * (lo + hi))
             );
         }
-        let fb = tick_formatter(2.0 * vmax);
-        for t in [-vmax, -0.5 * vmax, 0.0, 0.5 * vmax, vmax] {
+        let fb = tick_formatter(bar_hi - bar_lo);
+        let bar_ticks = match self.range {
+            None => [
+                centre - half,
+                centre - 0.5 * half,
+                centre,
+                centre + 0.5 * half,
+                centre + half,
+            ],
+            Some(_) => [0.0, 0.25, 0.5, 0.75, 1.0].map(|u| bar_lo + u * (bar_hi - bar_lo)),
+        };
+        for t in bar_ticks {
             let _ = writeln!(
                 out,
                 "<text x=\"{}\" y=\"{}\" font-size=\"12\">{}</text>",
@@ -575,7 +603,9 @@ mod tests {
             xs: &[1.0, 2.0, 3.0],
             ys: &[10.0, 20.0],
             cells: &cells,
-            zero_contour: true,
+            contour: REVERSAL,
+            centre: 0.0,
+            range: None,
         }
         .svg()
         .unwrap();
@@ -596,7 +626,9 @@ mod tests {
                 xs: &[1.0, 2.0, 3.0],
                 ys: &[10.0, 20.0],
                 cells: &cells,
-                zero_contour: false,
+                contour: None,
+                centre: 0.0,
+                range: None,
             }
         };
         assert!(

@@ -137,8 +137,8 @@ pub fn write_outputs(
             }
         }
         check()?;
-        let plots = crate::study::figures::plots::write(dir, &done.view.study, &done.view.points)
-            .context("writing plots")?;
+        let plots =
+            crate::study::figures::plots::write(dir, &done.view).context("writing plots")?;
         crate::study::figures::plots::PLOTS
             .remove_stale(&dir.join("plots"), &own::under("plots", &plots))
             .context("removing the plots of an earlier run")?;
@@ -215,6 +215,14 @@ mod tests {
         assert!(!is_study_plot("velocity_map.partial-12.svg"));
         assert!(PLOTS.claims("velocity_map.partial-12.svg"));
         assert!(!is_study_plot("velocity_map_notes.svg"));
+        assert!(is_study_plot("certainty_map.svg") && is_study_plot("certainty_map_e0.1.png"));
+        assert!(is_study_plot("runs_by_attractor_m10.svg"));
+        assert!(is_study_plot("basin_shares_m0.5_e0.086.png"));
+        assert!(PLOTS.claims("basin_shares_m20.partial-7.png"));
+        assert!(
+            !is_study_plot("runs_by_attractor_m.svg")
+                && !is_study_plot("basin_shares_m10_notes.svg")
+        );
     }
 
     #[test]

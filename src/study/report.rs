@@ -10,7 +10,7 @@ use crate::engine::Status;
 use crate::output::fs::write_atomic;
 use crate::output::html::{number, utc, Page};
 use crate::output::own::REPORT_FILE;
-use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker};
+use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker, REVERSAL};
 use crate::output::results::PointRow;
 use crate::study::figures::assemble::View;
 use crate::study::record::journal::{fingerprint, Journal};
@@ -709,7 +709,9 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
                 xs: &study.omega,
                 ys: &study.feed_mass,
                 cells: &cells,
-                zero_contour: true,
+                contour: REVERSAL,
+                centre: 0.0,
+                range: None,
             })
             .svg()
             {
@@ -748,7 +750,9 @@ fn interactive_figures(page: &mut Page, study: &Study, points: &[PointRow]) {
                 xs: &study.omega,
                 ys: &study.feed_mass,
                 cells: &effort,
-                zero_contour: false,
+                contour: None,
+                centre: 0.0,
+                range: None,
             })
             .svg()
             .filter(|_| recorded)

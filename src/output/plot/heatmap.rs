@@ -1,6 +1,6 @@
-//! Heat maps: cells at sample centres coloured on a diverging map centred on 0, missing cells
-//! grey, a colour bar, optionally the zero level set ([`crate::output::contour`]) and vertical
-//! markers.
+//! Heat maps: cells at sample centres coloured on a diverging map centred on 0 (or on a chosen
+//! level), missing cells grey, a colour bar, optionally the level set of the centre
+//! ([`crate::output::contour`]) and vertical markers.
 
 use super::{PlotError, Result};
 use plotters::coord::Shift;
@@ -13,8 +13,9 @@ use super::{draw_markers, nondegenerate, text, VMarker, SIZE};
 use crate::output::contour::zero_contour_segments;
 
 /// A heat map of `values[iy][ix]` at cell centres (`xs[ix]`, `ys[iy]`) with a diverging colour map
-/// centred on 0 (symmetric, ± the largest |value|), NaN cells grey, a colour bar, optionally the
-/// zero level set as a black line, and vertical `markers`. [`HeatMap::write`] draws it.
+/// centred on `centre` (0 unless set; symmetric, ± the largest |value − centre|), NaN cells grey,
+/// a colour bar, optionally the level set `value = centre` as a black line, and vertical
+/// `markers`. [`HeatMap::write`] draws it.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct HeatMap<'a> {
     pub title: &'a str,
@@ -25,10 +26,18 @@ pub struct HeatMap<'a> {
     /// One row per y, one entry per x.
     pub values: &'a [Vec<f64>],
     pub colorbar_label: &'a str,
+    /// Draw the level set `value = centre` (v = 0 for a velocity map) as a black line.
     pub zero_contour: bool,
     /// Further level sets drawn as thin grey lines (e.g. ± a band threshold).
     pub level_contours: &'a [f64],
     pub markers: &'a [VMarker],
+    /// The value drawn white, where the colours turn (0 for a velocity; 0.99 for a direction
+    /// certainty, so that the uncertain cells are the blue ones and the contour outlines them).
+    pub centre: f64,
+    /// The colour bar's ends, for a quantity with known bounds (a share in [0.5, 1]); `None`:
+    /// centre ± the largest |value − centre|. Colours keep one scale on both sides of the
+    /// centre either way, so equal distances from it look alike.
+    pub range: Option<(f64, f64)>,
 }
 
 impl HeatMap<'_> {
@@ -46,6 +55,8 @@ impl HeatMap<'_> {
             zero_contour,
             level_contours,
             markers,
+            centre,
+            range,
         } = *self;
         if xs.is_empty() || ys.is_empty() {
             return Err(PlotError::Nothing {
@@ -65,11 +76,19 @@ impl HeatMap<'_> {
                 why: format!("values must have {} rows of {} entries", ys.len(), xs.len()),
             });
         }
-        let vmax = values
-            .iter()
-            .flatten()
-            .filter(|v| v.is_finite())
-            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let half = match range {
+            Some((lo, hi)) => (lo - centre).abs().max((hi - centre).abs()),
+            None => values
+                .iter()
+                .flatten()
+                .filter(|v| v.is_finite())
+                .fold(0.0f64, |m, v| m.max((v - centre).abs())),
+        };
+        let half = if half > 0.0 && half.is_finite() {
+            half
+        } else {
+            1.0
+        };
         let spec = HeatSpec {
             title,
             x_label,
@@ -81,7 +100,9 @@ impl HeatMap<'_> {
             zero_contour,
             level_contours,
             markers,
-            vmax: if vmax > 0.0 { vmax } else { 1.0 },
+            centre,
+            half,
+            bar: range.unwrap_or((centre - half, centre + half)),
         };
         write_both(path_stem, |a| draw_heat(a, &spec), |a| draw_heat(a, &spec))
     }
@@ -140,8 +161,17 @@ struct HeatSpec<'a> {
     zero_contour: bool,
     level_contours: &'a [f64],
     markers: &'a [VMarker],
-    /// Colour scale ±vmax.
-    vmax: f64,
+    /// Colours run from centre − half (full blue) to centre + half (full red).
+    centre: f64,
+    half: f64,
+    /// The colour bar's ends.
+    bar: (f64, f64),
+}
+
+impl HeatSpec<'_> {
+    fn colour(&self, v: f64) -> RGBColor {
+        diverging_colour((v - self.centre) / self.half)
+    }
 }
 
 fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> Result<()> {
@@ -180,11 +210,7 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
     chart
         .draw_series(cells.map(|(i, j)| {
             let v = s.values[j][i];
-            let colour = if v.is_finite() {
-                diverging_colour(v / s.vmax)
-            } else {
-                MISSING
-            };
+            let colour = if v.is_finite() { s.colour(v) } else { MISSING };
             Rectangle::new([(xe[i], ye[j]), (xe[i + 1], ye[j + 1])], colour.filled())
         }))
         .map_err(plot_err)?;
@@ -204,7 +230,12 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
             .map_err(plot_err)?;
     }
     if s.zero_contour {
-        let segments = zero_contour_segments(s.xs, s.ys, s.values);
+        let shifted: Vec<Vec<f64>> = s
+            .values
+            .iter()
+            .map(|row| row.iter().map(|v| v - s.centre).collect())
+            .collect();
+        let segments = zero_contour_segments(s.xs, s.ys, &shifted);
         chart
             .draw_series(
                 segments
@@ -227,9 +258,9 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
         .margin_left(15)
         .margin_right(25)
         .right_y_label_area_size(85)
-        .build_cartesian_2d(0.0..1.0, -s.vmax..s.vmax)
+        .build_cartesian_2d(0.0..1.0, s.bar.0..s.bar.1)
         .map_err(plot_err)?;
-    let bar_fmt = tick_formatter(2.0 * s.vmax);
+    let bar_fmt = tick_formatter(s.bar.1 - s.bar.0);
     cb.configure_mesh()
         .disable_mesh()
         .disable_x_axis()
@@ -240,12 +271,12 @@ fn draw_heat<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &HeatSpec) -> 
         .draw()
         .map_err(plot_err)?;
     let levels = 200;
-    let step = 2.0 * s.vmax / levels as f64;
+    let step = (s.bar.1 - s.bar.0) / levels as f64;
     cb.draw_series((0..levels).map(|k| {
-        let lo = -s.vmax + k as f64 * step;
+        let lo = s.bar.0 + k as f64 * step;
         Rectangle::new(
             [(0.0, lo), (1.0, lo + step)],
-            diverging_colour((lo + 0.5 * step) / s.vmax).filled(),
+            s.colour(lo + 0.5 * step).filled(),
         )
     }))
     .map_err(plot_err)?;
@@ -288,6 +319,7 @@ mod tests {
             zero_contour: true,
             markers: &[VMarker::new(12.0, "m")],
             level_contours: &[],
+            ..Default::default()
         }
         .write(&dir.join("map"))
         .unwrap();

@@ -27,6 +27,9 @@ pub struct Series {
     pub style: SeriesStyle,
     /// Half-lengths of vertical error bars, one per point.
     pub y_err: Option<Vec<f64>>,
+    /// Error bars as intervals (low, high), one per point: for an interval that is not
+    /// symmetric about its point (a Wilson interval of a share). Drawn instead of `y_err`.
+    pub y_bounds: Option<Vec<(f64, f64)>>,
 }
 
 impl Series {
@@ -36,6 +39,7 @@ impl Series {
             points,
             style,
             y_err: None,
+            y_bounds: None,
         }
     }
 
@@ -50,6 +54,22 @@ impl Series {
     pub fn with_errors(mut self, y_err: Vec<f64>) -> Self {
         self.y_err = Some(y_err);
         self
+    }
+
+    pub fn with_bounds(mut self, y_bounds: Vec<(f64, f64)>) -> Self {
+        self.y_bounds = Some(y_bounds);
+        self
+    }
+
+    /// Each point's error bar as (low, high): its bounds, else ± its error; `None` for a point
+    /// without one.
+    fn bar(&self, k: usize) -> Option<(f64, f64)> {
+        let (_, y) = self.points[k];
+        if let Some(b) = &self.y_bounds {
+            return Some(b[k]).filter(|(lo, hi)| lo.is_finite() && hi.is_finite());
+        }
+        let e = self.y_err.as_ref()?[k];
+        e.is_finite().then(|| (y - e.abs(), y + e.abs()))
     }
 }
 
@@ -97,10 +117,12 @@ impl LinePlot<'_> {
                 ),
             });
         }
-        if let Some(s) = series
-            .iter()
-            .find(|s| s.y_err.as_ref().is_some_and(|e| e.len() != s.points.len()))
-        {
+        if let Some(s) = series.iter().find(|s| {
+            s.y_err.as_ref().is_some_and(|e| e.len() != s.points.len())
+                || s.y_bounds
+                    .as_ref()
+                    .is_some_and(|b| b.len() != s.points.len())
+        }) {
             return Err(PlotError::ErrorBars {
                 label: s.label.to_string(),
                 points: s.points.len(),
@@ -113,13 +135,11 @@ impl LinePlot<'_> {
             (a.min(y), b.max(y))
         });
         for s in series {
-            if let Some(err) = &s.y_err {
-                for (&(x, y), &e) in s.points.iter().zip(err) {
-                    if usable(&(x, y)) && e.is_finite() {
-                        y1 = y1.max(y + e.abs());
-                        if !log_y || y - e.abs() > 0.0 {
-                            y0 = y0.min(y - e.abs());
-                        }
+            for (k, &p) in s.points.iter().enumerate() {
+                if let (true, Some((lo, hi))) = (usable(&p), s.bar(k)) {
+                    y1 = y1.max(hi);
+                    if !log_y || lo > 0.0 {
+                        y0 = y0.min(lo);
                     }
                 }
             }
@@ -250,27 +270,25 @@ fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &LineSpec) ->
                 }
             })
             .collect();
-        if let Some(err) = &series.y_err {
-            for (&(x, y), &e) in series.points.iter().zip(err) {
-                let (Some(lo), Some(hi)) = (
-                    s.map_y(y - e.abs()).or(s.map_y(s.y_floor)),
-                    s.map_y(y + e.abs()),
-                ) else {
-                    continue;
-                };
-                if !x.is_finite() || !e.is_finite() {
-                    continue;
-                }
-                let cap = 0.004 * (x1 - x0);
-                let style = colour.stroke_width(1);
-                chart
-                    .draw_series([
-                        PathElement::new(vec![(x, lo), (x, hi)], style),
-                        PathElement::new(vec![(x - cap, lo), (x + cap, lo)], style),
-                        PathElement::new(vec![(x - cap, hi), (x + cap, hi)], style),
-                    ])
-                    .map_err(plot_err)?;
+        for (k, &(x, _)) in series.points.iter().enumerate() {
+            let Some((lo, hi)) = series.bar(k) else {
+                continue;
+            };
+            let (Some(lo), Some(hi)) = (s.map_y(lo).or(s.map_y(s.y_floor)), s.map_y(hi)) else {
+                continue;
+            };
+            if !x.is_finite() {
+                continue;
             }
+            let cap = 0.004 * (x1 - x0);
+            let style = colour.stroke_width(1);
+            chart
+                .draw_series([
+                    PathElement::new(vec![(x, lo), (x, hi)], style),
+                    PathElement::new(vec![(x - cap, lo), (x + cap, lo)], style),
+                    PathElement::new(vec![(x - cap, hi), (x + cap, hi)], style),
+                ])
+                .map_err(plot_err)?;
         }
         if matches!(
             series.style,

@@ -1,13 +1,15 @@
 //! The figures of a study run (moved from output/study_plots.rs: they read the `Study`, so they
 //! belong to the study layer): velocity against ω with one line per feed mass (the paper's Fig. 9),
 //! a heat map of velocity over (ω, feed mass) with its zero contour, and, for an eccentricity
-//! axis, velocity against ω per eccentricity. Natural and tuned frequencies inside the ω range are
-//! marked.
+//! axis, velocity against ω per eccentricity; an ensemble adds its attractor figures
+//! ([`crate::study::figures::ensemble_plots`]). Natural and tuned frequencies inside the ω range
+//! are marked.
 
 use crate::linear::modes::modal_report;
 use crate::output::own::{is_figure, no_dirs, Owned};
 use crate::output::plot::{HeatMap, LinePlot, Series, SeriesStyle, VMarker};
 use crate::output::results::PointRow;
+use crate::study::figures::assemble::View;
 use crate::study::Study;
 use std::path::Path;
 
@@ -35,8 +37,9 @@ fn same(a: f64, b: f64) -> bool {
     a == b
 }
 
-/// Write every plot the study's axes allow into `dir/plots/`; returns the paths relative to `dir`.
-pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<Vec<String>> {
+/// Write every plot the view's axes allow into `dir/plots/`; returns the paths relative to `dir`.
+pub fn write(dir: &Path, view: &View) -> anyhow::Result<Vec<String>> {
+    let (study, points) = (&view.study, &view.points[..]);
     let plots = dir.join("plots");
     std::fs::create_dir_all(&plots)?;
     let mut files = Vec::new();
@@ -124,6 +127,7 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
                     zero_contour: true,
                     markers: &markers,
                     level_contours: &[],
+                    ..Default::default()
                 }
                 .write(&plots.join(format!("velocity_map{suffix}")))?,
             );
@@ -149,6 +153,17 @@ pub fn write(dir: &Path, study: &Study, points: &[PointRow]) -> anyhow::Result<V
                 .write(&plots.join(format!("velocity_by_eccentricity_m{m}")))?,
             );
         }
+    }
+    if study.ensemble.is_some() {
+        crate::study::figures::ensemble_plots::write(
+            &plots,
+            study,
+            points,
+            &view.attractors,
+            &view.runs,
+            &markers,
+            &mut record,
+        )?;
     }
     Ok(files)
 }
@@ -178,9 +193,18 @@ pub fn is_study_plot(name: &str) -> bool {
                 .all(|b| b.is_ascii_digit() || b"+-.eE".contains(&b))
     };
     let axis_suffix = |rest: &str| rest.is_empty() || rest.strip_prefix("_e").is_some_and(number);
+    // `10` or `10_e0.086`: a feed mass, and the eccentricity of a study with several.
+    let mass_suffix = |rest: &str| match rest.split_once("_e") {
+        Some((m, e)) => number(m) && number(e),
+        None => number(rest),
+    };
     is_figure(name, |s| {
         s.strip_prefix("velocity_vs_omega").is_some_and(axis_suffix)
             || s.strip_prefix("velocity_map").is_some_and(axis_suffix)
+            || s.strip_prefix("certainty_map").is_some_and(axis_suffix)
+            || ["runs_by_attractor_m", "basin_shares_m"]
+                .iter()
+                .any(|p| s.strip_prefix(p).is_some_and(mass_suffix))
             || s.strip_prefix("velocity_by_eccentricity_m")
                 .is_some_and(number)
             || s.strip_prefix("design_").is_some_and(|rest| {
