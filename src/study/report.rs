@@ -12,7 +12,8 @@ use crate::output::html::{number, utc, Page};
 use crate::output::own::REPORT_FILE;
 use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker, REVERSAL};
 use crate::output::results::PointRow;
-use crate::study::figures::assemble::View;
+use crate::study::figures::assemble::{RunDot, View, TABLE_MAX_ROWS};
+use crate::study::figures::ensemble_plots;
 use crate::study::record::journal::{fingerprint, Journal};
 use crate::study::record::manifest::{Manifest, MANIFEST_FILE};
 use crate::study::record::sums::{FileSum, OutputSum};
@@ -161,6 +162,9 @@ pub fn render(dir: &Path) -> anyhow::Result<String> {
     summary_section(&mut page, &m, &view);
     provenance_section(&mut page, dir, &m, journal.as_ref());
     let (embedded, linked) = figures_section(&mut page, dir, &view)?;
+    if view.study.ensemble.is_some() {
+        attractors_section(&mut page, &view)?;
+    }
     points_section(&mut page, &view)?;
     files_section(&mut page, dir, &m, &embedded, &linked);
     Ok(page.finish())
@@ -345,6 +349,215 @@ fn figures_section(
     }
 
     Ok((embedded, linked))
+}
+
+/// The most runs the Attractors section draws as hover markers, over all its figures: with
+/// their titles about 250 bytes each, this keeps the section within 3 MB of the page's 10.
+const RUN_DOTS_MAX: usize = 12_000;
+
+/// "ω_ss = 139.5 rad/s, m = 10 kg: direction certainty 0.9375 (95 %: 0.717–0.989), 2
+/// attractors, 16 runs, ok": a certainty cell's tooltip.
+fn certainty_title(p: &PointRow, with_e: bool) -> String {
+    let e = if with_e {
+        format!(", e = {} m", number(p.eccentricity, 6))
+    } else {
+        String::new()
+    };
+    let what = match p.ensemble {
+        Some(c) => format!(
+            "direction certainty {} (95 %: {}–{}), {} attractor{}",
+            number(c.direction_certainty, 4),
+            number(c.direction_certainty_low, 3),
+            number(c.direction_certainty_high, 3),
+            c.attractors,
+            if c.attractors == 1 { "" } else { "s" }
+        ),
+        None => "no attractors".to_string(),
+    };
+    format!(
+        "ω_ss = {} rad/s, m = {} kg{e}: {what}, {} runs, {}",
+        number(p.omega_ss, 8),
+        number(p.feed_mass, 6),
+        p.replicas,
+        p.status.name()
+    )
+}
+
+/// "run 3 at ω_ss = 139.5 rad/s: v = 0.1234 m/s, main attractor (0), ok": a run dot's tooltip.
+fn run_title(r: &RunDot) -> String {
+    let v = if r.velocity.is_finite() {
+        format!("v = {} m/s", number(r.velocity, 4))
+    } else {
+        "no velocity".to_string()
+    };
+    let attractor = match r.attractor {
+        Some(a) => format!(
+            "{} ({a})",
+            ensemble_plots::CLASSES[ensemble_plots::class_of(a)].trim_end_matches('s')
+        ),
+        None => "in no attractor".to_string(),
+    };
+    format!(
+        "run {} at ω_ss = {} rad/s: {v}, {attractor}, {}",
+        r.replica,
+        number(r.omega_ss, 8),
+        r.status.name()
+    )
+}
+
+/// An ensemble's attractors: the direction certainty over (ω, feed mass), every run's velocity
+/// coloured by its attractor, and the first rows of the attractors table.
+fn attractors_section(page: &mut Page, view: &View) -> anyhow::Result<()> {
+    let study = &view.study;
+    let with_e = study.eccentricity.len() > 1;
+    page.section("attractors", "Attractors");
+    page.note(
+        "note",
+        "Each point's runs grouped into attractors by their velocities and their own uncertainties (attractors.csv; 0 is the main attractor, the one most runs reach).",
+    );
+    for (k, &e) in study.eccentricity.iter().enumerate() {
+        let cells = grid_cells(
+            study,
+            |w, m| ensemble_plots::point_at(&view.points, w, m, e),
+            |p| {
+                (
+                    p.ensemble.map_or(f64::NAN, |c| c.direction_certainty),
+                    certainty_title(p, with_e),
+                )
+            },
+        );
+        let level = format!(
+            "direction certainty = {} (less inside: some runs convey the other way)",
+            ensemble_plots::CERTAIN_AT
+        );
+        if let Some(svg) = (HeatFigure {
+            id: &format!("certainty-{k}"),
+            title: &format!("Direction certainty over (ω, feed mass), e = {e} m"),
+            x_label: "ω_ss (rad/s)",
+            y_label: "feed mass (kg)",
+            colorbar_label: "share of runs conveying the majority's way",
+            xs: &study.omega,
+            ys: &study.feed_mass,
+            cells: &cells,
+            contour: Some(&level),
+            centre: ensemble_plots::CERTAIN_AT,
+            range: Some(ensemble_plots::CERTAINTY_RANGE),
+        })
+        .svg()
+        .filter(|_| cells.iter().flatten().any(|c| c.value.is_finite()))
+        {
+            page.figure(
+                &svg,
+                &format!(
+                    "The share of each point's runs that convey in the majority's direction; blue below {}, the black line encloses them. Hover a cell for its certainty, its 95 % Wilson interval and its attractors.",
+                    ensemble_plots::CERTAIN_AT
+                ),
+                None,
+            );
+        }
+    }
+    let mut drawn = 0usize;
+    let mut left_out = 0usize;
+    for (k, &e) in study.eccentricity.iter().enumerate() {
+        for (j, &mass) in study.feed_mass.iter().enumerate() {
+            let here: Vec<&RunDot> = view
+                .runs
+                .iter()
+                .filter(|r| r.feed_mass == mass && r.eccentricity == e)
+                .collect();
+            if here.is_empty() {
+                continue;
+            }
+            if drawn + here.len() > RUN_DOTS_MAX {
+                left_out += 1;
+                continue;
+            }
+            let marker = |r: &&RunDot| Marker {
+                x: r.omega_ss,
+                y: r.velocity,
+                err: f64::NAN,
+                title: run_title(r),
+                status: Some(r.status),
+            };
+            let mut curves: Vec<Curve> = ensemble_plots::CLASSES
+                .iter()
+                .enumerate()
+                .map(|(c, label)| Curve {
+                    label: label.to_string(),
+                    markers: here
+                        .iter()
+                        .filter(|r| {
+                            r.attractor
+                                .is_some_and(|a| ensemble_plots::class_of(a) == c)
+                        })
+                        .map(marker)
+                        .collect(),
+                    line: false,
+                })
+                .collect();
+            curves.push(Curve {
+                label: "diverged".into(),
+                markers: here
+                    .iter()
+                    .filter(|r| r.attractor.is_none())
+                    .map(marker)
+                    .collect(),
+                line: false,
+            });
+            // Attractor ids are dense (no second without a main), so dropping the empty classes
+            // keeps the colours of the others.
+            curves.retain(|c| !c.markers.is_empty());
+            let e_part = if with_e {
+                format!(", e = {e} m")
+            } else {
+                String::new()
+            };
+            if let Some(svg) = (LineFigure {
+                id: &format!("runs-{k}-{j}"),
+                title: &format!(
+                    "Every run's velocity by attractor, {} kg{e_part}",
+                    number(mass, 6)
+                ),
+                x_label: "ω_ss (rad/s)",
+                y_label: "transport velocity (m/s)",
+                curves: &curves,
+                hlines: &[0.0],
+                vlines: &[],
+            })
+            .svg()
+            {
+                page.figure(
+                    &svg,
+                    "One marker per run, coloured by its point's attractor that holds it. Hover a marker for the run, its velocity, its attractor and its status.",
+                    None,
+                );
+                drawn += here.len();
+            }
+        }
+    }
+    if left_out > 0 {
+        page.note(
+            "note",
+            &format!(
+                "{left_out} more figures of runs are left out to keep this page small (at most {RUN_DOTS_MAX} runs are drawn); plots/runs_by_attractor_m… and results.csv have them."
+            ),
+        );
+    }
+    page.subheading("Attractors table");
+    let shown = &view.attractors[..view.attractors.len().min(TABLE_MAX_ROWS)];
+    if view.attractors.len() > shown.len() {
+        page.note(
+            "note",
+            &format!(
+                "The first {} of the {} attractors of the points drawn, in grid order; attractors.csv has every point's.",
+                shown.len(),
+                view.attractors.len()
+            ),
+        );
+    }
+    let csv = crate::output::results::attractors_csv(study.design_keys(), shown)?;
+    page.csv_table("attractors-table", &String::from_utf8_lossy(&csv), None)?;
+    Ok(())
 }
 
 /// The points table (the first of them, replicas combined).
