@@ -24,6 +24,7 @@ mod cpu_lanes;
 mod design_axes;
 mod durability;
 mod ensemble;
+mod ensemble_figures;
 mod frf;
 mod golden;
 mod gpu;
