@@ -311,6 +311,10 @@ pub struct EnsembleColumns {
     pub direction_certainty: f64,
     pub direction_certainty_low: f64,
     pub direction_certainty_high: f64,
+    /// The least and greatest of its attractors' mean velocities (the robust bands of
+    /// designs.csv ask that every attractor conveys one way fast enough).
+    pub attractor_velocity_min: f64,
+    pub attractor_velocity_max: f64,
 }
 
 impl EnsembleColumns {
@@ -323,6 +327,16 @@ impl EnsembleColumns {
             direction_certainty: found.direction_certainty,
             direction_certainty_low: found.direction_certainty_low,
             direction_certainty_high: found.direction_certainty_high,
+            attractor_velocity_min: found
+                .attractors
+                .iter()
+                .map(|a| a.velocity_mean)
+                .fold(f64::NAN, f64::min),
+            attractor_velocity_max: found
+                .attractors
+                .iter()
+                .map(|a| a.velocity_mean)
+                .fold(f64::NAN, f64::max),
         }
     }
 }

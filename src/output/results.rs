@@ -277,7 +277,7 @@ pub fn attractors_csv(
 }
 
 /// Two tables of the same rows side by side: `right`'s columns after `left`'s.
-fn append_columns(left: &[u8], right: &[u8]) -> Result<Vec<u8>, TableError> {
+pub fn append_columns(left: &[u8], right: &[u8]) -> Result<Vec<u8>, TableError> {
     let mut a = csv::Reader::from_reader(left);
     let mut b = csv::Reader::from_reader(right);
     let mut out = csv::Writer::from_writer(Vec::new());

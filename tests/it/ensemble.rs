@@ -102,7 +102,7 @@ fn the_cpu_finds_the_two_attractors_and_the_irregular_one_that_the_long_runs_sho
     let header = points.lines().next().unwrap();
     assert!(
         header.ends_with(
-            "attractors,main_share,main_velocity,direction_certainty,direction_certainty_low,direction_certainty_high"
+            "attractors,main_share,main_velocity,direction_certainty,direction_certainty_low,direction_certainty_high,attractor_velocity_min,attractor_velocity_max"
         ),
         "{header}"
     );

@@ -207,7 +207,14 @@ fn a_line_break_in_a_script_path_is_refused_before_anything_is_written() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(tmp.path().join("t.toml"), TINY).unwrap();
     let o = run(
-        &["slurm", "t.toml", "--shards", "2", "--out", "evil\n#SBATCH --wrap=id"],
+        &[
+            "slurm",
+            "t.toml",
+            "--shards",
+            "2",
+            "--out",
+            "evil\n#SBATCH --wrap=id",
+        ],
         tmp.path(),
     );
     refused(&o, &["`--out`", "line break"]);

@@ -145,6 +145,9 @@ pub struct StudyFile {
     pub seed: Option<u64>,
     /// |v| (m/s) from which a point belongs to an operating band in designs.csv (default 0.1).
     pub band_threshold: Option<f64>,
+    /// The direction certainty from which an ensemble's point counts as certain in the robust
+    /// metrics of designs.csv (default 0.99).
+    pub certainty_level: Option<f64>,
 }
 
 /// A study with every default resolved and every value validated.
@@ -177,6 +180,9 @@ pub struct Study {
     /// The band threshold of designs.csv when the study file sets one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub band_threshold: Option<f64>,
+    /// The certainty level of the robust metrics when the study file sets one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub certainty_level: Option<f64>,
 }
 
 fn cpu_f64() -> Precision {
@@ -423,6 +429,20 @@ impl Study {
                 ));
             }
         }
+        if let Some(c) = f.certainty_level {
+            if !(c.is_finite() && c > 0.5 && c <= 1.0) {
+                return Err(StudyError::at(
+                    "certainty_level",
+                    format!("the share of runs that makes a direction certain must be in (0.5, 1], got {c}"),
+                ));
+            }
+            if ensemble.is_none() {
+                return Err(StudyError::at(
+                    "certainty_level",
+                    "applies to an ensemble's robust metrics; add `runs` and `sampler`, or drop it",
+                ));
+            }
+        }
         let precision = f.precision.unwrap_or(Precision::F32);
         let cpu_precision = f.cpu_precision.unwrap_or(Precision::F64);
         if cpu_precision == Precision::F32 && timing.scheme != Scheme::Implicit {
@@ -446,6 +466,7 @@ impl Study {
             cpu_precision,
             design,
             band_threshold: f.band_threshold,
+            certainty_level: f.certainty_level,
         })
     }
 
@@ -496,6 +517,7 @@ impl Study {
             samples: self.design.samples,
             seed: self.design.seed,
             band_threshold: self.band_threshold,
+            certainty_level: self.certainty_level,
         };
         let again = Study::resolve(file, &self.name)?;
         if again.design.points != self.design.points {

@@ -19,7 +19,9 @@ pub static OUTPUTS: Owned = Owned {
 use crate::engine::Status;
 use crate::linear::frf::frf;
 use crate::linear::modes::operating_resonance;
-use crate::output::results::{csv_with_design, design_values_field, PointRow};
+use crate::output::results::{
+    append_columns, csv_bytes, csv_with_design, design_values_field, PointRow,
+};
 use crate::output::table::TableError;
 use serde::Serialize;
 
@@ -67,6 +69,97 @@ pub struct MassMetrics {
     pub frf_reversal_omega: Option<f64>,
     /// [`operating_resonance`] of the design (rad/s).
     pub resonance_omega: f64,
+    /// An ensemble's answers from the certain part of the curve.
+    pub robust: Option<RobustMetrics>,
+}
+
+/// The bands and the reversal of an ensemble's curve, taken from its certain points only: a
+/// point belongs to a robust band when every one of its attractors conveys one way at |v| ≥ the
+/// threshold and its direction certainty is at least the level (default
+/// [`DEFAULT_CERTAINTY_LEVEL`]). A robust band's ends are its outermost robust grid points (not
+/// interpolated: whether the machine is certain between two grid points is not known).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustMetrics {
+    pub right: Option<(f64, f64)>,
+    pub left: Option<(f64, f64)>,
+    /// Around the reversal, the last ω below it that conveys right with certainty and the first
+    /// above it that conveys left with certainty (or the other way round): the reversal is
+    /// somewhere in this interval, whichever attractor the machine is on.
+    pub reversal_uncertain: Option<(f64, f64)>,
+}
+
+/// The direction certainty from which a point counts as certain.
+pub const DEFAULT_CERTAINTY_LEVEL: f64 = 0.99;
+
+fn robust_metrics(curve: &[&PointRow], threshold: f64, level: f64) -> Option<RobustMetrics> {
+    let certain = |p: &PointRow, sign: f64| {
+        p.status != Status::Diverged
+            && p.ensemble
+                .is_some_and(|e| e.direction_certainty >= level && sign * p.velocity_mean > 0.0)
+    };
+    let robust = |p: &PointRow, sign: f64| {
+        certain(p, sign)
+            && p.ensemble.is_some_and(|e| {
+                let slowest = if sign > 0.0 {
+                    e.attractor_velocity_min
+                } else {
+                    -e.attractor_velocity_max
+                };
+                slowest >= threshold
+            })
+    };
+    curve.first()?.ensemble?;
+    let band = |sign: f64| -> Option<(f64, f64)> {
+        let mut best: Option<(f64, f64)> = None;
+        let mut i = 0;
+        while i < curve.len() {
+            if !robust(curve[i], sign) {
+                i += 1;
+                continue;
+            }
+            let mut j = i;
+            while j + 1 < curve.len() && robust(curve[j + 1], sign) {
+                j += 1;
+            }
+            let b = (curve[i].omega_ss, curve[j].omega_ss);
+            if best.is_none_or(|(f, t)| b.1 - b.0 > t - f) {
+                best = Some(b);
+            }
+            i = j + 1;
+        }
+        best
+    };
+    let (right, left) = (band(1.0), band(-1.0));
+    let reversal_uncertain = match (right, left) {
+        (Some(r), Some(l)) => {
+            // From the end of the lower band's certain direction to the start of the upper one's.
+            let (low_sign, lo_end, hi_start) = if r.1 <= l.0 {
+                (1.0, r.1, l.0)
+            } else {
+                (-1.0, l.1, r.0)
+            };
+            let from = curve
+                .iter()
+                .filter(|p| p.omega_ss >= lo_end && p.omega_ss <= hi_start)
+                .take_while(|p| certain(p, low_sign))
+                .last()
+                .map_or(lo_end, |p| p.omega_ss);
+            let to = curve
+                .iter()
+                .rev()
+                .filter(|p| p.omega_ss >= from && p.omega_ss <= hi_start)
+                .take_while(|p| certain(p, -low_sign))
+                .last()
+                .map_or(hi_start, |p| p.omega_ss);
+            Some((from, to))
+        }
+        _ => None,
+    };
+    Some(RobustMetrics {
+        right,
+        left,
+        reversal_uncertain,
+    })
 }
 
 impl MassMetrics {
@@ -271,6 +364,7 @@ pub fn metrics(study: &Study, points: &[PointRow], threshold: f64) -> Vec<MassMe
                 reversal_omega,
                 frf_reversal_omega,
                 resonance_omega: operating_resonance(&params),
+                robust: robust_metrics(&curve, threshold, certainty_level_of(study)),
             }
         })
         .collect()
@@ -456,15 +550,113 @@ pub fn tables(
         })
         .collect();
     let keys = study.design_keys();
+    let designs_csv = csv_with_design(keys, &designs, "design_point")?;
+    let by_mass_csv = csv_with_design(keys, &by_mass, "design_point")?;
+    if study.ensemble.is_none() || metrics.is_empty() {
+        return Ok((designs_csv, by_mass_csv));
+    }
+    let level = certainty_level_of(study);
+    let robust_by_mass: Vec<RobustByMass> = metrics
+        .iter()
+        .map(|m| RobustByMass::of(m.robust, level))
+        .collect();
+    let robust_designs: Vec<RobustDesign> =
+        groups.iter().map(|g| RobustDesign::of(g, level)).collect();
     Ok((
-        csv_with_design(keys, &designs, "design_point")?,
-        csv_with_design(keys, &by_mass, "design_point")?,
+        append_columns(&designs_csv, &csv_bytes(&robust_designs)?)?,
+        append_columns(&by_mass_csv, &csv_bytes(&robust_by_mass)?)?,
     ))
+}
+
+/// designs_by_mass.csv's robust columns (an ensemble's).
+#[derive(Debug, Serialize)]
+struct RobustByMass {
+    certainty_level: f64,
+    right_band_robust_from: Option<f64>,
+    right_band_robust_to: Option<f64>,
+    right_band_robust_width: f64,
+    left_band_robust_from: Option<f64>,
+    left_band_robust_to: Option<f64>,
+    left_band_robust_width: f64,
+    reversal_uncertain_from: Option<f64>,
+    reversal_uncertain_to: Option<f64>,
+}
+
+fn robust_width(b: Option<(f64, f64)>) -> f64 {
+    b.map_or(0.0, |(f, t)| t - f)
+}
+
+impl RobustByMass {
+    fn of(r: Option<RobustMetrics>, level: f64) -> Self {
+        let r = r.unwrap_or(RobustMetrics {
+            right: None,
+            left: None,
+            reversal_uncertain: None,
+        });
+        Self {
+            certainty_level: level,
+            right_band_robust_from: r.right.map(|b| b.0),
+            right_band_robust_to: r.right.map(|b| b.1),
+            right_band_robust_width: robust_width(r.right),
+            left_band_robust_from: r.left.map(|b| b.0),
+            left_band_robust_to: r.left.map(|b| b.1),
+            left_band_robust_width: robust_width(r.left),
+            reversal_uncertain_from: r.reversal_uncertain.map(|b| b.0),
+            reversal_uncertain_to: r.reversal_uncertain.map(|b| b.1),
+        }
+    }
+}
+
+/// designs.csv's robust columns: each as least and greatest over the feed masses.
+#[derive(Debug, Serialize)]
+struct RobustDesign {
+    certainty_level: f64,
+    right_band_robust_width_min: f64,
+    right_band_robust_width_max: f64,
+    left_band_robust_width_min: f64,
+    left_band_robust_width_max: f64,
+    reversal_uncertain_from_min: Option<f64>,
+    reversal_uncertain_to_max: Option<f64>,
+}
+
+impl RobustDesign {
+    fn of(g: &[&MassMetrics], level: f64) -> Self {
+        let widths = |f: &dyn Fn(&RobustMetrics) -> Option<(f64, f64)>| {
+            let (lo, hi) = min_max(
+                g.iter()
+                    .map(|m| Some(m.robust.map_or(0.0, |r| robust_width(f(&r))))),
+            );
+            (lo.unwrap_or(0.0), hi.unwrap_or(0.0))
+        };
+        let (rl, rh) = widths(&|r| r.right);
+        let (ll, lh) = widths(&|r| r.left);
+        let unc = |k: usize| {
+            min_max(g.iter().map(|m| {
+                m.robust
+                    .and_then(|r| r.reversal_uncertain)
+                    .map(|b| if k == 0 { b.0 } else { b.1 })
+            }))
+        };
+        Self {
+            certainty_level: level,
+            right_band_robust_width_min: rl,
+            right_band_robust_width_max: rh,
+            left_band_robust_width_min: ll,
+            left_band_robust_width_max: lh,
+            reversal_uncertain_from_min: unc(0).0,
+            reversal_uncertain_to_max: unc(1).1,
+        }
+    }
 }
 
 /// Whether a study's map can have bands and a reversal: an ω axis of at least three values.
 pub fn applies(study: &Study) -> bool {
     study.omega.len() >= 3
+}
+
+/// The certainty level a study's robust metrics use.
+pub fn certainty_level_of(study: &Study) -> f64 {
+    study.certainty_level.unwrap_or(DEFAULT_CERTAINTY_LEVEL)
 }
 
 /// The threshold a study's designs.csv uses.
@@ -499,6 +691,61 @@ mod tests {
             design: vec![],
             ensemble: None,
         }
+    }
+
+    /// An ensemble's point: its runs all one way unless `certainty` says otherwise, its
+    /// attractors' means spanning [lo, hi].
+    fn ensemble_point(omega: f64, v: f64, certainty: f64, lo: f64, hi: f64) -> PointRow {
+        let mut p = point(omega, v);
+        p.ensemble = Some(crate::output::attractors::EnsembleColumns {
+            attractors: if lo == hi { 1 } else { 2 },
+            main_share: 1.0,
+            main_velocity: v,
+            direction_certainty: certainty,
+            direction_certainty_low: 0.0,
+            direction_certainty_high: 1.0,
+            attractor_velocity_min: lo,
+            attractor_velocity_max: hi,
+        });
+        p
+    }
+
+    /// Right band 130–133 certain; 134 conveys right but a second attractor is slow; 135 is
+    /// uncertain (certainty 0.8); left band 136–140, where 138 holds an attractor at −0.05: the
+    /// robust bands are 130–133 and 136–137 (the wider left run: 139–140 is as wide, the first
+    /// wins), the plain left band 136–140, and the reversal is between 134 and 136.
+    #[test]
+    fn robust_bands_and_the_reversal_s_uncertain_interval_come_from_the_certain_points() {
+        let e = |w: f64, v: f64, c: f64, lo: f64, hi: f64| ensemble_point(w, v, c, lo, hi);
+        let curve_owned = vec![
+            e(130.0, 0.20, 1.0, 0.19, 0.21),
+            e(131.0, 0.25, 1.0, 0.25, 0.25),
+            e(132.0, 0.25, 1.0, 0.25, 0.25),
+            e(133.0, 0.20, 1.0, 0.20, 0.20),
+            e(134.0, 0.15, 1.0, 0.05, 0.16),
+            e(135.0, 0.02, 0.8, -0.1, 0.1),
+            e(136.0, -0.20, 1.0, -0.20, -0.20),
+            e(137.0, -0.30, 1.0, -0.30, -0.30),
+            e(138.0, -0.30, 1.0, -0.31, -0.05),
+            e(139.0, -0.30, 1.0, -0.30, -0.30),
+            e(140.0, -0.30, 1.0, -0.30, -0.30),
+        ];
+        let curve: Vec<&PointRow> = curve_owned.iter().collect();
+        let r = robust_metrics(&curve, 0.1, 0.99).unwrap();
+        assert_eq!(r.right, Some((130.0, 133.0)));
+        assert_eq!(r.left, Some((136.0, 137.0)));
+        assert_eq!(r.reversal_uncertain, Some((134.0, 136.0)));
+        let (_, left) = bands(&curve, 0.1);
+        assert!(
+            left.unwrap().width() > 3.9,
+            "the plain band ignores the slow attractor"
+        );
+        // A level of 0.75 takes 135 as certain (right): the interval closes to 135–136.
+        let r = robust_metrics(&curve, 0.1, 0.75).unwrap();
+        assert_eq!(r.reversal_uncertain, Some((135.0, 136.0)));
+        // Without an ensemble there are no robust metrics.
+        let plain: Vec<PointRow> = (0..5).map(|i| point(130.0 + i as f64, 0.2)).collect();
+        assert!(robust_metrics(&plain.iter().collect::<Vec<_>>(), 0.1, 0.99).is_none());
     }
 
     /// A curve with a right band 131–134, a reversal at 135.5 and a left band 137–139: the ends
