@@ -356,6 +356,38 @@ fn law_for_one_machine(
         .into_iter()
         .filter(|p| p.eccentricity == e)
         .collect();
+    // An ensemble's direction certainty per point, from its runs' attractors.
+    let certainties: Vec<((f64, f64), f64)> = if study.ensemble.is_some() {
+        crate::output::results::group_points(&rows)
+            .into_iter()
+            .filter(|g| g[0].eccentricity == e)
+            .map(|g| {
+                let found = crate::output::attractors::attractors_of(g);
+                ((g[0].omega_ss, g[0].feed_mass), found.direction_certainty)
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let certainty_of = |p: &crate::output::results::PointRow| {
+        certainties
+            .iter()
+            .find(|(k, _)| *k == (p.omega_ss, p.feed_mass))
+            .map(|(_, c)| *c)
+    };
+    let level = crate::study::figures::designs::certainty_level_of(&study);
+    let uncertain: Vec<String> = points
+        .iter()
+        .filter(|p| certainty_of(p).is_some_and(|c| c < level))
+        .map(|p| format!("{} kg at {} rad/s", p.feed_mass, p.omega_ss))
+        .collect();
+    if !uncertain.is_empty() {
+        eprintln!(
+            "lookup: {} point(s) whose direction certainty is below {level} are not solved on: {}",
+            uncertain.len(),
+            uncertain.join(", ")
+        );
+    }
     let mut masses: Vec<f64> = points.iter().map(|p| p.feed_mass).collect();
     masses.sort_by(f64::total_cmp);
     masses.dedup();
@@ -410,6 +442,7 @@ fn law_for_one_machine(
                     omega: p.omega_ss,
                     velocity: p.velocity_mean,
                     stderr: p.velocity_stderr,
+                    certain: certainty_of(p).is_none_or(|c| c >= level),
                 })
                 .collect();
             let row = find_root(m, &map, t, &band, refine, Some(&oracle));

@@ -56,6 +56,10 @@ pub struct MapPoint {
     pub omega: f64,
     pub velocity: f64,
     pub stderr: f64,
+    /// Whether the point's direction is certain: always for a map without an ensemble; for an
+    /// ensemble, its direction certainty at least the study's `certainty_level`. Roots are
+    /// solved only between certain points.
+    pub certain: bool,
 }
 
 /// Which ω the operating bands may use.
@@ -141,6 +145,10 @@ pub struct TableRow {
     /// The direction's operating band: first and last map ω of the widest run moving that way.
     pub band_lo: f64,
     pub band_hi: f64,
+    /// Roots of the map (`;`-separated, rad/s) between neighbours of which one is uncertain (an
+    /// ensemble's point below the certainty level): not solved, since which motion the machine
+    /// is on there depends on its start.
+    pub uncertain_roots: String,
 }
 
 /// Settings of the refinement.
@@ -178,9 +186,22 @@ pub fn find_root(
     let mut pts: Vec<MapPoint> = map
         .iter()
         .copied()
-        .filter(|p| p.velocity.is_finite() && band.allows(p.omega))
+        .filter(|p| p.velocity.is_finite() && band.allows(p.omega) && p.certain)
         .collect();
     pts.sort_by(|a, b| a.omega.total_cmp(&b.omega));
+    let mut allowed: Vec<MapPoint> = map
+        .iter()
+        .copied()
+        .filter(|p| p.velocity.is_finite() && band.allows(p.omega))
+        .collect();
+    allowed.sort_by(|a, b| a.omega.total_cmp(&b.omega));
+    let crosses =
+        |a: &MapPoint, b: &MapPoint| (a.velocity - target >= 0.0) != (b.velocity - target >= 0.0);
+    let uncertain_roots: Vec<String> = allowed
+        .windows(2)
+        .filter(|w| !(w[0].certain && w[1].certain) && crosses(&w[0], &w[1]))
+        .map(|w| format!("{:.4}", root_of(&Bracket { a: w[0], b: w[1] }, target)))
+        .collect();
     let want = target.signum();
     let best = pts
         .iter()
@@ -190,8 +211,9 @@ pub fn find_root(
     // Neighbouring points only count when no excluded ω lies between them: a bracket across a
     // guard band would interpolate through a resonance.
     let contiguous = |a: &MapPoint, b: &MapPoint| {
-        !map.iter()
-            .any(|p| p.omega > a.omega && p.omega < b.omega && !band.allows(p.omega))
+        !map.iter().any(|p| {
+            p.omega > a.omega && p.omega < b.omega && (!band.allows(p.omega) || !p.certain)
+        })
     };
     let all_brackets: Vec<Bracket> = pts
         .windows(2)
@@ -286,6 +308,7 @@ pub fn find_root(
         best_velocity_in_band: if best.is_finite() { best } else { f64::NAN },
         band_lo: own.map(|(lo, _)| pts[lo].omega).unwrap_or(f64::NAN),
         band_hi: own.map(|(_, hi)| pts[hi].omega).unwrap_or(f64::NAN),
+        uncertain_roots: uncertain_roots.join(";"),
     };
     if brackets.is_empty() {
         return row;
@@ -329,6 +352,7 @@ pub fn find_root(
                 omega: c_omega,
                 velocity: v,
                 stderr: se,
+                certain: true,
             };
             last = Some(c);
             let fc = v - target;
@@ -367,6 +391,7 @@ pub fn find_root(
                     omega: r,
                     velocity: v,
                     stderr: se,
+                    certain: true,
                 },
             )
         }

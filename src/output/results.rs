@@ -141,8 +141,8 @@ pub struct PointRow {
 /// replicas' statistics combined.
 pub type CombinedPoint = ((f64, f64, f64), Vec<f64>, Stats);
 
-/// Group the rows of each operating point (consecutive replicas of the grid) and combine them.
-pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
+/// The rows of each operating point (consecutive replicas of the grid), as slices.
+pub fn group_points(rows: &[ResultRow]) -> Vec<&[ResultRow]> {
     let mut out = Vec::new();
     let mut i = 0;
     while i < rows.len() {
@@ -150,10 +150,15 @@ pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
         while j < rows.len() && same_point(&rows[j], &rows[i]) {
             j += 1;
         }
-        out.push(combined_point(&rows[i..j]));
+        out.push(&rows[i..j]);
         i = j;
     }
     out
+}
+
+/// Group the rows of each operating point (consecutive replicas of the grid) and combine them.
+pub fn combined_points(rows: &[ResultRow]) -> Vec<CombinedPoint> {
+    group_points(rows).into_iter().map(combined_point).collect()
 }
 
 /// Whether two rows are replicas of one operating point.

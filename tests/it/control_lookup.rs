@@ -41,6 +41,7 @@ fn sine_map(from: f64, to: f64, step: f64) -> Vec<MapPoint> {
                 omega: w,
                 velocity: Sine { se: 0.0 }.velocity(0.0, w).0,
                 stderr: 1e-3,
+                certain: true,
             }
         })
         .collect()
@@ -105,6 +106,7 @@ fn lookup_flags_several_roots_and_no_root() {
                 omega: w,
                 velocity: 0.2 - 0.01 * (w - 133.0).powi(2),
                 stderr: 1e-3,
+                certain: true,
             }
         })
         .collect();
@@ -143,6 +145,7 @@ fn lookup_takes_the_root_in_the_widest_band_next_to_the_reversal() {
             omega: w,
             velocity: v,
             stderr: 1e-3,
+            certain: true,
         })
         .collect();
     let r = find_root(10.0, &map, -0.1, &band(), MAP_ONLY, None);
@@ -166,6 +169,7 @@ fn lookup_ignores_a_crossing_inside_the_guard_band() {
             omega: w,
             velocity: -0.1 * (w - 130.0) / 10.8,
             stderr: 1e-3,
+            certain: true,
         })
         .collect();
     let r = find_root(10.0, &map, -0.1, &band(), MAP_ONLY, None);
@@ -383,4 +387,46 @@ fn lookup_runs_a_study_file_and_keeps_its_map_for_reuse() {
         std::fs::read(dir.path().join("a/map/results.csv")).unwrap(),
         map_before
     );
+}
+
+#[test]
+fn lookup_solves_only_between_certain_points_and_names_the_roots_it_leaves() {
+    // The same left band, but the ensemble is uncertain at 137.75 rad/s (runs on both
+    // directions there): the −0.1 root bracketed by 137.75–138.0 is not solved on and is named;
+    // the root of the 137.5–138.0 gap would interpolate across the uncertain point and is not
+    // taken either.
+    let v = [
+        (137.0, 0.211, true),
+        (137.25, 0.143, true),
+        (137.5, 0.043, true),
+        (137.75, -0.094, false),
+        (138.0, -0.258, true),
+        (138.5, -0.392, true),
+        (139.0, -0.240, true),
+    ];
+    let map: Vec<MapPoint> = v
+        .iter()
+        .map(|&(w, v, certain)| MapPoint {
+            omega: w,
+            velocity: v,
+            stderr: 1e-3,
+            certain,
+        })
+        .collect();
+    let r = find_root(10.0, &map, -0.1, &band(), MAP_ONLY, None);
+    assert_eq!(r.status, "no-root", "{r:?}");
+    assert_eq!(r.uncertain_roots.split(';').count(), 1, "{r:?}");
+    let named: f64 = r.uncertain_roots.parse().unwrap();
+    assert!(named > 137.75 && named < 138.0, "{named}");
+    // Everything certain: the same map solves there, and names nothing.
+    let certain: Vec<MapPoint> = map
+        .iter()
+        .map(|p| MapPoint {
+            certain: true,
+            ..*p
+        })
+        .collect();
+    let r = find_root(10.0, &certain, -0.1, &band(), MAP_ONLY, None);
+    assert_eq!(r.status, "ok", "{r:?}");
+    assert!(r.uncertain_roots.is_empty());
 }
