@@ -1,11 +1,16 @@
 //! `vibromap check`: run a sample of a study on the CPU reference and on the GPU and compare the
-//! statistics point by point against the tolerance justified in docs/VALIDATION.md.
+//! statistics point by point against the tolerance justified in docs/VALIDATION.md. An
+//! ensemble's sample is whole points (all K runs of each), compared in distribution
+//! (`output::attractor_match`): one start may land on different coexisting attractors on the two
+//! engines, so its runs cannot be compared one by one.
 
 use super::study::load_study;
 use super::usage;
 use crate::engine::agreement::Tolerance;
 use crate::engine::gpu::{AdapterChoice, GpuEngine, GpuInstance, Precision, SolverCounts};
 use crate::engine::Stats;
+use crate::output::attractor_match::compare_in_distribution;
+use crate::output::results::ResultRow;
 use crate::study::compute::run::status;
 use crate::study::{Instance, Study};
 use rayon::prelude::*;
@@ -16,7 +21,8 @@ use std::path::PathBuf;
 pub struct Args {
     /// Study file (TOML); without one, the embedded quick study.
     pub file: Option<PathBuf>,
-    /// Number of grid instances to compare (evenly spread over the grid).
+    /// Number of grid instances to compare (evenly spread over the grid); for an ensemble, the
+    /// number of points, each with all its K runs.
     #[arg(long, default_value_t = 8)]
     pub sample: usize,
     /// GPU precision to check (default: the study's).
@@ -55,6 +61,22 @@ pub fn sample(study: &Study, n: usize) -> Vec<Instance> {
     (0..n).map(|i| all[i * all.len() / n]).collect()
 }
 
+/// All runs of `n` points spread evenly over the grid (all of them if n ≥ the points): the
+/// sample of an ensemble, which is compared in distribution point by point.
+pub fn sample_points(study: &Study, n: usize) -> Vec<Instance> {
+    let k = study.replicas.max(1) as usize;
+    let points = study.len() / k;
+    let picked: Vec<usize> = if n >= points {
+        (0..points).collect()
+    } else {
+        (0..n).map(|i| i * points / n).collect()
+    };
+    picked
+        .into_iter()
+        .flat_map(|p| (p * k..(p + 1) * k).map(|i| study.instance(i)))
+        .collect()
+}
+
 pub fn run(a: Args) -> anyhow::Result<()> {
     // Both backends run the study's own protocol, steady-state detection included (the
     // kernel's `settle_push` is the CPU detector's twin); the table shows both settle times.
@@ -84,10 +106,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             gpu.adapter_name()
         )));
     }
-    let picked = sample(&study, a.sample);
+    let picked = if study.ensemble.is_some() {
+        sample_points(&study, a.sample)
+    } else {
+        sample(&study, a.sample)
+    };
     eprintln!(
-        "checking {} instances of `{}`: CPU f64 vs {} {}",
+        "checking {} instances{} of `{}`: CPU f64 vs {} {}",
         picked.len(),
+        if study.ensemble.is_some() {
+            format!(
+                " ({} points × {} runs, in distribution)",
+                picked.len() / study.replicas.max(1) as usize,
+                study.replicas
+            )
+        } else {
+            String::new()
+        },
         study.name,
         gpu.adapter_name(),
         precision.name()
@@ -120,6 +155,38 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     let gpu_stats: Vec<Stats> = counted.into_iter().map(|(s, _)| s).collect();
     let tol = Tolerance::for_precision(precision);
+    if study.ensemble.is_some() {
+        let rows_of = |stats: &[Stats]| -> Vec<ResultRow> {
+            picked
+                .iter()
+                .zip(stats)
+                .map(|(i, s)| study.result_row(i, s))
+                .collect()
+        };
+        let c = compare_in_distribution(&rows_of(&cpu), &rows_of(&gpu_stats), tol)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        if a.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(
+                    &serde_json::json!({ "precision": precision, "scheme": study.timing.scheme, "gpu_solver": solver, "in_distribution": c })
+                )?
+            );
+        } else {
+            print!("{}", c.disagreement_table());
+            println!("{}", c.summary(precision.name()));
+        }
+        if !c.meets_target() {
+            anyhow::bail!(
+                "{} of {} points differ in distribution: {:.2} % agree, below the target {} %",
+                c.points - c.agreeing,
+                c.points,
+                100.0 * c.fraction,
+                100.0 * c.target
+            );
+        }
+        return Ok(());
+    }
     let rows: Vec<Row> = picked
         .iter()
         .zip(cpu)

@@ -1,11 +1,14 @@
 //! `vibromap compare A B`: compare two finished runs of the same study (typically an overnight
 //! GPU run against a CPU run of it) row by row with the tolerance of `vibromap check`, and report
-//! the fraction of points within it. Unlike `check` it simulates nothing.
+//! the fraction of points within it. Unlike `check` it simulates nothing. Runs of an ensemble
+//! (`runs = K`) are compared point by point in distribution instead
+//! (`output::attractor_match`): their starts may land on different coexisting attractors.
 
 use super::usage;
 use crate::engine::agreement::Tolerance;
 use crate::engine::gpu::Precision;
 use crate::engine::Stats;
+use crate::output::attractor_match::compare_in_distribution;
 use crate::output::results::{combined_points, read_results, ResultRow};
 use crate::study::record::manifest::Manifest;
 use serde::Serialize;
@@ -21,12 +24,14 @@ pub struct Args {
     /// on the CPU's f32 lanes, else f64).
     #[arg(long, value_enum)]
     pub tolerance: Option<Precision>,
-    /// Smallest fraction of rows that must agree for exit status 0.
-    #[arg(long, default_value_t = 1.0)]
-    pub min_fraction: f64,
+    /// Smallest fraction of rows (of points, for an ensemble) that must agree for exit status 0
+    /// [default: 1, or 0.99 for an ensemble, compared in distribution].
+    #[arg(long)]
+    pub min_fraction: Option<f64>,
     /// Compare operating points (replicas combined, their spread in the standard error) instead
     /// of single instances: where the feed has coexisting attractors, replicas of one point land
-    /// on different ones and only the point's distribution is reproducible.
+    /// on different ones and only the point's distribution is reproducible. An ensemble's points
+    /// are always compared in distribution (their attractors and shares), with or without it.
     #[arg(long)]
     pub points: bool,
     /// Print JSON instead of a table.
@@ -190,11 +195,12 @@ fn compare_entries(
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    if !(a.min_fraction >= 0.0 && a.min_fraction <= 1.0) {
-        return Err(usage(format!(
-            "`--min-fraction`: must lie in [0, 1], got {}",
-            a.min_fraction
-        )));
+    if let Some(f) = a.min_fraction {
+        if !(0.0..=1.0).contains(&f) {
+            return Err(usage(format!(
+                "`--min-fraction`: must lie in [0, 1], got {f}"
+            )));
+        }
     }
     // Both maps verified against their records first: an edited table is not compared.
     for p in [&a.reference, &a.candidate] {
@@ -250,8 +256,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             rb.len()
         )));
     }
-    let entries = if a.points { points } else { instances };
-    let unit = if a.points { "points" } else { "rows" };
+    // Either manifest says whether the study is an ensemble (a loose results.csv has none; when
+    // both have one, their fingerprints agree).
+    let ensemble = [&a.reference, &a.candidate].iter().any(|p| {
+        let csv = results_path(p);
+        let dir = csv.parent().map(Path::to_path_buf).unwrap_or_default();
+        Manifest::load(&dir)
+            .ok()
+            .flatten()
+            .is_some_and(|m| m.study.ensemble.is_some())
+    });
     let precision = a.tolerance.unwrap_or_else(|| {
         let f32_run = [&a.reference, &a.candidate]
             .iter()
@@ -262,6 +276,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             Precision::F64
         }
     });
+    if ensemble {
+        return in_distribution(&a, &ra, &rb, precision);
+    }
+    let min_fraction = a.min_fraction.unwrap_or(1.0);
+    let entries = if a.points { points } else { instances };
+    let unit = if a.points { "points" } else { "rows" };
     let c = compare_entries(
         &entries(&ra),
         &entries(&rb),
@@ -299,11 +319,39 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             );
         }
     }
-    if c.fraction < a.min_fraction {
+    if c.fraction < min_fraction {
         anyhow::bail!(
-            "{:.2} % of {unit} agree, fewer than --min-fraction {}",
+            "{:.2} % of {unit} agree, fewer than --min-fraction {min_fraction}",
+            100.0 * c.fraction
+        );
+    }
+    Ok(())
+}
+
+/// An ensemble's two runs, point by point in distribution: the disagreeing points' attractors
+/// and the summary; fails below `--min-fraction` (default the 99 % target).
+fn in_distribution(
+    a: &Args,
+    ra: &[ResultRow],
+    rb: &[ResultRow],
+    precision: Precision,
+) -> anyhow::Result<()> {
+    let mut c =
+        compare_in_distribution(ra, rb, Tolerance::for_precision(precision)).map_err(usage)?;
+    if let Some(f) = a.min_fraction {
+        c.target = f;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&c)?);
+    } else {
+        print!("{}", c.disagreement_table());
+        println!("{}", c.summary(precision.name()));
+    }
+    if !c.meets_target() {
+        anyhow::bail!(
+            "{:.2} % of points agree in distribution, fewer than the target {} %",
             100.0 * c.fraction,
-            a.min_fraction
+            100.0 * c.target
         );
     }
     Ok(())

@@ -115,6 +115,9 @@ pub struct Attractor {
     pub elim2_amp: f64,
     /// The median irregularity of its runs.
     pub irregularity: f64,
+    /// The largest matching scale of its runs (m/s): how far beyond its velocity range another
+    /// run of it may fall (`output::attractor_match` widens the range by it).
+    pub matching_scale: f64,
 }
 
 /// The attractors of one point, main first (most runs; ties by velocity), and its direction
@@ -215,6 +218,7 @@ fn attractor(g: &[&ResultRow], n: usize) -> Attractor {
         elim1_amp: mean(|r| r.elim1_amp),
         elim2_amp: mean(|r| r.elim2_amp),
         irregularity: median,
+        matching_scale: g.iter().map(|r| matching_scale(r)).fold(0.0, f64::max),
     }
 }
 

@@ -5,6 +5,7 @@
 //! directory are vibromap's own ([`own`]). A layer below `study`: it imports
 //! `engine` (statistics) and `linear`, never `study` (see docs/ARCHITECTURE.md, Layers).
 
+pub mod attractor_match;
 pub mod attractors;
 pub mod contour;
 pub mod error;

@@ -23,6 +23,7 @@ mod conveying;
 mod cpu_lanes;
 mod design_axes;
 mod durability;
+mod ensemble_compare;
 mod frf;
 mod golden;
 mod gpu;
