@@ -25,6 +25,7 @@ mod design_axes;
 mod durability;
 mod ensemble;
 mod ensemble_figures;
+mod ensemble_compare;
 mod frf;
 mod golden;
 mod gpu;
