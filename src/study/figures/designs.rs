@@ -82,16 +82,21 @@ pub struct MassMetrics {
 pub struct RobustMetrics {
     pub right: Option<(f64, f64)>,
     pub left: Option<(f64, f64)>,
-    /// Around the reversal, the last ω below it that conveys right with certainty and the first
-    /// above it that conveys left with certainty (or the other way round): the reversal is
-    /// somewhere in this interval, whichever attractor the machine is on.
+    /// Around the map's reversal, the nearest grid point below it whose direction (the lower
+    /// band's) is certain and the nearest above it whose direction (the other) is certain: the
+    /// reversal is somewhere in this interval, whichever attractor the machine is on.
     pub reversal_uncertain: Option<(f64, f64)>,
 }
 
 /// The direction certainty from which a point counts as certain.
 pub const DEFAULT_CERTAINTY_LEVEL: f64 = 0.99;
 
-fn robust_metrics(curve: &[&PointRow], threshold: f64, level: f64) -> Option<RobustMetrics> {
+fn robust_metrics(
+    curve: &[&PointRow],
+    threshold: f64,
+    level: f64,
+    reversal: Option<f64>,
+) -> Option<RobustMetrics> {
     let certain = |p: &PointRow, sign: f64| {
         p.status != Status::Diverged
             && p.ensemble
@@ -130,31 +135,26 @@ fn robust_metrics(curve: &[&PointRow], threshold: f64, level: f64) -> Option<Rob
         best
     };
     let (right, left) = (band(1.0), band(-1.0));
-    let reversal_uncertain = match (right, left) {
-        (Some(r), Some(l)) => {
-            // From the end of the lower band's certain direction to the start of the upper one's.
-            let (low_sign, lo_end, hi_start) = if r.1 <= l.0 {
-                (1.0, r.1, l.0)
-            } else {
-                (-1.0, l.1, r.0)
-            };
-            let from = curve
-                .iter()
-                .filter(|p| p.omega_ss >= lo_end && p.omega_ss <= hi_start)
-                .take_while(|p| certain(p, low_sign))
-                .last()
-                .map_or(lo_end, |p| p.omega_ss);
-            let to = curve
-                .iter()
-                .rev()
-                .filter(|p| p.omega_ss >= from && p.omega_ss <= hi_start)
-                .take_while(|p| certain(p, -low_sign))
-                .last()
-                .map_or(hi_start, |p| p.omega_ss);
-            Some((from, to))
-        }
-        _ => None,
-    };
+    // Around the map's reversal: the nearest certain point on each side that conveys that
+    // side's way (the lower band's sign below, the other above).
+    let reversal_uncertain = reversal.and_then(|z| {
+        let below = curve
+            .iter()
+            .rev()
+            .find(|p| p.omega_ss <= z && p.velocity_mean != 0.0)?;
+        let low_sign = below.velocity_mean.signum();
+        let from = curve
+            .iter()
+            .filter(|p| p.omega_ss <= z && certain(p, low_sign))
+            .map(|p| p.omega_ss)
+            .fold(f64::NAN, f64::max);
+        let to = curve
+            .iter()
+            .filter(|p| p.omega_ss >= z && certain(p, -low_sign))
+            .map(|p| p.omega_ss)
+            .fold(f64::NAN, f64::min);
+        (from.is_finite() && to.is_finite()).then_some((from, to))
+    });
     Some(RobustMetrics {
         right,
         left,
@@ -364,7 +364,12 @@ pub fn metrics(study: &Study, points: &[PointRow], threshold: f64) -> Vec<MassMe
                 reversal_omega,
                 frf_reversal_omega,
                 resonance_omega: operating_resonance(&params),
-                robust: robust_metrics(&curve, threshold, certainty_level_of(study)),
+                robust: robust_metrics(
+                    &curve,
+                    threshold,
+                    certainty_level_of(study),
+                    reversal_omega,
+                ),
             }
         })
         .collect()
@@ -731,7 +736,10 @@ mod tests {
             e(140.0, -0.30, 1.0, -0.30, -0.30),
         ];
         let curve: Vec<&PointRow> = curve_owned.iter().collect();
-        let r = robust_metrics(&curve, 0.1, 0.99).unwrap();
+        let (right, left) = bands(&curve, 0.1);
+        let z = reversal(&curve, right.unwrap(), left.unwrap());
+        assert!(z.is_some_and(|z| z > 135.0 && z < 136.0), "{z:?}");
+        let r = robust_metrics(&curve, 0.1, 0.99, z).unwrap();
         assert_eq!(r.right, Some((130.0, 133.0)));
         assert_eq!(r.left, Some((136.0, 137.0)));
         assert_eq!(r.reversal_uncertain, Some((134.0, 136.0)));
@@ -741,11 +749,11 @@ mod tests {
             "the plain band ignores the slow attractor"
         );
         // A level of 0.75 takes 135 as certain (right): the interval closes to 135–136.
-        let r = robust_metrics(&curve, 0.1, 0.75).unwrap();
+        let r = robust_metrics(&curve, 0.1, 0.75, z).unwrap();
         assert_eq!(r.reversal_uncertain, Some((135.0, 136.0)));
         // Without an ensemble there are no robust metrics.
         let plain: Vec<PointRow> = (0..5).map(|i| point(130.0 + i as f64, 0.2)).collect();
-        assert!(robust_metrics(&plain.iter().collect::<Vec<_>>(), 0.1, 0.99).is_none());
+        assert!(robust_metrics(&plain.iter().collect::<Vec<_>>(), 0.1, 0.99, None).is_none());
     }
 
     /// A curve with a right band 131–134, a reversal at 135.5 and a left band 137–139: the ends
