@@ -69,6 +69,18 @@ pub struct Curve {
     pub line: bool,
 }
 
+/// A grey line under a [`LineFigure`]'s markers with its own hover text (a branch through the
+/// dots of the runs it joins); `label` is written on it, at its middle.
+#[derive(Debug, Clone)]
+pub struct Trace {
+    pub label: String,
+    pub title: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The traces' colour and legend text, neutral so the markers keep their colours.
+const TRACE_GREY: &str = "#969696";
+
 /// A line plot of [`Curve`]s with a legend, horizontal reference lines and labelled vertical
 /// markers (natural frequencies, say).
 pub struct LineFigure<'a> {
@@ -413,6 +425,12 @@ impl HeatFigure<'_> {
 impl LineFigure<'_> {
     /// The figure's SVG text, or `None` when no marker has a finite position.
     pub fn svg(&self) -> Option<String> {
+        self.svg_with(&[], "")
+    }
+
+    /// As [`svg`](Self::svg), with `traces` drawn under the markers (each a `g.trace` with its
+    /// `<title>`) and, when there are any, one legend entry `trace_legend` for them all.
+    pub fn svg_with(&self, traces: &[Trace], trace_legend: &str) -> Option<String> {
         let all = || self.curves.iter().flat_map(|c| c.markers.iter());
         let (x0, x1) = span(all().map(|m| m.x))?;
         let has_value = |m: &&Marker| m.x.is_finite() && m.y.is_finite();
@@ -422,7 +440,8 @@ impl LineFigure<'_> {
                 let e = if m.err.is_finite() { m.err.abs() } else { 0.0 };
                 [m.y - e, m.y + e]
             })
-            .chain(self.hlines.iter().copied());
+            .chain(self.hlines.iter().copied())
+            .chain(traces.iter().flat_map(|t| t.points.iter().map(|p| p.1)));
         let (y0, y1) = span(ys).unwrap_or((-0.5, 0.5));
         let pad_x = 0.03 * (x1 - x0);
         let pad_y = 0.06 * (y1 - y0);
@@ -472,6 +491,36 @@ impl LineFigure<'_> {
                 escape(label)
             );
             label_row += 1;
+        }
+        for t in traces {
+            let drawn: Vec<(f64, f64)> = t
+                .points
+                .iter()
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .map(|&(x, y)| (sx.at(x), sy.at(y)))
+                .collect();
+            if drawn.len() < 2 {
+                continue;
+            }
+            let d: String = drawn
+                .iter()
+                .enumerate()
+                .map(|(i, (x, y))| format!("{}{} {}", if i == 0 { "M" } else { "L" }, f(*x), f(*y)))
+                .collect();
+            let k = drawn.len() / 2;
+            let (lx, ly) = (
+                0.5 * (drawn[k - 1].0 + drawn[k].0),
+                0.5 * (drawn[k - 1].1 + drawn[k].1),
+            );
+            // A wide transparent stroke under the thin one makes the line easy to hover.
+            let _ = writeln!(
+                out,
+                "<g class=\"trace\"><title>{}</title><path d=\"{d}\" stroke=\"#000\" stroke-opacity=\"0\" stroke-width=\"9\" fill=\"none\"/><path d=\"{d}\" stroke=\"{TRACE_GREY}\" stroke-width=\"1.5\" fill=\"none\"/><text x=\"{}\" y=\"{}\" font-size=\"11\" fill=\"#6e6e6e\">{}</text></g>",
+                escape(&t.title),
+                f(lx + 3.0),
+                f(ly - 5.0),
+                escape(&t.label)
+            );
         }
         let (mut any_unsettled, mut any_diverged) = (false, false);
         for (k, c) in self.curves.iter().enumerate() {
@@ -558,6 +607,18 @@ impl LineFigure<'_> {
                 right + 52.0,
                 ly + 5.0,
                 escape(&c.label)
+            );
+        }
+        if traces.iter().any(|t| t.points.len() >= 2) && !trace_legend.is_empty() {
+            let ly = TOP + 10.0 + 24.0 * self.curves.len() as f64;
+            let _ = writeln!(
+                out,
+                "<line x1=\"{}\" x2=\"{}\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"{TRACE_GREY}\" stroke-width=\"1.5\"/><text x=\"{}\" y=\"{}\" font-size=\"14\">{}</text>",
+                right + 16.0,
+                right + 44.0,
+                right + 52.0,
+                ly + 5.0,
+                escape(trace_legend)
             );
         }
         axes(&mut out, sx, sy, &xt, &yt, self.x_label, self.y_label);
@@ -689,5 +750,49 @@ mod tests {
         }
         .svg()
         .is_none());
+    }
+
+    #[test]
+    fn traces_lie_under_the_markers_with_their_titles_and_one_legend_entry() {
+        let curves = [Curve {
+            label: "a".into(),
+            markers: vec![Marker {
+                x: 1.0,
+                y: 0.5,
+                err: f64::NAN,
+                title: "dot".into(),
+                status: Some(Status::Ok),
+            }],
+            line: false,
+        }];
+        let trace = |label: &str, points: Vec<(f64, f64)>| Trace {
+            label: label.into(),
+            title: format!("{label} <hover>"),
+            points,
+        };
+        let traces = [
+            trace("b0", vec![(0.0, 0.0), (1.0, 0.5), (2.0, 2.0)]),
+            trace("b1", vec![(1.0, 1.0)]),
+        ];
+        let svg = LineFigure {
+            id: "l",
+            title: "t",
+            x_label: "x",
+            y_label: "y",
+            curves: &curves,
+            hlines: &[],
+            vlines: &[],
+        }
+        .svg_with(&traces, "branch")
+        .unwrap();
+        assert_eq!(svg.matches("<g class=\"trace\">").count(), 1, "{svg}");
+        assert!(svg.contains("<title>b0 &lt;hover&gt;</title>"));
+        assert!(svg.find("class=\"trace\"").unwrap() < svg.find("<title>dot</title>").unwrap());
+        assert_eq!(svg.matches(">branch</text>").count(), 1);
+        // The trace's top, beyond every marker, is inside the y axis.
+        assert!(
+            svg.contains(">2</text>") || svg.contains(">2.0</text>"),
+            "{svg}"
+        );
     }
 }

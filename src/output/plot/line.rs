@@ -30,6 +30,12 @@ pub struct Series {
     /// Error bars as intervals (low, high), one per point: for an interval that is not
     /// symmetric about its point (a Wilson interval of a share). Drawn instead of `y_err`.
     pub y_bounds: Option<Vec<(f64, f64)>>,
+    /// Its colour instead of the palette's by its place: for series that share one colour (the
+    /// branches of a runs figure) without shifting the palette of the others.
+    pub colour: Option<RGBColor>,
+    /// The label is written on the line, at its middle, instead of in the legend: for many
+    /// series of one colour that a legend could not tell apart.
+    pub label_on_line: bool,
 }
 
 impl Series {
@@ -40,6 +46,8 @@ impl Series {
             style,
             y_err: None,
             y_bounds: None,
+            colour: None,
+            label_on_line: false,
         }
     }
 
@@ -59,6 +67,20 @@ impl Series {
     pub fn with_bounds(mut self, y_bounds: Vec<(f64, f64)>) -> Self {
         self.y_bounds = Some(y_bounds);
         self
+    }
+
+    pub fn with_colour(mut self, colour: RGBColor) -> Self {
+        self.colour = Some(colour);
+        self
+    }
+
+    pub fn labelled_on_line(mut self) -> Self {
+        self.label_on_line = true;
+        self
+    }
+
+    fn colour_at(&self, i: usize) -> RGBColor {
+        self.colour.unwrap_or(PALETTE[i % PALETTE.len()])
     }
 
     /// Each point's error bar as (low, high): its bounds, else ± its error; `None` for a point
@@ -258,7 +280,7 @@ fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &LineSpec) ->
     }
 
     for (i, series) in s.series.iter().enumerate() {
-        let colour = PALETTE[i % PALETTE.len()];
+        let colour = series.colour_at(i);
         let mapped: Vec<Option<(f64, f64)>> = series
             .points
             .iter()
@@ -301,6 +323,22 @@ fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &LineSpec) ->
                     .draw_series(LineSeries::new(run, colour.stroke_width(2)))
                     .map_err(plot_err)?;
             }
+            if series.label_on_line && !series.label.is_empty() {
+                // Between the middle two points, so the label lies on the line and inside
+                // the plot even when the line ends at the axis.
+                let drawn: Vec<(f64, f64)> = mapped.iter().flatten().copied().collect();
+                if drawn.len() >= 2 {
+                    let k = drawn.len() / 2;
+                    let (a, b) = (drawn[k - 1], drawn[k]);
+                    let (px, py) = chart.backend_coord(&(0.5 * (a.0 + b.0), 0.5 * (a.1 + b.1)));
+                    root.draw(&Text::new(
+                        series.label.clone(),
+                        (px + 3, py - 16),
+                        text(13).color(&colour),
+                    ))
+                    .map_err(plot_err)?;
+                }
+            }
         }
         if matches!(
             series.style,
@@ -334,10 +372,10 @@ fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, series: &[Seri
     let style = text(14);
     let mut y = 70;
     for (i, s) in series.iter().enumerate() {
-        if s.label.is_empty() {
+        if s.label.is_empty() || s.label_on_line {
             continue;
         }
-        let colour = PALETTE[i % PALETTE.len()];
+        let colour = s.colour_at(i);
         if matches!(s.style, SeriesStyle::Line | SeriesStyle::LineWithPoints) {
             area.draw(&PathElement::new(
                 vec![(8, y + 8), (36, y + 8)],
