@@ -7,10 +7,11 @@
 //! directory (nothing in it depends on when it was written).
 
 use crate::engine::Status;
+use crate::output::attractors::AttractorRow;
 use crate::output::fs::write_atomic;
 use crate::output::html::{number, utc, Page};
 use crate::output::own::REPORT_FILE;
-use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker, REVERSAL};
+use crate::output::report_svg::{Cell, Curve, HeatFigure, LineFigure, Marker, Trace, REVERSAL};
 use crate::output::results::PointRow;
 use crate::study::figures::assemble::{RunDot, View, TABLE_MAX_ROWS};
 use crate::study::figures::ensemble_plots;
@@ -383,8 +384,9 @@ fn certainty_title(p: &PointRow, with_e: bool) -> String {
     )
 }
 
-/// "run 3 at ω_ss = 139.5 rad/s: v = 0.1234 m/s, main attractor (0), ok": a run dot's tooltip.
-fn run_title(r: &RunDot) -> String {
+/// "run 3 at ω_ss = 139.5 rad/s: v = 0.1234 m/s, main attractor (0), branch 4, ok": a run dot's
+/// tooltip; `branch` is its attractor's.
+fn run_title(r: &RunDot, branch: Option<u32>) -> String {
     let v = if r.velocity.is_finite() {
         format!("v = {} m/s", number(r.velocity, 4))
     } else {
@@ -397,11 +399,24 @@ fn run_title(r: &RunDot) -> String {
         ),
         None => "in no attractor".to_string(),
     };
+    let branch = branch.map_or(String::new(), |b| format!(", branch {b}"));
     format!(
-        "run {} at ω_ss = {} rad/s: {v}, {attractor}, {}",
+        "run {} at ω_ss = {} rad/s: {v}, {attractor}{branch}, {}",
         r.replica,
         number(r.omega_ss, 8),
         r.status.name()
+    )
+}
+
+/// "branch 4: ω_ss 139.5–141 rad/s, 7 points": a branch line's tooltip.
+fn branch_title(b: &ensemble_plots::BranchLine) -> String {
+    let (first, last) = (b.points[0].0, b.points[b.points.len() - 1].0);
+    format!(
+        "branch {}: ω_ss {}–{} rad/s, {} points",
+        b.branch,
+        number(first, 8),
+        number(last, 8),
+        b.points.len()
     )
 }
 
@@ -472,11 +487,18 @@ fn attractors_section(page: &mut Page, view: &View) -> anyhow::Result<()> {
                 left_out += 1;
                 continue;
             }
+            // The runs look their attractors up among this figure's only, not the whole view's.
+            let local: Vec<AttractorRow> = view
+                .attractors
+                .iter()
+                .filter(|a| a.feed_mass == mass && a.eccentricity == e)
+                .cloned()
+                .collect();
             let marker = |r: &&RunDot| Marker {
                 x: r.omega_ss,
                 y: r.velocity,
                 err: f64::NAN,
-                title: run_title(r),
+                title: run_title(r, ensemble_plots::branch_of(&local, r)),
                 status: Some(r.status),
             };
             let mut curves: Vec<Curve> = ensemble_plots::CLASSES
@@ -512,6 +534,14 @@ fn attractors_section(page: &mut Page, view: &View) -> anyhow::Result<()> {
             } else {
                 String::new()
             };
+            let traces: Vec<Trace> = ensemble_plots::branch_lines(&view.attractors, mass, e)
+                .into_iter()
+                .map(|b| Trace {
+                    label: format!("b{}", b.branch),
+                    title: branch_title(&b),
+                    points: b.points,
+                })
+                .collect();
             if let Some(svg) = (LineFigure {
                 id: &format!("runs-{k}-{j}"),
                 title: &format!(
@@ -524,11 +554,11 @@ fn attractors_section(page: &mut Page, view: &View) -> anyhow::Result<()> {
                 hlines: &[0.0],
                 vlines: &[],
             })
-            .svg()
+            .svg_with(&traces, "branch")
             {
                 page.figure(
                     &svg,
-                    "One marker per run, coloured by its point's attractor that holds it. Hover a marker for the run, its velocity, its attractor and its status.",
+                    "One marker per run, coloured by its point's attractor that holds it; a grey line (bN) joins the mean velocities of branch N's attractors along ω (attractors.csv's branch). Hover a marker for the run, its velocity, its attractor, its branch and its status; hover a line for its branch.",
                     None,
                 );
                 drawn += here.len();
