@@ -153,3 +153,124 @@ fn a_study_that_is_no_ensemble_draws_no_attractors_and_force_clears_an_ensembles
     );
     assert!(!raw.contains("attractors-table") && !raw.contains("Direction certainty"));
 }
+
+/// attractors.csv's branches: id → (ω of each of its attractors, their runs' replicas).
+fn branches_of(dir: &Path) -> std::collections::BTreeMap<u32, Vec<(f64, Vec<u32>)>> {
+    let mut r = csv::Reader::from_path(dir.join("attractors.csv")).unwrap();
+    let head = r.headers().unwrap().clone();
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap();
+    let (w, b, runs) = (col("omega_ss"), col("branch"), col("run_list"));
+    let mut out: std::collections::BTreeMap<u32, Vec<(f64, Vec<u32>)>> = Default::default();
+    for rec in r.records() {
+        let rec = rec.unwrap();
+        out.entry(rec[b].parse().unwrap()).or_default().push((
+            rec[w].parse().unwrap(),
+            rec[runs]
+                .split_whitespace()
+                .map(|s| s.parse().unwrap())
+                .collect(),
+        ));
+    }
+    out
+}
+
+#[test]
+fn the_runs_figures_draw_every_branch_of_two_points_and_the_dots_name_their_branch() {
+    let tmp = tempfile::tempdir().unwrap();
+    study(tmp.path(), "ens.toml", ENSEMBLE, &[]);
+    let dir = tmp.path().join("out");
+    let branches = branches_of(&dir);
+    let lines: Vec<(u32, usize)> = branches
+        .iter()
+        .filter(|(_, p)| p.len() >= 2)
+        .map(|(&id, p)| (id, p.len()))
+        .collect();
+    assert!(
+        !lines.is_empty(),
+        "the study must continue some branch over ω for this test to mean anything: {branches:?}"
+    );
+
+    let doc = Html::parse_document(&std::fs::read_to_string(dir.join("report.html")).unwrap());
+    let traces: Vec<String> = doc
+        .select(&sel("svg[id^=\"runs-\"] g.trace > title"))
+        .map(|t| t.text().collect())
+        .collect();
+    assert_eq!(
+        traces.len(),
+        lines.len(),
+        "one line per branch of two points or more: {traces:?} vs {lines:?}"
+    );
+    for (id, k) in &lines {
+        let named = format!("branch {id}: ω_ss ");
+        let t = traces.iter().find(|t| t.starts_with(&named));
+        assert!(
+            t.is_some_and(|t| t.ends_with(&format!(" rad/s, {k} points"))),
+            "branch {id} with {k} points: {traces:?}"
+        );
+    }
+
+    // Every run dot names the branch of the attractor that holds it at its point.
+    let mut expected: std::collections::HashMap<(u64, u32), u32> = Default::default();
+    for (&id, rows) in &branches {
+        for (w, runs) in rows {
+            for &r in runs {
+                expected.insert((w.to_bits(), r), id);
+            }
+        }
+    }
+    let dots: Vec<String> = doc
+        .select(&sel("svg[id^=\"runs-\"] g.point > title"))
+        .map(|t| t.text().collect())
+        .collect();
+    let mut named = 0;
+    for t in &dots {
+        let rest = t.strip_prefix("run ").unwrap();
+        let (replica, rest) = rest.split_once(" at ω_ss = ").unwrap();
+        let (w, _) = rest.split_once(" rad/s").unwrap();
+        let key = (
+            w.parse::<f64>().unwrap().to_bits(),
+            replica.parse().unwrap(),
+        );
+        match expected.get(&key) {
+            Some(b) => {
+                assert!(t.contains(&format!(", branch {b}, ")), "{t}: branch {b}");
+                named += 1;
+            }
+            None => assert!(!t.contains("branch"), "{t}: in no attractor"),
+        }
+    }
+    assert_eq!(
+        named,
+        expected.len(),
+        "every run of an attractor has its dot"
+    );
+
+    let heads: Vec<String> = doc
+        .select(&sel("table#attractors-table thead th"))
+        .map(|t| t.text().collect())
+        .collect();
+    assert!(heads.iter().any(|h| h == "branch"), "{heads:?}");
+
+    // plots/ draws the same lines, each labelled with its id.
+    for ext in ["png", "svg"] {
+        let f = dir
+            .join("plots")
+            .join(format!("runs_by_attractor_m10.{ext}"));
+        assert!(
+            std::fs::metadata(&f).is_ok_and(|m| m.len() > 0),
+            "{}",
+            f.display()
+        );
+    }
+    let svg = std::fs::read_to_string(dir.join("plots/runs_by_attractor_m10.svg")).unwrap();
+    let mut labels: Vec<u32> = svg
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix('b')?.parse().ok())
+        .collect();
+    labels.sort();
+    assert_eq!(
+        labels,
+        lines.iter().map(|l| l.0).collect::<Vec<_>>(),
+        "one labelled line per branch in plots/"
+    );
+}
