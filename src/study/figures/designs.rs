@@ -115,7 +115,7 @@ fn robust_metrics(
     };
     curve.first()?.ensemble?;
     let band = |sign: f64| -> Option<(f64, f64)> {
-        let mut best: Option<(f64, f64)> = None;
+        let mut best: Option<((f64, f64), f64)> = None;
         let mut i = 0;
         while i < curve.len() {
             if !robust(curve[i], sign) {
@@ -127,12 +127,19 @@ fn robust_metrics(
                 j += 1;
             }
             let b = (curve[i].omega_ss, curve[j].omega_ss);
-            if best.is_none_or(|(f, t)| b.1 - b.0 > t - f) {
-                best = Some(b);
+            // The widest wins; between equally wide ones the faster, as for the plain bands.
+            let peak = curve[i..=j]
+                .iter()
+                .map(|p| sign * p.velocity_mean)
+                .fold(f64::NEG_INFINITY, f64::max);
+            if best.is_none_or(|((f, t), best_peak)| {
+                b.1 - b.0 > t - f || (b.1 - b.0 == t - f && peak > best_peak)
+            }) {
+                best = Some((b, peak));
             }
             i = j + 1;
         }
-        best
+        best.map(|(b, _)| b)
     };
     let (right, left) = (band(1.0), band(-1.0));
     // Around the map's reversal: the nearest certain point on each side that conveys that
@@ -717,8 +724,7 @@ mod tests {
 
     /// Right band 130–133 certain; 134 conveys right but a second attractor is slow; 135 is
     /// uncertain (certainty 0.8); left band 136–140, where 138 holds an attractor at −0.05: the
-    /// robust bands are 130–133 and 136–137 (the wider left run: 139–140 is as wide, the first
-    /// wins), the plain left band 136–140, and the reversal is between 134 and 136.
+    /// robust bands are 130–133 and 136–137 (139–140 is as wide and as fast: the first wins), the plain left band 136–140, and the reversal is between 134 and 136.
     #[test]
     fn robust_bands_and_the_reversal_s_uncertain_interval_come_from_the_certain_points() {
         let e = |w: f64, v: f64, c: f64, lo: f64, hi: f64| ensemble_point(w, v, c, lo, hi);
