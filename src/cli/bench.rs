@@ -341,10 +341,13 @@ impl Sink {
     }
 }
 
+/// The longest time budget of one measurement: a bench of many batches runs many of them.
+pub const MAX_SECONDS: f64 = 3600.0;
+
 pub fn run(a: Args) -> anyhow::Result<()> {
-    if !(a.seconds.is_finite() && a.seconds > 0.0) {
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= MAX_SECONDS) {
         return Err(usage(format!(
-            "`--seconds`: must be a finite time > 0 s, got {}",
+            "`--seconds`: must be a finite time > 0 s and at most {MAX_SECONDS} s (an hour per measurement), got {}",
             a.seconds
         )));
     }

@@ -495,6 +495,16 @@ impl Optimize {
                 w.keys().collect()
             }
         };
+        if let Some(t) = f
+            .objective
+            .reversal_target
+            .filter(|t| !t.is_finite() || *t <= 0.0)
+        {
+            return Err(refuse(
+                "objective.reversal_target",
+                format!("must be a finite frequency > 0 rad/s, got {t}"),
+            ));
+        }
         for m in names {
             if !metric_known(m) {
                 return Err(unknown_metric("objective", m));

@@ -334,6 +334,10 @@ fn bench_refuses_infinite_seconds_and_an_empty_batch_range() {
         &["`--seconds`", "finite"],
     );
     refused(
+        &run_limited(&["bench", "--backend", "cpu", "--seconds", "1e12"], d, lim),
+        &["`--seconds`", "at most 3600 s"],
+    );
+    refused(
         &run_limited(&["bench", "--backend", "cpu", "--max-batch", "0"], d, lim),
         &["`--max-batch`", "at least 1"],
     );

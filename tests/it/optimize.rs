@@ -189,6 +189,16 @@ fn bad_optimisation_files_are_refused_with_the_key() {
             "`objective.reversal_target`",
         ),
         (
+            "maximize = \"left_peak_velocity_min\"",
+            "minimize = \"reversal_distance_max\"\nreversal_target = nan",
+            "`objective.reversal_target`: must be a finite frequency > 0 rad/s, got NaN",
+        ),
+        (
+            "maximize = \"left_peak_velocity_min\"",
+            "minimize = \"reversal_distance_max\"\nreversal_target = inf",
+            "`objective.reversal_target`: must be a finite frequency > 0 rad/s, got inf",
+        ),
+        (
             "[operating.axes]",
             "[operating.axes]\n\"eliminators.m2\" = [12.0, 14.0]",
             "put the parameters to search under [variables]",
