@@ -9,7 +9,8 @@ use crate::control::lookup::{
 };
 use crate::control::plots::{lookup_plots, surface_plot};
 use crate::engine::cpu::{run_replicas, RunSpec};
-use crate::output::results::{combine_points, csv_bytes, read_results, write_atomic, ResultRow};
+use crate::output::attractors::point_of;
+use crate::output::results::{csv_bytes, read_results, write_atomic, ResultRow};
 use crate::study::Study;
 use anyhow::Context;
 use rayon::prelude::*;
@@ -352,29 +353,14 @@ fn law_for_one_machine(
             )))
         }
     };
-    let points: Vec<_> = combine_points(&rows)
+    // An ensemble's points carry their direction certainty, from their runs' attractors.
+    let points: Vec<_> = crate::output::results::group_points(&rows)
         .into_iter()
-        .filter(|p| p.eccentricity == e)
+        .filter(|g| g[0].eccentricity == e)
+        .map(|g| point_of(g, study.ensemble.is_some()).0)
         .collect();
-    // An ensemble's direction certainty per point, from its runs' attractors.
-    let certainties: Vec<((f64, f64), f64)> = if study.ensemble.is_some() {
-        crate::output::results::group_points(&rows)
-            .into_iter()
-            .filter(|g| g[0].eccentricity == e)
-            .map(|g| {
-                let found = crate::output::attractors::attractors_of(g);
-                ((g[0].omega_ss, g[0].feed_mass), found.direction_certainty)
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let certainty_of = |p: &crate::output::results::PointRow| {
-        certainties
-            .iter()
-            .find(|(k, _)| *k == (p.omega_ss, p.feed_mass))
-            .map(|(_, c)| *c)
-    };
+    let certainty_of =
+        |p: &crate::output::results::PointRow| p.ensemble.map(|c| c.direction_certainty);
     let level = crate::study::figures::designs::certainty_level_of(&study);
     let uncertain: Vec<String> = points
         .iter()

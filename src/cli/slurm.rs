@@ -264,11 +264,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
 }
 
-/// R1, the one rule for a value in a generated script: a path is written as one shell word
-/// ([`shell_word`]: single quotes, so `$()`, backticks, `;`, `*` and spaces are inert), and one
-/// that no line-based script can hold (a newline or carriage return, or not UTF-8) is refused
-/// naming its flag.
-fn script_value(flag: &str, p: &Path) -> anyhow::Result<String> {
+/// R1, the one rule for a value in a generated script: a path that no line-based script can
+/// hold (a newline or carriage return, or not UTF-8) is refused naming its flag; every path
+/// checked here is then written by [`script_word`] as one shell word ([`shell_word`]: single
+/// quotes, so `$()`, backticks, `;`, `*` and spaces are inert).
+fn script_value(flag: &str, p: &Path) -> anyhow::Result<()> {
     let s = p.to_str().ok_or_else(|| {
         usage(format!(
             "`{flag}`: {} is not valid UTF-8, which a generated script cannot name; use a path in UTF-8",
@@ -280,7 +280,7 @@ fn script_value(flag: &str, p: &Path) -> anyhow::Result<String> {
             "`{flag}`: {s:?} holds a line break, which a generated script cannot hold; use a path without one"
         )));
     }
-    Ok(s.to_string())
+    Ok(())
 }
 
 /// A path checked by [`script_value`] (always, before this is called) as one shell word.

@@ -37,7 +37,7 @@
 
 use crate::engine::agreement::Tolerance;
 use crate::output::attractors::{attractors_of, wilson, Attractor, PointAttractors};
-use crate::output::results::{same_point, ResultRow};
+use crate::output::results::{group_points, same_point, ResultRow};
 use serde::Serialize;
 use std::fmt::Write as _;
 
@@ -124,11 +124,17 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
 }
 
 fn side(found: &PointAttractors, members: Vec<usize>) -> Side {
-    let of = found.diverged + found.attractors.iter().map(|a| a.runs.len()).sum::<usize>();
     let runs = members
         .iter()
         .map(|&i| found.attractors[i].runs.len())
         .sum();
+    side_holding(found, members, runs)
+}
+
+/// A side holding `runs` of the point's runs, in the attractors `members` (none for the
+/// diverged runs).
+fn side_holding(found: &PointAttractors, members: Vec<usize>, runs: usize) -> Side {
+    let of = found.diverged + found.attractors.iter().map(|a| a.runs.len()).sum::<usize>();
     let (share_low, share_high) = wilson(runs, of);
     let held = || members.iter().map(|&i| &found.attractors[i]);
     let irregular_runs: usize = held().filter(|a| a.irregular).map(|a| a.runs.len()).sum();
@@ -198,38 +204,13 @@ pub fn match_point(a: &PointAttractors, b: &PointAttractors, tol: &Tolerance) ->
         .map(|(ra, rb)| group(side(a, ra), side(b, rb), false))
         .collect();
     if a.diverged > 0 || b.diverged > 0 {
-        let diverged = |found: &PointAttractors| {
-            let mut s = side(found, Vec::new());
-            s.runs = found.diverged;
-            (s.share_low, s.share_high) = wilson(s.runs, s.of);
-            s.share = if s.of == 0 {
-                0.0
-            } else {
-                s.runs as f64 / s.of as f64
-            };
-            s
-        };
+        let diverged = |found: &PointAttractors| side_holding(found, Vec::new(), found.diverged);
         groups.push(group(diverged(a), diverged(b), true));
     }
     PointMatch {
         agrees: groups.iter().all(|g| g.agrees),
         groups,
     }
-}
-
-/// The runs of each point: consecutive rows of one point (its axes and design values).
-pub fn points_of(rows: &[ResultRow]) -> Vec<&[ResultRow]> {
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < rows.len() {
-        let mut j = i + 1;
-        while j < rows.len() && same_point(&rows[j], &rows[i]) {
-            j += 1;
-        }
-        out.push(&rows[i..j]);
-        i = j;
-    }
-    out
 }
 
 /// One point of a comparison in distribution.
@@ -336,7 +317,7 @@ pub fn compare_in_distribution(
     candidate: &[ResultRow],
     tol: Tolerance,
 ) -> Result<DistributionComparison, String> {
-    let (pa, pb) = (points_of(reference), points_of(candidate));
+    let (pa, pb) = (group_points(reference), group_points(candidate));
     if pa.len() != pb.len() {
         return Err(format!(
             "the runs have {} and {} points: not the same study",

@@ -22,7 +22,7 @@
 //! are spread over their sub-window spread, stay one.
 
 use crate::engine::Status;
-use crate::output::results::ResultRow;
+use crate::output::results::{combined_point, point_row, PointRow, ResultRow};
 use serde::Serialize;
 
 /// A run is irregular when its [`irregularity`] exceeds this (the trough between the two modes
@@ -220,6 +220,15 @@ fn attractor(g: &[&ResultRow], n: usize) -> Attractor {
         irregularity: median,
         matching_scale: g.iter().map(|r| matching_scale(r)).fold(0.0, f64::max),
     }
+}
+
+/// The runs `rows` of one point as its row of points.csv; for an ensemble (`ensemble`) also
+/// its attractors, whose count and direction certainty the row then carries.
+pub fn point_of(rows: &[ResultRow], ensemble: bool) -> (PointRow, Option<PointAttractors>) {
+    let mut p = point_row(combined_point(rows));
+    let found = ensemble.then(|| attractors_of(rows));
+    p.ensemble = found.as_ref().map(EnsembleColumns::of);
+    (p, found)
 }
 
 /// One row of attractors.csv: a point (its axes and design values) and one of its attractors.

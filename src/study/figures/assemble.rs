@@ -7,12 +7,11 @@
 
 use crate::engine::cpu::Timing;
 use crate::engine::Status;
-use crate::output::attractors::{attractor_rows, attractors_of, AttractorRow, EnsembleColumns};
+use crate::output::attractors::{attractor_rows, point_of, AttractorRow};
 use crate::output::branches::BranchTracker;
 use crate::output::fs::{crash_point, publish};
 use crate::output::results::{
-    attractors_csv, combined_point, point_row, points_csv, results_csv, same_point, without_header,
-    PointRow, ResultRow,
+    attractors_csv, points_csv, results_csv, same_point, without_header, PointRow, ResultRow,
 };
 use crate::study::figures::designs::{self, MassMetrics};
 use crate::study::record::sums::{FileSum, SummingWriter};
@@ -262,10 +261,8 @@ impl PointStream {
             return None;
         }
         let index = self.pending[0].index;
-        let mut p = point_row(combined_point(&self.pending));
-        let ensemble = self.ensemble.then(|| {
-            let found = attractors_of(&self.pending);
-            p.ensemble = Some(EnsembleColumns::of(&found));
+        let (p, found) = point_of(&self.pending, self.ensemble);
+        let ensemble = found.map(|found| {
             let attractor_of = |replica: u32| {
                 found
                     .attractors

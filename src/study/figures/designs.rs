@@ -116,16 +116,7 @@ fn robust_metrics(
     curve.first()?.ensemble?;
     let band = |sign: f64| -> Option<(f64, f64)> {
         let mut best: Option<((f64, f64), f64)> = None;
-        let mut i = 0;
-        while i < curve.len() {
-            if !robust(curve[i], sign) {
-                i += 1;
-                continue;
-            }
-            let mut j = i;
-            while j + 1 < curve.len() && robust(curve[j + 1], sign) {
-                j += 1;
-            }
+        for (i, j) in runs_where(curve, |p| robust(p, sign)) {
             let b = (curve[i].omega_ss, curve[j].omega_ss);
             // The widest wins; between equally wide ones the faster, as for the plain bands.
             let peak = curve[i..=j]
@@ -137,7 +128,6 @@ fn robust_metrics(
             }) {
                 best = Some((b, peak));
             }
-            i = j + 1;
         }
         best.map(|(b, _)| b)
     };
@@ -185,6 +175,25 @@ impl MassMetrics {
     }
 }
 
+/// The runs of consecutive points of `curve` for which `inside` holds, as (first, last) indices.
+fn runs_where(curve: &[&PointRow], inside: impl Fn(&PointRow) -> bool) -> Vec<(usize, usize)> {
+    let mut runs = Vec::new();
+    let mut i = 0;
+    while i < curve.len() {
+        if !inside(curve[i]) {
+            i += 1;
+            continue;
+        }
+        let mut j = i;
+        while j + 1 < curve.len() && inside(curve[j + 1]) {
+            j += 1;
+        }
+        runs.push((i, j));
+        i = j + 1;
+    }
+    runs
+}
+
 /// The bands of one feed mass's curve (points sorted by ω).
 fn bands(curve: &[&PointRow], threshold: f64) -> (Option<Band>, Option<Band>) {
     let band_of = |sign: f64| -> Option<Band> {
@@ -196,16 +205,7 @@ fn bands(curve: &[&PointRow], threshold: f64) -> (Option<Band>, Option<Band>) {
         };
         // Every run of consecutive points inside; the widest wins (ties: the faster).
         let mut best: Option<Band> = None;
-        let mut i = 0;
-        while i < curve.len() {
-            if !inside(curve[i]) {
-                i += 1;
-                continue;
-            }
-            let mut j = i;
-            while j + 1 < curve.len() && inside(curve[j + 1]) {
-                j += 1;
-            }
+        for (i, j) in runs_where(curve, inside) {
             let edge = |inner: &PointRow, outer: Option<&&PointRow>| match outer {
                 Some(o) if o.status != Status::Diverged && o.velocity_mean.is_finite() => {
                     let (vi, vo) = (sign * inner.velocity_mean, sign * o.velocity_mean);
@@ -244,7 +244,6 @@ fn bands(curve: &[&PointRow], threshold: f64) -> (Option<Band>, Option<Band>) {
             if better {
                 best = Some(band);
             }
-            i = j + 1;
         }
         best
     };
